@@ -1,0 +1,3 @@
+"""fesapp: FES upper-limb rehabilitation with estimation-based multiple-model ILC (EMMILC)."""
+
+__version__ = "0.1.0"

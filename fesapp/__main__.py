@@ -1,0 +1,3 @@
+from fesapp.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,50 @@
+"""The `fesapp` command: thin subcommands over the same library calls the tests use.
+
+Each subcommand lives in its own module of this package and exposes
+`register(subparsers) -> None`, which adds its parser and sets `func(args) -> int`.
+Modules keep heavy imports inside their functions so that `fesapp --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# Order is the order shown in --help.
+SUBCOMMANDS: tuple[str, ...] = ("simulate", "bench")
+
+
+class UsageError(Exception):
+    """A user-facing error: printed without a traceback, exit code 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fesapp",
+        description="FES upper-limb rehabilitation with multiple-model iterative learning control.",
+    )
+    from fesapp import __version__
+
+    parser.add_argument("--version", action="version", version=f"fesapp {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in SUBCOMMANDS:
+        importlib.import_module(f"fesapp.cli.{name}").register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func = getattr(args, "func", None)
+    if func is None:
+        parser.print_help()
+        return 0
+    try:
+        return int(func(args) or 0)
+    except UsageError as exc:
+        print(f"fesapp: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("fesapp: interrupted", file=sys.stderr)
+        return 130

@@ -1,0 +1,113 @@
+"""The candidate bank: a list of candidate parameter sets, grouped by shared dynamics.
+
+Candidates that differ only in T share G (emmilc.md section 2), so the bank keeps the distinct
+dynamics (zeta, omega, k) and the distinct T values once, with index maps from each candidate.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from fesapp.control.plant import CandidateParams
+
+GRID_KEYS = ("zeta", "omega", "k", "T")
+
+
+class GridError(ValueError):
+    """A candidate grid that cannot be used, with the reason."""
+
+
+def grid_candidates(grid: Mapping[str, Iterable[float]]) -> list[CandidateParams]:
+    """The product grid, in the order zeta, omega, k, T (T varies fastest)."""
+    missing = [key for key in GRID_KEYS if key not in grid]
+    if missing:
+        raise GridError(f"grid lacks {', '.join(missing)}; it needs all of {', '.join(GRID_KEYS)}")
+    unknown = sorted(set(grid) - set(GRID_KEYS))
+    if unknown:
+        raise GridError(f"grid has unknown keys {', '.join(unknown)}")
+    axes = {}
+    for key in GRID_KEYS:
+        values = grid[key]
+        if isinstance(values, str | bytes) or not isinstance(values, Iterable):
+            raise GridError(f"grid[{key!r}] must be a list of numbers, got {values!r}")
+        values = list(values)
+        if not values:
+            raise GridError(f"grid[{key!r}] is empty")
+        if any(isinstance(v, bool) or not isinstance(v, int | float) for v in values):
+            raise GridError(f"grid[{key!r}] must hold numbers only, got {values!r}")
+        if len(set(values)) != len(values):
+            raise GridError(f"grid[{key!r}] has repeated values: {values!r}")
+        axes[key] = values
+    try:
+        return [
+            CandidateParams(z, w, k, int(T) if float(T).is_integer() else T)
+            for z, w, k, T in itertools.product(*(axes[key] for key in GRID_KEYS))
+        ]
+    except ValueError as exc:
+        raise GridError(f"grid has an invalid value: {exc}") from exc
+
+
+def load_grid(path: str | Path) -> dict[str, list[float]]:
+    """Read a grid JSON file `{"zeta": [...], "omega": [...], "k": [...], "T": [...]}`."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError as exc:
+        raise GridError(f"grid file {path} does not exist") from exc
+    except json.JSONDecodeError as exc:
+        raise GridError(f"grid file {path} is not valid JSON: {exc}") from exc
+    if not isinstance(data, dict):
+        raise GridError(f"grid file {path} must hold a JSON object with keys {GRID_KEYS}")
+    grid_candidates(data)  # validate now, with the file named in the error
+    return data
+
+
+@dataclass(frozen=True)
+class CandidateBank:
+    """Candidates with their shared-dynamics structure.
+
+    - `dynamics[d]` = (zeta, omega, k) of distinct dynamics d; `dyn_index[i]` maps candidate i.
+    - `durations[j]` = distinct T values; `T_index[i]` maps candidate i.
+    """
+
+    candidates: tuple[CandidateParams, ...]
+    dynamics: tuple[tuple[float, float, float], ...] = field(init=False)
+    durations: tuple[int, ...] = field(init=False)
+    dyn_index: np.ndarray = field(init=False, repr=False)
+    T_index: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not self.candidates:
+            raise GridError("the candidate bank is empty")
+        dyn: dict[tuple[float, float, float], int] = {}
+        dur: dict[int, int] = {}
+        di = np.empty(len(self.candidates), dtype=np.intp)
+        ti = np.empty(len(self.candidates), dtype=np.intp)
+        for i, c in enumerate(self.candidates):
+            di[i] = dyn.setdefault(c.dynamics, len(dyn))
+            ti[i] = dur.setdefault(int(c.T), len(dur))
+        object.__setattr__(self, "dynamics", tuple(dyn))
+        object.__setattr__(self, "durations", tuple(dur))
+        object.__setattr__(self, "dyn_index", di)
+        object.__setattr__(self, "T_index", ti)
+
+    @classmethod
+    def from_grid(cls, grid: Mapping[str, Iterable[float]]) -> CandidateBank:
+        return cls(tuple(grid_candidates(grid)))
+
+    def __len__(self) -> int:
+        return len(self.candidates)
+
+    def __getitem__(self, i: int) -> CandidateParams:
+        return self.candidates[i]
+
+    @property
+    def k(self) -> np.ndarray:
+        """CNS gain of every candidate, (M,): it scales both G and the voluntary effort H."""
+        return np.array([c.k for c in self.candidates])

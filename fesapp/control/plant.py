@@ -1,0 +1,137 @@
+"""Candidate plants of the paper (emmilc.md section 2): muscle dynamics under CNS feedback.
+
+Along the trial, `G = (I + F k)^-1 F = w^2 / (s^2 + 2 z w s + w^2 (1 + k))`, state
+`x = [angle, rate]`, discretised by zero-order hold. With `m` channels the plant is block
+diagonal (one decoupled joint per channel), so every array keeps a channel axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+
+@dataclass(frozen=True)
+class CandidateParams:
+    """One candidate's parameters: damping zeta, natural frequency omega [rad/s], CNS gain k,
+    intended movement duration T [samples]."""
+
+    zeta: float
+    omega: float
+    k: float
+    T: int
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.zeta) and self.zeta > 0):
+            raise ValueError(f"zeta must be a positive number, got {self.zeta!r}")
+        if not (np.isfinite(self.omega) and self.omega > 0):
+            raise ValueError(f"omega must be a positive number [rad/s], got {self.omega!r}")
+        if not (np.isfinite(self.k) and self.k >= 0):
+            raise ValueError(f"k must be a non-negative number, got {self.k!r}")
+        if int(self.T) != self.T or self.T < 1:
+            raise ValueError(f"T must be a positive whole number of samples, got {self.T!r}")
+
+    @property
+    def dynamics(self) -> tuple[float, float, float]:
+        """The parameters G depends on; T only enters through the reference and H."""
+        return (float(self.zeta), float(self.omega), float(self.k))
+
+    def as_dict(self) -> dict[str, float | int]:
+        return {
+            "zeta": float(self.zeta),
+            "omega": float(self.omega),
+            "k": float(self.k),
+            "T": int(self.T),
+        }
+
+
+@dataclass(frozen=True)
+class Plant:
+    """A discrete LTI plant `x(t+1) = A x(t) + B u(t)`, `y(t) = C x(t)`, `x(0) = 0`, `D = 0`.
+
+    Shapes: A (n, n), B (n, m), C (o, n)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def m(self) -> int:
+        return self.B.shape[1]
+
+    @property
+    def o(self) -> int:
+        return self.C.shape[0]
+
+
+def continuous_matrices(
+    zeta: float, omega: float, k: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`(A_c, B_c, C)` of `G` for one joint, state `[angle, rate]`."""
+    w2 = omega * omega
+    A_c = np.array([[0.0, 1.0], [-w2 * (1.0 + k), -2.0 * zeta * omega]])
+    B_c = np.array([[0.0], [w2]])
+    C = np.array([[1.0, 0.0]])
+    return A_c, B_c, C
+
+
+def zoh(A_c: np.ndarray, B_c: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretisation through one matrix exponential of the augmented matrix."""
+    n, m = B_c.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A_c
+    M[:n, n:] = B_c
+    E = expm(M * Ts)
+    return E[:n, :n], E[:n, n:]
+
+
+def candidate_plant(zeta: float, omega: float, k: float, Ts: float, channels: int = 1) -> Plant:
+    """The discretised `G` of one candidate, block diagonal over `channels` joints."""
+    if not Ts > 0:
+        raise ValueError(f"sample period Ts must be positive, got {Ts!r}")
+    if channels < 1:
+        raise ValueError(f"channels must be >= 1, got {channels!r}")
+    A_c, B_c, C1 = continuous_matrices(zeta, omega, k)
+    A1, B1 = zoh(A_c, B_c, Ts)
+    eye = np.eye(channels)
+    return Plant(A=np.kron(eye, A1), B=np.kron(eye, B1), C=np.kron(eye, C1))
+
+
+def markov_parameters(plant: Plant, N: int) -> np.ndarray:
+    """`h[j] = C A^(j-1) B` for j = 1..N-1 (h[0] = 0, since D = 0). Shape (N, o, m)."""
+    h = np.zeros((N, plant.o, plant.m))
+    AkB = plant.B.copy()
+    for j in range(1, N):
+        h[j] = plant.C @ AkB
+        AkB = plant.A @ AkB
+    return h
+
+
+def lifted(plant: Plant, N: int) -> np.ndarray:
+    """Lifted `G` (N o x N m), strictly lower block-Toeplitz: `G[t, tau] = C A^(t-tau-1) B`.
+
+    Rows and columns are time-major (t, channel). For tests and small N: O(N^2) memory."""
+    h = markov_parameters(plant, N)
+    o, m = plant.o, plant.m
+    G = np.zeros((N, o, N, m))
+    for j in range(1, N):
+        t = np.arange(j, N)
+        G[t, :, t - j, :] = h[j]
+    return G.reshape(N * o, N * m)
+
+
+def simulate(plant: Plant, u: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
+    """Output `y` (N, o) of the plant for input `u` (N, m) from `x(0) = x0` (default 0)."""
+    u = np.asarray(u, dtype=float).reshape(len(u), plant.m)
+    x = np.zeros(plant.n) if x0 is None else np.asarray(x0, dtype=float)
+    y = np.empty((len(u), plant.o))
+    for t in range(len(u)):
+        y[t] = plant.C @ x
+        x = plant.A @ x + plant.B @ u[t]
+    return y
