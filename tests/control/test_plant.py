@@ -8,20 +8,27 @@ from fesapp.control.reference import minimum_jerk
 
 def test_zoh_matches_fine_euler_integration():
     plant = candidate_plant(1.0, 5.0, 0.5, Ts=0.01)
-    # Fine explicit integration of the continuous system with u held over each sample.
+    # Classical RK4 of the continuous system with u = 1 held over each sample.
     z, w, k = 1.0, 5.0, 0.5
+
+    def f(x):
+        return np.array([x[1], -w * w * (1 + k) * x[0] - 2 * z * w * x[1] + w * w * 1.0])
+
     x = np.zeros(2)
-    sub = 2000
+    sub = 100
     h = 0.01 / sub
     xs = []
     for _ in range(5):
         xs.append(x.copy())
         for _ in range(sub):
-            dx = np.array([x[1], -w * w * (1 + k) * x[0] - 2 * z * w * x[1] + w * w * 1.0])
-            x = x + h * dx
+            k1 = f(x)
+            k2 = f(x + h / 2 * k1)
+            k3 = f(x + h / 2 * k2)
+            k4 = f(x + h * k3)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     xd = np.zeros(2)
     for t in range(5):
-        np.testing.assert_allclose(xd, xs[t], rtol=1e-4, atol=1e-7)
+        np.testing.assert_allclose(xd, xs[t], rtol=1e-9, atol=1e-12)
         xd = plant.A @ xd + plant.B[:, 0] * 1.0
 
 
