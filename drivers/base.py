@@ -1,0 +1,130 @@
+"""The small device interfaces the session runner programs against, and the clock they share.
+
+A stimulator and an angle sensor each have one abstract class here; real drivers and mock devices
+sit behind them, opened by URL, so the session does not care which one it has. Faults are typed
+exceptions; a driver that detects one in a background thread also reports it through the
+`on_fault` callback and raises it on the caller's next call, so no fault is lost in a thread.
+"""
+
+from __future__ import annotations
+
+import abc
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+
+class Clock(Protocol):
+    """Seconds on a monotonic time line. Real rigs use `MonotonicClock`; simulated sessions and
+    tests use `ManualClock`, which drives drivers and emulators deterministically."""
+
+    def now(self) -> float: ...
+
+
+class MonotonicClock:
+    def now(self) -> float:
+        return time.monotonic()
+
+
+class ManualClock:
+    """A clock that only moves when told to: deterministic, as fast as the computation allows."""
+
+    def __init__(self, start: float = 0.0) -> None:
+        self._t = float(start)
+        self._lock = threading.Lock()
+
+    def now(self) -> float:
+        with self._lock:
+            return self._t
+
+    def advance(self, dt: float) -> float:
+        if dt < 0:
+            raise ValueError(f"a clock cannot go backwards (dt = {dt})")
+        with self._lock:
+            self._t += dt
+            return self._t
+
+
+class DeviceFault(Exception):
+    """A device problem the session must react to (enter the safe state)."""
+
+    kind: str = "device"
+
+
+class StimulatorFault(DeviceFault):
+    kind = "stimulator"
+
+
+class SensorFault(DeviceFault):
+    kind = "sensor"
+
+
+FaultCallback = Callable[[DeviceFault], None]
+
+
+@dataclass(frozen=True)
+class ChannelStimulation:
+    """What one channel delivers: pulse width [us] and current [mA]. Mode 0 single pulse."""
+
+    channel: int
+    pulse_width_us: int
+    current_mA: int
+    mode: int = 0
+
+
+@dataclass(frozen=True)
+class AngleSample:
+    """A joint angle [rad] with the time [s, on the driver's clock] it was received."""
+
+    angle_rad: float
+    timestamp: float
+
+
+class Stimulator(abc.ABC):
+    """A multi-channel stimulator: configure, update, stop."""
+
+    on_fault: FaultCallback | None = None
+
+    @abc.abstractmethod
+    def connect(self, timeout: float = 2.0) -> None:
+        """Open the link and complete the device handshake."""
+
+    @abc.abstractmethod
+    def configure(self, channels: Sequence[int], frequency_hz: float) -> None:
+        """Prepare stimulation on `channels` (1-based) at `frequency_hz`; nothing is delivered."""
+
+    @abc.abstractmethod
+    def update(self, stimulation: Sequence[ChannelStimulation]) -> None:
+        """Deliver (start or change) stimulation on the configured channels."""
+
+    @abc.abstractmethod
+    def stop(self) -> None:
+        """Stop all stimulation now. Must be safe to call at any time, repeatedly."""
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Stop stimulation if possible, then release the link."""
+
+
+class AngleSensor(abc.ABC):
+    """A joint-angle sensor with a latest sample."""
+
+    on_fault: FaultCallback | None = None
+
+    @abc.abstractmethod
+    def start(self, period_s: float) -> None:
+        """Start cyclic measurement with the given period."""
+
+    @abc.abstractmethod
+    def latest(self) -> AngleSample | None:
+        """The newest sample, or None before the first."""
+
+    def is_stale(self, now: float, max_age: float) -> bool:
+        sample = self.latest()
+        return sample is None or now - sample.timestamp > max_age
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Stop measurement and release the bus."""
