@@ -1,0 +1,190 @@
+"""Norm-optimal ILC (emmilc.md section 3): the lifted definition and the along-the-trial form.
+
+Each trial minimises `||B r~ - y_{k+1}||_Q^2 + ||u_{k+1} - u_k||^2`. The lifted form is the
+definition (tests, small N); the Riccati form is what runs on the rig, one sample at a time, with
+an observer gain `O` that adds feedback within the trial (`O = 0` reproduces the lifted update).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fesapp.control.plant import Plant
+from fesapp.control.recurrence import LinearRecurrence
+
+
+def weight_matrix(Q: float | np.ndarray, o: int) -> np.ndarray:
+    """The tracking weight as an (o, o) symmetric positive definite matrix."""
+    Qm = np.asarray(Q, dtype=float)
+    Qm = Qm * np.eye(o) if Qm.ndim == 0 else Qm
+    if Qm.shape != (o, o) or not np.allclose(Qm, Qm.T):
+        raise ValueError(f"Q must be a positive scalar or a symmetric {o}x{o} matrix")
+    if np.any(np.linalg.eigvalsh(Qm) <= 0):
+        raise ValueError("Q must be positive definite")
+    return Qm
+
+
+def lifted_learning_gain(G: np.ndarray, Q: float | np.ndarray) -> np.ndarray:
+    """`L = (I + Q G^T G)^-1 Q G^T` for the lifted G (N o x N m) and a scalar Q or (o, o) Q."""
+    Gm = np.asarray(G, dtype=float)
+    No, Nm = Gm.shape
+    Qm = np.asarray(Q, dtype=float)
+    QG = float(Qm) * Gm if Qm.ndim == 0 else np.kron(np.eye(No // Qm.shape[0]), Qm) @ Gm
+    return np.linalg.solve(np.eye(Nm) + Gm.T @ QG, QG.T)
+
+
+def lifted_update(u: np.ndarray, e: np.ndarray, G: np.ndarray, Q: float | np.ndarray) -> np.ndarray:
+    """`u_{k+1} = u_k + L e_k` on flat (time-major) vectors."""
+    return np.ravel(u) + lifted_learning_gain(G, Q) @ np.ravel(e)
+
+
+@dataclass(frozen=True)
+class RiccatiGains:
+    """Data-independent gains of the along-the-trial form for one plant and horizon N.
+
+    K (N+1, n, n); Phi (N, m, n); and for the costate `xi(t) = P(t) e(t) + R(t) xi(t+1)`:
+    P (N, n, o) = M(t) C^T Q, R (N, n, n) = M(t) A^T with M(t) = (I + K(t) B B^T)^-1."""
+
+    plant: Plant
+    Q: np.ndarray
+    K: np.ndarray
+    Phi: np.ndarray
+    P: np.ndarray
+    R: np.ndarray
+    _costate: LinearRecurrence
+    _closed_loop: LinearRecurrence
+
+    @property
+    def N(self) -> int:
+        return self.Phi.shape[0]
+
+
+def riccati_gains(plant: Plant, N: int, Q: float | np.ndarray) -> RiccatiGains:
+    """`K(N) = 0`, `K(t) = C^T Q C + A^T K(t+1) (I + B B^T K(t+1))^-1 A`,
+    `Phi(t) = (I + B^T K(t+1) B)^-1 B^T K(t+1) A`."""
+    A, B, C = plant.A, plant.B, plant.C
+    n, m = plant.n, plant.m
+    Qm = weight_matrix(Q, plant.o)
+    CQC = C.T @ Qm @ C
+    BBt = B @ B.T
+    K = np.zeros((N + 1, n, n))
+    Phi = np.zeros((N, m, n))
+    P = np.zeros((N, n, plant.o))
+    R = np.zeros((N, n, n))
+    eye_n, eye_m = np.eye(n), np.eye(m)
+    for t in range(N - 1, -1, -1):
+        Kn = K[t + 1]
+        Phi[t] = np.linalg.solve(eye_m + B.T @ Kn @ B, B.T @ Kn @ A)
+        Kt = CQC + A.T @ Kn @ np.linalg.solve(eye_n + BBt @ Kn, A)
+        K[t] = 0.5 * (Kt + Kt.T)
+        Mt = np.linalg.inv(eye_n + K[t] @ BBt)
+        P[t] = Mt @ C.T @ Qm
+        R[t] = Mt @ A.T
+    # Costate backwards in time = a forward recurrence in reversed time s = N-1-t:
+    # z(s+1) = R(N-1-s) z(s) + P(N-1-s) e(N-1-s), z(s+1) = xi(N-1-s).
+    costate = LinearRecurrence(R[::-1][None])
+    # Nominal closed loop of the increment: dx(t+1) = (A - B Phi(t)) dx(t) + B ff(t).
+    closed = LinearRecurrence((A[None] - B[None] @ Phi)[None])
+    return RiccatiGains(plant, Qm, K, Phi, P, R, costate, closed)
+
+
+def costate(gains: RiccatiGains, e: np.ndarray) -> np.ndarray:
+    """`xi(0..N)` (N+1, n) from the tracking error e (N, o): `xi(N) = 0`,
+    `xi(t) = (I + K(t) B B^T)^-1 (C^T Q e(t) + A^T xi(t+1))`."""
+    N = gains.N
+    e = np.asarray(e, dtype=float).reshape(N, -1)
+    h = np.einsum("tno,to->tn", gains.P, e)
+    z = gains._costate.solve(h[::-1][None])[0]  # z(s), s = 0..N; xi(t) = z(N - t)
+    return z[::-1]
+
+
+def feedforward(gains: RiccatiGains, e: np.ndarray) -> np.ndarray:
+    """`B^T xi(t+1)` for t = 0..N-1, shape (N, m): the input change if the state did not move."""
+    xi = costate(gains, e)
+    return xi[1:] @ gains.plant.B
+
+
+def nominal_increment(gains: RiccatiGains, ff: np.ndarray) -> np.ndarray:
+    """`u_{k+1} - u_k` (N, m) when the plant behaves as the model (O = 0): equals `L e_k`."""
+    B = gains.plant.B
+    dx = gains._closed_loop.solve((ff @ B.T)[None])[0]  # dx(0..N)
+    return ff - np.einsum("tmn,tn->tm", gains.Phi, dx[:-1])
+
+
+class Observer:
+    """`xhat(t+1) = A xhat(t) + B v(t) + O (C xhat(t) - y(t))`, `xhat(0) = 0`, for one plant and
+    horizon, solved in one banded call. `v` is the total plant input (voluntary effort plus FES);
+    without `y` the trajectory is the open-loop model's."""
+
+    def __init__(self, plant: Plant, N: int, O: np.ndarray | None = None) -> None:
+        self.plant, self.N = plant, N
+        self.O = None if O is None or not np.any(O) else np.asarray(O, dtype=float)
+        A_obs = plant.A if self.O is None else plant.A + self.O @ plant.C
+        self._open = LinearRecurrence(np.broadcast_to(plant.A, (1, N, plant.n, plant.n)))
+        self._closed = (
+            self._open
+            if self.O is None
+            else LinearRecurrence(np.broadcast_to(A_obs, (1, N, plant.n, plant.n)))
+        )
+
+    def states(self, v: np.ndarray, y: np.ndarray | None = None) -> np.ndarray:
+        """xhat(0..N-1), shape (N, n)."""
+        p = self.plant
+        g = np.asarray(v, dtype=float).reshape(self.N, p.m) @ p.B.T
+        if self.O is None or y is None:
+            return self._open.solve(g[None])[0, :-1]
+        g = g - np.asarray(y, dtype=float).reshape(self.N, p.o) @ self.O.T
+        return self._closed.solve(g[None])[0, :-1]
+
+
+class TrialStepper:
+    """The along-the-trial NOILC input, one sample at a time (what the rig runs at 100 Hz).
+
+    At sample t: `input(t)` gives `u(t) = u_prev(t) - Phi(t) (xhat(t) - xhat_prev(t)) + ff(t)`;
+    after the input was applied (possibly clamped), `update(t, u_applied, y_t)` advances
+    `xhat(t+1) = A xhat + B (H r~(t) + u_applied) + O (C xhat - y_t)`. Learning sees the applied
+    input, never the requested one."""
+
+    def __init__(
+        self,
+        gains: RiccatiGains,
+        u_prev: np.ndarray,
+        xhat_prev: np.ndarray,
+        ff: np.ndarray,
+        voluntary: np.ndarray,
+        O: np.ndarray | None = None,
+    ) -> None:
+        p = gains.plant
+        self.gains = gains
+        self.u_prev = np.asarray(u_prev, dtype=float).reshape(gains.N, p.m)
+        self.xhat_prev = np.asarray(xhat_prev, dtype=float)
+        self.ff = np.asarray(ff, dtype=float)
+        self.voluntary = np.asarray(voluntary, dtype=float).reshape(gains.N, p.m)
+        self.O = None if O is None or not np.any(O) else np.asarray(O, dtype=float)
+        self.xhat = np.zeros(p.n)
+        self._t = 0
+
+    @property
+    def N(self) -> int:
+        return self.gains.N
+
+    def input(self, t: int) -> np.ndarray:
+        if t != self._t:
+            raise ValueError(f"samples must be stepped in order: expected t={self._t}, got {t}")
+        dx = self.xhat - self.xhat_prev[t]
+        return self.u_prev[t] - self.gains.Phi[t] @ dx + self.ff[t]
+
+    def update(self, t: int, u_applied: np.ndarray, y: np.ndarray | None = None) -> None:
+        if t != self._t:
+            raise ValueError(f"samples must be stepped in order: expected t={self._t}, got {t}")
+        p = self.gains.plant
+        x = self.xhat
+        nxt = p.A @ x + p.B @ (self.voluntary[t] + np.asarray(u_applied, dtype=float))
+        if self.O is not None:
+            if y is None:
+                raise ValueError("an observer gain O needs the measured output y(t)")
+            nxt = nxt + self.O @ (p.C @ x - np.asarray(y, dtype=float).reshape(p.o))
+        self.xhat = nxt
+        self._t += 1

@@ -1,0 +1,123 @@
+"""A deterministic simulated patient: the true plant of emmilc.md section 7 with a schedule of
+parameter changes (fatigue), stepped one sample at a time.
+
+The same object serves `fesapp simulate` and the mock rig's virtual arm (which takes any object
+with `reset()` and `step(u) -> angles`), so there is one plant simulation in the project.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from fesapp.control.plant import CandidateParams, Plant, candidate_plant
+from fesapp.control.reference import minimum_jerk
+
+
+@dataclass(frozen=True)
+class PatientPhase:
+    """From trial `from_trial` on, the patient behaves as candidate-like parameters `params`."""
+
+    from_trial: int
+    params: CandidateParams
+
+
+def parse_schedule(items: Sequence[dict]) -> tuple[PatientPhase, ...]:
+    """Phases from `[{"from_trial": 1, "zeta": .., "omega": .., "k": .., "T": ..}, ...]`."""
+    phases = []
+    for n, item in enumerate(items):
+        try:
+            phases.append(
+                PatientPhase(
+                    int(item["from_trial"]),
+                    CandidateParams(
+                        float(item["zeta"]), float(item["omega"]), float(item["k"]), int(item["T"])
+                    ),
+                )
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"patient phase {n + 1} is invalid: {exc}") from exc
+    if not phases or phases[0].from_trial != 1:
+        raise ValueError("the patient schedule must start with a phase from trial 1")
+    if any(b.from_trial <= a.from_trial for a, b in itertools.pairwise(phases)):
+        raise ValueError("patient phases must be in increasing from_trial order")
+    return tuple(phases)
+
+
+class SimulatedPatient:
+    """True plant `y = G* (H* r~ + u)`, `H* r~ = k* B* r~`, reset at the start of each trial."""
+
+    def __init__(
+        self,
+        schedule: Sequence[PatientPhase],
+        N: int,
+        Ts: float,
+        kernel: Sequence[float],
+        noise_std: float = 0.0,
+        seed: int = 0,
+    ) -> None:
+        self.schedule = tuple(schedule)
+        self.N, self.Ts = N, Ts
+        self.kernel = np.atleast_1d(np.asarray(kernel, dtype=float))
+        self.noise_std = float(noise_std)
+        self._rng = np.random.default_rng(seed)
+        self._plants: dict[tuple[float, float, float], Plant] = {}
+        self.begin_trial(1)
+
+    @property
+    def channels(self) -> int:
+        return len(self.kernel)
+
+    def params(self, trial: int) -> CandidateParams:
+        current = self.schedule[0].params
+        for phase in self.schedule:
+            if trial >= phase.from_trial:
+                current = phase.params
+        return current
+
+    def intention(self, trial: int) -> np.ndarray:
+        """`B* r~`: the movement the patient intends on this trial, (N, channels)."""
+        return minimum_jerk(self.kernel, self.params(trial).T, self.N)
+
+    def voluntary_only(self, trial: int) -> np.ndarray:
+        """`G* H* r~`: the motion the patient makes alone on this trial (no stimulation)."""
+        self.begin_trial(trial)
+        out = np.empty((self.N, self.channels))
+        for t in range(self.N):
+            out[t] = self.output()
+            self.step(np.zeros(self.channels))
+        self.begin_trial(trial)
+        return out
+
+    def begin_trial(self, trial: int) -> None:
+        p = self.params(trial)
+        key = p.dynamics
+        if key not in self._plants:
+            self._plants[key] = candidate_plant(*key, self.Ts, self.channels)
+        self.trial = trial
+        self.plant = self._plants[key]
+        self._voluntary = p.k * minimum_jerk(self.kernel, p.T, self.N)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to rest (x = 0) at the start of the current trial."""
+        self._x = np.zeros(self.plant.n)
+        self._t = 0
+
+    def output(self) -> np.ndarray:
+        """The joint angle now, y(t) = C x(t) (+ measurement noise if configured)."""
+        y = self.plant.C @ self._x
+        if self.noise_std:
+            y = y + self._rng.normal(0.0, self.noise_std, size=y.shape)
+        return y
+
+    def step(self, u: np.ndarray) -> np.ndarray:
+        """Apply FES input u(t) for one sample; returns y(t+1). Voluntary effort is added here."""
+        t = min(self._t, self.N - 1)  # past the trial's end the intention is held
+        v = self._voluntary[t] + np.asarray(u, dtype=float).reshape(self.channels)
+        self._x = self.plant.A @ self._x + self.plant.B @ v
+        self._t += 1
+        return self.output()

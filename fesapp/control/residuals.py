@@ -1,0 +1,146 @@
+"""The residual bank (emmilc.md section 4, paper Theorems 1 and 2), all candidates at once.
+
+For candidate i and trial b, `inc_i[b] = sqrt(e^T (I + G_i G_i^T)^-1 e)` with
+`e = y_b - G_i (u_b + H_i r~)`. A deterministic Kalman filter (`Sigma(0) = 0`, unit measurement
+noise, process noise B B^T) factorises `I + G G^T`, so its innovations nu give `inc^2 = sum nu^T
+S^-1 nu` in O(N) per candidate.
+
+Two structural facts make the whole bank cheap:
+- the gains depend only on the dynamics (zeta, omega, k), never on data: one filter per distinct
+  dynamics d, precomputed (the paper grid: 160 dynamics for 800 candidates);
+- the filter is linear, and the voluntary input `H_i r~ = k_i B_{T_i} r~` is data-independent, so
+  the innovation of candidate i is `a_d - k_i c_{d,T}` where `a_d` is the innovation of filter d
+  run on the trial's data (y_b, u_b) and `c_{d,T}` its precomputed response to the reference of
+  duration T. After whitening by `S^-1/2`, `inc_i^2 = |a|^2 - 2 k <a, c> + k^2 |c|^2`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fesapp.control.bank import CandidateBank
+from fesapp.control.plant import Plant, candidate_plant
+from fesapp.control.recurrence import LinearRecurrence
+from fesapp.control.reference import minimum_jerk
+
+# Below this ratio of inc^2 to its expanded terms, recompute the innovation directly: the
+# expansion loses relative accuracy when a candidate explains the data almost exactly.
+_CANCELLATION_RATIO = 1e-6
+
+
+def lifted_increment(G: np.ndarray, e: np.ndarray) -> float:
+    """The definition: `sqrt(e^T (I + G G^T)^-1 e)` with the lifted G (tests, small N)."""
+    e = np.ravel(e)
+    return float(np.sqrt(e @ np.linalg.solve(np.eye(len(e)) + G @ G.T, e)))
+
+
+def kalman_gains(plants: list[Plant], N: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per plant and sample: the gain `L = Sigma C^T S^-1` (D, N, n, o) and the whitening
+    `W = chol(S)^-1` (D, N, o, o), `S = C Sigma C^T + I`, so that `|W nu|^2 = nu^T S^-1 nu`."""
+    A = np.stack([p.A for p in plants])
+    B = np.stack([p.B for p in plants])
+    C = np.stack([p.C for p in plants])
+    D, n, o = len(plants), A.shape[1], C.shape[1]
+    Ct = C.transpose(0, 2, 1)
+    BBt = B @ B.transpose(0, 2, 1)
+    Sigma = np.zeros((D, n, n))
+    L = np.empty((D, N, n, o))
+    W = np.empty((D, N, o, o))
+    eye_o = np.eye(o)
+    for t in range(N):
+        S = C @ Sigma @ Ct + eye_o
+        SigCt = Sigma @ Ct
+        L[:, t] = np.linalg.solve(S, SigCt.transpose(0, 2, 1)).transpose(0, 2, 1)
+        W[:, t] = np.linalg.inv(np.linalg.cholesky(S))
+        Sigma = Sigma - L[:, t] @ C @ Sigma
+        Sigma = A @ Sigma @ A.transpose(0, 2, 1) + BBt
+        Sigma = 0.5 * (Sigma + Sigma.transpose(0, 2, 1))
+    return L, W
+
+
+class ResidualBank:
+    """Precomputed filters for a candidate bank; `increments(u, y)` scores one trial.
+
+    Dynamics are processed in chunks of `chunk` filters so that memory stays bounded for large
+    banks (100,000 candidates)."""
+
+    def __init__(
+        self,
+        bank: CandidateBank,
+        N: int,
+        Ts: float,
+        kernel: np.ndarray,
+        channels: int = 1,
+        chunk: int = 512,
+    ) -> None:
+        self.bank, self.N, self.Ts, self.channels = bank, N, Ts, channels
+        self.kernel = np.atleast_1d(np.asarray(kernel, dtype=float))
+        plants = [candidate_plant(z, w, k, Ts, channels) for (z, w, k) in bank.dynamics]
+        self.plants = plants
+        D = len(plants)
+        # Distinct (dynamics, duration) pairs and each candidate's pair.
+        nT = len(bank.durations)
+        pairs, self._pair_of = np.unique(bank.dyn_index * nT + bank.T_index, return_inverse=True)
+        self._pair_dyn = pairs // nT
+        pair_T = pairs % nT
+        self._dyn_of = bank.dyn_index
+        self._k = bank.k
+        refs = np.stack([minimum_jerk(self.kernel, T, N) for T in bank.durations])  # (nT, N, m)
+        o = plants[0].o
+        self._c = np.empty((len(pairs), N, o))
+        self._chunks: list[
+            tuple[slice, LinearRecurrence, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+        ] = []
+        for lo in range(0, D, chunk):
+            sl = slice(lo, min(lo + chunk, D))
+            part = plants[sl]
+            A = np.stack([p.A for p in part])
+            B = np.stack([p.B for p in part])
+            C = np.stack([p.C for p in part])
+            L, W = kalman_gains(part, N)
+            AL = A[:, None] @ L  # xhat(t+1) = A (I - L C) xhat + A L y + B v
+            filters = LinearRecurrence(A[:, None] - AL @ C[:, None])
+            self._chunks.append((sl, filters, AL, B, C, W))
+            # c_{d,T}: whitened innovation response of filter d to v = reference of duration T,
+            # all of a chunk's pairs at once as extra right-hand sides (padded with zeros).
+            sel = np.flatnonzero((self._pair_dyn >= sl.start) & (self._pair_dyn < sl.stop))
+            local = self._pair_dyn[sel] - sl.start
+            slot = np.zeros(len(sel), dtype=np.intp)
+            counts = np.zeros(len(part), dtype=np.intp)
+            for j, dl in enumerate(local):
+                slot[j] = counts[dl]
+                counts[dl] += 1
+            v = np.zeros((len(part), max(int(counts.max()), 1), N, refs.shape[2]))
+            v[local, slot] = refs[pair_T[sel]]
+            X = filters.solve(np.einsum("dnm,drtm->dtnr", B, v))[:, :-1]
+            c = np.einsum("dtij,djn,dtnr->drti", W, C, X)
+            self._c[sel] = c[local, slot]
+        self._cc = np.einsum("pto,pto->p", self._c, self._c)
+
+    def innovations(self, u: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Whitened innovations `W (y - C xhat)` of every dynamics' filter run on (u, y) with
+        no voluntary input: shape (D, N, o)."""
+        N = self.N
+        u = np.asarray(u, dtype=float).reshape(N, -1)
+        y = np.asarray(y, dtype=float).reshape(N, -1)
+        out = np.empty((len(self.plants), N, y.shape[1]))
+        for sl, filters, AL, B, C, W in self._chunks:
+            g = np.einsum("dtno,to->dtn", AL, y) + np.einsum("dnm,tm->dtn", B, u)
+            X = filters.solve(g)[:, :-1]  # xhat(0..N-1)
+            a = y[None] - np.einsum("don,dtn->dto", C, X)
+            out[sl] = np.einsum("dtij,dtj->dti", W, a)
+        return out
+
+    def increments(self, u: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """`inc_i` for every candidate from the applied input u (N, m) and output y (N, o)."""
+        a = self.innovations(u, y)
+        aa = np.einsum("dto,dto->d", a, a)
+        ac = np.einsum("pto,pto->p", a[self._pair_dyn], self._c)
+        k, p, d = self._k, self._pair_of, self._dyn_of
+        inc2 = aa[d] - 2.0 * k * ac[p] + k * k * self._cc[p]
+        scale = aa[d] + k * k * self._cc[p]
+        risky = np.flatnonzero(inc2 < _CANCELLATION_RATIO * scale)
+        if risky.size:
+            nu = a[d[risky]] - k[risky, None, None] * self._c[p[risky]]
+            inc2[risky] = np.einsum("ito,ito->i", nu, nu)
+        return np.sqrt(np.maximum(inc2, 0.0))
