@@ -194,3 +194,12 @@ class EmmilcEngine:
             memory_reset=reset,
             ranking=np.argsort(residuals, kind="stable"),
         )
+
+
+# The clinical mode's defaults, chosen from `fesapp simulate --compare` and a sweep over three
+# patient schedules with and without measurement noise (see the README): carrying the input over
+# a switch removes the error spikes of a reset, forgetting (lambda 0.5) lets the bank notice
+# fatigue within a few trials, and a dwell of 3 trials halves the number of switches a patient
+# feels for about the same error.
+CLINICAL_MODE: dict[str, object] = {"forgetting": 0.5, "on_switch": "carry", "dwell": 3}
+PAPER_MODE: dict[str, object] = {"forgetting": 1.0, "on_switch": "reset", "dwell": 1}

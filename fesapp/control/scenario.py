@@ -111,12 +111,13 @@ def simulate(
     trials: int | None = None,
     on_trial: Callable[[TrialRecord], None] | None = None,
     bank: CandidateBank | None = None,
+    patient: SimulatedPatient | None = None,
 ) -> list[TrialRecord]:
-    """Run the scenario (optionally with another engine configuration) for `trials` trials."""
+    """Run the scenario (optionally with another engine configuration, bank or patient)."""
     config = config or scenario.config
     bank = bank or scenario.bank()
     engine = EmmilcEngine(bank, config)
-    patient = SimulatedPatient(scenario.patient, config.N, config.Ts, config.kernel)
+    patient = patient or SimulatedPatient(scenario.patient, config.N, config.Ts, config.kernel)
     records = []
     for k in range(1, (trials or scenario.trials) + 1):
         u, y = run_trial(patient, engine, k)

@@ -1,0 +1,260 @@
+"""`fesapp simulate`: the EMMILC engine against a simulated patient, headless."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from fesapp.cli import UsageError
+
+COMPARE_FROM = 16  # --compare averages error_intent over trials 16..40 (after the fatigue)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "simulate",
+        help="run the paper's simulation example (or another)",
+        description="Run EMMILC against a simulated patient and print a per-trial table.",
+    )
+    p.add_argument(
+        "--scenario",
+        default="paper",
+        help="a built-in scenario name (paper) or a scenario JSON file",
+    )
+    p.add_argument("--trials", type=int, help="number of trials (scenario default: 40)")
+    p.add_argument("--Q", type=float, help="NOILC tracking weight (paper: 10)")
+    p.add_argument("--dwell", help="dwell in trials, or 'auto' (from the bank's convergence)")
+    p.add_argument("--on-switch", choices=("reset", "carry"), help="controller memory on switch")
+    p.add_argument(
+        "--forget",
+        type=float,
+        metavar="LAMBDA",
+        help="residual forgetting factor in (0, 1]; 1 = cumulative (paper)",
+    )
+    p.add_argument(
+        "--observer",
+        metavar="O1,O2",
+        help="observer gain O for [angle, rate] (default 0: the lifted update)",
+    )
+    p.add_argument(
+        "--mode",
+        choices=("paper", "clinical"),
+        default="paper",
+        help="defaults for forget/on-switch/dwell (options above override)",
+    )
+    p.add_argument("--grid", metavar="FILE", help='candidate grid JSON {"zeta": [...], ...}')
+    p.add_argument("--plot", metavar="DIR", help="write PNG figures (paper Figs. 4-6) to DIR")
+    p.add_argument("--json", metavar="FILE", help="write the per-trial results as JSON")
+    p.add_argument(
+        "--compare",
+        action="store_true",
+        help="run the paper mode and the clinical mode side by side",
+    )
+    p.add_argument("--quiet", action="store_true", help="no per-trial table")
+    p.set_defaults(func=run)
+
+
+def _scenario(args: argparse.Namespace):
+    from fesapp.control.scenario import builtin_scenario, load_scenario
+
+    path = Path(args.scenario)
+    try:
+        if path.suffix == ".json" or path.exists():
+            try:
+                data = json.loads(path.read_text())
+            except FileNotFoundError as exc:
+                raise UsageError(f"scenario file {path} does not exist") from exc
+            except json.JSONDecodeError as exc:
+                raise UsageError(f"scenario file {path} is not valid JSON: {exc}") from exc
+            return load_scenario(data)
+        return builtin_scenario(args.scenario)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from exc
+
+
+def _config(args: argparse.Namespace, scenario, bank, mode: str):
+    from fesapp.control.engine import CLINICAL_MODE, PAPER_MODE
+    from fesapp.control.scenario import with_options
+
+    options: dict[str, Any] = dict(CLINICAL_MODE if mode == "clinical" else PAPER_MODE)
+    if args.Q is not None:
+        options["Q"] = args.Q
+    if args.forget is not None:
+        options["forgetting"] = args.forget
+    if args.on_switch is not None:
+        options["on_switch"] = args.on_switch
+    if args.observer is not None:
+        try:
+            options["observer_gain"] = tuple(float(v) for v in args.observer.split(","))
+        except ValueError as exc:
+            raise UsageError(
+                f"--observer must be two numbers O1,O2, got {args.observer!r}"
+            ) from exc
+    if args.dwell is not None:
+        if args.dwell == "auto":
+            options["dwell"] = _auto_dwell(bank, scenario, options.get("Q", scenario.config.Q))
+        else:
+            try:
+                options["dwell"] = int(args.dwell)
+            except ValueError as exc:
+                raise UsageError(
+                    f"--dwell must be a whole number or 'auto', got {args.dwell!r}"
+                ) from exc
+    try:
+        return with_options(scenario.config, **options)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from exc
+
+
+def _auto_dwell(bank, scenario, Q: float) -> int:
+    try:
+        from fesapp.control.dwell import auto_dwell
+    except ImportError as exc:  # pragma: no cover - present once bank design has landed
+        raise UsageError("--dwell auto needs fesapp.control.dwell") from exc
+    c = scenario.config
+    return int(auto_dwell(bank, c.N, c.Ts, Q, c.kernel))
+
+
+def _bank(args: argparse.Namespace, scenario):
+    from fesapp.control.bank import CandidateBank, GridError, load_grid
+
+    try:
+        grid = load_grid(args.grid) if args.grid else scenario.grid
+        return CandidateBank.from_grid(grid), grid
+    except GridError as exc:
+        raise UsageError(str(exc)) from exc
+
+
+def _config_dict(scenario, config, bank, grid) -> dict[str, Any]:
+    return {
+        "scenario": scenario.name,
+        "N": config.N,
+        "Ts": config.Ts,
+        "kernel": list(config.kernel),
+        "Q": config.Q,
+        "dwell": config.dwell,
+        "on_switch": config.on_switch,
+        "forgetting": config.forgetting,
+        "observer_gain": None if config.observer_gain is None else list(config.observer_gain),
+        "candidates": len(bank),
+        "distinct_dynamics": len(bank.dynamics),
+        "grid": {k: list(v) for k, v in grid.items()},
+        "patient": [{"from_trial": p.from_trial, **p.params.as_dict()} for p in scenario.patient],
+    }
+
+
+HEADER = (
+    f"{'trial':>5}  {'zeta':>5} {'omega':>5} {'k':>4} {'T':>4}  {'switch':>6}  "
+    f"{'‖B_q r-y‖':>10} {'‖B* r-y‖':>10}"
+)
+
+
+def _row(rec, total: int) -> str:
+    s = rec.summary()
+    p = s["selected"]
+    mark = "yes" if s["switched"] else ("first" if s["trial"] == 1 else "")
+    return (
+        f"{s['trial']:>5}  {p['zeta']:>5.2f} {p['omega']:>5.1f} {p['k']:>4.2f} "
+        f"{p['T']:>4d}  {mark:>6}  {s['error_reference']:>10.4f} {s['error_intent']:>10.4f}"
+        f"   [{s['trial']}/{total}]"
+    )
+
+
+def _run_mode(args, scenario, bank, grid, mode: str, echo: bool):
+    from fesapp.control.scenario import simulate
+
+    config = _config(args, scenario, bank, mode)
+    trials = scenario.trials if args.trials is None else args.trials
+    if trials < 1:
+        raise UsageError(f"--trials must be >= 1, got {trials}")
+    if echo:
+        print(
+            f"{mode} mode: {len(bank)} candidates ({len(bank.dynamics)} distinct dynamics), "
+            f"Q={config.Q:g}, dwell={config.dwell}, on-switch={config.on_switch}, "
+            f"forgetting={config.forgetting:g}, {trials} trials"
+        )
+        print(HEADER)
+
+    def show(rec) -> None:
+        if echo:
+            print(_row(rec, trials), flush=True)
+
+    records = simulate(scenario, config, trials=trials, on_trial=show, bank=bank)
+    return config, records
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = _scenario(args)
+    bank, grid = _bank(args, scenario)
+    if args.compare:
+        return _compare(args, scenario, bank, grid)
+    config, records = _run_mode(args, scenario, bank, grid, args.mode, echo=not args.quiet)
+    last = records[-1].summary()
+    print(
+        f"final: trial {last['trial']}, candidate {last['index']} {last['selected']}, "
+        f"‖B* r-y‖ = {last['error_intent']:.4f} rad"
+    )
+    if args.json:
+        out = {
+            "config": _config_dict(scenario, config, bank, grid),
+            "trials": [r.summary() for r in records],
+        }
+        Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
+    if args.plot:
+        from fesapp.cli.simulate_plots import write_figures
+
+        for path in write_figures(Path(args.plot), scenario, config, records):
+            print(f"wrote {path}")
+    return 0
+
+
+def _compare(args, scenario, bank, grid) -> int:
+    import numpy as np
+
+    results = {}
+    for mode in ("paper", "clinical"):
+        results[mode] = _run_mode(args, scenario, bank, grid, mode, echo=False)
+    trials = len(results["paper"][1])
+    if trials < COMPARE_FROM:
+        raise UsageError(f"--compare needs at least {COMPARE_FROM} trials, got {trials}")
+    print(f"{'':>5}  {'paper mode':^23}  {'clinical mode':^23}")
+    print(
+        f"{'trial':>5}  {'‖B_q r-y‖':>11}{'‖B* r-y‖':>11}{'sw':>3}  {'‖B_q r-y‖':>11}"
+        f"{'‖B* r-y‖':>11}{'sw':>3}"
+    )
+    for a, b in zip(results["paper"][1], results["clinical"][1], strict=True):
+        sa, sb = a.summary(), b.summary()
+        print(
+            f"{sa['trial']:>5}  {sa['error_reference']:>11.4f}{sa['error_intent']:>11.4f}"
+            f"{'*' if sa['switched'] else '':>3}  {sb['error_reference']:>11.4f}"
+            f"{sb['error_intent']:>11.4f}{'*' if sb['switched'] else '':>3}"
+        )
+    means = {
+        m: float(np.mean([r.error_intent for r in recs[COMPARE_FROM - 1 :]]))
+        for m, (_, recs) in results.items()
+    }
+    switches = {m: sum(r.update.switched for r in recs) for m, (_, recs) in results.items()}
+    ratio = means["clinical"] / means["paper"]
+    for m, (config, _) in results.items():
+        print(
+            f"{m:>8}: forgetting={config.forgetting:g} on-switch={config.on_switch} "
+            f"dwell={config.dwell}: mean ‖B* r-y‖ over trials {COMPARE_FROM}-{trials} = "
+            f"{means[m]:.4f} rad, {switches[m]} switches"
+        )
+    print(f"ratio clinical/paper of mean ‖B* r-y‖ over trials {COMPARE_FROM}-{trials}: {ratio:.3f}")
+    if args.json:
+        out = {
+            m: {
+                "config": _config_dict(scenario, c, bank, grid),
+                "trials": [r.summary() for r in recs],
+            }
+            for m, (c, recs) in results.items()
+        }
+        out["ratio_error_intent"] = ratio
+        out["mean_error_intent"] = means
+        Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
+    sys.stdout.flush()
+    return 0
