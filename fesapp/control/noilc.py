@@ -64,30 +64,40 @@ class RiccatiGains:
 def riccati_gains(plant: Plant, N: int, Q: float | np.ndarray) -> RiccatiGains:
     """`K(N) = 0`, `K(t) = C^T Q C + A^T K(t+1) (I + B B^T K(t+1))^-1 A`,
     `Phi(t) = (I + B^T K(t+1) B)^-1 B^T K(t+1) A`."""
-    A, B, C = plant.A, plant.B, plant.C
-    n, m = plant.n, plant.m
-    Qm = weight_matrix(Q, plant.o)
-    CQC = C.T @ Qm @ C
-    BBt = B @ B.T
-    K = np.zeros((N + 1, n, n))
-    Phi = np.zeros((N, m, n))
-    P = np.zeros((N, n, plant.o))
-    R = np.zeros((N, n, n))
+    return riccati_gains_many([plant], N, Q)[0]
+
+
+def riccati_gains_many(plants: list[Plant], N: int, Q: float | np.ndarray) -> list[RiccatiGains]:
+    """`riccati_gains` for plants of equal sizes at once (vectorised over the plants)."""
+    A = np.stack([p.A for p in plants])
+    B = np.stack([p.B for p in plants])
+    C = np.stack([p.C for p in plants])
+    D, n, m = B.shape
+    Qm = weight_matrix(Q, C.shape[1])
+    At, Bt, Ct = (X.transpose(0, 2, 1) for X in (A, B, C))
+    CQC = Ct @ Qm @ C
+    BBt = B @ Bt
+    K = np.zeros((D, N + 1, n, n))
+    Phi = np.zeros((D, N, m, n))
+    M = np.zeros((D, N, n, n))
     eye_n, eye_m = np.eye(n), np.eye(m)
     for t in range(N - 1, -1, -1):
-        Kn = K[t + 1]
-        Phi[t] = np.linalg.solve(eye_m + B.T @ Kn @ B, B.T @ Kn @ A)
-        Kt = CQC + A.T @ Kn @ np.linalg.solve(eye_n + BBt @ Kn, A)
-        K[t] = 0.5 * (Kt + Kt.T)
-        Mt = np.linalg.inv(eye_n + K[t] @ BBt)
-        P[t] = Mt @ C.T @ Qm
-        R[t] = Mt @ A.T
-    # Costate backwards in time = a forward recurrence in reversed time s = N-1-t:
-    # z(s+1) = R(N-1-s) z(s) + P(N-1-s) e(N-1-s), z(s+1) = xi(N-1-s).
-    costate = LinearRecurrence(R[::-1][None])
-    # Nominal closed loop of the increment: dx(t+1) = (A - B Phi(t)) dx(t) + B ff(t).
-    closed = LinearRecurrence((A[None] - B[None] @ Phi)[None])
-    return RiccatiGains(plant, Qm, K, Phi, P, R, costate, closed)
+        Kn = K[:, t + 1]
+        Phi[:, t] = np.linalg.solve(eye_m + Bt @ Kn @ B, Bt @ Kn @ A)
+        Kt = CQC + At @ Kn @ np.linalg.solve(eye_n + BBt @ Kn, A)
+        K[:, t] = 0.5 * (Kt + Kt.transpose(0, 2, 1))
+        M[:, t] = np.linalg.inv(eye_n + K[:, t] @ BBt)
+    P = M @ (Ct @ Qm)[:, None]
+    R = M @ At[:, None]
+    out = []
+    for d, plant in enumerate(plants):
+        # Costate backwards in time = a forward recurrence in reversed time s = N-1-t:
+        # z(s+1) = R(N-1-s) z(s) + P(N-1-s) e(N-1-s), with z(s+1) = xi(N-1-s).
+        costate = LinearRecurrence(R[d, ::-1][None])
+        # Nominal closed loop of the increment: dx(t+1) = (A - B Phi(t)) dx(t) + B ff(t).
+        closed = LinearRecurrence((A[d][None] - B[d][None] @ Phi[d])[None])
+        out.append(RiccatiGains(plant, Qm, K[d], Phi[d], P[d], R[d], costate, closed))
+    return out
 
 
 def costate(gains: RiccatiGains, e: np.ndarray) -> np.ndarray:

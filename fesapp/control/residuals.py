@@ -116,6 +116,9 @@ class ResidualBank:
             c = np.einsum("dtij,djn,dtnr->drti", W, C, X)
             self._c[sel] = c[local, slot]
         self._cc = np.einsum("pto,pto->p", self._c, self._c)
+        # Pairs are sorted by dynamics; in a full product grid each has all durations, so the
+        # cross terms are one batched matrix product without gathering copies.
+        self._full_grid = len(pairs) == D * nT
 
     def innovations(self, u: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Whitened innovations `W (y - C xhat)` of every dynamics' filter run on (u, y) with
@@ -135,7 +138,12 @@ class ResidualBank:
         """`inc_i` for every candidate from the applied input u (N, m) and output y (N, o)."""
         a = self.innovations(u, y)
         aa = np.einsum("dto,dto->d", a, a)
-        ac = np.einsum("pto,pto->p", a[self._pair_dyn], self._c)
+        if self._full_grid:
+            D, N, o = a.shape
+            c = self._c.reshape(D, -1, N * o)
+            ac = (c @ a.reshape(D, N * o, 1)).reshape(-1)
+        else:
+            ac = np.einsum("pto,pto->p", a[self._pair_dyn], self._c)
         k, p, d = self._k, self._pair_of, self._dyn_of
         inc2 = aa[d] - 2.0 * k * ac[p] + k * k * self._cc[p]
         scale = aa[d] + k * k * self._cc[p]

@@ -13,6 +13,7 @@ from fesapp.control.noilc import (
     lifted_update,
     nominal_increment,
     riccati_gains,
+    riccati_gains_many,
 )
 from fesapp.control.plant import candidate_plant, lifted, simulate
 from fesapp.control.reference import minimum_jerk
@@ -131,3 +132,12 @@ def test_observer_gain_adds_feedback_that_helps_under_mismatch():
             u_prev, y_prev = u, y
         errors[name] = np.linalg.norm(ref - y_prev)
     assert errors["observer"] < errors["open"]
+
+
+def test_batched_riccati_equals_single():
+    plants = [candidate_plant(z, w, k, 0.01) for z, w, k in [(1.0, 5.0, 0.5), (0.4, 11, 0.2)]]
+    many = riccati_gains_many(plants, 40, 10.0)
+    for plant, g in zip(plants, many, strict=True):
+        one = riccati_gains(plant, 40, 10.0)
+        np.testing.assert_allclose(g.K, one.K, rtol=1e-12)
+        np.testing.assert_allclose(g.Phi, one.Phi, rtol=1e-12, atol=1e-15)
