@@ -1,0 +1,76 @@
+"""The stimulation map: model input u (per channel) -> pulse width at a fixed current.
+
+Above the motor threshold, muscle activation grows about linearly with pulse width until it
+saturates; the model input u is that activation. So `pw = threshold + gain * u` for u > 0,
+rounded to whole microseconds and saturated, and 0 for u <= 0 (no stimulation: FES cannot pull
+the other way). The learning must see what the muscle got: `applied_input` inverts the map on
+the pulse width that was finally sent (after safety clamps and quantisation).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from drivers.base import ChannelStimulation
+from fesapp.session.limits import DEVICE_MAX_CURRENT_MA, DEVICE_MAX_PULSE_US, DEVICE_MIN_PULSE_US
+
+
+@dataclass(frozen=True)
+class ChannelCalibration:
+    """One channel: motor threshold and gain from calibration, its fixed current, saturation."""
+
+    channel: int
+    threshold_us: float  # pulse width at which the muscle starts to move the joint
+    gain_us: float  # pulse width per unit of model input above threshold
+    current_mA: int
+    saturation_us: int = DEVICE_MAX_PULSE_US
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.threshold_us < self.saturation_us <= DEVICE_MAX_PULSE_US:
+            raise ValueError(
+                f"channel {self.channel}: need 0 <= threshold ({self.threshold_us}) "
+                f"< saturation ({self.saturation_us}) <= {DEVICE_MAX_PULSE_US} us"
+            )
+        if not self.gain_us > 0:
+            raise ValueError(f"channel {self.channel}: gain must be positive, got {self.gain_us}")
+        if not 0 <= self.current_mA <= DEVICE_MAX_CURRENT_MA:
+            raise ValueError(
+                f"channel {self.channel}: current {self.current_mA} mA is outside "
+                f"0-{DEVICE_MAX_CURRENT_MA} mA"
+            )
+
+
+class StimulationMap:
+    def __init__(self, channels: tuple[ChannelCalibration, ...]) -> None:
+        if not channels:
+            raise ValueError("the stimulation map needs at least one channel")
+        self.channels = tuple(channels)
+
+    def pulse_widths(self, u: np.ndarray) -> np.ndarray:
+        """Requested pulse widths [us] (integers) for the model input u (one per channel)."""
+        u = np.asarray(u, dtype=float).reshape(len(self.channels))
+        out = np.zeros(len(self.channels), dtype=np.int64)
+        for i, (c, ui) in enumerate(zip(self.channels, u, strict=True)):
+            if not np.isfinite(ui):
+                raise ValueError(f"channel {c.channel}: the controller asked for u = {ui}")
+            if ui > 0:
+                pw = min(round(c.threshold_us + c.gain_us * ui), c.saturation_us)
+                out[i] = max(pw, DEVICE_MIN_PULSE_US)  # what the firmware would deliver
+        return out
+
+    def stimulation(self, pulse_widths: np.ndarray) -> list[ChannelStimulation]:
+        return [
+            ChannelStimulation(c.channel, int(pw), c.current_mA if pw > 0 else 0)
+            for c, pw in zip(self.channels, pulse_widths, strict=True)
+        ]
+
+    def applied_input(self, pulse_widths: np.ndarray) -> np.ndarray:
+        """The model input that the sent pulse widths correspond to (0 where nothing was sent)."""
+        pw = np.asarray(pulse_widths, dtype=float)
+        out = np.zeros(len(self.channels))
+        for i, c in enumerate(self.channels):
+            if pw[i] > 0:
+                out[i] = max(pw[i] - c.threshold_us, 0.0) / c.gain_us
+        return out

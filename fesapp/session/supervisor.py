@@ -1,0 +1,166 @@
+"""The safety supervisor (safety.md): every limit, checked on every sample, in one place.
+
+It decides, it does not act: the loop asks it about each sample and gets either the pulse widths
+it may send or a `SafetyStop` naming the reason, and then puts the rig in the safe state.
+- No stimulation unless armed by an explicit therapist start (`arm`).
+- No stimulation while the sensor is stale (no new sample for `stale_periods` control periods).
+- The angle must stay inside the patient's window; trials and sessions within their lengths.
+- Pulse width and current never above the patient's limits, increases at most `max_pulse_step_us`
+  per sample (decreases are never limited: stopping must not be slowed). A clipped value is
+  recorded; sustained clipping or a gross request stops the trial.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drivers.base import AngleSample
+from fesapp.session.limits import SafetyLimits
+from fesapp.session.stimmap import StimulationMap
+
+
+class SafetyStop(Exception):
+    """The trial must stop now; `kind` is one of the fault kinds of the session."""
+
+    def __init__(self, kind: str, detail: str) -> None:
+        super().__init__(f"{kind}: {detail}")
+        self.kind, self.detail = kind, detail
+
+
+@dataclass(frozen=True)
+class SupervisorPolicy:
+    stale_periods: int = 2
+    max_consecutive_clipped: int = 50  # 0.5 s at 100 Hz of asking for more than allowed
+    gross_factor: float = 1.5  # a request above 1.5 x the limit stops at once
+
+
+@dataclass
+class ClipRecord:
+    """Clipping of one kind on one channel during a trial (aggregated for the event log)."""
+
+    channel: int
+    kind: str  # "pulse_limit" | "ramp"
+    first_sample: int
+    count: int = 0
+    max_requested: float = 0.0
+    limit: float = 0.0
+
+
+@dataclass
+class SafetySupervisor:
+    limits: SafetyLimits
+    period_s: float
+    stimulation_map: StimulationMap
+    frequency_hz: float
+    policy: SupervisorPolicy = field(default_factory=SupervisorPolicy)
+
+    def __post_init__(self) -> None:
+        lim = self.limits
+        if self.frequency_hz > lim.max_frequency_hz:
+            raise SafetyStop(
+                "limit-violation",
+                f"stimulation frequency {self.frequency_hz:g} Hz "
+                f"exceeds the patient's limit {lim.max_frequency_hz:g} Hz",
+            )
+        for c in self.stimulation_map.channels:
+            if c.channel not in lim.max_current_mA:
+                raise SafetyStop("limit-violation", f"channel {c.channel} has no limits")
+            if c.current_mA > lim.max_current_mA[c.channel]:
+                raise SafetyStop(
+                    "limit-violation",
+                    f"channel {c.channel}: current "
+                    f"{c.current_mA} mA exceeds the patient's limit "
+                    f"{lim.max_current_mA[c.channel]} mA",
+                )
+        chans = [c.channel for c in self.stimulation_map.channels]
+        self._pw_limit = np.array([lim.max_pulse_us[c] for c in chans], dtype=np.int64)
+        self.armed = False
+        self.begin_trial(0.0)
+
+    # --- arming ---------------------------------------------------------------------------
+    def arm(self) -> None:
+        """The therapist's explicit start. Nothing is ever sent before it."""
+        self.armed = True
+
+    def disarm(self) -> None:
+        self.armed = False
+
+    # --- per trial --------------------------------------------------------------------------
+    def begin_trial(self, now: float) -> None:
+        self.trial_start = now
+        self.last_pw = np.zeros(len(self._pw_limit), dtype=np.int64)
+        self.clips: dict[tuple[int, str], ClipRecord] = {}
+        self._consecutive = 0
+        self._last_sample_time: float | None = None
+
+    def check_sensor(self, now: float, sample: AngleSample | None) -> float:
+        """The angle to use this sample, or SafetyStop if stale or outside the window."""
+        max_age = self.policy.stale_periods * self.period_s
+        if sample is None:
+            raise SafetyStop("sensor-timeout", "no angle sample received yet")
+        age = now - sample.timestamp
+        if age > max_age + 1e-9:
+            raise SafetyStop(
+                "sensor-timeout",
+                f"last angle sample is {1e3 * age:.1f} ms old (limit {1e3 * max_age:.0f} ms)",
+            )
+        angle = sample.angle_rad
+        lim = self.limits
+        if not (math.isfinite(angle) and lim.angle_min_rad <= angle <= lim.angle_max_rad):
+            raise SafetyStop(
+                "angle-out-of-range",
+                f"angle {angle:.3f} rad outside "
+                f"[{lim.angle_min_rad:.3f}, {lim.angle_max_rad:.3f}] rad",
+            )
+        return angle
+
+    def check_time(self, now: float, session_start: float) -> None:
+        if now - self.trial_start > self.limits.max_trial_s:
+            raise SafetyStop("trial-too-long", f"trial exceeded {self.limits.max_trial_s:g} s")
+        if now - session_start > self.limits.max_session_s:
+            raise SafetyStop(
+                "session-too-long", f"session exceeded {self.limits.max_session_s:g} s"
+            )
+
+    def clamp(self, sample: int, requested_pw: np.ndarray) -> np.ndarray:
+        """The pulse widths that may be sent for this sample."""
+        req = np.asarray(requested_pw, dtype=np.int64)
+        if not self.armed:
+            self.last_pw = np.zeros_like(req)
+            return self.last_pw.copy()
+        chans = [c.channel for c in self.stimulation_map.channels]
+        gross = req > self.policy.gross_factor * self._pw_limit
+        if gross.any():
+            i = int(np.flatnonzero(gross)[0])
+            raise SafetyStop(
+                "limit-violation",
+                f"channel {chans[i]}: controller asked for "
+                f"{req[i]} us, limit {self._pw_limit[i]} us",
+            )
+        out = np.minimum(req, self._pw_limit)
+        clipped = out < req
+        for i in np.flatnonzero(clipped):
+            self._record(chans[i], "pulse_limit", sample, req[i], self._pw_limit[i])
+        ceiling = self.last_pw + self.limits.max_pulse_step_us
+        ramped = out > ceiling
+        for i in np.flatnonzero(ramped):
+            self._record(chans[i], "ramp", sample, out[i], ceiling[i])
+        out = np.minimum(out, ceiling)
+        self._consecutive = self._consecutive + 1 if clipped.any() else 0
+        if self._consecutive > self.policy.max_consecutive_clipped:
+            raise SafetyStop(
+                "limit-violation",
+                f"the controller asked for more than the pulse "
+                f"limit for {self._consecutive} samples in a row",
+            )
+        self.last_pw = out
+        return out.copy()
+
+    def _record(self, channel: int, kind: str, sample: int, requested: float, limit: float) -> None:
+        rec = self.clips.setdefault((channel, kind), ClipRecord(channel, kind, sample))
+        rec.count += 1
+        rec.max_requested = max(rec.max_requested, float(requested))
+        rec.limit = float(limit)
