@@ -1,0 +1,193 @@
+"""The real-time trial loop: one trial, one sample per control period, on its own thread.
+
+Each sample: read the latest angle, let the supervisor check it, run the controller's sample
+step, map the input to pulse widths, clamp them to the limits, send the update, and tell the
+controller what was actually applied. Any problem ends the trial in the safe state within the
+same period: the stop frame is written first, everything else (acks, logging) after.
+
+An e-stop from another thread (`request_stop`) writes the stop frame from that thread at once,
+without waiting for the loop's next sample.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drivers.base import AngleSensor, DeviceFault, Stimulator
+from fesapp.control.noilc import TrialStepper
+from fesapp.session.schedule import PeriodicSchedule
+from fesapp.session.stimmap import StimulationMap
+from fesapp.session.supervisor import ClipRecord, SafetyStop, SafetySupervisor
+
+
+@dataclass
+class TrialResult:
+    """What one trial did, sample by sample up to its end or its fault."""
+
+    status: str  # "complete" | "aborted"
+    abort_kind: str | None
+    abort_detail: str | None
+    time: np.ndarray  # sample times [s] on the session clock
+    angle: np.ndarray  # (n, channels) [rad]
+    reference: np.ndarray  # (n, channels)
+    u_requested: np.ndarray  # what the controller asked for
+    u_applied: np.ndarray  # what the muscle got (after map, limits, quantisation)
+    pulse_us: np.ndarray  # (n, channels) int
+    current_mA: np.ndarray  # (n, channels) int
+    clips: list[ClipRecord]
+    started_at: float
+    ended_at: float
+    stop_written_at: float | None = None  # when the stop frame went on the wire (fault paths)
+    fault_at: float | None = None
+    compute_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    overruns: int = 0
+
+    @property
+    def samples(self) -> int:
+        return len(self.time)
+
+    @property
+    def complete(self) -> bool:
+        return self.status == "complete"
+
+
+class TrialLoop:
+    def __init__(
+        self,
+        stimulator: Stimulator,
+        sensor: AngleSensor,
+        supervisor: SafetySupervisor,
+        stimulation_map: StimulationMap,
+        schedule: PeriodicSchedule,
+        N: int,
+        session_start: float,
+    ) -> None:
+        self.stim, self.sensor, self.supervisor = stimulator, sensor, supervisor
+        self.map, self.schedule, self.N = stimulation_map, schedule, N
+        self.session_start = session_start
+        self._stop = threading.Event()
+        self._stop_lock = threading.Lock()
+        self._stop_reason: tuple[str, str] | None = None
+        self._stop_written_at: float | None = None
+        self.fault_injector = None  # tests: callable(sample) run before each sample
+
+    # --- from any thread --------------------------------------------------------------------
+    def request_stop(self, kind: str = "estop", detail: str = "e-stop pressed") -> None:
+        """Stop now: the stop frame is written from the calling thread, then the loop ends the
+        trial at its next sample."""
+        with self._stop_lock:
+            if self._stop_reason is None:
+                self._stop_reason = (kind, detail)
+            self._write_stop()
+        self._stop.set()
+
+    def _write_stop(self) -> None:
+        emergency = getattr(self.stim, "emergency_stop", None) or self.stim.stop
+        with contextlib.suppress(DeviceFault):  # link dead: the device's watchdog stops it
+            emergency()
+        if self._stop_written_at is None:
+            self._stop_written_at = self.schedule.clock.now()
+
+    # --- the loop -------------------------------------------------------------------------
+    def run(
+        self, stepper: TrialStepper | None, reference: np.ndarray, stimulate: bool = True
+    ) -> TrialResult:
+        """Run one trial of N samples. `stepper` None (or stimulate False): voluntary only."""
+        N, m = self.N, len(self.map.channels)
+        sup, clock = self.supervisor, self.schedule.clock
+        t_arr = np.zeros(N)
+        angle = np.zeros((N, m))
+        u_req = np.zeros((N, m))
+        u_app = np.zeros((N, m))
+        pw_arr = np.zeros((N, m), dtype=np.int64)
+        cur_arr = np.zeros((N, m), dtype=np.int64)
+        compute = np.zeros(N)
+        started = clock.now()
+        sup.begin_trial(started)
+        overruns0 = self.schedule.overruns
+        status, kind, detail, fault_at = "complete", None, None, None
+        n = 0
+        sending = False
+        try:
+            for t in range(N):
+                if self._stop.is_set():
+                    raise SafetyStop(*self._stop_reason)  # type: ignore[misc]
+                if self.fault_injector is not None:
+                    self.fault_injector(t)
+                now = clock.now()
+                c0 = time.perf_counter()
+                sample = self.sensor.latest()
+                y = sup.check_sensor(now, sample)
+                sup.check_time(now, self.session_start)
+                try:
+                    u = stepper.input(t) if (stepper is not None and stimulate) else np.zeros(m)
+                    pw_req = self.map.pulse_widths(u)
+                except SafetyStop:
+                    raise
+                except Exception as exc:  # any controller error is a fault
+                    raise SafetyStop(
+                        "controller-exception", f"{type(exc).__name__}: {exc}"
+                    ) from exc
+                pw = sup.clamp(t, pw_req) if stimulate else np.zeros(m, dtype=np.int64)
+                if pw.any() or sending:
+                    self.stim.update(self.map.stimulation(pw))
+                    sending = bool(pw.any())
+                applied = self.map.applied_input(pw)
+                if stepper is not None:
+                    try:
+                        stepper.update(t, applied, np.full(m, y))
+                    except Exception as exc:
+                        raise SafetyStop(
+                            "controller-exception", f"{type(exc).__name__}: {exc}"
+                        ) from exc
+                compute[t] = time.perf_counter() - c0
+                t_arr[t], angle[t], u_req[t], u_app[t] = now - started, y, u, applied
+                pw_arr[t] = pw
+                cur_arr[t] = [s.current_mA for s in self.map.stimulation(pw)]
+                n = t + 1
+                service = getattr(self.stim, "service", None)
+                if service is not None and self.schedule.simulated:
+                    service(now)
+                if t < N - 1:
+                    self.schedule.wait_next()
+            self.stim.stop()  # end of the movement: stimulation off, acknowledged
+        except SafetyStop as stop:
+            status, kind, detail = "aborted", stop.kind, stop.detail
+        except DeviceFault as fault:
+            status, kind, detail = "aborted", _fault_kind(fault), str(fault)
+        except Exception as exc:  # the loop never dies with stimulation on
+            status, kind, detail = "aborted", "loop-exception", f"{type(exc).__name__}: {exc}"
+        if status == "aborted":
+            fault_at = clock.now()
+            with self._stop_lock:
+                self._write_stop()
+            with contextlib.suppress(DeviceFault):  # the link may be dead: the device's
+                self.stim.stop()  # watchdog then stops it within 1.2 s
+        return TrialResult(
+            status,
+            kind,
+            detail,
+            t_arr[:n],
+            angle[:n],
+            np.asarray(reference)[:n],
+            u_req[:n],
+            u_app[:n],
+            pw_arr[:n],
+            cur_arr[:n],
+            list(sup.clips.values()),
+            started,
+            clock.now(),
+            self._stop_written_at if status == "aborted" else None,
+            fault_at,
+            compute[:n],
+            self.schedule.overruns - overruns0,
+        )
+
+
+def _fault_kind(fault: DeviceFault) -> str:
+    return getattr(fault, "session_kind", None) or f"{fault.kind}-fault"
