@@ -3,13 +3,8 @@
 CiA 301 (NMT, SDO, PDO configuration) is done by `canopen`; the encoder profile pieces (EDS,
 TPDO1 layout and decoding, angle conversion) come from protocols.cia406.
 
-Start sequence (`start`): NMT pre-operational; SDO reads of 0x1000 (must be a CiA 406 device),
-0x6001 and 0x6002 (the conversion uses the device's own scaling); TPDO1 communication and mapping
-read with canopen's PDO support (must be event-driven and carry 0x6004 as UNSIGNED32, byte-aligned);
-SDO write of the period to 0x6200 cyclic timer, or to 0x1800 sub 5 TPDO1 event timer (`timer`:
-"cyclic_timer", "event_timer", or "auto" = 0x6200 unless the node answers that it has no such
-object); NMT start; and one SDO read of 0x6004. That last read is a barrier: the node handles
-frames in order, so its answer proves the start command was processed before `start` returns.
+`start` runs the SDO start sequence of drivers.can_encoder_setup (profile and mapping checks,
+period by SDO to 0x6200 or 0x1800 sub 5, NMT start) and returns once the node is operational.
 
 Two receive modes (`threaded`):
 - threaded=True (real rigs): canopen's Network runs python-can's Notifier thread; samples arrive
@@ -37,54 +32,39 @@ import contextlib
 import logging
 import math
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, TypeVar
 
 import can
 import canopen
-from canopen.sdo import SdoAbortedError, SdoCommunicationError
-from canopen.sdo.base import SdoVariable
 
 from drivers.base import AngleSample, AngleSensor, Clock, FaultCallback, MonotonicClock, SensorFault
+from drivers.can_encoder_setup import (
+    TIMER_CHOICES,
+    CanLinkError,
+    EncoderConfigError,
+    EncoderInternalError,
+    EncoderNotResponding,
+    EncoderRestarted,
+    TimerChoice,
+    configure_node,
+)
 from protocols import cia406
 
 log = logging.getLogger(__name__)
 
-T = TypeVar("T")
-TimerChoice = Literal["auto", "cyclic_timer", "event_timer"]
-ABORT_OBJECT_DOES_NOT_EXIST = 0x06020000
 _TEMP_NOTIFIER_CYCLE = 0.005  # its stop() waits up to one cycle
 _NOTIFIER_CYCLE = 0.1
-
-
-def _set_raw(variable: SdoVariable, value: int) -> None:
-    variable.raw = value
-
-
-class EncoderNotResponding(SensorFault):
-    """The node did not answer an SDO request in time."""
-
-
-class EncoderConfigError(SensorFault):
-    """The node refused a request or is not the encoder we can use (profile, mapping, scaling)."""
-
-
-class EncoderRestarted(SensorFault):
-    """The node sent a boot-up message while running (power cycle, reset, brown-out)."""
-
-    def __init__(self, message: str, recovered: bool) -> None:
-        super().__init__(message)
-        self.recovered = recovered
-
-
-class CanLinkError(SensorFault):
-    """The CAN interface failed (bus off, interface gone, driver error)."""
-
-
-class EncoderInternalError(SensorFault):
-    """A bug in frame handling; reported rather than lost in the receive thread."""
+__all__ = [
+    "CanEncoder",
+    "CanLinkError",
+    "EncoderConfigError",
+    "EncoderInternalError",
+    "EncoderNotResponding",
+    "EncoderRestarted",
+    "EncoderStats",
+]
 
 
 @dataclass
@@ -140,7 +120,7 @@ class CanEncoder(AngleSensor):
         on_fault: FaultCallback | None = None,
     ) -> None:
         cia406.validate_node_id(node_id)
-        if timer not in ("auto", "cyclic_timer", "event_timer"):
+        if timer not in TIMER_CHOICES:
             raise ValueError(f"timer must be auto, cyclic_timer or event_timer, got {timer!r}")
         if not math.isfinite(zero_offset_rad):
             raise ValueError(f"zero offset must be finite, got {zero_offset_rad!r}")
@@ -185,7 +165,12 @@ class CanEncoder(AngleSensor):
         self._network = canopen.Network(bus)
         self._network.NOTIFIER_CYCLE = _NOTIFIER_CYCLE
         self._network.listeners.insert(0, _FrameListener(self))
-        self._node = self._network.add_node(node_id, str(eds or cia406.EDS_PATH))
+        try:
+            self._node = self._network.add_node(node_id, str(eds or cia406.EDS_PATH))
+        except Exception:
+            if self._own_bus:
+                bus.shutdown()
+            raise
         self._node.sdo.RESPONSE_TIMEOUT = sdo_timeout_s
         if threaded:
             self._network.connect()  # starts the Notifier on the given bus
@@ -306,84 +291,24 @@ class CanEncoder(AngleSensor):
 
     # ----- configuration over SDO -----
     def _configure(self) -> None:
-        with self._op_lock, self._sdo_pump():
-            self._configure_steps()
-
-    def _configure_steps(self) -> None:
         assert self._period_ms is not None
-        sdo = self._node.sdo
-        self._node.nmt.state = "PRE-OPERATIONAL"
-        device_type = self._sdo(lambda: sdo[cia406.OD_DEVICE_TYPE].raw, "0x1000")
-        try:
-            cia406.encoder_type(device_type)
-        except cia406.Cia406Error as exc:
-            raise EncoderConfigError(f"node {self.node_id}: {exc}") from exc
-        units = self._sdo(lambda: sdo[cia406.OD_UNITS_PER_REV].raw, "0x6001")
-        total = self._sdo(lambda: sdo[cia406.OD_TOTAL_RANGE].raw, "0x6002")
-        if self._expected_units is not None and units != self._expected_units:
-            raise EncoderConfigError(
-                f"node {self.node_id} has {units} units per revolution, expected "
-                f"{self._expected_units}"
-            )
-        try:
-            conversion = cia406.AngleConversion(units, self._zero_offset, total)
-        except ValueError as exc:
-            raise EncoderConfigError(f"node {self.node_id} scaling: {exc}") from exc
-
-        tpdo = self._node.tpdo[1]
-        self._sdo(tpdo.read, "TPDO1 0x1800/0x1A00")
-        if not tpdo.enabled:
-            raise EncoderConfigError(f"node {self.node_id}: TPDO1 is disabled (0x1800 sub 1)")
-        if tpdo.trans_type not in (254, 255):
-            raise EncoderConfigError(
-                f"node {self.node_id}: TPDO1 transmission type {tpdo.trans_type} is not event "
-                "driven (254/255); SYNC-driven transmission is not supported"
-            )
-        try:
-            layout = cia406.locate_position([(v.index, v.subindex, v.length) for v in tpdo.map])
-        except cia406.MappingError as exc:
-            raise EncoderConfigError(f"node {self.node_id} TPDO1 mapping: {exc}") from exc
-
-        self.timer_object = self._write_period(self._period_ms)
-        with self._lock:
-            self._conversion = conversion
-            self._layout = layout
-            self._tpdo_cob_id = tpdo.cob_id
-        self._node.nmt.state = "OPERATIONAL"
-        self._sdo(lambda: sdo[cia406.OD_POSITION].raw, "0x6004 (start barrier)")
-
-    def _write_period(self, ms: int) -> str:
-        sdo = self._node.sdo
-        if self.timer in ("auto", "cyclic_timer"):
+        with self._op_lock, self._sdo_pump():
             try:
-                self._sdo(lambda: _set_raw(sdo[cia406.OD_CYCLIC_TIMER], ms), "write 0x6200")
-                return "0x6200"
-            except EncoderConfigError as exc:
-                cause = exc.__cause__
-                missing = (
-                    isinstance(cause, SdoAbortedError) and cause.code == ABORT_OBJECT_DOES_NOT_EXIST
+                setup = configure_node(
+                    self._node,
+                    self._period_ms,
+                    self.timer,
+                    zero_offset_rad=self._zero_offset,
+                    expected_units_per_rev=self._expected_units,
                 )
-                if self.timer == "cyclic_timer" or not missing:
-                    raise
-        event_timer = sdo[cia406.OD_TPDO1_COMM][cia406.SUB_EVENT_TIMER]
-        self._sdo(lambda: _set_raw(event_timer, ms), "write 0x1800 sub 5")
-        return "0x1800 sub 5"
-
-    def _sdo(self, action: Callable[[], T], what: str) -> T:
-        """Run one canopen SDO action, turning its errors into sensor faults."""
-        try:
-            return action()
-        except (SdoAbortedError, SdoCommunicationError) as exc:
-            raise self._sdo_fault(exc, what) from exc
-        except (can.CanError, OSError) as exc:
-            self._link_failed(exc)
-            assert self._link_error is not None
-            raise self._link_error from exc
-
-    def _sdo_fault(self, exc: Exception, what: str) -> SensorFault:
-        if isinstance(exc, SdoCommunicationError):
-            return EncoderNotResponding(f"node {self.node_id} did not answer SDO {what}: {exc}")
-        return EncoderConfigError(f"node {self.node_id} refused SDO {what}: {exc}")
+            except CanLinkError as exc:
+                self._link_failed(exc)
+                raise
+        self.timer_object = setup.timer_object
+        with self._lock:
+            self._conversion = setup.conversion
+            self._layout = setup.layout
+            self._tpdo_cob_id = setup.tpdo_cob_id
 
     @contextlib.contextmanager
     def _sdo_pump(self) -> Iterator[None]:
@@ -486,7 +411,11 @@ class CanEncoder(AngleSensor):
         with self._lock:
             if self._link_error is not None:
                 return
-            self._link_error = CanLinkError(f"CAN link of encoder node {self.node_id}: {exc!r}")
+            self._link_error = (
+                exc
+                if isinstance(exc, CanLinkError)
+                else CanLinkError(f"CAN link of encoder node {self.node_id}: {exc!r}")
+            )
         self._report(self._link_error)
 
     def _report(self, fault: SensorFault) -> None:

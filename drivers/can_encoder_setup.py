@@ -1,0 +1,156 @@
+"""Fault types of the CANopen encoder driver and its SDO start sequence (see drivers.can_encoder).
+
+`configure_node` runs on a canopen RemoteNode whose SDO answers are being delivered (by a Notifier
+thread): NMT pre-operational; 0x1000 must be a CiA 406 device; 0x6001 and 0x6002 give the
+conversion (the device's own scaling); TPDO1 communication and mapping are read with canopen's
+PDO support (event driven, 0x6004 as byte-aligned UNSIGNED32); the period goes to 0x6200 cyclic
+timer or 0x1800 sub 5 TPDO1 event timer ("auto": 0x6200 unless the node answers that it has no
+such object); NMT start; one SDO read of 0x6004. That last read is a barrier: the node handles
+frames in order, so its answer proves the start command was processed before this returns.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal, TypeVar
+
+import can
+import canopen
+from canopen.sdo import SdoAbortedError, SdoCommunicationError
+from canopen.sdo.base import SdoVariable
+
+from drivers.base import SensorFault
+from protocols import cia406
+
+T = TypeVar("T")
+TimerChoice = Literal["auto", "cyclic_timer", "event_timer"]
+TIMER_CHOICES = ("auto", "cyclic_timer", "event_timer")
+ABORT_OBJECT_DOES_NOT_EXIST = 0x06020000
+
+
+class EncoderNotResponding(SensorFault):
+    """The node did not answer an SDO request in time."""
+
+
+class EncoderConfigError(SensorFault):
+    """The node refused a request or is not the encoder we can use (profile, mapping, scaling)."""
+
+
+class EncoderRestarted(SensorFault):
+    """The node sent a boot-up message while running (power cycle, reset, brown-out)."""
+
+    def __init__(self, message: str, recovered: bool) -> None:
+        super().__init__(message)
+        self.recovered = recovered
+
+
+class CanLinkError(SensorFault):
+    """The CAN interface failed (bus off, interface gone, driver error)."""
+
+
+class EncoderInternalError(SensorFault):
+    """A bug in frame handling; reported rather than lost in the receive thread."""
+
+
+@dataclass(frozen=True)
+class EncoderSetup:
+    """What the start sequence established."""
+
+    conversion: cia406.AngleConversion
+    layout: cia406.PositionLayout
+    tpdo_cob_id: int
+    timer_object: str  # "0x6200" or "0x1800 sub 5"
+
+
+def configure_node(
+    node: canopen.RemoteNode,
+    period_ms: int,
+    timer: TimerChoice,
+    *,
+    zero_offset_rad: float,
+    expected_units_per_rev: int | None = None,
+) -> EncoderSetup:
+    """The start sequence of the module doc; raises EncoderNotResponding, EncoderConfigError or
+    CanLinkError."""
+    try:
+        return _configure(node, period_ms, timer, zero_offset_rad, expected_units_per_rev)
+    except (can.CanError, OSError) as exc:
+        raise CanLinkError(f"CAN link failed while configuring node {node.id}: {exc!r}") from exc
+
+
+def _configure(
+    node: canopen.RemoteNode,
+    period_ms: int,
+    timer: TimerChoice,
+    zero_offset_rad: float,
+    expected_units: int | None,
+) -> EncoderSetup:
+    sdo, nid = node.sdo, node.id
+    node.nmt.state = "PRE-OPERATIONAL"
+    device_type = _sdo(nid, lambda: sdo[cia406.OD_DEVICE_TYPE].raw, "0x1000")
+    try:
+        cia406.encoder_type(device_type)
+    except cia406.Cia406Error as exc:
+        raise EncoderConfigError(f"node {nid}: {exc}") from exc
+    units = _sdo(nid, lambda: sdo[cia406.OD_UNITS_PER_REV].raw, "0x6001")
+    total = _sdo(nid, lambda: sdo[cia406.OD_TOTAL_RANGE].raw, "0x6002")
+    if expected_units is not None and units != expected_units:
+        raise EncoderConfigError(
+            f"node {nid} has {units} units per revolution, expected {expected_units}"
+        )
+    try:
+        conversion = cia406.AngleConversion(units, zero_offset_rad, total)
+    except ValueError as exc:
+        raise EncoderConfigError(f"node {nid} scaling: {exc}") from exc
+
+    tpdo = node.tpdo[1]
+    _sdo(nid, tpdo.read, "TPDO1 0x1800/0x1A00")
+    if not tpdo.enabled:
+        raise EncoderConfigError(f"node {nid}: TPDO1 is disabled (0x1800 sub 1)")
+    if tpdo.trans_type not in (254, 255):
+        raise EncoderConfigError(
+            f"node {nid}: TPDO1 transmission type {tpdo.trans_type} is not event driven "
+            "(254/255); SYNC-driven transmission is not supported"
+        )
+    try:
+        layout = cia406.locate_position([(v.index, v.subindex, v.length) for v in tpdo.map])
+    except cia406.MappingError as exc:
+        raise EncoderConfigError(f"node {nid} TPDO1 mapping: {exc}") from exc
+
+    timer_object = _write_period(node, period_ms, timer)
+    node.nmt.state = "OPERATIONAL"
+    _sdo(nid, lambda: sdo[cia406.OD_POSITION].raw, "0x6004 (start barrier)")
+    return EncoderSetup(conversion, layout, tpdo.cob_id, timer_object)
+
+
+def _write_period(node: canopen.RemoteNode, ms: int, timer: TimerChoice) -> str:
+    sdo = node.sdo
+    if timer in ("auto", "cyclic_timer"):
+        try:
+            _sdo(node.id, lambda: _set_raw(sdo[cia406.OD_CYCLIC_TIMER], ms), "write 0x6200")
+            return "0x6200"
+        except EncoderConfigError as exc:
+            cause = exc.__cause__
+            missing = (
+                isinstance(cause, SdoAbortedError) and cause.code == ABORT_OBJECT_DOES_NOT_EXIST
+            )
+            if timer == "cyclic_timer" or not missing:
+                raise
+    event_timer = sdo[cia406.OD_TPDO1_COMM][cia406.SUB_EVENT_TIMER]
+    _sdo(node.id, lambda: _set_raw(event_timer, ms), "write 0x1800 sub 5")
+    return "0x1800 sub 5"
+
+
+def _set_raw(variable: SdoVariable, value: int) -> None:
+    variable.raw = value
+
+
+def _sdo(node_id: int, action: Callable[[], T], what: str) -> T:
+    """Run one canopen SDO action, turning its errors into sensor faults."""
+    try:
+        return action()
+    except SdoCommunicationError as exc:
+        raise EncoderNotResponding(f"node {node_id} did not answer SDO {what}: {exc}") from exc
+    except SdoAbortedError as exc:
+        raise EncoderConfigError(f"node {node_id} refused SDO {what}: {exc}") from exc
