@@ -12,6 +12,8 @@ read-only checks, size checks). It lacks, for an emulator of a real node:
   on a received "reset node", and does not restore the dictionary; so NMT is handled here.
 - SDO gating by NMT state: it answers SDO in any state; a real node is silent when stopped.
 - Value-range checks (LowLimit/HighLimit) on SDO writes; added as a write callback.
+- Expedited writes without size indication (command 0x22, as in hardware.md's example) to an
+  object shorter than 4 bytes: canopen aborts them; real nodes accept them.
 - Time: it sends heartbeats and TPDOs with python-can's real-time periodic tasks, which a
   ManualClock cannot drive; here they are sent by `poll(now)`, deterministic under a
   ManualClock (the owner calls poll) and driven by a background thread in real time.
@@ -396,7 +398,28 @@ class EncoderEmulator:
         with self._lock:
             if self._silent() or self._state in (STATE_INITIALISING, STATE_STOPPED):
                 return
-            self._node.sdo.on_request(can_id, data, timestamp)
+            self._node.sdo.on_request(can_id, self._sized_download(data), timestamp)
+
+    def _sized_download(self, data: bytearray) -> bytearray:
+        """An expedited download without size indication (0x22) carries 4 data bytes; real
+        nodes accept it for a shorter object (hardware.md's `22 00 18 05 64 00 00 00`), but
+        canopen's server then aborts with a length mismatch. State the size when the unused
+        bytes are zero; otherwise let the server refuse the value."""
+        if len(data) != 8 or data[0] != 0x22:
+            return data
+        index, subindex = int.from_bytes(data[1:3], "little"), data[3]
+        try:
+            var = self._node.object_dictionary.get_variable(index, subindex)
+        except (KeyError, TypeError):
+            var = None
+        if var is None or var.data_type not in canopen.objectdictionary.INTEGER_TYPES:
+            return data
+        size = len(var) // 8
+        if size >= 4 or any(data[4 + size : 8]):
+            return data
+        sized = bytearray(data)
+        sized[0] = 0x23 | ((4 - size) << 2)
+        return sized
 
     def _on_sdo_read(self, index: int, subindex: int, od: object) -> int | None:
         if index == cia406.OD_POSITION:
