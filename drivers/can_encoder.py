@@ -22,7 +22,9 @@ another time base). Malformed frames are counted in `stats` and ignored, never t
 sample. Faults are SensorFault subclasses, passed to `on_fault` and raised once, oldest first, on
 the caller's next call of start/latest/poll/is_stale/check; a lost link is raised on every call.
 A node restart (boot-up while running) is re-configured and re-started, then reported as
-`EncoderRestarted` (recovered or not): samples were missed and the session must decide.
+`EncoderRestarted` (recovered or not): samples were missed and the session must decide. An EMCY
+with a non-zero error code is reported as `EncoderEmergency` (its readings may be invalid).
+In polled mode `latest()` polls first, so a runner that only knows AngleSensor works unchanged.
 """
 
 from __future__ import annotations
@@ -38,12 +40,14 @@ from pathlib import Path
 
 import can
 import canopen
+from canopen.emcy import EmcyError
 
 from drivers.base import AngleSample, AngleSensor, Clock, FaultCallback, MonotonicClock, SensorFault
 from drivers.can_encoder_setup import (
     TIMER_CHOICES,
     CanLinkError,
     EncoderConfigError,
+    EncoderEmergency,
     EncoderInternalError,
     EncoderNotResponding,
     EncoderRestarted,
@@ -60,6 +64,7 @@ __all__ = [
     "CanEncoder",
     "CanLinkError",
     "EncoderConfigError",
+    "EncoderEmergency",
     "EncoderInternalError",
     "EncoderNotResponding",
     "EncoderRestarted",
@@ -76,6 +81,7 @@ class EncoderStats:
     remote_frames: int = 0
     other: int = 0  # frames of other nodes or services (SDO answers included)
     restarts: int = 0
+    emergencies: int = 0  # EMCY frames (including "error reset")
 
     @property
     def ignored(self) -> int:
@@ -192,7 +198,12 @@ class CanEncoder(AngleSensor):
             self._supervisor.start()
 
     def latest(self) -> AngleSample | None:
-        self._raise_pending()
+        """The newest sample. In polled mode it first processes the frames received so far
+        (poll), so a session runner that only knows AngleSensor still gets fresh samples."""
+        if self.threaded or not self._running:
+            self._raise_pending()
+        else:
+            self.poll()
         with self._lock:
             return self._latest
 
@@ -333,6 +344,7 @@ class CanEncoder(AngleSensor):
             self._report(EncoderInternalError(f"frame handling failed: {exc!r}"))
 
     def _classify(self, msg: can.Message) -> None:
+        fault: SensorFault | None = None
         with self._lock:
             self.stats.frames += 1
             if msg.is_error_frame:
@@ -343,8 +355,12 @@ class CanEncoder(AngleSensor):
                 self._on_tpdo(bytes(msg.data))
             elif msg.arbitration_id == 0x700 + self.node_id:
                 self._on_error_control(bytes(msg.data))
+            elif msg.arbitration_id == 0x80 + self.node_id:
+                fault = self._on_emcy(bytes(msg.data), msg.timestamp)
             else:
                 self.stats.other += 1
+        if fault is not None:  # reported outside the lock: on_fault may call back into us
+            self._report(fault)
 
     def _on_tpdo(self, data: bytes) -> None:
         conversion = self._conversion
@@ -370,6 +386,21 @@ class CanEncoder(AngleSensor):
             self.stats.restarts += 1
             self._restart_pending = True
             self._wake.set()
+
+    def _on_emcy(self, data: bytes, timestamp: float) -> SensorFault | None:
+        if len(data) != 8:
+            self.stats.malformed += 1
+            return None
+        error = EmcyError(int.from_bytes(data[0:2], "little"), data[2], data[3:8], timestamp)
+        self.stats.emergencies += 1
+        if error.code == 0:  # "error reset / no error": the node cleared its errors
+            return None
+        return EncoderEmergency(
+            f"encoder node {self.node_id} emergency 0x{error.code:04X} ({error.get_desc()}), "
+            f"error register 0x{error.register:02X}",
+            code=error.code,
+            register=error.register,
+        )
 
     # ----- recovery and faults -----
     def _recover(self) -> None:

@@ -45,6 +45,15 @@ class EncoderRestarted(SensorFault):
         self.recovered = recovered
 
 
+class EncoderEmergency(SensorFault):
+    """The node sent an EMCY with an error code (CiA 301): its readings may be invalid."""
+
+    def __init__(self, message: str, code: int, register: int) -> None:
+        super().__init__(message)
+        self.code = code
+        self.register = register
+
+
 class CanLinkError(SensorFault):
     """The CAN interface failed (bus off, interface gone, driver error)."""
 

@@ -3,7 +3,7 @@
 It serves the shipped EDS (protocols/eds/cia406_encoder.eds) like the real device: boot-up
 message, NMT state machine, SDO server, TPDO1 with the position at the configured period (only
 when operational), optional producer heartbeat; plus fault injection (noise, dropout, garbage
-frames, power cycle).
+frames, emergency messages, power cycle).
 
 What comes from `canopen` and what is added here. canopen's `LocalNode` gives the object
 dictionary store and a complete SDO server (expedited and segmented transfers, abort codes,
@@ -62,6 +62,7 @@ GARBAGE_KINDS = (
     "short_tpdo",
     "long_tpdo",
     "bad_heartbeat",
+    "short_emcy",
     "foreign_id",
     "error_frame",
     "remote_frame",
@@ -76,7 +77,7 @@ class SentFrame:
     time: float  # clock time when sent; for a TPDO, the time it was due (poll sends backlogs)
     can_id: int
     data: bytes
-    kind: str  # "bootup", "tpdo", "heartbeat", "garbage:<kind>"
+    kind: str  # "bootup", "tpdo", "heartbeat", "emcy", "garbage:<kind>"
 
 
 class EncoderEmulator:
@@ -222,6 +223,17 @@ class EncoderEmulator:
             else:
                 self._boot_at = self.clock.now() + down_s
 
+    def emergency(self, code: int, register: int = 0x01, vendor: bytes = b"") -> None:
+        """Send an EMCY (0x80 + node): error code, error register (also set in 0x1001), up to
+        5 vendor bytes. Code 0 is "error reset" and clears the error register."""
+        if not 0 <= code <= 0xFFFF or not 0 <= register <= 0xFF or len(vendor) > 5:
+            raise ValueError(f"bad EMCY: code 0x{code:X}, register 0x{register:X}, {vendor!r}")
+        register = 0 if code == 0 else register
+        with self._lock:
+            self._node.data_store.setdefault(0x1001, {})[0] = bytes([register])
+            data = code.to_bytes(2, "little") + bytes([register]) + vendor.ljust(5, b"\0")
+            self._send(0x80 + self.node_id, data, "emcy")
+
     def inject_garbage(self, kinds: tuple[str, ...] = GARBAGE_KINDS) -> list[can.Message]:
         """Send one malformed frame of each kind in `kinds` (GARBAGE_KINDS); returns them."""
         tpdo_id = self._tpdo_cob_id()
@@ -239,6 +251,10 @@ class EncoderEmulator:
                 # Two bytes, first one 00: a receiver that ignores the length sees a boot-up.
                 msg = can.Message(
                     arbitration_id=0x700 + self.node_id, data=b"\x00\xff", is_extended_id=False
+                )
+            elif kind == "short_emcy":
+                msg = can.Message(
+                    arbitration_id=0x80 + self.node_id, data=b"\x00\x50", is_extended_id=False
                 )
             elif kind == "foreign_id":
                 data = self._rng.integers(0, 256, 8).astype(np.uint8).tobytes()

@@ -20,6 +20,7 @@ from drivers.can_encoder import (
     CanEncoder,
     CanLinkError,
     EncoderConfigError,
+    EncoderEmergency,
     EncoderNotResponding,
     EncoderRestarted,
 )
@@ -160,9 +161,9 @@ def test_garbage_frames_are_counted_and_ignored(make_rig) -> None:
     rig.encoder.poll()
     assert rig.encoder.latest() == good  # no garbage became a sample
     stats = rig.encoder.stats
-    assert stats.malformed == 4  # empty, short and long TPDO, 2-byte heartbeat
+    assert stats.malformed == 5  # empty, short and long TPDO, 2-byte heartbeat, short EMCY
     assert stats.error_frames == 1 and stats.remote_frames == 1
-    assert stats.ignored == 6
+    assert stats.ignored == 7
     assert stats.restarts == 0  # the 2-byte heartbeat starting with 00 is not a boot-up
     assert rig.faults == []
     rig.step()
@@ -330,3 +331,29 @@ def test_threaded_real_time_mode() -> None:
             encoder.latest()
         emulator.set_angle(0.25)
         assert wait_until(lambda: abs(encoder.latest().angle_rad - 0.25) < COUNT)
+
+
+def test_emergency_is_a_fault_and_error_reset_is_not(make_rig) -> None:
+    rig = make_rig()
+    rig.emulator.emergency(0x5000, register=0x81)
+    with pytest.raises(EncoderEmergency, match=r"0x5000 \(Device Hardware\)") as caught:
+        rig.encoder.poll()
+    assert (caught.value.code, caught.value.register) == (0x5000, 0x81)
+    assert rig.faults == [caught.value]
+    rig.emulator.emergency(0)  # error reset
+    rig.encoder.poll()
+    assert rig.encoder.stats.emergencies == 2 and len(rig.faults) == 1
+    rig.encoder.stats.malformed = 0
+    rig.emulator.inject_garbage(("short_emcy",))
+    rig.encoder.poll()
+    assert rig.encoder.stats.malformed == 1 and len(rig.faults) == 1
+
+
+def test_latest_processes_received_frames_in_polled_mode(make_rig) -> None:
+    rig = make_rig()
+    rig.emulator.set_angle(1.5)
+    rig.clock.advance(PERIOD)
+    rig.emulator.poll()
+    sample = rig.encoder.latest()  # no explicit poll: a plain AngleSensor user
+    assert sample is not None and sample.angle_rad == pytest.approx(1.5, abs=COUNT)
+    assert not rig.encoder.is_stale(rig.clock.now(), 2 * PERIOD)
