@@ -27,6 +27,7 @@ happens in poll(now).
 from __future__ import annotations
 
 import collections
+import logging
 import math
 import threading
 import uuid
@@ -40,6 +41,8 @@ from canopen.sdo import SdoAbortedError
 
 from drivers.base import Clock, MonotonicClock
 from protocols import cia406
+
+log = logging.getLogger(__name__)
 
 STATE_INITIALISING = 0
 STATE_STOPPED = 4
@@ -135,6 +138,7 @@ class EncoderEmulator:
         self._boot_at: float | None = None
         self.tpdo_count = 0
         self.tpdo_skipped = 0
+        self.error: Exception | None = None  # what stopped the background thread, if anything
 
         self._network = canopen.Network(can.Bus(interface=interface, channel=channel))
         self._network.NOTIFIER_CYCLE = 0.05  # quick close; the thread wakes on every frame anyway
@@ -333,7 +337,12 @@ class EncoderEmulator:
     # ----- internals -----
     def _run(self) -> None:
         while not self._stop.is_set():
-            self.poll()
+            try:
+                self.poll()
+            except Exception as exc:  # kept for the owner; the emulated node falls silent
+                log.exception("encoder emulator poll failed")
+                self.error = exc
+                return
             ms = self._period_ms()
             wait = 0.05 if not ms else min(0.05, max(0.0005, ms / 4000.0))
             self._stop.wait(wait)
