@@ -178,6 +178,10 @@ class CanEncoder(AngleSensor):
                 bus.shutdown()
             raise
         self._node.sdo.RESPONSE_TIMEOUT = sdo_timeout_s
+        # EMCY and heartbeat/boot-up are handled by _classify with length checks; canopen's own
+        # consumers would log struct errors for every malformed frame.
+        self._network.unsubscribe(0x80 + node_id, self._node.emcy.on_emcy)
+        self._network.unsubscribe(0x700 + node_id, self._node.nmt.on_heartbeat)
         if threaded:
             self._network.connect()  # starts the Notifier on the given bus
 
