@@ -1,0 +1,61 @@
+"""The clinical data store: SQLAlchemy models, migrations, repository, accounts, audit.
+
+Public API (import from here):
+- `open_store(url=None, *, migrate=True, clock=..., hasher=None) -> Store`; `upgrade(url)`;
+  `status(url) -> DatabaseStatus`; `resolve_url(url)`.
+- `Store.unit_of_work(actor)` -> `Repository`; `Store.authenticate(username, password) -> Actor`.
+- `Actor`, `SafetyLimits`, `ChannelLimit`, `TrialRecord`, `EventRecord`, models in `.models`.
+- Errors: `StoreError` > `NotFound`, `AlreadyExists`, `PermissionDenied`, `InvalidData`
+  (> `PasswordPolicyError`), `AuthError` (> `UnknownUser`, `WrongPassword`, `AccountDisabled`,
+  `AccountLocked`); `LimitsError` and `ArrayError` (ValueErrors) for bad values.
+"""
+
+from fesapp.store.accounts import (
+    AccountDisabled,
+    AccountLocked,
+    AuthError,
+    PasswordPolicyError,
+    UnknownUser,
+    WrongPassword,
+)
+from fesapp.store.arrays import ArrayError, decode_array, encode_array
+from fesapp.store.base import Actor
+from fesapp.store.db import StoreError, resolve_url
+from fesapp.store.errors import AlreadyExists, InvalidData, NotFound, PermissionDenied
+from fesapp.store.limits import ChannelLimit, LimitsError, SafetyLimits
+from fesapp.store.migrate import DatabaseStatus, status, upgrade
+from fesapp.store.patients import limits_of
+from fesapp.store.repository import Repository, Store, open_store
+from fesapp.store.sessions import EVENT_KINDS, EventRecord, TrialRecord
+
+__all__ = [
+    "EVENT_KINDS",
+    "AccountDisabled",
+    "AccountLocked",
+    "Actor",
+    "AlreadyExists",
+    "ArrayError",
+    "AuthError",
+    "ChannelLimit",
+    "DatabaseStatus",
+    "EventRecord",
+    "InvalidData",
+    "LimitsError",
+    "NotFound",
+    "PasswordPolicyError",
+    "PermissionDenied",
+    "Repository",
+    "SafetyLimits",
+    "Store",
+    "StoreError",
+    "TrialRecord",
+    "UnknownUser",
+    "WrongPassword",
+    "decode_array",
+    "encode_array",
+    "limits_of",
+    "open_store",
+    "resolve_url",
+    "status",
+    "upgrade",
+]

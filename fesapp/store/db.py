@@ -1,0 +1,97 @@
+"""Engines: where the database is, and how every connection is set up.
+
+- URL: an explicit `--db URL`, else `$FESAPP_DB`, else a SQLite file `fesapp.db` in
+  platformdirs' `user_data_dir("fesapp")`.
+- SQLite: the file is created mode 0600 before SQLAlchemy opens it (SQLite gives its -wal and
+  -shm files the database file's mode); every connection gets WAL, synchronous FULL and
+  foreign keys ON.
+- PostgreSQL (`postgresql+psycopg://...`) goes through the same models and migrations.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import Engine, create_engine, event
+from sqlalchemy.engine import URL, make_url
+from sqlalchemy.exc import ArgumentError
+
+ENV_VAR = "FESAPP_DB"
+DB_FILENAME = "fesapp.db"
+
+
+class StoreError(Exception):
+    """A database that cannot be opened or used, with the reason."""
+
+
+def default_url() -> str:
+    from platformdirs import user_data_dir
+
+    return f"sqlite:///{Path(user_data_dir('fesapp')) / DB_FILENAME}"
+
+
+def resolve_url(url: str | None = None) -> str:
+    """The database URL: `url` if given, else $FESAPP_DB, else the per-user SQLite file."""
+    return url or os.environ.get(ENV_VAR) or default_url()
+
+
+def parse_url(url: str) -> URL:
+    try:
+        parsed = make_url(url)
+    except ArgumentError as exc:
+        raise StoreError(f"{url!r} is not a database URL (e.g. sqlite:///path/to/file.db)") from exc
+    if parsed.get_backend_name() not in ("sqlite", "postgresql"):
+        raise StoreError(
+            f"unsupported database {parsed.get_backend_name()!r}: use sqlite or postgresql"
+        )
+    return parsed
+
+
+def sqlite_path(url: str | URL) -> Path | None:
+    """The file of a SQLite URL, or None for in-memory SQLite and other databases."""
+    parsed = make_url(url) if isinstance(url, str) else url
+    if parsed.get_backend_name() != "sqlite":
+        return None
+    database = parsed.database or ""
+    if database in ("", ":memory:") or database.startswith("file:"):
+        return None
+    return Path(database).expanduser()
+
+
+def ensure_private_file(path: Path) -> None:
+    """Create `path` (and its directory) readable by the owner only, if it does not exist."""
+    path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+    try:
+        fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600)
+    except FileExistsError:
+        return
+    os.close(fd)
+    os.chmod(path, 0o600)  # the umask may have removed bits but never adds them; be explicit
+
+
+def _sqlite_on_connect(dbapi_connection: Any, connection_record: Any) -> None:
+    cursor = dbapi_connection.cursor()
+    try:
+        cursor.execute("PRAGMA journal_mode=WAL")
+        mode = cursor.fetchone()[0]
+        cursor.execute("PRAGMA synchronous=FULL")
+        cursor.execute("PRAGMA foreign_keys=ON")
+        cursor.execute("PRAGMA busy_timeout=30000")
+    finally:
+        cursor.close()
+    if str(mode).lower() not in ("wal", "memory"):
+        raise StoreError(f"SQLite refused WAL journal mode (got {mode!r})")
+
+
+def make_engine(url: str | None = None, **options: Any) -> Engine:
+    """An Engine for `url` (resolved as in `resolve_url`), with the per-connection settings."""
+    parsed = parse_url(resolve_url(url))
+    path = sqlite_path(parsed)
+    if path is not None:
+        ensure_private_file(path)
+    engine = create_engine(parsed, **options)
+    if parsed.get_backend_name() == "sqlite":
+        event.listen(engine, "connect", _sqlite_on_connect)
+    return engine

@@ -1,0 +1,101 @@
+"""Alembic, configured from code: the scripts live in the top-level `migrations` package.
+
+`upgrade(url)` brings a database to the head revision (the app calls it at start-up through
+`open_store`); `status(url)` reports current vs head revision and SQLite's integrity check.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from alembic import command
+from alembic.config import Config
+from alembic.runtime.migration import MigrationContext
+from alembic.script import ScriptDirectory
+from sqlalchemy import Connection, Engine, text
+
+from fesapp.store.db import make_engine, sqlite_path
+
+
+def migrations_dir() -> Path:
+    import migrations
+
+    return Path(migrations.__file__).resolve().parent
+
+
+def alembic_config(connection: Connection | None = None) -> Config:
+    """An Alembic Config without an ini file; `connection` is what env.py migrates."""
+    config = Config()
+    config.set_main_option("script_location", str(migrations_dir()))
+    if connection is not None:
+        config.attributes["connection"] = connection
+    return config
+
+
+def head_revision() -> str:
+    heads = ScriptDirectory.from_config(alembic_config()).get_heads()
+    if len(heads) != 1:
+        raise RuntimeError(f"migrations must have exactly one head, found {heads}")
+    return heads[0]
+
+
+def current_revision(connection: Connection) -> str | None:
+    return MigrationContext.configure(connection).get_current_revision()
+
+
+def upgrade_engine(engine: Engine, revision: str = "head") -> None:
+    with engine.begin() as connection:
+        command.upgrade(alembic_config(connection), revision)
+
+
+def downgrade_engine(engine: Engine, revision: str) -> None:
+    with engine.begin() as connection:
+        command.downgrade(alembic_config(connection), revision)
+
+
+def upgrade(url: str | None = None, revision: str = "head") -> None:
+    """Migrate the database at `url` (see `resolve_url`) to `revision`."""
+    engine = make_engine(url)
+    try:
+        upgrade_engine(engine, revision)
+    finally:
+        engine.dispose()
+
+
+@dataclass(frozen=True)
+class DatabaseStatus:
+    url: str  # with any password hidden
+    current: str | None
+    head: str
+    integrity: str  # "ok", SQLite's messages, or "not applicable" for PostgreSQL
+    file_mode: int | None  # permission bits of the SQLite file
+
+    @property
+    def ok(self) -> bool:
+        private = self.file_mode is None or self.file_mode & 0o077 == 0
+        return self.current == self.head and self.integrity in ("ok", "not applicable") and private
+
+
+def status(url: str | None = None) -> DatabaseStatus:
+    """Revision and integrity of the database at `url`, without changing it."""
+    engine = make_engine(url)
+    try:
+        with engine.connect() as connection:
+            current = current_revision(connection)
+            if engine.dialect.name == "sqlite":
+                rows = connection.execute(text("PRAGMA integrity_check")).scalars().all()
+                integrity = "; ".join(str(r) for r in rows)
+            else:
+                integrity = "not applicable"
+        path = sqlite_path(engine.url)
+        mode = path.stat().st_mode & 0o777 if path is not None else None
+        return DatabaseStatus(
+            url=engine.url.render_as_string(hide_password=True),
+            current=current,
+            head=head_revision(),
+            integrity=integrity,
+            file_mode=mode,
+        )
+    finally:
+        engine.dispose()

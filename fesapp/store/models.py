@@ -1,0 +1,333 @@
+"""SQLAlchemy 2 models of the clinical store (one class per table).
+
+Conventions:
+- Timestamps are `UTCDateTime`: timezone-aware UTC datetimes in Python, stored as naive UTC, so
+  SQLite and PostgreSQL give back the same values.
+- Rows of limits, trials, signals, events and audit are never updated after they are written;
+  patients, identities, therapists and sessions change only through the repository, which writes
+  an `AuditEntry` per changed field in the same transaction.
+- Signals and residuals are typed binary arrays (see `fesapp.store.arrays`): `data`, `dtype`,
+  `shape`; use `.array()` to decode.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from typing import Any
+
+import numpy as np
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    CheckConstraint,
+    Date,
+    DateTime,
+    Float,
+    ForeignKey,
+    ForeignKeyConstraint,
+    Index,
+    Integer,
+    LargeBinary,
+    MetaData,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+from sqlalchemy.types import TypeDecorator
+
+from fesapp.store.arrays import decode_array
+
+# Named constraints make migrations (and SQLite batch mode) deterministic.
+NAMING_CONVENTION = {
+    "ix": "ix_%(column_0_label)s",
+    "uq": "uq_%(table_name)s_%(column_0_N_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+ROLES = ("therapist", "admin")
+SESSION_STATUSES = ("running", "completed", "aborted", "interrupted")
+TRIAL_STATUSES = ("complete", "aborted")
+# The per-sample signals of a trial; a complete trial has every one of them.
+SIGNAL_NAMES = (
+    "time_s",
+    "reference",
+    "angle",
+    "applied_input",
+    "pulse_width_us",
+    "current_ma",
+    "voluntary_effort",
+)
+
+
+class UTCDateTime(TypeDecorator[dt.datetime]):
+    """Aware UTC datetime in Python, naive UTC in the database."""
+
+    impl = DateTime
+    cache_ok = True
+
+    def process_bind_param(self, value: dt.datetime | None, dialect: Any) -> dt.datetime | None:
+        if value is None:
+            return None
+        if value.tzinfo is None:
+            raise ValueError(f"naive datetime {value!r}: store only timezone-aware datetimes")
+        return value.astimezone(dt.UTC).replace(tzinfo=None)
+
+    def process_result_value(self, value: dt.datetime | None, dialect: Any) -> dt.datetime | None:
+        return None if value is None else value.replace(tzinfo=dt.UTC)
+
+
+def _in(column: str, values: tuple[str, ...]) -> str:
+    return f"{column} IN ({', '.join(repr(v) for v in values)})"
+
+
+class Base(DeclarativeBase):
+    metadata = MetaData(naming_convention=NAMING_CONVENTION)
+
+
+class Therapist(Base):
+    """A user account. `role` is 'therapist' (runs sessions) or 'admin' (limits, accounts)."""
+
+    __tablename__ = "therapists"
+    __table_args__ = (CheckConstraint(_in("role", ROLES), name="role"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    username: Mapped[str] = mapped_column(String(64), unique=True)
+    password_hash: Mapped[str] = mapped_column(String(255))
+    role: Mapped[str] = mapped_column(String(16))
+    active: Mapped[bool] = mapped_column(Boolean, default=True)
+    failed_logins: Mapped[int] = mapped_column(Integer, default=0)
+    locked_until: Mapped[dt.datetime | None] = mapped_column(UTCDateTime)
+    created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime)
+
+
+class Patient(Base):
+    """A patient known only by a pseudonym code; names live in `PatientIdentity`."""
+
+    __tablename__ = "patients"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    code: Mapped[str] = mapped_column(String(64), unique=True)
+    created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime)
+
+    limits_versions: Mapped[list[LimitsVersion]] = relationship(
+        back_populates="patient", order_by="LimitsVersion.version"
+    )
+
+
+class PatientIdentity(Base):
+    """Identifying details, optional. Exports and reports must never read this table."""
+
+    __tablename__ = "patient_identities"
+
+    patient_id: Mapped[int] = mapped_column(ForeignKey("patients.id"), primary_key=True)
+    full_name: Mapped[str | None] = mapped_column(String(200))
+    date_of_birth: Mapped[dt.date | None] = mapped_column(Date)
+
+
+class LimitsVersion(Base):
+    """One immutable version of a patient's safety limits; `version` counts from 1."""
+
+    __tablename__ = "limits_versions"
+    __table_args__ = (
+        UniqueConstraint("patient_id", "version"),
+        CheckConstraint("max_frequency_hz >= 1 AND max_frequency_hz <= 50", name="frequency"),
+        CheckConstraint(
+            "max_pulse_width_step_us > 0 AND max_pulse_width_step_us <= 500", name="ramp"
+        ),
+        CheckConstraint("angle_min_rad < angle_max_rad", name="angle_window"),
+        CheckConstraint("max_trial_s > 0 AND max_session_s >= max_trial_s", name="durations"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    patient_id: Mapped[int] = mapped_column(ForeignKey("patients.id"))
+    version: Mapped[int] = mapped_column(Integer)
+    created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime)
+    created_by_id: Mapped[int | None] = mapped_column(ForeignKey("therapists.id"))
+    max_frequency_hz: Mapped[float] = mapped_column(Float)
+    max_pulse_width_step_us: Mapped[float] = mapped_column(Float)
+    angle_min_rad: Mapped[float] = mapped_column(Float)
+    angle_max_rad: Mapped[float] = mapped_column(Float)
+    max_trial_s: Mapped[float] = mapped_column(Float)
+    max_session_s: Mapped[float] = mapped_column(Float)
+
+    patient: Mapped[Patient] = relationship(back_populates="limits_versions")
+    channels: Mapped[list[ChannelLimitRow]] = relationship(order_by="ChannelLimitRow.channel")
+
+
+class ChannelLimitRow(Base):
+    """Per-channel part of a limits version; a channel without a row may not stimulate."""
+
+    __tablename__ = "channel_limits"
+    __table_args__ = (
+        CheckConstraint("channel >= 1 AND channel <= 8", name="channel"),
+        CheckConstraint("max_current_ma >= 0 AND max_current_ma <= 130", name="current"),
+        CheckConstraint(
+            "max_pulse_width_us = 0 OR (max_pulse_width_us >= 20 AND max_pulse_width_us <= 500)",
+            name="pulse_width",
+        ),
+    )
+
+    limits_id: Mapped[int] = mapped_column(ForeignKey("limits_versions.id"), primary_key=True)
+    channel: Mapped[int] = mapped_column(Integer, primary_key=True)
+    max_current_ma: Mapped[float] = mapped_column(Float)
+    max_pulse_width_us: Mapped[float] = mapped_column(Float)
+
+
+class TherapySession(Base):
+    """One therapy session ("session" in the clinic; not a database session).
+
+    `config` holds the full configuration as JSON: task, candidate grid, Q, dwell, modes,
+    hardware. `limits_id` is the limits version the session ran under.
+    """
+
+    __tablename__ = "sessions"
+    __table_args__ = (CheckConstraint(_in("status", SESSION_STATUSES), name="status"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    patient_id: Mapped[int] = mapped_column(ForeignKey("patients.id"), index=True)
+    therapist_id: Mapped[int] = mapped_column(ForeignKey("therapists.id"))
+    limits_id: Mapped[int] = mapped_column(ForeignKey("limits_versions.id"))
+    started_at: Mapped[dt.datetime] = mapped_column(UTCDateTime)
+    ended_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime)
+    status: Mapped[str] = mapped_column(String(16))
+    end_reason: Mapped[str | None] = mapped_column(Text)
+    config: Mapped[dict[str, Any]] = mapped_column(JSON)
+
+    patient: Mapped[Patient] = relationship()
+    therapist: Mapped[Therapist] = relationship()
+    limits: Mapped[LimitsVersion] = relationship()
+    candidates: Mapped[list[Candidate]] = relationship(order_by="Candidate.candidate_index")
+    trials: Mapped[list[Trial]] = relationship(order_by="Trial.trial_index")
+    events: Mapped[list[Event]] = relationship(order_by="Event.id")
+
+
+class Candidate(Base):
+    """One candidate model of a session's bank: zeta, omega [rad/s], k, T [samples]."""
+
+    __tablename__ = "candidates"
+
+    session_id: Mapped[int] = mapped_column(ForeignKey("sessions.id"), primary_key=True)
+    candidate_index: Mapped[int] = mapped_column(Integer, primary_key=True)
+    zeta: Mapped[float] = mapped_column(Float)
+    omega: Mapped[float] = mapped_column(Float)
+    k: Mapped[float] = mapped_column(Float)
+    T: Mapped[int] = mapped_column(Integer)
+
+
+class Trial(Base):
+    """One trial. Index 0 is the voluntary-only calibration trial.
+
+    A 'complete' trial has every signal of SIGNAL_NAMES; an 'aborted' one has an `abort_reason`
+    and the samples recorded up to the fault. `selected_candidate` is the candidate index whose
+    controller computed this trial's input (None when no candidate was selected yet).
+    """
+
+    __tablename__ = "trials"
+    __table_args__ = (
+        UniqueConstraint("session_id", "trial_index"),
+        CheckConstraint(_in("status", TRIAL_STATUSES), name="status"),
+        CheckConstraint(
+            "(status = 'complete' AND abort_reason IS NULL)"
+            " OR (status = 'aborted' AND abort_reason IS NOT NULL)",
+            name="abort_reason",
+        ),
+        CheckConstraint("trial_index >= 0 AND n_samples >= 0", name="counts"),
+        ForeignKeyConstraint(
+            ["session_id", "selected_candidate"],
+            ["candidates.session_id", "candidates.candidate_index"],
+            name="fk_trials_selected_candidate_candidates",
+        ),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("sessions.id"))
+    trial_index: Mapped[int] = mapped_column(Integer)
+    status: Mapped[str] = mapped_column(String(16))
+    abort_reason: Mapped[str | None] = mapped_column(Text)
+    selected_candidate: Mapped[int | None] = mapped_column(Integer)
+    switched: Mapped[bool] = mapped_column(Boolean, default=False)
+    error_reference: Mapped[float | None] = mapped_column(Float)
+    error_intent: Mapped[float | None] = mapped_column(Float)
+    n_samples: Mapped[int] = mapped_column(Integer)
+    started_at: Mapped[dt.datetime] = mapped_column(UTCDateTime)
+    ended_at: Mapped[dt.datetime] = mapped_column(UTCDateTime)
+
+    signals: Mapped[list[TrialSignal]] = relationship(order_by="TrialSignal.name")
+    residual: Mapped[TrialResidual | None] = relationship()
+
+    def signal(self, name: str) -> np.ndarray:
+        """The decoded signal `name` (KeyError if this trial does not have it)."""
+        for sig in self.signals:
+            if sig.name == name:
+                return sig.array()
+        raise KeyError(f"trial {self.trial_index} has no signal {name!r}")
+
+
+class _ArrayColumns:
+    dtype: Mapped[str] = mapped_column(String(16))
+    shape: Mapped[list[int]] = mapped_column(JSON)
+    data: Mapped[bytes] = mapped_column(LargeBinary)
+
+    def array(self) -> np.ndarray:
+        """Decode to a read-only array (ArrayError if the bytes do not match dtype and shape)."""
+        return decode_array(self.data, self.dtype, self.shape)
+
+
+class TrialSignal(_ArrayColumns, Base):
+    """One per-sample signal of a trial; axis 0 is time (length = trial.n_samples)."""
+
+    __tablename__ = "trial_signals"
+    __table_args__ = (CheckConstraint(_in("name", SIGNAL_NAMES), name="name"),)
+
+    trial_id: Mapped[int] = mapped_column(ForeignKey("trials.id"), primary_key=True)
+    name: Mapped[str] = mapped_column(String(32), primary_key=True)
+
+
+class TrialResidual(_ArrayColumns, Base):
+    """The residual vector after a trial: one value per candidate of the bank."""
+
+    __tablename__ = "trial_residuals"
+
+    trial_id: Mapped[int] = mapped_column(ForeignKey("trials.id"), primary_key=True)
+
+
+class Event(Base):
+    """A safety-relevant event: fault, e-stop, clipped limit... `detail` is free JSON.
+
+    `trial_index` (not a foreign key) lets the session record an event before its trial is
+    committed; `trial_time_s` is the time within that trial.
+    """
+
+    __tablename__ = "events"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("sessions.id"), index=True)
+    trial_index: Mapped[int | None] = mapped_column(Integer)
+    at: Mapped[dt.datetime] = mapped_column(UTCDateTime)
+    trial_time_s: Mapped[float | None] = mapped_column(Float)
+    kind: Mapped[str] = mapped_column(String(32))
+    detail: Mapped[dict[str, Any]] = mapped_column(JSON)
+
+
+class AuditEntry(Base):
+    """Who changed which field of which record, when, from what to what (JSON-encoded values).
+
+    `actor` is the username (or 'system:...' for command-line administration); `actor_id` the
+    account if there is one. Password hashes are never written here (see accounts).
+    """
+
+    __tablename__ = "audit_log"
+    __table_args__ = (Index("ix_audit_log_entity", "entity", "entity_id"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    at: Mapped[dt.datetime] = mapped_column(UTCDateTime)
+    actor: Mapped[str] = mapped_column(String(64))
+    actor_id: Mapped[int | None] = mapped_column(ForeignKey("therapists.id"))
+    entity: Mapped[str] = mapped_column(String(32))
+    entity_id: Mapped[int | None] = mapped_column(Integer)
+    field: Mapped[str] = mapped_column(String(64))
+    old_value: Mapped[str | None] = mapped_column(Text)
+    new_value: Mapped[str | None] = mapped_column(Text)

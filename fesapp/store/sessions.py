@@ -1,0 +1,356 @@
+"""Therapy sessions: start and end, the candidate bank, trials with their signals, events."""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import selectinload
+
+from fesapp.store.arrays import ArrayError, encode_array
+from fesapp.store.base import RepositoryBase
+from fesapp.store.errors import AlreadyExists, InvalidData, NotFound, PermissionDenied
+from fesapp.store.models import (
+    SIGNAL_NAMES,
+    Candidate,
+    Event,
+    LimitsVersion,
+    Patient,
+    TherapySession,
+    Trial,
+    TrialResidual,
+    TrialSignal,
+)
+
+# Event kinds: a device or sensor fault; the e-stop; a value clipped to a limit; a limit
+# violation that stopped the trial; something the therapist should see; a free note.
+EVENT_KINDS = ("fault", "estop", "clipped", "violation", "warning", "note")
+END_STATUSES = ("completed", "aborted")
+
+
+class CandidateLike(Protocol):
+    zeta: float
+    omega: float
+    k: float
+    T: int
+
+
+@dataclass(frozen=True)
+class EventRecord:
+    """An event to store (with `add_event` or together with a trial)."""
+
+    kind: str
+    detail: Mapping[str, Any] = field(default_factory=dict)
+    trial_index: int | None = None
+    trial_time_s: float | None = None
+    at: dt.datetime | None = None  # default: the store clock
+
+
+@dataclass(frozen=True)
+class TrialRecord:
+    """Everything of one trial, stored in one transaction by `add_trial`.
+
+    `signals` maps names of SIGNAL_NAMES to arrays whose axis 0 is time, all of one length. A
+    'complete' trial needs every signal; an 'aborted' one needs `abort_reason` and at least
+    'time_s', with the samples up to the fault. `residual` has one value per bank candidate.
+    """
+
+    trial_index: int
+    status: str
+    started_at: dt.datetime
+    ended_at: dt.datetime
+    signals: Mapping[str, Any]
+    residual: Any | None = None
+    selected_candidate: int | None = None
+    switched: bool = False
+    error_reference: float | None = None
+    error_intent: float | None = None
+    abort_reason: str | None = None
+    events: Sequence[EventRecord] = ()
+
+
+def _optional_float(name: str, value: float | None) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
+        raise InvalidData(f"{name} must be a number or None, got {value!r}")
+    return float(value)
+
+
+def _json_object(name: str, value: Mapping[str, Any]) -> dict[str, Any]:
+    if not isinstance(value, Mapping):
+        raise InvalidData(f"{name} must be a JSON object (a dict), got {type(value).__name__}")
+    try:  # round-trip so that what is stored is exactly what a reader gets back
+        return json.loads(json.dumps(dict(value), allow_nan=False))
+    except (TypeError, ValueError) as exc:
+        raise InvalidData(f"{name} is not storable as JSON: {exc}") from exc
+
+
+class SessionsMixin(RepositoryBase):
+    # --- sessions ---------------------------------------------------------------------------
+    def start_session(self, patient_id: int, config: Mapping[str, Any]) -> TherapySession:
+        """Start a session of the acting therapist under the patient's current limits."""
+        if self.actor.therapist_id is None:
+            raise PermissionDenied("a session needs a logged-in therapist, not the system")
+        patient = self.get_or_raise(Patient, patient_id, "patient")
+        limits = self.db.scalar(
+            select(LimitsVersion)
+            .where(LimitsVersion.patient_id == patient.id)
+            .order_by(LimitsVersion.version.desc())
+            .limit(1)
+        )
+        if limits is None:
+            raise InvalidData(
+                f"patient {patient.code} has no safety limits; an admin must set them"
+            )
+        session = TherapySession(
+            patient_id=patient.id,
+            therapist_id=self.actor.therapist_id,
+            limits_id=limits.id,
+            started_at=self.now(),
+            status="running",
+            config=_json_object("session configuration", config),
+        )
+        self.db.add(session)
+        self.db.flush()
+        self.audit_changes(
+            "session",
+            session.id,
+            {},
+            {
+                "patient_id": session.patient_id,
+                "therapist_id": session.therapist_id,
+                "limits_id": session.limits_id,
+                "status": session.status,
+                "started_at": session.started_at,
+            },
+        )
+        return session
+
+    def get_session(self, session_id: int) -> TherapySession:
+        return self.get_or_raise(TherapySession, session_id, "session")
+
+    def _running(self, session_id: int) -> TherapySession:
+        session = self.get_session(session_id)
+        if session.status != "running":
+            raise InvalidData(f"session {session_id} is {session.status}, not running")
+        return session
+
+    def end_session(
+        self, session_id: int, status: str = "completed", reason: str | None = None
+    ) -> TherapySession:
+        if status not in END_STATUSES:
+            raise InvalidData(f"a session ends {' or '.join(END_STATUSES)}, not {status!r}")
+        if status == "aborted" and not reason:
+            raise InvalidData("an aborted session needs a reason")
+        session = self._running(session_id)
+        self._close(session, status, reason)
+        return session
+
+    def _close(self, session: TherapySession, status: str, reason: str | None) -> None:
+        before = {"status": session.status, "ended_at": None, "end_reason": session.end_reason}
+        session.status, session.ended_at, session.end_reason = status, self.now(), reason
+        after = {"status": status, "ended_at": session.ended_at, "end_reason": reason}
+        self.audit_changes("session", session.id, before, after)
+
+    def mark_interrupted_sessions(self) -> list[int]:
+        """Sessions left 'running' by a crash become 'interrupted'. Call at start-up only when
+        no other instance of the app uses the same database."""
+        stale = list(
+            self.db.scalars(select(TherapySession).where(TherapySession.status == "running"))
+        )
+        for session in stale:
+            self._close(session, "interrupted", "the application stopped during the session")
+        return [s.id for s in stale]
+
+    def list_sessions(self, patient_id: int) -> list[TherapySession]:
+        """The patient's sessions, oldest first."""
+        self.get_or_raise(Patient, patient_id, "patient")
+        return list(
+            self.db.scalars(
+                select(TherapySession)
+                .where(TherapySession.patient_id == patient_id)
+                .order_by(TherapySession.started_at, TherapySession.id)
+            )
+        )
+
+    def load_session(self, session_id: int) -> TherapySession:
+        """A session with everything loaded (patient, therapist, limits, bank, trials with
+        signals and residuals, events), usable after the unit of work ends. Identity is not
+        loaded: there is no relationship to it."""
+        session = self.db.scalar(
+            select(TherapySession)
+            .where(TherapySession.id == session_id)
+            .options(
+                selectinload(TherapySession.patient),
+                selectinload(TherapySession.therapist),
+                selectinload(TherapySession.limits).selectinload(LimitsVersion.channels),
+                selectinload(TherapySession.candidates),
+                selectinload(TherapySession.trials).selectinload(Trial.signals),
+                selectinload(TherapySession.trials).selectinload(Trial.residual),
+                selectinload(TherapySession.events),
+            )
+        )
+        if session is None:
+            raise NotFound(f"session {session_id} does not exist")
+        return session
+
+    # --- candidate bank ---------------------------------------------------------------------
+    def store_bank(self, session_id: int, candidates: Sequence[CandidateLike]) -> int:
+        """Store the session's candidate bank once (index = position); returns its size."""
+        self._running(session_id)
+        if self.db.scalar(select(Candidate.session_id).where(Candidate.session_id == session_id)):
+            raise AlreadyExists(f"session {session_id} already has its candidate bank")
+        if not candidates:
+            raise InvalidData("the candidate bank is empty")
+        rows = []
+        for i, c in enumerate(candidates):
+            values = (c.zeta, c.omega, c.k, c.T)
+            if not all(math.isfinite(float(v)) for v in values) or float(c.T) != int(c.T):
+                raise InvalidData(f"candidate {i} has invalid parameters {values!r}")
+            rows.append(
+                {
+                    "session_id": session_id,
+                    "candidate_index": i,
+                    "zeta": float(c.zeta),
+                    "omega": float(c.omega),
+                    "k": float(c.k),
+                    "T": int(c.T),
+                }
+            )
+        self.db.execute(Candidate.__table__.insert(), rows)
+        return len(rows)
+
+    def bank_size(self, session_id: int) -> int:
+        return len(
+            self.db.scalars(
+                select(Candidate.candidate_index).where(Candidate.session_id == session_id)
+            ).all()
+        )
+
+    # --- trials -----------------------------------------------------------------------------
+    def add_trial(self, session_id: int, record: TrialRecord) -> Trial:
+        """Store one trial with all its signals, its residual and its events, atomically (the
+        unit of work commits them together or not at all)."""
+        self._running(session_id)
+        if record.status not in ("complete", "aborted"):
+            raise InvalidData(f"trial status must be complete or aborted, not {record.status!r}")
+        if (record.status == "aborted") != bool(record.abort_reason):
+            raise InvalidData("an aborted trial needs an abort_reason; a complete one has none")
+        if isinstance(record.trial_index, bool) or not isinstance(record.trial_index, int):
+            raise InvalidData(f"trial_index must be an integer, got {record.trial_index!r}")
+        if record.trial_index < 0:
+            raise InvalidData(f"trial_index must be >= 0, got {record.trial_index}")
+        if record.ended_at < record.started_at:
+            raise InvalidData("a trial cannot end before it starts")
+        exists = select(Trial.id).where(
+            Trial.session_id == session_id, Trial.trial_index == record.trial_index
+        )
+        if self.db.scalar(exists) is not None:
+            raise AlreadyExists(f"session {session_id} already has trial {record.trial_index}")
+        signals, n_samples = self._encode_signals(record)
+        bank = self.bank_size(session_id)
+        if record.selected_candidate is not None and not 0 <= record.selected_candidate < bank:
+            raise InvalidData(
+                f"selected candidate {record.selected_candidate} is not in the bank of {bank}"
+            )
+        trial = Trial(
+            session_id=session_id,
+            trial_index=record.trial_index,
+            status=record.status,
+            abort_reason=record.abort_reason or None,
+            selected_candidate=record.selected_candidate,
+            switched=bool(record.switched),
+            error_reference=_optional_float("error_reference", record.error_reference),
+            error_intent=_optional_float("error_intent", record.error_intent),
+            n_samples=n_samples,
+            started_at=record.started_at,
+            ended_at=record.ended_at,
+            signals=signals,
+        )
+        if record.residual is not None:
+            trial.residual = self._encode_residual(record.residual, bank)
+        self.db.add(trial)
+        for ev in record.events:
+            self.add_event(session_id, ev)
+        self.db.flush()
+        return trial
+
+    @staticmethod
+    def _encode_signals(record: TrialRecord) -> tuple[list[TrialSignal], int]:
+        unknown = sorted(set(record.signals) - set(SIGNAL_NAMES))
+        if unknown:
+            raise InvalidData(f"unknown signals {unknown}; known are {', '.join(SIGNAL_NAMES)}")
+        needed = SIGNAL_NAMES if record.status == "complete" else ("time_s",)
+        missing = [n for n in needed if n not in record.signals]
+        if missing:
+            raise InvalidData(f"a {record.status} trial needs signals {', '.join(missing)}")
+        rows, lengths = [], {}
+        for name in SIGNAL_NAMES:
+            if name not in record.signals:
+                continue
+            try:
+                enc = encode_array(record.signals[name])
+            except ArrayError as exc:
+                raise InvalidData(f"signal {name}: {exc}") from exc
+            if not enc.shape:
+                raise InvalidData(f"signal {name} must have a time axis, got a scalar")
+            lengths[name] = enc.shape[0]
+            rows.append(
+                TrialSignal(name=name, dtype=enc.dtype, shape=list(enc.shape), data=enc.data)
+            )
+        if len(set(lengths.values())) != 1:
+            raise InvalidData(f"signals must have the same number of samples, got {lengths}")
+        return rows, lengths["time_s"]
+
+    @staticmethod
+    def _encode_residual(residual: Any, bank: int) -> TrialResidual:
+        try:
+            enc = encode_array(residual)
+        except ArrayError as exc:
+            raise InvalidData(f"residual: {exc}") from exc
+        if enc.shape != (bank,):
+            raise InvalidData(
+                f"residual must hold one value per candidate ({bank}), got shape {enc.shape}"
+            )
+        return TrialResidual(dtype=enc.dtype, shape=list(enc.shape), data=enc.data)
+
+    def list_trials(self, session_id: int) -> list[Trial]:
+        self.get_session(session_id)
+        return list(
+            self.db.scalars(
+                select(Trial).where(Trial.session_id == session_id).order_by(Trial.trial_index)
+            )
+        )
+
+    # --- events -----------------------------------------------------------------------------
+    def add_event(self, session_id: int, event: EventRecord) -> Event:
+        """Store an event now (it commits with this unit of work, before or apart from any
+        trial). Allowed on ended sessions too, e.g. a fault found while stopping."""
+        self.get_session(session_id)
+        if event.kind not in EVENT_KINDS:
+            raise InvalidData(
+                f"event kind must be one of {', '.join(EVENT_KINDS)}, not {event.kind!r}"
+            )
+        row = Event(
+            session_id=session_id,
+            trial_index=event.trial_index,
+            at=event.at or self.now(),
+            trial_time_s=_optional_float("trial_time_s", event.trial_time_s),
+            kind=event.kind,
+            detail=_json_object("event detail", event.detail),
+        )
+        self.db.add(row)
+        return row
+
+    def list_events(self, session_id: int) -> list[Event]:
+        self.get_session(session_id)
+        return list(
+            self.db.scalars(select(Event).where(Event.session_id == session_id).order_by(Event.id))
+        )
