@@ -1,0 +1,129 @@
+"""`fesapp user add|passwd|disable|enable|list`: manage therapist accounts from a shell.
+
+Passwords come from a prompt with confirmation (getpass, not echoed), or from the first line
+of stdin with `--password-stdin` or when stdin is not a terminal (for scripts). A password is
+never printed or logged. Changes are audited as the system actor `system:cli:<os user>`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import getpass
+import os
+import sys
+
+from fesapp.cli import UsageError
+from fesapp.cli.db import add_db_option
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("user", help="manage therapist and admin accounts")
+    sub = parser.add_subparsers(dest="user_command", metavar="ACTION", required=True)
+
+    add = sub.add_parser("add", help="create an account")
+    add.add_argument("name")
+    add.add_argument("--role", choices=("therapist", "admin"), required=True)
+    _password_option(add)
+    add_db_option(add)
+    add.set_defaults(func=run_add)
+
+    passwd = sub.add_parser("passwd", help="set a new password (also lifts a lockout)")
+    passwd.add_argument("name")
+    _password_option(passwd)
+    add_db_option(passwd)
+    passwd.set_defaults(func=run_passwd)
+
+    for action, text in (("disable", "disable an account"), ("enable", "enable an account")):
+        p = sub.add_parser(action, help=text)
+        p.add_argument("name")
+        add_db_option(p)
+        p.set_defaults(func=run_set_active, active=action == "enable")
+
+    listing = sub.add_parser("list", help="list accounts")
+    add_db_option(listing)
+    listing.set_defaults(func=run_list)
+
+
+def _password_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--password-stdin",
+        action="store_true",
+        help="read the password from the first line of stdin (implied when stdin is not a TTY)",
+    )
+
+
+def read_password(from_stdin: bool) -> str:
+    if from_stdin or not sys.stdin.isatty():
+        line = sys.stdin.readline()
+        if not line:
+            raise UsageError("no password on stdin")
+        return line.removesuffix("\n").removesuffix("\r")
+    first = getpass.getpass("New password: ")
+    if getpass.getpass("Repeat password: ") != first:
+        raise UsageError("the passwords do not match; nothing was changed")
+    return first
+
+
+def _actor():  # -> fesapp.store.Actor
+    from fesapp.store import Actor
+
+    try:
+        who = getpass.getuser()
+    except (KeyError, OSError):
+        who = f"uid{os.getuid()}"
+    return Actor.system(f"cli:{who}"[:56])
+
+
+def _run(args: argparse.Namespace, action) -> None:  # action(repo) -> None
+    from fesapp.store import StoreError, open_store
+
+    try:
+        with open_store(args.db) as store, store.unit_of_work(_actor()) as repo:
+            action(repo)
+    except (StoreError, ValueError) as exc:
+        raise UsageError(str(exc)) from exc
+
+
+def run_add(args: argparse.Namespace) -> int:
+    from fesapp.store.accounts import check_password_policy
+
+    password = read_password(args.password_stdin)
+    try:
+        check_password_policy(password, args.name)  # before opening the database
+    except ValueError as exc:
+        raise UsageError(str(exc)) from exc
+    _run(args, lambda repo: repo.create_therapist(args.name, password, args.role))
+    print(f"created {args.role} {args.name}")
+    return 0
+
+
+def run_passwd(args: argparse.Namespace) -> int:
+    password = read_password(args.password_stdin)
+    _run(args, lambda repo: repo.set_password(args.name, password))
+    print(f"password of {args.name} changed")
+    return 0
+
+
+def run_set_active(args: argparse.Namespace) -> int:
+    _run(args, lambda repo: repo.set_active(args.name, args.active))
+    print(f"{args.name} {'enabled' if args.active else 'disabled'}")
+    return 0
+
+
+def run_list(args: argparse.Namespace) -> int:
+    rows: list[tuple[str, str, str]] = []
+
+    def collect(repo) -> None:
+        for t in repo.list_therapists():
+            state = "active" if t.active else "disabled"
+            if t.locked_until is not None and t.locked_until > repo.now():
+                state += f", locked until {t.locked_until:%Y-%m-%d %H:%M} UTC"
+            rows.append((t.username, t.role, state))
+
+    _run(args, collect)
+    if not rows:
+        print("no accounts")
+    width = max((len(r[0]) for r in rows), default=0)
+    for name, role, state in rows:
+        print(f"{name:<{width}}  {role:<9}  {state}")
+    return 0

@@ -1,0 +1,86 @@
+"""Test data for the store tests: a manual wall clock, limits, trials."""
+
+from __future__ import annotations
+
+import datetime as dt
+
+import numpy as np
+from argon2 import PasswordHasher
+
+from fesapp.store import Actor, ChannelLimit, SafetyLimits, TrialRecord
+from fesapp.store.models import SIGNAL_NAMES
+
+SYSTEM = Actor.system("test")
+PASSWORD = "correct horse battery"
+# Cheap Argon2id parameters keep the tests fast; production uses argon2-cffi's defaults.
+FAST_HASHER = PasswordHasher(time_cost=1, memory_cost=64, parallelism=1)
+T0 = dt.datetime(2026, 3, 2, 9, 0, tzinfo=dt.UTC)
+
+
+class ManualUTC:
+    """A wall clock for tests: starts at a fixed instant, moves only when told."""
+
+    def __init__(self) -> None:
+        self.value = T0
+
+    def __call__(self) -> dt.datetime:
+        return self.value
+
+    def advance(self, seconds: float) -> None:
+        self.value += dt.timedelta(seconds=seconds)
+
+
+def example_limits(**changes: object) -> SafetyLimits:
+    values: dict[str, object] = {
+        "channels": (ChannelLimit(1, 40.0, 300.0), ChannelLimit(2, 30.0, 250.0)),
+        "max_frequency_hz": 40.0,
+        "max_pulse_width_step_us": 20.0,
+        "angle_min_rad": -0.1,
+        "angle_max_rad": 2.2,
+        "max_trial_s": 8.0,
+        "max_session_s": 3600.0,
+    }
+    values.update(changes)
+    return SafetyLimits(**values)  # type: ignore[arg-type]
+
+
+def trial_signals(n: int, seed: int = 0, channels: int = 2) -> dict[str, np.ndarray]:
+    """Signals of n samples with the dtypes a session would use."""
+    rng = np.random.default_rng(seed)
+    return {
+        "time_s": np.arange(n) * 0.01,
+        "reference": rng.standard_normal(n),
+        "angle": rng.standard_normal(n).astype(np.float32),
+        "applied_input": rng.standard_normal(n),
+        "pulse_width_us": rng.integers(0, 500, size=(n, channels)).astype(np.int16),
+        "current_ma": rng.integers(0, 130, size=(n, channels)).astype(np.uint8),
+        "voluntary_effort": rng.standard_normal(n),
+    }
+
+
+def make_trial(
+    index: int,
+    n: int = 50,
+    *,
+    status: str = "complete",
+    bank: int | None = None,
+    seed: int | None = None,
+    **fields: object,
+) -> TrialRecord:
+    signals = trial_signals(n, seed=index if seed is None else seed)
+    if status == "aborted":
+        fields.setdefault("abort_reason", "e-stop")
+    residual = None if bank is None else np.linspace(0.0, 1.0, bank) + index
+    start = T0 + dt.timedelta(minutes=index)
+    return TrialRecord(
+        trial_index=index,
+        status=status,
+        started_at=start,
+        ended_at=start + dt.timedelta(seconds=n * 0.01),
+        signals=signals,
+        residual=residual,
+        **fields,  # type: ignore[arg-type]
+    )
+
+
+assert set(trial_signals(1)) == set(SIGNAL_NAMES)
