@@ -14,8 +14,9 @@ from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
 from sqlalchemy import Connection, Engine, text
+from sqlalchemy.exc import DBAPIError
 
-from fesapp.store.db import make_engine, sqlite_path
+from fesapp.store.db import StoreError, make_engine, parse_url, resolve_url, sqlite_path
 
 
 def migrations_dir() -> Path:
@@ -58,9 +59,18 @@ def upgrade(url: str | None = None, revision: str = "head") -> None:
     """Migrate the database at `url` (see `resolve_url`) to `revision`."""
     engine = make_engine(url)
     try:
-        upgrade_engine(engine, revision)
+        upgrade_engine_checked(engine, revision)
     finally:
         engine.dispose()
+
+
+def upgrade_engine_checked(engine: Engine, revision: str = "head") -> None:
+    """`upgrade_engine`, with database errors (unreachable, damaged, locked) as StoreError."""
+    try:
+        upgrade_engine(engine, revision)
+    except DBAPIError as exc:
+        where = engine.url.render_as_string(hide_password=True)
+        raise StoreError(f"cannot migrate the database {where}: {exc.orig}") from exc
 
 
 @dataclass(frozen=True)
@@ -79,15 +89,22 @@ class DatabaseStatus:
 
 def status(url: str | None = None) -> DatabaseStatus:
     """Revision and integrity of the database at `url`, without changing it."""
+    path = sqlite_path(parse_url(resolve_url(url)))
+    if path is not None and not path.exists():
+        raise StoreError(f"there is no database file {path} (`fesapp db upgrade` creates it)")
     engine = make_engine(url)
     try:
-        with engine.connect() as connection:
-            current = current_revision(connection)
-            if engine.dialect.name == "sqlite":
-                rows = connection.execute(text("PRAGMA integrity_check")).scalars().all()
-                integrity = "; ".join(str(r) for r in rows)
-            else:
-                integrity = "not applicable"
+        try:
+            with engine.connect() as connection:
+                current = current_revision(connection)
+                if engine.dialect.name == "sqlite":
+                    rows = connection.execute(text("PRAGMA integrity_check")).scalars().all()
+                    integrity = "; ".join(str(r) for r in rows)
+                else:
+                    integrity = "not applicable"
+        except DBAPIError as exc:
+            where = engine.url.render_as_string(hide_password=True)
+            raise StoreError(f"cannot read the database {where}: {exc.orig}") from exc
         path = sqlite_path(engine.url)
         mode = path.stat().st_mode & 0o777 if path is not None else None
         return DatabaseStatus(

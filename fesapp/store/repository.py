@@ -24,7 +24,7 @@ from sqlalchemy.orm import sessionmaker
 from fesapp.store.accounts import AccountsMixin, AuthError
 from fesapp.store.base import Actor, Clock, utc_now
 from fesapp.store.db import make_engine
-from fesapp.store.migrate import upgrade_engine
+from fesapp.store.migrate import upgrade_engine_checked
 from fesapp.store.models import AuditEntry
 from fesapp.store.patients import PatientsMixin
 from fesapp.store.sessions import SessionsMixin
@@ -105,7 +105,7 @@ def open_store(
     engine = make_engine(url)
     try:
         if migrate:
-            upgrade_engine(engine)
+            upgrade_engine_checked(engine)
     except BaseException:
         engine.dispose()
         raise

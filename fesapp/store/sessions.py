@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import selectinload
 
 from fesapp.store.arrays import ArrayError, encode_array
@@ -228,11 +228,9 @@ class SessionsMixin(RepositoryBase):
         return len(rows)
 
     def bank_size(self, session_id: int) -> int:
-        return len(
-            self.db.scalars(
-                select(Candidate.candidate_index).where(Candidate.session_id == session_id)
-            ).all()
-        )
+        """Number of candidates stored for the session (0 before `store_bank`)."""
+        query = select(func.count()).where(Candidate.session_id == session_id)
+        return int(self.db.scalar(query.select_from(Candidate)) or 0)
 
     # --- trials -----------------------------------------------------------------------------
     def add_trial(self, session_id: int, record: TrialRecord) -> Trial:

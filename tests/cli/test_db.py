@@ -1,0 +1,83 @@
+"""`fesapp db upgrade|check`."""
+
+from __future__ import annotations
+
+import os
+import sqlite3
+
+import pytest
+
+import fesapp.cli
+from fesapp.store.migrate import head_revision
+
+
+@pytest.fixture(autouse=True)
+def only_store_commands(monkeypatch: pytest.MonkeyPatch) -> None:
+    # Other subcommands are not needed here; keeps these tests independent of them.
+    monkeypatch.setattr(fesapp.cli, "SUBCOMMANDS", ("db", "user"))
+
+
+def test_check_empty_then_upgrade_then_ok(tmp_path, capsys) -> None:
+    url = f"sqlite:///{tmp_path / 'x.db'}"
+    assert fesapp.cli.main(["db", "check", "--db", url]) == 2
+    assert "no database file" in capsys.readouterr().err
+    assert not (tmp_path / "x.db").exists()  # check never creates a database
+    (tmp_path / "x.db").touch(mode=0o600)
+    assert fesapp.cli.main(["db", "check", "--db", url]) == 1
+    out = capsys.readouterr().out
+    assert "revision:  none" in out and "NOT OK" in out
+    assert fesapp.cli.main(["db", "upgrade", "--db", url]) == 0
+    assert head_revision() in capsys.readouterr().out
+    assert fesapp.cli.main(["db", "check", "--db", url]) == 0
+    out = capsys.readouterr().out
+    assert f"{head_revision()} (head, up to date)" in out
+    assert "integrity: ok" in out and "file mode: 0600" in out and "status:    ok" in out
+
+
+def test_db_from_environment(tmp_path, monkeypatch: pytest.MonkeyPatch, capsys) -> None:
+    path = tmp_path / "env.db"
+    monkeypatch.setenv("FESAPP_DB", f"sqlite:///{path}")
+    assert fesapp.cli.main(["db", "upgrade"]) == 0
+    assert path.exists()
+
+
+def test_check_fails_on_readable_file(tmp_path, capsys) -> None:
+    path = tmp_path / "x.db"
+    url = f"sqlite:///{path}"
+    assert fesapp.cli.main(["db", "upgrade", "--db", url]) == 0
+    os.chmod(path, 0o644)
+    assert fesapp.cli.main(["db", "check", "--db", url]) == 1
+    assert "READABLE BY OTHERS" in capsys.readouterr().out
+
+
+def test_check_fails_on_damaged_database(tmp_path, capsys) -> None:
+    path = tmp_path / "x.db"
+    url = f"sqlite:///{path}"
+    assert fesapp.cli.main(["db", "upgrade", "--db", url]) == 0
+    with sqlite3.connect(path) as conn:
+        conn.execute("PRAGMA journal_mode=DELETE")
+        conn.execute("CREATE TABLE filler (x TEXT)")
+        conn.executemany("INSERT INTO filler VALUES (?)", [("y" * 500,) for _ in range(400)])
+        conn.execute("CREATE INDEX ix_filler ON filler (x)")
+    page = 4096
+    with open(path, "r+b") as f:  # scribble over a page in the middle of the file
+        size = f.seek(0, 2)
+        f.seek((size // page // 2) * page + 100)
+        f.write(b"\xa5" * 600)
+    assert fesapp.cli.main(["db", "check", "--db", url]) == 1
+    out = capsys.readouterr().out
+    assert "malformed" in out and "status:    NOT OK" in out
+
+
+def test_unreadable_file_is_a_clear_error(tmp_path, capsys) -> None:
+    path = tmp_path / "x.db"
+    path.write_bytes(b"this is not a database" * 100)
+    assert fesapp.cli.main(["db", "check", "--db", f"sqlite:///{path}"]) == 2
+    assert "cannot read the database" in capsys.readouterr().err
+    assert fesapp.cli.main(["db", "upgrade", "--db", f"sqlite:///{path}"]) == 2
+    assert "cannot migrate the database" in capsys.readouterr().err
+
+
+def test_bad_url_is_a_usage_error(capsys) -> None:
+    assert fesapp.cli.main(["db", "check", "--db", "mysql://nope/x"]) == 2
+    assert "unsupported database" in capsys.readouterr().err
