@@ -7,70 +7,45 @@ complete without all its signals.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import random
-import select
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 from fesapp.control.bank import grid_candidates
 from fesapp.store import open_store, status
 from fesapp.store.models import SIGNAL_NAMES
+from tests.store.crash_child import write_trials
 from tests.store.factories import FAST_HASHER, PASSWORD, SYSTEM, example_limits
 
-ROOT = Path(__file__).resolve().parents[2]
-KILLS = 20
-
-CHILD = r"""
-import sys, random
-from fesapp.store import Actor, open_store
-from tests.store.factories import FAST_HASHER, make_trial
-url = sys.argv[1]
-session_id, therapist_id, seed = map(int, sys.argv[2:5])
-rng = random.Random(seed)
-actor = Actor("tess", "therapist", therapist_id)
-store = open_store(url, migrate=False, hasher=FAST_HASHER)
-with store.unit_of_work(actor) as repo:
-    index = len(repo.list_trials(session_id))
-    bank = repo.bank_size(session_id)
-print("ready", flush=True)
-while True:
-    n = rng.randrange(1, 3000)
-    aborted = rng.random() < 0.2
-    record = make_trial(index, n, status="aborted" if aborted else "complete", bank=bank,
-                        selected_candidate=index % bank)
-    with store.unit_of_work(actor) as repo:
-        repo.add_trial(session_id, record)
-    print("committed", index, n, flush=True)
-    index += 1
-"""
+KILLS = 25
+# A fork server with the store preloaded starts writers in milliseconds; it has never opened
+# the database, so every writer starts from a clean process image.
+_CONTEXT = multiprocessing.get_context("forkserver")
+_CONTEXT.set_forkserver_preload(["fesapp.store", "tests.store.crash_child"])
 
 
-def _run_child(url: str, session_id: int, therapist_id: int, seed: int, rng: random.Random):
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    child = subprocess.Popen(
-        [sys.executable, "-c", CHILD, url, str(session_id), str(therapist_id), str(seed)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-        cwd=ROOT,
+def _run_child(url: str, session_id: int, therapist_id: int, seed: int, rng, log: Path):
+    ready = _CONTEXT.Event()
+    child = _CONTEXT.Process(
+        target=write_trials, args=(url, session_id, therapist_id, seed, str(log), ready)
     )
-    assert child.stdout is not None
-    ready, _, _ = select.select([child.stdout], [], [], 20)
-    assert ready and child.stdout.readline().strip() == "ready", child.stderr.read()
+    child.start()
+    assert ready.wait(30), "the writer did not start"
     time.sleep(rng.uniform(0.0, 0.3))
-    child.send_signal(signal.SIGKILL)
-    out, err = child.communicate(timeout=10)
-    assert child.returncode == -signal.SIGKILL, err
+    os.kill(child.pid, signal.SIGKILL)
+    child.join(10)
+    assert child.exitcode == -signal.SIGKILL
+
+
+def _reported(log: Path) -> dict[int, int]:
     committed = {}
-    for line in out.splitlines():
-        if line.startswith("committed") and len(line.split()) == 3:  # a cut line was not reported
-            _, index, n = line.split()
-            committed[int(index)] = int(n)
+    for line in log.read_text().splitlines():
+        parts = line.split()
+        if len(parts) == 3 and parts[0] == "committed":  # a line cut by the kill is not counted
+            committed[int(parts[1])] = int(parts[2])
     return committed
 
 
@@ -88,9 +63,10 @@ def test_sigkill_while_writing_trials_loses_at_most_the_trial_in_progress(tmp_pa
             repo.store_bank(session.id, grid_candidates(grid))
 
     rng = random.Random(20261213)
-    reported: dict[int, int] = {}
+    log = tmp_path / "committed.log"
     for kill in range(KILLS):
-        reported.update(_run_child(url, session.id, actor.therapist_id, kill, rng))
+        _run_child(url, session.id, actor.therapist_id, kill, rng, log)
+    reported = _reported(log)
 
     st = status(url)
     assert st.integrity == "ok" and st.current == st.head
