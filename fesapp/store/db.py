@@ -5,6 +5,12 @@
 - SQLite: the file is created mode 0600 before SQLAlchemy opens it (SQLite gives its -wal and
   -shm files the database file's mode); every connection gets WAL, synchronous FULL and
   foreign keys ON.
+- SQLite transactions: the sqlite3 module's own transaction handling is switched off (it would
+  run DDL outside any transaction, so a crash during a migration could leave half a schema);
+  SQLAlchemy's begin emits `BEGIN IMMEDIATE` instead. Every unit of work, migrations included,
+  is then one real transaction that takes the write lock up front: units of work serialize
+  (waiting up to the busy timeout) instead of failing later with SQLITE_BUSY when a read turns
+  into a write. Readers of the WAL outside the app (backups, `sqlite3`) are not blocked.
 - PostgreSQL (`postgresql+psycopg://...`) goes through the same models and migrations.
 """
 
@@ -71,14 +77,18 @@ def ensure_private_file(path: Path) -> None:
     os.chmod(path, 0o600)  # the umask may have removed bits but never adds them; be explicit
 
 
+BUSY_TIMEOUT_MS = 30_000
+
+
 def _sqlite_on_connect(dbapi_connection: Any, connection_record: Any) -> None:
+    dbapi_connection.isolation_level = None  # no implicit BEGIN/COMMIT by the sqlite3 module
     cursor = dbapi_connection.cursor()
     try:
         cursor.execute("PRAGMA journal_mode=WAL")
         mode = cursor.fetchone()[0]
         cursor.execute("PRAGMA synchronous=FULL")
         cursor.execute("PRAGMA foreign_keys=ON")
-        cursor.execute("PRAGMA busy_timeout=30000")
+        cursor.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
     finally:
         cursor.close()
     if str(mode).lower() not in ("wal", "memory"):
@@ -94,4 +104,9 @@ def make_engine(url: str | None = None, **options: Any) -> Engine:
     engine = create_engine(parsed, **options)
     if parsed.get_backend_name() == "sqlite":
         event.listen(engine, "connect", _sqlite_on_connect)
+        event.listen(engine, "begin", _sqlite_begin)
     return engine
+
+
+def _sqlite_begin(connection: Any) -> None:
+    connection.exec_driver_sql("BEGIN IMMEDIATE")

@@ -45,13 +45,26 @@ def current_revision(connection: Connection) -> str | None:
     return MigrationContext.configure(connection).get_current_revision()
 
 
+# Any constant: PostgreSQL advisory lock that keeps two app instances from migrating at once.
+_PG_MIGRATION_LOCK = 0x46455341  # "FESA"
+
+
+def _lock(connection: Connection) -> None:
+    """Serialize migrations. SQLite: the transaction began with BEGIN IMMEDIATE (see db)."""
+    if connection.dialect.name == "postgresql":
+        connection.execute(text(f"SELECT pg_advisory_xact_lock({_PG_MIGRATION_LOCK})"))
+
+
 def upgrade_engine(engine: Engine, revision: str = "head") -> None:
+    """Upgrade in one transaction: all of it is applied, or none (also on SQLite)."""
     with engine.begin() as connection:
+        _lock(connection)
         command.upgrade(alembic_config(connection), revision)
 
 
 def downgrade_engine(engine: Engine, revision: str) -> None:
     with engine.begin() as connection:
+        _lock(connection)
         command.downgrade(alembic_config(connection), revision)
 
 

@@ -33,13 +33,33 @@ def test_bad_urls_are_refused_clearly(url: str) -> None:
 def test_every_sqlite_connection_gets_wal_full_sync_foreign_keys(tmp_path) -> None:
     engine = make_engine(f"sqlite:///{tmp_path / 'a.db'}")
     try:
-        conns = [engine.connect() for _ in range(3)]  # distinct pooled connections
+        conns = [engine.raw_connection() for _ in range(3)]  # distinct DBAPI connections
         for conn in conns:
-            assert conn.execute(text("PRAGMA journal_mode")).scalar() == "wal"
-            assert conn.execute(text("PRAGMA synchronous")).scalar() == 2  # FULL
-            assert conn.execute(text("PRAGMA foreign_keys")).scalar() == 1
+            cursor = conn.cursor()
+            for pragma, expected in (
+                ("journal_mode", "wal"),
+                ("synchronous", 2),
+                ("foreign_keys", 1),
+            ):
+                cursor.execute(f"PRAGMA {pragma}")
+                assert cursor.fetchone()[0] == expected, pragma  # synchronous 2 = FULL
+            cursor.close()
         for conn in conns:
             conn.close()
+    finally:
+        engine.dispose()
+
+
+def test_sqlite_units_of_work_are_real_transactions(tmp_path) -> None:
+    """DDL included: the sqlite3 module's implicit transaction handling is off."""
+    engine = make_engine(f"sqlite:///{tmp_path / 'a.db'}")
+    try:
+        with pytest.raises(RuntimeError), engine.begin() as conn:
+            conn.execute(text("CREATE TABLE t (x INTEGER)"))
+            assert conn.connection.dbapi_connection.in_transaction
+            raise RuntimeError("roll back")
+        with engine.connect() as conn:
+            assert conn.execute(text("SELECT count(*) FROM sqlite_master")).scalar() == 0
     finally:
         engine.dispose()
 
