@@ -276,3 +276,25 @@ def _with(record, **changes):
     import dataclasses
 
     return dataclasses.replace(record, **changes)
+
+
+def test_loading_a_session_never_reads_identity(store, therapist) -> None:
+    """Reports load sessions; identifying details must not be among what they get."""
+    from sqlalchemy import event
+
+    session_id = _start(store, therapist)
+    with store.unit_of_work(SYSTEM) as repo:
+        repo.set_identity(repo.get_patient_by_code("P-001").id, full_name="Erika Mustermann")
+        repo.add_trial(session_id, make_trial(0))
+    statements: list[str] = []
+    listener = lambda *args: statements.append(args[2])  # noqa: E731 (statement text)
+    event.listen(store.engine, "before_cursor_execute", listener)
+    try:
+        with store.unit_of_work(therapist) as repo:
+            loaded = repo.load_session(session_id)
+    finally:
+        event.remove(store.engine, "before_cursor_execute", listener)
+    assert statements and not any("patient_identities" in s for s in statements)
+    assert not hasattr(loaded.patient, "identity")
+    with pytest.raises(KeyError, match="no signal"):
+        loaded.trials[0].signal("nonexistent")
