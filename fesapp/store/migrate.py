@@ -13,6 +13,7 @@ from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
+from alembic.util.exc import CommandError
 from sqlalchemy import Connection, Engine, text
 from sqlalchemy.exc import DBAPIError
 
@@ -79,11 +80,15 @@ def upgrade(url: str | None = None, revision: str = "head") -> None:
 
 def upgrade_engine_checked(engine: Engine, revision: str = "head") -> None:
     """`upgrade_engine`, with database errors (unreachable, damaged, locked) as StoreError."""
+    where = engine.url.render_as_string(hide_password=True)
     try:
         upgrade_engine(engine, revision)
     except DBAPIError as exc:
-        where = engine.url.render_as_string(hide_password=True)
         raise StoreError(f"cannot migrate the database {where}: {exc.orig}") from exc
+    except CommandError as exc:  # e.g. a revision this version of fesapp does not know
+        raise StoreError(
+            f"cannot migrate the database {where}: {exc}. Was it written by a newer fesapp?"
+        ) from exc
 
 
 @dataclass(frozen=True)

@@ -68,18 +68,15 @@ class PatientsMixin(RepositoryBase):
     def search_patients(self, text: str, *, include_names: bool = False) -> list[Patient]:
         """Patients whose code (or, with include_names, identity name) contains `text`,
         case-insensitively."""
-        pattern = f"%{text.strip().lower()}%"
+        needle = text.strip().lower()
         query = select(Patient).order_by(Patient.code)
+        match_code = func.lower(Patient.code).contains(needle, autoescape=True)  # % and _ literal
         if include_names:
             query = query.outerjoin(PatientIdentity, PatientIdentity.patient_id == Patient.id)
-            query = query.where(
-                or_(
-                    func.lower(Patient.code).like(pattern),
-                    func.lower(PatientIdentity.full_name).like(pattern),
-                )
-            )
+            match_name = func.lower(PatientIdentity.full_name).contains(needle, autoescape=True)
+            query = query.where(or_(match_code, match_name))
         else:
-            query = query.where(func.lower(Patient.code).like(pattern))
+            query = query.where(match_code)
         return list(self.db.scalars(query))
 
     def set_patient_code(self, patient_id: int, code: str) -> Patient:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 import json
 import math
@@ -22,6 +23,7 @@ from fesapp.store.models import (
     Event,
     LimitsVersion,
     Patient,
+    Therapist,
     TherapySession,
     Trial,
     TrialResidual,
@@ -56,6 +58,7 @@ class EventRecord:
 class TrialRecord:
     """Everything of one trial, stored in one transaction by `add_trial`.
 
+    `events` are stored with the trial (their `trial_index` defaults to this trial's).
     `signals` maps names of SIGNAL_NAMES to arrays whose axis 0 is time, all of one length. A
     'complete' trial needs every signal; an 'aborted' one needs `abort_reason` and at least
     'time_s', with the samples up to the fault. `residual` has one value per bank candidate.
@@ -98,6 +101,9 @@ class SessionsMixin(RepositoryBase):
         """Start a session of the acting therapist under the patient's current limits."""
         if self.actor.therapist_id is None:
             raise PermissionDenied("a session needs a logged-in therapist, not the system")
+        account = self.get_or_raise(Therapist, self.actor.therapist_id, "account")
+        if not account.active:
+            raise PermissionDenied(f"account {account.username!r} is disabled")
         patient = self.get_or_raise(Patient, patient_id, "patient")
         limits = self.db.scalar(
             select(LimitsVersion)
@@ -276,6 +282,8 @@ class SessionsMixin(RepositoryBase):
             trial.residual = self._encode_residual(record.residual, bank)
         self.db.add(trial)
         for ev in record.events:
+            if ev.trial_index is None:
+                ev = dataclasses.replace(ev, trial_index=record.trial_index)
             self.add_event(session_id, ev)
         self.db.flush()
         return trial

@@ -76,3 +76,20 @@ def test_migration_detects_a_model_change(db_url: str) -> None:
         assert any(d[0] == "add_column" and d[3].name == "extra" for d in diffs), diffs
     finally:
         engine.dispose()
+
+
+def test_database_from_a_newer_version_is_refused_clearly(db_url: str) -> None:
+    import pytest
+    from sqlalchemy import text
+
+    from fesapp.store import StoreError, open_store
+
+    engine = make_engine(db_url)
+    try:
+        upgrade_engine(engine)
+        with engine.begin() as conn:
+            conn.execute(text("UPDATE alembic_version SET version_num = 'f00dcafe'"))
+    finally:
+        engine.dispose()
+    with pytest.raises(StoreError, match=r"f00dcafe.*newer fesapp"):
+        open_store(db_url)

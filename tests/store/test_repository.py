@@ -298,3 +298,30 @@ def test_loading_a_session_never_reads_identity(store, therapist) -> None:
     assert not hasattr(loaded.patient, "identity")
     with pytest.raises(KeyError, match="no signal"):
         loaded.trials[0].signal("nonexistent")
+
+
+def test_search_treats_wildcards_literally(store) -> None:
+    with store.unit_of_work(SYSTEM) as repo:
+        repo.create_patient("A_1")
+        repo.create_patient("AB1")
+        repo.create_patient("50%")
+        assert [p.code for p in repo.search_patients("a_")] == ["A_1"]
+        assert [p.code for p in repo.search_patients("%")] == ["50%"]
+        assert len(repo.search_patients("")) == 3
+
+
+def test_disabled_account_cannot_start_sessions(store, therapist) -> None:
+    with store.unit_of_work(SYSTEM) as repo:
+        repo.disable_therapist("tess")
+    with pytest.raises(PermissionDenied, match="disabled"), store.unit_of_work(therapist) as repo:
+        repo.start_session(repo.get_patient_by_code("P-001").id, CONFIG)
+
+
+def test_trial_events_default_to_the_trial_index(store, therapist) -> None:
+    session_id = _start(store, therapist)
+    with store.unit_of_work(therapist) as repo:
+        repo.add_trial(
+            session_id, _with(make_trial(4), events=[EventRecord("clipped", {"channel": 1})])
+        )
+        (event,) = repo.list_events(session_id)
+    assert (event.trial_index, event.detail) == (4, {"channel": 1})
