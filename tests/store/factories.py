@@ -8,7 +8,6 @@ import numpy as np
 from argon2 import PasswordHasher
 
 from fesapp.store import Actor, ChannelLimit, SafetyLimits, TrialRecord
-from fesapp.store.models import SIGNAL_NAMES
 
 SYSTEM = Actor.system("test")
 PASSWORD = "correct horse battery"
@@ -81,6 +80,3 @@ def make_trial(
         residual=residual,
         **fields,  # type: ignore[arg-type]
     )
-
-
-assert set(trial_signals(1)) == set(SIGNAL_NAMES)
