@@ -14,7 +14,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from drivers.base import ChannelStimulation
-from fesapp.session.limits import DEVICE_MAX_CURRENT_MA, DEVICE_MAX_PULSE_US, DEVICE_MIN_PULSE_US
+from fesapp.store.limits import (
+    DEVICE_MAX_CURRENT_MA,
+    DEVICE_MAX_PULSE_WIDTH_US,
+    DEVICE_MIN_PULSE_WIDTH_US,
+)
+
+DEVICE_MAX_PULSE_US = int(DEVICE_MAX_PULSE_WIDTH_US)
+DEVICE_MIN_PULSE_US = int(DEVICE_MIN_PULSE_WIDTH_US)
 
 
 @dataclass(frozen=True)

@@ -5,9 +5,9 @@ it may send or a `SafetyStop` naming the reason, and then puts the rig in the sa
 - No stimulation unless armed by an explicit therapist start (`arm`).
 - No stimulation while the sensor is stale (no new sample for `stale_periods` control periods).
 - The angle must stay inside the patient's window; trials and sessions within their lengths.
-- Pulse width and current never above the patient's limits, increases at most `max_pulse_step_us`
-  per sample (decreases are never limited: stopping must not be slowed). A clipped value is
-  recorded; sustained clipping or a gross request stops the trial.
+- Pulse width and current never above the patient's limits; increases at most
+  `max_pulse_width_step_us` per sample (decreases are never limited: stopping must not be
+  slowed). A clipped value is recorded; sustained clipping or a gross request stops the trial.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drivers.base import AngleSample
-from fesapp.session.limits import SafetyLimits
 from fesapp.session.stimmap import StimulationMap
+from fesapp.store.limits import SafetyLimits
 
 
 class SafetyStop(Exception):
@@ -65,18 +65,22 @@ class SafetySupervisor:
                 f"stimulation frequency {self.frequency_hz:g} Hz "
                 f"exceeds the patient's limit {lim.max_frequency_hz:g} Hz",
             )
+        pw_limit = []
         for c in self.stimulation_map.channels:
-            if c.channel not in lim.max_current_mA:
-                raise SafetyStop("limit-violation", f"channel {c.channel} has no limits")
-            if c.current_mA > lim.max_current_mA[c.channel]:
+            try:
+                ch = lim.channel(c.channel)
+            except KeyError:
+                raise SafetyStop(
+                    "limit-violation", f"channel {c.channel} has no limits: it may not stimulate"
+                ) from None
+            if c.current_mA > ch.max_current_ma:
                 raise SafetyStop(
                     "limit-violation",
-                    f"channel {c.channel}: current "
-                    f"{c.current_mA} mA exceeds the patient's limit "
-                    f"{lim.max_current_mA[c.channel]} mA",
+                    f"channel {c.channel}: current {c.current_mA} mA exceeds the patient's "
+                    f"limit {ch.max_current_ma:g} mA",
                 )
-        chans = [c.channel for c in self.stimulation_map.channels]
-        self._pw_limit = np.array([lim.max_pulse_us[c] for c in chans], dtype=np.int64)
+            pw_limit.append(int(ch.max_pulse_width_us))
+        self._pw_limit = np.array(pw_limit, dtype=np.int64)
         self.armed = False
         self.begin_trial(0.0)
 
@@ -144,7 +148,7 @@ class SafetySupervisor:
         clipped = out < req
         for i in np.flatnonzero(clipped):
             self._record(chans[i], "pulse_limit", sample, req[i], self._pw_limit[i])
-        ceiling = self.last_pw + self.limits.max_pulse_step_us
+        ceiling = self.last_pw + int(self.limits.max_pulse_width_step_us)
         ramped = out > ceiling
         for i in np.flatnonzero(ramped):
             self._record(chans[i], "ramp", sample, out[i], ceiling[i])

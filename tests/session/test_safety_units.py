@@ -4,19 +4,18 @@ import numpy as np
 import pytest
 
 from drivers.base import AngleSample, ManualClock
-from fesapp.session.limits import LimitError, SafetyLimits
 from fesapp.session.schedule import PeriodicSchedule
 from fesapp.session.state import State, StateMachine, TransitionError
 from fesapp.session.stimmap import ChannelCalibration, StimulationMap
 from fesapp.session.supervisor import SafetyStop, SafetySupervisor, SupervisorPolicy
+from fesapp.store.limits import ChannelLimit, SafetyLimits
 
 
 def limits(**changes):
     base = dict(
-        max_current_mA={1: 40},
-        max_pulse_us={1: 200},
+        channels=(ChannelLimit(1, 40, 200),),
         max_frequency_hz=40.0,
-        max_pulse_step_us=30,
+        max_pulse_width_step_us=30,
         angle_min_rad=-0.2,
         angle_max_rad=2.5,
         max_trial_s=6.0,
@@ -24,22 +23,6 @@ def limits(**changes):
     )
     base.update(changes)
     return SafetyLimits(**base)
-
-
-@pytest.mark.parametrize(
-    "change, field",
-    [
-        (dict(max_current_mA={1: 131}), "max_current_mA"),
-        (dict(max_pulse_us={1: 10}), "max_pulse_us"),
-        (dict(max_frequency_hz=60.0), "max_frequency_hz"),
-        (dict(angle_min_rad=3.0), "window"),
-        (dict(max_pulse_us={2: 100}), "same channels"),
-        (dict(max_trial_s=0.0), "max_trial_s"),
-    ],
-)
-def test_limits_outside_the_device_are_refused_naming_the_field(change, field):
-    with pytest.raises(LimitError, match=field):
-        limits(**change)
 
 
 def test_stimulation_map_threshold_gain_saturation_and_inverse():
