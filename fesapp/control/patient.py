@@ -102,6 +102,11 @@ class SimulatedPatient:
         self._voluntary = p.k * minimum_jerk(self.kernel, p.T, self.N)
         self.reset()
 
+    def begin_rest(self, trial: int) -> None:
+        """The patient relaxed (no voluntary effort), e.g. during a stimulation ramp."""
+        self.begin_trial(trial)
+        self._voluntary = np.zeros_like(self._voluntary)
+
     def reset(self) -> None:
         """Back to rest (x = 0) at the start of the current trial."""
         self._x = np.zeros(self.plant.n)

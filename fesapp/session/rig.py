@@ -1,0 +1,205 @@
+"""The rig: a stimulator and an angle sensor behind the drivers' interfaces, real or mock.
+
+The mock rig is the real drivers talking the real wire protocols to emulated devices: the
+RehaStim2 emulator behind `mock-rehastim2://NAME` (pyserial), the CiA 406 encoder emulator on a
+python-can virtual bus, and a virtual arm that turns the delivered stimulation into muscle input
+for a simulated patient (the same plant simulation as `fesapp simulate`) and the arm's angle into
+encoder counts. With a simulated clock the whole world advances only when the control loop's
+schedule does, so a session is deterministic and runs as fast as the computation allows.
+"""
+
+from __future__ import annotations
+
+import threading
+import uuid
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drivers.base import AngleSensor, Clock, ManualClock, MonotonicClock, Stimulator
+from fesapp.control.patient import SimulatedPatient
+
+
+@dataclass(frozen=True)
+class MockArmSettings:
+    """The virtual patient's muscle: recruitment from pulse charge (pulse width x current)."""
+
+    channels: tuple[int, ...] = (1,)
+    threshold_nC: float = 1800.0  # 60 us at 30 mA
+    gain_per_nC: float = 1.0 / 2400.0  # 80 us at 30 mA above threshold per unit of u
+    saturation_nC: float = 12000.0
+    encoder_noise_counts: float = 0.0
+    node_id: int = 1
+
+
+@dataclass
+class Rig:
+    stimulator: Stimulator
+    sensor: AngleSensor
+    clock: Clock
+    kind: str  # "mock" | "hardware"
+    emulator: object | None = None  # RehaStim2Emulator (mock)
+    encoder_emulator: object | None = None  # EncoderEmulator (mock)
+    arm: object | None = None  # VirtualArm (mock)
+    patient: SimulatedPatient | None = None
+    description: dict = field(default_factory=dict)
+    _world_lock: threading.Lock = field(default_factory=threading.Lock)
+    _world_thread: threading.Thread | None = None
+    _world_stop: threading.Event = field(default_factory=threading.Event)
+
+    @property
+    def simulated(self) -> bool:
+        return isinstance(self.clock, ManualClock)
+
+    def world_tick(self, now: float) -> None:
+        """Simulated time reached `now`: the emulated devices and the arm advance one step."""
+        if self.kind != "mock":
+            return
+        with self._world_lock:
+            self.emulator.poll(now)  # type: ignore[union-attr]
+            self.arm.tick()  # type: ignore[union-attr]
+            self.encoder_emulator.poll(now)  # type: ignore[union-attr]
+
+    def begin_movement(self, trial: int, rest: bool = False) -> None:
+        """The patient starts a trial from rest (mock: the virtual patient's trial k)."""
+        if self.patient is None:
+            return
+        with self._world_lock:
+            if rest:
+                self.patient.begin_rest(trial)
+            else:
+                self.patient.begin_trial(trial)
+            self.encoder_emulator.set_angle(0.0)  # type: ignore[union-attr]
+
+    def start_world(self, period_s: float) -> None:
+        """Real-time mock: a thread ticks the arm at the control period."""
+        if self.kind != "mock" or self.simulated or self._world_thread is not None:
+            return
+
+        def run() -> None:
+            clock = self.clock
+            nxt = clock.now()
+            while not self._world_stop.is_set():
+                nxt += period_s
+                delay = nxt - clock.now()
+                if delay > 0:
+                    self._world_stop.wait(delay)
+                with self._world_lock:
+                    self.arm.tick()  # type: ignore[union-attr]
+
+        self._world_thread = threading.Thread(target=run, name="mock-arm", daemon=True)
+        self._world_thread.start()
+
+    def close(self) -> None:
+        """Leave the rig safe: stop stimulation, release the devices, stop the mock world."""
+        errors = []
+        for closer in (self.stimulator.close, self.sensor.close):
+            try:
+                closer()
+            except Exception as exc:  # keep closing the rest; report after
+                errors.append(exc)
+        self._world_stop.set()
+        if self._world_thread is not None:
+            self._world_thread.join(timeout=1.0)
+        if self.kind == "mock":
+            from drivers.mock.rehastim2 import remove_emulator
+
+            self.encoder_emulator.close()  # type: ignore[union-attr]
+            remove_emulator(self.emulator.name)  # type: ignore[union-attr]
+        if errors:
+            raise errors[0]
+
+
+def open_mock_rig(
+    patient: SimulatedPatient,
+    *,
+    realtime: bool = False,
+    settings: MockArmSettings | None = None,
+    name: str | None = None,
+    clock: Clock | None = None,
+) -> Rig:
+    """Emulated devices + real drivers + virtual arm. Not yet connected (see `connect_rig`)."""
+    from drivers.can_encoder import CanEncoder
+    from drivers.mock.arm import RecruitmentCurve, VirtualArm
+    from drivers.mock.encoder import EncoderEmulator, unique_channel
+    from drivers.mock.rehastim2 import create_emulator
+    from drivers.rehastim2 import RehaStim2
+
+    s = settings or MockArmSettings()
+    clock = clock or (MonotonicClock() if realtime else ManualClock())
+    name = name or f"rig-{uuid.uuid4().hex[:10]}"
+    emulator = create_emulator(name, clock)
+    channel = unique_channel()
+    encoder_emu = EncoderEmulator(
+        channel, s.node_id, clock=clock, noise_counts=s.encoder_noise_counts
+    )
+    stimulator = RehaStim2(f"mock-rehastim2://{name}", clock)
+    sensor = CanEncoder(
+        s.node_id, interface="virtual", channel=channel, clock=clock, threaded=realtime
+    )
+    curve = RecruitmentCurve(s.threshold_nC, s.gain_per_nC, s.saturation_nC)
+    chans = s.channels
+
+    def stimulation():
+        out = emulator.output()
+        return {ch: out[ch] for ch in chans}
+
+    arm = VirtualArm(
+        _ArmPlant(patient), stimulation, [encoder_emu], channels=chans, curves=[curve] * len(chans)
+    )
+    return Rig(
+        stimulator,
+        sensor,
+        clock,
+        "mock",
+        emulator,
+        encoder_emu,
+        arm,
+        patient,
+        {
+            "kind": "mock",
+            "stimulator": f"mock-rehastim2://{name}",
+            "can": f"virtual:{channel}",
+            "node_id": s.node_id,
+            "recruitment": {
+                "threshold_nC": s.threshold_nC,
+                "gain_per_nC": s.gain_per_nC,
+                "saturation_nC": s.saturation_nC,
+            },
+        },
+    )
+
+
+def open_hardware_rig(
+    serial_url: str, can_interface: str, can_channel: str, node_id: int = 1
+) -> Rig:
+    """The clinic's rig: a RehaStim2 on a serial port and a CANopen encoder on a CAN bus."""
+    from drivers.can_encoder import CanEncoder
+    from drivers.rehastim2 import RehaStim2
+
+    clock = MonotonicClock()
+    return Rig(
+        RehaStim2(serial_url, clock),
+        CanEncoder(node_id, interface=can_interface, channel=can_channel, clock=clock),
+        clock,
+        "hardware",
+        description={
+            "kind": "hardware",
+            "stimulator": serial_url,
+            "can": f"{can_interface}:{can_channel}",
+            "node_id": node_id,
+        },
+    )
+
+
+class _ArmPlant:
+    """The simulated patient seen by the virtual arm (drivers never import fesapp)."""
+
+    def __init__(self, patient: SimulatedPatient) -> None:
+        self.patient = patient
+
+    def step(self, u: np.ndarray) -> np.ndarray:
+        return self.patient.step(u)
+
+    def reset(self) -> None:
+        self.patient.reset()

@@ -1,0 +1,334 @@
+"""The session runner: the state machine around trials, calibration, storage and faults.
+
+One object per therapy session. Calls come from the TUI or the headless command; the trial loop
+runs on its own thread; `estop()` may be called from any thread at any time.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from drivers.base import DeviceFault
+from fesapp.control.engine import EmmilcEngine, TrialUpdate
+from fesapp.session.loop import TrialLoop, TrialResult
+from fesapp.session.recording import SessionRecorder, utc
+from fesapp.session.rig import Rig
+from fesapp.session.schedule import PeriodicSchedule
+from fesapp.session.state import State, StateMachine, TransitionError
+from fesapp.session.stimmap import StimulationMap
+from fesapp.session.supervisor import SafetySupervisor, SupervisorPolicy
+from fesapp.store.limits import SafetyLimits
+from fesapp.store.sessions import EventRecord, TrialRecord
+
+log = logging.getLogger("fesapp.session")
+
+
+@dataclass(frozen=True)
+class SessionSettings:
+    period_s: float = 0.01
+    frequency_hz: float = 25.0
+    reset_interval_s: float = 1.0  # rest between trials (simulated time in simulated runs)
+    rearm_pause_s: float = 2.0  # headless automatic re-arm waits this long after a fault
+
+
+@dataclass
+class TrialSummary:
+    """One trial as the therapist sees it."""
+
+    index: int  # session trial index: 0 = voluntary-only calibration
+    status: str
+    abort_kind: str | None
+    abort_detail: str | None
+    samples: int
+    update: TrialUpdate | None
+    error_intent: float | None
+    result: TrialResult = field(repr=False)
+
+    @property
+    def selected(self) -> dict[str, Any] | None:
+        return None if self.update is None else self.update.params.as_dict()
+
+
+Listener = Callable[[str, dict[str, Any]], None]
+
+
+class SessionRunner:
+    def __init__(self, rig: Rig, engine: EmmilcEngine, stimulation_map: StimulationMap,
+                 limits: SafetyLimits, recorder: SessionRecorder,
+                 settings: SessionSettings | None = None,
+                 intention: Callable[[int], np.ndarray] | None = None,
+                 policy: SupervisorPolicy | None = None) -> None:
+        self.rig, self.engine, self.map, self.limits = rig, engine, stimulation_map, limits
+        self.recorder = recorder
+        self.settings = settings or SessionSettings()
+        self.intention = intention  # the true intended movement, known only in simulation
+        self.supervisor = SafetySupervisor(limits, self.settings.period_s, stimulation_map,
+                                           self.settings.frequency_hz,
+                                           policy or SupervisorPolicy())
+        self.machine = StateMachine()
+        self.trials: list[TrialSummary] = []
+        self.listeners: list[Listener] = []
+        self.fault_plan = None  # fesapp.session.faults.FaultPlan, for fault injection
+        self._loop: TrialLoop | None = None
+        self._thread: threading.Thread | None = None
+        self._lock = threading.RLock()
+        self._session_start = rig.clock.now()
+        self.last_update: TrialUpdate | None = None
+
+    # --- observation ----------------------------------------------------------------------
+    @property
+    def state(self) -> State:
+        return self.machine.state
+
+    @property
+    def next_trial_index(self) -> int:
+        return len(self.trials)
+
+    def _emit(self, kind: str, **data: Any) -> None:
+        for listener in list(self.listeners):
+            try:
+                listener(kind, data)
+            except Exception:  # a broken view must never break the session
+                log.exception("session listener failed")
+
+    def _go(self, state: State, reason: str = "") -> None:
+        self.machine.go(state, reason)
+        self._emit("state", state=state, reason=reason)
+
+    # --- set-up ---------------------------------------------------------------------------
+    def connect(self) -> None:
+        """Handshake with the stimulator, configure it (nothing delivered), start the sensor."""
+        rig, s = self.rig, self.settings
+        rig.stimulator.connect()
+        rig.stimulator.configure([c.channel for c in self.map.channels], s.frequency_hz)
+        rig.sensor.start(s.period_s)
+        rig.start_world(s.period_s)
+
+    def start(self, config: dict[str, Any]) -> int:
+        """Record the session (configuration, bank) in the store; returns its id."""
+        return self.recorder.start(config, self.engine.bank.candidates)
+
+    # --- trials ---------------------------------------------------------------------------
+    def calibrate(self) -> TrialSummary:
+        """Trial 0: a voluntary-only trial (no stimulation at all), the engine's first trial."""
+        self._go(State.CALIBRATION, "voluntary-only trial")
+        summary = self._run(stimulate=False)
+        if self.state is State.RESET_INTERVAL:
+            self._go(State.READY, "calibrated")
+        return summary
+
+    def run_trial(self) -> TrialSummary:
+        """One stimulated trial, blocking until it ends (the loop runs on its own thread)."""
+        if self.state is not State.READY:
+            raise TransitionError(f"a trial can only start when ready (now {self.state.value})")
+        self._go(State.TRIAL, f"trial {self.next_trial_index}")
+        summary = self._run(stimulate=True)
+        if self.state is State.RESET_INTERVAL:
+            self._go(State.READY, "trial done")
+        return summary
+
+    def start_trial(self, done: Callable[[TrialSummary], None] | None = None) -> None:
+        """Start the next trial and return at once (for the TUI); `done` gets its summary."""
+
+        def body() -> None:
+            try:
+                summary = self.run_trial()
+            except Exception as exc:
+                log.exception("trial failed")
+                self._emit("error", message=str(exc))
+                return
+            if done:
+                done(summary)
+
+        if self._thread is not None and self._thread.is_alive():
+            raise TransitionError("a trial is already running")
+        if self.state is not State.READY:
+            raise TransitionError(f"a trial can only start when ready (now {self.state.value})")
+        self._thread = threading.Thread(target=body, name="fesapp-trial", daemon=True)
+        self._thread.start()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Wait for a trial started with `start_trial`; False on timeout."""
+        if self._thread is None:
+            return True
+        self._thread.join(timeout)
+        return not self._thread.is_alive()
+
+    def _run(self, stimulate: bool) -> TrialSummary:
+        rig, s = self.rig, self.settings
+        index = self.next_trial_index
+        engine_trial = self.engine.trial + 1
+        self._rest_before_trial()
+        rig.begin_movement(engine_trial)
+        self._settle()
+        stepper = self.engine.stepper() if stimulate else None
+        reference = (self.last_update.reference if self.last_update is not None
+                     else np.zeros((self.engine.config.N, self.engine.config.channels)))
+        schedule = PeriodicSchedule(rig.clock, s.period_s, on_advance=rig.world_tick)
+        loop = TrialLoop(rig.stimulator, rig.sensor, self.supervisor, self.map, schedule,
+                         self.engine.config.N, self._session_start)
+        if self.fault_plan is not None:
+            stepper = self.fault_plan.prepare(index, rig, loop, stepper)
+        with self._lock:
+            self._loop = loop
+        if stimulate:
+            self.supervisor.arm()
+        result: TrialResult | None = None
+        box: dict[str, TrialResult] = {}
+        thread = threading.Thread(target=lambda: box.setdefault("r", loop.run(
+            stepper, reference, stimulate=stimulate)), name="fesapp-rt-loop", daemon=True)
+        thread.start()
+        thread.join()
+        self.supervisor.disarm()
+        with self._lock:
+            self._loop = None
+        result = box["r"]
+        return self._after_trial(index, result, stimulate)
+
+    def _after_trial(self, index: int, result: TrialResult, stimulate: bool) -> TrialSummary:
+        """The reset interval: learn from a complete trial, store it, decide the next state."""
+        if self.state is not State.SAFE_STOP:
+            self._go(State.RESET_INTERVAL, "trial ended")
+        update, error_intent = None, None
+        events = [EventRecord("clipped", {"channel": c.channel, "kind": c.kind,
+                                          "first_sample": c.first_sample, "count": c.count,
+                                          "max_requested_us": c.max_requested,
+                                          "limit_us": c.limit})
+                  for c in result.clips]
+        if result.complete:
+            y = result.angle
+            if self.intention is not None:
+                error_intent = float(np.linalg.norm(self.intention(self.engine.trial + 1) - y))
+            update = self.engine.update(result.u_applied, y)
+            self.last_update = update
+        else:
+            kind = "estop" if result.abort_kind == "estop" else "fault"
+            events.append(EventRecord(kind, {
+                "kind": result.abort_kind, "detail": result.abort_detail,
+                "fault_at_s": _rel(result.fault_at, result.started_at),
+                "stop_written_at_s": _rel(result.stop_written_at, result.started_at)},
+                trial_time_s=_rel(result.fault_at, result.started_at)))
+        voluntary = (np.zeros_like(result.angle) if update is None
+                     else update.voluntary_output[: result.samples])
+        record = TrialRecord(
+            trial_index=index, status=result.status,
+            started_at=utc(time.time() - (result.ended_at - result.started_at)),
+            ended_at=utc(),
+            signals={"time_s": result.time, "reference": result.reference,
+                     "angle": result.angle, "applied_input": result.u_applied,
+                     "pulse_width_us": result.pulse_us.astype(np.int16),
+                     "current_ma": result.current_mA.astype(np.int16),
+                     "voluntary_effort": voluntary},
+            residual=None if update is None else update.residuals,
+            selected_candidate=None if update is None else update.index,
+            switched=False if update is None else update.switched,
+            error_reference=None if update is None else update.error_reference,
+            error_intent=error_intent,
+            abort_reason=None if result.complete else f"{result.abort_kind}: "
+                                                      f"{result.abort_detail}",
+            events=events)
+        self.recorder.trial(record)
+        summary = TrialSummary(index, result.status, result.abort_kind, result.abort_detail,
+                               result.samples, update, error_intent, result)
+        self.trials.append(summary)
+        if not result.complete:
+            self.machine.safe_stop(f"{result.abort_kind}: {result.abort_detail}")
+            self._emit("state", state=State.SAFE_STOP, reason=result.abort_kind)
+        self._emit("trial", summary=summary)
+        return summary
+
+    # --- safety ---------------------------------------------------------------------------
+    def estop(self, reason: str = "e-stop pressed") -> None:
+        """Any thread, any time: stop frame on the wire now, then the safe state."""
+        with self._lock:
+            loop = self._loop
+        if loop is not None:
+            loop.request_stop("estop", reason)
+        else:
+            try:
+                stop = getattr(self.rig.stimulator, "emergency_stop", None)
+                (stop or self.rig.stimulator.stop)()
+            except DeviceFault as exc:
+                log.warning("e-stop while idle: %s", exc)
+            if self.state not in (State.SAFE_STOP, State.ENDED):
+                self.recorder.event("estop", {"detail": reason, "during": self.state.value})
+        if self.state not in (State.ENDED,):
+            self.machine.safe_stop(reason)
+            self._emit("state", state=State.SAFE_STOP, reason="estop")
+
+    def rearm(self, who: str = "therapist") -> None:
+        """The therapist's explicit re-arm after a safe stop. Reconnects a reset device."""
+        self._recover_devices()
+        self.machine.rearm()
+        self.recorder.event("note", {"detail": f"re-armed by {who}"})
+        self._emit("state", state=State.READY, reason="rearm")
+
+    def end(self, status: str = "completed", reason: str | None = None) -> None:
+        """End the session: stimulation off, store closed out, devices released."""
+        if self.state is State.ENDED:
+            return
+        try:
+            self.rig.stimulator.stop()
+        except DeviceFault as exc:
+            log.warning("stop at session end: %s", exc)
+        self.machine.go(State.ENDED, reason or status) if self.state in (
+            State.SETUP, State.READY, State.CALIBRATION, State.RESET_INTERVAL,
+            State.SAFE_STOP) else self.machine.safe_stop(reason or status)
+        if self.recorder.session_id is not None:
+            self.recorder.end(status, reason)
+        self._emit("state", state=self.state, reason="ended")
+
+    def close(self) -> None:
+        """Leave the rig safe whatever happened (also on crash/exit paths)."""
+        try:
+            self.estop("application closing") if self._loop is not None else None
+        finally:
+            self.rig.close()
+
+    # --- helpers --------------------------------------------------------------------------
+    def _rest_before_trial(self) -> None:
+        """The reset interval between trials; in simulated time it is simulated too, with the
+        keep-alive serviced as the real-time driver thread would."""
+        s, rig = self.settings, self.rig
+        if not rig.simulated:
+            time.sleep(min(s.reset_interval_s, 0.2))
+            return
+        schedule = PeriodicSchedule(rig.clock, s.period_s, on_advance=rig.world_tick)
+        for _ in range(max(1, round(s.reset_interval_s / s.period_s))):
+            now = schedule.wait_next()
+            rig.stimulator.service(now)  # type: ignore[attr-defined]
+
+    def _settle(self) -> None:
+        """Simulated: one period for the reset arm's angle to reach the driver."""
+        rig = self.rig
+        if rig.simulated and rig.kind == "mock":
+            rig.clock.advance(self.settings.period_s)  # type: ignore[attr-defined]
+            now = rig.clock.now()
+            rig.emulator.poll(now)  # type: ignore[union-attr]
+            rig.encoder_emulator.poll(now)  # type: ignore[union-attr]
+            rig.stimulator.service(now)  # type: ignore[attr-defined]
+
+    def _recover_devices(self) -> None:
+        """After a device reset (StimulationError, watchdog) the RehaStim2 needs init again."""
+        stim = self.rig.stimulator
+        try:
+            stim.stop()
+            return
+        except DeviceFault as exc:
+            log.info("stimulator needs recovery: %s", exc)
+        stim.close()
+        new = type(stim)(stim.url, self.rig.clock)  # type: ignore[attr-defined]
+        new.connect()
+        new.configure([c.channel for c in self.map.channels], self.settings.frequency_hz)
+        self.rig.stimulator = new
+
+
+def _rel(t: float | None, t0: float) -> float | None:
+    return None if t is None else float(t - t0)
