@@ -1,0 +1,257 @@
+"""ScienceMode2 (HASOMED RehaStim2) framing: CRC-8, byte stuffing, frame encoder, stream decoder.
+
+Pure codec: bytes in, frames out; no IO, threads or clocks. Typed messages and parameter
+validation live in `protocols.sciencemode2_messages` and are re-exported here, so
+`from protocols import sciencemode2 as sm2` gives the whole protocol.
+
+Wire format (hardware.md):
+
+    F0 | 81 | chk^55 | 81 | len^55 | pkt# | cmd | data... | 0F
+
+- Inside the frame a byte equal to F0, 0F or 81 is sent as `81, b^55` (only these three).
+- chk = CRC-8 (poly 0x07, init 0, not reflected, xorout 0) over the *stuffed* pkt#/cmd/data
+  bytes; len = the number of those stuffed bytes. Both are always sent as `81, x^55`, so any
+  byte value (even F0 or 0F) may legally follow the escape in those two positions: the decoder
+  is position-aware there and never resynchronises on them.
+
+The three examples in hardware.md agree with these rules (verified in the tests): Watchdog pkt 5
+-> chk 0x5D, len 2; InitAck pkt 0 result 0 -> chk 0x2A, len 3; StopChannelListMode pkt 3 ->
+chk 0xD1, len 2. None of them contains a stuffed byte.
+
+Decoder resynchronisation: a candidate frame starts at every raw F0. When a candidate fails
+(bad header, bad escape, F0 inside the body, too long, bad length, bad CRC) it is dropped and
+counted by reason, and scanning restarts at the byte *after its F0*, so a valid frame hidden in
+the rejected bytes (e.g. after a truncated frame) is still found. Candidates are bounded in
+length, so the work per input byte is bounded.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from protocols.sciencemode2_messages import *  # noqa: F403  (the typed messages, re-exported)
+from protocols.sciencemode2_messages import __all__ as _message_names
+
+START = 0xF0
+STOP = 0x0F
+ESCAPE = 0x81
+XOR = 0x55
+STUFFED = frozenset((START, STOP, ESCAPE))
+# Bytes that may follow an escape inside the body: the stuffed forms of F0, 0F, 81.
+_ESCAPED = frozenset(b ^ XOR for b in STUFFED)
+
+MAX_PAYLOAD = 60  # "data (< 61 bytes)", counted before stuffing
+# pkt# and cmd plus the payload, each possibly stuffed to two bytes.
+MAX_STUFFED_BODY = 2 * (2 + MAX_PAYLOAD)
+
+# Reasons a candidate frame is dropped (keys of StreamDecoder.dropped).
+DROP_REASONS = ("bad_header", "bad_escape", "truncated", "too_long", "bad_length", "bad_crc")
+
+
+def _crc_table() -> tuple[int, ...]:
+    table = []
+    for value in range(256):
+        crc = value
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x07) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return tuple(table)
+
+
+_CRC_TABLE = _crc_table()
+
+
+def crc8(data: bytes) -> int:
+    """CRC-8, polynomial 0x07, init 0, not reflected, xorout 0 (check value 0xF4)."""
+    crc = 0
+    for byte in data:
+        crc = _CRC_TABLE[crc ^ byte]
+    return crc
+
+
+def stuff(data: bytes) -> bytes:
+    """Escape F0, 0F and 81 as `81, b^55`; every other byte passes unchanged."""
+    out = bytearray()
+    for byte in data:
+        if byte in STUFFED:
+            out += bytes((ESCAPE, byte ^ XOR))
+        else:
+            out.append(byte)
+    return bytes(out)
+
+
+def unstuff(data: bytes) -> bytes:
+    """Inverse of `stuff`; raises ValueError on a raw F0/0F or a bad escape sequence."""
+    out = bytearray()
+    i = 0
+    while i < len(data):
+        byte = data[i]
+        if byte == ESCAPE:
+            if i + 1 >= len(data) or data[i + 1] not in _ESCAPED:
+                raise ValueError(f"bad escape sequence at byte {i}")
+            out.append(data[i + 1] ^ XOR)
+            i += 2
+            continue
+        if byte in (START, STOP):
+            raise ValueError(f"unescaped 0x{byte:02X} at byte {i}")
+        out.append(byte)
+        i += 1
+    return bytes(out)
+
+
+def encode(packet_number: int, command: int, payload: bytes = b"") -> bytes:
+    """One complete frame. Raises ValueError on a number outside 0-255 or a too-long payload."""
+    for name, value in (("packet_number", packet_number), ("command", command)):
+        if not isinstance(value, int) or not 0 <= value <= 255:
+            raise ValueError(f"{name} must be an int in 0-255, got {value!r}")
+    payload = bytes(payload)
+    if len(payload) > MAX_PAYLOAD:
+        raise ValueError(f"payload is {len(payload)} bytes, the protocol allows {MAX_PAYLOAD}")
+    body = stuff(bytes((packet_number, command)) + payload)
+    return bytes((START, ESCAPE, crc8(body) ^ XOR, ESCAPE, len(body) ^ XOR)) + body + bytes((STOP,))
+
+
+def encode_message(packet_number: int, message: Message) -> bytes:  # noqa: F405
+    """One frame carrying a typed message (validated when the message was built)."""
+    return encode(packet_number, int(message.COMMAND), message.to_payload())
+
+
+@dataclass(frozen=True)
+class Frame:
+    """A decoded frame: packet number, command and the unstuffed payload."""
+
+    packet_number: int
+    command: int
+    payload: bytes = b""
+
+    def encode(self) -> bytes:
+        return encode(self.packet_number, self.command, self.payload)
+
+
+@dataclass(frozen=True)
+class Rejected:
+    """A dropped candidate frame. packet_number/command are best-effort (unverified) and only
+    set for complete frames dropped for a bad length or CRC, so a device can NACK them."""
+
+    reason: str
+    raw: bytes
+    packet_number: int | None = None
+    command: int | None = None
+
+
+_INCOMPLETE = object()
+
+
+class StreamDecoder:
+    """Turns arbitrary chunks of a byte stream into frames; never raises on bad input.
+
+    `dropped` counts rejected candidates by reason (see DROP_REASONS); `garbage_bytes` counts
+    bytes not part of any valid frame; `frames` counts the frames returned. `on_reject`, if
+    given, is called with a `Rejected` for every dropped candidate.
+    """
+
+    def __init__(self, on_reject: Callable[[Rejected], None] | None = None) -> None:
+        self._buf = bytearray()
+        self.on_reject = on_reject
+        self.dropped: dict[str, int] = dict.fromkeys(DROP_REASONS, 0)
+        self.garbage_bytes = 0
+        self.frames = 0
+
+    @property
+    def pending(self) -> int:
+        """Bytes held back as the beginning of a possible frame."""
+        return len(self._buf)
+
+    def reset(self) -> None:
+        self._buf.clear()
+
+    def feed(self, data: bytes) -> list[Frame]:
+        self._buf += data
+        buf = self._buf
+        out: list[Frame] = []
+        pos = 0
+        while True:
+            start = buf.find(START, pos)
+            if start < 0:
+                self.garbage_bytes += len(buf) - pos
+                pos = len(buf)
+                break
+            self.garbage_bytes += start - pos
+            result = self._parse(buf, start)
+            if result is _INCOMPLETE:
+                pos = start
+                break
+            if isinstance(result, Rejected):
+                self.dropped[result.reason] += 1
+                self.garbage_bytes += 1  # the F0 that began it; the rest is scanned again
+                if self.on_reject is not None:
+                    self.on_reject(result)
+                pos = start + 1
+                continue
+            frame, end = result
+            out.append(frame)
+            self.frames += 1
+            pos = end
+        del buf[:pos]
+        return out
+
+    @staticmethod
+    def _parse(buf: bytearray, start: int) -> object:
+        """Frame and end index, a Rejected, or _INCOMPLETE for the candidate at buf[start]."""
+        n = len(buf)
+        header = buf[start : start + 5]
+        for offset in (1, 3):  # the escapes in front of checksum and length
+            if len(header) > offset and header[offset] != ESCAPE:
+                return Rejected("bad_header", bytes(buf[start : start + offset + 1]))
+        if len(header) < 5:
+            return _INCOMPLETE
+        checksum, length = header[2] ^ XOR, header[4] ^ XOR
+        i = start + 5
+        while True:
+            if i >= n:
+                return _INCOMPLETE
+            byte = buf[i]
+            if byte == STOP:
+                break
+            if byte == START:
+                return Rejected("truncated", bytes(buf[start:i]))
+            if byte == ESCAPE:
+                if i + 1 >= n:
+                    return _INCOMPLETE
+                if buf[i + 1] not in _ESCAPED:
+                    return Rejected("bad_escape", bytes(buf[start : i + 2]))
+                i += 2
+            else:
+                i += 1
+            if i - start - 5 > MAX_STUFFED_BODY:
+                return Rejected("too_long", bytes(buf[start:i]))
+        body = bytes(buf[start + 5 : i])
+        raw = bytes(buf[start : i + 1])
+        plain = unstuff(body)  # cannot fail: the loop above checked every escape
+        pkt = plain[0] if len(plain) > 0 else None
+        cmd = plain[1] if len(plain) > 1 else None
+        if length != len(body) or len(plain) < 2:
+            return Rejected("bad_length", raw, pkt, cmd)
+        if crc8(body) != checksum:
+            return Rejected("bad_crc", raw, pkt, cmd)
+        return Frame(plain[0], plain[1], plain[2:]), i + 1
+
+
+__all__ = [
+    "DROP_REASONS",
+    "ESCAPE",
+    "MAX_PAYLOAD",
+    "START",
+    "STOP",
+    "XOR",
+    "Frame",
+    "Rejected",
+    "StreamDecoder",
+    "crc8",
+    "encode",
+    "encode_message",
+    "stuff",
+    "unstuff",
+    *_message_names,
+]
