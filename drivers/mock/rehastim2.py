@@ -1,0 +1,419 @@
+"""A RehaStim2 emulator that speaks ScienceMode2, opened through pyserial as mock-rehastim2://NAME.
+
+The emulator is the device; `drivers.mock.rehastim2_serial.Serial` is the port a host opens on it.
+Behaviour follows hardware.md: Init every 500 ms until acknowledged, answers with results, NACK
+(-1) on a bad CRC/length, -2 parameter error, -3 wrong mode, UnknownCommand for commands it does
+not take, and the 1200 ms watchdog (no valid packet: stop stimulation, reset modes, send Init
+again). Project choices: StopChannelListMode keeps the channel list (mode 1, "initialised");
+InitChannelListMode is accepted in modes 0 and 1 and refused (-3) while stimulating; stimulation
+commands before the Init handshake are refused (-3); pulse widths 1-19 us are refused (-2) like
+everything `protocols.sciencemode2` refuses to encode (the firmware would raise them to 20).
+
+Time: all time-based behaviour runs in `poll(now)`, from the emulator's clock. Every host read and
+write polls first, so with a `ManualClock` the emulator is deterministic (answers are put in the
+output buffer synchronously inside the host's write). With a real clock (`realtime=True`, the
+default for a non-manual clock) a small thread polls every 10 ms and host reads may block.
+
+Fault injection: `inject_stimulation_error(code)`, `disconnect()`/`reconnect()` (the port raises
+SerialException like a pulled USB adapter), `drop_answers(True)` (everything the device sends is
+lost), `inject_bytes(raw)` (line garbage). `record` holds every frame received and sent.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+
+import serial
+
+from drivers.base import Clock, ManualClock, MonotonicClock
+from protocols import sciencemode2 as sm2
+
+WATCHDOG_TIMEOUT_S = 1.2
+INIT_PERIOD_S = 0.5
+LINE_SETTINGS = {"baudrate": 460800, "bytesize": 8, "parity": "E", "stopbits": 1}
+
+
+@dataclass(frozen=True)
+class ChannelOutput:
+    """What one channel is delivering right now."""
+
+    channel: int
+    active: bool
+    pulse_width_us: int
+    current_mA: int
+    mode: int = 0
+
+
+@dataclass(frozen=True)
+class RecordEntry:
+    """One line of the emulator's record. direction: "rx" = host -> device, "tx" = device ->
+    host, "event" = a state change or injected fault (then only `note` is meaningful)."""
+
+    time: float
+    direction: str
+    packet_number: int | None
+    command: int | None
+    message: object | None
+    raw: bytes
+    note: str = ""
+
+
+class RehaStim2Emulator:
+    def __init__(
+        self,
+        name: str = "rehastim2",
+        clock: Clock | None = None,
+        *,
+        protocol_version: int = 1,
+        realtime: bool | None = None,
+    ) -> None:
+        self.name = name
+        self.clock: Clock = clock if clock is not None else MonotonicClock()
+        self.protocol_version = sm2.Init(protocol_version).version
+        self.realtime = not isinstance(self.clock, ManualClock) if realtime is None else realtime
+        self._cond = threading.Condition(threading.RLock())
+        self._tx = bytearray()
+        self._decoder = sm2.StreamDecoder(on_reject=self._on_reject)
+        self._record: list[RecordEntry] = []
+        self._now = self.clock.now()
+        self.acknowledged = False
+        self.mode = sm2.StimulationMode.START
+        self.channels: tuple[int, ...] = ()
+        self.main_time_code = 0
+        self._pulses: dict[int, sm2.ChannelPulse] = {}
+        self._last_valid: float | None = None
+        self._next_init = self._now
+        self._device_pkt = 0
+        self._disconnected = False
+        self._drop_answers = False
+        self.line_ok = True
+        self.watchdog_expiries = 0
+        self._stop_thread = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.poll(self._now)  # powered on: the first Init goes out at once
+        if self.realtime:
+            self._thread = threading.Thread(
+                target=self._run, name=f"rehastim2-emulator-{name}", daemon=True
+            )
+            self._thread.start()
+
+    # ---- time ---------------------------------------------------------------------------
+    def _run(self) -> None:
+        while not self._stop_thread.wait(0.01):
+            self.poll()
+
+    def poll(self, now: float | None = None) -> None:
+        """Run the time-based behaviour (Init repeat, watchdog) up to `now`."""
+        with self._cond:
+            now = self.clock.now() if now is None else now
+            self._now = max(self._now, now)
+            last = self._last_valid
+            if self.acknowledged and last is not None and self._now - last > WATCHDOG_TIMEOUT_S:
+                self._expire()
+            if not self.acknowledged and self._now >= self._next_init:
+                self._send_unsolicited(sm2.Init(self.protocol_version))
+                self._next_init = self._now + INIT_PERIOD_S
+
+    def _expire(self) -> None:
+        due = self._last_valid + WATCHDOG_TIMEOUT_S  # type: ignore[operator]
+        self._event(f"watchdog expired (due at {due:.3f} s): stimulation stopped, modes reset")
+        self.watchdog_expiries += 1
+        self._reset_to_start()
+        self.acknowledged = False
+        self._next_init = self._now
+
+    def shutdown(self) -> None:
+        """Stop the real-time poll thread (if any)."""
+        self._stop_thread.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=1.0)
+        with self._cond:
+            self._cond.notify_all()
+
+    # ---- the host side of the wire (used by the pyserial port and the pty bridge) -------
+    def host_write(self, data: bytes) -> None:
+        with self._cond:
+            self.poll()
+            self._check_connected()
+            if not self.line_ok:
+                self._event(f"{len(data)} bytes garbled by wrong line settings")
+                return
+            for frame in self._decoder.feed(bytes(data)):
+                self._handle(frame)
+
+    def host_read(self, size: int, timeout: float | None = 0.0) -> bytes:
+        """Up to `size` bytes; in real-time mode waits up to `timeout` s (None = until data)."""
+        with self._cond:
+            self.poll()
+            self._check_connected()
+            if self.realtime and timeout != 0 and len(self._tx) < size:
+                stopped = self._stop_thread.is_set
+                self._cond.wait_for(
+                    lambda: len(self._tx) >= size or self._disconnected or stopped(), timeout
+                )
+                self._check_connected()
+            if not self.line_ok:
+                self._tx.clear()
+            out = bytes(self._tx[:size])
+            del self._tx[:size]
+            return out
+
+    def host_in_waiting(self) -> int:
+        with self._cond:
+            self.poll()
+            self._check_connected()
+            return len(self._tx) if self.line_ok else 0
+
+    def host_reset_input(self) -> None:
+        with self._cond:
+            self._tx.clear()
+
+    def host_open(self) -> None:
+        with self._cond:
+            if self._disconnected:
+                raise serial.SerialException(f"mock-rehastim2://{self.name}: no such device")
+            self._event("port opened")
+
+    def set_line_settings(self, **settings: object) -> None:
+        with self._cond:
+            wrong = {k: v for k, v in settings.items() if LINE_SETTINGS.get(k, v) != v}
+            self.line_ok = not wrong
+            if wrong:
+                self._event(f"line settings differ from 460800 8E1: {wrong}")
+
+    def _check_connected(self) -> None:
+        if self._disconnected:
+            raise serial.SerialException(
+                f"mock-rehastim2://{self.name}: device disconnected (read/write failed)"
+            )
+
+    # ---- protocol -----------------------------------------------------------------------
+    def _handle(self, frame: sm2.Frame) -> None:
+        try:
+            message: object | None = sm2.decode_message(frame)
+            problem = ""
+        except sm2.ProtocolError as exc:
+            message, problem = None, str(exc)
+        self._log("rx", frame.packet_number, frame.command, message, frame.encode(), problem)
+        self._last_valid = self._now  # any frame with a good CRC feeds the watchdog
+        cmd, pkt = frame.command, frame.packet_number
+        if cmd == sm2.Command.INIT_ACK:
+            if isinstance(message, sm2.InitAck) and message.ok and not self.acknowledged:
+                self.acknowledged = True
+                self._event("handshake complete")
+        elif cmd == sm2.Command.WATCHDOG:
+            pass
+        elif cmd == sm2.Command.GET_STIMULATION_MODE:
+            result = sm2.Result.OK if message is not None else sm2.Result.PARAMETER_ERROR
+            self._answer(pkt, sm2.GetStimulationModeAck(result, self.mode))
+        elif cmd in (
+            sm2.Command.INIT_CHANNEL_LIST_MODE,
+            sm2.Command.START_CHANNEL_LIST_MODE,
+            sm2.Command.STOP_CHANNEL_LIST_MODE,
+            sm2.Command.SINGLE_PULSE,
+        ):
+            ack = sm2.MESSAGE_TYPES[sm2.ACK_FOR[cmd]]
+            self._answer(pkt, ack(self._execute(cmd, message)))
+        else:  # unknown, MOTOmed range, or a device -> PC command sent by the host
+            self._answer(pkt, sm2.UnknownCommand(cmd))
+
+    def _execute(self, cmd: int, message: object | None) -> int:
+        """Apply a stimulation command; the ack result."""
+        if cmd == sm2.Command.STOP_CHANNEL_LIST_MODE:
+            if message is None:
+                return sm2.Result.PARAMETER_ERROR
+            was = self.mode
+            self._pulses.clear()
+            self.mode = sm2.StimulationMode.INITIALISED if self.channels else 0
+            if was == sm2.StimulationMode.STARTED:
+                self._event("stimulation stopped by StopChannelListMode")
+            return sm2.Result.OK
+        if not self.acknowledged:
+            return sm2.Result.WRONG_MODE
+        if message is None:
+            return sm2.Result.PARAMETER_ERROR
+        if isinstance(message, sm2.InitChannelListMode):
+            if self.mode == sm2.StimulationMode.STARTED:
+                return sm2.Result.WRONG_MODE
+            self.channels, self.main_time_code = message.channels, message.main_time_code
+            self.mode = sm2.StimulationMode.INITIALISED
+            return sm2.Result.OK
+        if isinstance(message, sm2.StartChannelListMode):
+            if self.mode == sm2.StimulationMode.START:
+                return sm2.Result.WRONG_MODE
+            if len(message.pulses) != len(self.channels):
+                return sm2.Result.PARAMETER_ERROR
+            self._pulses = dict(zip(self.channels, message.pulses, strict=True))
+            self.mode = sm2.StimulationMode.STARTED
+            return sm2.Result.OK
+        if isinstance(message, sm2.SinglePulse):
+            if self.mode == sm2.StimulationMode.STARTED:
+                return sm2.Result.WRONG_MODE
+            self._event(f"single pulse on channel {message.channel}")
+            return sm2.Result.OK
+        raise AssertionError(f"unhandled stimulation command {cmd}")  # pragma: no cover
+
+    def _on_reject(self, rejected: sm2.Rejected) -> None:
+        complete = rejected.reason in ("bad_crc", "bad_length")
+        pkt, cmd = rejected.packet_number, rejected.command
+        self._log("rx", pkt if complete else None, cmd if complete else None, None,
+                  rejected.raw, rejected.reason)  # fmt: skip
+        if complete and cmd in sm2.ACK_FOR and pkt is not None:
+            if cmd == sm2.Command.GET_STIMULATION_MODE:
+                ack: object = sm2.GetStimulationModeAck(sm2.Result.TRANSFER_ERROR, self.mode)
+            else:
+                ack = sm2.MESSAGE_TYPES[sm2.ACK_FOR[cmd]](sm2.Result.TRANSFER_ERROR)
+            self._answer(pkt, ack)
+
+    def _reset_to_start(self) -> None:
+        self._pulses.clear()
+        self.channels, self.main_time_code = (), 0
+        self.mode = sm2.StimulationMode.START
+
+    def _answer(self, pkt: int, message: object) -> None:
+        self._emit(pkt, message)
+
+    def _send_unsolicited(self, message: object) -> None:
+        self._device_pkt = (self._device_pkt + 1) % 256
+        self._emit(self._device_pkt, message)
+
+    def _emit(self, pkt: int, message: object) -> None:
+        raw = sm2.encode_message(pkt, message)  # type: ignore[arg-type]
+        cmd = message.COMMAND  # type: ignore[attr-defined]
+        if self._drop_answers:
+            self._log("tx", pkt, cmd, message, raw, "dropped (drop_answers)")
+            return
+        self._tx += raw
+        self._log("tx", pkt, cmd, message, raw)
+        self._cond.notify_all()
+
+    def _log(self, direction: str, pkt: int | None, cmd: int | None, message: object | None,
+             raw: bytes, note: str = "") -> None:  # fmt: skip
+        self._record.append(RecordEntry(self._now, direction, pkt, cmd, message, raw, note))
+
+    def _event(self, note: str) -> None:
+        self._log("event", None, None, None, b"", note)
+
+    # ---- fault injection ------------------------------------------------------------------
+    def inject_stimulation_error(self, code: int = sm2.ErrorCode.ELECTRODE) -> None:
+        """The device detects an error: it stops, returns to start mode, sends StimulationError."""
+        message = sm2.StimulationError(int(code))
+        with self._cond:
+            self.poll()
+            self._event(f"injected stimulation error {code}: {sm2.error_meaning(code)}")
+            self._reset_to_start()
+            self._send_unsolicited(message)
+
+    def disconnect(self) -> None:
+        """The port vanishes (USB pulled): host reads/writes raise SerialException."""
+        with self._cond:
+            self._disconnected = True
+            self._event("injected disconnect: port vanished")
+            self._cond.notify_all()
+
+    def reconnect(self) -> None:
+        with self._cond:
+            self._disconnected = False
+            self._tx.clear()
+            self._decoder.reset()
+            self._event("port reappeared")
+
+    def drop_answers(self, enabled: bool = True) -> None:
+        """While enabled, everything the device sends is lost (it still executes commands)."""
+        with self._cond:
+            self._drop_answers = enabled
+            self._event(f"drop_answers {'on' if enabled else 'off'}")
+
+    def inject_bytes(self, raw: bytes) -> None:
+        """Put raw bytes (garbage, partial frames) on the line towards the host."""
+        with self._cond:
+            self._tx += raw
+            self._log("tx", None, None, None, bytes(raw), "injected bytes")
+            self._cond.notify_all()
+
+    # ---- observation ------------------------------------------------------------------------
+    @property
+    def stimulating(self) -> bool:
+        return self.mode == sm2.StimulationMode.STARTED
+
+    def output(self) -> dict[int, ChannelOutput]:
+        """Per channel 1-8: what is being delivered now (inactive channels report zeros)."""
+        with self._cond:
+            out = {}
+            for ch in sm2.CHANNELS:
+                p = self._pulses.get(ch) if self.stimulating else None
+                if p is None:
+                    out[ch] = ChannelOutput(ch, False, 0, 0)
+                else:
+                    out[ch] = ChannelOutput(ch, True, p.pulse_width_us, p.current_mA, p.mode)
+            return out
+
+    @property
+    def record(self) -> list[RecordEntry]:
+        with self._cond:
+            return list(self._record)
+
+    def received(self, command: int | None = None) -> list[RecordEntry]:
+        """Frames received with a good CRC (optionally only those of one command)."""
+        return [
+            e
+            for e in self.record
+            if e.direction == "rx" and e.note not in sm2.DROP_REASONS
+            if command is None or e.command == command
+        ]
+
+    def sent(self, command: int | None = None) -> list[RecordEntry]:
+        return [
+            e
+            for e in self.record
+            if e.direction == "tx" and e.command is not None and not e.note
+            if command is None or e.command == command
+        ]
+
+    def events(self) -> list[str]:
+        return [e.note for e in self.record if e.direction == "event"]
+
+
+_registry: dict[str, RehaStim2Emulator] = {}
+_registry_lock = threading.Lock()
+
+
+def create_emulator(name: str, clock: Clock | None = None, **kwargs: object) -> RehaStim2Emulator:
+    """A new emulator reachable as mock-rehastim2://NAME; ValueError if NAME is taken."""
+    if not name or "/" in name or "?" in name:
+        raise ValueError(f"emulator name {name!r} must be non-empty without '/' or '?'")
+    with _registry_lock:
+        if name in _registry:
+            raise ValueError(f"an emulator named {name!r} exists already")
+        emulator = RehaStim2Emulator(name, clock, **kwargs)  # type: ignore[arg-type]
+        _registry[name] = emulator
+        return emulator
+
+
+def get_emulator(name: str) -> RehaStim2Emulator:
+    with _registry_lock:
+        try:
+            return _registry[name]
+        except KeyError:
+            raise LookupError(f"no emulator named {name!r} (have {sorted(_registry)})") from None
+
+
+def get_or_create_emulator(name: str) -> RehaStim2Emulator:
+    """The emulator NAME; created with a real-time clock if it does not exist yet."""
+    with _registry_lock:
+        if name not in _registry:
+            _registry[name] = RehaStim2Emulator(name)
+        return _registry[name]
+
+
+def remove_emulator(name: str) -> None:
+    with _registry_lock:
+        emulator = _registry.pop(name, None)
+    if emulator is not None:
+        emulator.shutdown()
+
+
+def emulator_names() -> list[str]:
+    with _registry_lock:
+        return sorted(_registry)
