@@ -513,6 +513,7 @@ ACK_FOR: dict[int, int] = {
     Command.STOP_CHANNEL_LIST_MODE: Command.STOP_CHANNEL_LIST_MODE_ACK,
     Command.SINGLE_PULSE: Command.SINGLE_PULSE_ACK,
 }
+COMMAND_FOR_ACK: dict[int, int] = {ack: cmd for cmd, ack in ACK_FOR.items()}
 
 
 class _FrameLike(Protocol):
@@ -552,6 +553,7 @@ def error_meaning(code: int) -> str:
 __all__ = [
     "ACK_FOR",
     "CHANNELS",
+    "COMMAND_FOR_ACK",
     "CURRENT_MAX_MA",
     "FREQUENCY_MAX_HZ",
     "FREQUENCY_MIN_HZ",
