@@ -237,6 +237,7 @@ class RehaStim2(Stimulator):
         when due. Raises a pending fault. Call every control period when background=False."""
         if self._port is None:
             raise StimulatorUsageError("service() before connect()")
+        self._raise_if_dead()
         self._service(self.clock.now() if now is None else now)
         self._raise_pending()
 
