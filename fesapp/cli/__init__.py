@@ -12,7 +12,7 @@ import importlib
 import sys
 
 # Order is the order shown in --help.
-SUBCOMMANDS: tuple[str, ...] = ("simulate", "bench")
+SUBCOMMANDS: tuple[str, ...] = ("simulate", "bench", "mock_devices")
 
 
 class UsageError(Exception):

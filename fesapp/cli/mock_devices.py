@@ -1,0 +1,64 @@
+"""`fesapp mock-devices`: run emulated devices that other programs can connect to."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from fesapp.cli import UsageError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "mock-devices",
+        help="run emulated devices (RehaStim2 on a pseudo-terminal)",
+        description=(
+            "Run a RehaStim2 emulator speaking ScienceMode2 and expose it as a serial device. "
+            "Prints 'rehastim2: PATH' (open PATH at 460800 8E1), then runs until Ctrl-C."
+        ),
+    )
+    parser.add_argument(
+        "--pty", action="store_true", help="expose the emulated stimulator on a pseudo-terminal"
+    )
+    parser.add_argument(
+        "--seconds", type=float, default=None, help="stop by itself after S seconds"
+    )
+    parser.add_argument(
+        "--protocol-version", type=int, default=1, help="version the emulator's Init carries"
+    )
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not args.pty:
+        raise UsageError("nothing to expose: pass --pty to put the emulated stimulator on a pty")
+    if args.seconds is not None and not args.seconds > 0:
+        raise UsageError(f"--seconds must be positive, got {args.seconds}")
+    if not 0 <= args.protocol_version <= 255:
+        raise UsageError(f"--protocol-version must be 0-255, got {args.protocol_version}")
+    if sys.platform == "win32":
+        raise UsageError("--pty needs a POSIX system (pseudo-terminals)")
+    from drivers.mock.pty_bridge import PtyBridge
+    from drivers.mock.rehastim2 import RehaStim2Emulator
+
+    emulator = RehaStim2Emulator("pty", protocol_version=args.protocol_version)
+    bridge = PtyBridge(emulator)
+    try:
+        print(f"rehastim2: {bridge.start()}", flush=True)
+        print("serial 460800 8E1; Ctrl-C to stop", file=sys.stderr, flush=True)
+        deadline = None if args.seconds is None else time.monotonic() + args.seconds
+        try:
+            while deadline is None or time.monotonic() < deadline:
+                time.sleep(0.05 if deadline is None else min(0.05, deadline - time.monotonic()))
+        except KeyboardInterrupt:
+            pass
+    finally:
+        bridge.stop()
+        emulator.shutdown()
+    print(
+        f"rehastim2: received {len(emulator.received())} frames, sent {len(emulator.sent())}, "
+        f"watchdog expiries {emulator.watchdog_expiries}",
+        file=sys.stderr,
+    )
+    return 0
