@@ -31,7 +31,7 @@ import contextlib
 import logging
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import serial
@@ -106,6 +106,8 @@ class RehaStim2(Stimulator):
         self._connected_at: float | None = None
         self._handshaking = False
         self._pending: list[RehaStim2Fault] = []
+        self._unnotified: list[RehaStim2Fault] = []
+        self._tls = threading.local()  # .depth: driver I/O locks this thread holds
         self._faults: list[RehaStim2Fault] = []
         self._dead: StimulatorLinkLost | None = None
         self._closed = False
@@ -209,7 +211,7 @@ class RehaStim2(Stimulator):
         """Write StopChannelListMode now without waiting for its ack; the packet number.
         A negative ack arriving later is reported as a fault."""
         self._raise_if_dead()
-        if self._port is None:
+        if self._port is None or self._closed:
             return -1
         with self._state:
             self._epoch += 1
@@ -299,7 +301,7 @@ class RehaStim2(Stimulator):
         port = self._port
         if port is None:
             raise StimulatorUsageError("not connected")
-        with self._write_lock:
+        with self._holding(self._write_lock):
             with self._state:
                 self._pkt = (self._pkt + 1) % 256
                 pkt = self._pkt
@@ -348,7 +350,7 @@ class RehaStim2(Stimulator):
         port = self._port
         if port is None or self._dead is not None:
             return False
-        with self._read_lock:
+        with self._holding(self._read_lock):
             try:
                 n = port.in_waiting
                 data = port.read(n) if n else (port.read(1) if block else b"")
@@ -474,19 +476,42 @@ class RehaStim2(Stimulator):
                 return
 
     # ---- faults -------------------------------------------------------------------------------
+    @contextlib.contextmanager
+    def _holding(self, lock: threading.Lock) -> Iterator[None]:
+        """Hold an I/O lock; on_fault callbacks wait until the thread holds none (a callback
+        calling stop() must not deadlock), and run as soon as the lock is released."""
+        try:
+            with lock:
+                self._tls.depth = getattr(self._tls, "depth", 0) + 1
+                try:
+                    yield
+                finally:
+                    self._tls.depth -= 1
+        finally:
+            if not self._tls.depth:
+                self._notify()
+
     def _report(self, fault: RehaStim2Fault, pending: bool) -> None:
         fault.time = self.clock.now()
         with self._state:
             self._faults.append(fault)
+            self._unnotified.append(fault)
             if pending:
                 self._pending.append(fault)
         log.warning("RehaStim2 fault: %s", fault)
+        if not getattr(self._tls, "depth", 0):
+            self._notify()
+
+    def _notify(self) -> None:
+        with self._state:
+            faults, self._unnotified = self._unnotified, []
         callback = self.on_fault
-        if callback is not None:
-            try:
-                callback(fault)
-            except Exception:
-                log.exception("on_fault callback raised")
+        for fault in faults:
+            if callback is not None:
+                try:
+                    callback(fault)
+                except Exception:
+                    log.exception("on_fault callback raised")
 
     def _fail(self, fault: RehaStim2Fault) -> None:
         self._report(fault, pending=False)

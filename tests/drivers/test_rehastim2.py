@@ -338,6 +338,30 @@ def test_stimulation_error_during_an_update_is_raised_by_that_update(
     assert {type(f) for f in faults} == {StimulatorNack, StimulationErrorFault}
 
 
+def test_fault_callback_may_stop_the_device(
+    emulator: RehaStim2Emulator, clock: ManualClock
+) -> None:
+    # The session's fault handler calls stop() from inside on_fault: no deadlock, stop on wire.
+    stops: list[float] = []
+    drv = RehaStim2(f"mock-rehastim2://{emulator.name}", clock)
+
+    def on_fault(fault: StimulatorFault) -> None:
+        drv.stop()
+        stops.append(emulator.received()[-1].time)
+
+    drv.on_fault = on_fault
+    drv.connect()
+    drv.configure([1], 25)
+    drv.update(stim((1, 100, 10)))
+    emulator.inject_stimulation_error(sm2.ErrorCode.ELECTRODE)
+    clock.advance(0.01)
+    with pytest.raises(StimulationErrorFault):
+        drv.service()
+    assert stops == [clock.now()]
+    assert emulator.received()[-1].command == C.STOP_CHANNEL_LIST_MODE
+    drv.close()
+
+
 def test_port_vanishing_mid_stream(
     driver: RehaStim2, emulator: RehaStim2Emulator, clock: ManualClock, faults: list
 ) -> None:
