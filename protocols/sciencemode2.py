@@ -1,7 +1,8 @@
 """ScienceMode2 (HASOMED RehaStim2) framing: CRC-8, byte stuffing, frame encoder, stream decoder.
 
-Pure codec: bytes in, frames out; no IO, threads or clocks. Typed messages and parameter
-validation live in `protocols.sciencemode2_messages` and are re-exported here, so
+Pure codec: bytes in, frames out; no IO, threads or clocks. Typed messages live in
+`protocols.sciencemode2_messages`, limits and parameter validation in
+`protocols.sciencemode2_params`; both are re-exported here, so
 `from protocols import sciencemode2 as sm2` gives the whole protocol.
 
 Wire format (hardware.md):
@@ -32,6 +33,8 @@ from dataclasses import dataclass
 
 from protocols.sciencemode2_messages import *  # noqa: F403  (the typed messages, re-exported)
 from protocols.sciencemode2_messages import __all__ as _message_names
+from protocols.sciencemode2_params import *  # noqa: F403  (limits and validation, re-exported)
+from protocols.sciencemode2_params import __all__ as _param_names
 
 START = 0xF0
 STOP = 0x0F
@@ -254,4 +257,5 @@ __all__ = [
     "stuff",
     "unstuff",
     *_message_names,
+    *_param_names,
 ]
