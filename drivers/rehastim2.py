@@ -31,13 +31,21 @@ import contextlib
 import logging
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import serial
 
-from drivers.base import ChannelStimulation, Clock, ManualClock, MonotonicClock, Stimulator
+from drivers.base import (
+    ChannelStimulation,
+    Clock,
+    FaultCallback,
+    ManualClock,
+    MonotonicClock,
+    Stimulator,
+)
 from drivers.rehastim2_faults import (
+    FaultReporter,
     RehaStim2Fault,
     StimulationErrorFault,
     StimulatorLinkLost,
@@ -72,7 +80,7 @@ class RehaStim2(Stimulator):
         url: str,
         clock: Clock | None = None,
         *,
-        on_fault: Any = None,
+        on_fault: FaultCallback | None = None,
         answer_timeout: float = 0.15,
         keepalive_interval: float = 0.25,
         background: bool | None = None,
@@ -105,10 +113,7 @@ class RehaStim2(Stimulator):
         self._last_tx = 0.0
         self._connected_at: float | None = None
         self._handshaking = False
-        self._pending: list[RehaStim2Fault] = []
-        self._unnotified: list[RehaStim2Fault] = []
-        self._tls = threading.local()  # .depth: driver I/O locks this thread holds
-        self._faults: list[RehaStim2Fault] = []
+        self._reporter = FaultReporter(self.clock, lambda: self.on_fault)
         self._dead: StimulatorLinkLost | None = None
         self._closed = False
         self._thread: threading.Thread | None = None
@@ -156,7 +161,7 @@ class RehaStim2(Stimulator):
         try:
             while self.device_version is None:
                 self._raise_if_dead()
-                self._raise_pending()
+                self._reporter.raise_pending()
                 if time.monotonic() >= deadline:
                     self._fail(StimulatorTimeout(sm2.Command.INIT, -1, timeout))
                 self._pump(block=True)
@@ -164,7 +169,7 @@ class RehaStim2(Stimulator):
                 pass
         finally:
             self._handshaking = False
-        self._raise_pending()
+        self._reporter.raise_pending()
 
     def configure(
         self,
@@ -186,7 +191,7 @@ class RehaStim2(Stimulator):
         with self._state:
             self.channels, self.main_time_code = message.channels, message.main_time_code
             self._expected_mode = sm2.StimulationMode.INITIALISED
-        self._raise_pending()
+        self._reporter.raise_pending()
 
     def update(self, stimulation: Sequence[ChannelStimulation]) -> None:
         """StartChannelListMode: start or change stimulation. Give exactly the configured
@@ -205,7 +210,7 @@ class RehaStim2(Stimulator):
         self._transact(sm2.StartChannelListMode(pulses))
         with self._state:
             self._expected_mode = sm2.StimulationMode.STARTED
-        self._raise_pending()
+        self._reporter.raise_pending()
 
     def emergency_stop(self) -> int:
         """Write StopChannelListMode now without waiting for its ack; the packet number.
@@ -241,7 +246,7 @@ class RehaStim2(Stimulator):
             raise StimulatorUsageError("service() before connect()")
         self._raise_if_dead()
         self._service(self.clock.now() if now is None else now)
-        self._raise_pending()
+        self._reporter.raise_pending()
 
     def close(self) -> None:
         """Stop stimulation if the link allows, end the keep-alive thread, close the port."""
@@ -276,12 +281,17 @@ class RehaStim2(Stimulator):
     @property
     def faults(self) -> list[RehaStim2Fault]:
         """Every fault reported so far, oldest first."""
-        with self._state:
-            return list(self._faults)
+        return self._reporter.history
 
     @property
     def expected_mode(self) -> int | None:
+        """The stimulation mode the device should be in (0 start, 1 initialised, 2 started);
+        None while a command's answer is outstanding or after an emergency stop."""
         return self._expected_mode
+
+    @property
+    def is_connected(self) -> bool:
+        return self._port is not None and not self._closed and self._dead is None
 
     @property
     def dropped_frames(self) -> dict[str, int]:
@@ -290,7 +300,7 @@ class RehaStim2(Stimulator):
     # ---- transactions -----------------------------------------------------------------------
     def _transact(self, message: Any) -> object:
         self._check_usable()
-        self._raise_pending()
+        self._reporter.raise_pending()
         with self._state:
             self._epoch += 1
             self._expected_mode = None
@@ -301,7 +311,7 @@ class RehaStim2(Stimulator):
         port = self._port
         if port is None:
             raise StimulatorUsageError("not connected")
-        with self._holding(self._write_lock):
+        with self._reporter.holding(self._write_lock):
             with self._state:
                 self._pkt = (self._pkt + 1) % 256
                 pkt = self._pkt
@@ -350,7 +360,7 @@ class RehaStim2(Stimulator):
         port = self._port
         if port is None or self._dead is not None:
             return False
-        with self._holding(self._read_lock):
+        with self._reporter.holding(self._read_lock):
             try:
                 n = port.in_waiting
                 data = port.read(n) if n else (port.read(1) if block else b"")
@@ -476,42 +486,8 @@ class RehaStim2(Stimulator):
                 return
 
     # ---- faults -------------------------------------------------------------------------------
-    @contextlib.contextmanager
-    def _holding(self, lock: threading.Lock) -> Iterator[None]:
-        """Hold an I/O lock; on_fault callbacks wait until the thread holds none (a callback
-        calling stop() must not deadlock), and run as soon as the lock is released."""
-        try:
-            with lock:
-                self._tls.depth = getattr(self._tls, "depth", 0) + 1
-                try:
-                    yield
-                finally:
-                    self._tls.depth -= 1
-        finally:
-            if not self._tls.depth:
-                self._notify()
-
     def _report(self, fault: RehaStim2Fault, pending: bool) -> None:
-        fault.time = self.clock.now()
-        with self._state:
-            self._faults.append(fault)
-            self._unnotified.append(fault)
-            if pending:
-                self._pending.append(fault)
-        log.warning("RehaStim2 fault: %s", fault)
-        if not getattr(self._tls, "depth", 0):
-            self._notify()
-
-    def _notify(self) -> None:
-        with self._state:
-            faults, self._unnotified = self._unnotified, []
-        callback = self.on_fault
-        for fault in faults:
-            if callback is not None:
-                try:
-                    callback(fault)
-                except Exception:
-                    log.exception("on_fault callback raised")
+        self._reporter.report(fault, pending)
 
     def _fail(self, fault: RehaStim2Fault) -> None:
         self._report(fault, pending=False)
@@ -537,11 +513,3 @@ class RehaStim2(Stimulator):
         self._raise_if_dead()
         if self._port is None:
             raise StimulatorUsageError("not connected: call connect() first")
-
-    def _raise_pending(self) -> None:
-        with self._state:
-            if not self._pending:
-                return
-            fault = self._pending[0]
-            self._pending.clear()  # all of them went through on_fault already
-        raise fault.with_traceback(None)
