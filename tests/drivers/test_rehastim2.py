@@ -10,7 +10,7 @@ from collections.abc import Iterator
 import pytest
 import serial
 
-import drivers.mock  # noqa: F401  (registers mock-rehastim2://)
+import drivers.mock  # registers mock-rehastim2://
 from drivers.base import ChannelStimulation, ManualClock, StimulatorFault
 from drivers.mock.rehastim2 import (
     RehaStim2Emulator,
@@ -92,6 +92,12 @@ def test_url_opens_the_named_emulator(emulator: RehaStim2Emulator) -> None:
         get_emulator("nope-not-there")
     with pytest.raises(ValueError, match="exists already"):
         create_emulator(emulator.name)
+
+
+def test_registration_is_idempotent() -> None:
+    drivers.mock.register()
+    drivers.mock.register()
+    assert serial.protocol_handler_packages.count("drivers.mock") == 1
 
 
 def test_emulator_sends_init_every_500_ms_until_acknowledged(
@@ -260,7 +266,32 @@ def test_frozen_driver_lets_the_watchdog_expire(
     assert emulator.stimulating
 
 
+def test_line_garbage_from_the_device_is_skipped(
+    driver: RehaStim2, emulator: RehaStim2Emulator
+) -> None:
+    driver.configure([1], 25)
+    good = sm2.encode_message(250, sm2.StartChannelListModeAck(0))
+    emulator.inject_bytes(b"\x00\xf0\x81\x13" + good[:7] + b"\xf0\x0f\x81\xff")
+    driver.update(stim((1, 100, 10)))
+    driver.service()
+    assert emulator.stimulating and driver.faults == []
+    assert sum(driver.dropped_frames.values()) >= 2
+
+
 # ---- driver: faults -------------------------------------------------------------------------
+
+
+def test_unsolicited_negative_ack_and_malformed_answer_are_faults(
+    driver: RehaStim2, emulator: RehaStim2Emulator, faults: list
+) -> None:
+    emulator.inject_bytes(sm2.encode_message(77, sm2.StopChannelListModeAck(-8)))
+    with pytest.raises(StimulatorNack) as info:
+        driver.service()
+    assert info.value.result == sm2.Result.BUSY and info.value.command == C.STOP_CHANNEL_LIST_MODE
+    emulator.inject_bytes(sm2.encode(78, C.INIT_CHANNEL_LIST_MODE_ACK, b""))
+    with pytest.raises(StimulatorProtocolError, match="malformed"):
+        driver.service()
+    assert len(faults) == 2
 
 
 def test_wrong_mode_nack_update_before_configure(driver: RehaStim2, faults: list) -> None:
