@@ -16,7 +16,8 @@ default for a non-manual clock) a small thread polls every 10 ms and host reads 
 
 Fault injection: `inject_stimulation_error(code)`, `disconnect()`/`reconnect()` (the port raises
 SerialException like a pulled USB adapter), `drop_answers(True)` (everything the device sends is
-lost), `inject_bytes(raw)` (line garbage). `record` holds every frame received and sent.
+lost), `inject_busy(n)` (-8 busy), `inject_bytes(raw)` (line garbage).
+`record` holds every frame received and sent.
 """
 
 from __future__ import annotations
@@ -87,6 +88,7 @@ class RehaStim2Emulator:
         self._device_pkt = 0
         self._disconnected = False
         self._drop_answers = False
+        self._busy = 0
         self.line_ok = True
         self.watchdog_expiries = 0
         self._stop_thread = threading.Event()
@@ -229,6 +231,9 @@ class RehaStim2Emulator:
             if was == sm2.StimulationMode.STARTED:
                 self._event("stimulation stopped by StopChannelListMode")
             return sm2.Result.OK
+        if self._busy:
+            self._busy -= 1
+            return sm2.Result.BUSY
         if not self.acknowledged:
             return sm2.Result.WRONG_MODE
         if message is None:
@@ -324,6 +329,12 @@ class RehaStim2Emulator:
         with self._cond:
             self._drop_answers = enabled
             self._event(f"drop_answers {'on' if enabled else 'off'}")
+
+    def inject_busy(self, count: int = 1) -> None:
+        """Answer the next `count` stimulation commands (not stop) with -8 busy."""
+        with self._cond:
+            self._busy = int(count)
+            self._event(f"injected busy for {count} command(s)")
 
     def inject_bytes(self, raw: bytes) -> None:
         """Put raw bytes (garbage, partial frames) on the line towards the host."""

@@ -301,6 +301,16 @@ def test_wrong_mode_nack_update_before_configure(driver: RehaStim2, faults: list
     assert faults == [info.value]
 
 
+def test_busy_nack(driver: RehaStim2, emulator: RehaStim2Emulator) -> None:
+    driver.configure([1], 25)
+    emulator.inject_busy(1)
+    with pytest.raises(StimulatorNack, match="busy") as info:
+        driver.update(stim((1, 100, 10)))
+    assert info.value.result == sm2.Result.BUSY
+    driver.update(stim((1, 100, 10)))
+    assert emulator.stimulating
+
+
 def _forged_pulse(pulse_width_us: int, current_mA: int) -> sm2.ChannelPulse:
     pulse = object.__new__(sm2.ChannelPulse)  # bypasses validation on purpose
     object.__setattr__(pulse, "pulse_width_us", pulse_width_us)
