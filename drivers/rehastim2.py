@@ -1,40 +1,31 @@
 """HASOMED RehaStim2 driver (ScienceMode2 over serial), behind `drivers.base.Stimulator`.
 
-Design (synchronous read-on-demand, no reader thread):
-- Input is read only when someone needs it: a command waiting for its answer, or `service()`
-  (the keep-alive step) draining what arrived. Every frame goes through one dispatcher, which
-  files answers by packet number for the waiter that registered it, answers the device's Init,
-  and turns StimulationError / an unexpected Init / unknown or malformed answers into faults.
-  With the emulator under a `ManualClock`, answers are in the buffer as soon as the write
+Design (details of the link layer in `drivers.rehastim2_link`):
+- Synchronous read-on-demand, no reader thread: input is read when a command waits for its
+  answer or when `service()` drains it. Answers are matched by packet number and ack command;
+  the driver handles everything else (the device's Init, StimulationError, keep-alive acks).
+  With the emulator under a `ManualClock` answers are in the buffer as soon as the write
   returns, so everything is deterministic and nothing sleeps.
 - Keep-alive: `service(now)` sends GetStimulationMode when nothing was sent for
-  `keepalive_interval` (0.25 s, half the required 0.5 s and a fifth of the device's 1.2 s
+  `keepalive_interval` (0.25 s: half the required 0.5 s, a fifth of the device's 1.2 s
   watchdog) and checks that its ack arrives within `answer_timeout` and reports the mode the
   driver expects. Real rigs let a background thread call it every 20 ms (`background=True`, the
   default unless the clock is a ManualClock); a simulated session calls `service(now)` itself
-  every control period.
-- Answer timeouts of commands are real time (they wait for bytes on a wire); keep-alive timing
-  is on the driver's clock.
-- Faults: every fault is passed to `on_fault` (from whichever thread found it). A fault found
-  inside a caller's own command is raised there; one found elsewhere (keep-alive, an
-  unsolicited frame) is raised by the caller's next configure/update/service call. A lost port
-  is persistent: every later call raises StimulatorLinkLost.
-- `stop()` and `emergency_stop()` may be called from any thread at any time: the stop frame is
-  written at once under a write lock that is only ever held for the duration of one write
-  (never while waiting for an answer), and `stop()` then waits for the ack.
-- Locks: read -> write -> state (never acquired in another order).
+  every control period. Command answer timeouts are real time; keep-alive timing uses the clock.
+- Faults: every fault goes to `on_fault` (run outside the driver's I/O locks, so it may call
+  stop()). A fault found inside a caller's own command is raised there; one found elsewhere
+  (keep-alive, an unsolicited frame) is raised by the caller's next configure/update/service.
+  A lost port is persistent: every later call raises StimulatorLinkLost.
+- `stop()` / `emergency_stop()`: any thread, any time; the stop frame is written at once.
 """
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import threading
 import time
 from collections.abc import Sequence
 from typing import Any
-
-import serial
 
 from drivers.base import (
     ChannelStimulation,
@@ -48,30 +39,19 @@ from drivers.rehastim2_faults import (
     FaultReporter,
     RehaStim2Fault,
     StimulationErrorFault,
-    StimulatorLinkLost,
     StimulatorNack,
     StimulatorProtocolError,
     StimulatorReset,
     StimulatorTimeout,
     StimulatorUsageError,
 )
+from drivers.rehastim2_link import SERIAL_SETTINGS, Link
 from protocols import sciencemode2 as sm2
 
 log = logging.getLogger(__name__)
 
-SERIAL_SETTINGS: dict[str, Any] = {
-    "baudrate": 460800,
-    "bytesize": serial.EIGHTBITS,
-    "parity": serial.PARITY_EVEN,
-    "stopbits": serial.STOPBITS_ONE,
-    "xonxoff": False,
-    "rtscts": False,
-    "dsrdtr": False,
-}
-READ_TIMEOUT_S = 0.005  # one blocking read while waiting for an answer
-WRITE_TIMEOUT_S = 0.1
 SERVICE_PERIOD_S = 0.02  # background keep-alive thread
-_PORT_ERRORS = (serial.SerialException, OSError)
+__all__ = ["SERIAL_SETTINGS", "RehaStim2"]
 
 
 class RehaStim2(Stimulator):
@@ -99,22 +79,17 @@ class RehaStim2(Stimulator):
             not isinstance(self.clock, ManualClock) if background is None else background
         )
         self.supported_versions = tuple(supported_versions)
-        self._port: serial.SerialBase | None = None
-        self._decoder = sm2.StreamDecoder()
-        self._read_lock = threading.Lock()
-        self._write_lock = threading.Lock()
         self._state = threading.RLock()
-        self._pkt = -1
-        self._waiting: dict[int, int] = {}  # packet number -> ack command expected
-        self._answers: dict[int, tuple[int, object]] = {}
+        self._service_lock = threading.RLock()  # one keep-alive step at a time
         self._keepalive: tuple[int, float, int] | None = None  # pkt, sent at, epoch
         self._epoch = 0  # bumped by every state-changing command
         self._expected_mode: int | None = None
-        self._last_tx = 0.0
         self._connected_at: float | None = None
         self._handshaking = False
         self._reporter = FaultReporter(self.clock, lambda: self.on_fault)
-        self._dead: StimulatorLinkLost | None = None
+        self._link = Link(url, self.clock, self._reporter)
+        self._link.on_frame = self._on_frame
+        self._connected = False
         self._closed = False
         self._thread: threading.Thread | None = None
         self._thread_stop = threading.Event()
@@ -129,24 +104,16 @@ class RehaStim2(Stimulator):
         acknowledged by a previous connection sends it after its 1.2 s watchdog)."""
         if self._closed:
             raise StimulatorUsageError("this RehaStim2 was closed; make a new one")
-        if self._port is not None:
+        if self._link.port is not None:
             raise StimulatorUsageError("already connected")
-        if self.url.lower().startswith("mock-rehastim2://"):
-            import drivers.mock  # noqa: F401  (registers the URL scheme with pyserial)
-        try:
-            self._port = serial.serial_for_url(
-                self.url, timeout=READ_TIMEOUT_S, write_timeout=WRITE_TIMEOUT_S, **SERIAL_SETTINGS
-            )
-        except (*_PORT_ERRORS, ValueError) as exc:
-            fault = StimulatorLinkLost(f"cannot open {self.url}: {exc}")
-            self._report(fault, pending=False)
-            raise fault from exc
+        self._link.open()
         try:
             self._handshake(timeout)
         except BaseException:
-            port, self._port = self._port, None
-            port.close()
+            self._link.close()
+            self._link.closed = False  # a failed connect may be retried
             raise
+        self._connected = True
         self._connected_at = self.clock.now()
         self._expected_mode = sm2.StimulationMode.START
         if self.background:
@@ -160,12 +127,14 @@ class RehaStim2(Stimulator):
         deadline = time.monotonic() + timeout
         try:
             while self.device_version is None:
-                self._raise_if_dead()
+                self._link.raise_if_dead()
                 self._reporter.raise_pending()
                 if time.monotonic() >= deadline:
-                    self._fail(StimulatorTimeout(sm2.Command.INIT, -1, timeout))
-                self._pump(block=True)
-            while self._pump(block=False):  # answer Init frames already queued, quietly
+                    fault = StimulatorTimeout(sm2.Command.INIT, -1, timeout)
+                    self._report(fault, pending=False)
+                    raise fault
+                self._link.pump(block=True)
+            while self._link.pump(block=False):  # answer Init frames already queued, quietly
                 pass
         finally:
             self._handshaking = False
@@ -215,25 +184,26 @@ class RehaStim2(Stimulator):
     def emergency_stop(self) -> int:
         """Write StopChannelListMode now without waiting for its ack; the packet number.
         A negative ack arriving later is reported as a fault."""
-        self._raise_if_dead()
-        if self._port is None or self._closed:
+        self._link.raise_if_dead()
+        if not self._connected or self._closed:
             return -1
         with self._state:
             self._epoch += 1
             self._expected_mode = None
-        return self._send(sm2.StopChannelListMode(), expect=None)
+        return self._link.send(sm2.StopChannelListMode(), expect=None)
 
     def stop(self) -> None:
         """Write StopChannelListMode at once, then wait for its ack. Any thread, any time;
         a no-op before connect and after close. Raises on NACK, timeout or a lost port."""
-        if self._port is None or self._closed:
+        if not self._connected or self._closed:
             return
-        self._raise_if_dead()
+        self._link.raise_if_dead()
         with self._state:
             self._epoch += 1
             self._expected_mode = None
-        pkt = self._send(sm2.StopChannelListMode(), expect=sm2.Command.STOP_CHANNEL_LIST_MODE_ACK)
-        self._await(pkt, sm2.Command.STOP_CHANNEL_LIST_MODE, self.answer_timeout)
+        stop = sm2.Command.STOP_CHANNEL_LIST_MODE
+        pkt = self._link.send(sm2.StopChannelListMode(), expect=sm2.ACK_FOR[stop])
+        self._link.await_answer(pkt, stop, self.answer_timeout)
         with self._state:
             self._expected_mode = (
                 sm2.StimulationMode.INITIALISED if self.channels else sm2.StimulationMode.START
@@ -242,9 +212,9 @@ class RehaStim2(Stimulator):
     def service(self, now: float | None = None) -> None:
         """Keep-alive step: drain input, check the last keep-alive's answer, send a new one
         when due. Raises a pending fault. Call every control period when background=False."""
-        if self._port is None:
+        if not self._connected:
             raise StimulatorUsageError("service() before connect()")
-        self._raise_if_dead()
+        self._link.raise_if_dead()
         self._service(self.clock.now() if now is None else now)
         self._reporter.raise_pending()
 
@@ -255,15 +225,13 @@ class RehaStim2(Stimulator):
         self._thread_stop.set()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=1.0)
-        if self._port is not None and self._dead is None:
+        if self._connected and self._link.dead is None:
             try:
                 self.stop()
             except RehaStim2Fault as exc:  # already reported through on_fault
                 log.warning("stop during close failed: %s", exc)
         self._closed = True
-        if self._port is not None:
-            with contextlib.suppress(_PORT_ERRORS):
-                self._port.close()
+        self._link.close()
 
     def __enter__(self) -> RehaStim2:
         self.connect()
@@ -291,129 +259,51 @@ class RehaStim2(Stimulator):
 
     @property
     def is_connected(self) -> bool:
-        return self._port is not None and not self._closed and self._dead is None
+        return self._connected and not self._closed and self._link.dead is None
 
     @property
     def dropped_frames(self) -> dict[str, int]:
-        return dict(self._decoder.dropped)
+        return dict(self._link.decoder.dropped)
 
-    # ---- transactions -----------------------------------------------------------------------
+    # ---- transactions and incoming frames -------------------------------------------------
     def _transact(self, message: Any) -> object:
-        self._check_usable()
+        if self._closed:
+            raise StimulatorUsageError("this RehaStim2 is closed")
+        self._link.raise_if_dead()
+        if not self._connected:
+            raise StimulatorUsageError("not connected: call connect() first")
         self._reporter.raise_pending()
         with self._state:
             self._epoch += 1
             self._expected_mode = None
-        pkt = self._send(message, expect=sm2.ACK_FOR[message.COMMAND])
-        return self._await(pkt, message.COMMAND, self.answer_timeout)
+        pkt = self._link.send(message, expect=sm2.ACK_FOR[message.COMMAND])
+        return self._link.await_answer(pkt, message.COMMAND, self.answer_timeout)
 
-    def _send(self, message: Any, expect: int | None) -> int:
-        port = self._port
-        if port is None:
-            raise StimulatorUsageError("not connected")
-        with self._reporter.holding(self._write_lock):
-            with self._state:
-                self._pkt = (self._pkt + 1) % 256
-                pkt = self._pkt
-                if expect is not None:
-                    self._waiting[pkt] = expect
-                    self._answers.pop(pkt, None)
-            raw = sm2.encode_message(pkt, message)
-            try:
-                port.write(raw)
-            except _PORT_ERRORS as exc:
-                self._link_lost(exc)
-            with self._state:
-                self._last_tx = self.clock.now()
-        return pkt
-
-    def _await(self, pkt: int, command: int, timeout: float) -> object:
-        expect = sm2.ACK_FOR[command]
-        deadline = time.monotonic() + timeout
-        while True:
-            with self._state:
-                answer = self._answers.pop(pkt, None)
-                if answer is not None or self._dead is not None:
-                    self._waiting.pop(pkt, None)
-            if answer is not None:
-                break
-            self._raise_if_dead()
-            if time.monotonic() >= deadline:
-                with self._state:
-                    self._waiting.pop(pkt, None)
-                self._fail(StimulatorTimeout(command, pkt, timeout))
-            if not self._pump(block=True):
-                time.sleep(0.0005)  # a port that does not block (mock): do not spin hot
-        answer_command, message = answer
-        if answer_command != expect:
-            self._fail(
-                StimulatorProtocolError(f"packet {pkt}: expected ack {expect}, got {message}")
-            )
-        result = getattr(message, "result", 0)
-        if result != sm2.Result.OK:
-            self._fail(StimulatorNack(command, pkt, result))
-        return message
-
-    # ---- input ------------------------------------------------------------------------------
-    def _pump(self, block: bool) -> bool:
-        """Read what is there (block: wait up to one read timeout for a byte) and dispatch it."""
-        port = self._port
-        if port is None or self._dead is not None:
-            return False
-        with self._reporter.holding(self._read_lock):
-            try:
-                n = port.in_waiting
-                data = port.read(n) if n else (port.read(1) if block else b"")
-                if data and block and not n and port.in_waiting:
-                    data += port.read(port.in_waiting)
-            except _PORT_ERRORS as exc:
-                if self._closed:
-                    return False
-                self._link_lost(exc)
-            for frame in self._decoder.feed(data):
-                self._dispatch(frame)
-        return bool(data)
-
-    def _dispatch(self, frame: sm2.Frame) -> None:
-        try:
-            message = sm2.decode_message(frame)
-        except sm2.ProtocolError as exc:
-            self._report(StimulatorProtocolError(f"bad frame from device: {exc}"), pending=True)
-            return
+    def _on_frame(self, frame: sm2.Frame, message: object) -> None:
+        """Every frame that is not the answer a command waits for (called under the read lock)."""
         cmd, pkt = frame.command, frame.packet_number
         if isinstance(message, sm2.Init):
             self._on_init(message)
-        elif isinstance(message, sm2.StimulationError):
+            return
+        if isinstance(message, sm2.StimulationError):
             with self._state:
                 self._epoch += 1
                 self._expected_mode = sm2.StimulationMode.START
             self._report(StimulationErrorFault(message.code), pending=True)
-        else:
-            with self._state:
-                ka = self._keepalive
-                if pkt in self._waiting and cmd in (
-                    self._waiting[pkt],
-                    sm2.Command.UNKNOWN_COMMAND,
-                ):
-                    self._answers[pkt] = (cmd, message)
-                    return
-                if ka is not None and ka[0] == pkt and cmd == sm2.Command.GET_STIMULATION_MODE_ACK:
-                    self._keepalive = None
-                    self._check_keepalive_answer(message, ka[2])  # type: ignore[arg-type]
-                    return
-                self.unexpected_answers += 1
-            result = getattr(message, "result", 0)
-            if isinstance(message, sm2.UnknownCommand) or result != sm2.Result.OK:
-                self._report(
-                    StimulatorProtocolError(f"unexpected answer {message} (packet {pkt})")
-                    if result == 0
-                    else StimulatorNack(sm2.COMMAND_FOR_ACK.get(cmd, cmd), pkt, result),
-                    pending=True,
-                )
+            return
+        with self._state:
+            self.unexpected_answers += 1
+        result = getattr(message, "result", 0)
+        if result != sm2.Result.OK:
+            self._report(StimulatorNack(sm2.COMMAND_FOR_ACK.get(cmd, cmd), pkt, result), True)
+        elif isinstance(message, sm2.UnknownCommand):
+            self._report(StimulatorProtocolError(f"unexpected {message} (packet {pkt})"), True)
 
-    def _check_keepalive_answer(self, ack: sm2.GetStimulationModeAck, epoch: int) -> None:
-        if not ack.ok:
-            self._report(StimulatorNack(sm2.Command.GET_STIMULATION_MODE, -1, ack.result), True)
+    def _check_keepalive_answer(self, ack: object, pkt: int, epoch: int) -> None:
+        if not isinstance(ack, sm2.GetStimulationModeAck):
+            self._report(StimulatorProtocolError(f"keep-alive (packet {pkt}) got {ack}"), True)
+        elif not ack.ok:
+            self._report(StimulatorNack(sm2.Command.GET_STIMULATION_MODE, pkt, ack.result), True)
         elif epoch == self._epoch and self._expected_mode not in (None, ack.mode):
             self._report(
                 StimulatorProtocolError(
@@ -425,7 +315,7 @@ class RehaStim2(Stimulator):
     def _on_init(self, init: sm2.Init) -> None:
         ok = init.version in self.supported_versions
         result = sm2.Result.OK if ok else sm2.Result.INCOMPATIBLE_VERSION
-        self._send(sm2.InitAck(result), expect=None)
+        self._link.send(sm2.InitAck(result), expect=None)
         if not ok:
             self._report(
                 StimulatorProtocolError(
@@ -455,23 +345,37 @@ class RehaStim2(Stimulator):
 
     # ---- keep-alive ---------------------------------------------------------------------------
     def _service(self, now: float) -> None:
-        if self._dead is not None or self._closed or self._handshaking:
+        with self._service_lock:
+            self._keepalive_step(now)
+
+    def _keepalive_step(self, now: float) -> None:
+        if self._link.dead is not None or self._closed or self._handshaking:
             return
-        self._pump(block=False)
+        self._link.pump(block=False)
         with self._state:
-            ka = self._keepalive
-            if ka is not None and now - ka[1] > self.answer_timeout:
+            ka, epoch = self._keepalive, self._epoch
+        if ka is not None:  # the previous keep-alive: answered, still in time, or timed out
+            pkt, sent_at, sent_epoch = ka
+            answer = self._link.take_answer(pkt)
+            if answer is not None or now - sent_at > self.answer_timeout:
                 self._keepalive = None
+                if answer is not None:
+                    self._check_keepalive_answer(answer, pkt, sent_epoch)
+                else:
+                    self._link.forget(pkt)
+                    timeout = StimulatorTimeout(
+                        sm2.Command.GET_STIMULATION_MODE, pkt, self.answer_timeout
+                    )
+                    self._report(timeout, pending=True)
+        if now - self._link.last_tx >= self.keepalive_interval:
+            # registered before the write, so whoever reads the answer files it for us
+            pkt = self._link.send(
+                sm2.GetStimulationMode(), expect=sm2.Command.GET_STIMULATION_MODE_ACK
+            )
+            if self._keepalive is None:
+                self._keepalive = (pkt, now, epoch)
             else:
-                ka = None
-            due = now - self._last_tx >= self.keepalive_interval
-        if ka is not None:
-            fault = StimulatorTimeout(sm2.Command.GET_STIMULATION_MODE, ka[0], self.answer_timeout)
-            self._report(fault, pending=True)
-        if due:
-            pkt = self._send(sm2.GetStimulationMode(), expect=None)
-            with self._state:
-                self._keepalive = (pkt, now, self._epoch)
+                self._link.forget(pkt)  # still waiting for the previous one: watchdog feed only
 
     def _run(self) -> None:
         while not self._thread_stop.wait(SERVICE_PERIOD_S):
@@ -482,34 +386,9 @@ class RehaStim2(Stimulator):
             except Exception as exc:  # never lose an error in this thread
                 fault = StimulatorProtocolError(f"keep-alive thread failed: {exc!r}")
                 self._report(fault, pending=True)
-            if self._dead is not None:
+            if self._link.dead is not None:
                 return
 
     # ---- faults -------------------------------------------------------------------------------
     def _report(self, fault: RehaStim2Fault, pending: bool) -> None:
         self._reporter.report(fault, pending)
-
-    def _fail(self, fault: RehaStim2Fault) -> None:
-        self._report(fault, pending=False)
-        raise fault
-
-    def _link_lost(self, exc: BaseException) -> None:
-        with self._state:
-            first = self._dead is None
-            if first:
-                self._dead = StimulatorLinkLost(f"serial link to {self.url} lost: {exc}")
-            dead = self._dead
-        if first:
-            self._report(dead, pending=False)  # type: ignore[arg-type]
-        raise dead from exc  # type: ignore[misc]
-
-    def _raise_if_dead(self) -> None:
-        if self._dead is not None:
-            raise self._dead.with_traceback(None)
-
-    def _check_usable(self) -> None:
-        if self._closed:
-            raise StimulatorUsageError("this RehaStim2 is closed")
-        self._raise_if_dead()
-        if self._port is None:
-            raise StimulatorUsageError("not connected: call connect() first")
