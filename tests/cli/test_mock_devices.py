@@ -49,6 +49,16 @@ def test_subcommand_is_registered() -> None:
     assert "mock_devices" in SUBCOMMANDS
 
 
+def test_main_dispatches_mock_devices(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import fesapp.cli
+
+    monkeypatch.setattr(fesapp.cli, "SUBCOMMANDS", ("mock_devices",))  # only this one
+    assert fesapp.cli.main(["mock-devices"]) == 2
+    assert "pass --pty" in capsys.readouterr().err
+
+
 def test_pty_option_is_required() -> None:
     from fesapp.cli import UsageError, mock_devices
 
