@@ -39,6 +39,7 @@ from drivers.rehastim2_faults import (
     FaultReporter,
     RehaStim2Fault,
     StimulationErrorFault,
+    StimulatorLinkLost,
     StimulatorNack,
     StimulatorProtocolError,
     StimulatorReset,
@@ -51,7 +52,18 @@ from protocols import sciencemode2 as sm2
 log = logging.getLogger(__name__)
 
 SERVICE_PERIOD_S = 0.02  # background keep-alive thread
-__all__ = ["SERIAL_SETTINGS", "RehaStim2"]
+__all__ = [  # the faults are re-exported so callers need one import
+    "SERIAL_SETTINGS",
+    "RehaStim2",
+    "RehaStim2Fault",
+    "StimulationErrorFault",
+    "StimulatorLinkLost",
+    "StimulatorNack",
+    "StimulatorProtocolError",
+    "StimulatorReset",
+    "StimulatorTimeout",
+    "StimulatorUsageError",
+]
 
 
 class RehaStim2(Stimulator):
