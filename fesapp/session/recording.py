@@ -22,8 +22,13 @@ class SessionRecorder(Protocol):
 
     def trial(self, record: TrialRecord) -> None: ...
 
-    def event(self, kind: str, detail: dict[str, Any], trial_index: int | None = None,
-              trial_time_s: float | None = None) -> None: ...
+    def event(
+        self,
+        kind: str,
+        detail: dict[str, Any],
+        trial_index: int | None = None,
+        trial_time_s: float | None = None,
+    ) -> None: ...
 
     def end(self, status: str, reason: str | None = None) -> None: ...
 
@@ -53,11 +58,17 @@ class StoreRecorder:
         with self.store.unit_of_work(self.actor) as repo:
             repo.add_trial(self._id(), record)
 
-    def event(self, kind: str, detail: dict[str, Any], trial_index: int | None = None,
-              trial_time_s: float | None = None) -> None:
+    def event(
+        self,
+        kind: str,
+        detail: dict[str, Any],
+        trial_index: int | None = None,
+        trial_time_s: float | None = None,
+    ) -> None:
         with self.store.unit_of_work(self.actor) as repo:
-            repo.add_event(self._id(), EventRecord(kind, _jsonable(detail), trial_index,
-                                                   trial_time_s))
+            repo.add_event(
+                self._id(), EventRecord(kind, _jsonable(detail), trial_index, trial_time_s)
+            )
 
     def end(self, status: str, reason: str | None = None) -> None:
         with self.store.unit_of_work(self.actor) as repo:

@@ -60,18 +60,28 @@ Listener = Callable[[str, dict[str, Any]], None]
 
 
 class SessionRunner:
-    def __init__(self, rig: Rig, engine: EmmilcEngine, stimulation_map: StimulationMap,
-                 limits: SafetyLimits, recorder: SessionRecorder,
-                 settings: SessionSettings | None = None,
-                 intention: Callable[[int], np.ndarray] | None = None,
-                 policy: SupervisorPolicy | None = None) -> None:
+    def __init__(
+        self,
+        rig: Rig,
+        engine: EmmilcEngine,
+        stimulation_map: StimulationMap,
+        limits: SafetyLimits,
+        recorder: SessionRecorder,
+        settings: SessionSettings | None = None,
+        intention: Callable[[int], np.ndarray] | None = None,
+        policy: SupervisorPolicy | None = None,
+    ) -> None:
         self.rig, self.engine, self.map, self.limits = rig, engine, stimulation_map, limits
         self.recorder = recorder
         self.settings = settings or SessionSettings()
         self.intention = intention  # the true intended movement, known only in simulation
-        self.supervisor = SafetySupervisor(limits, self.settings.period_s, stimulation_map,
-                                           self.settings.frequency_hz,
-                                           policy or SupervisorPolicy())
+        self.supervisor = SafetySupervisor(
+            limits,
+            self.settings.period_s,
+            stimulation_map,
+            self.settings.frequency_hz,
+            policy or SupervisorPolicy(),
+        )
         self.machine = StateMachine()
         self.trials: list[TrialSummary] = []
         self.listeners: list[Listener] = []
@@ -169,11 +179,21 @@ class SessionRunner:
         rig.begin_movement(engine_trial)
         self._settle()
         stepper = self.engine.stepper() if stimulate else None
-        reference = (self.last_update.reference if self.last_update is not None
-                     else np.zeros((self.engine.config.N, self.engine.config.channels)))
+        reference = (
+            self.last_update.reference
+            if self.last_update is not None
+            else np.zeros((self.engine.config.N, self.engine.config.channels))
+        )
         schedule = PeriodicSchedule(rig.clock, s.period_s, on_advance=rig.world_tick)
-        loop = TrialLoop(rig.stimulator, rig.sensor, self.supervisor, self.map, schedule,
-                         self.engine.config.N, self._session_start)
+        loop = TrialLoop(
+            rig.stimulator,
+            rig.sensor,
+            self.supervisor,
+            self.map,
+            schedule,
+            self.engine.config.N,
+            self._session_start,
+        )
         if self.fault_plan is not None:
             stepper = self.fault_plan.prepare(index, rig, loop, stepper)
         with self._lock:
@@ -182,8 +202,11 @@ class SessionRunner:
             self.supervisor.arm()
         result: TrialResult | None = None
         box: dict[str, TrialResult] = {}
-        thread = threading.Thread(target=lambda: box.setdefault("r", loop.run(
-            stepper, reference, stimulate=stimulate)), name="fesapp-rt-loop", daemon=True)
+        thread = threading.Thread(
+            target=lambda: box.setdefault("r", loop.run(stepper, reference, stimulate=stimulate)),
+            name="fesapp-rt-loop",
+            daemon=True,
+        )
         thread.start()
         thread.join()
         self.supervisor.disarm()
@@ -197,11 +220,20 @@ class SessionRunner:
         if self.state is not State.SAFE_STOP:
             self._go(State.RESET_INTERVAL, "trial ended")
         update, error_intent = None, None
-        events = [EventRecord("clipped", {"channel": c.channel, "kind": c.kind,
-                                          "first_sample": c.first_sample, "count": c.count,
-                                          "max_requested_us": c.max_requested,
-                                          "limit_us": c.limit})
-                  for c in result.clips]
+        events = [
+            EventRecord(
+                "clipped",
+                {
+                    "channel": c.channel,
+                    "kind": c.kind,
+                    "first_sample": c.first_sample,
+                    "count": c.count,
+                    "max_requested_us": c.max_requested,
+                    "limit_us": c.limit,
+                },
+            )
+            for c in result.clips
+        ]
         if result.complete:
             y = result.angle
             if self.intention is not None:
@@ -210,33 +242,56 @@ class SessionRunner:
             self.last_update = update
         else:
             kind = "estop" if result.abort_kind == "estop" else "fault"
-            events.append(EventRecord(kind, {
-                "kind": result.abort_kind, "detail": result.abort_detail,
-                "fault_at_s": _rel(result.fault_at, result.started_at),
-                "stop_written_at_s": _rel(result.stop_written_at, result.started_at)},
-                trial_time_s=_rel(result.fault_at, result.started_at)))
-        voluntary = (np.zeros_like(result.angle) if update is None
-                     else update.voluntary_output[: result.samples])
+            events.append(
+                EventRecord(
+                    kind,
+                    {
+                        "kind": result.abort_kind,
+                        "detail": result.abort_detail,
+                        "fault_at_s": _rel(result.fault_at, result.started_at),
+                        "stop_written_at_s": _rel(result.stop_written_at, result.started_at),
+                    },
+                    trial_time_s=_rel(result.fault_at, result.started_at),
+                )
+            )
+        voluntary = (
+            np.zeros_like(result.angle)
+            if update is None
+            else update.voluntary_output[: result.samples]
+        )
         record = TrialRecord(
-            trial_index=index, status=result.status,
+            trial_index=index,
+            status=result.status,
             started_at=utc(time.time() - (result.ended_at - result.started_at)),
             ended_at=utc(),
-            signals={"time_s": result.time, "reference": result.reference,
-                     "angle": result.angle, "applied_input": result.u_applied,
-                     "pulse_width_us": result.pulse_us.astype(np.int16),
-                     "current_ma": result.current_mA.astype(np.int16),
-                     "voluntary_effort": voluntary},
+            signals={
+                "time_s": result.time,
+                "reference": result.reference,
+                "angle": result.angle,
+                "applied_input": result.u_applied,
+                "pulse_width_us": result.pulse_us.astype(np.int16),
+                "current_ma": result.current_mA.astype(np.int16),
+                "voluntary_effort": voluntary,
+            },
             residual=None if update is None else update.residuals,
             selected_candidate=None if update is None else update.index,
             switched=False if update is None else update.switched,
             error_reference=None if update is None else update.error_reference,
             error_intent=error_intent,
-            abort_reason=None if result.complete else f"{result.abort_kind}: "
-                                                      f"{result.abort_detail}",
-            events=events)
+            abort_reason=None if result.complete else f"{result.abort_kind}: {result.abort_detail}",
+            events=events,
+        )
         self.recorder.trial(record)
-        summary = TrialSummary(index, result.status, result.abort_kind, result.abort_detail,
-                               result.samples, update, error_intent, result)
+        summary = TrialSummary(
+            index,
+            result.status,
+            result.abort_kind,
+            result.abort_detail,
+            result.samples,
+            update,
+            error_intent,
+            result,
+        )
         self.trials.append(summary)
         if not result.complete:
             self.machine.safe_stop(f"{result.abort_kind}: {result.abort_detail}")
@@ -279,8 +334,12 @@ class SessionRunner:
         except DeviceFault as exc:
             log.warning("stop at session end: %s", exc)
         self.machine.go(State.ENDED, reason or status) if self.state in (
-            State.SETUP, State.READY, State.CALIBRATION, State.RESET_INTERVAL,
-            State.SAFE_STOP) else self.machine.safe_stop(reason or status)
+            State.SETUP,
+            State.READY,
+            State.CALIBRATION,
+            State.RESET_INTERVAL,
+            State.SAFE_STOP,
+        ) else self.machine.safe_stop(reason or status)
         if self.recorder.session_id is not None:
             self.recorder.end(status, reason)
         self._emit("state", state=self.state, reason="ended")
