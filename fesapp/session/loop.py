@@ -75,6 +75,7 @@ class TrialLoop:
         self._stop_reason: tuple[str, str] | None = None
         self._stop_written_at: float | None = None
         self.fault_injector = None  # tests: callable(sample) run before each sample
+        self._live: tuple | None = None  # (samples so far, arrays) for live views
 
     # --- from any thread --------------------------------------------------------------------
     def request_stop(self, kind: str = "estop", detail: str = "e-stop pressed") -> None:
@@ -93,6 +94,20 @@ class TrialLoop:
         if self._stop_written_at is None:
             self._stop_written_at = self.schedule.clock.now()
 
+    def live(self) -> dict[str, np.ndarray] | None:
+        """A copy of the running trial's signals so far (for live plots; any thread)."""
+        live = self._live
+        if live is None:
+            return None
+        n, t_arr, angle, ref, u_app, pw = live
+        return {
+            "time": t_arr[:n].copy(),
+            "angle": angle[:n].copy(),
+            "reference": ref[:n].copy(),
+            "applied_input": u_app[:n].copy(),
+            "pulse_us": pw[:n].copy(),
+        }
+
     # --- the loop -------------------------------------------------------------------------
     def run(
         self, stepper: TrialStepper | None, reference: np.ndarray, stimulate: bool = True
@@ -108,6 +123,7 @@ class TrialLoop:
         cur_arr = np.zeros((N, m), dtype=np.int64)
         compute = np.zeros(N)
         started = clock.now()
+        self._live = (0, t_arr, angle, np.asarray(reference), u_app, pw_arr)
         sup.begin_trial(started)
         overruns0 = self.schedule.overruns
         status, kind, detail, fault_at = "complete", None, None, None
@@ -150,6 +166,7 @@ class TrialLoop:
                 pw_arr[t] = pw
                 cur_arr[t] = [s.current_mA for s in self.map.stimulation(pw)]
                 n = t + 1
+                self._live = (n, *self._live[1:])  # type: ignore[index]
                 service = getattr(self.stim, "service", None)
                 if service is not None and self.schedule.simulated:
                     service(now)

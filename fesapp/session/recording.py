@@ -11,7 +11,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from fesapp.store import Actor, Store
+from fesapp.store import Actor, Store, limits_of
 from fesapp.store.sessions import EventRecord, TrialRecord
 
 
@@ -52,7 +52,7 @@ class StoreRecorder:
             version = repo.current_limits(self.patient_id)
             if version is None:
                 raise LookupError(f"patient {self.patient_id} has no safety limits set")
-            return repo.limits_of(version)
+            return limits_of(version)
 
     def trial(self, record: TrialRecord) -> None:
         with self.store.unit_of_work(self.actor) as repo:

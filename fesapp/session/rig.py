@@ -42,6 +42,7 @@ class Rig:
     encoder_emulator: object | None = None  # EncoderEmulator (mock)
     arm: object | None = None  # VirtualArm (mock)
     patient: SimulatedPatient | None = None
+    arm_plant: object | None = None  # the arm's plant adapter (fault injection: offset_rad)
     description: dict = field(default_factory=dict)
     _world_lock: threading.Lock = field(default_factory=threading.Lock)
     _world_thread: threading.Thread | None = None
@@ -69,6 +70,7 @@ class Rig:
                 self.patient.begin_rest(trial)
             else:
                 self.patient.begin_trial(trial)
+            self.arm_plant.offset_rad = 0.0  # type: ignore[union-attr]
             self.encoder_emulator.set_angle(0.0)  # type: ignore[union-attr]
 
     def start_world(self, period_s: float) -> None:
@@ -144,9 +146,8 @@ def open_mock_rig(
         out = emulator.output()
         return {ch: out[ch] for ch in chans}
 
-    arm = VirtualArm(
-        _ArmPlant(patient), stimulation, [encoder_emu], channels=chans, curves=[curve] * len(chans)
-    )
+    plant = _ArmPlant(patient)
+    arm = VirtualArm(plant, stimulation, [encoder_emu], channels=chans, curves=[curve] * len(chans))
     return Rig(
         stimulator,
         sensor,
@@ -156,6 +157,7 @@ def open_mock_rig(
         encoder_emu,
         arm,
         patient,
+        plant,
         {
             "kind": "mock",
             "stimulator": f"mock-rehastim2://{name}",
@@ -197,9 +199,10 @@ class _ArmPlant:
 
     def __init__(self, patient: SimulatedPatient) -> None:
         self.patient = patient
+        self.offset_rad = 0.0  # added to the angle the encoder reports (fault injection)
 
     def step(self, u: np.ndarray) -> np.ndarray:
-        return self.patient.step(u)
+        return self.patient.step(u) + self.offset_rad
 
     def reset(self) -> None:
         self.patient.reset()

@@ -101,6 +101,12 @@ class SessionRunner:
     def next_trial_index(self) -> int:
         return len(self.trials)
 
+    def live(self) -> dict[str, np.ndarray] | None:
+        """The running trial's signals so far, or None between trials (for live plots)."""
+        with self._lock:
+            loop = self._loop
+        return None if loop is None else loop.live()
+
     def _emit(self, kind: str, **data: Any) -> None:
         for listener in list(self.listeners):
             try:

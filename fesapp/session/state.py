@@ -21,7 +21,7 @@ class State(enum.Enum):
 
 ALLOWED: dict[State, frozenset[State]] = {
     State.SETUP: frozenset({State.CALIBRATION, State.READY, State.ENDED}),
-    State.CALIBRATION: frozenset({State.READY, State.ENDED}),
+    State.CALIBRATION: frozenset({State.RESET_INTERVAL, State.READY, State.ENDED}),
     State.READY: frozenset({State.TRIAL, State.CALIBRATION, State.ENDED}),
     State.TRIAL: frozenset({State.RESET_INTERVAL}),
     State.RESET_INTERVAL: frozenset({State.READY, State.ENDED}),

@@ -1,0 +1,97 @@
+"""Fault injection for mock sessions: `KIND@TRIAL:SECONDS` (e.g. `estop@3:1.5`).
+
+Each fault happens at the given time into the given session trial, through the mock devices
+(or, for `controller-exception` and `estop`, through the same paths a real one would take).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+KINDS = (
+    "sensor-dropout",
+    "stim-error",
+    "serial-disconnect",
+    "angle-out-of-range",
+    "estop",
+    "controller-exception",
+)
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    kind: str
+    trial: int
+    seconds: float
+
+    @classmethod
+    def parse(cls, text: str) -> FaultSpec:
+        try:
+            kind, rest = text.split("@", 1)
+            trial, seconds = rest.split(":", 1)
+            spec = cls(kind.strip(), int(trial), float(seconds))
+        except ValueError:
+            raise ValueError(
+                f"fault {text!r} must look like KIND@TRIAL:SECONDS, e.g. estop@3:1.5"
+            ) from None
+        if spec.kind not in KINDS:
+            raise ValueError(f"unknown fault kind {spec.kind!r}; one of {', '.join(KINDS)}")
+        if spec.trial < 0 or spec.seconds < 0:
+            raise ValueError(f"fault {text!r}: trial and seconds must not be negative")
+        return spec
+
+
+class InjectedControllerError(RuntimeError):
+    """Raised by the controller on purpose (fault injection)."""
+
+
+class _FailingStepper:
+    """Wraps the controller's stepper and fails at one sample."""
+
+    def __init__(self, inner, at: int) -> None:
+        self.inner, self.at = inner, at
+
+    def input(self, t: int) -> np.ndarray:
+        if t >= self.at:
+            raise InjectedControllerError(f"injected controller failure at sample {t}")
+        return self.inner.input(t)
+
+    def update(self, t: int, u: np.ndarray, y: np.ndarray) -> None:
+        self.inner.update(t, u, y)
+
+
+class FaultPlan:
+    def __init__(self, specs: list[FaultSpec], period_s: float) -> None:
+        self.specs, self.period_s = list(specs), period_s
+        self.fired: list[FaultSpec] = []
+
+    def prepare(self, trial: int, rig, loop, stepper):
+        """Arm the faults of this trial on the loop; returns the (possibly wrapped) stepper."""
+        specs = [s for s in self.specs if s.trial == trial]
+        if not specs:
+            return stepper
+        due = {s: round(s.seconds / self.period_s) for s in specs}
+        for s in specs:
+            if s.kind == "controller-exception" and stepper is not None:
+                stepper = _FailingStepper(stepper, due[s])
+
+        def inject(sample: int) -> None:
+            for s, at in due.items():
+                if at != sample or s in self.fired or s.kind == "controller-exception":
+                    continue
+                self.fired.append(s)
+                if s.kind == "estop":
+                    loop.request_stop("estop", f"e-stop (injected at {s.seconds:g} s)")
+                elif s.kind == "sensor-dropout":
+                    rig.encoder_emulator.dropout(5.0)
+                elif s.kind == "stim-error":
+                    rig.emulator.inject_stimulation_error()
+                elif s.kind == "serial-disconnect":
+                    rig.emulator.disconnect()
+                elif s.kind == "angle-out-of-range":
+                    rig.arm_plant.offset_rad = 3.0  # the arm is seen far outside the window
+
+        loop.fault_injector = inject
+        return stepper
