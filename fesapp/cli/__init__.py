@@ -12,7 +12,7 @@ import importlib
 import sys
 
 # Order is the order shown in --help.
-SUBCOMMANDS: tuple[str, ...] = ("simulate", "db", "user", "mock_devices", "bench")
+SUBCOMMANDS: tuple[str, ...] = ("simulate", "session", "db", "user", "mock_devices", "bench")
 
 
 class UsageError(Exception):

@@ -85,13 +85,13 @@ class FaultPlan:
                 if s.kind == "estop":
                     loop.request_stop("estop", f"e-stop (injected at {s.seconds:g} s)")
                 elif s.kind == "sensor-dropout":
-                    rig.encoder_emulator.dropout(5.0)
+                    rig.encoder_emulator.dropout(0.5)
                 elif s.kind == "stim-error":
                     rig.emulator.inject_stimulation_error()
                 elif s.kind == "serial-disconnect":
                     rig.emulator.disconnect()
                 elif s.kind == "angle-out-of-range":
-                    rig.arm_plant.offset_rad = 3.0  # the arm is seen far outside the window
+                    rig.arm_plant.offset_rad = 2.3  # the arm is seen beyond the window's maximum
 
         loop.fault_injector = inject
         return stepper

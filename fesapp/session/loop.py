@@ -176,6 +176,7 @@ class TrialLoop:
         except SafetyStop as stop:
             status, kind, detail = "aborted", stop.kind, stop.detail
         except DeviceFault as fault:
+            fault = _root_cause(self.stim, fault, started)
             status, kind, detail = "aborted", _fault_kind(fault), str(fault)
         except Exception as exc:  # the loop never dies with stimulation on
             status, kind, detail = "aborted", "loop-exception", f"{type(exc).__name__}: {exc}"
@@ -206,5 +207,20 @@ class TrialLoop:
         )
 
 
+def _root_cause(stim: Stimulator, fault: DeviceFault, since: float) -> DeviceFault:
+    """The first device fault of this trial: a StimulationError is followed by 'wrong mode'
+    refusals of the updates after it, and the therapist needs to see the cause."""
+    history = getattr(stim, "faults", None) or []
+    this_trial = [f for f in history if (getattr(f, "time", None) or since) >= since]
+    return this_trial[0] if this_trial else fault
+
+
 def _fault_kind(fault: DeviceFault) -> str:
-    return getattr(fault, "session_kind", None) or f"{fault.kind}-fault"
+    names = {
+        "StimulationErrorFault": "stim-error",
+        "StimulatorLinkLost": "serial-disconnect",
+        "StimulatorNack": "stimulator-nack",
+        "StimulatorTimeout": "stimulator-timeout",
+        "StimulatorReset": "stimulator-reset",
+    }
+    return names.get(type(fault).__name__, f"{fault.kind}-fault")

@@ -381,18 +381,26 @@ class SessionRunner:
             rig.stimulator.service(now)  # type: ignore[attr-defined]
 
     def _recover_devices(self) -> None:
-        """After a device reset (StimulationError, watchdog) the RehaStim2 needs init again."""
+        """Before re-arming: collect the device's pending faults; after a device reset
+        (StimulationError, watchdog) initialise channel list mode again; after a lost link
+        open the port anew (which fails if the device is really gone)."""
+        from drivers.rehastim2 import StimulatorLinkLost
+
         stim = self.rig.stimulator
-        try:
-            stim.stop()
-            return
-        except DeviceFault as exc:
-            log.info("stimulator needs recovery: %s", exc)
-        stim.close()
-        new = type(stim)(stim.url, self.rig.clock)  # type: ignore[attr-defined]
-        new.connect()
-        new.configure([c.channel for c in self.map.channels], self.settings.frequency_hz)
-        self.rig.stimulator = new
+        channels = [c.channel for c in self.map.channels]
+        for _ in range(10):  # each call raises at most one pending fault
+            try:
+                stim.service()  # type: ignore[attr-defined]
+                break
+            except StimulatorLinkLost:
+                stim.close()
+                stim = type(stim)(stim.url, self.rig.clock)  # type: ignore[attr-defined]
+                stim.connect()
+                self.rig.stimulator = stim
+            except DeviceFault as exc:
+                log.info("pending stimulator fault before re-arm: %s", exc)
+        stim.configure(channels, self.settings.frequency_hz)
+        stim.stop()
 
 
 def _rel(t: float | None, t0: float) -> float | None:
