@@ -6,6 +6,7 @@ Each fault happens at the given time into the given session trial, through the m
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,6 +19,10 @@ KINDS = (
     "estop",
     "controller-exception",
 )
+# Not a fault of the rig but of this program: the loop thread hangs (the device's own watchdog
+# must then stop stimulation).
+EXTRA_KINDS = ("loop-freeze",)
+FREEZE_S = 1.5
 
 
 @dataclass(frozen=True)
@@ -36,8 +41,10 @@ class FaultSpec:
             raise ValueError(
                 f"fault {text!r} must look like KIND@TRIAL:SECONDS, e.g. estop@3:1.5"
             ) from None
-        if spec.kind not in KINDS:
-            raise ValueError(f"unknown fault kind {spec.kind!r}; one of {', '.join(KINDS)}")
+        if spec.kind not in KINDS + EXTRA_KINDS:
+            raise ValueError(
+                f"unknown fault kind {spec.kind!r}; one of {', '.join(KINDS + EXTRA_KINDS)}"
+            )
         if spec.trial < 0 or spec.seconds < 0:
             raise ValueError(f"fault {text!r}: trial and seconds must not be negative")
         return spec
@@ -90,8 +97,21 @@ class FaultPlan:
                     rig.emulator.inject_stimulation_error()
                 elif s.kind == "serial-disconnect":
                     rig.emulator.disconnect()
+                elif s.kind == "loop-freeze":
+                    _freeze(rig, FREEZE_S)
                 elif s.kind == "angle-out-of-range":
                     rig.arm_plant.offset_rad = 2.3  # the arm is seen beyond the window's maximum
 
         loop.fault_injector = inject
         return stepper
+
+
+def _freeze(rig, seconds: float) -> None:
+    """The loop thread stops for `seconds`; the devices (and in simulation the world) go on."""
+    if not rig.simulated:
+        time.sleep(seconds)
+        return
+    period = 0.01
+    for _ in range(round(seconds / period)):
+        rig.clock.advance(period)
+        rig.emulator.poll(rig.clock.now())

@@ -1,0 +1,20 @@
+from fesapp.cli import main
+
+
+def test_headless_mock_session_exit_codes(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("FESAPP_DEMO_DB", f"sqlite:///{tmp_path}/demo.db")
+    assert main(["session", "--mock", "--trials", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "trial  0: complete" in out and "trial  2: complete" in out and "0 aborted" in out
+    assert main(["session", "--mock", "--trials", "2", "--fault", "estop@1:1.0"]) == 3
+    out = capsys.readouterr().out
+    assert "trial  1: ABORTED   estop" in out and "automatic re-arm" in out
+    assert "trial  2: complete" in out
+
+
+def test_bad_fault_spec_is_a_usage_error(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("FESAPP_DEMO_DB", f"sqlite:///{tmp_path}/demo.db")
+    assert main(["session", "--mock", "--fault", "lightning@1:2"]) == 2
+    assert "unknown fault kind 'lightning'" in capsys.readouterr().err
+    assert main(["session", "--mock", "--fault", "estop"]) == 2
+    assert "KIND@TRIAL:SECONDS" in capsys.readouterr().err

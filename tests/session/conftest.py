@@ -1,0 +1,26 @@
+import pytest
+
+from fesapp.demo import open_demo_store
+from fesapp.session.setup import SessionConfig, build_session
+
+
+@pytest.fixture
+def demo(tmp_path):
+    store, actor, patient_id = open_demo_store(f"sqlite:///{tmp_path}/demo.db")
+    yield store, actor, patient_id
+    store.close()
+
+
+@pytest.fixture
+def make_runner(demo):
+    runners = []
+
+    def make(**config):
+        store, actor, patient_id = demo
+        runner = build_session(store, actor, patient_id, SessionConfig(**config))
+        runners.append(runner)
+        return runner
+
+    yield make
+    for r in runners:
+        r.close()

@@ -1,0 +1,117 @@
+"""Whole sessions through the mock devices: real drivers, real wire protocols, virtual arm."""
+
+import numpy as np
+import pytest
+
+from fesapp.session.faults import KINDS, FaultPlan, FaultSpec
+from fesapp.session.state import State, TransitionError
+from protocols import sciencemode2 as sm2
+
+STOP = sm2.Command.STOP_CHANNEL_LIST_MODE
+START = sm2.Command.START_CHANNEL_LIST_MODE
+
+
+def test_ten_trial_session_learns_and_is_stored(make_runner, demo):
+    store, actor, _ = demo
+    runner = make_runner()
+    voluntary = runner.calibrate()
+    assert voluntary.status == "complete" and voluntary.result.pulse_us.max() == 0
+    for _ in range(10):
+        assert runner.run_trial().status == "complete"
+    runner.end()
+    errors = [t.error_intent for t in runner.trials]
+    assert errors[-1] < 0.15 * errors[0]  # well below the voluntary-only error
+    assert np.mean(errors[-3:]) < 0.25 * errors[0]
+    with store.unit_of_work(actor) as repo:
+        session = repo.load_session(runner.recorder.session_id)
+        assert session.status == "completed" and len(session.candidates) == 800
+        trials = repo.list_trials(session.id)
+        assert [t.trial_index for t in trials] == list(range(11))
+        assert all(t.status == "complete" and t.n_samples == 400 for t in trials)
+        last = trials[-1]
+        np.testing.assert_allclose(last.signal("angle"), runner.trials[-1].result.angle)
+        assert last.residual.array().shape == (800,)
+        assert last.selected_candidate == runner.trials[-1].update.index
+        assert session.config["mode"] == "clinical" and session.config["Q"] == 10.0
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_each_fault_stops_within_a_period_is_stored_and_needs_rearm(kind, make_runner, demo):
+    store, actor, _ = demo
+    runner = make_runner()
+    runner.fault_plan = FaultPlan([FaultSpec(kind, 1, 1.5)], runner.settings.period_s)
+    runner.calibrate()
+    emulator = runner.rig.emulator
+    summary = runner.run_trial()
+    res = summary.result
+    assert summary.status == "aborted", summary
+    assert 140 <= summary.samples <= 160  # the samples up to the fault, not more
+    period = runner.settings.period_s
+    if kind == "serial-disconnect":
+        # The link is dead: no frame can reach the device; its watchdog stops it in 1.2 s.
+        assert summary.abort_kind == "serial-disconnect"
+        t_fault = res.fault_at
+        runner.rig.clock.advance(1.3)
+        emulator.poll(runner.rig.clock.now())
+        assert not emulator.stimulating and emulator.watchdog_expiries == 1
+        assert t_fault is not None
+    else:
+        stops = [e for e in emulator.received(STOP) if e.time >= res.started_at]
+        assert stops, "no StopChannelListMode on the wire"
+        assert stops[0].time - res.fault_at <= period + 1e-9
+        assert not emulator.stimulating
+    expected = {"sensor-dropout": "sensor-timeout", "estop": "estop"}.get(kind, kind)
+    assert summary.abort_kind == expected
+    assert runner.state is State.SAFE_STOP
+    with pytest.raises(TransitionError):
+        runner.run_trial()
+    with store.unit_of_work(actor) as repo:
+        trials = repo.list_trials(runner.recorder.session_id)
+        aborted = trials[-1]
+        assert aborted.status == "aborted" and aborted.n_samples == summary.samples
+        assert aborted.abort_reason.startswith(expected)
+        events = repo.list_events(runner.recorder.session_id)
+        assert any(e.kind in ("fault", "estop") and e.trial_index == 1 for e in events)
+    if kind != "serial-disconnect":
+        runner.rearm()
+        assert runner.run_trial().status == "complete"
+
+
+def test_device_watchdog_stops_stimulation_when_the_loop_freezes(make_runner):
+    runner = make_runner()
+    runner.calibrate()
+    emulator = runner.rig.emulator
+    runner.fault_plan = FaultPlan([FaultSpec.parse("loop-freeze@1:1.0")], 0.01)
+    summary = runner.run_trial()
+    assert emulator.watchdog_expiries == 1 and not emulator.stimulating
+    assert any("watchdog" in note for note in emulator.events())
+    # after the freeze the driver finds the device reset and the trial ends in safe stop
+    assert summary.status == "aborted" and runner.state is State.SAFE_STOP
+    runner.rearm()
+    assert runner.run_trial().status == "complete"
+
+
+def test_limits_hold_on_the_wire_whatever_the_controller_asks(make_runner, demo):
+    store, actor, patient_id = demo
+    from fesapp.store import ChannelLimit
+
+    with store.unit_of_work(actor) as repo:
+        current = repo.current_limits(patient_id)
+        from fesapp.store import limits_of
+
+        lim = limits_of(current)
+        from dataclasses import replace
+
+        repo.set_limits(patient_id, replace(lim, channels=(ChannelLimit(1, 40, 150),)))
+    runner = make_runner(gain_us=400.0)  # a map 5x too steep: the controller asks far too much
+    runner.calibrate()
+    for _ in range(3):
+        if runner.state is State.SAFE_STOP:
+            runner.rearm()
+        runner.run_trial()
+    starts = runner.rig.emulator.received(START)
+    assert starts, "stimulation was sent"
+    widths = [p.pulse_width_us for e in starts for p in e.message.pulses]
+    currents = [p.current_mA for e in starts for p in e.message.pulses]
+    assert max(widths) <= 150 and max(currents) <= 40
+    assert any(c.kind == "pulse_limit" for t in runner.trials for c in t.result.clips)
