@@ -75,6 +75,14 @@ def run(args: argparse.Namespace) -> int:
             f"{'real' if args.realtime else 'simulated'} time"
         )
         _line(runner.calibrate())
+        if not args.no_ramp and runner.state is State.READY:
+            ramp = runner.calibrate_ramp()
+            print(
+                f"ramp: motor threshold {ramp.motor_threshold_us} us, target movement at "
+                f"{ramp.target_us} us; map threshold {ramp.threshold_us:.1f} us, gain "
+                f"{ramp.gain_us:.1f} us per unit input",
+                flush=True,
+            )
         for _ in range(args.trials):
             if runner.state is State.SAFE_STOP:
                 if args.on_fault == "end":

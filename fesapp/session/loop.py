@@ -170,6 +170,8 @@ class TrialLoop:
                 service = getattr(self.stim, "service", None)
                 if service is not None and self.schedule.simulated:
                     service(now)
+                if getattr(stepper, "done", False):
+                    break  # a calibration ramp that reached its goal
                 if t < N - 1:
                     self.schedule.wait_next()
             self.stim.stop()  # end of the movement: stimulation off, acknowledged

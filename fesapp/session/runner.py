@@ -22,7 +22,7 @@ from fesapp.session.recording import SessionRecorder, utc
 from fesapp.session.rig import Rig
 from fesapp.session.schedule import PeriodicSchedule
 from fesapp.session.state import State, StateMachine, TransitionError
-from fesapp.session.stimmap import StimulationMap
+from fesapp.session.stimmap import ChannelCalibration, StimulationMap
 from fesapp.session.supervisor import SafetySupervisor, SupervisorPolicy
 from fesapp.store.limits import SafetyLimits
 from fesapp.store.sessions import EventRecord, TrialRecord
@@ -139,6 +139,105 @@ class SessionRunner:
         if self.state is State.RESET_INTERVAL:
             self._go(State.READY, "calibrated")
         return summary
+
+    def calibrate_ramp(self, rate_us_per_s: float = 50.0):
+        """The slow stimulation ramp (patient relaxed) that calibrates the stimulation map.
+
+        Within the patient's limits; stoppable at once by `estop`. Returns a RampResult and,
+        when the fit succeeded, uses the calibrated map from now on."""
+        from fesapp.session.calibration import RampStepper
+
+        if self.state is not State.READY:
+            raise TransitionError(f"calibrate after the voluntary trial (now {self.state.value})")
+        self._go(State.CALIBRATION, "stimulation ramp")
+        channel = self.map.channels[0]
+        unit = StimulationMap(
+            (
+                ChannelCalibration(
+                    channel.channel, 0.0, 1.0, channel.current_mA, channel.saturation_us
+                ),
+            )
+        )
+        limit = self.limits.channel(channel.channel).max_pulse_width_us
+        ramp = RampStepper(
+            rate_us_per_s,
+            self.settings.period_s,
+            min(limit, channel.saturation_us),
+            float(self.engine.kernel[0]),
+        )
+        supervisor = SafetySupervisor(
+            self.limits,
+            self.settings.period_s,
+            unit,
+            self.settings.frequency_hz,
+            self.supervisor.policy,
+        )
+        N = int(self.limits.max_trial_s / self.settings.period_s) - 1
+        result = self._run_loop(ramp, unit, supervisor, N, rest=True)
+        k_nominal = float(np.median(self.engine.bank.k))
+        outcome = ramp.result(k_nominal, channel)
+        detail = {
+            "ramp": outcome.as_dict(),
+            "status": result.status,
+            "abort": result.abort_kind,
+            "rate_us_per_s": rate_us_per_s,
+            "k_nominal": k_nominal,
+        }
+        self.recorder.event("note", {"detail": "stimulation calibration", **detail})
+        if not result.complete:
+            self.machine.safe_stop(f"{result.abort_kind}: {result.abort_detail}")
+            self._emit("state", state=State.SAFE_STOP, reason=result.abort_kind)
+            return outcome
+        if outcome.target_us is not None:
+            self.map = StimulationMap(
+                (
+                    ChannelCalibration(
+                        channel.channel,
+                        outcome.threshold_us,
+                        outcome.gain_us,
+                        channel.current_mA,
+                        channel.saturation_us,
+                    ),
+                )
+            )
+            self.supervisor = SafetySupervisor(
+                self.limits,
+                self.settings.period_s,
+                self.map,
+                self.settings.frequency_hz,
+                self.supervisor.policy,
+            )
+        self._go(State.RESET_INTERVAL, "ramp done")
+        self._go(State.READY, "calibrated")
+        return outcome
+
+    def _run_loop(
+        self, stepper, stim_map: StimulationMap, supervisor: SafetySupervisor, N: int, rest: bool
+    ) -> TrialResult:
+        """A loop run that is not a trial of the session (calibration ramp)."""
+        rig, s = self.rig, self.settings
+        self._rest_before_trial()
+        rig.begin_movement(self.engine.trial + 1, rest=rest)
+        self._settle()
+        schedule = PeriodicSchedule(rig.clock, s.period_s, on_advance=rig.world_tick)
+        loop = TrialLoop(
+            rig.stimulator, rig.sensor, supervisor, stim_map, schedule, N, self._session_start
+        )
+        with self._lock:
+            self._loop = loop
+        supervisor.arm()
+        box: dict[str, TrialResult] = {}
+        thread = threading.Thread(
+            target=lambda: box.setdefault("r", loop.run(stepper, np.zeros((N, 1)))),
+            name="fesapp-rt-loop",
+            daemon=True,
+        )
+        thread.start()
+        thread.join()
+        supervisor.disarm()
+        with self._lock:
+            self._loop = None
+        return box["r"]
 
     def run_trial(self) -> TrialSummary:
         """One stimulated trial, blocking until it ends (the loop runs on its own thread)."""

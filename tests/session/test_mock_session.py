@@ -115,3 +115,41 @@ def test_limits_hold_on_the_wire_whatever_the_controller_asks(make_runner, demo)
     currents = [p.current_mA for e in starts for p in e.message.pulses]
     assert max(widths) <= 150 and max(currents) <= 40
     assert any(c.kind == "pulse_limit" for t in runner.trials for c in t.result.clips)
+
+
+def test_stimulation_ramp_finds_threshold_and_gain_within_limits(make_runner):
+    # The virtual muscle: threshold 1800 nC (60 us at 30 mA), 80 us per unit of input.
+    runner = make_runner(threshold_us=150.0, gain_us=40.0)  # a poor starting map
+    runner.calibrate()
+    ramp = runner.calibrate_ramp()
+    assert runner.state is State.READY and ramp.target_us is not None
+    assert 50 <= ramp.threshold_us <= 80 and 70 <= ramp.gain_us <= 95
+    assert 60 <= ramp.motor_threshold_us <= 90
+    assert runner.map.channels[0].gain_us == ramp.gain_us
+    starts = runner.rig.emulator.received(START)
+    assert max(p.pulse_width_us for e in starts for p in e.message.pulses) <= 400
+    assert runner.run_trial().status == "complete"
+
+
+def test_estop_during_the_ramp_stops_at_once(make_runner):
+    runner = make_runner()
+    runner.calibrate()
+    runner.fault_plan = None
+    emulator = runner.rig.emulator
+    import threading
+
+    # e-stop from another thread while the ramp runs (simulated time: wait for stimulation)
+    def press():
+        import time
+
+        deadline = time.monotonic() + 20
+        while not emulator.stimulating and time.monotonic() < deadline:
+            time.sleep(0.0002)
+        runner.estop("therapist pressed e-stop")
+
+    t = threading.Thread(target=press)
+    t.start()
+    runner.calibrate_ramp()
+    t.join()
+    assert runner.state is State.SAFE_STOP and not emulator.stimulating
+    assert emulator.received(STOP)
