@@ -41,6 +41,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mode", choices=("paper", "clinical"), default="clinical")
     p.add_argument("--dwell", type=int, help="dwell in trials (default: the mode's)")
     p.add_argument(
+        "--no-ramp",
+        action="store_true",
+        help="skip the stimulation-ramp calibration (use the configured map)",
+    )
+    p.add_argument(
         "--on-fault",
         choices=("rearm", "end"),
         default="rearm",
