@@ -44,8 +44,10 @@ class TrialResult:
     ended_at: float
     stop_written_at: float | None = None  # when the stop frame went on the wire (fault paths)
     fault_at: float | None = None
-    compute_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    compute_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  # control, no device IO
     overruns: int = 0
+    io_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  # sensor read + stim update
+    lateness_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  # wake-up - deadline
 
     @property
     def samples(self) -> int:
@@ -122,6 +124,8 @@ class TrialLoop:
         pw_arr = np.zeros((N, m), dtype=np.int64)
         cur_arr = np.zeros((N, m), dtype=np.int64)
         compute = np.zeros(N)
+        io = np.zeros(N)
+        late0 = len(self.schedule.lateness)
         started = clock.now()
         self._live = (0, t_arr, angle, np.asarray(reference), u_app, pw_arr)
         sup.begin_trial(started)
@@ -138,6 +142,7 @@ class TrialLoop:
                 now = clock.now()
                 c0 = time.perf_counter()
                 sample = self.sensor.latest()
+                io[t] = time.perf_counter() - c0
                 y = sup.check_sensor(now, sample)
                 sup.check_time(now, self.session_start)
                 try:
@@ -150,8 +155,11 @@ class TrialLoop:
                         "controller-exception", f"{type(exc).__name__}: {exc}"
                     ) from exc
                 pw = sup.clamp(t, pw_req) if stimulate else np.zeros(m, dtype=np.int64)
+                command = self.map.stimulation(pw)
                 if pw.any() or sending:
-                    self.stim.update(self.map.stimulation(pw))
+                    c1 = time.perf_counter()
+                    self.stim.update(command)
+                    io[t] += time.perf_counter() - c1
                     sending = bool(pw.any())
                 applied = self.map.applied_input(pw)
                 if stepper is not None:
@@ -161,10 +169,10 @@ class TrialLoop:
                         raise SafetyStop(
                             "controller-exception", f"{type(exc).__name__}: {exc}"
                         ) from exc
-                compute[t] = time.perf_counter() - c0
+                compute[t] = time.perf_counter() - c0 - io[t]
                 t_arr[t], angle[t], u_req[t], u_app[t] = now - started, y, u, applied
                 pw_arr[t] = pw
-                cur_arr[t] = [s.current_mA for s in self.map.stimulation(pw)]
+                cur_arr[t] = [c.current_mA for c in command]
                 n = t + 1
                 self._live = (n, *self._live[1:])  # type: ignore[index]
                 service = getattr(self.stim, "service", None)
@@ -206,6 +214,8 @@ class TrialLoop:
             fault_at,
             compute[:n],
             self.schedule.overruns - overruns0,
+            io[:n],
+            np.array(self.schedule.lateness[late0:]),
         )
 
 

@@ -1,0 +1,85 @@
+"""Real-time loop on the real clock with mock devices: jitter, overruns, compute per sample."""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from typing import Any
+
+import numpy as np
+
+from drivers.base import MonotonicClock
+from fesapp.session.schedule import PeriodicSchedule
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seconds", type=float, default=60.0, help="how long to run trials")
+
+
+def _stats_us(values: np.ndarray) -> dict[str, float]:
+    v = np.asarray(values) * 1e6
+    if v.size == 0:
+        return {"n": 0}
+    return {
+        "n": int(v.size),
+        "p50_us": float(np.percentile(v, 50)),
+        "p99_us": float(np.percentile(v, 99)),
+        "max_us": float(v.max()),
+    }
+
+
+def idle_baseline(seconds: float, period: float) -> dict[str, Any]:
+    """The same schedule with nothing to do: the jitter floor of this machine right now."""
+    sched = PeriodicSchedule(MonotonicClock(), period)
+    wakes = [sched.clock.now()]
+    for _ in range(int(seconds / period)):
+        wakes.append(sched.wait_next())
+    return {
+        "lateness": _stats_us(np.array(sched.lateness)),
+        "max_period_ms": float(np.diff(wakes).max() * 1e3),
+        "overruns": sched.overruns,
+    }
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    from fesapp.demo import open_demo_store
+    from fesapp.session.setup import SessionConfig, build_session
+
+    with tempfile.TemporaryDirectory() as tmp:
+        store, actor, patient_id = open_demo_store(f"sqlite:///{tmp}/bench.db")
+        runner = build_session(store, actor, patient_id, SessionConfig(realtime=True))
+        try:
+            period = runner.settings.period_s
+            baseline = idle_baseline(min(5.0, args.seconds / 4), period)
+            runner.calibrate()
+            t_end = time.monotonic() + args.seconds
+            results = []
+            while time.monotonic() < t_end:
+                summary = runner.run_trial()
+                results.append(summary.result)
+                if summary.status != "complete":
+                    runner.rearm()
+            runner.end()
+        finally:
+            runner.close()
+            store.close()
+    late = np.concatenate([r.lateness_s for r in results])
+    periods = np.concatenate([np.diff(r.time) for r in results if r.samples > 1])
+    compute = np.concatenate([r.compute_s for r in results])
+    io = np.concatenate([r.io_s for r in results])
+    return {
+        "clock": "real (time.monotonic), mock devices over the real drivers",
+        "period_ms": period * 1e3,
+        "trials": len(results),
+        "aborted": sum(not r.complete for r in results),
+        "samples": int(late.size),
+        "jitter_lateness": _stats_us(late),
+        "period_max_ms": float(periods.max() * 1e3),
+        "periods_over_15ms": int((periods > 0.015).sum()),
+        "overruns": int(sum(r.overruns for r in results)),
+        "compute_per_sample": _stats_us(compute),
+        "device_io_per_sample": _stats_us(io),
+        "idle_schedule_baseline": baseline,
+        "targets": {"p99_jitter_us": 1000, "max_period_ms": 15, "compute_us": 100},
+    }
