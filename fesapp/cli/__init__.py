@@ -12,7 +12,7 @@ import importlib
 import sys
 
 # Order is the order shown in --help.
-SUBCOMMANDS: tuple[str, ...] = ("simulate", "db", "user", "bench")
+SUBCOMMANDS: tuple[str, ...] = ("simulate", "db", "user", "export", "bench")
 
 
 class UsageError(Exception):

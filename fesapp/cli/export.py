@@ -1,0 +1,74 @@
+"""`fesapp export SESSION_ID --format html|pdf|csv|json --out DIR [--db URL]`.
+
+Writes the report files of one stored session and prints their paths. Progress goes to stderr
+once an export has taken more than a second (HTML and PDF draw figures; CSV and JSON are quick).
+The database is read as the system actor `system:cli:<os user>`; identity is never read.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from fesapp.cli import UsageError
+from fesapp.cli.db import add_db_option
+
+FORMATS = ("html", "pdf", "csv", "json")  # = fesapp.report.FORMATS; literal to keep --help fast
+QUIET_S = 1.0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "export",
+        help="export a stored session as HTML, PDF, CSV or JSON",
+        description="Export one stored session (pseudonym code only). Set SOURCE_DATE_EPOCH "
+        "for byte-identical output. Files: session-<id>.html|.pdf|.json, or "
+        "session-<id>-trials.csv, -signals.csv, -events.csv.",
+    )
+    parser.add_argument("session_id", metavar="SESSION_ID", type=_session_id)
+    parser.add_argument("--format", required=True, choices=FORMATS, help="output format")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    add_db_option(parser)
+    parser.set_defaults(func=run_export)
+
+
+def _session_id(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"session id must be a whole number, got {text!r}"
+        ) from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"session id must be positive, got {value}")
+    return value
+
+
+class StderrProgress:
+    """Silent for the first second, then one line per step on stderr."""
+
+    def __init__(self, clock=time.monotonic) -> None:
+        self.clock = clock
+        self.start = clock()
+
+    def __call__(self, done: int, total: int, what: str) -> None:
+        if self.clock() - self.start > QUIET_S:
+            print(f"[{done}/{total}] {what}", file=sys.stderr, flush=True)
+
+
+def run_export(args: argparse.Namespace) -> int:
+    from fesapp.cli.user import _actor
+    from fesapp.report import ExportError, export_session
+    from fesapp.store import StoreError, open_store
+
+    try:
+        with open_store(args.db) as store:
+            paths = export_session(
+                store, _actor(), args.session_id, args.format, args.out, StderrProgress()
+            )
+    except (ExportError, StoreError) as exc:
+        raise UsageError(str(exc)) from exc
+    for path in paths:
+        print(path)
+    return 0

@@ -1,0 +1,148 @@
+"""CSV export: three files, UTF-8, comma-separated, '\\n' line ends, a header row each.
+
+- `session-<id>-trials.csv`: one row per trial (metrics): session_id, patient_code,
+  trial_index, status, abort_reason, selected_candidate, zeta, omega, k, T, switched (0/1),
+  error_reference, error_intent, started_at, ended_at, duration_s, n_samples,
+  max_pulse_width_us, max_current_ma, total_charge_nc, stimulated_samples, n_events.
+- `session-<id>-signals.csv`: per-sample signals in WIDE format, one row per (trial, sample):
+  trial_index, sample, then one column per signal; a signal with several columns (e.g. pulse
+  width per stimulation channel) gives `name[j]` columns, j = 0.. in the session's channel
+  order. A value a trial does not have (e.g. an aborted trial without all signals) is empty.
+- `session-<id>-events.csv`: one row per safety event: session_id, patient_code, event_id, at,
+  trial_index, trial_time_s, kind, detail (JSON text).
+
+Numbers are exact: integers as integers, floats as Python's shortest round-trip repr (float32 as
+the shortest decimal of the float32). Empty = not recorded. Charge as defined in `model`.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from fesapp.report.model import SessionReport
+from fesapp.report.output import Steps, write_text
+from fesapp.report.render import exact_text, iso
+from fesapp.store.models import SIGNAL_NAMES
+
+TRIAL_HEADER = (
+    "session_id", "patient_code", "trial_index", "status", "abort_reason",
+    "selected_candidate", "zeta", "omega", "k", "T", "switched", "error_reference",
+    "error_intent", "started_at", "ended_at", "duration_s", "n_samples", "max_pulse_width_us",
+    "max_current_ma", "total_charge_nc", "stimulated_samples", "n_events",
+)  # fmt: skip
+EVENT_HEADER = (
+    "session_id", "patient_code", "event_id", "at", "trial_index", "trial_time_s", "kind",
+    "detail",
+)  # fmt: skip
+
+
+def _csv(header: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows(rows)
+    return buffer.getvalue()
+
+
+def _opt(value: object) -> str:
+    return "" if value is None else exact_text(value)
+
+
+def trials_csv(r: SessionReport) -> str:
+    rows = []
+    for t in r.trials:
+        c, s = t.selected, t.stimulation
+        rows.append(
+            (
+                str(r.session_id),
+                r.patient_code,
+                str(t.index),
+                t.status,
+                t.abort_reason or "",
+                "" if c is None else str(c.index),
+                "" if c is None else exact_text(c.zeta),
+                "" if c is None else exact_text(c.omega),
+                "" if c is None else exact_text(c.k),
+                "" if c is None else str(c.T),
+                "1" if t.switched else "0",
+                _opt(t.error_reference),
+                _opt(t.error_intent),
+                iso(t.started_at) or "",
+                iso(t.ended_at) or "",
+                exact_text(t.duration_s),
+                str(t.n_samples),
+                _opt(s.max_pulse_width_us),
+                _opt(s.max_current_ma),
+                _opt(s.total_charge_nc),
+                str(s.stimulated_samples),
+                str(t.n_events),
+            )
+        )
+    return _csv(TRIAL_HEADER, rows)
+
+
+def _signal_columns(r: SessionReport) -> list[tuple[str, int | None]]:
+    """(signal, column or None for a 1-D signal), known signals first, in a fixed order."""
+    names = [n for n in SIGNAL_NAMES if any(n in t.signals for t in r.trials)]
+    names += sorted({n for t in r.trials for n in t.signals} - set(SIGNAL_NAMES))
+    columns: list[tuple[str, int | None]] = []
+    for name in names:
+        arrays = [t.signals[name] for t in r.trials if name in t.signals]
+        if all(a.ndim == 1 for a in arrays):
+            columns.append((name, None))
+        else:
+            width = max(int(np.prod(a.shape[1:])) for a in arrays)
+            columns.extend((name, j) for j in range(width))
+    return columns
+
+
+def signals_csv(r: SessionReport) -> str:
+    columns = _signal_columns(r)
+    header = ["trial_index", "sample"] + [n if j is None else f"{n}[{j}]" for n, j in columns]
+    rows = []
+    for t in r.trials:
+        flat = {n: a.reshape(len(a), -1) for n, a in t.signals.items()}
+        for i in range(t.n_samples):
+            row = [str(t.index), str(i)]
+            for name, j in columns:
+                a = flat.get(name)
+                col = 0 if j is None else j
+                row.append("" if a is None or col >= a.shape[1] else exact_text(a[i, col]))
+            rows.append(row)
+    return _csv(header, rows)
+
+
+def events_csv(r: SessionReport) -> str:
+    rows = (
+        (
+            str(r.session_id),
+            r.patient_code,
+            str(e.id),
+            iso(e.at) or "",
+            "" if e.trial_index is None else str(e.trial_index),
+            _opt(e.trial_time_s),
+            e.kind,
+            json.dumps(dict(e.detail), sort_keys=True, ensure_ascii=False),
+        )
+        for e in r.events
+    )
+    return _csv(EVENT_HEADER, rows)
+
+
+def steps(report: SessionReport) -> int:
+    return 3
+
+
+def write(report: SessionReport, out_dir: Path, tracker: Steps) -> list[Path]:
+    paths = []
+    for suffix, make in (("trials", trials_csv), ("signals", signals_csv), ("events", events_csv)):
+        path = write_text(out_dir / f"session-{report.session_id}-{suffix}.csv", make(report))
+        tracker.advance(path.name)
+        paths.append(path)
+    return paths

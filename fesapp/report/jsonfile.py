@@ -1,0 +1,114 @@
+"""JSON export: everything stored about the session, in one file `session-<id>.json`.
+
+Keys are sorted, one value per line (indent 1), UTF-8, a final newline. Times are ISO 8601 UTC.
+Signals keep their stored dtype and shape: `{"dtype": "<f8", "shape": [n, m], "values": [...]}`
+with nested lists; float32 values are written as the shortest decimal that reads back to the same
+float32, non-finite values as null. The configuration is the stored JSON, unchanged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fesapp.report.model import CHARGE_NOTE, INTENTION_NOTE, SessionReport, TrialReport
+from fesapp.report.output import Steps, write_text
+from fesapp.report.render import GENERATOR, exact, exact_list, generated_at, iso
+
+FORMAT_NAME = "fesapp-session-export"
+FORMAT_VERSION = 1
+
+
+def _plain(value: Any) -> Any:
+    """Dataclasses, datetimes, numpy values and tuples as JSON values."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return exact_list(value)
+    if hasattr(value, "isoformat"):
+        return iso(value)
+    return exact(value)
+
+
+def _signal(values: np.ndarray) -> dict[str, Any]:
+    return {"dtype": values.dtype.str, "shape": list(values.shape), "values": exact_list(values)}
+
+
+def _trial(t: TrialReport) -> dict[str, Any]:
+    return {
+        "trial_index": t.index,
+        "voluntary": t.voluntary,
+        "status": t.status,
+        "abort_reason": t.abort_reason,
+        "selected_candidate": None if t.selected is None else t.selected.index,
+        "selected": _plain(t.selected),
+        "switched": t.switched,
+        "error_reference": exact(t.error_reference),
+        "error_intent": exact(t.error_intent),
+        "started_at": iso(t.started_at),
+        "ended_at": iso(t.ended_at),
+        "duration_s": exact(t.duration_s),
+        "n_samples": t.n_samples,
+        "n_events": t.n_events,
+        "stimulation": _plain(t.stimulation),
+        "residual": None if t.residual is None else _signal(t.residual),
+        "signals": {name: _signal(values) for name, values in t.signals.items()},
+    }
+
+
+def document(report: SessionReport) -> dict[str, Any]:
+    """The whole export as a JSON-ready dict."""
+    r = report
+    return {
+        "export": {
+            "format": FORMAT_NAME,
+            "format_version": FORMAT_VERSION,
+            "generator": GENERATOR,
+            "generated_at": iso(generated_at()),
+        },
+        "session": {
+            "id": r.session_id,
+            "patient_code": r.patient_code,
+            "therapist": r.therapist,
+            "started_at": iso(r.started_at),
+            "ended_at": iso(r.ended_at),
+            "status": r.status,
+            "end_reason": r.end_reason,
+            "config": r.config,
+        },
+        "limits": _plain(r.limits),
+        "candidates": _plain(r.candidates),
+        "trials": [_trial(t) for t in r.trials],
+        "events": _plain(r.events),
+        "summary": _plain(r.summary),
+        "notes": {
+            "intention_recorded": r.intention_recorded,
+            "intention": None if r.intention_recorded else INTENTION_NOTE,
+            "charge": CHARGE_NOTE,
+        },
+    }
+
+
+def dumps(report: SessionReport) -> str:
+    return (
+        json.dumps(document(report), sort_keys=True, indent=1, ensure_ascii=False, allow_nan=False)
+        + "\n"
+    )
+
+
+def steps(report: SessionReport) -> int:
+    return 1
+
+
+def write(report: SessionReport, out_dir: Path, tracker: Steps) -> list[Path]:
+    path = write_text(out_dir / f"session-{report.session_id}.json", dumps(report))
+    tracker.advance(path.name)
+    return [path]

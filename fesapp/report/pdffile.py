@@ -1,0 +1,162 @@
+"""PDF export `session-<id>.pdf` through matplotlib's PdfPages: text pages drawn as figures.
+
+Pages: the session, summary, configuration and limits as text (A4 portrait, as many pages as
+needed); the trial table and the event table (A4 landscape, 30 rows a page); then one page per
+figure of `plots`. Info dictionary: Title (session and pseudonym code), Creator, and
+CreationDate = ModDate = the export time (SOURCE_DATE_EPOCH when set).
+"""
+
+from __future__ import annotations
+
+import io
+import textwrap
+from collections.abc import Callable
+from pathlib import Path
+
+from matplotlib.backends.backend_pdf import PdfPages
+from matplotlib.figure import Figure
+
+from fesapp.report.model import CHARGE_NOTE, INTENTION_NOTE, SessionReport
+from fesapp.report.output import Steps, write_bytes
+from fesapp.report.plots import figure_specs
+from fesapp.report.render import GENERATOR, generated_at, pdf_metadata, when
+from fesapp.report.tables import (
+    Table,
+    config_table,
+    events_table,
+    limits_table,
+    session_table,
+    summary_table,
+    trials_table,
+)
+
+A4 = (8.27, 11.69)
+A4_LANDSCAPE = (11.69, 8.27)
+LINES_PER_PAGE = 62
+ROWS_PER_PAGE = 30
+WRAP = 92  # characters of a value column on a portrait text page
+CELL = 60  # longest cell text in a landscape table before it is cut
+
+Line = tuple[str, str, str]  # (style, key, value); style is title | heading | row | note
+
+
+def _text_lines(r: SessionReport) -> list[Line]:
+    lines: list[Line] = [
+        ("title", r.title, ""),
+        ("note", f"Generated {when(generated_at())} by {GENERATOR} from stored data; "
+                 "patient by pseudonym code only.", ""),
+    ]  # fmt: skip
+    for table in (session_table(r), summary_table(r), config_table(r), limits_table(r)):
+        lines.append(("heading", table.title, ""))
+        for key, value in table.rows:
+            wrapped = textwrap.wrap(value, WRAP) or [""]
+            lines.append(("row", key, wrapped[0]))
+            lines.extend(("row", "", more) for more in wrapped[1:])
+    lines.append(("heading", "Notes", ""))
+    notes = ([] if r.intention_recorded else [INTENTION_NOTE]) + [CHARGE_NOTE]
+    for note in notes:
+        lines.extend(("note", part, "") for part in textwrap.wrap(note, WRAP + 24))
+    return lines
+
+
+def _text_page(lines: list[Line], page: int, pages: int) -> Figure:
+    fig = Figure(figsize=A4)
+    step = 0.92 / LINES_PER_PAGE
+    y = 0.96
+    for style, key, value in lines:
+        if style == "title":
+            fig.text(0.06, y, key, fontsize=13, weight="bold", va="top")
+        elif style == "heading":
+            y -= step * 0.5
+            fig.text(0.06, y, key, fontsize=10, weight="bold", va="top")
+        elif style == "note":
+            fig.text(0.06, y, key, fontsize=7.5, color="#444", va="top")
+        else:
+            fig.text(0.08, y, key, fontsize=8, va="top")
+            fig.text(0.30, y, value, fontsize=8, va="top")
+        y -= step
+    fig.text(0.94, 0.02, f"page {page} of {pages}", fontsize=7, ha="right")
+    return fig
+
+
+def _paginate_text(lines: list[Line]) -> list[list[Line]]:
+    pages: list[list[Line]] = [[]]
+    for line in lines:
+        # a heading never ends a page; half a line of space is kept before each heading
+        if len(pages[-1]) >= LINES_PER_PAGE - (2 if line[0] == "heading" else 0) - 4:
+            pages.append([])
+        pages[-1].append(line)
+    return pages
+
+
+def _cut(text: str) -> str:
+    return text if len(text) <= CELL else text[: CELL - 1] + "…"
+
+
+def _table_page(table: Table, rows: list[tuple[str, ...]], part: str) -> Figure:
+    fig = Figure(figsize=A4_LANDSCAPE)
+    fig.text(0.04, 0.96, table.title + part, fontsize=12, weight="bold", va="top")
+    ax = fig.add_axes((0.03, 0.05, 0.94, 0.86))
+    ax.set_axis_off()
+    cells = [[_cut(v) for v in row] for row in rows] or [["none"] + [""] * (len(table.header) - 1)]
+    drawn = ax.table(cellText=cells, colLabels=list(table.header), loc="upper left",
+                     cellLoc="left")  # fmt: skip
+    drawn.auto_set_font_size(False)
+    drawn.set_fontsize(6 if table.wide else 7)
+    drawn.auto_set_column_width(list(range(len(table.header))))
+    for (row, _col), cell in drawn.get_celld().items():
+        if row == 0:
+            cell.set_facecolor("#eeeeee")
+        elif rows and "aborted" in rows[row - 1][:2]:
+            cell.set_facecolor("#fde8e8")
+    return fig
+
+
+def _table_pages(table: Table) -> list[Callable[[], Figure]]:
+    rows = list(table.rows)
+    chunks = [rows[i : i + ROWS_PER_PAGE] for i in range(0, len(rows), ROWS_PER_PAGE)] or [[]]
+    makers = []
+    for n, chunk in enumerate(chunks, start=1):
+        part = f" ({n} of {len(chunks)})" if len(chunks) > 1 else ""
+        makers.append(lambda chunk=chunk, part=part: _table_page(table, chunk, part))
+    return makers
+
+
+def _pages(r: SessionReport) -> list[tuple[str, Callable[[], Figure]]]:
+    text = _paginate_text(_text_lines(r))
+    pages: list[tuple[str, Callable[[], Figure]]] = [
+        (f"text page {i}", lambda lines=lines, i=i: _text_page(lines, i, len(text)))
+        for i, lines in enumerate(text, start=1)
+    ]
+    pages += [("trial table", make) for make in _table_pages(trials_table(r))]
+    pages += [("event table", make) for make in _table_pages(events_table(r))]
+    for spec in figure_specs(r):
+
+        def make(spec=spec) -> Figure:
+            fig = spec.make()
+            if not fig.get_suptitle():
+                fig.suptitle(spec.title, fontsize=10)
+            return fig
+
+        pages.append((f"figure {spec.name}", make))
+    return pages
+
+
+def steps(report: SessionReport) -> int:
+    return len(_pages(report)) + 1
+
+
+def render(report: SessionReport, tracker: Steps) -> bytes:
+    buffer = io.BytesIO()
+    meta = pdf_metadata(report.title, generated_at())
+    with PdfPages(buffer, metadata=meta) as pdf:
+        for what, make in _pages(report):
+            pdf.savefig(make(), facecolor="white")
+            tracker.advance(what)
+    return buffer.getvalue()
+
+
+def write(report: SessionReport, out_dir: Path, tracker: Steps) -> list[Path]:
+    path = write_bytes(out_dir / f"session-{report.session_id}.pdf", render(report, tracker))
+    tracker.advance(path.name)
+    return [path]

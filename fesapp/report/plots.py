@@ -1,0 +1,123 @@
+"""The figures of a session report (like the paper's Figs. 4-6), from the report model only.
+
+Figures are described first and drawn on demand (`FigureSpec.make`), so that a writer draws,
+saves and drops one at a time and can report progress between them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from fesapp import figures
+from fesapp.report.model import INTENTION_SIGNAL, SessionReport, TrialReport
+
+TRIALS_PER_FIGURE = 8  # 4 columns x 2 rows: one A4 page, readable panels
+
+
+@dataclass(frozen=True)
+class FigureSpec:
+    name: str  # a stable identifier, e.g. 'trials-1'
+    title: str
+    make: Callable[[], Figure]
+
+
+def _panel(trial: TrialReport, intention_note: bool) -> dict[str, object]:
+    s = trial.signals
+    note = None
+    if trial.status == "aborted":
+        note = f"aborted: {trial.abort_reason}"
+    elif intention_note and INTENTION_SIGNAL not in s:
+        note = "intended movement not stored"
+    return {
+        "label": trial.label,
+        "time": s.get("time_s", np.zeros(0)),
+        "angle": s.get("angle"),
+        "reference": s.get("reference"),
+        "intention": s.get(INTENTION_SIGNAL),
+        "voluntary": s.get("voluntary_effort"),
+        "input": s.get("applied_input"),
+        "note": note,
+    }
+
+
+def _chunks(items: Sequence[TrialReport], size: int) -> list[Sequence[TrialReport]]:
+    return [items[i : i + size] for i in range(0, len(items), size)]
+
+
+def _values(values: list[float | None]) -> np.ndarray:
+    return np.array([np.nan if v is None else v for v in values], dtype=float)
+
+
+def figure_specs(report: SessionReport) -> list[FigureSpec]:
+    """The figures of `report`, in reading order."""
+    specs: list[FigureSpec] = []
+    missing = "" if report.intention_recorded else "; intended movement not stored"
+    voluntary = [t for t in report.trials if t.voluntary]
+    learning = [t for t in report.trials if not t.voluntary]
+    if voluntary:
+        specs.append(
+            FigureSpec(
+                "voluntary",
+                f"Voluntary-only calibration trial (cf. paper Fig. 4){missing}",
+                lambda: figures.trial_panels_figure(
+                    [_panel(t, True) for t in voluntary], columns=1
+                ),
+            )
+        )
+    chunks = _chunks(learning, TRIALS_PER_FIGURE)
+    for n, chunk in enumerate(chunks, start=1):
+        first, last = chunk[0].index, chunk[-1].index
+        specs.append(
+            FigureSpec(
+                f"trials-{n}",
+                f"Trials {first}-{last}: angle, selected reference, estimated voluntary "
+                f"effort, applied stimulation (cf. paper Fig. 5){missing}",
+                lambda chunk=chunk: figures.trial_panels_figure(
+                    [_panel(t, False) for t in chunk], columns=4
+                ),
+            )
+        )
+    if report.trials:
+        index = np.array([t.index for t in report.trials])
+        selected = {
+            name: _values(
+                [None if t.selected is None else getattr(t.selected, name) for t in report.trials]
+            )
+            for name in figures.PARAMS
+        }
+        specs.append(
+            FigureSpec(
+                "switching",
+                "Switching signal: selected zeta, omega, k, T per trial (cf. paper Fig. 6)",
+                lambda: figures.switching_figure(index, selected),
+            )
+        )
+        series = {"vs selected reference": _values([t.error_reference for t in report.trials])}
+        intent = _values([t.error_intent for t in report.trials])
+        if not np.isnan(intent).all():
+            series["vs intended movement"] = intent
+        specs.append(
+            FigureSpec(
+                "error",
+                "Tracking error per trial",
+                lambda: figures.error_figure(index, series),
+            )
+        )
+        stim = [t.stimulation for t in report.trials]
+        specs.append(
+            FigureSpec(
+                "stimulation",
+                "Stimulation per trial: max pulse width, max current, total charge",
+                lambda: figures.stimulation_figure(
+                    index,
+                    _values([s.max_pulse_width_us for s in stim]),
+                    _values([s.max_current_ma for s in stim]),
+                    _values([s.total_charge_nc for s in stim]),
+                ),
+            )
+        )
+    return specs
