@@ -34,12 +34,12 @@ class Steps:
 def prepare_directory(out_dir: Path | str) -> Path:
     """`out_dir`, created if missing; OutputNotWritable if that fails or it is not writable."""
     path = Path(out_dir)
+    if path.exists() and not path.is_dir():
+        raise OutputNotWritable(f"output path {path} exists and is not a directory")
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputNotWritable(f"cannot create output directory {path}: {exc.strerror}") from exc
-    if not path.is_dir():
-        raise OutputNotWritable(f"output path {path} exists and is not a directory")
     if not os.access(path, os.W_OK | os.X_OK):
         raise OutputNotWritable(f"output directory {path} is not writable")
     return path

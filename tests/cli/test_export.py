@@ -1,0 +1,86 @@
+"""`fesapp export SESSION_ID --format F --out DIR --db URL`: files, messages, exit codes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+import fesapp.cli
+from fesapp.cli.export import StderrProgress
+from tests.report.builders import CODE, IDENTITY_NAME, build
+
+EPOCH = "1767225600"
+
+
+@pytest.fixture(scope="module")
+def url(tmp_path_factory) -> str:
+    session = build(tmp_path_factory.mktemp("cli-store") / "store.db")
+    session.store.close()
+    return session.url
+
+
+def run(*argv: str) -> int:
+    return fesapp.cli.main(["export", *argv])
+
+
+def test_export_command_is_registered() -> None:
+    assert "export" in fesapp.cli.SUBCOMMANDS
+
+
+@pytest.mark.parametrize(
+    ("fmt", "names"),
+    [
+        ("json", ["session-1.json"]),
+        ("csv", ["session-1-events.csv", "session-1-signals.csv", "session-1-trials.csv"]),
+        ("html", ["session-1.html"]),
+        ("pdf", ["session-1.pdf"]),
+    ],
+)
+def test_export_each_format(url, tmp_path, capsys, monkeypatch, fmt, names) -> None:
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", EPOCH)
+    out = tmp_path / "new" / "dir"  # created on demand
+    assert run("1", "--format", fmt, "--out", str(out), "--db", url) == 0
+    printed = capsys.readouterr().out.split()
+    assert sorted(Path(p).name for p in printed) == names
+    assert sorted(p.name for p in out.iterdir()) == names
+    for name in names:
+        data = (out / name).read_bytes()
+        assert IDENTITY_NAME.encode() not in data
+        assert (out / name).stat().st_mode & 0o077 == 0  # clinical data: owner only
+    if fmt == "json":
+        doc = json.loads((out / "session-1.json").read_text())
+        assert doc["session"]["patient_code"] == CODE
+
+
+def test_unknown_session(url, tmp_path, capsys) -> None:
+    assert run("9", "--format", "json", "--out", str(tmp_path), "--db", url) == 2
+    assert "session 9 does not exist" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+
+
+def test_output_not_a_directory(url, tmp_path, capsys) -> None:
+    target = tmp_path / "file"
+    target.write_text("")
+    assert run("1", "--format", "csv", "--out", str(target), "--db", url) == 2
+    assert "is not a directory" in capsys.readouterr().err
+
+
+def test_bad_arguments(url, tmp_path, capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        run("1", "--format", "xml", "--out", str(tmp_path), "--db", url)
+    assert exc.value.code == 2
+    assert "invalid choice: 'xml'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        run("one", "--format", "json", "--out", str(tmp_path), "--db", url)
+    assert "whole number" in capsys.readouterr().err
+
+
+def test_progress_is_silent_for_the_first_second(capsys) -> None:
+    now = [100.0]
+    progress = StderrProgress(clock=lambda: now[0])
+    progress(1, 3, "figure voluntary")
+    now[0] += 1.5
+    progress(2, 3, "figure trials-1")
+    assert capsys.readouterr().err == "[2/3] figure trials-1\n"

@@ -1,0 +1,116 @@
+"""The report model: values taken from the stored session, summaries, identity never read."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from sqlalchemy import event
+
+from fesapp.report import UnknownSession, load_report
+from fesapp.report.model import INTENTION_NOTE, stimulation_totals, summarize_value
+from tests.report.builders import ABORT_REASON, BANK, CODE, THERAPIST, signals
+
+
+@pytest.fixture(scope="module")
+def report(fixed):
+    return load_report(fixed.store, fixed.actor, fixed.session_id)
+
+
+def test_header_and_configuration(report, fixed) -> None:
+    assert report.session_id == fixed.session_id
+    assert report.patient_code == CODE
+    assert report.therapist == THERAPIST
+    assert report.status == "completed"
+    assert report.limits.version == 1
+    assert [c.channel for c in report.limits.channels] == [1, 2]
+    assert report.config["Q"] == 10.0
+    rows = dict(report.config_summary)
+    assert rows["Q"] == "10" and rows["dwell"] == "1"
+    assert rows["candidate bank"] == "4 candidates"
+    assert [(c.zeta, c.omega, c.k, c.T) for c in report.candidates] == BANK
+
+
+def test_trials_carry_selected_model_and_abort(report) -> None:
+    by_index = {t.index: t for t in report.trials}
+    assert sorted(by_index) == [0, 1, 2, 3, 4, 5]
+    assert by_index[0].voluntary and by_index[0].selected is None
+    assert (by_index[2].selected.index, by_index[2].switched) == (3, True)
+    assert (by_index[2].selected.omega, by_index[2].selected.T) == (8.0, 50)
+    aborted = by_index[4]
+    assert (aborted.status, aborted.abort_reason) == ("aborted", ABORT_REASON)
+    assert aborted.n_samples == 25 and "applied_input" not in aborted.signals
+    assert aborted.duration_s == pytest.approx(0.25)
+    assert by_index[3].n_events == 1 and by_index[4].n_events == 1
+    assert by_index[1].residual is not None and by_index[1].residual.shape == (4,)
+
+
+def test_stimulation_totals_match_the_stored_signals(report) -> None:
+    trial = next(t for t in report.trials if t.index == 1)
+    sig = signals(1, BANK[0][3], stimulate=True)
+    pw, cur = sig["pulse_width_us"].astype(float), sig["current_ma"].astype(float)
+    assert trial.stimulation.total_charge_nc == pytest.approx(float((pw * cur).sum()))
+    assert trial.stimulation.max_pulse_width_us == int(sig["pulse_width_us"].max())
+    assert trial.stimulation.max_current_ma == 20
+    voluntary = report.trials[0].stimulation
+    assert (voluntary.total_charge_nc, voluntary.stimulated_samples) == (0.0, 0)
+
+
+def test_summary(report) -> None:
+    s = report.summary
+    assert (s.n_trials, s.n_complete, s.n_aborted) == (6, 5, 1)
+    assert s.aborted == ((4, ABORT_REASON),)
+    assert s.final_trial == 5
+    assert s.final_error_reference == pytest.approx(0.5 / 6)
+    assert s.final_error_intent == pytest.approx(0.625 / 6)
+    assert s.selected is not None and s.selected.index == 3
+    assert s.n_switches == 1
+    assert dict(s.events_by_kind) == {"clipped": 1, "note": 1, "violation": 1}
+    charges = [t.stimulation.total_charge_nc for t in report.trials]
+    assert s.stimulation.total_charge_nc == pytest.approx(sum(charges))
+    assert s.stimulation.max_pulse_width_us == max(
+        t.stimulation.max_pulse_width_us for t in report.trials
+    )
+
+
+def test_intention_is_not_invented(report) -> None:
+    assert report.intention_recorded is False
+    assert all("intention" not in t.signals for t in report.trials)
+    assert "not stored" in INTENTION_NOTE
+
+
+def test_loading_the_report_never_touches_identity(fixed) -> None:
+    statements: list[str] = []
+
+    def record(conn, cursor, statement, *args) -> None:
+        statements.append(statement.lower())
+
+    event.listen(fixed.store.engine, "before_cursor_execute", record)
+    try:
+        load_report(fixed.store, fixed.actor, fixed.session_id)
+    finally:
+        event.remove(fixed.store.engine, "before_cursor_execute", record)
+    assert any("from sessions" in s for s in statements)
+    assert not any("patient_identities" in s for s in statements)
+
+
+def test_unknown_session(fixed) -> None:
+    with pytest.raises(UnknownSession, match="session 999 does not exist"):
+        load_report(fixed.store, fixed.actor, 999)
+    with pytest.raises(UnknownSession, match="whole number"):
+        load_report(fixed.store, fixed.actor, "1")  # type: ignore[arg-type]
+
+
+def test_stimulation_totals_edge_cases() -> None:
+    assert stimulation_totals(None, None).total_charge_nc is None
+    empty = stimulation_totals(np.zeros((0, 2), np.int16), np.zeros((0, 2), np.uint8))
+    assert (empty.total_charge_nc, empty.stimulated_samples) == (0.0, 0)
+    # int16 * uint8 would overflow in integer arithmetic; totals are computed in float
+    big = stimulation_totals(np.full((1000, 1), 500, np.int16), np.full((1000, 1), 130, np.uint8))
+    assert big.total_charge_nc == 500 * 130 * 1000
+    with pytest.raises(ValueError, match="differ in shape"):
+        stimulation_totals(np.zeros((3, 2)), np.zeros((3, 1)))
+
+
+def test_summarize_value() -> None:
+    assert summarize_value([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8]) == "8 values, 0.1..0.8"
+    assert summarize_value({"b": 1, "a": [1, 2]}) == "a: [1, 2]; b: 1"
