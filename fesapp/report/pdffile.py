@@ -34,8 +34,9 @@ A4 = (8.27, 11.69)
 A4_LANDSCAPE = (11.69, 8.27)
 LINES_PER_PAGE = 62
 ROWS_PER_PAGE = 30
-WRAP = 92  # characters of a value column on a portrait text page
-CELL = 60  # longest cell text in a landscape table before it is cut
+WRAP = 84  # characters of a value column on a portrait text page
+CELL = {"Trials": 60}  # longest cell text in a landscape table before it is cut
+CELL_DEFAULT = 120
 
 Line = tuple[str, str, str]  # (style, key, value); style is title | heading | row | note
 
@@ -89,8 +90,8 @@ def _paginate_text(lines: list[Line]) -> list[list[Line]]:
     return pages
 
 
-def _cut(text: str) -> str:
-    return text if len(text) <= CELL else text[: CELL - 1] + "…"
+def _cut(text: str, limit: int) -> str:
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 def _table_page(table: Table, rows: list[tuple[str, ...]], part: str) -> Figure:
@@ -98,7 +99,12 @@ def _table_page(table: Table, rows: list[tuple[str, ...]], part: str) -> Figure:
     fig.text(0.04, 0.96, table.title + part, fontsize=12, weight="bold", va="top")
     ax = fig.add_axes((0.03, 0.05, 0.94, 0.86))
     ax.set_axis_off()
-    cells = [[_cut(v) for v in row] for row in rows] or [["none"] + [""] * (len(table.header) - 1)]
+    limit = CELL.get(table.title, CELL_DEFAULT)
+    cells = [[_cut(v, limit) for v in row] for row in rows]
+    cells = cells or [["none"] + [""] * (len(table.header) - 1)]
+    if any(len(v) > limit for row in rows for v in row):
+        fig.text(0.04, 0.02, "… = text cut here; the summary page and the HTML, CSV and JSON "
+                 "exports hold it in full.", fontsize=7, color="#444")  # fmt: skip
     drawn = ax.table(cellText=cells, colLabels=list(table.header), loc="upper left",
                      cellLoc="left")  # fmt: skip
     drawn.auto_set_font_size(False)
