@@ -193,3 +193,27 @@ def test_errors(fixed, tmp_path, monkeypatch) -> None:
     with pytest.raises(ExportError, match="SOURCE_DATE_EPOCH"):
         _export(fixed, "json", tmp_path / "ok")
     assert not list((tmp_path / "ok").glob("*.json"))
+
+
+def test_a_session_without_trials_exports_in_every_format(tmp_path, epoch) -> None:
+    from fesapp.store import open_store
+    from tests.store.factories import FAST_HASHER, PASSWORD, SYSTEM, example_limits
+
+    store = open_store(f"sqlite:///{tmp_path / 'empty.db'}", hasher=FAST_HASHER)
+    with store.unit_of_work(SYSTEM) as repo:
+        repo.create_therapist("tess", PASSWORD, "therapist")
+        patient = repo.create_patient("P-900")
+        repo.set_limits(patient.id, example_limits())
+    actor = store.authenticate("tess", PASSWORD)
+    with store.unit_of_work(actor) as repo:
+        session_id = repo.start_session(patient.id, {}).id  # still running, no bank, no trials
+    try:
+        for fmt in ("json", "csv", "html", "pdf"):
+            paths = export_session(store, actor, session_id, fmt, tmp_path / "out")
+            assert all(p.stat().st_size > 0 for p in paths)
+    finally:
+        store.close()
+    doc = json.loads((tmp_path / "out" / f"session-{session_id}.json").read_text())
+    assert doc["trials"] == [] and doc["session"]["ended_at"] is None
+    html = (tmp_path / "out" / f"session-{session_id}.html").read_text()
+    assert "0 (0 complete, 0 aborted)" in html and "not recorded" in html
