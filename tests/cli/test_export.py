@@ -26,7 +26,11 @@ def run(*argv: str) -> int:
 
 
 def test_export_command_is_registered() -> None:
+    from fesapp.cli.export import FORMATS
+    from fesapp.report import FORMATS as LIBRARY_FORMATS
+
     assert "export" in fesapp.cli.SUBCOMMANDS
+    assert FORMATS == LIBRARY_FORMATS  # the CLI keeps a literal copy for a fast --help
 
 
 @pytest.mark.parametrize(
