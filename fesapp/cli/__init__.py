@@ -12,7 +12,15 @@ import importlib
 import sys
 
 # Order is the order shown in --help.
-SUBCOMMANDS: tuple[str, ...] = ("simulate", "session", "db", "user", "mock_devices", "bench")
+SUBCOMMANDS: tuple[str, ...] = (
+    "simulate",
+    "session",
+    "export",
+    "db",
+    "user",
+    "mock_devices",
+    "bench",
+)
 
 
 class UsageError(Exception):
