@@ -114,13 +114,20 @@ def zoh_batch(params: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True)
 class Features:
-    """Per-plant data the distance needs: `resp` (P, F) frequency response of G on the grid,
-    `line` (P, N+1) unit vector along (1, v), `tf` (P, 2, 3) discrete (num, den) of G."""
+    """Per-plant data the distance needs: `unit` (3, P, F) the unit graph vector
+    `(1, G) / sqrt(1 + |G|^2)` of G on the frequency grid as (c, Re G c, Im G c), `line` (P, N+1)
+    the unit vector along (1, v), `tf` (P, 2, 3) the discrete (num, den) of G."""
 
     params: np.ndarray
-    resp: np.ndarray
+    unit: np.ndarray
     line: np.ndarray
     tf: np.ndarray
+
+    def take(self, idx: np.ndarray) -> Features:
+        return Features(self.params[idx], self.unit[:, idx], self.line[idx], self.tf[idx])
+
+    def freq_subset(self, stride: int) -> Features:
+        return Features(self.params, self.unit[:, :, ::stride], self.line, self.tf)
 
 
 def features(params: np.ndarray, setup: MetricSetup) -> Features:
@@ -141,6 +148,8 @@ def features(params: np.ndarray, setup: MetricSetup) -> Features:
     zz = np.exp(1j * setup.theta)
     zp = np.stack([zz * zz, zz, np.ones_like(zz)])  # powers for highest-first coefficients
     resp = (num @ zp) / (den @ zp)
+    c = 1.0 / np.sqrt(1.0 + resp.real**2 + resp.imag**2)
+    unit = np.stack([c, resp.real * c, resp.imag * c])
     # Voluntary output v = G (k b_T) for a unit kernel, all plants at once.
     N = setup.N
     t = np.arange(N)
@@ -156,30 +165,33 @@ def features(params: np.ndarray, setup: MetricSetup) -> Features:
             x = np.einsum("pij,pj->pi", A, x) + B * u[:, i : i + 1]
     line = np.concatenate([np.ones((len(A), 1)), v], axis=1)
     line /= np.linalg.norm(line, axis=1, keepdims=True)
-    return Features(params=params, resp=resp, line=line, tf=np.stack([num, den], 1))
+    return Features(params=params, unit=unit, line=line, tf=np.stack([num, den], 1))
 
 
 def _exact_nu(fa: Features, i: int, fb: Features, j: int, Ts: float) -> float:
     return nu_gap(tuple(fa.tf[i]), tuple(fb.tf[j]), dt=Ts)
 
 
-def dynamics_distance(fa: Features, fb: Features, Ts: float, chunk: int = 64) -> np.ndarray:
+def _chordal2_and_re(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Over the last (frequency) axis: max chordal^2 = 1 - min |<ga, gb>|^2 and min Re <ga, gb>
+    (it has the sign of Re(1 + conj(Gb) Ga)), for broadcast unit vectors a, b (3, ..., F)."""
+    re = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    im = a[1] * b[2] - a[2] * b[1]
+    return 1.0 - (re * re + im * im).min(axis=-1), re.min(axis=-1)
+
+
+def dynamics_distance(fa: Features, fb: Features, Ts: float) -> np.ndarray:
     """nu-gap of every G of `fa` to every G of `fb` on the frequency grid, (Pa, Pb).
 
     The winding number condition holds where `Re(1 + conj(G2) G1) > 0` on the whole grid; the rare
     pairs where it is not evident are computed exactly with `fesapp.control.gap.nu_gap`."""
-    # Unit graph vectors g = (1, G) / sqrt(1 + |G|^2) per frequency: chordal^2 = 1 - |<ga, gb>|^2
-    # and Re(1 + conj(Gb) Ga) has the sign of Re <gb, ga>.
-    ca, cb = (1.0 / np.sqrt(1.0 + np.abs(f.resp) ** 2) for f in (fa, fb))
-    sa, sb = np.conj(fa.resp) * ca, fb.resp * cb
-    out = np.empty((len(ca), len(cb)))
-    for lo in range(0, len(ca), chunk):
-        inner = ca[lo : lo + chunk, None, :] * cb[None, :, :]
-        inner = inner + sa[lo : lo + chunk, None, :] * sb[None, :, :]
-        mag2 = inner.real**2 + inner.imag**2
-        out[lo : lo + chunk] = np.sqrt(np.clip(1.0 - mag2.min(axis=2), 0.0, 1.0))
-        wind = inner.real.min(axis=2) <= 0
-        for i, j in zip(*np.nonzero(wind), strict=True):
+    Pa, Pb, F = fa.unit.shape[1], fb.unit.shape[1], fa.unit.shape[2]
+    chunk = max(1, 2_000_000 // max(1, Pb * F))  # bound the temporaries to ~16 MB each
+    out = np.empty((Pa, Pb))
+    for lo in range(0, Pa, chunk):
+        c2, re = _chordal2_and_re(fa.unit[:, lo : lo + chunk, None, :], fb.unit[:, None, :, :])
+        out[lo : lo + chunk] = np.sqrt(np.clip(c2, 0.0, 1.0))
+        for i, j in zip(*np.nonzero(re <= 0), strict=True):
             out[lo + i, j] = _exact_nu(fa, lo + i, fb, j, Ts)
     return out
 
@@ -188,11 +200,16 @@ def paired_dynamics_distance(
     fa: Features, ia: np.ndarray, fb: Features, ib: np.ndarray, Ts: float
 ) -> np.ndarray:
     """nu-gap of the pairs (fa[ia[...]], fb[ib[...]]) on the frequency grid; shape of `ia`."""
-    a, b = fa.resp[ia], fb.resp[ib]
-    inner = (1.0 + np.conj(a) * b) / np.sqrt((1.0 + np.abs(a) ** 2) * (1.0 + np.abs(b) ** 2))
-    out = np.sqrt(np.clip(1.0 - (inner.real**2 + inner.imag**2).min(axis=-1), 0.0, 1.0))
-    for pos in zip(*np.nonzero(inner.real.min(axis=-1) <= 0), strict=True):
-        out[pos] = _exact_nu(fa, int(ia[pos]), fb, int(ib[pos]), Ts)
+    ia, ib = np.asarray(ia), np.asarray(ib)
+    out = np.empty(ia.shape)
+    flat_a, flat_b, flat_o = ia.ravel(), ib.ravel(), out.reshape(-1)
+    chunk = max(1, 2_000_000 // fa.unit.shape[2])
+    for lo in range(0, len(flat_a), chunk):
+        a, b = flat_a[lo : lo + chunk], flat_b[lo : lo + chunk]
+        c2, re = _chordal2_and_re(fa.unit[:, a], fb.unit[:, b])
+        flat_o[lo : lo + chunk] = np.sqrt(np.clip(c2, 0.0, 1.0))
+        for k in np.flatnonzero(re <= 0):
+            flat_o[lo + k] = _exact_nu(fa, int(a[k]), fb, int(b[k]), Ts)
     return out
 
 

@@ -75,10 +75,25 @@ class Box:
         return np.array(list(itertools.product(*zip(self.lo, self.hi, strict=True))))
 
     def sample(self, n: int, seed: int = 0) -> np.ndarray:
-        """Scrambled Sobol points (n rounded up to a power of two) plus the corners."""
+        """Scrambled Sobol points in the box (n rounded up to a power of two), on its faces of
+        every dimension (n / 4^(4 - dim) points over all faces of a dimension) and the corners:
+        cover radii are often attained on the boundary, where candidates lie on one side only."""
         m = max(int(np.ceil(np.log2(max(n, 2)))), 1)
-        x = qmc.Sobol(d=4, scramble=True, seed=seed).random_base2(m)
-        return np.concatenate([self.corners(), self.scale(x)])
+        parts = [
+            self.corners(),
+            self.scale(qmc.Sobol(d=4, scramble=True, seed=seed).random_base2(m)),
+        ]
+        for dim in (3, 2, 1):
+            faces = list(itertools.combinations(range(4), 4 - dim))
+            per_face = max(int(n / 4 ** (4 - dim) / (len(faces) * 2 ** (4 - dim))), 2)
+            sob = qmc.Sobol(d=4, scramble=True, seed=seed + 7919 * dim)
+            x = sob.random_base2(max(int(np.ceil(np.log2(per_face))), 1))
+            for fixed in faces:
+                for ends in itertools.product((0.0, 1.0), repeat=len(fixed)):
+                    y = x.copy()
+                    y[:, list(fixed)] = ends
+                    parts.append(self.scale(y))
+        return np.unique(np.concatenate(parts), axis=0)
 
     def as_dict(self) -> dict[str, list[float]]:
         return {a: [lo, hi] for a, lo, hi in zip(AXES, self.lo, self.hi, strict=True)}
@@ -113,10 +128,6 @@ class CandidateIndex:
         return len(self.params)
 
 
-def _coarse(f: Features) -> Features:
-    return Features(params=f.params, resp=f.resp[:, ::COARSE_STRIDE], line=f.line, tf=f.tf)
-
-
 def nearest(
     pf: Features, index: CandidateIndex, prune: bool = True, keep: int = 4
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -130,7 +141,9 @@ def nearest(
         d = np.maximum(dynamics_distance(pf, index.dyn_feats, Ts)[:, index.dyn_of], vol)
         j = np.argmin(d, axis=1)
         return d[np.arange(len(d)), j], j
-    coarse = dynamics_distance(_coarse(pf), _coarse(index.dyn_feats), Ts)
+    coarse = dynamics_distance(
+        pf.freq_subset(COARSE_STRIDE), index.dyn_feats.freq_subset(COARSE_STRIDE), Ts
+    )
     lower = np.maximum(coarse[:, index.dyn_of], vol)
     order = np.argsort(lower, axis=1)
     best = np.full(len(lower), np.inf)
