@@ -12,7 +12,7 @@ import importlib
 import sys
 
 # Order is the order shown in --help.
-SUBCOMMANDS: tuple[str, ...] = ("bench",)
+SUBCOMMANDS: tuple[str, ...] = ("bench", "bank")
 
 
 class UsageError(Exception):

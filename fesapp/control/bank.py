@@ -111,3 +111,43 @@ class CandidateBank:
     def k(self) -> np.ndarray:
         """CNS gain of every candidate, (M,): it scales both G and the voluntary effort H."""
         return np.array([c.k for c in self.candidates])
+
+
+def candidates_from_json(data: object, source: str = "candidate data") -> list[CandidateParams]:
+    """Candidates from parsed JSON: a grid `{"zeta": [...], ...}`, a scenario holding one under
+    `"grid"`, or a list of `{"zeta", "omega", "k", "T"}` objects (any set, not only a product)."""
+    if isinstance(data, dict) and "grid" in data:
+        data = data["grid"]
+    if isinstance(data, dict):
+        try:
+            return grid_candidates(data)
+        except GridError as exc:
+            raise GridError(f"{source}: {exc}") from exc
+    if not isinstance(data, list) or not data:
+        raise GridError(f"{source} must be a grid object or a non-empty list of candidates")
+    out = []
+    for n, item in enumerate(data):
+        if not isinstance(item, dict) or sorted(item) != sorted(GRID_KEYS):
+            raise GridError(f"{source}: candidate {n} must have exactly the keys {GRID_KEYS}")
+        values = [item[k] for k in GRID_KEYS]
+        if any(isinstance(v, bool) or not isinstance(v, int | float) for v in values):
+            raise GridError(f"{source}: candidate {n} must hold numbers only, got {item!r}")
+        try:
+            out.append(CandidateParams(item["zeta"], item["omega"], item["k"], item["T"]))
+        except ValueError as exc:
+            raise GridError(f"{source}: candidate {n}: {exc}") from exc
+    if len(set(out)) != len(out):
+        raise GridError(f"{source} lists a candidate twice")
+    return out
+
+
+def load_candidates(path: str | Path) -> list[CandidateParams]:
+    """Read candidates from a JSON file: a grid, a scenario with a "grid", or a candidate list."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError as exc:
+        raise GridError(f"candidate file {path} does not exist") from exc
+    except json.JSONDecodeError as exc:
+        raise GridError(f"candidate file {path} is not valid JSON: {exc}") from exc
+    return candidates_from_json(data, f"candidate file {path}")
