@@ -17,8 +17,8 @@ The candidate distance is
 
 - `nu_gap(G1, G2)` is Vinnicombe's nu-gap of the discrete plants (`fesapp.control.gap`); the paper
   states the lifted and unlifted gaps are equal, so the LTI value stands for the lifted `G`.
-  nu-gap <= gap; on this plant family they agree to about 1e-5 (the check reports both at the
-  worst plant, the gap computed exactly).
+  nu-gap <= gap; on this plant family they agreed to 1e-6 in every pair computed (the check
+  reports the exact gap at the worst plant).
 - `sin angle` is the gap between the graphs of the two voluntary maps (the gap of two lines).
 
 Both are metrics (gaps between graph subspaces), so `d` is a metric on augmented plants
@@ -29,8 +29,11 @@ graph `S = {(u, r, G u + v r)}`: with `Gamma = {(u, 0, G u)}`, `E = span(0, 1, v
 
     delta(S1, S2) <= sqrt(2 / (1 - max(c1, c2))) * max(delta_N(G1, G2), delta_V)
 
-with `delta_N` the gap of the finite-horizon lifted `G`. `lifted_augmented_gap` computes the
-left side exactly (principal angles, O(N^3)) for tests and spot checks; `d` costs
+with `delta_N` the gap of the finite-horizon lifted `G` (tests check the bound). Observed, not
+proved: `delta_N <= gap(G1, G2)` of the LTI plants, approaching it as N grows (e.g. 0.3317 vs
+0.3371 at N = 400), so `delta(S1, S2) <~ kappa d` with `kappa = sqrt(2 / (1 - max c))`, 1.66 to
+2.17 at the corners of the paper grid (N = 400). `lifted_augmented_gap` computes the left side
+exactly (principal angles, O(N^3)) for tests and spot checks; `d` costs
 O(frequencies + N) per pair after precomputation, which is what the cover search needs.
 """
 
