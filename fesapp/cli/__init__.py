@@ -16,6 +16,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "simulate",
     "session",
     "export",
+    "bank",
     "db",
     "user",
     "mock_devices",
