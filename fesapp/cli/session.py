@@ -39,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="inject a fault, e.g. estop@3:1.5 (repeatable)",
     )
     p.add_argument("--mode", choices=("paper", "clinical"), default="clinical")
-    p.add_argument("--dwell", type=int, help="dwell in trials (default: the mode's)")
+    p.add_argument("--dwell", help="dwell in trials, or 'auto' (default: the mode's)")
     p.add_argument(
         "--no-ramp",
         action="store_true",
@@ -67,8 +67,14 @@ def run(args: argparse.Namespace) -> int:
         specs = [FaultSpec.parse(f) for f in args.fault]
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
+    dwell = args.dwell
+    if dwell not in (None, "auto"):
+        try:
+            dwell = int(dwell)
+        except ValueError:
+            raise UsageError(f"--dwell must be a whole number or 'auto', got {dwell!r}") from None
     store, actor, patient_id = open_demo_store(args.db)
-    config = SessionConfig(mode=args.mode, dwell=args.dwell, realtime=args.realtime)
+    config = SessionConfig(mode=args.mode, dwell=dwell, realtime=args.realtime)
     runner = build_session(store, actor, patient_id, config)
     if specs:
         runner.fault_plan = FaultPlan(specs, config.Ts)

@@ -110,12 +110,13 @@ def _config(args: argparse.Namespace, scenario, bank, mode: str):
 
 
 def _auto_dwell(bank, scenario, Q: float) -> int:
-    try:
-        from fesapp.control.dwell import auto_dwell
-    except ImportError as exc:  # pragma: no cover - present once bank design has landed
-        raise UsageError("--dwell auto needs fesapp.control.dwell") from exc
+    from fesapp.control.dwell import auto_dwell
+
     c = scenario.config
-    return int(auto_dwell(bank, c.N, c.Ts, Q, c.kernel))
+    try:
+        return int(auto_dwell(bank, c.N, c.Ts, Q, c.kernel))
+    except ValueError as exc:
+        raise UsageError(f"--dwell auto: {exc}") from exc
 
 
 def _bank(args: argparse.Namespace, scenario):

@@ -32,7 +32,7 @@ class SessionConfig:
     )
     Q: float = 10.0
     mode: str = "clinical"
-    dwell: int | None = None  # None: the mode's
+    dwell: int | str | None = None  # None: the mode's; "auto": from the bank's convergence
     N: int = 400
     Ts: float = 0.01
     frequency_hz: float = 25.0
@@ -51,8 +51,13 @@ class SessionConfig:
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {sorted(MODES)}, got {self.mode!r}")
         options: dict[str, Any] = dict(MODES[self.mode])
-        if self.dwell is not None:
-            options["dwell"] = self.dwell
+        if self.dwell == "auto":
+            from fesapp.control.dwell import auto_dwell
+
+            bank = CandidateBank.from_grid(self.grid)
+            options["dwell"] = auto_dwell(bank, self.N, self.Ts, self.Q, (self.target_rad,))
+        elif self.dwell is not None:
+            options["dwell"] = int(self.dwell)
         return EngineConfig(N=self.N, Ts=self.Ts, kernel=(self.target_rad,), Q=self.Q, **options)
 
     def as_dict(self) -> dict[str, Any]:

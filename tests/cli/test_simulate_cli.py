@@ -78,3 +78,32 @@ def test_bad_grid_file_content(tmp_path, capsys):
     grid.write_text("{not json")
     assert main(["simulate", "--grid", str(grid)]) == 2
     assert "not valid JSON" in capsys.readouterr().err
+
+
+def test_dwell_auto_uses_the_bank_convergence(tmp_path, capsys):
+    grid = tmp_path / "grid.json"
+    grid.write_text(json.dumps({"zeta": [1.0], "omega": [5, 8], "k": [0.3, 0.5], "T": [300]}))
+    out = tmp_path / "run.json"
+    assert (
+        main(
+            [
+                "simulate",
+                "--trials",
+                "2",
+                "--grid",
+                str(grid),
+                "--dwell",
+                "auto",
+                "--json",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    from fesapp.control.bank import CandidateBank
+    from fesapp.control.dwell import auto_dwell
+
+    bank = CandidateBank.from_grid(json.loads(grid.read_text()))
+    expected = auto_dwell(bank, 400, 0.01, 10.0, (2.0,))
+    assert json.loads(out.read_text())["config"]["dwell"] == expected >= 1
