@@ -68,6 +68,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     periods = np.concatenate([np.diff(r.time) for r in results if r.samples > 1])
     compute = np.concatenate([r.compute_s for r in results])
     io = np.concatenate([r.io_s for r in results])
+    cpu = np.concatenate([r.compute_cpu_s for r in results])
     return {
         "clock": "real (time.monotonic), mock devices over the real drivers",
         "period_ms": period * 1e3,
@@ -79,6 +80,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "periods_over_15ms": int((periods > 0.015).sum()),
         "overruns": int(sum(r.overruns for r in results)),
         "compute_per_sample": _stats_us(compute),
+        "compute_per_sample_note": "wall time of the control step (angle check, NOILC sample "
+        "step, map, limits) without the device calls; it includes waits for the GIL behind the "
+        "in-process mock devices' threads",
+        "cpu_per_sample_including_driver_calls": _stats_us(cpu),
         "device_io_per_sample": _stats_us(io),
         "idle_schedule_baseline": baseline,
         "targets": {"p99_jitter_us": 1000, "max_period_ms": 15, "compute_us": 100},

@@ -48,6 +48,7 @@ class TrialResult:
     overruns: int = 0
     io_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  # sensor read + stim update
     lateness_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  # wake-up - deadline
+    compute_cpu_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  # thread CPU time
 
     @property
     def samples(self) -> int:
@@ -125,6 +126,7 @@ class TrialLoop:
         cur_arr = np.zeros((N, m), dtype=np.int64)
         compute = np.zeros(N)
         io = np.zeros(N)
+        cpu = np.zeros(N)
         late0 = len(self.schedule.lateness)
         started = clock.now()
         self._live = (0, t_arr, angle, np.asarray(reference), u_app, pw_arr)
@@ -140,7 +142,7 @@ class TrialLoop:
                 if self.fault_injector is not None:
                     self.fault_injector(t)
                 now = clock.now()
-                c0 = time.perf_counter()
+                c0, p0 = time.perf_counter(), time.thread_time()
                 sample = self.sensor.latest()
                 io[t] = time.perf_counter() - c0
                 y = sup.check_sensor(now, sample)
@@ -170,6 +172,7 @@ class TrialLoop:
                             "controller-exception", f"{type(exc).__name__}: {exc}"
                         ) from exc
                 compute[t] = time.perf_counter() - c0 - io[t]
+                cpu[t] = time.thread_time() - p0  # includes the driver calls' CPU work
                 t_arr[t], angle[t], u_req[t], u_app[t] = now - started, y, u, applied
                 pw_arr[t] = pw
                 cur_arr[t] = [c.current_mA for c in command]
@@ -216,6 +219,7 @@ class TrialLoop:
             self.schedule.overruns - overruns0,
             io[:n],
             np.array(self.schedule.lateness[late0:]),
+            cpu[:n],
         )
 
 

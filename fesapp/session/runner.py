@@ -7,6 +7,7 @@ runs on its own thread; `estop()` may be called from any thread at any time.
 from __future__ import annotations
 
 import logging
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -28,6 +29,7 @@ from fesapp.store.limits import SafetyLimits
 from fesapp.store.sessions import EventRecord, TrialRecord
 
 log = logging.getLogger("fesapp.session")
+REALTIME_SWITCH_INTERVAL_S = 0.0005
 
 
 @dataclass(frozen=True)
@@ -91,6 +93,7 @@ class SessionRunner:
         self._lock = threading.RLock()
         self._session_start = rig.clock.now()
         self.last_update: TrialUpdate | None = None
+        self._switch_interval: float | None = None
 
     # --- observation ----------------------------------------------------------------------
     @property
@@ -126,6 +129,11 @@ class SessionRunner:
         rig.stimulator.configure([c.channel for c in self.map.channels], s.frequency_hz)
         rig.sensor.start(s.period_s)
         rig.start_world(s.period_s)
+        if not rig.simulated:
+            # CPython hands the GIL over every 5 ms by default: a control thread woken on time
+            # could wait that long behind the driver and mock threads. 0.5 ms bounds it.
+            self._switch_interval = sys.getswitchinterval()
+            sys.setswitchinterval(min(self._switch_interval, REALTIME_SWITCH_INTERVAL_S))
 
     def start(self, config: dict[str, Any]) -> int:
         """Record the session (configuration, bank) in the store; returns its id."""
@@ -452,9 +460,12 @@ class SessionRunner:
     def close(self) -> None:
         """Leave the rig safe whatever happened (also on crash/exit paths)."""
         try:
-            self.estop("application closing") if self._loop is not None else None
+            if self._loop is not None:
+                self.estop("application closing")
         finally:
             self.rig.close()
+            if self._switch_interval is not None:
+                sys.setswitchinterval(self._switch_interval)
 
     # --- helpers --------------------------------------------------------------------------
     def _rest_before_trial(self) -> None:
