@@ -439,20 +439,20 @@ class SessionRunner:
         self._emit("state", state=State.READY, reason="rearm")
 
     def end(self, status: str = "completed", reason: str | None = None) -> None:
-        """End the session: stimulation off, store closed out, devices released."""
+        """End the session: stimulation off (a running trial is stopped first), the session
+        closed out in the store. The devices stay open until `close`."""
         if self.state is State.ENDED:
             return
+        if self._loop is not None:
+            self.estop("session ended during a trial")
+            self.wait(5.0)
         try:
             self.rig.stimulator.stop()
         except DeviceFault as exc:
             log.warning("stop at session end: %s", exc)
-        self.machine.go(State.ENDED, reason or status) if self.state in (
-            State.SETUP,
-            State.READY,
-            State.CALIBRATION,
-            State.RESET_INTERVAL,
-            State.SAFE_STOP,
-        ) else self.machine.safe_stop(reason or status)
+        if self.state is State.TRIAL:  # the trial thread has not finished its bookkeeping
+            self.machine.safe_stop("session ended")
+        self.machine.go(State.ENDED, reason or status)
         if self.recorder.session_id is not None:
             self.recorder.end(status, reason)
         self._emit("state", state=self.state, reason="ended")
