@@ -30,6 +30,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--format", required=True, choices=FORMATS, help="output format")
     parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
     add_db_option(parser)
+    parser.add_argument(
+        "--mock",
+        action="store_true",
+        help="read the demo database of mock mode (where `fesapp session --mock` "
+        "and `fesapp --mock` store their sessions)",
+    )
     parser.set_defaults(func=run_export)
 
 
@@ -62,8 +68,15 @@ def run_export(args: argparse.Namespace) -> int:
     from fesapp.report import ExportError, export_session
     from fesapp.store import StoreError, open_store
 
+    url = args.db
+    if args.mock:
+        if url:
+            raise UsageError("give either --db or --mock, not both")
+        from fesapp.demo import demo_url
+
+        url = demo_url()
     try:
-        with open_store(args.db) as store:
+        with open_store(url) as store:
             paths = export_session(
                 store, _actor(), args.session_id, args.format, args.out, StderrProgress()
             )

@@ -18,3 +18,12 @@ def test_bad_fault_spec_is_a_usage_error(tmp_path, capsys, monkeypatch):
     assert "unknown fault kind 'lightning'" in capsys.readouterr().err
     assert main(["session", "--mock", "--fault", "estop"]) == 2
     assert "KIND@TRIAL:SECONDS" in capsys.readouterr().err
+
+
+def test_export_a_headless_mock_session(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("FESAPP_DEMO_DB", f"sqlite:///{tmp_path}/demo.db")
+    assert main(["session", "--mock", "--trials", "1", "--no-ramp"]) == 0
+    capsys.readouterr()
+    assert main(["export", "1", "--mock", "--format", "json", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "session-1.json").exists()
+    assert "DEMO-001" in (tmp_path / "session-1.json").read_text()
