@@ -71,10 +71,13 @@ class SessionConfig:
             },
             "grid": {k: list(v) for k, v in self.grid.items()},
             "Q": self.Q,
-            "mode": self.mode,
             "dwell": engine.dwell,
-            "forgetting": engine.forgetting,
-            "on_switch": engine.on_switch,
+            "modes": {
+                "mode": self.mode,
+                "forgetting": engine.forgetting,
+                "on_switch": engine.on_switch,
+                "observer_gain": engine.observer_gain,
+            },
             "stimulation": {
                 "channel": self.channel,
                 "current_mA": self.current_mA,

@@ -32,7 +32,7 @@ def test_ten_trial_session_learns_and_is_stored(make_runner, demo):
         np.testing.assert_allclose(last.signal("angle"), runner.trials[-1].result.angle)
         assert last.residual.array().shape == (800,)
         assert last.selected_candidate == runner.trials[-1].update.index
-        assert session.config["mode"] == "clinical" and session.config["Q"] == 10.0
+        assert session.config["modes"]["mode"] == "clinical" and session.config["Q"] == 10.0
 
 
 @pytest.mark.parametrize("kind", KINDS)
