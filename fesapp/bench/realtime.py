@@ -74,6 +74,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "period_ms": period * 1e3,
         "trials": len(results),
         "aborted": sum(not r.complete for r in results),
+        "abort_reasons": [f"{r.abort_kind}: {r.abort_detail}" for r in results if not r.complete],
         "samples": int(late.size),
         "jitter_lateness": _stats_us(late),
         "period_max_ms": float(periods.max() * 1e3),
