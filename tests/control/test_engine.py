@@ -127,9 +127,13 @@ def test_nan_data_is_refused_without_changing_state():
 
 def test_paper_scenario_end_to_end_is_reproducible():
     sc = builtin_scenario("paper")
-    first = [r.summary() for r in simulate(sc, trials=20)]
-    again = [r.summary() for r in simulate(sc, trials=20)]
-    assert first == again
+    first = [r.summary() for r in simulate(sc)]
+    again = [r.summary() for r in simulate(sc)]
+    assert len(first) == 40 and first == again
     # before fatigue the selection is near the truth (omega 5, k 0.5) and the error falls
     assert first[13]["selected"]["omega"] == 5.0 and first[13]["selected"]["k"] == 0.5
     assert first[13]["error_intent"] < 0.2 * first[0]["error_intent"]
+    # after fatigue (zeta 0.7, omega 8, k 0.3, T 200) the bank ends on the nearest candidate
+    # with the closest duration in the grid
+    assert first[-1]["selected"] == {"zeta": 0.7, "omega": 8.0, "k": 0.3, "T": 220}
+    assert first[-1]["error_reference"] < 0.01 * first[28]["error_reference"] + 0.2
