@@ -6,6 +6,7 @@ runs on its own thread; `estop()` may be called from any thread at any time.
 
 from __future__ import annotations
 
+import gc
 import logging
 import sys
 import threading
@@ -181,7 +182,7 @@ class SessionRunner:
             self.supervisor.policy,
         )
         N = int(self.limits.max_trial_s / self.settings.period_s) - 1
-        result = self._run_loop(ramp, unit, supervisor, N, rest=True)
+        result = self._run_loop(ramp, unit, supervisor, N, np.zeros((N, 1)), rest=True)
         k_nominal = float(np.median(self.engine.bank.k))
         outcome = ramp.result(k_nominal, channel)
         detail = {
@@ -219,33 +220,60 @@ class SessionRunner:
         self._go(State.READY, "calibrated")
         return outcome
 
+    def _on_loop_thread(self, run: Callable[[], TrialResult]) -> TrialResult:
+        """Run one loop on its own thread and wait for it. On the real clock the garbage
+        collector is held off during the trial (a full collection can stall the loop past the
+        sensor staleness limit) and collects in the reset interval instead."""
+        realtime = not self.rig.simulated
+        box: dict[str, TrialResult] = {}
+        thread = threading.Thread(
+            target=lambda: box.setdefault("r", run()), name="fesapp-rt-loop", daemon=True
+        )
+        if realtime:
+            gc.collect()
+            gc.disable()
+        try:
+            thread.start()
+            thread.join()
+        finally:
+            if realtime:
+                gc.enable()
+        return box["r"]
+
     def _run_loop(
-        self, stepper, stim_map: StimulationMap, supervisor: SafetySupervisor, N: int, rest: bool
+        self,
+        stepper,
+        stim_map: StimulationMap,
+        supervisor: SafetySupervisor,
+        N: int,
+        reference: np.ndarray,
+        *,
+        stimulate: bool = True,
+        rest: bool = False,
+        trial_index: int | None = None,
     ) -> TrialResult:
-        """A loop run that is not a trial of the session (calibration ramp)."""
-        rig, s = self.rig, self.settings
+        """One run of the real-time loop after the reset interval, the patient starting from
+        rest: a trial (`trial_index` set, where faults may be injected) or a calibration ramp."""
+        rig = self.rig
         self._rest_before_trial()
         rig.begin_movement(self.engine.trial + 1, rest=rest)
         self._settle()
-        schedule = PeriodicSchedule(rig.clock, s.period_s, on_advance=rig.world_tick)
+        schedule = PeriodicSchedule(rig.clock, self.settings.period_s, on_advance=rig.world_tick)
         loop = TrialLoop(
             rig.stimulator, rig.sensor, supervisor, stim_map, schedule, N, self._session_start
         )
+        if self.fault_plan is not None and trial_index is not None:
+            stepper = self.fault_plan.prepare(trial_index, rig, loop, stepper)
         with self._lock:
             self._loop = loop
-        supervisor.arm()
-        box: dict[str, TrialResult] = {}
-        thread = threading.Thread(
-            target=lambda: box.setdefault("r", loop.run(stepper, np.zeros((N, 1)))),
-            name="fesapp-rt-loop",
-            daemon=True,
-        )
-        thread.start()
-        thread.join()
-        supervisor.disarm()
-        with self._lock:
-            self._loop = None
-        return box["r"]
+        if stimulate:
+            supervisor.arm()
+        try:
+            return self._on_loop_thread(lambda: loop.run(stepper, reference, stimulate=stimulate))
+        finally:
+            supervisor.disarm()
+            with self._lock:
+                self._loop = None
 
     def run_trial(self) -> TrialSummary:
         """One stimulated trial, blocking until it ends (the loop runs on its own thread)."""
@@ -285,47 +313,23 @@ class SessionRunner:
         return not self._thread.is_alive()
 
     def _run(self, stimulate: bool) -> TrialSummary:
-        rig, s = self.rig, self.settings
         index = self.next_trial_index
-        engine_trial = self.engine.trial + 1
-        self._rest_before_trial()
-        rig.begin_movement(engine_trial)
-        self._settle()
-        stepper = self.engine.stepper() if stimulate else None
+        c = self.engine.config
         reference = (
             self.last_update.reference
             if self.last_update is not None
-            else np.zeros((self.engine.config.N, self.engine.config.channels))
+            else np.zeros((c.N, c.channels))
         )
-        schedule = PeriodicSchedule(rig.clock, s.period_s, on_advance=rig.world_tick)
-        loop = TrialLoop(
-            rig.stimulator,
-            rig.sensor,
-            self.supervisor,
+        stepper = self.engine.stepper() if stimulate else None
+        result = self._run_loop(
+            stepper,
             self.map,
-            schedule,
-            self.engine.config.N,
-            self._session_start,
+            self.supervisor,
+            c.N,
+            reference,
+            stimulate=stimulate,
+            trial_index=index,
         )
-        if self.fault_plan is not None:
-            stepper = self.fault_plan.prepare(index, rig, loop, stepper)
-        with self._lock:
-            self._loop = loop
-        if stimulate:
-            self.supervisor.arm()
-        result: TrialResult | None = None
-        box: dict[str, TrialResult] = {}
-        thread = threading.Thread(
-            target=lambda: box.setdefault("r", loop.run(stepper, reference, stimulate=stimulate)),
-            name="fesapp-rt-loop",
-            daemon=True,
-        )
-        thread.start()
-        thread.join()
-        self.supervisor.disarm()
-        with self._lock:
-            self._loop = None
-        result = box["r"]
         return self._after_trial(index, result, stimulate)
 
     def _after_trial(self, index: int, result: TrialResult, stimulate: bool) -> TrialSummary:
