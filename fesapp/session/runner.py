@@ -223,15 +223,14 @@ class SessionRunner:
     def _on_loop_thread(self, run: Callable[[], TrialResult]) -> TrialResult:
         """Run one loop on its own thread and wait for it. On the real clock the garbage
         collector is held off during the trial (a full collection can stall the loop past the
-        sensor staleness limit) and collects in the reset interval instead."""
+        sensor staleness limit); `_run_loop` collects in the reset interval instead."""
         realtime = not self.rig.simulated
         box: dict[str, TrialResult] = {}
         thread = threading.Thread(
             target=lambda: box.setdefault("r", run()), name="fesapp-rt-loop", daemon=True
         )
         if realtime:
-            gc.collect()
-            gc.disable()
+            gc.disable()  # collected in the reset interval, before the patient moves
         try:
             thread.start()
             thread.join()
@@ -255,6 +254,8 @@ class SessionRunner:
         """One run of the real-time loop after the reset interval, the patient starting from
         rest: a trial (`trial_index` set, where faults may be injected) or a calibration ramp."""
         rig = self.rig
+        if not rig.simulated:
+            gc.collect()  # now, while nothing runs: it can hold the interpreter for ~100 ms
         self._rest_before_trial()
         rig.begin_movement(self.engine.trial + 1, rest=rest)
         self._settle()
