@@ -12,7 +12,7 @@ import importlib
 import sys
 
 # Order is the order shown in --help.
-SUBCOMMANDS: tuple[str, ...] = ("simulate", "db", "user", "mock_devices", "bench")
+SUBCOMMANDS: tuple[str, ...] = ("tui", "simulate", "db", "user", "mock_devices", "bench")
 
 
 class UsageError(Exception):
@@ -27,6 +27,9 @@ def build_parser() -> argparse.ArgumentParser:
     from fesapp import __version__
 
     parser.add_argument("--version", action="version", version=f"fesapp {__version__}")
+    from fesapp.cli.tui import add_options
+
+    add_options(parser)  # `fesapp [--mock] [--db URL]` opens the TUI
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in SUBCOMMANDS:
         importlib.import_module(f"fesapp.cli.{name}").register(sub)
@@ -37,9 +40,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     func = getattr(args, "func", None)
-    if func is None:
-        parser.print_help()
-        return 0
+    if func is None:  # no subcommand: the therapist's UI
+        from fesapp.cli.tui import run as func
     try:
         return int(func(args) or 0)
     except UsageError as exc:

@@ -1,0 +1,54 @@
+"""`fesapp tui` (also plain `fesapp`): the therapist's terminal UI.
+
+`--mock` opens the demo database (created and seeded on first use) with emulated devices, and
+the UI says DEMO on every screen; otherwise the clinical database (`--db`, $FESAPP_DB or the
+per-user default) with the real rig.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_options(parser: argparse.ArgumentParser, *, suppress: bool = False) -> None:
+    default = argparse.SUPPRESS if suppress else None
+    parser.add_argument(
+        "--mock",
+        action="store_true",
+        default=argparse.SUPPRESS if suppress else False,
+        help="demo database and emulated devices (says DEMO on every screen)",
+    )
+    parser.add_argument("--db", metavar="URL", default=default, help="database URL")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("tui", help="the therapist's terminal UI (the default)")
+    add_options(parser, suppress=True)  # the top-level --mock/--db stay valid after `tui`
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from fesapp.cli import UsageError
+    from fesapp.store import StoreError
+
+    mock, url = getattr(args, "mock", False), getattr(args, "db", None)
+    try:
+        if mock:
+            from fesapp.demo import DEMO_PASSWORD, DEMO_USERNAME, open_demo_store
+
+            store, _, _ = open_demo_store(url)
+            credentials: tuple[str, str] | None = (DEMO_USERNAME, DEMO_PASSWORD)
+        else:
+            from fesapp.store import open_store
+
+            store = open_store(url)
+            credentials = None
+    except StoreError as exc:
+        raise UsageError(f"cannot open the database: {exc}") from exc
+    from fesapp.tui.app import run_tui
+
+    try:
+        run_tui(store, mock=mock, demo_credentials=credentials, realtime=mock)
+    finally:
+        store.close()
+    return 0

@@ -1,0 +1,171 @@
+"""The therapist's terminal application: screens over the store, the session runner and reports.
+
+Safety in the UI (safety.md): Space and Escape are the e-stop on every screen (App bindings
+with priority, so no widget can swallow them while a session is live); nothing starts
+stimulation except the explicit trial key in the READY state; leaving the app or a crash puts
+the rig in the safe state and releases it (`safe_state`, called from unmount, from the
+exception handler and from `run_tui`'s finally).
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from textual.app import App
+from textual.binding import Binding
+from textual.widgets import Input
+
+from fesapp.session.runner import SessionRunner
+from fesapp.session.state import State
+from fesapp.store import Actor, Store
+
+log = logging.getLogger("fesapp.tui")
+
+
+class FesApp(App[None]):
+    CSS_PATH = "fesapp.tcss"
+    TITLE = "fesapp"
+    ENABLE_COMMAND_PALETTE = False
+    BINDINGS = [
+        Binding("space", "estop_space", "E-STOP", priority=True, key_display="Space"),
+        Binding("escape", "estop", "E-STOP", priority=True, show=False),
+        Binding("ctrl+q", "quit", "Quit", priority=True),
+    ]
+
+    def __init__(
+        self,
+        store: Store,
+        *,
+        mock: bool = False,
+        demo_credentials: tuple[str, str] | None = None,
+        realtime: bool = False,
+        export_dir: str | None = None,
+    ) -> None:
+        super().__init__()
+        self.store = store
+        self.mock = mock
+        self.demo_credentials = demo_credentials
+        self.realtime = realtime  # mock sessions on the real clock (interactive use)
+        self.export_dir = export_dir
+        self.actor: Actor | None = None
+        self.runner: SessionRunner | None = None
+        self._safe_done = False
+
+    # --- screens --------------------------------------------------------------------------
+    def on_mount(self) -> None:
+        from fesapp.tui.screens.login import LoginScreen
+
+        if self.mock:
+            self.sub_title = "DEMO"
+        self.push_screen(LoginScreen())
+
+    def logged_in(self, actor: Actor) -> None:
+        from fesapp.tui.screens.patients import PatientsScreen
+
+        self.actor = actor
+        self.switch_screen(PatientsScreen())
+
+    # --- the session the app holds ----------------------------------------------------------
+    @property
+    def session_live(self) -> bool:
+        return self.runner is not None and self.runner.state is not State.ENDED
+
+    def attach_runner(self, runner: SessionRunner) -> None:
+        if self.session_live:
+            raise RuntimeError("a session is already running")
+        self.runner = runner
+
+    def release_runner(self) -> None:
+        """After the session ended: devices released, the e-stop no longer has a target."""
+        runner, self.runner = self.runner, None
+        if runner is not None:
+            try:
+                runner.close()
+            except Exception:
+                log.exception("closing the rig")
+
+    # --- e-stop -----------------------------------------------------------------------------
+    def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
+        # Space types a space in a text field unless a session is live: then it is the e-stop.
+        if action == "estop_space" and isinstance(self.focused, Input) and not self.session_live:
+            return False
+        return True
+
+    def action_estop_space(self) -> None:
+        self.action_estop()
+
+    def action_estop(self) -> None:
+        runner = self.runner
+        if runner is None or runner.state is State.ENDED:
+            self.notify("No session is running: nothing to stop.", title="E-STOP")
+            return
+        try:
+            runner.estop("e-stop key")
+        except Exception as exc:  # the stop frame was attempted; say what failed
+            log.exception("e-stop")
+            self.notify(f"E-stop error: {exc}", title="E-STOP", severity="error")
+        self.notify("Stimulation stopped.", title="E-STOP", severity="warning")
+        self.refresh_bindings()
+
+    # --- leaving ----------------------------------------------------------------------------
+    def safe_state(self, reason: str) -> None:
+        """Stop stimulation, close out the session record and release the devices. Idempotent,
+        never raises: it runs on exit and crash paths."""
+        runner = self.runner
+        if runner is None or self._safe_done:
+            return
+        self._safe_done = True
+        try:
+            if runner.state in (State.TRIAL, State.CALIBRATION):
+                runner.estop(reason)
+                runner.wait(2.0)  # let the trial thread store the aborted trial
+            if runner.state is not State.ENDED:
+                runner.end("aborted", reason)
+        except Exception:
+            log.exception("safe state on %s", reason)
+        finally:
+            try:
+                runner.close()
+            except Exception:
+                log.exception("closing the rig on %s", reason)
+
+    def _handle_exception(self, error: Exception) -> None:
+        # A crash anywhere in the UI: the rig goes safe before Textual tears the app down.
+        self.safe_state(f"application error: {error!r}")
+        super()._handle_exception(error)
+
+    def on_unmount(self) -> None:
+        self.safe_state("application closed")
+
+    async def action_quit(self) -> None:
+        if self.session_live:
+            from fesapp.tui.screens.confirm import ConfirmScreen
+
+            def answer(yes: bool | None) -> None:
+                if yes:
+                    self.safe_state("therapist quit")
+                    self.exit()
+
+            self.push_screen(
+                ConfirmScreen("A session is running. Stop it and quit?", "Stop and quit (Y)"),
+                answer,
+            )
+            return
+        self.exit()
+
+
+def run_tui(
+    store: Store,
+    *,
+    mock: bool = False,
+    demo_credentials: tuple[str, str] | None = None,
+    realtime: bool = False,
+    **kwargs: Any,
+) -> None:
+    """Run the app in this terminal; whatever happens, the rig ends in the safe state."""
+    app = FesApp(store, mock=mock, demo_credentials=demo_credentials, realtime=realtime, **kwargs)
+    try:
+        app.run()
+    finally:
+        app.safe_state("application exit")

@@ -1,0 +1,93 @@
+"""The new-session screen's "test connection" step (no Textual here).
+
+It lists the serial ports, then opens the stimulator and the encoder with the same drivers a
+session uses, reports what answered and closes them again. Nothing is stimulated: the
+stimulator is only initialised (ScienceMode2 handshake), never configured or started.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+
+@dataclass
+class ConnectionReport:
+    ok: bool = True
+    lines: list[str] = field(default_factory=list)
+
+    def add(self, ok: bool, text: str) -> None:
+        self.ok = self.ok and ok
+        self.lines.append(("ok    " if ok else "FAIL  ") + text)
+
+
+def serial_ports() -> list[tuple[str, str]]:
+    """(device, description) of every serial port the system reports."""
+    from serial.tools import list_ports
+
+    return sorted((p.device, p.description or "") for p in list_ports.comports())
+
+
+def test_connection(
+    hardware: str,
+    serial_url: str = "",
+    can_interface: str = "socketcan",
+    can_channel: str = "can0",
+    node_id: int = 1,
+    wait_s: float = 0.3,
+) -> ConnectionReport:
+    report = ConnectionReport()
+    if hardware == "mock":
+        report.add(True, "mock rig: emulated RehaStim2 and CANopen encoder, no hardware")
+        return report
+    ports = serial_ports()
+    report.lines.append(
+        "serial ports: " + (", ".join(f"{d} ({desc})" for d, desc in ports) or "none found")
+    )
+    if not serial_url:
+        report.add(False, "no stimulator serial port given")
+    else:
+        report.add(*_probe_stimulator(serial_url))
+    report.add(*_probe_encoder(can_interface, can_channel, node_id, wait_s))
+    return report
+
+
+def _probe_stimulator(url: str) -> tuple[bool, str]:
+    from drivers.rehastim2 import RehaStim2
+
+    stim = None
+    try:
+        stim = RehaStim2(url)
+        stim.connect(timeout=2.0)
+        return True, f"stimulator on {url}: RehaStim2 answered the handshake"
+    except Exception as exc:  # any failure is the finding to show
+        return False, f"stimulator on {url}: {exc}"
+    finally:
+        if stim is not None:
+            try:
+                stim.close()
+            except Exception:
+                pass
+
+
+def _probe_encoder(interface: str, channel: str, node_id: int, wait_s: float) -> tuple[bool, str]:
+    from drivers.can_encoder import CanEncoder
+
+    encoder = None
+    where = f"encoder node {node_id} on {interface}:{channel}"
+    try:
+        encoder = CanEncoder(node_id, interface=interface, channel=channel)
+        encoder.start(0.01)
+        time.sleep(wait_s)
+        sample = encoder.latest()
+        if sample is None:
+            return False, f"{where}: bus open but no angle received"
+        return True, f"{where}: angle {sample.angle_rad:.3f} rad"
+    except Exception as exc:
+        return False, f"{where}: {exc}"
+    finally:
+        if encoder is not None:
+            try:
+                encoder.close()
+            except Exception:
+                pass

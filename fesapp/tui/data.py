@@ -1,0 +1,191 @@
+"""What the screens show, read from the store as plain values (no Textual here).
+
+Each function opens its own unit of work on the calling thread, so a screen may call it from
+the UI thread for quick reads or from a worker; nothing returned is bound to a database session.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from dataclasses import dataclass
+
+from fesapp.store import Actor, SafetyLimits, Store, limits_of
+
+
+def when(value: dt.datetime | None) -> str:
+    """A timestamp as clinicians read it in a table: UTC, to the minute."""
+    return "" if value is None else value.astimezone(dt.UTC).strftime("%Y-%m-%d %H:%M")
+
+
+@dataclass(frozen=True)
+class PatientRow:
+    id: int
+    code: str
+    created: str
+    limits_version: int | None
+    sessions: int
+
+
+@dataclass(frozen=True)
+class LimitsVersionRow:
+    version: int
+    created: str
+    by: str
+    limits: SafetyLimits
+
+
+@dataclass(frozen=True)
+class SessionRow:
+    id: int
+    started: str
+    ended: str
+    status: str
+    trials: int
+    therapist: str
+    end_reason: str
+
+
+@dataclass(frozen=True)
+class TrialRow:
+    index: int
+    status: str
+    samples: int
+    error_reference: float | None
+    error_intent: float | None
+    switched: bool
+    selected_candidate: int | None
+    abort_reason: str
+
+
+@dataclass(frozen=True)
+class PatientOverview:
+    id: int
+    code: str
+    limits: SafetyLimits | None
+    limits_version: int | None
+    history: tuple[LimitsVersionRow, ...]
+    sessions: tuple[SessionRow, ...]
+
+
+def patient_rows(store: Store, actor: Actor, search: str = "") -> list[PatientRow]:
+    """Patients by code (optionally those whose code contains `search`)."""
+    with store.unit_of_work(actor) as repo:
+        patients = repo.search_patients(search) if search.strip() else repo.list_patients()
+        rows = []
+        for p in patients:
+            current = repo.current_limits(p.id)
+            rows.append(
+                PatientRow(
+                    p.id,
+                    p.code,
+                    when(p.created_at),
+                    None if current is None else current.version,
+                    len(repo.list_sessions(p.id)),
+                )
+            )
+    return rows
+
+
+def create_patient(store: Store, actor: Actor, code: str) -> int:
+    with store.unit_of_work(actor) as repo:
+        return repo.create_patient(code).id
+
+
+def _session_rows(repo, patient_id: int) -> tuple[SessionRow, ...]:
+    names = {t.id: t.username for t in repo.list_therapists()}
+    rows = [
+        SessionRow(
+            s.id,
+            when(s.started_at),
+            when(s.ended_at),
+            s.status,
+            len(repo.list_trials(s.id)),
+            names.get(s.therapist_id, "?"),
+            s.end_reason or "",
+        )
+        for s in repo.list_sessions(patient_id)
+    ]
+    return tuple(reversed(rows))  # newest first
+
+
+def session_rows(store: Store, actor: Actor, patient_id: int) -> tuple[SessionRow, ...]:
+    """The patient's sessions, newest first."""
+    with store.unit_of_work(actor) as repo:
+        return _session_rows(repo, patient_id)
+
+
+def patient_overview(store: Store, actor: Actor, patient_id: int) -> PatientOverview:
+    with store.unit_of_work(actor) as repo:
+        patient = repo.get_patient(patient_id)
+        current = repo.current_limits(patient_id)
+        authors = {
+            int(a.new_value): a.actor
+            for a in repo.audit_entries("patient_limits", patient_id)
+            if a.field == "version" and a.new_value is not None
+        }
+        history = tuple(
+            LimitsVersionRow(
+                v.version, when(v.created_at), authors.get(v.version, "?"), limits_of(v)
+            )
+            for v in reversed(repo.limits_history(patient_id))
+        )
+        return PatientOverview(
+            patient.id,
+            patient.code,
+            None if current is None else limits_of(current),
+            None if current is None else current.version,
+            history,
+            _session_rows(repo, patient_id),
+        )
+
+
+def current_limits(store: Store, actor: Actor, patient_id: int) -> tuple[str, SafetyLimits | None]:
+    """The patient's code and current limits (None when none were set yet)."""
+    with store.unit_of_work(actor) as repo:
+        current = repo.current_limits(patient_id)
+        code = repo.get_patient(patient_id).code
+        return code, None if current is None else limits_of(current)
+
+
+def save_limits(store: Store, actor: Actor, patient_id: int, limits: SafetyLimits) -> int:
+    """A new limits version (admin only: PermissionDenied otherwise); returns its number."""
+    with store.unit_of_work(actor) as repo:
+        return repo.set_limits(patient_id, limits).version
+
+
+def session_trials(store: Store, actor: Actor, session_id: int) -> list[TrialRow]:
+    with store.unit_of_work(actor) as repo:
+        return [
+            TrialRow(
+                t.trial_index,
+                t.status,
+                t.n_samples,
+                t.error_reference,
+                t.error_intent,
+                bool(t.switched),
+                t.selected_candidate,
+                t.abort_reason or "",
+            )
+            for t in repo.list_trials(session_id)
+        ]
+
+
+def limits_lines(limits: SafetyLimits | None) -> list[tuple[str, str]]:
+    """(label, value) pairs of a patient's limits, for a read-only table."""
+    if limits is None:
+        return [("Limits", "none set: an admin must set them before any session")]
+    lines = [
+        (
+            f"Channel {c.channel}",
+            f"≤ {c.max_current_ma:g} mA, ≤ {c.max_pulse_width_us:g} us",
+        )
+        for c in limits.channels
+    ]
+    lines += [
+        ("Max frequency", f"{limits.max_frequency_hz:g} Hz"),
+        ("Max pulse-width change", f"{limits.max_pulse_width_step_us:g} us per sample"),
+        ("Joint-angle window", f"{limits.angle_min_rad:g} .. {limits.angle_max_rad:g} rad"),
+        ("Max trial", f"{limits.max_trial_s:g} s"),
+        ("Max session", f"{limits.max_session_s:g} s"),
+    ]
+    return lines

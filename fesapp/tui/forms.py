@@ -1,0 +1,250 @@
+"""Form text -> validated values, with one clear message per bad field (no Textual here).
+
+The screens hand in the raw text of their inputs; everything a clinician can type wrong is
+caught here and named, so the same checks are unit-tested without a terminal.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from fesapp.control.scenario import builtin_scenario
+from fesapp.session.setup import MODES, SessionConfig
+from fesapp.store import ChannelLimit, LimitsError, SafetyLimits
+
+LIMIT_FIELDS: tuple[tuple[str, str], ...] = (
+    ("max_frequency_hz", "Max stimulation frequency [Hz]"),
+    ("max_pulse_width_step_us", "Max pulse-width change per sample [us]"),
+    ("angle_min_rad", "Joint-angle window minimum [rad]"),
+    ("angle_max_rad", "Joint-angle window maximum [rad]"),
+    ("max_trial_s", "Max trial length [s]"),
+    ("max_session_s", "Max session length [s]"),
+)
+CHANNEL_FIELDS: tuple[tuple[str, str], ...] = (
+    ("max_current_ma", "max current [mA]"),
+    ("max_pulse_width_us", "max pulse width [us]"),
+)
+MAX_BANK_SIZE = 5000  # a bigger bank makes the between-trial update too slow for a session
+
+
+class FormError(ValueError):
+    """A value the clinician typed that cannot be used; `field` names the input."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
+
+
+def number(field: str, label: str, text: str) -> float:
+    """A finite number from `text`, or FormError naming `label`."""
+    try:
+        value = float(text.strip())
+    except ValueError:
+        raise FormError(field, f"{label}: {text.strip() or 'nothing'!r} is not a number") from None
+    if not math.isfinite(value):
+        raise FormError(field, f"{label} must be a finite number")
+    return value
+
+
+def number_list(field: str, label: str, text: str) -> list[float]:
+    """Comma- or space-separated numbers, at least one, no repeats."""
+    parts = [p for p in text.replace(",", " ").split() if p]
+    if not parts:
+        raise FormError(field, f"{label}: give at least one value")
+    values = [number(field, label, p) for p in parts]
+    if len(set(values)) != len(values):
+        raise FormError(field, f"{label}: a value is repeated")
+    return values
+
+
+def channel_key(channel: int, name: str) -> str:
+    return f"ch{channel}.{name}"
+
+
+def limits_form_values(limits: SafetyLimits | None) -> dict[str, str]:
+    """The editor's initial text for `limits` (empty fields and channel 1 when none yet)."""
+    values: dict[str, str] = {}
+    channels = limits.channels if limits is not None else (None,)
+    for ch in channels:
+        number_ = 1 if ch is None else ch.channel
+        for name, _ in CHANNEL_FIELDS:
+            values[channel_key(number_, name)] = "" if ch is None else f"{getattr(ch, name):g}"
+    for name, _ in LIMIT_FIELDS:
+        values[name] = "" if limits is None else f"{getattr(limits, name):g}"
+    return values
+
+
+def limits_from_form(values: Mapping[str, str], channels: tuple[int, ...]) -> SafetyLimits:
+    """SafetyLimits from the editor's text; FormError for text, LimitsError (from the store's
+    own validation against the device limits) for values out of range."""
+    chans = []
+    for ch in channels:
+        current = number(
+            channel_key(ch, "max_current_ma"),
+            f"channel {ch} max current",
+            values[channel_key(ch, "max_current_ma")],
+        )
+        width = number(
+            channel_key(ch, "max_pulse_width_us"),
+            f"channel {ch} max pulse width",
+            values[channel_key(ch, "max_pulse_width_us")],
+        )
+        chans.append(ChannelLimit(ch, current, width))
+    scalars = {name: number(name, label, values[name]) for name, label in LIMIT_FIELDS}
+    return SafetyLimits(channels=tuple(chans), **scalars)
+
+
+@dataclass(frozen=True)
+class SessionForm:
+    """The new-session screen's text inputs (defaults: the paper's task and preset)."""
+
+    target_rad: str = "2.0"
+    durations_s: str = "2.2, 2.6, 3.0, 3.4, 3.8"
+    bank: str = "paper"  # "paper" | "custom"
+    zeta: str = "0.4, 0.7, 1.0, 1.3, 1.6"
+    omega: str = "2, 5, 8, 11"
+    k: str = "0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8"
+    Q: str = "10"
+    dwell: str = ""
+    mode: str = "clinical"
+    current_mA: str = "30"
+    channel: str = "1"
+    hardware: str = "mock"  # "mock" | "serial"
+    serial_url: str = ""
+    can_interface: str = "socketcan"
+    can_channel: str = "can0"
+
+
+def paper_grid() -> dict[str, list[float]]:
+    return {k: list(v) for k, v in builtin_scenario("paper").grid.items()}
+
+
+def grid_from_form(form: SessionForm, N: int = 400, Ts: float = 0.01) -> dict[str, list[float]]:
+    """The candidate grid: the paper's zeta/omega/k (or the custom lists) and T from the
+    movement durations, converted from seconds to samples."""
+    seconds = number_list("durations_s", "Movement durations", form.durations_s)
+    T = []
+    for s in seconds:
+        samples = round(s / Ts)
+        if not 1 <= samples <= N:
+            raise FormError(
+                "durations_s",
+                f"Movement duration {s:g} s is outside the trial (0-{N * Ts:g} s)",
+            )
+        T.append(samples)
+    if len(set(T)) != len(T):
+        raise FormError("durations_s", "Movement durations repeat after rounding to samples")
+    if form.bank == "paper":
+        grid = paper_grid()
+    elif form.bank == "custom":
+        grid = {
+            "zeta": number_list("zeta", "Damping ζ", form.zeta),
+            "omega": number_list("omega", "Natural frequency ω", form.omega),
+            "k": number_list("k", "CNS gain k", form.k),
+        }
+        for key, label in (("zeta", "Damping ζ"), ("omega", "Natural frequency ω")):
+            if min(grid[key]) <= 0:
+                raise FormError(key, f"{label} values must be above 0")
+        if min(grid["k"]) < 0:
+            raise FormError("k", "CNS gain k values must not be negative")
+    else:
+        raise FormError("bank", f"unknown bank {form.bank!r}: paper or custom")
+    grid["T"] = [float(t) for t in T]
+    size = math.prod(len(v) for v in grid.values())
+    if size > MAX_BANK_SIZE:
+        raise FormError(
+            "bank", f"The bank has {size} candidate models; at most {MAX_BANK_SIZE} are allowed"
+        )
+    return grid
+
+
+def session_config_from_form(
+    form: SessionForm,
+    limits: SafetyLimits | None,
+    *,
+    realtime: bool = False,
+) -> SessionConfig:
+    """A SessionConfig the patient's limits allow, or FormError naming the first bad input."""
+    if limits is None:
+        raise FormError("limits", "This patient has no safety limits yet: an admin must set them")
+    target = number("target_rad", "Target angle", form.target_rad)
+    if not limits.angle_min_rad < target < limits.angle_max_rad:
+        raise FormError(
+            "target_rad",
+            f"Target angle {target:g} rad is outside the patient's joint-angle window "
+            f"{limits.angle_min_rad:g}..{limits.angle_max_rad:g} rad",
+        )
+    grid = grid_from_form(form)
+    Q = number("Q", "Q", form.Q)
+    if Q <= 0:
+        raise FormError("Q", "Q must be above 0")
+    dwell: int | None = None
+    if form.dwell.strip():
+        d = number("dwell", "Dwell", form.dwell)
+        if not d.is_integer() or d < 1:
+            raise FormError("dwell", "Dwell must be a whole number of trials, at least 1")
+        dwell = int(d)
+    if form.mode not in MODES:
+        raise FormError("mode", f"Mode must be one of {', '.join(sorted(MODES))}")
+    channel_f = number("channel", "Channel", form.channel)
+    if not channel_f.is_integer():
+        raise FormError("channel", "Channel must be a whole number 1-8")
+    channel = int(channel_f)
+    try:
+        ch_limit = limits.channel(channel)
+    except KeyError:
+        allowed = ", ".join(str(c.channel) for c in limits.channels)
+        raise FormError(
+            "channel", f"Channel {channel} may not stimulate this patient (allowed: {allowed})"
+        ) from None
+    current = number("current_mA", "Current", form.current_mA)
+    if not current.is_integer() or not 0 < current <= ch_limit.max_current_ma:
+        raise FormError(
+            "current_mA",
+            f"Current must be a whole number of mA above 0 and at most the patient's limit "
+            f"{ch_limit.max_current_ma:g} mA on channel {channel}",
+        )
+    hardware: dict[str, object]
+    if form.hardware == "mock":
+        hardware = {"hardware": "mock", "realtime": realtime}
+    elif form.hardware == "serial":
+        if not form.serial_url.strip():
+            raise FormError("serial_url", "Give the stimulator's serial port, e.g. /dev/ttyUSB0")
+        if not form.can_channel.strip():
+            raise FormError("can_channel", "Give the encoder's CAN channel, e.g. can0")
+        hardware = {
+            "hardware": "serial",
+            "serial_url": form.serial_url.strip(),
+            "can_interface": form.can_interface.strip() or "socketcan",
+            "can_channel": form.can_channel.strip(),
+        }
+    else:
+        raise FormError("hardware", "Hardware must be mock or serial")
+    return SessionConfig(
+        target_rad=target,
+        grid=grid,
+        Q=Q,
+        mode=form.mode,
+        dwell=dwell,
+        current_mA=int(current),
+        frequency_hz=min(25.0, limits.max_frequency_hz),
+        channel=channel,
+        **hardware,  # type: ignore[arg-type]
+    )
+
+
+__all__ = [
+    "CHANNEL_FIELDS",
+    "LIMIT_FIELDS",
+    "FormError",
+    "LimitsError",
+    "SessionForm",
+    "grid_from_form",
+    "limits_form_values",
+    "limits_from_form",
+    "number",
+    "number_list",
+    "session_config_from_form",
+]

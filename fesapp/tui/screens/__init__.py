@@ -1,0 +1,1 @@
+"""Screens of the therapist UI, one module per screen."""

@@ -1,0 +1,97 @@
+"""History: a patient's past sessions, each with its trials and error curve; export from here."""
+
+from __future__ import annotations
+
+from textual.app import ComposeResult
+from textual.binding import Binding
+from textual.containers import Vertical
+from textual.screen import Screen
+from textual.widgets import DataTable, Footer, Sparkline, Static
+
+from fesapp.tui import data
+from fesapp.tui.widgets.topbar import TopBar
+
+
+class HistoryScreen(Screen[None]):
+    BINDINGS = [
+        Binding("x", "export", "Export session"),
+        Binding("ctrl+b", "back", "Back"),
+    ]
+
+    def __init__(
+        self, patient_id: int, session_id: int | None = None, *, offer_export: bool = False
+    ) -> None:
+        super().__init__()
+        self.patient_id, self.session_id, self.offer_export = patient_id, session_id, offer_export
+
+    def compose(self) -> ComposeResult:
+        yield TopBar("Session history")
+        with Vertical(classes="page"):
+            yield Static("", id="history-title", classes="heading")
+            yield DataTable(id="sessions", cursor_type="row", zebra_stripes=True)
+            yield Static("", id="trials-title")
+            yield Static("Error against the reference per trial:", id="sparkline-label")
+            yield Sparkline([], id="errors")
+            yield DataTable(id="trials", cursor_type="none", zebra_stripes=True)
+        yield Footer()
+
+    def on_mount(self) -> None:
+        code, _ = data.current_limits(self.app.store, self.app.actor, self.patient_id)
+        self.query_one("#history-title", Static).update(f"Sessions of patient [b]{code}[/b]")
+        sessions = self.query_one("#sessions", DataTable)
+        sessions.add_columns("Session", "Started (UTC)", "Ended", "Status", "Trials", "Therapist")
+        self.query_one("#trials", DataTable).add_columns(
+            "Trial", "Status", "Samples", "‖e‖ ref", "‖e‖ intent", "Switch", "Model #", "Note"
+        )
+        rows = data.session_rows(self.app.store, self.app.actor, self.patient_id)
+        for s in rows:
+            sessions.add_row(
+                str(s.id), s.started, s.ended, s.status, str(s.trials), s.therapist, key=str(s.id)
+            )
+        if rows:
+            if self.session_id is None:
+                self.session_id = rows[0].id
+            sessions.move_cursor(row=sessions.get_row_index(str(self.session_id)))
+            self.show_session(self.session_id)
+        else:
+            self.query_one("#trials-title", Static).update("No sessions yet.")
+        sessions.focus()
+        if self.offer_export:
+            self.notify("Session ended. Press X to export it.")
+
+    def on_data_table_row_highlighted(self, event: DataTable.RowHighlighted) -> None:
+        if event.data_table.id == "sessions" and event.row_key.value is not None:
+            self.show_session(int(event.row_key.value))
+
+    def show_session(self, session_id: int) -> None:
+        self.session_id = session_id
+        trials = data.session_trials(self.app.store, self.app.actor, session_id)
+        self.query_one("#trials-title", Static).update(
+            f"[b]Session {session_id}[/b]: {len(trials)} trials"
+        )
+        errors = [t.error_reference for t in trials if t.error_reference is not None]
+        self.query_one("#errors", Sparkline).data = errors
+        table = self.query_one("#trials", DataTable)
+        table.clear()
+        for t in trials:
+            table.add_row(
+                str(t.index),
+                t.status,
+                str(t.samples),
+                "" if t.error_reference is None else f"{t.error_reference:.3f}",
+                "" if t.error_intent is None else f"{t.error_intent:.3f}",
+                "yes" if t.switched else "",
+                "" if t.selected_candidate is None else str(t.selected_candidate),
+                t.abort_reason or ("voluntary only" if t.index == 0 else ""),
+            )
+
+    def action_export(self) -> None:
+        from fesapp.tui.screens.export import ExportScreen
+
+        if self.session_id is None:
+            self.notify("No session to export.", severity="warning")
+            return
+        self.app.push_screen(ExportScreen(self.session_id))
+
+    def action_back(self) -> None:
+        self.app.pop_screen()

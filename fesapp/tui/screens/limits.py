@@ -1,0 +1,101 @@
+"""The safety-limits editor: admins edit, everyone else reads. Saving makes a new version."""
+
+from __future__ import annotations
+
+from textual.app import ComposeResult
+from textual.binding import Binding
+from textual.containers import Grid, Horizontal, VerticalScroll
+from textual.screen import Screen
+from textual.widgets import Button, Footer, Input, Static
+
+from fesapp.store import LimitsError, StoreError
+from fesapp.tui import data
+from fesapp.tui.forms import (
+    CHANNEL_FIELDS,
+    LIMIT_FIELDS,
+    FormError,
+    channel_key,
+    limits_form_values,
+    limits_from_form,
+)
+from fesapp.tui.widgets.topbar import TopBar
+
+
+def _input_id(key: str) -> str:
+    return "f-" + key.replace(".", "-")
+
+
+class LimitsScreen(Screen[None]):
+    BINDINGS = [
+        Binding("ctrl+s", "save", "Save"),
+        Binding("ctrl+b", "back", "Back"),
+    ]
+
+    def __init__(self, patient_id: int) -> None:
+        super().__init__()
+        self.patient_id = patient_id
+
+    def compose(self) -> ComposeResult:
+        editable = self.app.actor is not None and self.app.actor.is_admin
+        self.code, self.limits = data.current_limits(self.app.store, self.app.actor, self.patient_id)
+        yield TopBar("Safety limits")
+        values = limits_form_values(self.limits)
+        self.channels = tuple(c.channel for c in self.limits.channels) if self.limits else (1,)
+        with VerticalScroll(classes="page"):
+            yield Static(f"Safety limits of patient [b]{self.code}[/b]", classes="heading")
+            if not editable:
+                yield Static(
+                    "Read-only: only an admin may change safety limits.",
+                    id="read-only",
+                    classes="warning",
+                )
+            with Grid(id="limits-form"):
+                for ch in self.channels:
+                    for name, label in CHANNEL_FIELDS:
+                        key = channel_key(ch, name)
+                        yield Static(f"Channel {ch} {label}", classes="label")
+                        yield Input(values[key], id=_input_id(key), disabled=not editable)
+                for name, label in LIMIT_FIELDS:
+                    yield Static(label, classes="label")
+                    yield Input(values[name], id=_input_id(name), disabled=not editable)
+            yield Static("", id="limits-message")
+            if editable:
+                with Horizontal(classes="buttons"):
+                    yield Button("Save new version (Ctrl+S)", id="save", variant="primary")
+        yield Footer()
+
+    def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
+        if action == "save":
+            return self.app.actor is not None and self.app.actor.is_admin
+        return True
+
+    def values(self) -> dict[str, str]:
+        keys = [channel_key(ch, n) for ch in self.channels for n, _ in CHANNEL_FIELDS]
+        keys += [n for n, _ in LIMIT_FIELDS]
+        return {k: self.query_one("#" + _input_id(k), Input).value for k in keys}
+
+    def on_button_pressed(self, event: Button.Pressed) -> None:
+        if event.button.id == "save":
+            self.action_save()
+
+    def action_save(self) -> None:
+        message = self.query_one("#limits-message", Static)
+        try:
+            limits = limits_from_form(self.values(), self.channels)
+        except (FormError, LimitsError) as exc:
+            message.update(f"[b red]Not saved:[/] {exc}")
+            field = getattr(exc, "field", None)
+            if field:
+                self.query_one("#" + _input_id(field), Input).focus()
+            return
+        try:
+            version = data.save_limits(self.app.store, self.app.actor, self.patient_id, limits)
+        except StoreError as exc:
+            message.update(f"[b red]Not saved:[/] {exc}")
+            return
+        self.limits = limits
+        message.update(f"Saved as version {version}.")
+        self.notify(f"Limits saved as version {version}.")
+
+    def action_back(self) -> None:
+        self.app.pop_screen()

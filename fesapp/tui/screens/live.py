@@ -1,0 +1,292 @@
+"""The live session: state banner, trial keys, live plots, the selected model, the trials.
+
+Keys (each only in the state where it makes sense; the footer greys out the others):
+C calibration (trial 0, voluntary only, no stimulation) · T next stimulated trial (READY only,
+never automatic) · R re-arm after a safe stop (asks first) · E end the session (asks first).
+Space/Escape (the app's e-stop) work here as everywhere.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from textual import work
+from textual.app import ComposeResult
+from textual.binding import Binding
+from textual.containers import Horizontal, Vertical
+from textual.message import Message
+from textual.screen import Screen
+from textual.widgets import DataTable, Footer, Static
+
+from fesapp.session.runner import SessionRunner, TrialSummary
+from fesapp.session.setup import SessionConfig
+from fesapp.session.state import State, TransitionError
+from fesapp.tui.screens.confirm import ConfirmScreen
+from fesapp.tui.widgets.banner import StateBanner
+from fesapp.tui.widgets.plot import LinePlot
+from fesapp.tui.widgets.topbar import TopBar
+
+POLL_S = 0.1  # live plots at 10 Hz: plenty for a 4 s movement, cheap for the UI
+
+
+class RunnerEvent(Message):
+    """A runner listener call ("state", "trial", "error"), carried to the UI thread."""
+
+    def __init__(self, kind: str, data: dict[str, Any]) -> None:
+        super().__init__()
+        self.kind, self.data = kind, data
+
+
+def model_text(summary: TrialSummary | None) -> str:
+    if summary is None or summary.update is None:
+        return "Selected model: none yet (after the first complete trial)"
+    p = summary.update.params
+    switched = "  [b yellow]switched[/]" if summary.update.switched else ""
+    return (
+        f"Selected model (after trial {summary.index}){switched}\n"
+        f"ζ {p.zeta:g}   ω {p.omega:g} rad/s   k {p.k:g}   T {p.T} samples"
+    )
+
+
+class LiveSessionScreen(Screen[None]):
+    BINDINGS = [
+        Binding("c", "calibrate", "Calibrate (trial 0)"),
+        Binding("t", "trial", "Start trial"),
+        Binding("r", "rearm", "Re-arm"),
+        Binding("e", "end", "End session"),
+    ]
+
+    def __init__(self, patient_id: int, code: str, config: SessionConfig) -> None:
+        super().__init__()
+        self.patient_id, self.code, self.config = patient_id, code, config
+        self.busy = False  # calibration, re-arm or end in a worker
+        self.shown_trials = 0
+
+    @property
+    def runner(self) -> SessionRunner:
+        runner = self.app.runner
+        assert runner is not None, "the live screen needs a runner"
+        return runner
+
+    def compose(self) -> ComposeResult:
+        runner = self.runner
+        limits = runner.limits
+        ch = limits.channel(self.config.channel)
+        yield TopBar("Live session")
+        yield Static(
+            f"Patient [b]{self.code}[/b] · session {runner.recorder.session_id} · "
+            f"{self.config.mode} mode · {len(runner.engine.bank)} candidate models · "
+            f"channel {self.config.channel}, {self.config.current_mA} mA",
+            id="session-info",
+        )
+        yield StateBanner(id="banner")
+        with Horizontal(id="live-panels"):
+            with Vertical(id="plots"):
+                yield LinePlot(
+                    "Elbow angle",
+                    ("reference", "angle"),
+                    (limits.angle_min_rad, limits.angle_max_rad),
+                    unit="rad",
+                    id="angle-plot",
+                )
+                yield LinePlot(
+                    "Stimulation",
+                    ("pulse width",),
+                    (0.0, ch.max_pulse_width_us),
+                    unit="us",
+                    colours=("orange1",),
+                    id="stim-plot",
+                )
+            with Vertical(id="model-panel"):
+                yield Static(model_text(None), id="model")
+                yield Static("[b]Five lowest residuals[/b]")
+                yield DataTable(id="residuals", cursor_type="none")
+        yield DataTable(id="trials", cursor_type="none", zebra_stripes=True)
+        yield Footer()
+
+    def on_mount(self) -> None:
+        self.query_one("#residuals", DataTable).add_columns("residual", "ζ", "ω", "k", "T")
+        self.query_one("#trials", DataTable).add_columns(
+            "Trial", "Status", "‖e‖ ref", "‖e‖ intent", "Switch", "Model ζ/ω/k/T", "Note"
+        )
+        self.runner.listeners.append(self._listener)
+        self.set_interval(POLL_S, self.poll)
+        self.poll()
+
+    def on_unmount(self) -> None:
+        runner = self.app.runner
+        if runner is not None and self._listener in runner.listeners:
+            runner.listeners.remove(self._listener)
+
+    def _listener(self, kind: str, data: dict[str, Any]) -> None:
+        # Called on session threads: hand over to the UI thread, touch nothing here.
+        self.post_message(RunnerEvent(kind, data))
+
+    # --- keys -------------------------------------------------------------------------------
+    def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
+        runner = self.app.runner
+        if runner is None:
+            return None
+        state, free = runner.state, not self.busy
+        allowed = {
+            "calibrate": state is State.SETUP and runner.next_trial_index == 0,
+            "trial": state is State.READY and runner.next_trial_index > 0,
+            "rearm": state is State.SAFE_STOP,
+            "end": state in (State.SETUP, State.READY, State.SAFE_STOP),
+        }.get(action, True)
+        return True if allowed and free else None
+
+    def action_calibrate(self) -> None:
+        self.busy = True
+        self.refresh_bindings()
+        self.calibrate()
+
+    @work(thread=True, exclusive=True, exit_on_error=False, group="session")
+    def calibrate(self) -> None:
+        try:
+            self.runner.calibrate()
+        except Exception as exc:
+            self.post_message(RunnerEvent("error", {"message": str(exc)}))
+        finally:
+            self.app.call_from_thread(self._not_busy)
+
+    def action_trial(self) -> None:
+        try:
+            self.runner.start_trial()  # its own thread; results come as listener events
+        except TransitionError as exc:
+            self.notify(str(exc), severity="warning")
+        self.poll()
+
+    def action_rearm(self) -> None:
+        def answer(yes: bool | None) -> None:
+            if yes and self.app.runner is not None and self.runner.state is State.SAFE_STOP:
+                self.busy = True
+                self.refresh_bindings()
+                self.rearm()
+
+        self.app.push_screen(
+            ConfirmScreen(
+                "Re-arm the session?\n\nCheck the patient, the electrodes and the cause of the "
+                "stop first. Re-arming does not stimulate: the next trial still needs T.",
+                "Re-arm (Y)",
+            ),
+            answer,
+        )
+
+    @work(thread=True, exclusive=True, exit_on_error=False, group="session")
+    def rearm(self) -> None:
+        try:
+            self.runner.rearm(self.app.actor.username if self.app.actor else "therapist")
+        except Exception as exc:
+            self.post_message(RunnerEvent("error", {"message": f"re-arm failed: {exc}"}))
+        finally:
+            self.app.call_from_thread(self._not_busy)
+
+    def action_end(self) -> None:
+        def answer(yes: bool | None) -> None:
+            if yes:
+                self.busy = True
+                self.refresh_bindings()
+                self.end()
+
+        self.app.push_screen(
+            ConfirmScreen("End the session? Then you can export it.", "End session (Y)"), answer
+        )
+
+    @work(thread=True, exclusive=True, exit_on_error=False, group="session")
+    def end(self) -> None:
+        runner = self.runner
+        try:
+            runner.end("completed")
+        except Exception as exc:
+            self.post_message(RunnerEvent("error", {"message": f"ending failed: {exc}"}))
+            self.app.call_from_thread(self._not_busy)
+            return
+        self.app.call_from_thread(self._ended, runner.recorder.session_id)
+
+    def _ended(self, session_id: int | None) -> None:
+        from fesapp.tui.screens.history import HistoryScreen
+
+        self.app.release_runner()
+        self.app.switch_screen(HistoryScreen(self.patient_id, session_id, offer_export=True))
+
+    def _not_busy(self) -> None:
+        self.busy = False
+        self.poll()
+
+    # --- updates ----------------------------------------------------------------------------
+    def on_runner_event(self, event: RunnerEvent) -> None:
+        if event.kind == "error":
+            self.notify(event.data.get("message", "session error"), severity="error", timeout=10)
+        self.poll()
+
+    def poll(self) -> None:
+        runner = self.app.runner
+        if runner is None:
+            return
+        banner = self.query_one("#banner", StateBanner)
+        if banner.state is not runner.state:
+            banner.state = runner.state
+            self.refresh_bindings()
+        banner.detail = self._detail(runner)
+        live = runner.live()
+        if live is not None:
+            self._plot(live["reference"], live["angle"], live["pulse_us"], len(live["time"]))
+        if len(runner.trials) != self.shown_trials:
+            self._show_trials(runner.trials[self.shown_trials :])
+            self.shown_trials = len(runner.trials)
+
+    def _detail(self, runner: SessionRunner) -> str:
+        if runner.state is State.SAFE_STOP and runner.trials:
+            last = runner.trials[-1]
+            if last.abort_kind:
+                return f"trial {last.index} stopped: {last.abort_kind} ({last.abort_detail})"
+        if runner.state is State.READY:
+            return f"next: trial {runner.next_trial_index}"
+        return ""
+
+    def _plot(self, reference, angle, pulse, _n: int) -> None:
+        N = self.runner.engine.config.N
+        ref = np.asarray(reference)[:, 0] if np.ndim(reference) == 2 else reference
+        self.query_one("#angle-plot", LinePlot).set_data([ref[: len(angle)], angle[:, 0]], N)
+        self.query_one("#stim-plot", LinePlot).set_data([np.asarray(pulse)[:, 0]], N)
+
+    def _show_trials(self, summaries: list[TrialSummary]) -> None:
+        table = self.query_one("#trials", DataTable)
+        for s in summaries:
+            table.add_row(*trial_cells(s))
+            table.move_cursor(row=table.row_count - 1)
+        last = summaries[-1]
+        r = last.result
+        self._plot(r.reference, r.angle, r.pulse_us, r.samples)
+        if last.update is not None:
+            self.query_one("#model", Static).update(model_text(last))
+            self._show_residuals(last)
+
+    def _show_residuals(self, summary: TrialSummary) -> None:
+        table = self.query_one("#residuals", DataTable)
+        table.clear()
+        update, bank = summary.update, self.runner.engine.bank
+        assert update is not None
+        for i in update.ranking[:5]:
+            p = bank[int(i)]
+            table.add_row(f"{update.residuals[int(i)]:.4g}", f"{p.zeta:g}", f"{p.omega:g}",
+                          f"{p.k:g}", str(p.T))
+
+
+def trial_cells(s: TrialSummary) -> tuple[str, ...]:
+    u = s.update
+    model = "" if u is None else f"{u.params.zeta:g}/{u.params.omega:g}/{u.params.k:g}/{u.params.T}"
+    note = "voluntary only" if s.index == 0 else ""
+    if s.abort_kind:
+        note = f"{s.abort_kind}: {s.abort_detail}"
+    return (
+        str(s.index),
+        s.status,
+        "" if u is None else f"{u.error_reference:.3f}",
+        "" if s.error_intent is None else f"{s.error_intent:.3f}",
+        "yes" if u is not None and u.switched else "",
+        model,
+        note,
+    )

@@ -1,0 +1,196 @@
+"""New session: the task, the candidate bank, Q, dwell, mode and the rig; then build it.
+
+Building connects the rig and records the session; it runs in a worker. Nothing is stimulated
+here: the live screen opens in the "not calibrated" state.
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields
+
+from textual import work
+from textual.app import ComposeResult
+from textual.binding import Binding
+from textual.containers import Grid, Horizontal, VerticalScroll
+from textual.screen import Screen
+from textual.widgets import Button, Footer, Input, RadioButton, RadioSet, Static
+
+from fesapp.session.setup import SessionConfig, build_session
+from fesapp.tui import data
+from fesapp.tui.connection import test_connection
+from fesapp.tui.forms import FormError, SessionForm, session_config_from_form
+from fesapp.tui.widgets.topbar import TopBar
+
+TEXT_FIELDS: tuple[tuple[str, str], ...] = (
+    ("target_rad", "Target angle [rad]"),
+    ("durations_s", "Movement durations [s] (the T axis)"),
+    ("Q", "Q (tracking weight)"),
+    ("dwell", "Dwell [trials] (blank: the mode's)"),
+    ("current_mA", "Current [mA]"),
+    ("channel", "Channel"),
+)
+GRID_FIELDS: tuple[tuple[str, str], ...] = (
+    ("zeta", "Custom bank: damping ζ"),
+    ("omega", "Custom bank: natural frequency ω [rad/s]"),
+    ("k", "Custom bank: CNS gain k"),
+)
+RIG_FIELDS: tuple[tuple[str, str], ...] = (
+    ("serial_url", "Stimulator serial port"),
+    ("can_interface", "CAN interface"),
+    ("can_channel", "CAN channel"),
+)
+CHOICES: dict[str, tuple[str, ...]] = {
+    "bank": ("paper", "custom"),
+    "mode": ("clinical", "paper"),
+    "hardware": ("mock", "serial"),
+}
+
+
+class NewSessionScreen(Screen[None]):
+    BINDINGS = [
+        Binding("ctrl+s", "start", "Build session"),
+        Binding("ctrl+t", "test", "Test connection"),
+        Binding("ctrl+b", "back", "Back"),
+    ]
+
+    def __init__(self, patient_id: int) -> None:
+        super().__init__()
+        self.patient_id = patient_id
+        self.building = False
+
+    def compose(self) -> ComposeResult:
+        self.code, self.limits = data.current_limits(
+            self.app.store, self.app.actor, self.patient_id
+        )
+        defaults = SessionForm(hardware="mock" if self.app.mock else "serial")
+        yield TopBar("New session")
+        with VerticalScroll(classes="page"):
+            yield Static(f"New session for patient [b]{self.code}[/b]", classes="heading")
+            with Grid(id="session-form"):
+                for name, label in TEXT_FIELDS:
+                    yield Static(label, classes="label")
+                    yield Input(getattr(defaults, name), id=f"f-{name}")
+                for name, title in (("bank", "Candidate bank"), ("mode", "Mode")):
+                    yield Static(title, classes="label")
+                    yield self._choice(name, getattr(defaults, name))
+                for name, label in GRID_FIELDS:
+                    yield Static(label, classes="label")
+                    yield Input(getattr(defaults, name), id=f"f-{name}", disabled=True)
+                yield Static("Rig", classes="label")
+                yield self._choice("hardware", defaults.hardware)
+                for name, label in RIG_FIELDS:
+                    yield Static(label, classes="label")
+                    yield Input(
+                        getattr(defaults, name),
+                        id=f"f-{name}",
+                        disabled=defaults.hardware == "mock",
+                    )
+            yield Static("", id="connection-report")
+            yield Static("", id="session-message")
+            with Horizontal(classes="buttons"):
+                yield Button("Test connection (Ctrl+T)", id="test")
+                yield Button("Build session (Ctrl+S)", id="start", variant="primary")
+        yield Footer()
+
+    def _choice(self, name: str, value: str) -> RadioSet:
+        options = CHOICES[name]
+        if name == "hardware" and not self.app.mock:
+            options = ("serial",)  # simulated sessions never go into the clinical database
+        return RadioSet(
+            *(RadioButton(o, value=o == value, id=f"{name}-{o}") for o in options),
+            id=f"f-{name}",
+        )
+
+    def _chosen(self, name: str) -> str:
+        pressed = self.query_one(f"#f-{name}", RadioSet).pressed_button
+        return "" if pressed is None else str(pressed.label)
+
+    def form(self) -> SessionForm:
+        values: dict[str, str] = {}
+        for f in fields(SessionForm):
+            if f.name in CHOICES:
+                values[f.name] = self._chosen(f.name)
+            else:
+                values[f.name] = self.query_one(f"#f-{f.name}", Input).value
+        return SessionForm(**values)
+
+    def on_radio_set_changed(self, event: RadioSet.Changed) -> None:
+        if event.radio_set.id == "f-bank":
+            for name, _ in GRID_FIELDS:
+                self.query_one(f"#f-{name}", Input).disabled = self._chosen("bank") != "custom"
+        elif event.radio_set.id == "f-hardware":
+            for name, _ in RIG_FIELDS:
+                self.query_one(f"#f-{name}", Input).disabled = self._chosen("hardware") == "mock"
+
+    def on_button_pressed(self, event: Button.Pressed) -> None:
+        if event.button.id == "start":
+            self.action_start()
+        elif event.button.id == "test":
+            self.action_test()
+
+    def config(self) -> SessionConfig | None:
+        message = self.query_one("#session-message", Static)
+        try:
+            config = session_config_from_form(self.form(), self.limits, realtime=self.app.realtime)
+        except FormError as exc:
+            message.update(f"[b red]Check:[/] {exc}")
+            if self.query(f"#f-{exc.field}"):
+                self.query_one(f"#f-{exc.field}").focus()
+            return None
+        message.update("")
+        return config
+
+    # --- test connection --------------------------------------------------------------------
+    def action_test(self) -> None:
+        form = self.form()
+        self.query_one("#connection-report", Static).update("Testing the connection…")
+        self.probe(form)
+
+    @work(thread=True, exclusive=True, exit_on_error=False, group="probe")
+    def probe(self, form: SessionForm) -> None:
+        report = test_connection(
+            form.hardware, form.serial_url.strip(), form.can_interface, form.can_channel
+        )
+        self.app.call_from_thread(self.show_report, report.lines)
+
+    def show_report(self, lines: list[str]) -> None:
+        self.query_one("#connection-report", Static).update("\n".join(lines))
+
+    # --- build ------------------------------------------------------------------------------
+    def action_start(self) -> None:
+        if self.building or self.app.session_live:
+            self.notify("A session is already being prepared or running.", severity="warning")
+            return
+        config = self.config()
+        if config is None:
+            return
+        self.building = True
+        self.query_one("#start", Button).disabled = True
+        self.query_one("#session-message", Static).update(
+            "Preparing the session: connecting the rig, computing the bank…"
+        )
+        self.build(config)
+
+    @work(thread=True, exclusive=True, exit_on_error=False, group="build")
+    def build(self, config: SessionConfig) -> None:
+        try:
+            runner = build_session(self.app.store, self.app.actor, self.patient_id, config)
+        except Exception as exc:
+            self.app.call_from_thread(self.build_failed, str(exc))
+            return
+        self.app.call_from_thread(self.built, runner, config)
+
+    def build_failed(self, message: str) -> None:
+        self.building = False
+        self.query_one("#start", Button).disabled = False
+        self.query_one("#session-message", Static).update(f"[b red]Not started:[/] {message}")
+
+    def built(self, runner, config: SessionConfig) -> None:
+        from fesapp.tui.screens.live import LiveSessionScreen
+
+        self.building = False
+        self.app.attach_runner(runner)
+        self.app.switch_screen(LiveSessionScreen(self.patient_id, self.code, config))
+
+    def action_back(self) -> None:
+        self.app.pop_screen()

@@ -1,0 +1,65 @@
+"""A small live line plot drawn in braille characters (no plotting package needed)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from rich.text import Text
+from textual.widget import Widget
+
+from fesapp.tui.braille import BLANK, braille_plot
+
+COLOURS = ("grey62", "bright_green", "dodger_blue1", "orange1")
+
+
+class LinePlot(Widget):
+    """Series of samples against sample index over a fixed x extent and y range."""
+
+    DEFAULT_CSS = "LinePlot { height: 10; }"
+
+    def __init__(
+        self,
+        title: str,
+        labels: Sequence[str],
+        y_range: tuple[float, float],
+        *,
+        unit: str = "",
+        colours: Sequence[str] = COLOURS,
+        id: str | None = None,
+    ) -> None:
+        super().__init__(id=id)
+        self.title, self.labels, self.y_range, self.unit = title, tuple(labels), y_range, unit
+        self.colours = tuple(colours)
+        self.series: list[np.ndarray] = []
+        self.length = 1
+
+    def set_data(self, series: Sequence[np.ndarray], length: int) -> None:
+        self.series = [np.asarray(s, dtype=float).ravel() for s in series]
+        self.length = max(int(length), 1)
+        self.refresh()
+
+    def clear(self) -> None:
+        self.set_data([], self.length)
+
+    def render(self) -> Text:
+        width, height = self.size.width, self.size.height
+        lo, hi = self.y_range
+        label_w = max(len(f"{lo:g}"), len(f"{hi:g}")) + 1
+        out = Text()
+        out.append(f"{self.title}  ", style="bold")
+        for i, label in enumerate(self.labels):
+            out.append("━ ", style=self.colours[i % len(self.colours)])
+            out.append(f"{label}  ")
+        out.append(f"[{self.unit}]" if self.unit else "")
+        cells = braille_plot(self.series, self.length, width - label_w, height - 1, (lo, hi))
+        for y, row in enumerate(cells):
+            out.append("\n")
+            axis = f"{hi:g}" if y == 0 else f"{lo:g}" if y == len(cells) - 1 else ""
+            out.append(axis.rjust(label_w - 1) + "┤", style="grey50")
+            for ch, owner in row:
+                if owner is None or ch == BLANK:
+                    out.append(BLANK)
+                else:
+                    out.append(ch, style=self.colours[owner % len(self.colours)])
+        return out

@@ -1,0 +1,84 @@
+"""Fixtures of the TUI tests: a seeded store on a temp file with a fixed clock, and the app."""
+
+from __future__ import annotations
+
+import asyncio
+import functools
+import datetime as dt
+import time
+
+import pytest
+
+from fesapp.demo import DEMO_LIMITS, DEMO_PASSWORD, DEMO_PATIENT, DEMO_USERNAME
+from fesapp.store import Actor, open_store
+
+FIXED = dt.datetime(2026, 3, 2, 9, 30, tzinfo=dt.UTC)
+THERAPIST, THERAPIST_PASSWORD = "tina", "therapist-pass-1"
+
+
+class Seeded:
+    def __init__(self, store, admin: Actor, patient_id: int, path) -> None:
+        self.store, self.admin, self.patient_id, self.path = store, admin, patient_id, path
+
+
+@pytest.fixture
+def seeded(tmp_path):
+    """The demo content (admin `demo`, patient DEMO-001 with limits) plus a therapist, with
+    every timestamp at FIXED so that screens are the same on every run."""
+    store = open_store(f"sqlite:///{tmp_path / 'tui.db'}", clock=lambda: FIXED)
+    with store.unit_of_work(Actor.system("test")) as repo:
+        admin = repo.create_therapist(DEMO_USERNAME, DEMO_PASSWORD, role="admin")
+        repo.create_therapist(THERAPIST, THERAPIST_PASSWORD, role="therapist")
+        patient = repo.create_patient(DEMO_PATIENT)
+        repo.set_limits(patient.id, DEMO_LIMITS)
+        actor = Actor(admin.username, admin.role, admin.id)
+        pid = patient.id
+    yield Seeded(store, actor, pid, tmp_path)
+    store.close()
+
+
+@pytest.fixture
+def make_app(seeded):
+    from fesapp.tui.app import FesApp
+
+    def make(**kwargs):
+        options = {
+            "mock": True,
+            "demo_credentials": (DEMO_USERNAME, DEMO_PASSWORD),
+            "realtime": False,
+            "export_dir": str(seeded.path / "exports"),
+        }
+        return FesApp(seeded.store, **(options | kwargs))
+
+    return make
+
+
+async def until(pilot, condition, timeout: float = 10.0, what: str = "condition") -> None:
+    """Let the app run until `condition()` holds (trials run on their own threads)."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        await pilot.pause(0.02)
+        await asyncio.sleep(0)
+
+
+async def login(pilot, username: str = DEMO_USERNAME, password: str = DEMO_PASSWORD) -> None:
+    app = pilot.app
+    await pilot.click("#username")
+    await pilot.press(*username)
+    await pilot.press("enter")
+    await pilot.press(*password)
+    await pilot.press("enter")
+    await app.workers.wait_for_complete()
+    await pilot.pause()
+
+
+def sync(fn):
+    """Run an async test body with asyncio.run (no async pytest plugin is installed)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        return asyncio.run(fn(*args, **kwargs))
+
+    return wrapper
