@@ -8,6 +8,7 @@ import datetime as dt
 import time
 
 import pytest
+from argon2 import PasswordHasher
 
 from fesapp.demo import DEMO_LIMITS, DEMO_PASSWORD, DEMO_PATIENT, DEMO_USERNAME
 from fesapp.store import Actor, open_store
@@ -25,7 +26,9 @@ class Seeded:
 def seeded(tmp_path):
     """The demo content (admin `demo`, patient DEMO-001 with limits) plus a therapist, with
     every timestamp at FIXED so that screens are the same on every run."""
-    store = open_store(f"sqlite:///{tmp_path / 'tui.db'}", clock=lambda: FIXED)
+    # A cheap Argon2id: these tests are about screens, not hash strength.
+    hasher = PasswordHasher(time_cost=1, memory_cost=1024, parallelism=1)
+    store = open_store(f"sqlite:///{tmp_path / 'tui.db'}", clock=lambda: FIXED, hasher=hasher)
     with store.unit_of_work(Actor.system("test")) as repo:
         admin = repo.create_therapist(DEMO_USERNAME, DEMO_PASSWORD, role="admin")
         repo.create_therapist(THERAPIST, THERAPIST_PASSWORD, role="therapist")
@@ -63,13 +66,18 @@ async def until(pilot, condition, timeout: float = 10.0, what: str = "condition"
         await asyncio.sleep(0)
 
 
-async def login(pilot, username: str = DEMO_USERNAME, password: str = DEMO_PASSWORD) -> None:
+async def login(
+    pilot, username: str = DEMO_USERNAME, password: str = DEMO_PASSWORD, *, typed: bool = False
+) -> None:
+    """Log in through the login screen: typed key by key, or (faster) filled in and submitted."""
     app = pilot.app
-    await pilot.click("#username")
-    await pilot.press(*username)
-    await pilot.press("enter")
-    await pilot.press(*password)
-    await pilot.press("enter")
+    if typed:
+        await pilot.click("#username")
+        await pilot.press(*username, "enter", *password, "enter")
+    else:
+        app.screen.query_one("#username").value = username
+        app.screen.query_one("#password").value = password
+        await pilot.click("#login")
     await app.workers.wait_for_complete()
     await pilot.pause()
 
