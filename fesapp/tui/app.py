@@ -10,10 +10,10 @@ exception handler and from `run_tui`'s finally).
 from __future__ import annotations
 
 import logging
-from typing import Any
+from typing import Any, ClassVar
 
 from textual.app import App
-from textual.binding import Binding
+from textual.binding import Binding, BindingType
 from textual.widgets import Input
 
 from fesapp.session.runner import SessionRunner
@@ -27,7 +27,7 @@ class FesApp(App[None]):
     CSS_PATH = "fesapp.tcss"
     TITLE = "fesapp"
     ENABLE_COMMAND_PALETTE = False
-    BINDINGS = [
+    BINDINGS: ClassVar[list[BindingType]] = [
         Binding("space", "estop_space", "E-STOP", priority=True, key_display="Space"),
         Binding("escape", "estop", "E-STOP", priority=True, show=False),
         Binding("ctrl+q", "quit", "Quit", priority=True),
@@ -88,9 +88,8 @@ class FesApp(App[None]):
     # --- e-stop -----------------------------------------------------------------------------
     def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
         # Space types a space in a text field unless a session is live: then it is the e-stop.
-        if action == "estop_space" and isinstance(self.focused, Input) and not self.session_live:
-            return False
-        return True
+        typing_text = isinstance(self.focused, Input) and not self.session_live
+        return not (action == "estop_space" and typing_text)
 
     def action_estop_space(self) -> None:
         self.action_estop()

@@ -7,6 +7,7 @@ stimulator is only initialised (ScienceMode2 handshake), never configured or sta
 
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass, field
 
@@ -64,10 +65,8 @@ def _probe_stimulator(url: str) -> tuple[bool, str]:
         return False, f"stimulator on {url}: {exc}"
     finally:
         if stim is not None:
-            try:
+            with contextlib.suppress(Exception):
                 stim.close()
-            except Exception:
-                pass
 
 
 def _probe_encoder(interface: str, channel: str, node_id: int, wait_s: float) -> tuple[bool, str]:
@@ -87,7 +86,5 @@ def _probe_encoder(interface: str, channel: str, node_id: int, wait_s: float) ->
         return False, f"{where}: {exc}"
     finally:
         if encoder is not None:
-            try:
+            with contextlib.suppress(Exception):
                 encoder.close()
-            except Exception:
-                pass

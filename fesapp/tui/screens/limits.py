@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 from textual.app import ComposeResult
-from textual.binding import Binding
+from textual.binding import Binding, BindingType
 from textual.containers import Grid, Horizontal, VerticalScroll
 from textual.screen import Screen
 from textual.widgets import Button, Footer, Input, Static
@@ -26,7 +28,7 @@ def _input_id(key: str) -> str:
 
 
 class LimitsScreen(Screen[None]):
-    BINDINGS = [
+    BINDINGS: ClassVar[list[BindingType]] = [
         Binding("ctrl+s", "save", "Save"),
         Binding("ctrl+b", "back", "Back"),
     ]
@@ -37,7 +39,9 @@ class LimitsScreen(Screen[None]):
 
     def compose(self) -> ComposeResult:
         editable = self.app.actor is not None and self.app.actor.is_admin
-        self.code, self.limits = data.current_limits(self.app.store, self.app.actor, self.patient_id)
+        self.code, self.limits = data.current_limits(
+            self.app.store, self.app.actor, self.patient_id
+        )
         yield TopBar("Safety limits")
         values = limits_form_values(self.limits)
         self.channels = tuple(c.channel for c in self.limits.channels) if self.limits else (1,)
@@ -53,10 +57,10 @@ class LimitsScreen(Screen[None]):
                 for ch in self.channels:
                     for name, label in CHANNEL_FIELDS:
                         key = channel_key(ch, name)
-                        yield Static(f"Channel {ch} {label}", classes="label")
+                        yield Static(f"Channel {ch} {label}", classes="label", markup=False)
                         yield Input(values[key], id=_input_id(key), disabled=not editable)
                 for name, label in LIMIT_FIELDS:
-                    yield Static(label, classes="label")
+                    yield Static(label, classes="label", markup=False)
                     yield Input(values[name], id=_input_id(name), disabled=not editable)
             yield Static("", id="limits-message")
             if editable:

@@ -8,12 +8,12 @@ Space/Escape (the app's e-stop) work here as everywhere.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from textual import work
 from textual.app import ComposeResult
-from textual.binding import Binding
+from textual.binding import Binding, BindingType
 from textual.containers import Horizontal, Vertical
 from textual.message import Message
 from textual.screen import Screen
@@ -50,7 +50,7 @@ def model_text(summary: TrialSummary | None) -> str:
 
 
 class LiveSessionScreen(Screen[None]):
-    BINDINGS = [
+    BINDINGS: ClassVar[list[BindingType]] = [
         Binding("c", "calibrate", "Calibrate (trial 0)"),
         Binding("t", "trial", "Start trial"),
         Binding("r", "rearm", "Re-arm"),
@@ -271,8 +271,13 @@ class LiveSessionScreen(Screen[None]):
         assert update is not None
         for i in update.ranking[:5]:
             p = bank[int(i)]
-            table.add_row(f"{update.residuals[int(i)]:.4g}", f"{p.zeta:g}", f"{p.omega:g}",
-                          f"{p.k:g}", str(p.T))
+            table.add_row(
+                f"{update.residuals[int(i)]:.4g}",
+                f"{p.zeta:g}",
+                f"{p.omega:g}",
+                f"{p.k:g}",
+                str(p.T),
+            )
 
 
 def trial_cells(s: TrialSummary) -> tuple[str, ...]:

@@ -7,10 +7,11 @@ here: the live screen opens in the "not calibrated" state.
 from __future__ import annotations
 
 from dataclasses import fields
+from typing import ClassVar
 
 from textual import work
 from textual.app import ComposeResult
-from textual.binding import Binding
+from textual.binding import Binding, BindingType
 from textual.containers import Grid, Horizontal, VerticalScroll
 from textual.screen import Screen
 from textual.widgets import Button, Footer, Input, RadioButton, RadioSet, Static
@@ -47,7 +48,7 @@ CHOICES: dict[str, tuple[str, ...]] = {
 
 
 class NewSessionScreen(Screen[None]):
-    BINDINGS = [
+    BINDINGS: ClassVar[list[BindingType]] = [
         Binding("ctrl+s", "start", "Build session"),
         Binding("ctrl+t", "test", "Test connection"),
         Binding("ctrl+b", "back", "Back"),
@@ -68,18 +69,18 @@ class NewSessionScreen(Screen[None]):
             yield Static(f"New session for patient [b]{self.code}[/b]", classes="heading")
             with Grid(id="session-form"):
                 for name, label in TEXT_FIELDS:
-                    yield Static(label, classes="label")
+                    yield Static(label, classes="label", markup=False)
                     yield Input(getattr(defaults, name), id=f"f-{name}")
                 for name, title in (("bank", "Candidate bank"), ("mode", "Mode")):
                     yield Static(title, classes="label")
                     yield self._choice(name, getattr(defaults, name))
                 for name, label in GRID_FIELDS:
-                    yield Static(label, classes="label")
+                    yield Static(label, classes="label", markup=False)
                     yield Input(getattr(defaults, name), id=f"f-{name}", disabled=True)
                 yield Static("Rig", classes="label")
                 yield self._choice("hardware", defaults.hardware)
                 for name, label in RIG_FIELDS:
-                    yield Static(label, classes="label")
+                    yield Static(label, classes="label", markup=False)
                     yield Input(
                         getattr(defaults, name),
                         id=f"f-{name}",

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 from textual.app import ComposeResult
-from textual.binding import Binding
+from textual.binding import Binding, BindingType
 from textual.containers import Horizontal, Vertical
 from textual.screen import ModalScreen, Screen
 from textual.widgets import Button, DataTable, Footer, Input, Static
@@ -16,7 +18,7 @@ from fesapp.tui.widgets.topbar import TopBar
 class NewPatientScreen(ModalScreen[int | None]):
     """Ask for the pseudonym code (no names here: codes only)."""
 
-    BINDINGS = [Binding("ctrl+b", "cancel", "Cancel")]
+    BINDINGS: ClassVar[list[BindingType]] = [Binding("ctrl+b", "cancel", "Cancel")]
 
     def compose(self) -> ComposeResult:
         with Vertical(id="new-patient-box", classes="dialog"):
@@ -50,7 +52,7 @@ class NewPatientScreen(ModalScreen[int | None]):
 
 
 class PatientsScreen(Screen[None]):
-    BINDINGS = [
+    BINDINGS: ClassVar[list[BindingType]] = [
         Binding("ctrl+n", "new_patient", "New patient"),
         Binding("ctrl+f", "search", "Search"),
     ]

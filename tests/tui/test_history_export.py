@@ -1,0 +1,85 @@
+"""Pilot tests of the history screen and exporting a session from it."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+from fesapp.session.setup import SessionConfig, build_session
+from fesapp.tui.screens.history import HistoryScreen
+from tests.tui.conftest import login, sync, until
+
+SIZE = (120, 45)
+
+
+def reports_in_this_tree() -> bool:
+    """fesapp.report present in the fesapp package under test (not found elsewhere on the path)."""
+    import fesapp
+
+    spec = importlib.util.find_spec("fesapp.report")
+    here = Path(fesapp.__file__).parent
+    return spec is not None and spec.origin is not None and Path(spec.origin).is_relative_to(here)
+
+
+REPORTS = reports_in_this_tree()
+
+
+def recorded_session(seeded, trials: int = 1) -> int:
+    """A finished mock session of DEMO-001 (calibration + `trials`), in simulated time."""
+    runner = build_session(seeded.store, seeded.admin, seeded.patient_id, SessionConfig())
+    try:
+        runner.calibrate()
+        for _ in range(trials):
+            runner.run_trial()
+        runner.end("completed")
+    finally:
+        runner.close()
+    return runner.recorder.session_id
+
+
+async def open_history(pilot) -> None:
+    await login(pilot)
+    await pilot.press("enter")  # DEMO-001
+    await pilot.pause()
+    await pilot.press("h")
+    await pilot.pause()
+
+
+@sync
+async def test_history_lists_sessions_with_their_trials_and_error_curve(make_app, seeded):
+    session_id = recorded_session(seeded, trials=2)
+    app = make_app()
+    async with app.run_test(size=SIZE) as pilot:
+        await open_history(pilot)
+        screen = app.screen
+        assert isinstance(screen, HistoryScreen)
+        assert screen.query_one("#sessions").row_count == 1
+        assert screen.session_id == session_id
+        trials = screen.query_one("#trials")
+        assert trials.row_count == 3
+        assert [trials.get_row_at(i)[1] for i in range(3)] == ["complete"] * 3
+        assert len(screen.query_one("#errors").data) == 3
+
+
+@pytest.mark.skipif(not REPORTS, reason="reports not merged yet (fesapp.report is missing)")
+@sync
+async def test_export_from_history(make_app, seeded):
+    session_id = recorded_session(seeded)
+    app = make_app()
+    out = seeded.path / "exports"
+    async with app.run_test(size=SIZE) as pilot:
+        await open_history(pilot)
+        await pilot.press("x")
+        await pilot.pause()
+        await pilot.press("ctrl+s")  # the default formats: HTML, CSV, JSON
+        await app.workers.wait_for_complete()
+        message = app.screen.query_one("#export-message")
+        await until(
+            pilot, lambda: "Wrote" in str(message.render()), what=f"export: {message.render()}"
+        )
+    names = sorted(p.name for p in out.iterdir())
+    assert f"session-{session_id}.html" in names
+    assert f"session-{session_id}.json" in names
+    assert any(n.endswith(".csv") for n in names)
