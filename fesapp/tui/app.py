@@ -10,6 +10,7 @@ exception handler and from `run_tui`'s finally).
 from __future__ import annotations
 
 import logging
+import signal
 from typing import Any, ClassVar
 
 from textual.app import App
@@ -164,7 +165,16 @@ def run_tui(
 ) -> None:
     """Run the app in this terminal; whatever happens, the rig ends in the safe state."""
     app = FesApp(store, mock=mock, demo_credentials=demo_credentials, realtime=realtime, **kwargs)
+
+    def on_signal(signum: int, _frame: object) -> None:
+        # Terminal closed or the process asked to stop: the rig first, then leave.
+        app.safe_state(f"signal {signal.Signals(signum).name}")
+        raise SystemExit(128 + signum)
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGHUP)}
     try:
         app.run()
     finally:
         app.safe_state("application exit")
+        for s, handler in previous.items():
+            signal.signal(s, handler)

@@ -1,9 +1,10 @@
 """The live session: state banner, trial keys, live plots, the selected model, the trials.
 
 Keys (each only in the state where it makes sense; the footer greys out the others):
-C calibration (trial 0, voluntary only, no stimulation) · T next stimulated trial (READY only,
-never automatic) · R re-arm after a safe stop (asks first) · E end the session (asks first).
-Space/Escape (the app's e-stop) work here as everywhere.
+C calibration (trial 0, voluntary only, no stimulation; again if it was stopped) · T the next
+stimulated trial (READY and calibrated only, never automatic) · R re-arm after a safe stop
+(asks first) · E end the session (asks first). Space/Escape (the app's e-stop) work here as
+everywhere.
 """
 
 from __future__ import annotations
@@ -129,9 +130,10 @@ class LiveSessionScreen(Screen[None]):
         if runner is None:
             return None
         state, free = runner.state, not self.busy
+        calibrated = runner.last_update is not None  # a complete trial was learnt from
         allowed = {
-            "calibrate": state is State.SETUP and runner.next_trial_index == 0,
-            "trial": state is State.READY and runner.next_trial_index > 0,
+            "calibrate": state in (State.SETUP, State.READY) and not calibrated,
+            "trial": state is State.READY and calibrated,
             "rearm": state is State.SAFE_STOP,
             "end": state in (State.SETUP, State.READY, State.SAFE_STOP),
         }.get(action, True)
@@ -243,6 +245,8 @@ class LiveSessionScreen(Screen[None]):
             if last.abort_kind:
                 return f"trial {last.index} stopped: {last.abort_kind} ({last.abort_detail})"
         if runner.state is State.READY:
+            if runner.last_update is None:
+                return "not calibrated: C runs the voluntary-only trial first"
             return f"next: trial {runner.next_trial_index}"
         return ""
 

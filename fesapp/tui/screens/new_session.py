@@ -14,7 +14,15 @@ from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Grid, Horizontal, VerticalScroll
 from textual.screen import Screen
-from textual.widgets import Button, Footer, Input, RadioButton, RadioSet, Static
+from textual.widgets import (
+    Button,
+    Footer,
+    Input,
+    LoadingIndicator,
+    RadioButton,
+    RadioSet,
+    Static,
+)
 
 from fesapp.session.setup import SessionConfig, build_session
 from fesapp.tui import data
@@ -88,6 +96,7 @@ class NewSessionScreen(Screen[None]):
                     )
             yield Static("", id="connection-report")
             yield Static("", id="session-message")
+            yield LoadingIndicator(id="building")
             with Horizontal(classes="buttons"):
                 yield Button("Test connection (Ctrl+T)", id="test")
                 yield Button("Build session (Ctrl+S)", id="start", variant="primary")
@@ -167,6 +176,7 @@ class NewSessionScreen(Screen[None]):
             return
         self.building = True
         self.query_one("#start", Button).disabled = True
+        self.query_one("#building", LoadingIndicator).display = True
         self.query_one("#session-message", Static).update(
             "Preparing the session: connecting the rig, computing the bank…"
         )
@@ -183,6 +193,7 @@ class NewSessionScreen(Screen[None]):
 
     def build_failed(self, message: str) -> None:
         self.building = False
+        self.query_one("#building", LoadingIndicator).display = False
         self.query_one("#start", Button).disabled = False
         self.query_one("#session-message", Static).update(f"[b red]Not started:[/] {message}")
 
@@ -194,4 +205,7 @@ class NewSessionScreen(Screen[None]):
         self.app.switch_screen(LiveSessionScreen(self.patient_id, self.code, config))
 
     def action_back(self) -> None:
+        if self.building:
+            self.notify("The session is being prepared; wait for it.", severity="warning")
+            return
         self.app.pop_screen()
