@@ -23,6 +23,7 @@ FORBIDDEN = {
     ),
     "protocols": ("serial", "can", "canopen", "fesapp", "drivers", "textual"),
     "drivers": ("fesapp", "textual", "sqlalchemy"),
+    "fesapp.session": ("textual", "fesapp.tui"),
 }
 
 
