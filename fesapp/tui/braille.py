@@ -26,7 +26,8 @@ def braille_plot(
     """Cells of a `width` x `height` plot: (character, index of the series drawn last there).
 
     `length` is the full x extent in samples (a running trial fills its plot from the left).
-    Values outside `y_range` are drawn at its edge.
+    Values outside `y_range` are drawn at its edge. Vectorised: it runs on the UI thread at
+    10 Hz next to the real-time loop, so it must stay well under a millisecond.
     """
     if width < 1 or height < 1:
         return []
@@ -34,31 +35,33 @@ def braille_plot(
     if not hi > lo:
         hi = lo + 1.0
     dots_x, dots_y = width * 2, height * 4
+    weights = np.array([[_DOT[r][c] for c in range(2)] for r in range(4)], dtype=np.int32)
     bits = np.zeros((height, width), dtype=np.int32)
     owner = np.full((height, width), -1, dtype=np.int32)
     length = max(int(length), 1)
+    dot_rows = np.arange(dots_y)[:, None]
     for s_index, values in enumerate(series):
-        v = np.asarray(values, dtype=float).ravel()
+        v = np.asarray(values, dtype=float).ravel()[:length]
         if v.size == 0:
             continue
+        v = np.nan_to_num(v, nan=lo, posinf=hi, neginf=lo)
         rows = np.clip(np.round((hi - v) / (hi - lo) * (dots_y - 1)), 0, dots_y - 1).astype(int)
         cols = np.minimum(np.arange(v.size) * dots_x // length, dots_x - 1)
-        prev_row = None
-        for col in np.unique(cols):
-            band = rows[cols == col]
-            top, bottom = int(band.min()), int(band.max())
-            if prev_row is not None:  # join to the previous column: no gaps on steep lines
-                top, bottom = min(top, prev_row), max(bottom, prev_row)
-            for row in range(top, bottom + 1):
-                cy, cx = row // 4, col // 2
-                bits[cy, cx] |= _DOT[row % 4][col % 2]
-                owner[cy, cx] = s_index
-            prev_row = int(band[-1])
+        starts = np.flatnonzero(np.r_[True, cols[1:] != cols[:-1]])
+        top = np.minimum.reduceat(rows, starts)
+        bottom = np.maximum.reduceat(rows, starts)
+        last = rows[np.r_[starts[1:] - 1, rows.size - 1]]
+        # join each column to the previous one's last value: no gaps on steep lines
+        top[1:] = np.minimum(top[1:], last[:-1])
+        bottom[1:] = np.maximum(bottom[1:], last[:-1])
+        grid = np.zeros((dots_y, dots_x), dtype=bool)
+        grid[:, cols[starts]] = (dot_rows >= top) & (dot_rows <= bottom)
+        cell_bits = (grid.reshape(height, 4, width, 2) * weights[None, :, None, :]).sum(axis=(1, 3))
+        bits |= cell_bits
+        owner[cell_bits > 0] = s_index
+    chars = np.vectorize(lambda b: chr(0x2800 + int(b)), otypes=[object])(bits)
     return [
-        [
-            (chr(0x2800 + int(bits[y, x])), None if owner[y, x] < 0 else int(owner[y, x]))
-            for x in range(width)
-        ]
+        [(chars[y, x], None if owner[y, x] < 0 else int(owner[y, x])) for x in range(width)]
         for y in range(height)
     ]
 

@@ -9,6 +9,7 @@ everywhere.
 
 from __future__ import annotations
 
+import gc
 from typing import Any, ClassVar
 
 import numpy as np
@@ -29,6 +30,23 @@ from fesapp.tui.widgets.plot import LinePlot
 from fesapp.tui.widgets.topbar import TopBar
 
 POLL_S = 0.1  # live plots at 10 Hz: plenty for a 4 s movement, cheap for the UI
+
+
+def hold_garbage_collection() -> None:
+    """Before a trial: collect now (nothing is stimulating yet) and freeze what survives.
+
+    A full collection of this process's heap (Textual, SQLAlchemy, numpy) takes 60-80 ms and
+    stops every thread, the real-time loop and the encoder's reader included: measured, it
+    starved the sensor past its 20 ms staleness limit on real-clock trials while the live plots
+    allocated. Frozen objects are skipped by the collector, so collections during the trial
+    only scan what the trial itself allocates. `release_garbage_collection` undoes it.
+    """
+    gc.collect()
+    gc.freeze()
+
+
+def release_garbage_collection() -> None:
+    gc.unfreeze()
 
 
 class RunnerEvent(Message):
@@ -116,6 +134,7 @@ class LiveSessionScreen(Screen[None]):
         self.poll()
 
     def on_unmount(self) -> None:
+        release_garbage_collection()
         runner = self.app.runner
         if runner is not None and self._listener in runner.listeners:
             runner.listeners.remove(self._listener)
@@ -142,6 +161,7 @@ class LiveSessionScreen(Screen[None]):
     def action_calibrate(self) -> None:
         self.busy = True
         self.refresh_bindings()
+        hold_garbage_collection()
         self.calibrate()
 
     @work(thread=True, exclusive=True, exit_on_error=False, group="session")
@@ -154,9 +174,11 @@ class LiveSessionScreen(Screen[None]):
             self.app.call_from_thread(self._not_busy)
 
     def action_trial(self) -> None:
+        hold_garbage_collection()
         try:
             self.runner.start_trial()  # its own thread; results come as listener events
         except TransitionError as exc:
+            release_garbage_collection()
             self.notify(str(exc), severity="warning")
         self.poll()
 
@@ -219,6 +241,8 @@ class LiveSessionScreen(Screen[None]):
 
     # --- updates ----------------------------------------------------------------------------
     def on_runner_event(self, event: RunnerEvent) -> None:
+        if event.kind in ("trial", "error"):
+            release_garbage_collection()
         if event.kind == "error":
             self.notify(event.data.get("message", "session error"), severity="error", timeout=10)
         self.poll()

@@ -57,9 +57,17 @@ class LinePlot(Widget):
             out.append("\n")
             axis = f"{hi:g}" if y == 0 else f"{lo:g}" if y == len(cells) - 1 else ""
             out.append(axis.rjust(label_w - 1) + "┤", style="grey50")
+            # one span per run of cells of the same series: few segments for Textual to style
+            run, run_owner = "", None
             for ch, owner in row:
-                if owner is None or ch == BLANK:
-                    out.append(BLANK)
-                else:
-                    out.append(ch, style=self.colours[owner % len(self.colours)])
+                owner = None if ch == BLANK else owner
+                if owner != run_owner and run:
+                    out.append(run, style=self._style(run_owner))
+                    run = ""
+                run, run_owner = run + ch, owner
+            if run:
+                out.append(run, style=self._style(run_owner))
         return out
+
+    def _style(self, owner: int | None) -> str:
+        return "" if owner is None else self.colours[owner % len(self.colours)]
