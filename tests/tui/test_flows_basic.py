@@ -113,3 +113,66 @@ async def test_an_admin_edits_limits_with_validation_and_audit_rows(make_app, se
     assert ("channel[1].max_current_ma", "40.0", "35.0", "demo") in rows
     assert ("max_trial_s", "10.0", "8.0", "demo") in rows
     assert ("version", "1", "2", "demo") in rows
+
+
+@sync
+async def test_search_filters_patients_by_code(make_app, seeded):
+    from fesapp.tui import data
+
+    data.create_patient(seeded.store, seeded.admin, "P-017")
+    app = make_app()
+    async with app.run_test(size=SIZE) as pilot:
+        await login(pilot)
+        await pilot.press("ctrl+f")
+        await pilot.press(*"017")
+        await pilot.pause()
+        table = app.screen.query_one("#patients")
+        assert [table.get_row_at(i)[0] for i in range(table.row_count)] == ["P-017"]
+
+
+@sync
+async def test_new_session_form_names_a_bad_value_and_tests_the_mock_rig(make_app):
+    from textual.widgets import Input
+
+    from fesapp.tui.screens.new_session import NewSessionScreen
+
+    app = make_app()
+    async with app.run_test(size=SIZE) as pilot:
+        await login(pilot)
+        await pilot.press("enter", "s")
+        await pilot.pause()
+        screen = app.screen
+        assert isinstance(screen, NewSessionScreen)
+        screen.query_one("#f-target_rad", Input).value = "3"  # outside the window -0.35..2.6
+        await pilot.press("ctrl+s")
+        await pilot.pause()
+        message = str(screen.query_one("#session-message").render())
+        assert "outside the patient's joint-angle window" in message
+        assert app.focused is screen.query_one("#f-target_rad")
+        assert app.runner is None  # nothing built, nothing connected
+        await pilot.press("ctrl+t")
+        await app.workers.wait_for_complete()
+        await pilot.pause()
+        assert "mock rig" in str(screen.query_one("#connection-report").render())
+
+
+@sync
+async def test_space_types_in_text_fields_when_no_session_runs(make_app):
+    app = make_app()
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.click("#username")
+        await pilot.press("a", "space", "b")
+        assert app.screen.query_one("#username").value == "a b"
+
+
+@sync
+async def test_five_failed_logins_lock_the_account_with_a_clear_message(make_app):
+    app = make_app()
+    async with app.run_test(size=SIZE) as pilot:
+        for _ in range(5):
+            await login(pilot, THERAPIST, "not-the-password")
+        message = str(app.screen.query_one("#login-message").render())
+        assert "Too many failed logins. Try again after" in message
+        await login(pilot, THERAPIST, THERAPIST_PASSWORD)  # locked: even the right password
+        assert isinstance(app.screen, LoginScreen)
+        assert "Too many failed logins" in str(app.screen.query_one("#login-message").render())
