@@ -67,6 +67,17 @@ class FesApp(App[None]):
         self.actor = actor
         self.switch_screen(PatientsScreen())
 
+    def log_out(self) -> None:
+        from fesapp.tui.screens.login import LoginScreen
+
+        if self.session_live:
+            self.notify("End the session before logging out.", severity="warning")
+            return
+        self.actor = None
+        while len(self.screen_stack) > 2:  # the default screen and one on top
+            self.pop_screen()
+        self.switch_screen(LoginScreen())
+
     # --- the session the app holds ----------------------------------------------------------
     @property
     def session_live(self) -> bool:

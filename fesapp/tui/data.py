@@ -9,6 +9,8 @@ from __future__ import annotations
 import datetime as dt
 from dataclasses import dataclass
 
+import numpy as np
+
 from fesapp.store import Actor, SafetyLimits, Store, limits_of
 
 
@@ -65,6 +67,12 @@ class PatientOverview:
     limits_version: int | None
     history: tuple[LimitsVersionRow, ...]
     sessions: tuple[SessionRow, ...]
+
+
+def has_accounts(store: Store) -> bool:
+    """Whether any account exists (a new clinical database has none until `fesapp user add`)."""
+    with store.unit_of_work(Actor.system("login-screen")) as repo:
+        return bool(repo.list_therapists())
 
 
 def patient_rows(store: Store, actor: Actor, search: str = "") -> list[PatientRow]:
@@ -189,3 +197,30 @@ def limits_lines(limits: SafetyLimits | None) -> list[tuple[str, str]]:
         ("Max session", f"{limits.max_session_s:g} s"),
     ]
     return lines
+
+
+@dataclass(frozen=True)
+class SessionFigures:
+    """What the history plots of one session need: its limits and each trial's signals."""
+
+    angle_range: tuple[float, float]
+    pulse_max_us: float
+    samples_per_trial: int
+    signals: dict[int, dict[str, np.ndarray]]  # trial index -> signal name -> samples
+
+
+def session_figures(store: Store, actor: Actor, session_id: int) -> SessionFigures:
+    with store.unit_of_work(actor) as repo:
+        session = repo.load_session(session_id)
+        limits = limits_of(session.limits)
+        signals = {
+            t.trial_index: {sig.name: sig.array() for sig in t.signals} for t in session.trials
+        }
+        N = (session.config.get("task") or {}).get("N")
+    longest = max((len(s["angle"]) for s in signals.values() if "angle" in s), default=1)
+    return SessionFigures(
+        (limits.angle_min_rad, limits.angle_max_rad),
+        max(c.max_pulse_width_us for c in limits.channels),
+        int(N) if isinstance(N, int) and N > 0 else longest,
+        signals,
+    )

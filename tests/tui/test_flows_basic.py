@@ -176,3 +176,28 @@ async def test_five_failed_logins_lock_the_account_with_a_clear_message(make_app
         await login(pilot, THERAPIST, THERAPIST_PASSWORD)  # locked: even the right password
         assert isinstance(app.screen, LoginScreen)
         assert "Too many failed logins" in str(app.screen.query_one("#login-message").render())
+
+
+@sync
+async def test_log_out_returns_to_the_login_screen(make_app):
+    app = make_app()
+    async with app.run_test(size=SIZE) as pilot:
+        await login(pilot)
+        await pilot.press("ctrl+l")
+        await pilot.pause()
+        assert isinstance(app.screen, LoginScreen) and app.actor is None
+
+
+@sync
+async def test_a_database_without_accounts_says_how_to_create_one(tmp_path):
+    from fesapp.store import open_store
+    from fesapp.tui.app import FesApp
+
+    with open_store(f"sqlite:///{tmp_path / 'empty.db'}") as store:
+        app = FesApp(store)
+        async with app.run_test(size=SIZE) as pilot:
+            await pilot.pause()
+            assert "fesapp user add NAME --role admin" in str(
+                app.screen.query_one("#no-accounts").render()
+            )
+            assert not app.screen.query("#demo-credentials")

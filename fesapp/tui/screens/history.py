@@ -4,14 +4,21 @@ from __future__ import annotations
 
 from typing import ClassVar
 
+import numpy as np
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
-from textual.containers import Vertical
+from textual.containers import Horizontal, Vertical
 from textual.screen import Screen
 from textual.widgets import DataTable, Footer, Sparkline, Static
 
 from fesapp.tui import data
+from fesapp.tui.widgets.plot import LinePlot
 from fesapp.tui.widgets.topbar import TopBar
+
+
+def first_channel(samples: np.ndarray) -> np.ndarray:
+    """Samples of the first stimulation channel ((N,) or (N, channels) arrays)."""
+    return samples if samples.ndim == 1 else samples[:, 0]
 
 
 class HistoryScreen(Screen[None]):
@@ -25,6 +32,7 @@ class HistoryScreen(Screen[None]):
     ) -> None:
         super().__init__()
         self.patient_id, self.session_id, self.offer_export = patient_id, session_id, offer_export
+        self.figures: data.SessionFigures | None = None
 
     def compose(self) -> ComposeResult:
         yield TopBar("Session history")
@@ -34,7 +42,19 @@ class HistoryScreen(Screen[None]):
             yield Static("", id="trials-title")
             yield Static("Error against the reference per trial:", id="sparkline-label")
             yield Sparkline([], id="errors")
-            yield DataTable(id="trials", cursor_type="none", zebra_stripes=True)
+            yield DataTable(id="trials", cursor_type="row", zebra_stripes=True)
+            with Horizontal(id="history-plots"):
+                yield LinePlot(
+                    "Angle", ("reference", "angle"), (0.0, 1.0), unit="rad", id="h-angle"
+                )
+                yield LinePlot(
+                    "Stimulation",
+                    ("pulse width",),
+                    (0.0, 1.0),
+                    unit="us",
+                    colours=("orange1",),
+                    id="h-pulse",
+                )
         yield Footer()
 
     def on_mount(self) -> None:
@@ -62,12 +82,31 @@ class HistoryScreen(Screen[None]):
             self.notify("Session ended. Press X to export it.")
 
     def on_data_table_row_highlighted(self, event: DataTable.RowHighlighted) -> None:
-        if event.data_table.id == "sessions" and event.row_key.value is not None:
+        if event.row_key.value is None:
+            return
+        if event.data_table.id == "sessions":
             self.show_session(int(event.row_key.value))
+        elif event.data_table.id == "trials":
+            self.show_trial(int(event.row_key.value))
+
+    def show_trial(self, index: int) -> None:
+        """Plot one stored trial: the angle against its reference, and the pulse width."""
+        figures = self.figures
+        if figures is None or index not in figures.signals:
+            return
+        sig = {name: first_channel(a) for name, a in figures.signals[index].items()}
+        n = figures.samples_per_trial  # an aborted trial shows where it stopped
+        angle = self.query_one("#h-angle", LinePlot)
+        angle.title, angle.y_range = f"Trial {index}: angle", figures.angle_range
+        angle.set_data([sig["reference"], sig["angle"]], n)
+        pulse = self.query_one("#h-pulse", LinePlot)
+        pulse.y_range = (0.0, figures.pulse_max_us)
+        pulse.set_data([sig["pulse_width_us"]], n)
 
     def show_session(self, session_id: int) -> None:
         self.session_id = session_id
         trials = data.session_trials(self.app.store, self.app.actor, session_id)
+        self.figures = data.session_figures(self.app.store, self.app.actor, session_id)
         self.query_one("#trials-title", Static).update(
             f"[b]Session {session_id}[/b]: {len(trials)} trials"
         )
@@ -76,7 +115,7 @@ class HistoryScreen(Screen[None]):
         table = self.query_one("#trials", DataTable)
         table.clear()
         for t in trials:
-            table.add_row(
+            cells = (
                 str(t.index),
                 t.status,
                 str(t.samples),
@@ -86,6 +125,10 @@ class HistoryScreen(Screen[None]):
                 "" if t.selected_candidate is None else str(t.selected_candidate),
                 t.abort_reason or ("voluntary only" if t.index == 0 else ""),
             )
+            table.add_row(*cells, key=str(t.index))
+        if trials:
+            table.move_cursor(row=len(trials) - 1)  # the last trial's figure
+            self.show_trial(trials[-1].index)
 
     def action_export(self) -> None:
         from fesapp.tui.screens.export import ExportScreen

@@ -9,6 +9,7 @@ from textual.screen import Screen
 from textual.widgets import Button, Footer, Input, Static
 
 from fesapp.store import Actor, AuthError
+from fesapp.tui import data
 from fesapp.tui.widgets.topbar import TopBar
 
 
@@ -22,6 +23,14 @@ class LoginScreen(Screen[None]):
                     "[b]DEMO[/b]: simulated patient and devices, demo database.\n"
                     f"User [b]{user}[/b]   password [b]{password}[/b]",
                     id="demo-credentials",
+                )
+            elif not data.has_accounts(self.app.store):
+                yield Static(
+                    "No accounts exist in this database yet. Create an admin first:\n"
+                    "fesapp user add NAME --role admin",
+                    id="no-accounts",
+                    classes="warning",
+                    markup=False,
                 )
             yield Static("User name", classes="label")
             yield Input(id="username", placeholder="user name")

@@ -55,6 +55,7 @@ class PatientsScreen(Screen[None]):
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("ctrl+n", "new_patient", "New patient"),
         Binding("ctrl+f", "search", "Search"),
+        Binding("ctrl+l", "logout", "Log out"),
     ]
 
     def compose(self) -> ComposeResult:
@@ -94,6 +95,9 @@ class PatientsScreen(Screen[None]):
         from fesapp.tui.screens.patient import PatientScreen
 
         self.app.push_screen(PatientScreen(int(event.row_key.value)))
+
+    def action_logout(self) -> None:
+        self.app.log_out()
 
     def action_search(self) -> None:
         self.query_one("#search", Input).focus()
