@@ -62,8 +62,8 @@ async def until(pilot, condition, timeout: float = 10.0, what: str = "condition"
     while not condition():
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out waiting for {what}")
-        await pilot.pause(0.02)
-        await asyncio.sleep(0)
+        await asyncio.sleep(0.02)  # the app runs meanwhile (a pilot pause costs more)
+    await pilot.pause()
 
 
 async def login(

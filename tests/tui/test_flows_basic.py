@@ -157,12 +157,15 @@ async def test_new_session_form_names_a_bad_value_and_tests_the_mock_rig(make_ap
 
 
 @sync
-async def test_space_types_in_text_fields_when_no_session_runs(make_app):
+async def test_space_types_and_escape_is_harmless_when_no_session_runs(make_app):
     app = make_app()
     async with app.run_test(size=SIZE) as pilot:
         await pilot.click("#username")
         await pilot.press("a", "space", "b")
         assert app.screen.query_one("#username").value == "a b"
+        await pilot.press("escape")  # the e-stop with nothing running: a notice, nothing else
+        await pilot.pause()
+        assert isinstance(app.screen, LoginScreen) and app.runner is None
 
 
 @sync

@@ -5,8 +5,6 @@ from __future__ import annotations
 import subprocess
 import sys
 
-import pytest
-
 PLAIN = (
     "fesapp.tui",
     "fesapp.tui.forms",
@@ -16,8 +14,11 @@ PLAIN = (
 )
 
 
-@pytest.mark.parametrize("module", PLAIN)
-def test_helpers_do_not_import_textual(module):
-    code = f"import sys, {module}; print(any(m.split('.')[0] == 'textual' for m in sys.modules))"
+def test_helpers_do_not_import_textual():
+    # One interpreter for all: if none of them pulls Textual in, their union does not either.
+    code = (
+        f"import sys; import {', '.join(PLAIN)}; "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'textual'))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
+    assert out.stdout.strip() == "[]"

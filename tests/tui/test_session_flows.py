@@ -85,7 +85,7 @@ async def test_three_trials_from_the_keyboard(make_app, seeded):
 
 
 @sync
-async def test_estop_during_a_trial_stops_stimulation(make_app, seeded):
+async def test_estop_keys_during_a_trial_stop_stimulation(make_app, seeded):
     app = make_app()
     async with app.run_test(size=SIZE) as pilot:
         runner = await open_live_session(pilot)
@@ -119,26 +119,19 @@ async def test_estop_during_a_trial_stops_stimulation(make_app, seeded):
         runner.fault_plan = None
         await pilot.press("t")
         await until(pilot, lambda: len(runner.trials) == 3 and runner.state is State.READY)
-    with seeded.store.unit_of_work(seeded.admin) as repo:
-        trials = repo.list_trials(runner.recorder.session_id)
-        assert [t.status for t in trials] == ["complete", "aborted", "complete"]
-
-
-@sync
-async def test_escape_is_the_estop_too_and_idle_estop_is_harmless(make_app):
-    app = make_app()
-    async with app.run_test(size=SIZE) as pilot:
-        await pilot.press("escape")  # nothing running: only a notice
-        await pilot.pause()
-        runner = await open_live_session(pilot)
-        await calibrate(pilot, runner)
-        hold = HoldTrial(trial=1)
+        # Escape is the e-stop too
+        hold = HoldTrial(trial=3)
         runner.fault_plan = hold
         await pilot.press("t")
-        await until(pilot, hold.reached.is_set, what="trial 1 stimulating")
+        await until(pilot, hold.reached.is_set, what="trial 3 stimulating")
+        stops_before = len(emulator.received(STOP))
         await pilot.press("escape")
-        await until(pilot, lambda: runner.state is State.SAFE_STOP, what="safe stop")
-        assert runner.rig.emulator.received(STOP)
+        assert len(emulator.received(STOP)) > stops_before
+        await until(pilot, lambda: len(runner.trials) == 4, what="second aborted trial stored")
+        assert runner.state is State.SAFE_STOP
+    with seeded.store.unit_of_work(seeded.admin) as repo:
+        trials = repo.list_trials(runner.recorder.session_id)
+        assert [t.status for t in trials] == ["complete", "aborted", "complete", "aborted"]
 
 
 @sync

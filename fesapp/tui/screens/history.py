@@ -104,6 +104,8 @@ class HistoryScreen(Screen[None]):
         pulse.set_data([sig["pulse_width_us"]], n)
 
     def show_session(self, session_id: int) -> None:
+        if self.figures is not None and session_id == self.session_id:
+            return  # already shown (the cursor event repeats the mount's call)
         self.session_id = session_id
         trials = data.session_trials(self.app.store, self.app.actor, session_id)
         self.figures = data.session_figures(self.app.store, self.app.actor, session_id)

@@ -32,17 +32,19 @@ from fesapp.tui.widgets.topbar import TopBar
 POLL_S = 0.1  # live plots at 10 Hz: plenty for a 4 s movement, cheap for the UI
 
 
-def hold_garbage_collection() -> None:
-    """Before a trial: collect now (nothing is stimulating yet) and freeze what survives.
+def hold_garbage_collection(runner: SessionRunner) -> None:
+    """Before a real-clock trial: collect now (nothing stimulates yet), freeze what survives.
 
     A full collection of this process's heap (Textual, SQLAlchemy, numpy) takes 60-80 ms and
     stops every thread, the real-time loop and the encoder's reader included: measured, it
     starved the sensor past its 20 ms staleness limit on real-clock trials while the live plots
     allocated. Frozen objects are skipped by the collector, so collections during the trial
     only scan what the trial itself allocates. `release_garbage_collection` undoes it.
+    Simulated-time trials have no deadline to miss and skip it.
     """
-    gc.collect()
-    gc.freeze()
+    if not runner.rig.simulated:
+        gc.collect()
+        gc.freeze()
 
 
 def release_garbage_collection() -> None:
@@ -161,7 +163,7 @@ class LiveSessionScreen(Screen[None]):
     def action_calibrate(self) -> None:
         self.busy = True
         self.refresh_bindings()
-        hold_garbage_collection()
+        hold_garbage_collection(self.runner)
         self.calibrate()
 
     @work(thread=True, exclusive=True, exit_on_error=False, group="session")
@@ -174,7 +176,7 @@ class LiveSessionScreen(Screen[None]):
             self.app.call_from_thread(self._not_busy)
 
     def action_trial(self) -> None:
-        hold_garbage_collection()
+        hold_garbage_collection(self.runner)
         try:
             self.runner.start_trial()  # its own thread; results come as listener events
         except TransitionError as exc:
