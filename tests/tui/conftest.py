@@ -41,8 +41,12 @@ def seeded(tmp_path):
 
 
 @pytest.fixture
-def make_app(seeded):
+def make_app(seeded, monkeypatch):
     from fesapp.tui.app import FesApp
+    from fesapp.tui.screens.live import LiveSessionScreen
+
+    # Tests press T as soon as the state is READY; the key-repeat guard has its own test.
+    monkeypatch.setattr(LiveSessionScreen, "REPEAT_GUARD_S", 0.0)
 
     def make(**kwargs):
         options = {

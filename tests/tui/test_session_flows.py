@@ -7,6 +7,7 @@ import threading
 import pytest
 
 from fesapp.session.state import State
+from fesapp.tui.screens.confirm import ConfirmScreen
 from fesapp.tui.screens.live import LiveSessionScreen
 from protocols.sciencemode2 import Command
 from tests.tui.conftest import login, sync, until
@@ -55,7 +56,7 @@ class HoldTrial:
 
 
 @sync
-async def test_three_trials_from_the_keyboard(make_app, seeded):
+async def test_three_trials_from_the_keyboard(make_app, seeded, monkeypatch):
     app = make_app()
     async with app.run_test(size=SIZE) as pilot:
         runner = await open_live_session(pilot)
@@ -64,6 +65,11 @@ async def test_three_trials_from_the_keyboard(make_app, seeded):
         await pilot.pause()
         assert runner.state is State.SETUP and not runner.trials
         await calibrate(pilot, runner)
+        monkeypatch.setattr(LiveSessionScreen, "REPEAT_GUARD_S", 60.0)
+        await pilot.press("t", "t")  # READY just began: a held key repeating, not a decision
+        await pilot.pause()
+        assert len(runner.trials) == 1 and runner.state is State.READY
+        monkeypatch.setattr(LiveSessionScreen, "REPEAT_GUARD_S", 0.0)
         for n in (2, 3, 4):
             await pilot.press("t")
             await until(pilot, lambda n=n: runner.state is State.READY and len(runner.trials) == n)
@@ -140,20 +146,37 @@ async def test_leaving_the_app_during_a_trial_makes_the_rig_safe(make_app, seede
     async with app.run_test(size=SIZE) as pilot:
         runner = await open_live_session(pilot)
         await calibrate(pilot, runner)
+        emulator = runner.rig.emulator
+        # While the quit question is open, Space is still the e-stop; N stays in the app.
         hold = HoldTrial(trial=1)
         runner.fault_plan = hold
-        stops_before = len(runner.rig.emulator.received(STOP))
         await pilot.press("t")
         await until(pilot, hold.reached.is_set, what="trial 1 stimulating")
+        await pilot.press("ctrl+q")
+        assert isinstance(app.screen, ConfirmScreen)
+        stops_before = len(emulator.received(STOP))
+        await pilot.press("space")
+        assert len(emulator.received(STOP)) > stops_before
+        await until(pilot, lambda: len(runner.trials) == 2, what="aborted trial stored")
+        await pilot.press("n")
+        await pilot.press("r", "y")
+        await until(pilot, lambda: runner.state is State.READY, what="re-armed")
+        # Quitting for real during a trial: the rig is made safe on the way out.
+        hold = HoldTrial(trial=2)
+        runner.fault_plan = hold
+        await pilot.press("t")
+        await until(pilot, hold.reached.is_set, what="trial 2 stimulating")
+        stops_before = len(emulator.received(STOP))
         await pilot.press("ctrl+q")  # quitting asks while a session runs
         await pilot.press("y")
         await pilot.pause()
-    assert len(runner.rig.emulator.received(STOP)) > stops_before
+    assert len(emulator.received(STOP)) > stops_before
     assert runner.state in (State.SAFE_STOP, State.ENDED)
     with seeded.store.unit_of_work(seeded.admin) as repo:
         session = repo.get_session(runner.recorder.session_id)
         assert session.status == "aborted"
-        assert [t.status for t in repo.list_trials(session.id)] == ["complete", "aborted"]
+        statuses = [t.status for t in repo.list_trials(session.id)]
+        assert statuses == ["complete", "aborted", "aborted"]
 
 
 @sync

@@ -10,6 +10,7 @@ everywhere.
 from __future__ import annotations
 
 import gc
+import time
 from typing import Any, ClassVar
 
 import numpy as np
@@ -71,6 +72,10 @@ def model_text(summary: TrialSummary | None) -> str:
 
 
 class LiveSessionScreen(Screen[None]):
+    # A held key auto-repeats: T pressed within this time after the state became READY (or a
+    # trial was refused) is taken for the repeat of the previous press, not a new decision.
+    REPEAT_GUARD_S: ClassVar[float] = 1.0
+
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("c", "calibrate", "Calibrate (trial 0)"),
         Binding("t", "trial", "Start trial"),
@@ -83,6 +88,7 @@ class LiveSessionScreen(Screen[None]):
         self.patient_id, self.code, self.config = patient_id, code, config
         self.busy = False  # calibration, re-arm or end in a worker
         self.shown_trials = 0
+        self.ready_since = time.monotonic()
 
     @property
     def runner(self) -> SessionRunner:
@@ -176,6 +182,10 @@ class LiveSessionScreen(Screen[None]):
             self.app.call_from_thread(self._not_busy)
 
     def action_trial(self) -> None:
+        if time.monotonic() - self.ready_since < self.REPEAT_GUARD_S:
+            self.ready_since = time.monotonic()  # keep ignoring while the key repeats
+            self.notify("The last trial has just ended: press T again to start the next one.")
+            return
         hold_garbage_collection(self.runner)
         try:
             self.runner.start_trial()  # its own thread; results come as listener events
@@ -255,6 +265,8 @@ class LiveSessionScreen(Screen[None]):
             return
         banner = self.query_one("#banner", StateBanner)
         if banner.state is not runner.state:
+            if runner.state is State.READY:
+                self.ready_since = time.monotonic()
             banner.state = runner.state
             self.refresh_bindings()
         banner.detail = self._detail(runner)
