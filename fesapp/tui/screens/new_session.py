@@ -32,16 +32,16 @@ from fesapp.tui.widgets.topbar import TopBar
 
 TEXT_FIELDS: tuple[tuple[str, str], ...] = (
     ("target_rad", "Target angle [rad]"),
-    ("durations_s", "Movement durations [s] (the T axis)"),
+    ("durations_s", "Durations [s] (T axis)"),
     ("Q", "Q (tracking weight)"),
-    ("dwell", "Dwell [trials] (blank: the mode's)"),
+    ("dwell", "Dwell [trials]"),
     ("current_mA", "Current [mA]"),
     ("channel", "Channel"),
 )
 GRID_FIELDS: tuple[tuple[str, str], ...] = (
-    ("zeta", "Custom bank: damping ζ"),
-    ("omega", "Custom bank: natural frequency ω [rad/s]"),
-    ("k", "Custom bank: CNS gain k"),
+    ("zeta", "Custom ζ (damping)"),
+    ("omega", "Custom ω [rad/s]"),
+    ("k", "Custom k (CNS gain)"),
 )
 RIG_FIELDS: tuple[tuple[str, str], ...] = (
     ("serial_url", "Stimulator serial port"),
@@ -78,7 +78,11 @@ class NewSessionScreen(Screen[None]):
             with Grid(id="session-form"):
                 for name, label in TEXT_FIELDS:
                     yield Static(label, classes="label", markup=False)
-                    yield Input(getattr(defaults, name), id=f"f-{name}")
+                    yield Input(
+                        getattr(defaults, name),
+                        id=f"f-{name}",
+                        placeholder="the mode's" if name == "dwell" else "",
+                    )
                 for name, title in (("bank", "Candidate bank"), ("mode", "Mode")):
                     yield Static(title, classes="label")
                     yield self._choice(name, getattr(defaults, name))
