@@ -24,6 +24,7 @@ from textual.widgets import (
     Static,
 )
 
+from fesapp.session.runner import SessionRunner
 from fesapp.session.setup import SessionConfig, build_session
 from fesapp.tui import data
 from fesapp.tui.connection import test_connection
@@ -201,7 +202,7 @@ class NewSessionScreen(Screen[None]):
         self.query_one("#start", Button).disabled = False
         self.query_one("#session-message", Static).update(f"[b red]Not started:[/] {message}")
 
-    def built(self, runner, config: SessionConfig) -> None:
+    def built(self, runner: SessionRunner, config: SessionConfig) -> None:
         from fesapp.tui.screens.live import LiveSessionScreen
 
         self.building = False
