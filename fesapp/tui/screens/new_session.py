@@ -24,6 +24,7 @@ from textual.widgets import (
     Static,
 )
 
+from fesapp.session.runner import SessionRunner
 from fesapp.session.setup import SessionConfig, build_session
 from fesapp.tui import data
 from fesapp.tui.connection import test_connection
@@ -32,16 +33,16 @@ from fesapp.tui.widgets.topbar import TopBar
 
 TEXT_FIELDS: tuple[tuple[str, str], ...] = (
     ("target_rad", "Target angle [rad]"),
-    ("durations_s", "Movement durations [s] (the T axis)"),
+    ("durations_s", "Durations [s] (T axis)"),
     ("Q", "Q (tracking weight)"),
-    ("dwell", "Dwell [trials] (blank: the mode's)"),
+    ("dwell", "Dwell [trials]"),
     ("current_mA", "Current [mA]"),
     ("channel", "Channel"),
 )
 GRID_FIELDS: tuple[tuple[str, str], ...] = (
-    ("zeta", "Custom bank: damping ζ"),
-    ("omega", "Custom bank: natural frequency ω [rad/s]"),
-    ("k", "Custom bank: CNS gain k"),
+    ("zeta", "Custom ζ (damping)"),
+    ("omega", "Custom ω [rad/s]"),
+    ("k", "Custom k (CNS gain)"),
 )
 RIG_FIELDS: tuple[tuple[str, str], ...] = (
     ("serial_url", "Stimulator serial port"),
@@ -78,7 +79,11 @@ class NewSessionScreen(Screen[None]):
             with Grid(id="session-form"):
                 for name, label in TEXT_FIELDS:
                     yield Static(label, classes="label", markup=False)
-                    yield Input(getattr(defaults, name), id=f"f-{name}")
+                    yield Input(
+                        getattr(defaults, name),
+                        id=f"f-{name}",
+                        placeholder="the mode's" if name == "dwell" else "",
+                    )
                 for name, title in (("bank", "Candidate bank"), ("mode", "Mode")):
                     yield Static(title, classes="label")
                     yield self._choice(name, getattr(defaults, name))
@@ -197,7 +202,7 @@ class NewSessionScreen(Screen[None]):
         self.query_one("#start", Button).disabled = False
         self.query_one("#session-message", Static).update(f"[b red]Not started:[/] {message}")
 
-    def built(self, runner, config: SessionConfig) -> None:
+    def built(self, runner: SessionRunner, config: SessionConfig) -> None:
         from fesapp.tui.screens.live import LiveSessionScreen
 
         self.building = False
