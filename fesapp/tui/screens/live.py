@@ -9,7 +9,6 @@ everywhere.
 
 from __future__ import annotations
 
-import gc
 import time
 from typing import Any, ClassVar
 
@@ -31,25 +30,6 @@ from fesapp.tui.widgets.plot import LinePlot
 from fesapp.tui.widgets.topbar import TopBar
 
 POLL_S = 0.1  # live plots at 10 Hz: plenty for a 4 s movement, cheap for the UI
-
-
-def hold_garbage_collection(runner: SessionRunner) -> None:
-    """Before a real-clock trial: collect now (nothing stimulates yet), freeze what survives.
-
-    A full collection of this process's heap (Textual, SQLAlchemy, numpy) takes 60-80 ms and
-    stops every thread, the real-time loop and the encoder's reader included: measured, it
-    starved the sensor past its 20 ms staleness limit on real-clock trials while the live plots
-    allocated. Frozen objects are skipped by the collector, so collections during the trial
-    only scan what the trial itself allocates. `release_garbage_collection` undoes it.
-    Simulated-time trials have no deadline to miss and skip it.
-    """
-    if not runner.rig.simulated:
-        gc.collect()
-        gc.freeze()
-
-
-def release_garbage_collection() -> None:
-    gc.unfreeze()
 
 
 class RunnerEvent(Message):
@@ -142,7 +122,6 @@ class LiveSessionScreen(Screen[None]):
         self.poll()
 
     def on_unmount(self) -> None:
-        release_garbage_collection()
         runner = self.app.runner
         if runner is not None and self._listener in runner.listeners:
             runner.listeners.remove(self._listener)
@@ -169,7 +148,6 @@ class LiveSessionScreen(Screen[None]):
     def action_calibrate(self) -> None:
         self.busy = True
         self.refresh_bindings()
-        hold_garbage_collection(self.runner)
         self.calibrate()
 
     @work(thread=True, exclusive=True, exit_on_error=False, group="session")
@@ -186,11 +164,9 @@ class LiveSessionScreen(Screen[None]):
             self.ready_since = time.monotonic()  # keep ignoring while the key repeats
             self.notify("The last trial has just ended: press T again to start the next one.")
             return
-        hold_garbage_collection(self.runner)
         try:
             self.runner.start_trial()  # its own thread; results come as listener events
         except TransitionError as exc:
-            release_garbage_collection()
             self.notify(str(exc), severity="warning")
         self.poll()
 
@@ -253,8 +229,6 @@ class LiveSessionScreen(Screen[None]):
 
     # --- updates ----------------------------------------------------------------------------
     def on_runner_event(self, event: RunnerEvent) -> None:
-        if event.kind in ("trial", "error"):
-            release_garbage_collection()
         if event.kind == "error":
             self.notify(event.data.get("message", "session error"), severity="error", timeout=10)
         self.poll()
