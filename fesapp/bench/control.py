@@ -18,7 +18,8 @@ from fesapp.control.noilc import riccati_gains_many
 from fesapp.control.plant import CandidateParams, candidate_plant, lifted
 from fesapp.control.reference import minimum_jerk
 from fesapp.control.residuals import ResidualBank
-from fesapp.control.scenario import builtin_scenario, run_trial
+from fesapp.control.scenario import run_trial
+from fesapp.scenarios import builtin
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -115,7 +116,7 @@ def dense_baseline(
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    scenario = builtin_scenario("paper")
+    scenario = builtin("paper")
     repeat = max(args.repeat, 20) if not args.quick else 3
     paper = scenario.bank()
     c = scenario.config

@@ -74,14 +74,10 @@ def parse_range(name: str, text: str) -> tuple[float, float]:
 
 def _read(path: str) -> tuple[list, dict]:
     """Candidates and the scenario fields (N, Ts, Q, kernel) the file holds, if any."""
+    from fesapp.cli.files import read_json
     from fesapp.control.bank import GridError, candidates_from_json
 
-    try:
-        data = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise UsageError(f"file {path} does not exist") from None
-    except json.JSONDecodeError as exc:
-        raise UsageError(f"file {path} is not valid JSON: {exc}") from None
+    data = read_json(path, "file")
     try:
         cands = candidates_from_json(data, f"file {path}")
     except GridError as exc:

@@ -58,19 +58,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _scenario(args: argparse.Namespace):
-    from fesapp.control.scenario import builtin_scenario, load_scenario
+    from fesapp import scenarios
+    from fesapp.cli.files import read_json
+    from fesapp.control.scenario import load_scenario
 
     path = Path(args.scenario)
     try:
         if path.suffix == ".json" or path.exists():
-            try:
-                data = json.loads(path.read_text())
-            except FileNotFoundError as exc:
-                raise UsageError(f"scenario file {path} does not exist") from exc
-            except json.JSONDecodeError as exc:
-                raise UsageError(f"scenario file {path} is not valid JSON: {exc}") from exc
-            return load_scenario(data)
-        return builtin_scenario(args.scenario)
+            return load_scenario(read_json(path, "scenario file"))
+        return scenarios.builtin(args.scenario)
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
 
@@ -120,13 +116,19 @@ def _auto_dwell(bank, scenario, Q: float) -> int:
 
 
 def _bank(args: argparse.Namespace, scenario):
-    from fesapp.control.bank import CandidateBank, GridError, load_grid
+    from fesapp.cli.files import read_json
+    from fesapp.control.bank import CandidateBank, GridError
 
+    grid = read_json(args.grid, "grid file") if args.grid else scenario.grid
+    if not isinstance(grid, dict):
+        raise UsageError(
+            f"grid file {args.grid} must hold a JSON object "
+            '{"zeta": [...], "omega": [...], "k": [...], "T": [...]}'
+        )
     try:
-        grid = load_grid(args.grid) if args.grid else scenario.grid
         return CandidateBank.from_grid(grid), grid
     except GridError as exc:
-        raise UsageError(str(exc)) from exc
+        raise UsageError(f"grid file {args.grid}: {exc}" if args.grid else str(exc)) from exc
 
 
 def _config_dict(scenario, config, bank, grid) -> dict[str, Any]:

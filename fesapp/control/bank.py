@@ -7,10 +7,8 @@ dynamics (zeta, omega, k) and the distinct T values once, with index maps from e
 from __future__ import annotations
 
 import itertools
-import json
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -51,21 +49,6 @@ def grid_candidates(grid: Mapping[str, Iterable[float]]) -> list[CandidateParams
         ]
     except ValueError as exc:
         raise GridError(f"grid has an invalid value: {exc}") from exc
-
-
-def load_grid(path: str | Path) -> dict[str, list[float]]:
-    """Read a grid JSON file `{"zeta": [...], "omega": [...], "k": [...], "T": [...]}`."""
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError as exc:
-        raise GridError(f"grid file {path} does not exist") from exc
-    except json.JSONDecodeError as exc:
-        raise GridError(f"grid file {path} is not valid JSON: {exc}") from exc
-    if not isinstance(data, dict):
-        raise GridError(f"grid file {path} must hold a JSON object with keys {GRID_KEYS}")
-    grid_candidates(data)  # validate now, with the file named in the error
-    return data
 
 
 @dataclass(frozen=True)
@@ -139,15 +122,3 @@ def candidates_from_json(data: object, source: str = "candidate data") -> list[C
     if len(set(out)) != len(out):
         raise GridError(f"{source} lists a candidate twice")
     return out
-
-
-def load_candidates(path: str | Path) -> list[CandidateParams]:
-    """Read candidates from a JSON file: a grid, a scenario with a "grid", or a candidate list."""
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError as exc:
-        raise GridError(f"candidate file {path} does not exist") from exc
-    except json.JSONDecodeError as exc:
-        raise GridError(f"candidate file {path} is not valid JSON: {exc}") from exc
-    return candidates_from_json(data, f"candidate file {path}")

@@ -7,10 +7,8 @@ files are read by the caller (`load_scenario` takes the parsed JSON).
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
-from importlib import resources
 from typing import Any
 
 import numpy as np
@@ -54,14 +52,6 @@ def load_scenario(data: Mapping[str, Any]) -> Scenario:
         )
     except KeyError as exc:
         raise ValueError(f"scenario lacks the key {exc}") from exc
-
-
-def builtin_scenario(name: str) -> Scenario:
-    try:
-        text = resources.files("fesapp.scenarios").joinpath(f"{name}.json").read_text()
-    except FileNotFoundError as exc:
-        raise ValueError(f"no built-in scenario named {name!r}") from exc
-    return load_scenario(json.loads(text))
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from typing import Any
 from fesapp.control.bank import CandidateBank
 from fesapp.control.engine import CLINICAL_MODE, PAPER_MODE, EmmilcEngine, EngineConfig
 from fesapp.control.patient import SimulatedPatient
-from fesapp.control.scenario import builtin_scenario
+from fesapp.scenarios import builtin
 from fesapp.session.recording import StoreRecorder
 from fesapp.session.rig import MockArmSettings, Rig, open_hardware_rig, open_mock_rig
 from fesapp.session.runner import SessionRunner, SessionSettings
@@ -27,9 +27,7 @@ class SessionConfig:
     """Everything a therapist chooses for a session (stored with it, in full)."""
 
     target_rad: float = 2.0  # the task: the motion kernel r~ (elbow extension)
-    grid: dict[str, list[float]] = field(
-        default_factory=lambda: dict(builtin_scenario("paper").grid)
-    )
+    grid: dict[str, list[float]] = field(default_factory=lambda: dict(builtin("paper").grid))
     Q: float = 10.0
     mode: str = "clinical"
     dwell: int | str | None = None  # None: the mode's; "auto": from the bank's convergence
@@ -114,7 +112,7 @@ def build_session(
     intention = None
     if config.hardware == "mock":
         if patient is None:
-            sc = builtin_scenario("paper")
+            sc = builtin("paper")
             patient = SimulatedPatient(sc.patient, config.N, config.Ts, (config.target_rad,))
         settings = MockArmSettings(channels=(config.channel,))
         rig: Rig = open_mock_rig(patient, realtime=config.realtime, settings=settings)

@@ -10,7 +10,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from fesapp.control.scenario import builtin_scenario
+from fesapp.scenarios import builtin
 from fesapp.session.setup import MODES, SessionConfig
 from fesapp.store import ChannelLimit, LimitsError, SafetyLimits
 
@@ -118,7 +118,7 @@ class SessionForm:
 
 
 def paper_grid() -> dict[str, list[float]]:
-    return {k: list(v) for k, v in builtin_scenario("paper").grid.items()}
+    return {k: list(v) for k, v in builtin("paper").grid.items()}
 
 
 def grid_from_form(form: SessionForm, N: int = 400, Ts: float = 0.01) -> dict[str, list[float]]:

@@ -3,7 +3,7 @@ import json
 import pytest
 
 from fesapp.cli import main
-from fesapp.control.bank import load_candidates
+from fesapp.control.bank import candidates_from_json
 
 GRID = {"zeta": [0.8, 1.2], "omega": [4.0, 6.0], "k": [0.3, 0.5], "T": [40, 50]}
 FAST = ["--samples", "16", "--starts", "1", "--N", "60", "--Ts", "0.02"]
@@ -66,7 +66,7 @@ def test_design_writes_a_checked_candidate_list(tmp_path):
     box = ["--zeta", "0.9:1.1", "--omega", "4:5", "--k", "0.4:0.5", "--T", "40:45"]
     argv = ["bank", "design", *box, "--radius", "0.1", *FAST, "--out", str(out)]
     assert main([*argv, "--json", str(rep)]) == 0
-    cands = load_candidates(out)
+    cands = candidates_from_json(json.loads(out.read_text()))
     res = json.loads(rep.read_text())
     assert res["design"]["count"] == len(cands)
     assert res["design"]["check"]["cover_radius"] <= 0.1

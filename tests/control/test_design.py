@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.linalg import subspace_angles
 
-from fesapp.control.bank import GridError, candidates_from_json, load_candidates
+from fesapp.control.bank import GridError, candidates_from_json
 from fesapp.control.candidate_gap import (
     MetricSetup,
     candidate_distance,
@@ -176,16 +176,12 @@ def test_design_covers_a_small_box_with_fewer_candidates_than_a_uniform_grid():
     assert len(res.candidates) < 2**4  # two points per axis would be the first uniform try
 
 
-def test_load_candidates_accepts_grid_scenario_and_list(tmp_path):
+def test_candidates_from_json_accepts_grid_scenario_and_list():
     grid = {"zeta": [1.0], "omega": [5, 8], "k": [0.5], "T": [300]}
     listed = [{"zeta": 1.0, "omega": 5.0, "k": 0.5, "T": 300}]
-    for name, data, n in (("g", grid, 2), ("s", {"N": 400, "grid": grid}, 2), ("l", listed, 1)):
-        path = tmp_path / f"{name}.json"
-        path.write_text(json.dumps(data))
-        assert len(load_candidates(path)) == n
+    for data, n in ((grid, 2), ({"N": 400, "grid": grid}, 2), (listed, 1)):
+        assert len(candidates_from_json(json.loads(json.dumps(data)))) == n
     with pytest.raises(GridError, match="exactly the keys"):
         candidates_from_json([{"zeta": 1.0}])
     with pytest.raises(GridError, match="twice"):
         candidates_from_json(listed * 2)
-    with pytest.raises(GridError, match="does not exist"):
-        load_candidates(tmp_path / "missing.json")

@@ -9,7 +9,8 @@ from fesapp.control.noilc import lifted_learning_gain
 from fesapp.control.patient import PatientPhase, SimulatedPatient
 from fesapp.control.plant import CandidateParams, candidate_plant, lifted
 from fesapp.control.reference import minimum_jerk
-from fesapp.control.scenario import builtin_scenario, run_trial, simulate
+from fesapp.control.scenario import run_trial, simulate
+from fesapp.scenarios import builtin as builtin_scenario
 
 GRID = {"zeta": [0.7, 1.0], "omega": [5.0, 8.0], "k": [0.3, 0.5], "T": [60, 80]}
 N, TS = 120, 0.01
