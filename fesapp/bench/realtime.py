@@ -42,6 +42,39 @@ def idle_baseline(seconds: float, period: float) -> dict[str, Any]:
     }
 
 
+def step_baseline(samples: int = 400, period: float = 0.01) -> dict[str, Any]:
+    """The same control step without devices, run back to back ("hot") and once per period
+    with sleeps between ("cold", as on the rig): what a step costs on this machine either way."""
+    from drivers.base import AngleSample
+    from fesapp.control.engine import EmmilcEngine
+    from fesapp.demo import DEMO_LIMITS
+    from fesapp.scenarios import builtin
+    from fesapp.session.stimmap import ChannelCalibration, StimulationMap
+    from fesapp.session.supervisor import SafetySupervisor
+
+    sc = builtin("paper")
+    engine = EmmilcEngine(sc.bank(), sc.config)
+    engine.update(np.zeros((sc.config.N, 1)), np.full((sc.config.N, 1), 0.1))
+    smap = StimulationMap((ChannelCalibration(1, 60.0, 80.0, 30),))
+    sup = SafetySupervisor(DEMO_LIMITS, period, smap, 25.0)
+    sup.arm()
+    out = {}
+    for mode in ("hot", "cold"):
+        stepper = engine.stepper()
+        cpu = []
+        for t in range(min(samples, sc.config.N)):
+            c0 = time.thread_time()
+            sup.check_sensor(1.0, AngleSample(0.5, 1.0))
+            pw = sup.clamp(t, smap.pulse_widths(stepper.input(t)))
+            smap.stimulation(pw)
+            stepper.update(t, smap.applied_input(pw), np.full(1, 0.5))
+            cpu.append(time.thread_time() - c0)
+            if mode == "cold":
+                time.sleep(period)
+        out[mode] = _stats_us(np.array(cpu))
+    return out
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     from fesapp.demo import open_demo_store
     from fesapp.session.setup import SessionConfig, build_session
@@ -52,6 +85,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         try:
             period = runner.settings.period_s
             baseline = idle_baseline(min(5.0, args.seconds / 4), period)
+            step = step_baseline(period=period)
             runner.calibrate()
             t_end = time.monotonic() + args.seconds
             results = []
@@ -84,8 +118,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "compute_per_sample_note": "wall time of the control step (angle check, NOILC sample "
         "step, map, limits) without the device calls; it includes waits for the GIL behind the "
         "in-process mock devices' threads",
-        "cpu_per_sample_including_driver_calls": _stats_us(cpu),
+        "compute_cpu_per_sample": _stats_us(cpu),
+        "compute_cpu_note": "CPU time of the loop thread for the same step (thread_time, "
+        "resolution about 1 us): the work itself, without the waits",
         "device_io_per_sample": _stats_us(io),
         "idle_schedule_baseline": baseline,
+        "control_step_baseline_cpu": step,
         "targets": {"p99_jitter_us": 1000, "max_period_ms": 15, "compute_us": 100},
     }

@@ -48,7 +48,7 @@ class TrialResult:
     overruns: int = 0
     io_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  # sensor read + stim update
     lateness_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  # wake-up - deadline
-    compute_cpu_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  # thread CPU time
+    compute_cpu_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  # its CPU time
 
     @property
     def samples(self) -> int:
@@ -145,6 +145,7 @@ class TrialLoop:
                 c0, p0 = time.perf_counter(), time.thread_time()
                 sample = self.sensor.latest()
                 io[t] = time.perf_counter() - c0
+                io_cpu = time.thread_time() - p0
                 y = sup.check_sensor(now, sample)
                 sup.check_time(now, self.session_start)
                 try:
@@ -159,9 +160,10 @@ class TrialLoop:
                 pw = sup.clamp(t, pw_req) if stimulate else np.zeros(m, dtype=np.int64)
                 command = self.map.stimulation(pw)
                 if pw.any() or sending:
-                    c1 = time.perf_counter()
+                    c1, p1 = time.perf_counter(), time.thread_time()
                     self.stim.update(command)
                     io[t] += time.perf_counter() - c1
+                    io_cpu += time.thread_time() - p1
                     sending = bool(pw.any())
                 applied = self.map.applied_input(pw)
                 if stepper is not None:
@@ -172,7 +174,7 @@ class TrialLoop:
                             "controller-exception", f"{type(exc).__name__}: {exc}"
                         ) from exc
                 compute[t] = time.perf_counter() - c0 - io[t]
-                cpu[t] = time.thread_time() - p0  # includes the driver calls' CPU work
+                cpu[t] = time.thread_time() - p0 - io_cpu  # this thread's CPU, device calls out
                 t_arr[t], angle[t], u_req[t], u_app[t] = now - started, y, u, applied
                 pw_arr[t] = pw
                 cur_arr[t] = [c.current_mA for c in command]

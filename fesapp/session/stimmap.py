@@ -9,6 +9,7 @@ the pulse width that was finally sent (after safety clamps and quantisation).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,15 +58,17 @@ class StimulationMap:
 
     def pulse_widths(self, u: np.ndarray) -> np.ndarray:
         """Requested pulse widths [us] (integers) for the model input u (one per channel)."""
-        u = np.asarray(u, dtype=float).reshape(len(self.channels))
-        out = np.zeros(len(self.channels), dtype=np.int64)
-        for i, (c, ui) in enumerate(zip(self.channels, u, strict=True)):
-            if not np.isfinite(ui):
+        values = np.asarray(u, dtype=float).reshape(len(self.channels)).tolist()
+        out = []
+        for c, ui in zip(self.channels, values, strict=True):
+            if not math.isfinite(ui):
                 raise ValueError(f"channel {c.channel}: the controller asked for u = {ui}")
             if ui > 0:
                 pw = min(round(c.threshold_us + c.gain_us * ui), c.saturation_us)
-                out[i] = max(pw, DEVICE_MIN_PULSE_US)  # what the firmware would deliver
-        return out
+                out.append(max(pw, DEVICE_MIN_PULSE_US))  # what the firmware would deliver
+            else:
+                out.append(0)
+        return np.array(out, dtype=np.int64)
 
     def stimulation(self, pulse_widths: np.ndarray) -> list[ChannelStimulation]:
         return [
@@ -75,9 +78,9 @@ class StimulationMap:
 
     def applied_input(self, pulse_widths: np.ndarray) -> np.ndarray:
         """The model input that the sent pulse widths correspond to (0 where nothing was sent)."""
-        pw = np.asarray(pulse_widths, dtype=float)
-        out = np.zeros(len(self.channels))
-        for i, c in enumerate(self.channels):
-            if pw[i] > 0:
-                out[i] = max(pw[i] - c.threshold_us, 0.0) / c.gain_us
-        return out
+        return np.array(
+            [
+                max(pw - c.threshold_us, 0.0) / c.gain_us if pw > 0 else 0.0
+                for c, pw in zip(self.channels, np.asarray(pulse_widths).tolist(), strict=True)
+            ]
+        )

@@ -80,7 +80,9 @@ class SafetySupervisor:
                     f"limit {ch.max_current_ma:g} mA",
                 )
             pw_limit.append(int(ch.max_pulse_width_us))
-        self._pw_limit = np.array(pw_limit, dtype=np.int64)
+        self._pw_limit = pw_limit
+        self._channels = [c.channel for c in self.stimulation_map.channels]
+        self._step = int(self.limits.max_pulse_width_step_us)
         self.armed = False
         self.begin_trial(0.0)
 
@@ -95,7 +97,7 @@ class SafetySupervisor:
     # --- per trial --------------------------------------------------------------------------
     def begin_trial(self, now: float) -> None:
         self.trial_start = now
-        self.last_pw = np.zeros(len(self._pw_limit), dtype=np.int64)
+        self.last_pw = [0] * len(self._pw_limit)
         self.clips: dict[tuple[int, str], ClipRecord] = {}
         self._consecutive = 0
         self._last_sample_time: float | None = None
@@ -130,30 +132,32 @@ class SafetySupervisor:
             )
 
     def clamp(self, sample: int, requested_pw: np.ndarray) -> np.ndarray:
-        """The pulse widths that may be sent for this sample."""
-        req = np.asarray(requested_pw, dtype=np.int64)
+        """The pulse widths that may be sent for this sample (one per channel, int us)."""
         if not self.armed:
-            self.last_pw = np.zeros_like(req)
-            return self.last_pw.copy()
-        chans = [c.channel for c in self.stimulation_map.channels]
-        gross = req > self.policy.gross_factor * self._pw_limit
-        if gross.any():
-            i = int(np.flatnonzero(gross)[0])
-            raise SafetyStop(
-                "limit-violation",
-                f"channel {chans[i]}: controller asked for "
-                f"{req[i]} us, limit {self._pw_limit[i]} us",
-            )
-        out = np.minimum(req, self._pw_limit)
-        clipped = out < req
-        for i in np.flatnonzero(clipped):
-            self._record(chans[i], "pulse_limit", sample, req[i], self._pw_limit[i])
-        ceiling = self.last_pw + int(self.limits.max_pulse_width_step_us)
-        ramped = out > ceiling
-        for i in np.flatnonzero(ramped):
-            self._record(chans[i], "ramp", sample, out[i], ceiling[i])
-        out = np.minimum(out, ceiling)
-        self._consecutive = self._consecutive + 1 if clipped.any() else 0
+            self.last_pw = [0] * len(self._channels)
+            return np.zeros(len(self._channels), dtype=np.int64)
+        step = self._step
+        gross = self.policy.gross_factor
+        out = []
+        clipped = False
+        # Plain Python over the few channels: this runs every 10 ms on the real-time thread.
+        for i, (ch, limit, last) in enumerate(
+            zip(self._channels, self._pw_limit, self.last_pw, strict=True)
+        ):
+            pw = int(requested_pw[i])
+            if pw > gross * limit:
+                raise SafetyStop(
+                    "limit-violation",
+                    f"channel {ch}: controller asked for {pw} us, limit {limit} us",
+                )
+            if pw > limit:
+                self._record(ch, "pulse_limit", sample, pw, limit)
+                pw, clipped = limit, True
+            if pw > last + step:
+                self._record(ch, "ramp", sample, pw, last + step)
+                pw = last + step
+            out.append(pw)
+        self._consecutive = self._consecutive + 1 if clipped else 0
         if self._consecutive > self.policy.max_consecutive_clipped:
             raise SafetyStop(
                 "limit-violation",
@@ -161,7 +165,7 @@ class SafetySupervisor:
                 f"limit for {self._consecutive} samples in a row",
             )
         self.last_pw = out
-        return out.copy()
+        return np.array(out, dtype=np.int64)
 
     def _record(self, channel: int, kind: str, sample: int, requested: float, limit: float) -> None:
         rec = self.clips.setdefault((channel, kind), ClipRecord(channel, kind, sample))
