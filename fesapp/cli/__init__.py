@@ -52,6 +52,15 @@ def main(argv: list[str] | None = None) -> int:
     func = getattr(args, "func", None)
     if func is None:  # no subcommand: the therapist's UI
         from fesapp.cli.tui import run as func
+    top_db = getattr(args, "top_db", None)
+    if top_db is not None:
+        if getattr(args, "db", None) not in (None, top_db):
+            print("fesapp: error: --db given twice with different URLs", file=sys.stderr)
+            return 2
+        if not hasattr(args, "db") and func.__module__ not in ("fesapp.cli.tui",):
+            print(f"fesapp: error: {args.command} takes no --db", file=sys.stderr)
+            return 2
+        args.db = top_db
     try:
         return int(func(args) or 0)
     except UsageError as exc:

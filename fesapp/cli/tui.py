@@ -18,7 +18,15 @@ def add_options(parser: argparse.ArgumentParser, *, suppress: bool = False) -> N
         default=argparse.SUPPRESS if suppress else False,
         help="demo database and emulated devices (says DEMO on every screen)",
     )
-    parser.add_argument("--db", metavar="URL", default=default, help="database URL")
+    # At top level the URL goes to `top_db`: a subcommand's own --db default would otherwise
+    # overwrite it silently (argparse), and a command would act on another database.
+    parser.add_argument(
+        "--db",
+        metavar="URL",
+        default=default,
+        help="database URL",
+        dest="db" if suppress else "top_db",
+    )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
