@@ -28,7 +28,7 @@ import numpy as np
 
 from fesapp.store.models import TherapySession, Trial
 
-INTENTION_SIGNAL = "intention"  # not among the store's signals today; used if it ever is
+INTENTION_SIGNAL = "intention"  # stored only where known (simulated patients, mock rigs)
 INTENTION_NOTE = (
     "The intended movement (B* r~) is not stored for this session; the figures show the "
     "selected reference in its place. Errors against the intention are shown only where stored."

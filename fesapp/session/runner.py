@@ -352,10 +352,16 @@ class SessionRunner:
             )
             for c in result.clips
         ]
+        # The intended movement is known only for a simulated patient (mock rigs).
+        intention = (
+            None
+            if self.intention is None
+            else self.intention(self.engine.trial + 1)[: result.samples]
+        )
         if result.complete:
             y = result.angle
-            if self.intention is not None:
-                error_intent = float(np.linalg.norm(self.intention(self.engine.trial + 1) - y))
+            if intention is not None:
+                error_intent = float(np.linalg.norm(intention - y))
             update = self.engine.update(result.u_applied, y)
             self.last_update = update
         else:
@@ -390,7 +396,8 @@ class SessionRunner:
                 "pulse_width_us": result.pulse_us.astype(np.int16),
                 "current_ma": result.current_mA.astype(np.int16),
                 "voluntary_effort": voluntary,
-            },
+            }
+            | ({} if intention is None else {"intention": intention}),
             residual=None if update is None else update.residuals,
             selected_candidate=None if update is None else update.index,
             switched=False if update is None else update.switched,

@@ -60,6 +60,8 @@ SIGNAL_NAMES = (
     "current_ma",
     "voluntary_effort",
 )
+# Stored when known, never required: the intended movement B* r~ (simulated patients only).
+OPTIONAL_SIGNAL_NAMES = ("intention",)
 
 
 class UTCDateTime(TypeDecorator[dt.datetime]):
@@ -280,7 +282,9 @@ class TrialSignal(_ArrayColumns, Base):
     """One per-sample signal of a trial; axis 0 is time (length = trial.n_samples)."""
 
     __tablename__ = "trial_signals"
-    __table_args__ = (CheckConstraint(_in("name", SIGNAL_NAMES), name="name"),)
+    __table_args__ = (
+        CheckConstraint(_in("name", SIGNAL_NAMES + OPTIONAL_SIGNAL_NAMES), name="name"),
+    )
 
     trial_id: Mapped[int] = mapped_column(ForeignKey("trials.id"), primary_key=True)
     name: Mapped[str] = mapped_column(String(32), primary_key=True)

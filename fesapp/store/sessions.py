@@ -18,6 +18,7 @@ from fesapp.store.arrays import ArrayError, encode_array
 from fesapp.store.base import RepositoryBase
 from fesapp.store.errors import AlreadyExists, InvalidData, NotFound, PermissionDenied
 from fesapp.store.models import (
+    OPTIONAL_SIGNAL_NAMES,
     SIGNAL_NAMES,
     Candidate,
     Event,
@@ -290,15 +291,16 @@ class SessionsMixin(RepositoryBase):
 
     @staticmethod
     def _encode_signals(record: TrialRecord) -> tuple[list[TrialSignal], int]:
-        unknown = sorted(set(record.signals) - set(SIGNAL_NAMES))
+        known = SIGNAL_NAMES + OPTIONAL_SIGNAL_NAMES
+        unknown = sorted(set(record.signals) - set(known))
         if unknown:
-            raise InvalidData(f"unknown signals {unknown}; known are {', '.join(SIGNAL_NAMES)}")
+            raise InvalidData(f"unknown signals {unknown}; known are {', '.join(known)}")
         needed = SIGNAL_NAMES if record.status == "complete" else ("time_s",)
         missing = [n for n in needed if n not in record.signals]
         if missing:
             raise InvalidData(f"a {record.status} trial needs signals {', '.join(missing)}")
         rows, lengths = [], {}
-        for name in SIGNAL_NAMES:
+        for name in known:
             if name not in record.signals:
                 continue
             try:

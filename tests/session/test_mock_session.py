@@ -153,3 +153,19 @@ def test_estop_during_the_ramp_stops_at_once(make_runner):
     t.join()
     assert runner.state is State.SAFE_STOP and not emulator.stimulating
     assert emulator.received(STOP)
+
+
+def test_mock_sessions_store_the_intended_movement_and_reports_plot_it(make_runner, demo,
+                                                                        tmp_path):
+    store, actor, _ = demo
+    runner = make_runner()
+    runner.calibrate()
+    runner.run_trial()
+    with store.unit_of_work(actor) as repo:
+        trial = repo.list_trials(runner.recorder.session_id)[-1]
+        intention = trial.signal("intention")
+    np.testing.assert_allclose(intention, runner.intention(2))
+    from fesapp.report import load_report
+
+    report = load_report(store, actor, runner.recorder.session_id)
+    assert report.intention_recorded
