@@ -103,6 +103,14 @@ class Stimulator(abc.ABC):
     def stop(self) -> None:
         """Stop all stimulation now. Must be safe to call at any time, repeatedly."""
 
+    def emergency_stop(self) -> object:
+        """Put the stop command on the wire at once, without waiting for an answer (e-stop,
+        fault paths). Devices without a faster path than `stop` use it."""
+        return self.stop()
+
+    def service(self, now: float | None = None) -> None:  # noqa: B027 - optional hook
+        """Keep-alive step for drivers run without a background thread (simulated time)."""
+
     @abc.abstractmethod
     def close(self) -> None:
         """Stop stimulation if possible, then release the link."""

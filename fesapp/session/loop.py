@@ -91,9 +91,8 @@ class TrialLoop:
         self._stop.set()
 
     def _write_stop(self) -> None:
-        emergency = getattr(self.stim, "emergency_stop", None) or self.stim.stop
         with contextlib.suppress(DeviceFault):  # link dead: the device's watchdog stops it
-            emergency()
+            self.stim.emergency_stop()
         if self._stop_written_at is None:
             self._stop_written_at = self.schedule.clock.now()
 
@@ -180,9 +179,8 @@ class TrialLoop:
                 cur_arr[t] = [c.current_mA for c in command]
                 n = t + 1
                 self._live = (n, *self._live[1:])  # type: ignore[index]
-                service = getattr(self.stim, "service", None)
-                if service is not None and self.schedule.simulated:
-                    service(now)
+                if self.schedule.simulated:
+                    self.stim.service(now)
                 if getattr(stepper, "done", False):
                     break  # a calibration ramp that reached its goal
                 if t < N - 1:

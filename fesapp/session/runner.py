@@ -433,8 +433,7 @@ class SessionRunner:
             loop.request_stop("estop", reason)
         else:
             try:
-                stop = getattr(self.rig.stimulator, "emergency_stop", None)
-                (stop or self.rig.stimulator.stop)()
+                self.rig.stimulator.emergency_stop()
             except DeviceFault as exc:
                 log.warning("e-stop while idle: %s", exc)
             if self.state not in (State.SAFE_STOP, State.ENDED):
@@ -490,7 +489,7 @@ class SessionRunner:
         schedule = PeriodicSchedule(rig.clock, s.period_s, on_advance=rig.world_tick)
         for _ in range(max(1, round(s.reset_interval_s / s.period_s))):
             now = schedule.wait_next()
-            rig.stimulator.service(now)  # type: ignore[attr-defined]
+            rig.stimulator.service(now)
 
     def _settle(self) -> None:
         """Simulated: one period for the reset arm's angle to reach the driver."""
@@ -500,7 +499,7 @@ class SessionRunner:
             now = rig.clock.now()
             rig.emulator.poll(now)  # type: ignore[union-attr]
             rig.encoder_emulator.poll(now)  # type: ignore[union-attr]
-            rig.stimulator.service(now)  # type: ignore[attr-defined]
+            rig.stimulator.service(now)
 
     def _recover_devices(self) -> None:
         """Before re-arming: collect the device's pending faults; after a device reset
@@ -512,7 +511,7 @@ class SessionRunner:
         channels = [c.channel for c in self.map.channels]
         for _ in range(10):  # each call raises at most one pending fault
             try:
-                stim.service()  # type: ignore[attr-defined]
+                stim.service()
                 break
             except StimulatorLinkLost:
                 stim.close()

@@ -155,8 +155,7 @@ def test_estop_during_the_ramp_stops_at_once(make_runner):
     assert emulator.received(STOP)
 
 
-def test_mock_sessions_store_the_intended_movement_and_reports_plot_it(make_runner, demo,
-                                                                        tmp_path):
+def test_mock_sessions_store_the_intended_movement_and_reports_plot_it(make_runner, demo, tmp_path):
     store, actor, _ = demo
     runner = make_runner()
     runner.calibrate()
