@@ -12,7 +12,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -24,7 +24,7 @@ from fesapp.session.recording import SessionRecorder, utc
 from fesapp.session.rig import Rig
 from fesapp.session.schedule import PeriodicSchedule
 from fesapp.session.state import State, StateMachine, TransitionError
-from fesapp.session.stimmap import ChannelCalibration, StimulationMap
+from fesapp.session.stimmap import StimulationMap
 from fesapp.session.supervisor import SafetySupervisor, SupervisorPolicy
 from fesapp.store.limits import SafetyLimits
 from fesapp.store.sessions import EventRecord, TrialRecord
@@ -78,13 +78,8 @@ class SessionRunner:
         self.recorder = recorder
         self.settings = settings or SessionSettings()
         self.intention = intention  # the true intended movement, known only in simulation
-        self.supervisor = SafetySupervisor(
-            limits,
-            self.settings.period_s,
-            stimulation_map,
-            self.settings.frequency_hz,
-            policy or SupervisorPolicy(),
-        )
+        self.policy = policy or SupervisorPolicy()
+        self.supervisor = self._supervisor_for(stimulation_map)
         self.machine = StateMachine()
         self.trials: list[TrialSummary] = []
         self.listeners: list[Listener] = []
@@ -160,13 +155,7 @@ class SessionRunner:
             raise TransitionError(f"calibrate after the voluntary trial (now {self.state.value})")
         self._go(State.CALIBRATION, "stimulation ramp")
         channel = self.map.channels[0]
-        unit = StimulationMap(
-            (
-                ChannelCalibration(
-                    channel.channel, 0.0, 1.0, channel.current_mA, channel.saturation_us
-                ),
-            )
-        )
+        unit = StimulationMap((replace(channel, threshold_us=0.0, gain_us=1.0),))
         limit = self.limits.channel(channel.channel).max_pulse_width_us
         ramp = RampStepper(
             rate_us_per_s,
@@ -174,13 +163,7 @@ class SessionRunner:
             min(limit, channel.saturation_us),
             float(self.engine.kernel[0]),
         )
-        supervisor = SafetySupervisor(
-            self.limits,
-            self.settings.period_s,
-            unit,
-            self.settings.frequency_hz,
-            self.supervisor.policy,
-        )
+        supervisor = self._supervisor_for(unit)
         N = int(self.limits.max_trial_s / self.settings.period_s) - 1
         result = self._run_loop(ramp, unit, supervisor, N, np.zeros((N, 1)), rest=True)
         k_nominal = float(np.median(self.engine.bank.k))
@@ -199,26 +182,18 @@ class SessionRunner:
             return outcome
         if outcome.target_us is not None:
             self.map = StimulationMap(
-                (
-                    ChannelCalibration(
-                        channel.channel,
-                        outcome.threshold_us,
-                        outcome.gain_us,
-                        channel.current_mA,
-                        channel.saturation_us,
-                    ),
-                )
+                (replace(channel, threshold_us=outcome.threshold_us, gain_us=outcome.gain_us),)
             )
-            self.supervisor = SafetySupervisor(
-                self.limits,
-                self.settings.period_s,
-                self.map,
-                self.settings.frequency_hz,
-                self.supervisor.policy,
-            )
+            self.supervisor = self._supervisor_for(self.map)
         self._go(State.RESET_INTERVAL, "ramp done")
         self._go(State.READY, "calibrated")
         return outcome
+
+    def _supervisor_for(self, stim_map: StimulationMap) -> SafetySupervisor:
+        """The safety supervisor of this session's limits for a stimulation map."""
+        return SafetySupervisor(
+            self.limits, self.settings.period_s, stim_map, self.settings.frequency_hz, self.policy
+        )
 
     def _on_loop_thread(self, run: Callable[[], TrialResult]) -> TrialResult:
         """Run one loop on its own thread and wait for it. On the real clock the garbage
