@@ -52,13 +52,15 @@ class Rig:
     def simulated(self) -> bool:
         return isinstance(self.clock, ManualClock)
 
-    def world_tick(self, now: float) -> None:
-        """Simulated time reached `now`: the emulated devices and the arm advance one step."""
+    def world_tick(self, now: float, *, move_arm: bool = True) -> None:
+        """Simulated time reached `now`: the emulated devices (and the arm) advance one step.
+        `move_arm=False` only delivers what the devices owe, the arm held where it is."""
         if self.kind != "mock":
             return
         with self._world_lock:
             self.emulator.poll(now)  # type: ignore[union-attr]
-            self.arm.tick()  # type: ignore[union-attr]
+            if move_arm:
+                self.arm.tick()  # type: ignore[union-attr]
             self.encoder_emulator.poll(now)  # type: ignore[union-attr]
 
     def begin_movement(self, trial: int, rest: bool = False) -> None:

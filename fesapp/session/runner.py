@@ -469,11 +469,9 @@ class SessionRunner:
     def _settle(self) -> None:
         """Simulated: one period for the reset arm's angle to reach the driver."""
         rig = self.rig
-        if rig.simulated and rig.kind == "mock":
-            rig.clock.advance(self.settings.period_s)  # type: ignore[attr-defined]
-            now = rig.clock.now()
-            rig.emulator.poll(now)  # type: ignore[union-attr]
-            rig.encoder_emulator.poll(now)  # type: ignore[union-attr]
+        if rig.simulated:
+            now = rig.clock.advance(self.settings.period_s)  # type: ignore[attr-defined]
+            rig.world_tick(now, move_arm=False)
             rig.stimulator.service(now)
 
     def _recover_devices(self) -> None:
