@@ -61,6 +61,11 @@ class SensorFault(DeviceFault):
     kind = "sensor"
 
 
+class LinkLost(DeviceFault):
+    """Marker: the link to a device is gone for good (port vanished); the session opens it
+    anew instead of re-initialising. Drivers' link-lost faults also derive from it."""
+
+
 FaultCallback = Callable[[DeviceFault], None]
 
 

@@ -24,6 +24,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         required=True,
         help="use emulated devices (the only headless rig)",
     )
+    p.add_argument(
+        "--device",
+        choices=("rehastim2", "p24"),
+        default="rehastim2",
+        help="the stimulator: RehaStim2 (ScienceMode2) or RehaStim P24 / RehaMove3 "
+        "(ScienceMode4 mid level); default rehastim2",
+    )
     p.add_argument("--trials", type=int, default=10, help="stimulated trials after calibration")
     p.add_argument("--db", metavar="URL", help="database URL (default: the demo database)")
     p.add_argument(
@@ -73,9 +80,17 @@ def run(args: argparse.Namespace) -> int:
             dwell = int(dwell)
         except ValueError:
             raise UsageError(f"--dwell must be a whole number or 'auto', got {dwell!r}") from None
+    from fesapp.session.devices import DeviceRangeError
+
     store, actor, patient_id = open_demo_store(args.db)
-    config = SessionConfig(mode=args.mode, dwell=dwell, realtime=args.realtime)
-    runner = build_session(store, actor, patient_id, config)
+    config = SessionConfig(
+        mode=args.mode, dwell=dwell, realtime=args.realtime, device=args.device
+    )
+    try:
+        runner = build_session(store, actor, patient_id, config)
+    except DeviceRangeError as exc:
+        store.close()
+        raise UsageError(str(exc)) from exc
     if specs:
         runner.fault_plan = FaultPlan(specs, config.Ts)
     aborted = 0
@@ -85,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
             f"{len(runner.engine.bank)} candidates, {args.mode} mode, "
             f"{'real' if args.realtime else 'simulated'} time"
         )
+        _identity(runner.rig.stimulator)
         _line(runner.calibrate())
         if not args.no_ramp and runner.state is State.READY:
             ramp = runner.calibrate_ramp()
@@ -126,6 +142,18 @@ def run(args: argparse.Namespace) -> int:
         runner.close()
         store.close()
     return EXIT_ABORTED if aborted else 0
+
+
+def _identity(stim) -> None:
+    """What answered on the stimulator's port (the P24 says who it is; the RehaStim2 only
+    its protocol version)."""
+    device_id = getattr(stim, "device_id", None)
+    if device_id is not None:
+        print(f"stimulator: P24 device id {device_id}, firmware {stim.firmware}, "
+              f"ScienceMode {stim.sciencemode_version}", flush=True)  # fmt: skip
+    elif getattr(stim, "device_version", None) is not None:
+        print(f"stimulator: RehaStim2, ScienceMode2 protocol version {stim.device_version}",
+              flush=True)  # fmt: skip
 
 
 def _line(s) -> None:

@@ -1,7 +1,8 @@
 """The rig: a stimulator and an angle sensor behind the drivers' interfaces, real or mock.
 
 The mock rig is the real drivers talking the real wire protocols to emulated devices: the
-RehaStim2 emulator behind `mock-rehastim2://NAME` (pyserial), the CiA 406 encoder emulator on a
+RehaStim2 emulator behind `mock-rehastim2://NAME` or the P24 emulator behind `mock-p24://NAME`
+(pyserial; `device=` chooses, see `fesapp.session.devices`), the CiA 406 encoder emulator on a
 python-can virtual bus, and a virtual arm that turns the delivered stimulation into muscle input
 for a simulated patient (the same plant simulation as `fesapp simulate`) and the arm's angle into
 encoder counts. With a simulated clock the whole world advances only when the control loop's
@@ -13,6 +14,7 @@ from __future__ import annotations
 import threading
 import uuid
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -38,7 +40,7 @@ class Rig:
     sensor: AngleSensor
     clock: Clock
     kind: str  # "mock" | "hardware"
-    emulator: object | None = None  # RehaStim2Emulator (mock)
+    emulator: object | None = None  # RehaStim2Emulator or P24Emulator (mock)
     encoder_emulator: object | None = None  # EncoderEmulator (mock)
     arm: object | None = None  # VirtualArm (mock)
     patient: SimulatedPatient | None = None
@@ -47,6 +49,7 @@ class Rig:
     _world_lock: threading.Lock = field(default_factory=threading.Lock)
     _world_thread: threading.Thread | None = None
     _world_stop: threading.Event = field(default_factory=threading.Event)
+    device: str = "rehastim2"  # a key of fesapp.session.devices.DEVICES
 
     @property
     def simulated(self) -> bool:
@@ -106,10 +109,10 @@ class Rig:
         if self._world_thread is not None:
             self._world_thread.join(timeout=1.0)
         if self.kind == "mock":
-            from drivers.mock.rehastim2 import remove_emulator
+            from fesapp.session.devices import device
 
             self.encoder_emulator.close()  # type: ignore[union-attr]
-            remove_emulator(self.emulator.name)  # type: ignore[union-attr]
+            device(self.device).remove_emulator(self.emulator.name)  # type: ignore[union-attr]
         if errors:
             raise errors[0]
 
@@ -121,23 +124,24 @@ def open_mock_rig(
     settings: MockArmSettings | None = None,
     name: str | None = None,
     clock: Clock | None = None,
+    device: str = "rehastim2",
 ) -> Rig:
     """Emulated devices + real drivers + virtual arm. Not yet connected (see `connect_rig`)."""
     from drivers.can_encoder import CanEncoder
     from drivers.mock.arm import RecruitmentCurve, VirtualArm
     from drivers.mock.encoder import EncoderEmulator, unique_channel
-    from drivers.mock.rehastim2 import create_emulator
-    from drivers.rehastim2 import RehaStim2
+    from fesapp.session.devices import device as stimulator_device
 
+    stim_device = stimulator_device(device)
     s = settings or MockArmSettings()
     clock = clock or (MonotonicClock() if realtime else ManualClock())
     name = name or f"rig-{uuid.uuid4().hex[:10]}"
-    emulator = create_emulator(name, clock)
+    emulator: Any = stim_device.create_emulator(name, clock)
     channel = unique_channel()
     encoder_emu = EncoderEmulator(
         channel, s.node_id, clock=clock, noise_counts=s.encoder_noise_counts
     )
-    stimulator = RehaStim2(f"mock-rehastim2://{name}", clock)
+    stimulator = stim_device.open(stim_device.mock_url(name), clock)
     sensor = CanEncoder(
         s.node_id, interface="virtual", channel=channel, clock=clock, threaded=realtime
     )
@@ -160,9 +164,11 @@ def open_mock_rig(
         arm,
         patient,
         plant,
-        {
+        device=device,
+        description={
             "kind": "mock",
-            "stimulator": f"mock-rehastim2://{name}",
+            "device": device,
+            "stimulator": stim_device.mock_url(name),
             "can": f"virtual:{channel}",
             "node_id": s.node_id,
             "recruitment": {
@@ -175,20 +181,27 @@ def open_mock_rig(
 
 
 def open_hardware_rig(
-    serial_url: str, can_interface: str, can_channel: str, node_id: int = 1
+    serial_url: str,
+    can_interface: str,
+    can_channel: str,
+    node_id: int = 1,
+    device: str = "rehastim2",
 ) -> Rig:
-    """The clinic's rig: a RehaStim2 on a serial port and a CANopen encoder on a CAN bus."""
+    """The clinic's rig: a stimulator (RehaStim2 or P24) on a serial port and a CANopen
+    encoder on a CAN bus."""
     from drivers.can_encoder import CanEncoder
-    from drivers.rehastim2 import RehaStim2
+    from fesapp.session.devices import device as stimulator_device
 
     clock = MonotonicClock()
     return Rig(
-        RehaStim2(serial_url, clock),
+        stimulator_device(device).open(serial_url, clock),
         CanEncoder(node_id, interface=can_interface, channel=can_channel, clock=clock),
         clock,
         "hardware",
+        device=device,
         description={
             "kind": "hardware",
+            "device": device,
             "stimulator": serial_url,
             "can": f"{can_interface}:{can_channel}",
             "node_id": node_id,

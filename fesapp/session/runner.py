@@ -478,6 +478,7 @@ class SessionRunner:
         """Before re-arming: collect the device's pending faults; after a device reset
         (StimulationError, watchdog) initialise channel list mode again; after a lost link
         open the port anew (which fails if the device is really gone)."""
+        from drivers.base import LinkLost
         from drivers.rehastim2 import StimulatorLinkLost
 
         stim = self.rig.stimulator
@@ -486,7 +487,7 @@ class SessionRunner:
             try:
                 stim.service()
                 break
-            except StimulatorLinkLost:
+            except (StimulatorLinkLost, LinkLost):  # any driver's lost link
                 stim.close()
                 stim = type(stim)(stim.url, self.rig.clock)  # type: ignore[attr-defined]
                 stim.connect()

@@ -13,6 +13,7 @@ from fesapp.control.bank import CandidateBank
 from fesapp.control.engine import CLINICAL_MODE, PAPER_MODE, EmmilcEngine, EngineConfig
 from fesapp.control.patient import SimulatedPatient
 from fesapp.scenarios import builtin
+from fesapp.session.devices import device
 from fesapp.session.recording import StoreRecorder
 from fesapp.session.rig import MockArmSettings, Rig, open_hardware_rig, open_mock_rig
 from fesapp.session.runner import SessionRunner, SessionSettings
@@ -37,6 +38,7 @@ class SessionConfig:
     current_mA: int = 30
     channel: int = 1
     hardware: str = "mock"  # "mock" | "serial"
+    device: str = "rehastim2"  # the stimulator: a key of fesapp.session.devices.DEVICES
     serial_url: str | None = None
     can_interface: str = "socketcan"
     can_channel: str = "can0"
@@ -83,6 +85,7 @@ class SessionConfig:
                 "threshold_us": self.threshold_us,
                 "gain_us": self.gain_us,
             },
+            "stimulator": self.device,
             "hardware": (
                 {"kind": "mock", "realtime": self.realtime}
                 if self.hardware == "mock"
@@ -104,8 +107,13 @@ def build_session(
     patient: SimulatedPatient | None = None,
 ) -> SessionRunner:
     """A connected runner for `patient_id` (limits from the store), session recorded."""
+    stimulator = device(config.device)  # an unknown device is refused before anything opens
     recorder = StoreRecorder(store, actor, patient_id)
     limits = recorder.limits()
+    stimulator.check(
+        limits, channel=config.channel, current_mA=config.current_mA,
+        frequency_hz=config.frequency_hz,
+    )  # fmt: skip
     engine_config = config.engine_config()
     bank = CandidateBank.from_grid(config.grid)
     engine = EmmilcEngine(bank, engine_config)
@@ -115,12 +123,16 @@ def build_session(
             sc = builtin("paper")
             patient = SimulatedPatient(sc.patient, config.N, config.Ts, (config.target_rad,))
         settings = MockArmSettings(channels=(config.channel,))
-        rig: Rig = open_mock_rig(patient, realtime=config.realtime, settings=settings)
+        rig: Rig = open_mock_rig(
+            patient, realtime=config.realtime, settings=settings, device=config.device
+        )
         intention = patient.intention
     elif config.hardware == "serial":
         if not config.serial_url:
             raise ValueError("a serial rig needs the stimulator's serial port")
-        rig = open_hardware_rig(config.serial_url, config.can_interface, config.can_channel)
+        rig = open_hardware_rig(
+            config.serial_url, config.can_interface, config.can_channel, device=config.device
+        )
     else:
         raise ValueError(f"hardware must be 'mock' or 'serial', got {config.hardware!r}")
     stim_map = StimulationMap(

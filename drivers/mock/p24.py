@@ -1,0 +1,448 @@
+"""A RehaStim P24 / RehaMove3 emulator speaking ScienceMode4 (mid level), opened through pyserial
+as mock-p24://NAME (`drivers.mock.p24_serial`).
+
+What it models, from the vendor's C library (smpt_ml_client.h, smpt_ml_definitions_data_types.h,
+smpt_definitions_data_types.h):
+- General level: Get_Device_Id (10 characters), Get_Version_Main (firmware, ScienceMode).
+- Mid level state machine: uninitialised --Ml_Init--> initialised --Ml_Update--> running;
+  Ml_Update on running is an update; Ml_Stop from any state back to uninitialised (high
+  voltage off). Ml_Update and Ml_Get_Current_Data before Ml_Init: result 7, not initialised.
+- Keep-alive: once running, Ml_Get_Current_Data at least every 2 s, else stimulation stops
+  (the emulator then leaves the mid level, like Ml_Stop: `watchdog_expiries` counts it).
+- Execution times: Ml_Init 2 x 40 ms, Ml_Stop 40 ms before their answers (pulses stop at once
+  on Ml_Stop); other answers after `answer_latency_s`. These apply when `timed_answers` (the
+  default on a real clock); with a ManualClock answers are in the buffer when the write
+  returns, unless `timed_answers=True`, then they wait for `poll(now)` to reach their time.
+- Per-channel states (Smpt_Ml_Channel_State) and stop_all_channels_on_error from Ml_Init.
+- Bad CRC/length: the request's answer with result 1 (transfer error); unknown or
+  device-to-PC command numbers: Unknown_Cmd (result 11, invalid command).
+Project choices where the vendor is silent: a channel error stays latched (reported by every
+Ml_Get_Current_Data, an Ml_Update answered with the error's result) until the next Ml_Init;
+a device reset loses all state and sends nothing.
+
+Fault injection: `inject_channel_error(channel, state)` (electrode error, low current, timeout),
+`inject_stimulation_error()` (electrode error on the first active channel: the session's
+`stim-error`), `inject_reset()`, `inject_general_error(result)`, `disconnect()`/`reconnect()`,
+`drop_answers()`, `inject_bytes(raw)`. `pulses` records every pulse delivered.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+
+import serial
+
+from drivers.base import Clock, ManualClock, MonotonicClock
+from protocols import sciencemode4 as sm4
+
+KEEPALIVE_TIMEOUT_S = 2.0
+INIT_EXECUTION_S = 0.08
+STOP_EXECUTION_S = 0.04
+LINE_SETTINGS = {"baudrate": 3_000_000, "bytesize": 8, "parity": "N", "stopbits": 2}
+MAX_PULSE_RECORD = 200_000
+UNINITIALISED, INITIALISED, RUNNING = "uninitialised", "initialised", "running"
+
+
+@dataclass(frozen=True)
+class ChannelOutput:
+    """What one channel is delivering now (the virtual arm reads this)."""
+
+    channel: int
+    active: bool
+    pulse_width_us: int
+    current_mA: float
+    mode: int = 0
+
+
+@dataclass(frozen=True)
+class Pulse:
+    """One delivered pulse pattern: when, where, phase width [us] and amplitude [mA]."""
+
+    time: float
+    channel: int
+    pulse_width_us: int
+    current_mA: float
+
+
+@dataclass(frozen=True)
+class RecordEntry:
+    time: float
+    direction: str  # "rx" host -> device, "tx" device -> host, "event"
+    packet_number: int | None
+    command: int | None
+    message: object | None
+    raw: bytes
+    note: str = ""
+
+
+class P24Emulator:
+    def __init__(
+        self,
+        name: str = "p24",
+        clock: Clock | None = None,
+        *,
+        device_id: str = "P24EMU0001",
+        firmware: tuple[int, int, int] = (1, 0, 9),
+        sciencemode: tuple[int, int, int] = (4, 0, 5),
+        realtime: bool | None = None,
+        timed_answers: bool | None = None,
+        answer_latency_s: float = 0.002,
+    ) -> None:
+        self.name = name
+        self.clock: Clock = clock if clock is not None else MonotonicClock()
+        self.realtime = not isinstance(self.clock, ManualClock) if realtime is None else realtime
+        self.timed_answers = self.realtime if timed_answers is None else timed_answers
+        self.answer_latency_s = answer_latency_s
+        self.identity = sm4.GetDeviceIdAck(0, device_id)
+        self.version = sm4.GetVersionMainAck(0, firmware, sciencemode)
+        self._cond = threading.Condition(threading.RLock())
+        self._tx = bytearray()
+        self._due: list[tuple[float, bytes, int, int, object]] = []  # answers not yet out
+        self._decoder = sm4.StreamDecoder(on_reject=self._on_reject)
+        self._record: list[RecordEntry] = []
+        self.pulses: list[Pulse] = []
+        self._now = self.clock.now()
+        self.state = UNINITIALISED
+        self.stop_all_on_error = True
+        self._config: dict[int, sm4.ChannelConfig] = {}
+        self._next_pulse: dict[int, float] = {}
+        self.channel_state: dict[int, int] = dict.fromkeys(sm4.CHANNELS, sm4.ChannelState.OK)
+        self._keepalive_from: float | None = None
+        self._disconnected = self._drop = False
+        self.line_ok = True
+        self.watchdog_expiries = 0
+        self._stop_thread = threading.Event()
+        self._thread: threading.Thread | None = None
+        if self.realtime:
+            self._thread = threading.Thread(target=self._run, name=f"p24-{name}", daemon=True)
+            self._thread.start()
+
+    # ---- time ---------------------------------------------------------------------------
+    def _run(self) -> None:
+        while not self._stop_thread.wait(0.002):
+            self.poll()
+
+    def poll(self, now: float | None = None) -> None:
+        """Deliver pulses, release due answers and run the keep-alive timeout up to `now`."""
+        with self._cond:
+            now = self.clock.now() if now is None else now
+            self._now = max(self._now, now)
+            t = self._now
+            if (self.state == RUNNING and self._keepalive_from is not None
+                    and t - self._keepalive_from > KEEPALIVE_TIMEOUT_S):  # fmt: skip
+                self._deliver(self._keepalive_from + KEEPALIVE_TIMEOUT_S)
+                self._event("keep-alive timeout: no Ml_Get_Current_Data for 2 s, stopped")
+                self.watchdog_expiries += 1
+                self._leave_mid_level()
+            self._deliver(t)
+            ready = [d for d in self._due if d[0] <= t]
+            if ready:
+                self._due = [d for d in self._due if d[0] > t]
+                for _, raw, pkt, cmd, message in ready:
+                    self._put(raw, pkt, cmd, message)
+
+    def _deliver(self, until: float) -> None:
+        for ch, cfg in self._config.items():
+            nxt, period = self._next_pulse[ch], cfg.period_ms / 1000
+            while nxt <= until + 1e-12:
+                if len(self.pulses) < MAX_PULSE_RECORD:
+                    self.pulses.append(Pulse(nxt, ch, cfg.points[0].time_us,
+                                             abs(cfg.points[0].current_mA)))  # fmt: skip
+                nxt += period
+            self._next_pulse[ch] = nxt
+
+    def shutdown(self) -> None:
+        self._stop_thread.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=1.0)
+        with self._cond:
+            self._cond.notify_all()
+
+    # ---- the host side of the wire ------------------------------------------------------
+    def host_write(self, data: bytes) -> None:
+        with self._cond:
+            self.poll()
+            self._check_connected()
+            if not self.line_ok:
+                self._event(f"{len(data)} bytes garbled by wrong line settings")
+                return
+            for frame in self._decoder.feed(bytes(data)):
+                self._handle(frame)
+
+    def host_read(self, size: int, timeout: float | None = 0.0) -> bytes:
+        with self._cond:
+            self.poll()
+            self._check_connected()
+            if self.realtime and timeout != 0 and len(self._tx) < size:
+                stopped = self._stop_thread.is_set
+                self._cond.wait_for(
+                    lambda: len(self._tx) >= size or self._disconnected or stopped(), timeout
+                )
+                self._check_connected()
+            if not self.line_ok:
+                self._tx.clear()
+            out = bytes(self._tx[:size])
+            del self._tx[:size]
+            return out
+
+    def host_in_waiting(self) -> int:
+        with self._cond:
+            self.poll()
+            self._check_connected()
+            return len(self._tx) if self.line_ok else 0
+
+    def host_reset_input(self) -> None:
+        with self._cond:
+            self._tx.clear()
+
+    def host_open(self) -> None:
+        with self._cond:
+            if self._disconnected:
+                raise serial.SerialException(f"mock-p24://{self.name}: no such device")
+            self._event("port opened")
+
+    def set_line_settings(self, **settings: object) -> None:
+        with self._cond:
+            wrong = {k: v for k, v in settings.items() if LINE_SETTINGS.get(k, v) != v}
+            self.line_ok = not wrong
+            if wrong:
+                self._event(f"line settings differ from 3000000 8N2: {wrong}")
+
+    def _check_connected(self) -> None:
+        if self._disconnected:
+            raise serial.SerialException(f"mock-p24://{self.name}: device disconnected")
+
+    # ---- protocol -----------------------------------------------------------------------
+    def _handle(self, frame: sm4.Frame) -> None:
+        try:
+            message: object | None = sm4.decode_message(frame)
+            problem = ""
+        except sm4.ProtocolError as exc:
+            message, problem = None, str(exc)
+        self._log("rx", frame.packet_number, frame.command, message, frame.encode(), problem)
+        cmd, pkt = frame.command, frame.packet_number
+        if cmd not in sm4.ACK_FOR:  # unknown, or a device -> PC command
+            self._answer(pkt, sm4.UnknownCmd(sm4.Result.INVALID_CMD_ERROR))
+            return
+        ack_type = sm4.MESSAGE_TYPES[sm4.ACK_FOR[cmd]]
+        if message is None:
+            self._answer(pkt, ack_type(sm4.Result.PARAMETER_ERROR))
+            return
+        delay = 0.0
+        if isinstance(message, sm4.GetDeviceId):
+            answer: object = self.identity
+        elif isinstance(message, sm4.GetVersionMain):
+            answer = self.version
+        elif isinstance(message, sm4.MlInit):
+            self._leave_mid_level()
+            self.stop_all_on_error = message.stop_all_channels_on_error
+            self.channel_state = dict.fromkeys(sm4.CHANNELS, sm4.ChannelState.OK)
+            self.state, delay = INITIALISED, INIT_EXECUTION_S
+            self._event("mid level initialised (high voltage on)")
+            answer = sm4.MlInitAck()
+        elif isinstance(message, sm4.MlStop):
+            if self.state != UNINITIALISED:
+                self._event(f"Ml_Stop: stimulation stopped (was {self.state})")
+            self._leave_mid_level()
+            answer, delay = sm4.MlStopAck(), STOP_EXECUTION_S
+        elif isinstance(message, sm4.MlUpdate):
+            answer = sm4.MlUpdateAck(self._update(message))
+        else:  # MlGetCurrentData
+            answer = self._current_data(message)  # type: ignore[arg-type]
+        self._answer(pkt, answer, delay)
+
+    def _update(self, message: sm4.MlUpdate) -> int:
+        if self.state == UNINITIALISED:
+            return sm4.Result.NOT_INITIALIZED_ERROR
+        latched = [s for s in self.channel_state.values() if s]
+        if latched:
+            state = latched[0]
+            return {sm4.ChannelState.ELECTRODE_ERROR: sm4.Result.ELECTRODE_ERROR,
+                    sm4.ChannelState.LOW_CURRENT_ERROR: sm4.Result.PULSE_LOW_CURRENT_ERROR,
+                    }.get(state, sm4.Result.PULSE_TIMEOUT_ERROR)  # fmt: skip
+        self._deliver(self._now)
+        if self.state != RUNNING:
+            self._keepalive_from = self._now
+        self.state = RUNNING
+        new = dict(message.channels)
+        for ch, cfg in new.items():
+            if ch not in self._config:
+                self._next_pulse[ch] = self._now  # a channel starts with a pulse now
+            else:  # the running pattern keeps its phase; the new period applies from the next
+                last = self._next_pulse[ch] - self._config[ch].period_ms / 1000
+                self._next_pulse[ch] = max(self._now, last + cfg.period_ms / 1000)
+        for ch in set(self._config) - set(new):
+            self._next_pulse.pop(ch, None)
+        self._config = new
+        return sm4.Result.SUCCESSFUL
+
+    def _current_data(self, request: sm4.MlGetCurrentData) -> sm4.MlGetCurrentDataAck:
+        if self.state == UNINITIALISED:
+            return sm4.MlGetCurrentDataAck(sm4.Result.NOT_INITIALIZED_ERROR)
+        self._keepalive_from = self._now
+        running = tuple(ch in self._config for ch in sm4.CHANNELS)
+        states = tuple(self.channel_state[ch] for ch in sm4.CHANNELS)
+        if request.data_selection == sm4.DataSelection.STIMULATION:
+            errors = tuple(int(s == sm4.ChannelState.ELECTRODE_ERROR) for s in states[:4])
+            return sm4.MlGetCurrentDataAck(0, 2, (any(running),) * 8, errors + (0,) * 4)
+        return sm4.MlGetCurrentDataAck(0, sm4.DataSelection.CHANNELS, running, states)
+
+    def _leave_mid_level(self) -> None:
+        self._deliver(self._now)
+        self._config.clear()
+        self._next_pulse.clear()
+        self.state, self._keepalive_from = UNINITIALISED, None
+
+    def _on_reject(self, rejected: sm4.Rejected) -> None:
+        complete = rejected.reason in ("bad_crc", "bad_length")
+        pkt, cmd = rejected.packet_number, rejected.command
+        self._log("rx", pkt if complete else None, cmd if complete else None, None,
+                  rejected.raw, rejected.reason)  # fmt: skip
+        if complete and cmd in sm4.ACK_FOR and pkt is not None:
+            self._answer(pkt, sm4.MESSAGE_TYPES[sm4.ACK_FOR[cmd]](sm4.Result.TRANSFER_ERROR))
+
+    def _answer(self, pkt: int, message: object, delay: float = 0.0) -> None:
+        raw = sm4.encode_message(pkt, message)  # type: ignore[arg-type]
+        cmd = message.COMMAND  # type: ignore[attr-defined]
+        if self._drop:
+            self._log("tx", pkt, cmd, message, raw, "dropped (drop_answers)")
+            return
+        if self.timed_answers:
+            self._due.append((self._now + delay + self.answer_latency_s, raw, pkt, cmd, message))
+        else:
+            self._put(raw, pkt, cmd, message)
+
+    def _put(self, raw: bytes, pkt: int, cmd: int, message: object) -> None:
+        self._tx += raw
+        self._log("tx", pkt, cmd, message, raw)
+        self._cond.notify_all()
+
+    def _log(self, direction: str, pkt: int | None, cmd: int | None, message: object | None,
+             raw: bytes, note: str = "") -> None:  # fmt: skip
+        self._record.append(RecordEntry(self._now, direction, pkt, cmd, message, raw, note))
+
+    def _event(self, note: str) -> None:
+        self._log("event", None, None, None, b"", note)
+
+    # ---- fault injection ------------------------------------------------------------------
+    def inject_channel_error(
+        self, channel: int = 1, state: int = sm4.ChannelState.ELECTRODE_ERROR
+    ) -> None:
+        """The device detects an error on `channel`: that channel (or, with stop all channels
+        on error, every channel) stops; the state is reported until the next Ml_Init."""
+        with self._cond:
+            self.poll()
+            self._deliver(self._now)
+            self.channel_state[channel] = int(state)
+            self._event(f"injected channel {channel} {sm4.state_meaning(int(state))}")
+            for ch in list(self._config) if self.stop_all_on_error else [channel]:
+                self._config.pop(ch, None)
+                self._next_pulse.pop(ch, None)
+
+    def inject_stimulation_error(self, code: int = sm4.ChannelState.ELECTRODE_ERROR) -> None:
+        """Session fault `stim-error`: an electrode error on the first active channel."""
+        with self._cond:
+            channel = min(self._config, default=1)
+        self.inject_channel_error(channel, code)
+
+    def inject_reset(self) -> None:
+        """The device restarts: everything it was doing is lost; it sends nothing."""
+        with self._cond:
+            self.poll()
+            self._event("injected device reset")
+            self._leave_mid_level()
+            self.channel_state = dict.fromkeys(sm4.CHANNELS, sm4.ChannelState.OK)
+            self._due.clear()
+            self._decoder.reset()
+
+    def inject_general_error(self, result: int = sm4.Result.HV_ERROR) -> None:
+        with self._cond:
+            self._answer(0, sm4.GeneralError(result))
+
+    def disconnect(self) -> None:
+        with self._cond:
+            self._disconnected = True
+            self._event("injected disconnect: port vanished")
+            self._cond.notify_all()
+
+    def reconnect(self) -> None:
+        with self._cond:
+            self._disconnected = False
+            self._tx.clear()
+            self._decoder.reset()
+            self._event("port reappeared")
+
+    def drop_answers(self, enabled: bool = True) -> None:
+        with self._cond:
+            self._drop = enabled
+            self._event(f"drop_answers {'on' if enabled else 'off'}")
+
+    def inject_bytes(self, raw: bytes) -> None:
+        with self._cond:
+            self._tx += raw
+            self._log("tx", None, None, None, bytes(raw), "injected bytes")
+            self._cond.notify_all()
+
+    # ---- observation ------------------------------------------------------------------------
+    @property
+    def stimulating(self) -> bool:
+        return bool(self._config)
+
+    def output(self) -> dict[int, ChannelOutput]:
+        with self._cond:
+            out = {}
+            for ch in sm4.CHANNELS:
+                cfg = self._config.get(ch)
+                if cfg is None:
+                    out[ch] = ChannelOutput(ch, False, 0, 0)
+                else:
+                    p = cfg.points[0]
+                    out[ch] = ChannelOutput(ch, True, p.time_us, abs(p.current_mA))
+            return out
+
+    @property
+    def record(self) -> list[RecordEntry]:
+        with self._cond:
+            return list(self._record)
+
+    def received(self, command: int | None = None) -> list[RecordEntry]:
+        return [e for e in self.record if e.direction == "rx" and e.note not in sm4.DROP_REASONS
+                and (command is None or e.command == command)]  # fmt: skip
+
+    def sent(self, command: int | None = None) -> list[RecordEntry]:
+        return [e for e in self.record if e.direction == "tx" and e.command is not None
+                and not e.note and (command is None or e.command == command)]  # fmt: skip
+
+    def events(self) -> list[str]:
+        return [e.note for e in self.record if e.direction == "event"]
+
+
+_registry: dict[str, P24Emulator] = {}
+_registry_lock = threading.Lock()
+
+
+def create_emulator(name: str, clock: Clock | None = None, **kwargs: object) -> P24Emulator:
+    """A new emulator reachable as mock-p24://NAME; ValueError if NAME is taken."""
+    if not name or "/" in name or "?" in name:
+        raise ValueError(f"emulator name {name!r} must be non-empty without '/' or '?'")
+    with _registry_lock:
+        if name in _registry:
+            raise ValueError(f"a P24 emulator named {name!r} exists already")
+        emulator = P24Emulator(name, clock, **kwargs)  # type: ignore[arg-type]
+        _registry[name] = emulator
+        return emulator
+
+
+def get_or_create_emulator(name: str) -> P24Emulator:
+    with _registry_lock:
+        if name not in _registry:
+            _registry[name] = P24Emulator(name)
+        return _registry[name]
+
+
+def remove_emulator(name: str) -> None:
+    with _registry_lock:
+        emulator = _registry.pop(name, None)
+    if emulator is not None:
+        emulator.shutdown()

@@ -1,0 +1,503 @@
+"""HASOMED RehaStim P24 / RehaMove3 driver (ScienceMode4 mid level), behind `Stimulator`.
+
+Mirrors the RehaStim2 driver's design (synchronous read-on-demand, no reader thread unless on
+the real clock; faults through `on_fault` and raised on the caller's next call) with the mid
+level's rules from the vendor's C library (smpt_ml_client.h):
+
+- connect(): Get_Device_Id and Get_Version_Main; `device_id`, `firmware` tell what answered.
+- configure(): Ml_Init (stop all channels on an error; the device needs 2 x 40 ms for it).
+- update(): Ml_Update, never waiting for its answer, paced to the stimulation: at most one
+  per stimulation period (newer values replace a pending one and go out when it is due), and
+  none when nothing changed. Answers are checked when they arrive (service()).
+- Keep-alive: Ml_Get_Current_Data, which the device requires at least every 2 s after an
+  Ml_Update or it stops. Polled every `poll_interval` (0.05 s: a fortieth of the limit, and
+  the period in which a channel error is noticed); its per-channel state becomes typed faults:
+  electrode error / low current / timeout -> StimulationErrorFault, "not initialised" or a
+  device that stopped by itself -> StimulatorReset, no answer -> StimulatorTimeout.
+- stop(): an Ml_Update with no channel enabled (pulses off, acknowledged; the mid level stays
+  initialised, so the next trial starts at once). emergency_stop(): Ml_Stop written at once
+  without waiting (high voltage off); updates are then dropped, never sent, until configure()
+  (a control loop finishing its sample cannot restart stimulation). Any thread, any time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import serial
+
+from drivers.base import (
+    ChannelStimulation,
+    Clock,
+    FaultCallback,
+    ManualClock,
+    MonotonicClock,
+    Stimulator,
+)
+from drivers.p24_faults import (
+    FaultReporter,
+    P24Fault,
+    StimulationErrorFault,
+    StimulatorLinkLost,
+    StimulatorNack,
+    StimulatorProtocolError,
+    StimulatorReset,
+    StimulatorTimeout,
+    StimulatorUsageError,
+)
+from protocols import sciencemode4 as sm4
+
+log = logging.getLogger(__name__)
+
+# hardware.md, "Later: RehaMove3 / P24": 3,000,000 baud, 8N2, RTS/CTS.
+SERIAL_SETTINGS: dict[str, Any] = {
+    "baudrate": 3_000_000,
+    "bytesize": serial.EIGHTBITS,
+    "parity": serial.PARITY_NONE,
+    "stopbits": serial.STOPBITS_TWO,
+    "rtscts": True,
+    "xonxoff": False,
+}
+KEEPALIVE_LIMIT_S = 2.0  # smpt_ml_client.h: Ml_Get_Current_Data at least every 2 s
+READ_TIMEOUT_S = 0.005
+SERVICE_PERIOD_S = 0.01
+PORT_ERRORS = (serial.SerialException, OSError)
+_CHANNEL_FAULTS = (
+    sm4.ChannelState.ELECTRODE_ERROR,
+    sm4.ChannelState.TIMEOUT_ERROR,
+    sm4.ChannelState.LOW_CURRENT_ERROR,
+)
+_RESULT_STATE = {
+    sm4.Result.ELECTRODE_ERROR: sm4.ChannelState.ELECTRODE_ERROR,
+    sm4.Result.PULSE_LOW_CURRENT_ERROR: sm4.ChannelState.LOW_CURRENT_ERROR,
+    sm4.Result.PULSE_TIMEOUT_ERROR: sm4.ChannelState.TIMEOUT_ERROR,
+}
+__all__ = ["P24", "SERIAL_SETTINGS", "StimulationErrorFault", "StimulatorLinkLost",
+           "StimulatorNack", "StimulatorProtocolError", "StimulatorReset", "StimulatorTimeout",
+           "StimulatorUsageError"]  # fmt: skip
+
+
+class P24(Stimulator):
+    def __init__(
+        self,
+        url: str,
+        clock: Clock | None = None,
+        *,
+        on_fault: FaultCallback | None = None,
+        answer_timeout: float = 0.25,
+        poll_interval: float = 0.05,
+        background: bool | None = None,
+    ) -> None:
+        if not 0 < poll_interval <= KEEPALIVE_LIMIT_S / 4:
+            raise ValueError(f"poll_interval must be in (0, 0.5] s, got {poll_interval}")
+        if not 0 < answer_timeout <= 1.0:
+            raise ValueError(f"answer_timeout must be in (0, 1] s, got {answer_timeout}")
+        self.url, self.on_fault = url, on_fault
+        self.clock: Clock = clock if clock is not None else MonotonicClock()
+        self.answer_timeout, self.poll_interval = answer_timeout, poll_interval
+        self.background = (
+            not isinstance(self.clock, ManualClock) if background is None else background
+        )
+        self._reporter = FaultReporter(self.clock, lambda: self.on_fault)
+        self._decoder = sm4.StreamDecoder()
+        self._read_lock, self._write_lock = threading.Lock(), threading.Lock()
+        self._state = threading.RLock()
+        self._port: serial.SerialBase | None = None
+        self._dead: StimulatorLinkLost | None = None
+        self._pkt = -1
+        self._sync: dict[int, int] = {}  # packet -> ack command, a caller waits for it
+        self._answers: dict[int, tuple[int, object]] = {}
+        self._async: dict[int, tuple[int, float]] = {}  # packet -> (ack command, sent at)
+        self._connected = self._closed = False
+        self._thread: threading.Thread | None = None
+        self._thread_stop = threading.Event()
+        self.device_id: str | None = None
+        self.firmware: str | None = None
+        self.sciencemode_version: str | None = None
+        self.channels: tuple[int, ...] = ()
+        self.period_ms: float | None = None
+        self.initialised = False  # what the driver believes the device's mid level is
+        self._estopped = False  # emergency_stop() until the next configure()
+        self._running = False  # pulses requested (an update with channels enabled sent)
+        self._sent: sm4.MlUpdate | None = None
+        self._sent_at = -1e9
+        self._pending: sm4.MlUpdate | None = None
+        self._last_poll = -1e9
+        self._reported: dict[int, int] = {}  # channel -> state already reported
+        self.last_status: sm4.MlGetCurrentDataAck | None = None
+
+    # ---- public API -----------------------------------------------------------------------
+    def connect(self, timeout: float = 2.0) -> None:
+        """Open the port and identify the device (device id, firmware version)."""
+        if self._closed:
+            raise StimulatorUsageError("this P24 was closed; make a new one")
+        if self._port is not None:
+            raise StimulatorUsageError("already connected")
+        if self.url.lower().startswith("mock-p24://"):
+            import drivers.mock  # noqa: F401  (registers the URL scheme with pyserial)
+        try:
+            self._port = serial.serial_for_url(
+                self.url, timeout=READ_TIMEOUT_S, write_timeout=0.1, **SERIAL_SETTINGS
+            )
+        except (*PORT_ERRORS, ValueError) as exc:
+            fault = StimulatorLinkLost(f"cannot open {self.url}: {exc}")
+            self._reporter.report(fault, pending=False)
+            raise fault from exc
+        try:
+            wait = min(timeout, max(self.answer_timeout, 0.5))
+            ident: Any = self._transact(sm4.GetDeviceId(), wait, connecting=True)
+            version: Any = self._transact(sm4.GetVersionMain(), wait, connecting=True)
+        except BaseException:
+            self._close_port()
+            raise
+        self.device_id, self.firmware = ident.device_id, version.firmware_text
+        self.sciencemode_version = ".".join(str(v) for v in version.sciencemode)
+        self._connected = True
+        if self.background:
+            self._thread = threading.Thread(target=self._run, name="p24-keepalive", daemon=True)
+            self._thread.start()
+
+    def configure(self, channels: Sequence[int], frequency_hz: float) -> None:
+        """Ml_Init for `channels` (1-8) at `frequency_hz` (the period on the 0.5 ms grid)."""
+        chans = tuple(sorted(channels))
+        for ch in chans:
+            sm4.check_int("channel", ch, 1, 8)
+        if not chans or len(set(chans)) != len(chans):
+            raise sm4.ParameterError("channels", channels, "one or more distinct channels 1-8")
+        period = sm4.period_for_frequency(frequency_hz)
+        self._transact(sm4.MlInit(stop_all_channels_on_error=True), self.answer_timeout)
+        with self._state:
+            self.channels, self.period_ms, self.initialised = chans, period, True
+            self._estopped = False
+            self._running, self._sent, self._pending = False, None, None
+            self._reported.clear()
+        self._reporter.raise_pending()
+
+    def update(self, stimulation: Sequence[ChannelStimulation]) -> None:
+        """Ml_Update (paced, not waiting for the answer). Give exactly the configured channels;
+        pulse width 0 disables a channel. Everything is validated before anything is sent."""
+        self._check_usable()
+        self._reporter.raise_pending()
+        message = self._message(stimulation)
+        with self._state:
+            initialised, estopped = self.initialised, self._estopped
+        if estopped:
+            return  # after an emergency stop nothing is sent until configure()
+        if not initialised:
+            fault = StimulatorReset("the mid level is not initialised: configure() first")
+            self._report(fault, pending=False)
+            raise fault
+        with self._state:
+            if message == (self._pending or self._sent):
+                return
+            self._pending = message
+        self._send_due(self.clock.now())
+        self._reporter.raise_pending()
+
+    def emergency_stop(self) -> int:
+        """Write Ml_Stop now without waiting for its answer; the packet number (-1 if there is
+        no device to tell). A refusal arriving later is reported as a fault."""
+        if self._dead is not None:
+            raise self._dead.with_traceback(None)
+        if not self._connected or self._closed:
+            return -1
+        with self._state:
+            self._pending, self._running, self.initialised = None, False, False
+            self._sent, self._estopped = None, True
+        return self._send(sm4.MlStop(), sync=False)
+
+    def stop(self) -> None:
+        """Pulses off now, acknowledged: an Ml_Update with no channel enabled (after an
+        emergency stop, Ml_Stop again). A no-op before connect and after close."""
+        if not self._connected or self._closed:
+            return
+        if self._dead is not None:
+            raise self._dead.with_traceback(None)
+        with self._state:
+            self._pending = None
+            message: Any = sm4.MlUpdate() if self.initialised else sm4.MlStop()
+        self._transact(message, self.answer_timeout)
+        with self._state:
+            self._running = False
+            self._sent = message if isinstance(message, sm4.MlUpdate) else None
+            self._sent_at = self.clock.now()
+
+    def service(self, now: float | None = None) -> None:
+        """Read answers, send a due update and the keep-alive poll; raise a pending fault.
+        Call every control period when background=False (simulated time)."""
+        if not self._connected:
+            raise StimulatorUsageError("service() before connect()")
+        if self._dead is not None:
+            raise self._dead.with_traceback(None)
+        self._service(self.clock.now() if now is None else now)
+        self._reporter.raise_pending()
+
+    def close(self) -> None:
+        """Stop stimulation if the link allows (Ml_Stop), end the thread, close the port."""
+        if self._closed:
+            return
+        self._thread_stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=1.0)
+        if self._connected and self._dead is None:
+            try:
+                self._transact(sm4.MlStop(), self.answer_timeout)
+            except P24Fault as exc:
+                log.warning("Ml_Stop during close failed: %s", exc)
+        self._closed = True
+        self._close_port()
+
+    @property
+    def faults(self) -> list[P24Fault]:
+        return self._reporter.history
+
+    @property
+    def is_connected(self) -> bool:
+        return self._connected and not self._closed and self._dead is None
+
+    @property
+    def frequency_hz(self) -> float | None:
+        return None if self.period_ms is None else 1000.0 / self.period_ms
+
+    @property
+    def dropped_frames(self) -> dict[str, int]:
+        return dict(self._decoder.dropped)
+
+    # ---- messages -------------------------------------------------------------------------
+    def _message(self, stimulation: Sequence[ChannelStimulation]) -> sm4.MlUpdate:
+        entries = list(stimulation)
+        for e in entries:
+            if not isinstance(e, ChannelStimulation):
+                raise sm4.ParameterError("stimulation", e, "ChannelStimulation entries")
+            if e.mode != 0:
+                raise sm4.ParameterError("mode", e.mode, "0 (single biphasic pulses)")
+            sm4.check_int("current_mA", e.current_mA, 0, int(sm4.CURRENT_MAX_MA))
+        given = tuple(sorted(e.channel for e in entries))
+        if given != self.channels:
+            raise sm4.ParameterError(
+                "stimulation channels", given, f"exactly the configured channels {self.channels}"
+            )
+        assert self.period_ms is not None
+        chans = tuple(
+            (e.channel, sm4.ChannelConfig(self.period_ms, sm4.biphasic(e.pulse_width_us,
+                                                                     e.current_mA)))
+            for e in entries
+            if e.pulse_width_us > 0 and e.current_mA > 0
+        )  # fmt: skip
+        return sm4.MlUpdate(chans)
+
+    def _send_due(self, now: float) -> None:
+        with self._state:
+            message = self._pending
+            if message is None or not self.initialised:
+                return
+            starting = not self._running
+            if not starting and now - self._sent_at < (self.period_ms or 0) / 1000 - 1e-9:
+                return  # paced: the device would overwrite it before delivering it
+            self._pending, self._sent, self._sent_at = None, message, now
+            self._running = bool(message.channels)
+        self._send(message, sync=False)
+
+    def _service(self, now: float) -> None:
+        if self._dead is not None or self._closed:
+            return
+        self._pump(block=False)
+        self._send_due(now)
+        with self._state:
+            late = [(p, c) for p, (c, at) in self._async.items() if now - at > self.answer_timeout]
+            for p, _ in late:
+                self._async.pop(p)
+        for pkt, cmd in late:
+            self._report(StimulatorTimeout(cmd - 1, pkt, self.answer_timeout))
+        if now - self._last_poll >= self.poll_interval:
+            self._last_poll = now
+            self._send(sm4.MlGetCurrentData(sm4.DataSelection.CHANNELS), sync=False)
+
+    def _run(self) -> None:
+        while not self._thread_stop.wait(SERVICE_PERIOD_S):
+            try:
+                self._service(self.clock.now())
+            except P24Fault:
+                pass  # reported through on_fault and raised on the caller's next call
+            except Exception as exc:  # never lose an error in this thread
+                self._report(StimulatorProtocolError(f"keep-alive thread failed: {exc!r}"))
+            if self._dead is not None:
+                return
+
+    # ---- link -----------------------------------------------------------------------------
+    def _check_usable(self) -> None:
+        if self._closed:
+            raise StimulatorUsageError("this P24 is closed")
+        if self._dead is not None:
+            raise self._dead.with_traceback(None)
+        if not self._connected:
+            raise StimulatorUsageError("not connected: call connect() first")
+
+    def _send(self, message: Any, sync: bool) -> int:
+        port = self._port
+        if port is None:
+            raise StimulatorUsageError("not connected")
+        ack = sm4.ACK_FOR[message.COMMAND]
+        with self._write_lock:
+            with self._state:
+                self._pkt = (self._pkt + 1) % sm4.PACKET_MODULO
+                pkt = self._pkt
+                self._answers.pop(pkt, None)
+                self._async.pop(pkt, None)
+                self._sync.pop(pkt, None)
+                if sync:
+                    self._sync[pkt] = ack
+                else:
+                    self._async[pkt] = (ack, self.clock.now())
+            error = None
+            try:
+                port.write(sm4.encode_message(pkt, message))
+            except PORT_ERRORS as exc:
+                error = exc
+        if error is not None:  # reported outside the write lock: on_fault may call stop()
+            self._lost(error)
+        return pkt
+
+    def _transact(self, message: Any, timeout: float, connecting: bool = False) -> object:
+        """Send and wait for the answer (real time: bytes on a wire take real time)."""
+        if not connecting:
+            self._check_usable()
+        pkt = self._send(message, sync=True)
+        deadline = time.monotonic() + timeout
+        while True:
+            with self._state:
+                answer = self._answers.pop(pkt, None)
+            if answer is not None:
+                break
+            if self._dead is not None:
+                raise self._dead.with_traceback(None)
+            if time.monotonic() >= deadline:
+                with self._state:
+                    self._sync.pop(pkt, None)
+                fault = StimulatorTimeout(message.COMMAND, pkt, timeout)
+                self._report(fault, pending=False)
+                raise fault
+            if not self._pump(block=True):
+                time.sleep(0.0005)
+        cmd, reply = answer
+        if cmd == sm4.Command.UNKNOWN_CMD:
+            fault: P24Fault = StimulatorProtocolError(f"device does not know {message}")
+        elif getattr(reply, "result", 0) != sm4.Result.SUCCESSFUL:
+            fault = self._refusal(message.COMMAND, pkt, reply.result)  # type: ignore[attr-defined]
+        else:
+            return reply
+        self._report(fault, pending=False)
+        raise fault
+
+    def _pump(self, block: bool) -> bool:
+        port = self._port
+        if port is None or self._dead is not None:
+            return False
+        frames = []
+        with self._read_lock:
+            self._reporter.deferred.on = True
+            try:
+                n = port.in_waiting
+                data = port.read(n) if n else (port.read(1) if block else b"")
+                if data and block and not n and port.in_waiting:
+                    data += port.read(port.in_waiting)
+                frames = self._decoder.feed(data)
+                for frame in frames:
+                    self._dispatch(frame)
+            except PORT_ERRORS as exc:
+                if not self._closed:
+                    with contextlib.suppress(StimulatorLinkLost):
+                        self._lost(exc)
+                data = b""
+            finally:
+                self._reporter.deferred.on = False
+        self._reporter.notify()
+        return bool(data)
+
+    def _dispatch(self, frame: sm4.Frame) -> None:
+        try:
+            message: Any = sm4.decode_message(frame)
+        except sm4.ProtocolError as exc:
+            self._report(StimulatorProtocolError(f"bad packet from device: {exc}"))
+            return
+        pkt, cmd = frame.packet_number, frame.command
+        with self._state:
+            expected = self._sync.get(pkt)
+            if expected is not None and cmd in (expected, sm4.Command.UNKNOWN_CMD):
+                self._sync.pop(pkt)
+                self._answers[pkt] = (cmd, message)
+                return
+            pending = self._async.get(pkt)
+            if pending is not None and cmd in (pending[0], sm4.Command.UNKNOWN_CMD):
+                self._async.pop(pkt)
+            else:
+                pending = None
+        if pending is None:
+            if isinstance(message, sm4.GeneralError):
+                self._report(StimulatorProtocolError(f"device general error {message.result}: "
+                                                     f"{sm4.result_meaning(message.result)}"))
+            return  # a late answer to a forgotten packet
+        if isinstance(message, sm4.UnknownCmd):
+            self._report(StimulatorProtocolError(f"device does not know command {cmd - 1}"))
+        elif not message.ok:
+            with self._state:
+                fresh = not (cmd == sm4.Command.ML_STOP_ACK or (
+                    message.result == sm4.Result.NOT_INITIALIZED_ERROR and not self.initialised))
+            if fresh:
+                self._report(self._refusal(cmd - 1, pkt, message.result))
+        elif isinstance(message, sm4.MlGetCurrentDataAck):
+            self._on_status(message)
+
+    def _on_status(self, status: sm4.MlGetCurrentDataAck) -> None:
+        self.last_status = status
+        faults = []
+        with self._state:
+            for ch, state in status.faults().items():
+                if state in _CHANNEL_FAULTS and self._reported.get(ch) != state:
+                    self._reported[ch] = state
+                    faults.append(StimulationErrorFault(ch, state))
+            stopped = self._running and not status.stimulating and not faults
+            if faults or stopped:
+                self._running, self.initialised, self._sent = False, False, None
+        for fault in faults:
+            self._report(fault)
+        if stopped:
+            self._report(StimulatorReset("the device stopped stimulating by itself"))
+
+    def _refusal(self, command: int, pkt: int, result: int) -> P24Fault:
+        if result == sm4.Result.NOT_INITIALIZED_ERROR:
+            with self._state:
+                self.initialised, self._running, self._sent = False, False, None
+            return StimulatorReset(
+                f"{sm4.Command(command).name} refused: the device is not initialised "
+                "(it restarted, or stopped because it was not polled)"
+            )
+        if result in _RESULT_STATE:
+            with self._state:
+                self.initialised, self._running = False, False
+            return StimulationErrorFault(0, _RESULT_STATE[result])
+        return StimulatorNack(command, pkt, result)
+
+    def _report(self, fault: P24Fault, pending: bool = True) -> None:
+        self._reporter.report(fault, pending)
+
+    def _lost(self, exc: BaseException) -> None:
+        with self._state:
+            first = self._dead is None
+            if first:
+                self._dead = StimulatorLinkLost(f"serial link to {self.url} lost: {exc}")
+            dead = self._dead
+        if first:
+            self._reporter.report(dead, pending=False)
+        raise dead from exc
+
+    def _close_port(self) -> None:
+        port, self._port = self._port, None
+        if port is not None:
+            with contextlib.suppress(*PORT_ERRORS):
+                port.close()
