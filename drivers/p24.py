@@ -297,7 +297,7 @@ class P24(Stimulator):
             if message is None or not self.initialised:
                 return
             starting = not self._running
-            if not starting and now - self._sent_at < (self.period_ms or 0) / 1000 - 1e-9:
+            if not starting and now - self._sent_at < (self.period_ms or 0) / 1000 - 1e-6:
                 return  # paced: the device would overwrite it before delivering it
             self._pending, self._sent, self._sent_at = None, message, now
             self._running = bool(message.channels)
@@ -314,7 +314,7 @@ class P24(Stimulator):
                 self._async.pop(p)
         for pkt, cmd in late:
             self._report(StimulatorTimeout(cmd - 1, pkt, self.answer_timeout))
-        if now - self._last_poll >= self.poll_interval:
+        if now - self._last_poll >= self.poll_interval - 1e-6:  # float clock steps
             self._last_poll = now
             self._send(sm4.MlGetCurrentData(sm4.DataSelection.CHANNELS), sync=False)
 
@@ -439,15 +439,21 @@ class P24(Stimulator):
                 pending = None
         if pending is None:
             if isinstance(message, sm4.GeneralError):
-                self._report(StimulatorProtocolError(f"device general error {message.result}: "
-                                                     f"{sm4.result_meaning(message.result)}"))
+                self._report(
+                    StimulatorProtocolError(
+                        f"device general error {message.result}: "
+                        f"{sm4.result_meaning(message.result)}"
+                    )
+                )
             return  # a late answer to a forgotten packet
         if isinstance(message, sm4.UnknownCmd):
             self._report(StimulatorProtocolError(f"device does not know command {cmd - 1}"))
         elif not message.ok:
             with self._state:
-                fresh = not (cmd == sm4.Command.ML_STOP_ACK or (
-                    message.result == sm4.Result.NOT_INITIALIZED_ERROR and not self.initialised))
+                fresh = not (
+                    cmd == sm4.Command.ML_STOP_ACK
+                    or (message.result == sm4.Result.NOT_INITIALIZED_ERROR and not self.initialised)
+                )
             if fresh:
                 self._report(self._refusal(cmd - 1, pkt, message.result))
         elif isinstance(message, sm4.MlGetCurrentDataAck):
