@@ -129,6 +129,8 @@ class P24(Stimulator):
         self._pending: sm4.MlUpdate | None = None
         self._last_poll = -1e9
         self._reported: dict[int, int] = {}  # channel -> state already reported
+        self._epoch = 0  # bumped by every command that changes what the device does
+        self._poll_epoch: dict[int, int] = {}  # poll packet -> epoch when it was sent
         self.last_status: sm4.MlGetCurrentDataAck | None = None
 
     # ---- public API -----------------------------------------------------------------------
@@ -209,6 +211,7 @@ class P24(Stimulator):
         with self._state:
             self._pending, self._running, self.initialised = None, False, False
             self._sent, self._estopped = None, True
+            self._epoch += 1
         return self._send(sm4.MlStop(), sync=False)
 
     def stop(self) -> None:
@@ -220,6 +223,7 @@ class P24(Stimulator):
             raise self._dead.with_traceback(None)
         with self._state:
             self._pending = None
+            self._epoch += 1
             message: Any = sm4.MlUpdate() if self.initialised else sm4.MlStop()
         self._transact(message, self.answer_timeout)
         with self._state:
@@ -301,6 +305,7 @@ class P24(Stimulator):
                 return  # paced: the device would overwrite it before delivering it
             self._pending, self._sent, self._sent_at = None, message, now
             self._running = bool(message.channels)
+            self._epoch += 1
         self._send(message, sync=False)
 
     def _service(self, now: float) -> None:
@@ -312,11 +317,16 @@ class P24(Stimulator):
             late = [(p, c) for p, (c, at) in self._async.items() if now - at > self.answer_timeout]
             for p, _ in late:
                 self._async.pop(p)
+                self._poll_epoch.pop(p, None)
         for pkt, cmd in late:
             self._report(StimulatorTimeout(cmd - 1, pkt, self.answer_timeout))
         if now - self._last_poll >= self.poll_interval - 1e-6:  # float clock steps
             self._last_poll = now
-            self._send(sm4.MlGetCurrentData(sm4.DataSelection.CHANNELS), sync=False)
+            with self._state:
+                epoch = self._epoch
+            pkt = self._send(sm4.MlGetCurrentData(sm4.DataSelection.CHANNELS), sync=False)
+            with self._state:
+                self._poll_epoch[pkt] = epoch
 
     def _run(self) -> None:
         while not self._thread_stop.wait(SERVICE_PERIOD_S):
@@ -457,9 +467,13 @@ class P24(Stimulator):
             if fresh:
                 self._report(self._refusal(cmd - 1, pkt, message.result))
         elif isinstance(message, sm4.MlGetCurrentDataAck):
-            self._on_status(message)
+            with self._state:
+                current = self._poll_epoch.pop(pkt, None) == self._epoch
+            self._on_status(message, current)
 
-    def _on_status(self, status: sm4.MlGetCurrentDataAck) -> None:
+    def _on_status(self, status: sm4.MlGetCurrentDataAck, current: bool) -> None:
+        """`current`: no update or stop was sent since the poll, so the running flags
+        describe what the driver asked for (channel errors count whenever they come)."""
         self.last_status = status
         faults = []
         with self._state:
@@ -467,7 +481,7 @@ class P24(Stimulator):
                 if state in _CHANNEL_FAULTS and self._reported.get(ch) != state:
                     self._reported[ch] = state
                     faults.append(StimulationErrorFault(ch, state))
-            stopped = self._running and not status.stimulating and not faults
+            stopped = current and self._running and not status.stimulating and not faults
             if faults or stopped:
                 self._running, self.initialised, self._sent = False, False, None
         for fault in faults:
