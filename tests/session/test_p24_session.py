@@ -24,7 +24,8 @@ def test_a_p24_session_learns_like_a_rehastim2_one(make_runner):
     errors = [t.error_intent for t in runner.trials]
     assert errors[-1] < 0.2 * errors[0]
     emulator = runner.rig.emulator
-    assert emulator.watchdog_expiries == 0 and len(emulator.pulses) >= 5 * 90  # 25 Hz over most of 4 s trials
+    assert emulator.watchdog_expiries == 0
+    assert len(emulator.pulses) >= 5 * 90  # 25 Hz over most of each 4 s trial
 
 
 @pytest.mark.parametrize("kind", KINDS)
