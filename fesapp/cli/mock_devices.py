@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from typing import Any
 
 from fesapp.cli import UsageError
 
@@ -12,11 +13,19 @@ from fesapp.cli import UsageError
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "mock-devices",
-        help="run emulated devices (RehaStim2 on a pseudo-terminal)",
+        help="run emulated devices (a stimulator on a pseudo-terminal)",
         description=(
-            "Run a RehaStim2 emulator speaking ScienceMode2 and expose it as a serial device. "
-            "Prints 'rehastim2: PATH' (open PATH at 460800 8E1), then runs until Ctrl-C."
+            "Run a stimulator emulator and expose it as a serial device: a RehaStim2 speaking "
+            "ScienceMode2 (prints 'rehastim2: PATH'; open PATH at 460800 8E1) or, with "
+            "--device p24, a RehaStim P24 speaking ScienceMode4 mid level (prints 'p24: PATH'; "
+            "3000000 8N2). Runs until Ctrl-C."
         ),
+    )
+    parser.add_argument(
+        "--device",
+        choices=("rehastim2", "p24"),
+        default="rehastim2",
+        help="which stimulator to emulate (default rehastim2)",
     )
     parser.add_argument(
         "--pty", action="store_true", help="expose the emulated stimulator on a pseudo-terminal"
@@ -25,7 +34,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--seconds", type=float, default=None, help="stop by itself after S seconds"
     )
     parser.add_argument(
-        "--protocol-version", type=int, default=1, help="version the emulator's Init carries"
+        "--protocol-version",
+        type=int,
+        default=1,
+        help="version the RehaStim2 emulator's Init carries",
     )
     parser.set_defaults(func=run)
 
@@ -40,13 +52,21 @@ def run(args: argparse.Namespace) -> int:
     if sys.platform == "win32":
         raise UsageError("--pty needs a POSIX system (pseudo-terminals)")
     from drivers.mock.pty_bridge import PtyBridge
-    from drivers.mock.rehastim2 import RehaStim2Emulator
 
-    emulator = RehaStim2Emulator("pty", protocol_version=args.protocol_version)
+    if args.device == "p24":
+        from drivers.mock.p24 import P24Emulator
+
+        emulator: Any = P24Emulator("pty")
+        line = "serial 3000000 8N2 RTS/CTS"
+    else:
+        from drivers.mock.rehastim2 import RehaStim2Emulator
+
+        emulator = RehaStim2Emulator("pty", protocol_version=args.protocol_version)
+        line = "serial 460800 8E1"
     bridge = PtyBridge(emulator)
     try:
-        print(f"rehastim2: {bridge.start()}", flush=True)
-        print("serial 460800 8E1; Ctrl-C to stop", file=sys.stderr, flush=True)
+        print(f"{args.device}: {bridge.start()}", flush=True)
+        print(f"{line}; Ctrl-C to stop", file=sys.stderr, flush=True)
         deadline = None if args.seconds is None else time.monotonic() + args.seconds
         try:
             while deadline is None or time.monotonic() < deadline:
@@ -56,9 +76,10 @@ def run(args: argparse.Namespace) -> int:
     finally:
         bridge.stop()
         emulator.shutdown()
+    extra = f", pulses delivered {len(emulator.pulses)}" if args.device == "p24" else ""
     print(
-        f"rehastim2: received {len(emulator.received())} frames, sent {len(emulator.sent())}, "
-        f"watchdog expiries {emulator.watchdog_expiries}",
+        f"{args.device}: received {len(emulator.received())} frames, sent "
+        f"{len(emulator.sent())}, watchdog expiries {emulator.watchdog_expiries}{extra}",
         file=sys.stderr,
     )
     return 0
