@@ -2,7 +2,8 @@
 
 It lists the serial ports, then opens the stimulator and the encoder with the same drivers a
 session uses, reports what answered and closes them again. Nothing is stimulated: the
-stimulator is only initialised (ScienceMode2 handshake), never configured or started.
+stimulator is only identified (ScienceMode2 handshake; ScienceMode4 device id and firmware
+version), never configured or started.
 """
 
 from __future__ import annotations
@@ -36,10 +37,16 @@ def test_connection(
     can_channel: str = "can0",
     node_id: int = 1,
     wait_s: float = 0.3,
+    device: str = "rehastim2",
 ) -> ConnectionReport:
+    from fesapp.session.devices import DEVICES
+
     report = ConnectionReport()
+    label = DEVICES[device].label if device in DEVICES else device
     if hardware == "mock":
-        report.add(True, "mock rig: emulated RehaStim2 and CANopen encoder, no hardware")
+        report.add(True, f"mock rig: emulated {label} and CANopen encoder, no hardware")
+        if device == "p24":  # the emulator answers the same identification as a real one
+            report.add(*_probe_mock_p24())
         return report
     ports = serial_ports()
     report.lines.append(
@@ -48,19 +55,45 @@ def test_connection(
     if not serial_url:
         report.add(False, "no stimulator serial port given")
     else:
-        report.add(*_probe_stimulator(serial_url))
+        report.add(*_probe_stimulator(serial_url, device))
     report.add(*_probe_encoder(can_interface, can_channel, node_id, wait_s))
     return report
 
 
-def _probe_stimulator(url: str) -> tuple[bool, str]:
-    from drivers.rehastim2 import RehaStim2
+def _probe_mock_p24() -> tuple[bool, str]:
+    import uuid
 
+    from drivers.mock.p24 import create_emulator, remove_emulator
+
+    name = f"probe-{uuid.uuid4().hex[:8]}"
+    create_emulator(name)
+    try:
+        ok, text = _probe_stimulator(f"mock-p24://{name}", "p24")
+        return ok, text.replace(f"on mock-p24://{name}", "(emulated)")
+    finally:
+        remove_emulator(name)
+
+
+def _probe_stimulator(url: str, device: str = "rehastim2") -> tuple[bool, str]:
     stim = None
     try:
+        if device == "p24":
+            from drivers.p24 import P24
+
+            stim = P24(url)
+            stim.connect(timeout=2.0)
+            return True, (
+                f"stimulator on {url}: RehaStim P24 / RehaMove3, device id {stim.device_id}, "
+                f"firmware {stim.firmware} (ScienceMode {stim.sciencemode_version})"
+            )
+        from drivers.rehastim2 import RehaStim2
+
         stim = RehaStim2(url)
         stim.connect(timeout=2.0)
-        return True, f"stimulator on {url}: RehaStim2 answered the handshake"
+        return True, (
+            f"stimulator on {url}: RehaStim2 answered the handshake "
+            f"(ScienceMode2 protocol version {stim.device_version})"
+        )
     except Exception as exc:  # any failure is the finding to show
         return False, f"stimulator on {url}: {exc}"
     finally:

@@ -112,6 +112,7 @@ class SessionForm:
     current_mA: str = "30"
     channel: str = "1"
     hardware: str = "mock"  # "mock" | "serial"
+    device: str = "rehastim2"  # the stimulator: "rehastim2" | "p24"
     serial_url: str = ""
     can_interface: str = "socketcan"
     can_channel: str = "can0"
@@ -206,6 +207,17 @@ def session_config_from_form(
             f"Current must be a whole number of mA above 0 and at most the patient's limit "
             f"{ch_limit.max_current_ma:g} mA on channel {channel}",
         )
+    from fesapp.session.devices import DEVICES, DeviceRangeError
+
+    if form.device not in DEVICES:
+        raise FormError("device", f"Stimulator must be one of {', '.join(DEVICES)}")
+    frequency = min(25.0, limits.max_frequency_hz)
+    try:
+        DEVICES[form.device].check(
+            limits, channel=channel, current_mA=current, frequency_hz=frequency
+        )
+    except DeviceRangeError as exc:
+        raise FormError("device", f"{str(exc)[0].upper()}{str(exc)[1:]}") from None
     hardware: dict[str, object]
     if form.hardware == "mock":
         hardware = {"hardware": "mock", "realtime": realtime}
@@ -229,8 +241,9 @@ def session_config_from_form(
         mode=form.mode,
         dwell=dwell,
         current_mA=int(current),
-        frequency_hz=min(25.0, limits.max_frequency_hz),
+        frequency_hz=frequency,
         channel=channel,
+        device=form.device,
         **hardware,  # type: ignore[arg-type]
     )
 

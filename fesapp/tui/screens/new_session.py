@@ -53,6 +53,7 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "bank": ("paper", "custom"),
     "mode": ("clinical", "paper"),
     "hardware": ("mock", "serial"),
+    "device": ("rehastim2", "p24"),
 }
 
 
@@ -92,6 +93,8 @@ class NewSessionScreen(Screen[None]):
                     yield Input(getattr(defaults, name), id=f"f-{name}", disabled=True)
                 yield Static("Rig", classes="label")
                 yield self._choice("hardware", defaults.hardware)
+                yield Static("Stimulator", classes="label")
+                yield self._choice("device", defaults.device)
                 for name, label in RIG_FIELDS:
                     yield Static(label, classes="label", markup=False)
                     yield Input(
@@ -164,7 +167,11 @@ class NewSessionScreen(Screen[None]):
     @work(thread=True, exclusive=True, exit_on_error=False, group="probe")
     def probe(self, form: SessionForm) -> None:
         report = test_connection(
-            form.hardware, form.serial_url.strip(), form.can_interface, form.can_channel
+            form.hardware,
+            form.serial_url.strip(),
+            form.can_interface,
+            form.can_channel,
+            device=form.device,
         )
         self.app.call_from_thread(self.show_report, report.lines)
 
