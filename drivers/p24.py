@@ -22,14 +22,10 @@ level's rules from the vendor's C library (smpt_ml_client.h):
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import threading
-import time
 from collections.abc import Sequence
 from typing import Any
-
-import serial
 
 from drivers.base import (
     ChannelStimulation,
@@ -50,23 +46,13 @@ from drivers.p24_faults import (
     StimulatorTimeout,
     StimulatorUsageError,
 )
+from drivers.p24_link import SERIAL_SETTINGS, Link
 from protocols import sciencemode4 as sm4
 
 log = logging.getLogger(__name__)
 
-# hardware.md, "Later: RehaMove3 / P24": 3,000,000 baud, 8N2, RTS/CTS.
-SERIAL_SETTINGS: dict[str, Any] = {
-    "baudrate": 3_000_000,
-    "bytesize": serial.EIGHTBITS,
-    "parity": serial.PARITY_NONE,
-    "stopbits": serial.STOPBITS_TWO,
-    "rtscts": True,
-    "xonxoff": False,
-}
 KEEPALIVE_LIMIT_S = 2.0  # smpt_ml_client.h: Ml_Get_Current_Data at least every 2 s
-READ_TIMEOUT_S = 0.005
 SERVICE_PERIOD_S = 0.01
-PORT_ERRORS = (serial.SerialException, OSError)
 _CHANNEL_FAULTS = (
     sm4.ChannelState.ELECTRODE_ERROR,
     sm4.ChannelState.TIMEOUT_ERROR,
@@ -104,15 +90,9 @@ class P24(Stimulator):
             not isinstance(self.clock, ManualClock) if background is None else background
         )
         self._reporter = FaultReporter(self.clock, lambda: self.on_fault)
-        self._decoder = sm4.StreamDecoder()
-        self._read_lock, self._write_lock = threading.Lock(), threading.Lock()
+        self._link = Link(url, self.clock, self._reporter)
+        self._link.on_answer, self._link.on_other = self._on_answer, self._on_other
         self._state = threading.RLock()
-        self._port: serial.SerialBase | None = None
-        self._dead: StimulatorLinkLost | None = None
-        self._pkt = -1
-        self._sync: dict[int, int] = {}  # packet -> ack command, a caller waits for it
-        self._answers: dict[int, tuple[int, object]] = {}
-        self._async: dict[int, tuple[int, float]] = {}  # packet -> (ack command, sent at)
         self._connected = self._closed = False
         self._thread: threading.Thread | None = None
         self._thread_stop = threading.Event()
@@ -138,24 +118,16 @@ class P24(Stimulator):
         """Open the port and identify the device (device id, firmware version)."""
         if self._closed:
             raise StimulatorUsageError("this P24 was closed; make a new one")
-        if self._port is not None:
+        if self._link.port is not None:
             raise StimulatorUsageError("already connected")
-        if self.url.lower().startswith("mock-p24://"):
-            import drivers.mock  # noqa: F401  (registers the URL scheme with pyserial)
-        try:
-            self._port = serial.serial_for_url(
-                self.url, timeout=READ_TIMEOUT_S, write_timeout=0.1, **SERIAL_SETTINGS
-            )
-        except (*PORT_ERRORS, ValueError) as exc:
-            fault = StimulatorLinkLost(f"cannot open {self.url}: {exc}")
-            self._reporter.report(fault, pending=False)
-            raise fault from exc
+        self._link.open()
         try:
             wait = min(timeout, max(self.answer_timeout, 0.5))
             ident: Any = self._transact(sm4.GetDeviceId(), wait, connecting=True)
             version: Any = self._transact(sm4.GetVersionMain(), wait, connecting=True)
         except BaseException:
-            self._close_port()
+            self._link.close()
+            self._link.closed = False  # a failed connect may be retried
             raise
         self.device_id, self.firmware = ident.device_id, version.firmware_text
         self.sciencemode_version = ".".join(str(v) for v in version.sciencemode)
@@ -204,23 +176,21 @@ class P24(Stimulator):
     def emergency_stop(self) -> int:
         """Write Ml_Stop now without waiting for its answer; the packet number (-1 if there is
         no device to tell). A refusal arriving later is reported as a fault."""
-        if self._dead is not None:
-            raise self._dead.with_traceback(None)
+        self._link.raise_if_dead()
         if not self._connected or self._closed:
             return -1
         with self._state:
             self._pending, self._running, self.initialised = None, False, False
             self._sent, self._estopped = None, True
             self._epoch += 1
-        return self._send(sm4.MlStop(), sync=False)
+        return self._link.send(sm4.MlStop(), sync=False)
 
     def stop(self) -> None:
         """Pulses off now, acknowledged: an Ml_Update with no channel enabled (after an
         emergency stop, Ml_Stop again). A no-op before connect and after close."""
         if not self._connected or self._closed:
             return
-        if self._dead is not None:
-            raise self._dead.with_traceback(None)
+        self._link.raise_if_dead()
         with self._state:
             self._pending = None
             self._epoch += 1
@@ -236,8 +206,7 @@ class P24(Stimulator):
         Call every control period when background=False (simulated time)."""
         if not self._connected:
             raise StimulatorUsageError("service() before connect()")
-        if self._dead is not None:
-            raise self._dead.with_traceback(None)
+        self._link.raise_if_dead()
         self._service(self.clock.now() if now is None else now)
         self._reporter.raise_pending()
 
@@ -248,13 +217,13 @@ class P24(Stimulator):
         self._thread_stop.set()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=1.0)
-        if self._connected and self._dead is None:
+        if self._connected and self._link.dead is None:
             try:
                 self._transact(sm4.MlStop(), self.answer_timeout)
             except P24Fault as exc:
                 log.warning("Ml_Stop during close failed: %s", exc)
         self._closed = True
-        self._close_port()
+        self._link.close()
 
     @property
     def faults(self) -> list[P24Fault]:
@@ -262,7 +231,7 @@ class P24(Stimulator):
 
     @property
     def is_connected(self) -> bool:
-        return self._connected and not self._closed and self._dead is None
+        return self._connected and not self._closed and self._link.dead is None
 
     @property
     def frequency_hz(self) -> float | None:
@@ -270,7 +239,7 @@ class P24(Stimulator):
 
     @property
     def dropped_frames(self) -> dict[str, int]:
-        return dict(self._decoder.dropped)
+        return dict(self._link.decoder.dropped)
 
     # ---- messages -------------------------------------------------------------------------
     def _message(self, stimulation: Sequence[ChannelStimulation]) -> sm4.MlUpdate:
@@ -306,17 +275,16 @@ class P24(Stimulator):
             self._pending, self._sent, self._sent_at = None, message, now
             self._running = bool(message.channels)
             self._epoch += 1
-        self._send(message, sync=False)
+        self._link.send(message, sync=False)
 
     def _service(self, now: float) -> None:
-        if self._dead is not None or self._closed:
+        if self._link.dead is not None or self._closed:
             return
-        self._pump(block=False)
+        self._link.pump(block=False)
         self._send_due(now)
+        late = self._link.expire(now, self.answer_timeout)
         with self._state:
-            late = [(p, c) for p, (c, at) in self._async.items() if now - at > self.answer_timeout]
             for p, _ in late:
-                self._async.pop(p)
                 self._poll_epoch.pop(p, None)
         for pkt, cmd in late:
             self._report(StimulatorTimeout(cmd - 1, pkt, self.answer_timeout))
@@ -324,7 +292,7 @@ class P24(Stimulator):
             self._last_poll = now
             with self._state:
                 epoch = self._epoch
-            pkt = self._send(sm4.MlGetCurrentData(sm4.DataSelection.CHANNELS), sync=False)
+            pkt = self._link.send(sm4.MlGetCurrentData(sm4.DataSelection.CHANNELS), sync=False)
             with self._state:
                 self._poll_epoch[pkt] = epoch
 
@@ -336,65 +304,23 @@ class P24(Stimulator):
                 pass  # reported through on_fault and raised on the caller's next call
             except Exception as exc:  # never lose an error in this thread
                 self._report(StimulatorProtocolError(f"keep-alive thread failed: {exc!r}"))
-            if self._dead is not None:
+            if self._link.dead is not None:
                 return
 
-    # ---- link -----------------------------------------------------------------------------
+    # ---- commands and answers ----------------------------------------------------------
     def _check_usable(self) -> None:
         if self._closed:
             raise StimulatorUsageError("this P24 is closed")
-        if self._dead is not None:
-            raise self._dead.with_traceback(None)
+        self._link.raise_if_dead()
         if not self._connected:
             raise StimulatorUsageError("not connected: call connect() first")
 
-    def _send(self, message: Any, sync: bool) -> int:
-        port = self._port
-        if port is None:
-            raise StimulatorUsageError("not connected")
-        ack = sm4.ACK_FOR[message.COMMAND]
-        with self._write_lock:
-            with self._state:
-                self._pkt = (self._pkt + 1) % sm4.PACKET_MODULO
-                pkt = self._pkt
-                self._answers.pop(pkt, None)
-                self._async.pop(pkt, None)
-                self._sync.pop(pkt, None)
-                if sync:
-                    self._sync[pkt] = ack
-                else:
-                    self._async[pkt] = (ack, self.clock.now())
-            error = None
-            try:
-                port.write(sm4.encode_message(pkt, message))
-            except PORT_ERRORS as exc:
-                error = exc
-        if error is not None:  # reported outside the write lock: on_fault may call stop()
-            self._lost(error)
-        return pkt
-
     def _transact(self, message: Any, timeout: float, connecting: bool = False) -> object:
-        """Send and wait for the answer (real time: bytes on a wire take real time)."""
+        """Send and wait for the answer; typed faults for a refusal or an unknown command."""
         if not connecting:
             self._check_usable()
-        pkt = self._send(message, sync=True)
-        deadline = time.monotonic() + timeout
-        while True:
-            with self._state:
-                answer = self._answers.pop(pkt, None)
-            if answer is not None:
-                break
-            if self._dead is not None:
-                raise self._dead.with_traceback(None)
-            if time.monotonic() >= deadline:
-                with self._state:
-                    self._sync.pop(pkt, None)
-                fault = StimulatorTimeout(message.COMMAND, pkt, timeout)
-                self._report(fault, pending=False)
-                raise fault
-            if not self._pump(block=True):
-                time.sleep(0.0005)
-        cmd, reply = answer
+        pkt = self._link.send(message, sync=True)
+        cmd, reply = self._link.wait(pkt, message.COMMAND, timeout)
         if cmd == sm4.Command.UNKNOWN_CMD:
             fault: P24Fault = StimulatorProtocolError(f"device does not know {message}")
         elif getattr(reply, "result", 0) != sm4.Result.SUCCESSFUL:
@@ -404,68 +330,26 @@ class P24(Stimulator):
         self._report(fault, pending=False)
         raise fault
 
-    def _pump(self, block: bool) -> bool:
-        port = self._port
-        if port is None or self._dead is not None:
-            return False
-        frames = []
-        with self._read_lock:
-            self._reporter.deferred.on = True
-            try:
-                n = port.in_waiting
-                data = port.read(n) if n else (port.read(1) if block else b"")
-                if data and block and not n and port.in_waiting:
-                    data += port.read(port.in_waiting)
-                frames = self._decoder.feed(data)
-                for frame in frames:
-                    self._dispatch(frame)
-            except PORT_ERRORS as exc:
-                if not self._closed:
-                    with contextlib.suppress(StimulatorLinkLost):
-                        self._lost(exc)
-                data = b""
-            finally:
-                self._reporter.deferred.on = False
-        self._reporter.notify()
-        return bool(data)
+    def _on_other(self, message: object) -> None:
+        """Unsolicited packets and late answers (of a packet already timed out)."""
+        if isinstance(message, sm4.GeneralError):
+            meaning = sm4.result_meaning(message.result)
+            self._report(
+                StimulatorProtocolError(f"device general error {message.result}: {meaning}")
+            )
 
-    def _dispatch(self, frame: sm4.Frame) -> None:
-        try:
-            message: Any = sm4.decode_message(frame)
-        except sm4.ProtocolError as exc:
-            self._report(StimulatorProtocolError(f"bad packet from device: {exc}"))
-            return
-        pkt, cmd = frame.packet_number, frame.command
-        with self._state:
-            expected = self._sync.get(pkt)
-            if expected is not None and cmd in (expected, sm4.Command.UNKNOWN_CMD):
-                self._sync.pop(pkt)
-                self._answers[pkt] = (cmd, message)
-                return
-            pending = self._async.get(pkt)
-            if pending is not None and cmd in (pending[0], sm4.Command.UNKNOWN_CMD):
-                self._async.pop(pkt)
-            else:
-                pending = None
-        if pending is None:
-            if isinstance(message, sm4.GeneralError):
-                self._report(
-                    StimulatorProtocolError(
-                        f"device general error {message.result}: "
-                        f"{sm4.result_meaning(message.result)}"
-                    )
-                )
-            return  # a late answer to a forgotten packet
+    def _on_answer(self, pkt: int, command: int, message: Any) -> None:
+        """The answer to an update, poll or emergency stop that nobody waited for."""
         if isinstance(message, sm4.UnknownCmd):
-            self._report(StimulatorProtocolError(f"device does not know command {cmd - 1}"))
+            self._report(StimulatorProtocolError(f"device does not know command {command}"))
         elif not message.ok:
             with self._state:
+                # "not initialised" is news only while the driver thinks it is initialised
                 fresh = not (
-                    cmd == sm4.Command.ML_STOP_ACK
-                    or (message.result == sm4.Result.NOT_INITIALIZED_ERROR and not self.initialised)
+                    message.result == sm4.Result.NOT_INITIALIZED_ERROR and not self.initialised
                 )
             if fresh:
-                self._report(self._refusal(cmd - 1, pkt, message.result))
+                self._report(self._refusal(command, pkt, message.result))
         elif isinstance(message, sm4.MlGetCurrentDataAck):
             with self._state:
                 current = self._poll_epoch.pop(pkt, None) == self._epoch
@@ -505,19 +389,3 @@ class P24(Stimulator):
 
     def _report(self, fault: P24Fault, pending: bool = True) -> None:
         self._reporter.report(fault, pending)
-
-    def _lost(self, exc: BaseException) -> None:
-        with self._state:
-            first = self._dead is None
-            if first:
-                self._dead = StimulatorLinkLost(f"serial link to {self.url} lost: {exc}")
-            dead = self._dead
-        if first:
-            self._reporter.report(dead, pending=False)
-        raise dead from exc
-
-    def _close_port(self) -> None:
-        port, self._port = self._port, None
-        if port is not None:
-            with contextlib.suppress(*PORT_ERRORS):
-                port.close()
