@@ -1,436 +1,40 @@
-"""ScienceMode4 typed messages (general level and mid level), payload layouts and limits (pure).
+"""ScienceMode4 typed messages: the general level, the answers, and the registry (pure).
 
-Layouts from the vendor's C library (smpt_ml_packet_client.c, smpt_ml_packet_utils.c,
-smpt_ll_packet_client.c, smpt_packet_client.c, smpt_definitions_data_types.h,
-smpt_ml_definitions_data_types.h). Every message is a frozen dataclass with `COMMAND`,
-`to_payload()` and `from_payload()`, validated when built (ParameterError names the value).
-
-- Answers are the request's command + 1 and carry the request's packet number; their first
-  payload byte is an unsigned result (0 successful, see Result).
-- Ml_Update: a channel-enable byte (bit i = channel i+1), then per enabled channel in ascending
-  order: `(points - 1) << 4 | ramp`, the period as a 15-bit code (ms x 2, or x 4 with double
-  accuracy) shifted left by one with the accuracy flag in bit 0 (two bytes, MSB first), then 4
-  bytes per point: time [us] 12 bits, current code `mA x 2 + 300` 10 bits, interpolation 2 bits.
-- Ml_Get_Current_Data with data selection 4 (Smpt_Ml_Data_Channels) answers a running-channel
-  bit mask and 8 channel states as nibbles (low nibble first) in 4 bytes; selection 2
-  (Smpt_Ml_Data_Stimulation) one byte: bit 4 running, bits 0-3 electrode error on channels 1-4.
-- Project choices where the library is silent: General_Error and Unknown_Cmd carry one result
-  byte; Get_Device_Id answers 10 ASCII characters, NUL padded.
+Every message is a frozen dataclass with `COMMAND`, `to_payload()` and `from_payload()`,
+validated when built (ParameterError names the value); the mid-level ones are in
+`protocols.sciencemode4_midlevel`, the numbers and limits in `protocols.sciencemode4_params`.
+Layouts from the vendor's C library (smpt_packet_client.c, smpt_definitions_data_types.h):
+answers are the request's command + 1, carry its packet number, and begin with an unsigned
+result byte (0 successful). Project choices where the library is silent: General_Error and
+Unknown_Cmd carry one result byte; Get_Device_Id answers 10 ASCII characters, NUL padded.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from enum import IntEnum
-from typing import ClassVar, Protocol
-
-CHANNELS = tuple(range(1, 9))
-POINTS_MAX = 16
-POINT_TIME_MAX_US = 4095
-POINT_TIME_MIN_US = 10  # "every value < 10 = 10 us": 1-9 are refused, 0 is a pause point
-CURRENT_MAX_MA = 150.0
-PERIOD_MIN_MS = 0.5
-PERIOD_MAX_MS = 16383.0
-DEVICE_ID_LENGTH = 10
-
-
-class Command(IntEnum):
-    ML_INIT = 30
-    ML_INIT_ACK = 31
-    ML_UPDATE = 32
-    ML_UPDATE_ACK = 33
-    ML_STOP = 34
-    ML_STOP_ACK = 35
-    ML_GET_CURRENT_DATA = 36
-    ML_GET_CURRENT_DATA_ACK = 37
-    GET_VERSION_MAIN = 50
-    GET_VERSION_MAIN_ACK = 51
-    GET_DEVICE_ID = 52
-    GET_DEVICE_ID_ACK = 53
-    GENERAL_ERROR = 66
-    UNKNOWN_CMD = 67
-
-
-class Result(IntEnum):
-    SUCCESSFUL = 0
-    TRANSFER_ERROR = 1
-    PARAMETER_ERROR = 2
-    PROTOCOL_ERROR = 3
-    UC_STIM_TIMEOUT_ERROR = 4
-    NOT_INITIALIZED_ERROR = 7
-    HV_ERROR = 8
-    ELECTRODE_ERROR = 10
-    INVALID_CMD_ERROR = 11
-    PULSE_TIMEOUT_ERROR = 16
-    PULSE_LOW_CURRENT_ERROR = 28
-
-
-class ChannelState(IntEnum):
-    OK = 0
-    ELECTRODE_ERROR = 1
-    TIMEOUT_ERROR = 2
-    LOW_CURRENT_ERROR = 3
-
-
-class DataSelection(IntEnum):
-    STIMULATION = 2
-    STIMULATION_EIGHT_CHANNELS = 3
-    CHANNELS = 4
-
-
-_RESULT_MEANING = {
-    0: "successful",
-    1: "transfer error (checksum or length)",
-    2: "parameter error",
-    3: "protocol version not supported",
-    4: "internal stimulation timeout",
-    7: "not initialised",
-    8: "high-voltage error",
-    10: "electrode error",
-    11: "invalid command",
-    16: "pulse timeout",
-    28: "pulse current too low",
-}
-_STATE_MEANING = {
-    0: "ok",
-    1: "electrode error (the measured load says the electrode came off)",
-    2: "timeout error (the pulse period cannot be achieved)",
-    3: "low current error (the selected current cannot be reached)",
-}
-
-
-def result_meaning(result: int) -> str:
-    return _RESULT_MEANING.get(result, f"result {result}")
-
-
-def state_meaning(state: int) -> str:
-    return _STATE_MEANING.get(state, f"channel state {state}")
-
-
-class ProtocolError(ValueError):
-    """Base of every ScienceMode4 codec error."""
-
-
-class ParameterError(ProtocolError):
-    def __init__(self, parameter: str, value: object, allowed: str) -> None:
-        super().__init__(f"{parameter} = {value!r} is not allowed: {allowed}")
-        self.parameter, self.value, self.allowed = parameter, value, allowed
-
-
-class MalformedPayload(ProtocolError):
-    def __init__(self, command: int, payload: bytes, reason: str) -> None:
-        super().__init__(f"command {command}: malformed payload {payload.hex(' ')}: {reason}")
-        self.command, self.payload = command, payload
-
-
-class UnsupportedCommand(ProtocolError):
-    def __init__(self, command: int) -> None:
-        super().__init__(f"command {command} is not supported by this codec")
-        self.command = command
-
-
-def check_int(name: str, value: object, lo: int, hi: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        raise ParameterError(name, value, f"an integer in {lo}-{hi}")
-    return value
-
-
-class Message(Protocol):
-    COMMAND: ClassVar[int]
-
-    def to_payload(self) -> bytes: ...
-
-
-def _expect(cls: type, payload: bytes, n: int, exact: bool = True) -> None:
-    if len(payload) < n or (exact and len(payload) != n):
-        want = f"{n}" if exact else f"at least {n}"
-        raise MalformedPayload(cls.COMMAND, payload, f"{len(payload)} bytes, expected {want}")  # type: ignore[attr-defined]
-
-
-@dataclass(frozen=True)
-class _Empty:
-    COMMAND: ClassVar[int] = -1
-
-    def to_payload(self) -> bytes:
-        return b""
-
-    @classmethod
-    def from_payload(cls, payload: bytes) -> _Empty:
-        _expect(cls, payload, 0)
-        return cls()
-
-
-@dataclass(frozen=True)
-class _Ack:
-    """An answer carrying only its result byte."""
-
-    COMMAND: ClassVar[int] = -1
-    result: int = Result.SUCCESSFUL
-
-    def __post_init__(self) -> None:
-        check_int("result", self.result, 0, 255)
-
-    @property
-    def ok(self) -> bool:
-        return self.result == Result.SUCCESSFUL
-
-    def to_payload(self) -> bytes:
-        return bytes((self.result,))
-
-    @classmethod
-    def from_payload(cls, payload: bytes) -> _Ack:
-        _expect(cls, payload, 1)
-        return cls(payload[0])
-
-
-@dataclass(frozen=True)
-class MlInit:
-    """Mid level on: switches the high voltage on (the device needs 2 x 40 ms)."""
-
-    COMMAND: ClassVar[int] = Command.ML_INIT
-    stop_all_channels_on_error: bool = True
-
-    def to_payload(self) -> bytes:
-        return bytes((int(bool(self.stop_all_channels_on_error)),))
-
-    @classmethod
-    def from_payload(cls, payload: bytes) -> MlInit:
-        _expect(cls, payload, 1)
-        return cls(bool(payload[0]))
-
-
-@dataclass(frozen=True)
-class Point:
-    """One point of a pulse shape: duration [us], current [mA, sign = polarity, 0.5 mA steps]."""
-
-    time_us: int
-    current_mA: float
-    interpolation: int = 0
-
-    def __post_init__(self) -> None:
-        t = check_int("point time_us", self.time_us, 0, POINT_TIME_MAX_US)
-        if 0 < t < POINT_TIME_MIN_US:
-            raise ParameterError("point time_us", t, f"0 or {POINT_TIME_MIN_US}-4095 us")
-        c = self.current_mA
-        if isinstance(c, bool) or not isinstance(c, int | float) or abs(c) > CURRENT_MAX_MA:
-            raise ParameterError("point current_mA", c, "-150 to 150 mA")
-        if round(c * 2) != c * 2:
-            raise ParameterError("point current_mA", c, "a multiple of 0.5 mA")
-        check_int("point interpolation", self.interpolation, 0, 3)
-
-    def to_bytes(self) -> bytes:
-        code = round(self.current_mA * 2) + 300
-        t = self.time_us
-        return bytes(
-            (t >> 4, ((t << 4) & 0xF0) | ((code >> 6) & 0x0F), (code << 2) & 0xFC,
-             (self.interpolation << 5) & 0x60)
-        )  # fmt: skip
-
-    @classmethod
-    def from_bytes(cls, raw: bytes) -> Point:
-        t = (raw[0] << 4) | (raw[1] >> 4)
-        code = ((raw[1] & 0x0F) << 6) | (raw[2] >> 2)
-        current = (code - 300) / 2
-        if abs(current) > CURRENT_MAX_MA:
-            raise ParameterError("point current code", code, "0-600 (-150 to 150 mA)")
-        return cls(t, int(current) if current == int(current) else current, (raw[3] >> 5) & 3)
-
-
-def biphasic(pulse_width_us: int, current_mA: float) -> tuple[Point, ...]:
-    """The mid level's point shape for one symmetric biphasic pulse (pulse width per phase, as
-    the RehaStim2 delivers it): a positive then a negative phase of the same charge."""
-    return (Point(pulse_width_us, current_mA), Point(pulse_width_us, -current_mA))
-
-
-@dataclass(frozen=True)
-class ChannelConfig:
-    """One channel of an Ml_Update: period [ms] between pulse patterns, ramp, points."""
-
-    period_ms: float
-    points: tuple[Point, ...]
-    ramp: int = 0
-    double_period_accuracy: bool = False
-
-    def __post_init__(self) -> None:
-        if not 1 <= len(self.points) <= POINTS_MAX:
-            raise ParameterError("points", len(self.points), "1-16 points")
-        check_int("ramp", self.ramp, 0, 15)
-        scale = 4 if self.double_period_accuracy else 2
-        p = self.period_ms
-        top = PERIOD_MAX_MS / (2 if self.double_period_accuracy else 1)
-        if isinstance(p, bool) or not isinstance(p, int | float) or not 1 / scale <= p <= top:
-            raise ParameterError("period_ms", p, f"{1 / scale:g}-{top:g} ms")
-        if round(p * scale) != p * scale:
-            raise ParameterError("period_ms", p, f"a multiple of {1 / scale:g} ms")
-
-    @property
-    def period_code(self) -> int:
-        return round(self.period_ms * (4 if self.double_period_accuracy else 2))
-
-    def to_bytes(self) -> bytes:
-        code = self.period_code << 1
-        head = bytes(
-            (((len(self.points) - 1) << 4) | self.ramp, (code >> 8) & 0xFF,
-             (code & 0xFE) | int(self.double_period_accuracy))
-        )  # fmt: skip
-        return head + b"".join(p.to_bytes() for p in self.points)
-
-
-def period_for_frequency(frequency_hz: float) -> float:
-    """The period [ms] on the 0.5 ms grid closest to `frequency_hz`."""
-    if isinstance(frequency_hz, bool) or not isinstance(frequency_hz, int | float):
-        raise ParameterError("frequency_hz", frequency_hz, "a number")
-    if not 1000 / PERIOD_MAX_MS <= frequency_hz <= 1000 / PERIOD_MIN_MS:
-        raise ParameterError("frequency_hz", frequency_hz, "0.062-2000 Hz")
-    return max(PERIOD_MIN_MS, round(2000 / frequency_hz) / 2)
-
-
-@dataclass(frozen=True)
-class MlUpdate:
-    """Start or change stimulation: channel number (1-8) -> ChannelConfig; channels not given
-    are disabled (an update with none enabled stops the pulses, the mid level stays on)."""
-
-    COMMAND: ClassVar[int] = Command.ML_UPDATE
-    channels: tuple[tuple[int, ChannelConfig], ...] = ()
-
-    def __post_init__(self) -> None:
-        chans = tuple(sorted(self.channels, key=lambda c: c[0]))
-        numbers = [check_int("channel", ch, 1, 8) for ch, _ in chans]
-        if len(set(numbers)) != len(numbers):
-            raise ParameterError("channels", numbers, "each channel once")
-        for _, cfg in chans:
-            if not isinstance(cfg, ChannelConfig):
-                raise ParameterError("channel config", cfg, "a ChannelConfig")
-        # smpt_ml_packet_validity.c: the pulses (+ 60 us per pattern) must fit in each second
-        load = sum((sum(p.time_us for p in c.points) + 60) / c.period_ms for _, c in chans)
-        if math.ceil(load) >= 1000:
-            raise ParameterError("pulse load", f"{load:.0f} ms/s", "below 1000 ms per second")
-        object.__setattr__(self, "channels", chans)
-
-    def config(self, channel: int) -> ChannelConfig | None:
-        return dict(self.channels).get(channel)
-
-    def to_payload(self) -> bytes:
-        mask = sum(1 << (ch - 1) for ch, _ in self.channels)
-        return bytes((mask,)) + b"".join(cfg.to_bytes() for _, cfg in self.channels)
-
-    @classmethod
-    def from_payload(cls, payload: bytes) -> MlUpdate:
-        _expect(cls, payload, 1, exact=False)
-        mask, i, out = payload[0], 1, []
-        try:
-            for ch in CHANNELS:
-                if not mask & (1 << (ch - 1)):
-                    continue
-                _expect(cls, payload[i:], 3, exact=False)
-                head, hi, lo = payload[i], payload[i + 1], payload[i + 2]
-                i += 3
-                n, ramp, double = (head >> 4) + 1, head & 0x0F, bool(lo & 1)
-                code = ((hi << 8) | (lo & 0xFE)) >> 1
-                raw = payload[i : i + 4 * n]
-                _expect(cls, raw, 4 * n)
-                i += 4 * n
-                points = tuple(Point.from_bytes(raw[k : k + 4]) for k in range(0, 4 * n, 4))
-                period = code / (4 if double else 2)
-                out.append((ch, ChannelConfig(period, points, ramp, double)))
-        except ParameterError as exc:
-            raise MalformedPayload(cls.COMMAND, payload, str(exc)) from None
-        if i != len(payload):
-            raise MalformedPayload(cls.COMMAND, payload, f"{len(payload) - i} bytes left over")
-        return cls(tuple(out))
-
-
-@dataclass(frozen=True)
-class MlGetCurrentData:
-    """The mid level's keep-alive and status request (vendor: at least every 2 s)."""
-
-    COMMAND: ClassVar[int] = Command.ML_GET_CURRENT_DATA
-    data_selection: int = DataSelection.CHANNELS
-
-    def __post_init__(self) -> None:
-        if self.data_selection not in (DataSelection.STIMULATION, DataSelection.CHANNELS):
-            raise ParameterError("data_selection", self.data_selection, "2 or 4")
-
-    def to_payload(self) -> bytes:
-        return bytes((self.data_selection,))
-
-    @classmethod
-    def from_payload(cls, payload: bytes) -> MlGetCurrentData:
-        _expect(cls, payload, 1)
-        try:
-            return cls(payload[0])
-        except ParameterError as exc:
-            raise MalformedPayload(cls.COMMAND, payload, str(exc)) from None
-
-
-@dataclass(frozen=True)
-class MlGetCurrentDataAck:
-    """Per channel 1-8: running or not, and its state (ChannelState); nothing after a result
-    other than successful."""
-
-    COMMAND: ClassVar[int] = Command.ML_GET_CURRENT_DATA_ACK
-    result: int = Result.SUCCESSFUL
-    data_selection: int = DataSelection.CHANNELS
-    running: tuple[bool, ...] = (False,) * 8
-    states: tuple[int, ...] = (ChannelState.OK,) * 8
-
-    def __post_init__(self) -> None:
-        check_int("result", self.result, 0, 255)
-        if len(self.running) != 8 or len(self.states) != 8:
-            raise ParameterError("running/states", (self.running, self.states), "8 entries")
-        for s in self.states:
-            check_int("channel state", s, 0, 15)
-        if self.data_selection == DataSelection.STIMULATION:
-            if len(set(self.running)) != 1 or any(s > 1 for s in self.states) or any(
-                self.states[4:]
-            ):
-                raise ParameterError("states", self.states, "selection 2: one running flag")
-        elif self.data_selection != DataSelection.CHANNELS:
-            raise ParameterError("data_selection", self.data_selection, "2 or 4")
-
-    @property
-    def ok(self) -> bool:
-        return self.result == Result.SUCCESSFUL
-
-    @property
-    def stimulating(self) -> bool:
-        return any(self.running)
-
-    def faults(self) -> dict[int, int]:
-        """Channel -> state for every channel not OK."""
-        return {ch: s for ch, s in zip(CHANNELS, self.states, strict=True) if s}
-
-    def to_payload(self) -> bytes:
-        if not self.ok:
-            return bytes((self.result,))
-        head = bytes((self.result, self.data_selection))
-        if self.data_selection == DataSelection.STIMULATION:
-            errors = sum(1 << i for i, s in enumerate(self.states[:4]) if s)
-            return head + bytes(((0x10 if self.running[0] else 0) | errors,))
-        mask = sum(1 << i for i, r in enumerate(self.running) if r)
-        nibbles = bytes(self.states[k] | (self.states[k + 1] << 4) for k in range(0, 8, 2))
-        return head + bytes((mask,)) + nibbles
-
-    @classmethod
-    def from_payload(cls, payload: bytes) -> MlGetCurrentDataAck:
-        _expect(cls, payload, 1, exact=False)
-        if payload[0] != Result.SUCCESSFUL:
-            _expect(cls, payload, 1)
-            return cls(payload[0])
-        _expect(cls, payload, 2, exact=False)
-        sel = payload[1]
-        if sel == DataSelection.STIMULATION:
-            _expect(cls, payload, 3)
-            b = payload[2]
-            states = tuple((b >> i) & 1 for i in range(4)) + (0,) * 4
-            return cls(0, sel, (bool(b & 0x10),) * 8, states)
-        if sel == DataSelection.CHANNELS:
-            _expect(cls, payload, 7)
-            mask = payload[2]
-            states = tuple(payload[3 + k // 2] >> (4 * (k % 2)) & 0x0F for k in range(8))
-            return cls(0, sel, tuple(bool(mask >> i & 1) for i in range(8)), states)
-        raise MalformedPayload(cls.COMMAND, payload, f"data selection {sel} not supported")
+from typing import ClassVar
+
+from protocols.sciencemode4_midlevel import *  # noqa: F403  (re-exported)
+from protocols.sciencemode4_midlevel import (
+    MlGetCurrentData,
+    MlGetCurrentDataAck,
+    MlInit,
+    MlUpdate,
+)
+from protocols.sciencemode4_midlevel import __all__ as _midlevel_names
+from protocols.sciencemode4_params import *  # noqa: F403  (re-exported)
+from protocols.sciencemode4_params import (
+    DEVICE_ID_LENGTH,
+    Command,
+    Empty,
+    ParameterError,
+    Result,
+    ResultAck,
+    UnsupportedCommand,
+    check_int,
+    expect_length,
+)
+from protocols.sciencemode4_params import __all__ as _param_names
 
 
 @dataclass(frozen=True)
@@ -451,10 +55,10 @@ class GetDeviceIdAck:
 
     @classmethod
     def from_payload(cls, payload: bytes) -> GetDeviceIdAck:
-        _expect(cls, payload, 1, exact=False)
+        expect_length(cls, payload, 1, exact=False)
         if payload[0]:
             return cls(payload[0])
-        _expect(cls, payload, 1 + DEVICE_ID_LENGTH)
+        expect_length(cls, payload, 1 + DEVICE_ID_LENGTH)
         text = payload[1:].split(b"\0", 1)[0]
         return cls(0, text.decode("ascii", errors="replace").replace("\ufffd", "?"))
 
@@ -484,48 +88,48 @@ class GetVersionMainAck:
 
     @classmethod
     def from_payload(cls, payload: bytes) -> GetVersionMainAck:
-        _expect(cls, payload, 1, exact=False)
+        expect_length(cls, payload, 1, exact=False)
         if payload[0]:
             return cls(payload[0])
-        _expect(cls, payload, 7)
+        expect_length(cls, payload, 7)
         return cls(0, tuple(payload[1:4]), tuple(payload[4:7]))  # type: ignore[arg-type]
 
 
-class MlInitAck(_Ack):
+class MlInitAck(ResultAck):
     COMMAND: ClassVar[int] = Command.ML_INIT_ACK
 
 
-class MlUpdateAck(_Ack):
+class MlUpdateAck(ResultAck):
     COMMAND: ClassVar[int] = Command.ML_UPDATE_ACK
 
 
-class MlStopAck(_Ack):
+class MlStopAck(ResultAck):
     COMMAND: ClassVar[int] = Command.ML_STOP_ACK
 
 
-class GeneralError(_Ack):
+class GeneralError(ResultAck):
     """Device -> PC, unsolicited."""
 
     COMMAND: ClassVar[int] = Command.GENERAL_ERROR
 
 
-class UnknownCmd(_Ack):
+class UnknownCmd(ResultAck):
     """Device -> PC: the command number was not valid (echoes the packet number)."""
 
     COMMAND: ClassVar[int] = Command.UNKNOWN_CMD
 
 
-class MlStop(_Empty):
+class MlStop(Empty):
     """Mid level off: stimulation stops, high voltage off (40 ms); Ml_Init is needed again."""
 
     COMMAND: ClassVar[int] = Command.ML_STOP
 
 
-class GetDeviceId(_Empty):
+class GetDeviceId(Empty):
     COMMAND: ClassVar[int] = Command.GET_DEVICE_ID
 
 
-class GetVersionMain(_Empty):
+class GetVersionMain(Empty):
     COMMAND: ClassVar[int] = Command.GET_VERSION_MAIN
 
 
@@ -554,42 +158,18 @@ def decode_message(frame: object) -> object:
 
 __all__ = [
     "ACK_FOR",
-    "CHANNELS",
-    "CURRENT_MAX_MA",
     "MESSAGE_TYPES",
-    "PERIOD_MAX_MS",
-    "PERIOD_MIN_MS",
-    "POINT_TIME_MAX_US",
-    "POINT_TIME_MIN_US",
-    "ChannelConfig",
-    "ChannelState",
-    "Command",
-    "DataSelection",
     "GeneralError",
     "GetDeviceId",
     "GetDeviceIdAck",
     "GetVersionMain",
     "GetVersionMainAck",
-    "MalformedPayload",
-    "Message",
-    "MlGetCurrentData",
-    "MlGetCurrentDataAck",
-    "MlInit",
     "MlInitAck",
     "MlStop",
     "MlStopAck",
-    "MlUpdate",
     "MlUpdateAck",
-    "ParameterError",
-    "Point",
-    "ProtocolError",
-    "Result",
     "UnknownCmd",
-    "UnsupportedCommand",
-    "biphasic",
-    "check_int",
     "decode_message",
-    "period_for_frequency",
-    "result_meaning",
-    "state_meaning",
+    *_midlevel_names,
+    *_param_names,
 ]
