@@ -15,6 +15,12 @@ from protocols import sciencemode2 as sm2
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--repeat", type=int, default=100, help="e-stops to time (>= 100)")
+    p.add_argument(
+        "--device",
+        choices=("rehastim2", "p24"),
+        default="rehastim2",
+        help="the stimulator whose emulator receives the stop (default rehastim2)",
+    )
 
 
 def _ms(v: list[float]) -> dict[str, float]:
@@ -34,11 +40,18 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
     repeat = max(args.repeat, 100)
     rng = random.Random(7)
-    stop_cmd = sm2.Command.STOP_CHANNEL_LIST_MODE
-    latencies, acked = [], []
+    device = getattr(args, "device", "rehastim2")
+    if device == "p24":
+        from protocols import sciencemode4 as sm4
+
+        stop_cmd: int = sm4.Command.ML_STOP
+    else:
+        stop_cmd = sm2.Command.STOP_CHANNEL_LIST_MODE
+    latencies, acked, late_pulses = [], [], 0
     with tempfile.TemporaryDirectory() as tmp:
         store, actor, patient_id = open_demo_store(f"sqlite:///{tmp}/bench.db")
-        runner = build_session(store, actor, patient_id, SessionConfig(realtime=True))
+        config = SessionConfig(realtime=True, device=device)
+        runner = build_session(store, actor, patient_id, config)
         runner.settings = type(runner.settings)(
             **{**runner.settings.__dict__, "reset_interval_s": 0.05}
         )
@@ -58,6 +71,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 stops = [e.time for e in emulator.received(stop_cmd) if e.time >= t0]
                 if stops:
                     latencies.append(stops[0] - t0)
+                    period = 1 / runner.settings.frequency_hz
+                    pulses = getattr(emulator, "pulses", [])  # the P24 emulator records them
+                    late_pulses += sum(p.time > t0 + period for p in pulses)
                 if runner.state is State.SAFE_STOP:
                     runner.rearm()
             # Baseline in the same run: a plain stop() that also waits for the device's ack.
@@ -70,8 +86,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             runner.close()
             store.close()
     return {
+        "device": device,
         "clock": "real (time.monotonic); latency = e-stop call to the emulator's receipt of "
-        "StopChannelListMode",
+        + ("Ml_Stop" if device == "p24" else "StopChannelListMode"),
+        **({"pulses_later_than_one_period": late_pulses} if device == "p24" else {}),
         "estop_to_stop_frame": _ms(latencies),
         "baseline_stop_with_ack_roundtrip": _ms(acked),
         "target_p99_ms": 10,
