@@ -143,3 +143,31 @@ def test_settings_are_checked_against_the_chosen_device(make_runner, demo):
         DEVICES["rehastim2"].check(limits, channel=1, current_mA=140, frequency_hz=25.0)
     with pytest.raises(DeviceRangeError, match="unknown stimulator"):
         make_runner(device="rehastim9")
+
+
+def test_a_serial_rig_with_a_p24_on_its_port(demo):
+    """The clinic's path (`hardware="serial"`): the P24 driver on the given port, identified and
+    initialised; here the port is the emulator's URL and the encoder a virtual CAN node."""
+    from drivers.mock.encoder import EncoderEmulator, unique_channel
+    from drivers.mock.p24 import create_emulator, remove_emulator
+    from fesapp.session.setup import SessionConfig, build_session
+
+    store, actor, patient_id = demo
+    emulator = create_emulator("clinic-p24", device_id="P24-CLINIC")
+    channel = unique_channel()
+    encoder = EncoderEmulator(channel, 1)
+    config = SessionConfig(
+        hardware="serial", serial_url="mock-p24://clinic-p24", can_interface="virtual",
+        can_channel=channel, device="p24",
+    )  # fmt: skip
+    runner = build_session(store, actor, patient_id, config)
+    try:
+        assert runner.rig.kind == "hardware" and runner.rig.description["device"] == "p24"
+        assert runner.rig.stimulator.device_id == "P24-CLINIC"
+        assert emulator.state == "initialised"  # Ml_Init sent, nothing delivered
+        assert emulator.pulses == []
+    finally:
+        runner.close()
+        encoder.close()
+        remove_emulator("clinic-p24")
+    assert emulator.state == "uninitialised"
