@@ -62,6 +62,11 @@ SIGNAL_NAMES = (
 )
 # Stored when known, never required: the intended movement B* r~ (simulated patients only).
 OPTIONAL_SIGNAL_NAMES = ("intention",)
+# Clinical record (migration 0004): body sides, skin states of the skin check, the default
+# comfort limit (a rating at or above it on the 0-10 numeric rating scale asks to continue).
+SIDES = ("left", "right")
+SKIN_STATES = ("intact", "redness", "irritation", "lesion")
+DEFAULT_COMFORT_LIMIT = 7
 
 
 class UTCDateTime(TypeDecorator[dt.datetime]):
@@ -106,13 +111,24 @@ class Therapist(Base):
 
 
 class Patient(Base):
-    """A patient known only by a pseudonym code; names live in `PatientIdentity`."""
+    """A patient known only by a pseudonym code; names live in `PatientIdentity`.
+
+    `comfort_limit`: a comfort rating (0-10 NRS) at or above it asks whether to continue.
+    `archived_at`: set when archived (hidden from lists, kept; an admin may restore it).
+    """
 
     __tablename__ = "patients"
+    __table_args__ = (
+        CheckConstraint("comfort_limit >= 0 AND comfort_limit <= 10", name="comfort_limit"),
+    )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     code: Mapped[str] = mapped_column(String(64), unique=True)
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime)
+    comfort_limit: Mapped[int] = mapped_column(
+        Integer, default=DEFAULT_COMFORT_LIMIT, server_default=str(DEFAULT_COMFORT_LIMIT)
+    )
+    archived_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime)
 
     limits_versions: Mapped[list[LimitsVersion]] = relationship(
         back_populates="patient", order_by="LimitsVersion.version"
@@ -335,3 +351,58 @@ class AuditEntry(Base):
     field: Mapped[str] = mapped_column(String(64))
     old_value: Mapped[str | None] = mapped_column(Text)
     new_value: Mapped[str | None] = mapped_column(Text)
+
+
+class TrialRating(Base):
+    """The patient's comfort rating of one trial (0-10 NRS; None = skipped) and a short note.
+
+    `trial_index` (as in `Event`) names a stored trial of the session; the repository checks it.
+    Changed only through the repository, which audits every field.
+    """
+
+    __tablename__ = "trial_ratings"
+    __table_args__ = (
+        UniqueConstraint("session_id", "trial_index"),
+        CheckConstraint("rating IS NULL OR (rating >= 0 AND rating <= 10)", name="rating"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("sessions.id"), index=True)
+    trial_index: Mapped[int] = mapped_column(Integer)
+    rating: Mapped[int | None] = mapped_column(Integer)
+    note: Mapped[str | None] = mapped_column(Text)
+    rated_at: Mapped[dt.datetime] = mapped_column(UTCDateTime)
+    rated_by_id: Mapped[int | None] = mapped_column(ForeignKey("therapists.id"))
+
+
+class SessionRecord(Base):
+    """The chart of one session: electrode placement, skin check before and after, notes.
+
+    One row per session, created by the first form saved; every change is audited per field.
+    `channel` is the stimulation channel the electrodes are on.
+    """
+
+    __tablename__ = "session_records"
+    __table_args__ = (
+        CheckConstraint(f"side IS NULL OR {_in('side', SIDES)}", name="side"),
+        CheckConstraint(
+            f"skin_before IS NULL OR {_in('skin_before', SKIN_STATES)}", name="skin_before"
+        ),
+        CheckConstraint(
+            f"skin_after IS NULL OR {_in('skin_after', SKIN_STATES)}", name="skin_after"
+        ),
+        CheckConstraint("channel IS NULL OR (channel >= 1 AND channel <= 8)", name="channel"),
+    )
+
+    session_id: Mapped[int] = mapped_column(ForeignKey("sessions.id"), primary_key=True)
+    channel: Mapped[int | None] = mapped_column(Integer)
+    muscle: Mapped[str | None] = mapped_column(String(64))
+    side: Mapped[str | None] = mapped_column(String(8))
+    electrode_size: Mapped[str | None] = mapped_column(String(32))
+    positions: Mapped[str | None] = mapped_column(Text)
+    skin_before: Mapped[str | None] = mapped_column(String(16))
+    skin_before_note: Mapped[str | None] = mapped_column(Text)
+    skin_after: Mapped[str | None] = mapped_column(String(16))
+    skin_after_note: Mapped[str | None] = mapped_column(Text)
+    notes: Mapped[str | None] = mapped_column(Text)
+    updated_at: Mapped[dt.datetime] = mapped_column(UTCDateTime)

@@ -62,14 +62,22 @@ class PatientsMixin(RepositoryBase):
             raise NotFound(f"no patient with code {code!r}")
         return patient
 
-    def list_patients(self) -> list[Patient]:
-        return list(self.db.scalars(select(Patient).order_by(Patient.code)))
+    def list_patients(self, *, include_archived: bool = False) -> list[Patient]:
+        """Patients by code; archived ones only with include_archived."""
+        query = select(Patient).order_by(Patient.code)
+        if not include_archived:
+            query = query.where(Patient.archived_at.is_(None))
+        return list(self.db.scalars(query))
 
-    def search_patients(self, text: str, *, include_names: bool = False) -> list[Patient]:
+    def search_patients(
+        self, text: str, *, include_names: bool = False, include_archived: bool = False
+    ) -> list[Patient]:
         """Patients whose code (or, with include_names, identity name) contains `text`,
-        case-insensitively."""
+        case-insensitively; archived ones only with include_archived."""
         needle = text.strip().lower()
         query = select(Patient).order_by(Patient.code)
+        if not include_archived:
+            query = query.where(Patient.archived_at.is_(None))
         match_code = func.lower(Patient.code).contains(needle, autoescape=True)  # % and _ literal
         if include_names:
             query = query.outerjoin(PatientIdentity, PatientIdentity.patient_id == Patient.id)

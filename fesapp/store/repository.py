@@ -27,10 +27,11 @@ from fesapp.store.db import make_engine
 from fesapp.store.migrate import upgrade_engine_checked
 from fesapp.store.models import AuditEntry
 from fesapp.store.patients import PatientsMixin
+from fesapp.store.records import RecordsMixin
 from fesapp.store.sessions import SessionsMixin
 
 
-class Repository(PatientsMixin, AccountsMixin, SessionsMixin):
+class Repository(PatientsMixin, AccountsMixin, SessionsMixin, RecordsMixin):
     """All data operations, bound to one Session of one unit of work (see the mixins)."""
 
     def audit_entries(
