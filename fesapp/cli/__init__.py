@@ -17,6 +17,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "simulate",
     "session",
     "export",
+    "report",
     "bank",
     "db",
     "user",

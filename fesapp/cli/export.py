@@ -2,7 +2,8 @@
 
 Writes the report files of one stored session and prints their paths. Progress goes to stderr
 once an export has taken more than a second (HTML and PDF draw figures; CSV and JSON are quick).
-The database is read as the system actor `system:cli:<os user>`; identity is never read.
+Needs a login when the database has accounts (FESAPP_USER/FESAPP_PASSWORD, or asked; `--mock`:
+the demo account); every export writes an audit row. Identity is never read.
 """
 
 from __future__ import annotations
@@ -64,24 +65,17 @@ class StderrProgress:
 
 
 def run_export(args: argparse.Namespace) -> int:
-    from fesapp.cli.user import _actor
+    from fesapp.cli.login import logged_in_store
     from fesapp.report import ExportError, export_session
-    from fesapp.store import StoreError, open_store
+    from fesapp.store import StoreError
 
-    url = args.db
-    if args.mock:
-        if url:
-            raise UsageError("give either --db or --mock, not both")
-        from fesapp.demo import demo_url
-
-        url = demo_url()
-    try:
-        with open_store(url) as store:
+    with logged_in_store(args.db, args.mock) as (store, actor):  # a login: exports are audited
+        try:
             paths = export_session(
-                store, _actor(), args.session_id, args.format, args.out, StderrProgress()
+                store, actor, args.session_id, args.format, args.out, StderrProgress()
             )
-    except (ExportError, StoreError) as exc:
-        raise UsageError(str(exc)) from exc
+        except (ExportError, StoreError) as exc:
+            raise UsageError(str(exc)) from exc
     for path in paths:
         print(path)
     return 0

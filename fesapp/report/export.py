@@ -78,10 +78,17 @@ def export_session(
 
     Returns the paths written (`session-<id>.html|.pdf|.json`, or for csv
     `session-<id>-trials.csv`, `-signals.csv`, `-events.csv`). `progress(done, total, what)` is
-    called after each step (each figure, page or file). Raises UnknownFormat, UnknownSession,
-    OutputNotWritable (all ExportError) with a message for the user.
+    called after each step (each figure, page or file). Every export is audited (who, what,
+    where); an archived patient's sessions only an admin may export. Raises UnknownFormat,
+    UnknownSession, OutputNotWritable, ExportRefused (all ExportError) with a message for the
+    user.
     """
+    from fesapp.report.patient_export import audit_export, check_may_export_session
+
     _check_format(fmt)
     prepare_directory(out_dir)  # before reading: a bad directory fails fast
     report = load_report(store, actor, session_id)
-    return write_report(report, fmt, out_dir, progress)
+    check_may_export_session(store, actor, session_id)
+    paths = write_report(report, fmt, out_dir, progress)
+    audit_export(store, actor, "session", session_id, fmt, out_dir, paths)  # who, what, where
+    return paths

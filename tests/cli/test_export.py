@@ -21,6 +21,16 @@ def url(tmp_path_factory) -> str:
     return session.url
 
 
+@pytest.fixture(autouse=True)
+def logged_in(monkeypatch) -> None:
+    """Exports need a login (see tests/cli/test_report_cli.py for the refusals)."""
+    from tests.report.builders import THERAPIST
+    from tests.store.factories import PASSWORD
+
+    monkeypatch.setenv("FESAPP_USER", THERAPIST)
+    monkeypatch.setenv("FESAPP_PASSWORD", PASSWORD)
+
+
 def run(*argv: str) -> int:
     return fesapp.cli.main(["export", *argv])
 

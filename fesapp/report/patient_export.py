@@ -1,0 +1,120 @@
+"""Export a patient's progress report, and the permission check and audit row of every export.
+
+`export_patient(store, actor, code, fmt, out_dir)` is the call behind `fesapp report patient`
+and the TUI's Progress screen. Every export (session or patient) first checks that the actor may
+open the patient (an archived patient: admins only) and, once its files are written, stores one
+audit row: who (the actor), what (kind, id, format, file names), where (the directory).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from fesapp.report.output import ExportError, Progress, Steps, prepare_directory
+from fesapp.report.progress import PatientProgress, session_progress
+from fesapp.report.progress_doc import write_html, write_pdf
+from fesapp.report.progress_files import write_csv, write_json
+from fesapp.report.render import ReproducibilityError, generated_at
+from fesapp.store import Actor, NotFound, PermissionDenied, Store
+
+Writer = Callable[[PatientProgress, Path, Steps], list[Path]]
+WRITERS: dict[str, tuple[Writer, int]] = {  # format -> (writer, steps)
+    "html": (write_html, 2),
+    "pdf": (write_pdf, 2),
+    "csv": (write_csv, 2),
+    "json": (write_json, 1),
+}
+PATIENT_FORMATS: tuple[str, ...] = tuple(WRITERS)
+
+
+class UnknownPatient(ExportError):
+    """No patient with that pseudonym code."""
+
+
+class ExportRefused(ExportError):
+    """The actor may not export this patient (e.g. an archived patient, not an admin)."""
+
+
+def check_may_export(store: Store, actor: Actor, patient_id: int) -> None:
+    with store.unit_of_work(actor) as repo:
+        try:
+            repo.open_patient(patient_id)
+        except PermissionDenied as exc:
+            raise ExportRefused(f"export refused: {exc}") from exc
+
+
+def check_may_export_session(store: Store, actor: Actor, session_id: int) -> None:
+    """ExportRefused unless the actor may open the session's patient (NotFound passes: the
+    caller reports an unknown session its own way)."""
+    with store.unit_of_work(actor) as repo:
+        try:
+            patient_id = repo.get_session(session_id).patient_id
+        except NotFound:
+            return
+    check_may_export(store, actor, patient_id)
+
+
+def audit_export(
+    store: Store,
+    actor: Actor,
+    kind: str,
+    entity_id: int,
+    fmt: str,
+    out_dir: Path | str,
+    files: Sequence[Path],
+) -> None:
+    with store.unit_of_work(actor) as repo:
+        repo.record_export(kind, entity_id, fmt, out_dir, files)
+
+
+def load_progress(store: Store, actor: Actor, code: str) -> tuple[int, PatientProgress]:
+    """The patient's id and progress (UnknownPatient, ExportRefused)."""
+    with store.unit_of_work(actor) as repo:
+        try:
+            patient = repo.get_patient_by_code(code)
+        except NotFound as exc:
+            raise UnknownPatient(f"no patient with code {code!r} in {store.url}") from exc
+        try:
+            repo.open_patient(patient.id)
+        except PermissionDenied as exc:
+            raise ExportRefused(f"export refused: {exc}") from exc
+        sessions = []
+        for s in repo.list_sessions(patient.id):
+            loaded = repo.load_session(s.id)
+            sessions.append(
+                session_progress(loaded, repo.list_ratings(s.id), repo.get_session_record(s.id))
+            )
+        progress = PatientProgress(
+            patient_code=patient.code,
+            comfort_limit=patient.comfort_limit,
+            archived=patient.archived_at is not None,
+            sessions=tuple(sessions),
+        )
+        return patient.id, progress
+
+
+def export_patient(
+    store: Store,
+    actor: Actor,
+    code: str,
+    fmt: str,
+    out_dir: Path | str,
+    progress: Progress | None = None,
+) -> list[Path]:
+    """Write the progress report of patient `code` as `fmt` into `out_dir`; audited."""
+    entry = WRITERS.get(fmt) if isinstance(fmt, str) else None
+    if entry is None:
+        raise ExportError(
+            f"unknown report format {fmt!r}; choose one of {', '.join(PATIENT_FORMATS)}"
+        )
+    try:
+        generated_at()
+    except ReproducibilityError as exc:
+        raise ExportError(str(exc)) from exc
+    patient_id, report = load_progress(store, actor, code)
+    out = prepare_directory(out_dir)
+    writer, steps = entry
+    paths = writer(report, out, Steps(steps, progress))
+    audit_export(store, actor, "patient", patient_id, fmt, out, paths)
+    return paths

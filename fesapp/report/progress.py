@@ -1,0 +1,180 @@
+"""The patient's progress across sessions: plain values built from stored data only.
+
+Per session (definitions shared by every format and the TUI's Progress screen):
+- voluntary-only error: RMS over samples of (reference - angle) of trial 0, the voluntary-only
+  calibration trial, in degrees. Its reference is the one the controller selected in the
+  session's final trial (its best estimate of the movement the patient intends), so that the
+  unassisted and the assisted movement are measured against the same movement.
+- final error: RMS of (reference - angle) of the last complete stimulated trial, in degrees.
+- where the intended movement is stored (simulated patients), both also against it (`_intent`).
+- k (voluntary effort) and T (movement duration, in seconds) of the model the controller
+  selected in its last trial that had one.
+- the dose of `fesapp.report.dose`; the comfort ratings (0-10 NRS) and the session chart.
+The patient appears by pseudonym code only: nothing here reads the identity table.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from fesapp.report.dose import Dose, session_dose
+from fesapp.store.models import SessionRecord, TherapySession, Trial, TrialRating
+from fesapp.store.records import COMFORT_EVENT, RECORD_FIELDS
+
+INTENTION = "intention"
+
+
+def rms_deg(target: np.ndarray, angle: np.ndarray) -> float | None:
+    """RMS of (target - angle) over the common samples of the first joint, in degrees."""
+    a = np.asarray(target, float).reshape(len(target), -1)[:, 0]
+    b = np.asarray(angle, float).reshape(len(angle), -1)[:, 0]
+    n = min(len(a), len(b))
+    if n == 0:
+        return None
+    value = math.degrees(float(np.sqrt(np.mean((a[:n] - b[:n]) ** 2))))
+    return value if math.isfinite(value) else None
+
+
+@dataclass(frozen=True)
+class RatingInfo:
+    trial_index: int
+    rating: int | None  # None: skipped
+    note: str | None
+
+
+@dataclass(frozen=True)
+class ChartInfo:
+    """The session chart: electrode placement, skin checks, notes (None = not recorded)."""
+
+    channel: int | None
+    muscle: str | None
+    side: str | None
+    electrode_size: str | None
+    positions: str | None
+    skin_before: str | None
+    skin_before_note: str | None
+    skin_after: str | None
+    skin_after_note: str | None
+    notes: str | None
+
+
+@dataclass(frozen=True)
+class SessionProgress:
+    session_id: int
+    started_at: dt.datetime
+    ended_at: dt.datetime | None
+    status: str
+    therapist: str
+    n_trials: int
+    n_aborted: int
+    voluntary_error_deg: float | None
+    voluntary_error_intent_deg: float | None
+    final_trial: int | None
+    final_error_deg: float | None
+    final_error_intent_deg: float | None
+    k: float | None
+    T_s: float | None
+    dose: Dose
+    ratings: tuple[RatingInfo, ...]
+    comfort_warnings: int  # ratings at or above the comfort limit
+    chart: ChartInfo | None
+
+    @property
+    def rated(self) -> tuple[int, ...]:
+        return tuple(r.rating for r in self.ratings if r.rating is not None)
+
+    @property
+    def comfort_max(self) -> int | None:
+        return max(self.rated) if self.rated else None
+
+    @property
+    def comfort_mean(self) -> float | None:
+        return sum(self.rated) / len(self.rated) if self.rated else None
+
+    @property
+    def date(self) -> str:
+        return self.started_at.astimezone(dt.UTC).strftime("%Y-%m-%d")
+
+
+@dataclass(frozen=True)
+class PatientProgress:
+    patient_code: str
+    comfort_limit: int
+    archived: bool
+    sessions: tuple[SessionProgress, ...]
+
+    @property
+    def title(self) -> str:
+        return f"FES progress - patient {self.patient_code}"
+
+
+def _signals(trial: Trial) -> dict[str, np.ndarray]:
+    return {sig.name: sig.array() for sig in trial.signals}
+
+
+def _ts(config: Mapping[str, Any]) -> float | None:
+    value = (config.get("task") or {}).get("Ts")
+    return float(value) if isinstance(value, int | float) and value > 0 else None
+
+
+def session_progress(
+    session: TherapySession,
+    ratings: list[TrialRating],
+    record: SessionRecord | None,
+) -> SessionProgress:
+    """One session's progress values; `session` loaded with `Repository.load_session`."""
+    config = dict(session.config or {})
+    signals = {t.trial_index: _signals(t) for t in session.trials}
+    complete = [t for t in session.trials if t.status == "complete" and t.trial_index > 0]
+    final = complete[-1] if complete else None
+    final_sig = signals[final.trial_index] if final is not None else {}
+    voluntary = (
+        signals.get(0)
+        if any(t.trial_index == 0 and t.status == "complete" for t in session.trials)
+        else None
+    )
+
+    def error(sig: Mapping[str, np.ndarray] | None, target: Mapping[str, np.ndarray], name: str):
+        if not sig or "angle" not in sig or name not in target:
+            return None
+        return rms_deg(target[name], sig["angle"])
+
+    selected = None
+    for t in session.trials:
+        if t.selected_candidate is not None:
+            selected = t.selected_candidate
+    model = next((c for c in session.candidates if c.candidate_index == selected), None)
+    ts = _ts(config)
+    chart = None
+    if record is not None:
+        chart = ChartInfo(**{f: getattr(record, f) for f in RECORD_FIELDS})
+    warnings = sum(
+        e.kind == "warning" and (e.detail or {}).get("what") == COMFORT_EVENT
+        for e in session.events
+    )
+    return SessionProgress(
+        session_id=session.id,
+        started_at=session.started_at,
+        ended_at=session.ended_at,
+        status=session.status,
+        therapist=session.therapist.username,
+        n_trials=len(session.trials),
+        n_aborted=sum(t.status == "aborted" for t in session.trials),
+        voluntary_error_deg=error(voluntary, final_sig, "reference"),
+        voluntary_error_intent_deg=error(voluntary, voluntary or {}, INTENTION),
+        final_trial=None if final is None else final.trial_index,
+        final_error_deg=error(final_sig, final_sig, "reference"),
+        final_error_intent_deg=error(final_sig, final_sig, INTENTION),
+        k=None if model is None else float(model.k),
+        T_s=None if model is None or ts is None else model.T * ts,
+        dose=session_dose(config, [signals[t.trial_index] for t in session.trials]),
+        ratings=tuple(RatingInfo(r.trial_index, r.rating, r.note) for r in ratings),
+        comfort_warnings=int(warnings),
+        chart=chart,
+    )
