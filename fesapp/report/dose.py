@@ -55,7 +55,7 @@ def _positive(value: Any) -> float | None:
 
 def _channel_numbers(config: Mapping[str, Any], n: int) -> list[int]:
     stim = config.get("stimulation") or {}
-    listed = stim.get("channels")
+    listed = stim.get("channels") or (config.get("hardware") or {}).get("channels")
     if isinstance(listed, list) and len(listed) == n and all(isinstance(c, int) for c in listed):
         return list(listed)
     if n == 1 and isinstance(stim.get("channel"), int):
@@ -119,7 +119,7 @@ def session_dose(config: Mapping[str, Any], trials: Sequence[Mapping[str, np.nda
     pws = [c.max_pulse_width_us for c in channels if c.max_pulse_width_us is not None]
     currents = [c.max_current_ma for c in channels if c.max_current_ma is not None]
     return Dose(
-        stimulated_time_s=0.0 if ts is None else samples * ts,
+        stimulated_time_s=0.0 if ts is None else round(samples * ts, 9),  # no float dust
         stimulated_repetitions=reps,
         channels=channels,
         max_pulse_width_us=max(pws) if pws else None,
