@@ -50,9 +50,7 @@ def run_patient(args: argparse.Namespace) -> int:
 
     with logged_in_store(args.db, args.mock) as (store, actor):
         try:
-            paths = export_patient(
-                store, actor, args.code, args.format, args.out, StderrProgress()
-            )
+            paths = export_patient(store, actor, args.code, args.format, args.out, StderrProgress())
         except (ExportError, StoreError) as exc:
             raise UsageError(str(exc)) from exc
     for path in paths:
