@@ -100,8 +100,23 @@ class FesApp(App[None]):
     # --- e-stop -----------------------------------------------------------------------------
     def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
         # Space types a space in a text field unless a session is live: then it is the e-stop.
-        typing_text = isinstance(self.focused, Input) and not self.session_live
+        typing_text = isinstance(self.focused, Input) and (
+            not self.session_live or self._typing_between_trials()
+        )
         return not (action == "estop_space" and typing_text)
+
+    def _typing_between_trials(self) -> bool:
+        # Notes and the session chart are typed while nothing stimulates: there Space types
+        # (Escape stays the e-stop); in a trial or calibration Space is the e-stop again.
+        from fesapp.tui.screens.rating import BETWEEN_TRIALS
+
+        runner, focused = self.runner, self.focused
+        return (
+            runner is not None
+            and focused is not None
+            and focused.has_class(BETWEEN_TRIALS)
+            and runner.state not in (State.TRIAL, State.CALIBRATION)
+        )
 
     def action_estop_space(self) -> None:
         self.action_estop()

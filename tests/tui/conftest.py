@@ -47,6 +47,8 @@ def make_app(seeded, monkeypatch):
 
     # Tests press T as soon as the state is READY; the key-repeat guard has its own test.
     monkeypatch.setattr(LiveSessionScreen, "REPEAT_GUARD_S", 0.0)
+    # The session-chart forms have their own tests (test_clinical_record.py).
+    monkeypatch.setattr(LiveSessionScreen, "ASK_CHART", False)
 
     def make(**kwargs):
         options = {

@@ -3,8 +3,9 @@
 Keys (each only in the state where it makes sense; the footer greys out the others):
 C calibration (trial 0, voluntary only, no stimulation; again if it was stopped) · T the next
 stimulated trial (READY and calibrated only, never automatic) · R re-arm after a safe stop
-(asks first) · E end the session (asks first). Space/Escape (the app's e-stop) work here as
-everywhere.
+(asks first) · E end the session (asks first) · P electrodes and skin check (also asked at the
+start; skin after and notes are asked at the end). After each stimulated trial the comfort rating
+bar (see `rating`) takes 0-9/+ or S. Space/Escape (the app's e-stop) work here as everywhere.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from fesapp.session.runner import SessionRunner, TrialSummary
 from fesapp.session.setup import SessionConfig
 from fesapp.session.state import State, TransitionError
 from fesapp.tui.screens.confirm import ConfirmScreen
+from fesapp.tui.screens.rating import RatingBar
 from fesapp.tui.widgets.banner import StateBanner
 from fesapp.tui.widgets.plot import LinePlot
 from fesapp.tui.widgets.topbar import TopBar
@@ -55,12 +57,15 @@ class LiveSessionScreen(Screen[None]):
     # A held key auto-repeats: T pressed within this time after the state became READY (or a
     # trial was refused) is taken for the repeat of the previous press, not a new decision.
     REPEAT_GUARD_S: ClassVar[float] = 1.0
+    # The session chart is asked at the start and at the end (tests of other flows turn it off).
+    ASK_CHART: ClassVar[bool] = True
 
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("c", "calibrate", "Calibrate (trial 0)"),
         Binding("t", "trial", "Start trial"),
         Binding("r", "rearm", "Re-arm"),
         Binding("e", "end", "End session"),
+        Binding("p", "chart", "Electrodes"),
     ]
 
     def __init__(self, patient_id: int, code: str, config: SessionConfig) -> None:
@@ -109,6 +114,7 @@ class LiveSessionScreen(Screen[None]):
                 yield Static(model_text(None), id="model")
                 yield Static("[b]Five lowest residuals[/b]")
                 yield DataTable(id="residuals", cursor_type="none")
+        yield RatingBar(self._comfort_limit_reached, id="rating")
         yield DataTable(id="trials", cursor_type="none", zebra_stripes=True)
         yield Footer()
 
@@ -120,6 +126,8 @@ class LiveSessionScreen(Screen[None]):
         self.runner.listeners.append(self._listener)
         self.set_interval(POLL_S, self.poll)
         self.poll()
+        if self.ASK_CHART:
+            self.action_chart()
 
     def on_unmount(self) -> None:
         runner = self.app.runner
@@ -168,6 +176,8 @@ class LiveSessionScreen(Screen[None]):
             self.runner.start_trial()  # its own thread; results come as listener events
         except TransitionError as exc:
             self.notify(str(exc), severity="warning")
+        else:
+            self.query_one(RatingBar).skip()  # going on without a rating skips it
         self.poll()
 
     def action_rearm(self) -> None:
@@ -222,6 +232,41 @@ class LiveSessionScreen(Screen[None]):
 
         self.app.release_runner()
         self.app.switch_screen(HistoryScreen(self.patient_id, session_id, offer_export=True))
+        if self.ASK_CHART and session_id is not None:
+            from fesapp.tui.screens.chart import SessionChartScreen
+
+            self.app.push_screen(SessionChartScreen(session_id, "end"))
+
+    # --- the clinical record ------------------------------------------------------------------
+    def action_chart(self) -> None:
+        from fesapp.tui.screens.chart import SessionChartScreen
+
+        session_id = self.runner.recorder.session_id
+        if session_id is not None:
+            self.app.push_screen(SessionChartScreen(session_id, "start"))
+
+    def _comfort_limit_reached(self, trial: int, outcome) -> None:
+        from fesapp.tui.screens.rating import store_decision
+
+        def answer(go_on: bool | None) -> None:
+            session_id = self.runner.recorder.session_id
+            if session_id is not None:
+                store_decision(self.app.store, self.app.actor, session_id, trial, bool(go_on))
+            if not go_on and self.check_action("end", ()):
+                self.busy = True
+                self.refresh_bindings()
+                self.end()
+
+        self.app.push_screen(
+            ConfirmScreen(
+                f"Comfort {outcome.rating} is at or above this patient's limit "
+                f"({outcome.comfort_limit}).\n\nCheck the patient and the skin. Continue the "
+                "session?",
+                "Continue (Y)",
+                "End session (N)",
+            ),
+            answer,
+        )
 
     def _not_busy(self) -> None:
         self.busy = False
@@ -274,6 +319,9 @@ class LiveSessionScreen(Screen[None]):
             table.add_row(*trial_cells(s))
             table.move_cursor(row=table.row_count - 1)
         last = summaries[-1]
+        session_id = self.runner.recorder.session_id
+        if last.index > 0 and session_id is not None:  # stimulated trials: ask for comfort
+            self.query_one(RatingBar).ask(session_id, last.index)
         r = last.result
         self._plot(r.reference, r.angle, r.pulse_us, r.samples)
         if last.update is not None:

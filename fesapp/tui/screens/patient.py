@@ -19,6 +19,8 @@ class PatientScreen(Screen[None]):
         Binding("s", "new_session", "New session"),
         Binding("l", "limits", "Limits"),
         Binding("h", "history", "History"),
+        Binding("g", "progress", "Progress"),
+        Binding("a", "archive", "Archive"),
         Binding("ctrl+b", "back", "Back"),
     ]
 
@@ -100,6 +102,18 @@ class PatientScreen(Screen[None]):
         from fesapp.tui.screens.history import HistoryScreen
 
         self.app.push_screen(HistoryScreen(self.patient_id))
+
+    def action_progress(self) -> None:
+        from fesapp.tui.screens.progress import ProgressScreen
+
+        if self.overview is not None:
+            self.app.push_screen(ProgressScreen(self.overview.code))
+
+    def action_archive(self) -> None:
+        from fesapp.tui.screens.archive import ask_archive
+
+        if self.overview is not None:
+            ask_archive(self, self.patient_id, self.overview.code, self.app.pop_screen)
 
     def action_back(self) -> None:
         self.app.pop_screen()

@@ -56,6 +56,7 @@ class PatientsScreen(Screen[None]):
         Binding("ctrl+n", "new_patient", "New patient"),
         Binding("ctrl+f", "search", "Search"),
         Binding("ctrl+l", "logout", "Log out"),
+        Binding("ctrl+r", "archived", "Archived (admin)"),
     ]
 
     def compose(self) -> ComposeResult:
@@ -95,6 +96,14 @@ class PatientsScreen(Screen[None]):
         from fesapp.tui.screens.patient import PatientScreen
 
         self.app.push_screen(PatientScreen(int(event.row_key.value)))
+
+    def action_archived(self) -> None:
+        from fesapp.tui.screens.archive import ArchivedPatientsScreen
+
+        if not (self.app.actor and self.app.actor.is_admin):
+            self.notify("Only an administrator sees and restores archived patients.")
+            return
+        self.app.push_screen(ArchivedPatientsScreen())
 
     def action_logout(self) -> None:
         self.app.log_out()
