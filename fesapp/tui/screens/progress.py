@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
+from rich.markup import escape
 from textual import work
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
@@ -84,10 +85,8 @@ class ProgressScreen(Screen[None]):
         notes = []
         for s in p.sessions:
             notes.append(f"[b]Session {s.session_id}, {s.date}[/b]")
-            notes += [f"  {label}: {text}" for label, text in chart_lines(s)]
-        self.query_one("#progress-notes", Static).update(
-            "\n".join(notes) or "No sessions yet.", markup=True
-        )
+            notes += [f"  {label}: {escape(text)}" for label, text in chart_lines(s)]
+        self.query_one("#progress-notes", Static).update("\n".join(notes) or "No sessions yet.")
 
     def action_export(self) -> None:
         self.app.push_screen(ProgressExportScreen(self.code))
