@@ -34,7 +34,7 @@ def test_0004_down_keeps_patients_and_up_gives_the_default_limit(db_url: str) ->
         columns = {c["name"] for c in inspect(engine).get_columns("patients")}
         assert {"comfort_limit", "archived_at"}.isdisjoint(columns)
         upgrade_engine(engine)
-        assert NEW_TABLES <= set(inspect(engine).get_table_names())
+        assert set(inspect(engine).get_table_names()) >= NEW_TABLES
         with engine.connect() as conn:
             row = conn.execute(text("SELECT code, comfort_limit, archived_at FROM patients")).one()
         assert tuple(row) == ("P-1", 7, None)  # the record survives; archive was undone
