@@ -140,6 +140,8 @@ async def test_chart_forms_at_session_start_and_end(make_app, seeded, monkeypatc
         await pilot.press("e", "y")
         await until(pilot, lambda: isinstance(app.screen, SessionChartScreen), what="end form")
         end = app.screen
+        dose = str(end.query_one("#chart-dose").render())
+        assert dose.startswith("Dose: ") and "0 repetitions" in dose  # calibration only
         end.query_one("#chart-skin_after").value = "redness"
         end.query_one("#chart-notes").value = "good effort; rests needed"
         await pilot.press("ctrl+s")

@@ -60,6 +60,34 @@ def load_chart(store: Store, actor: Actor, session_id: int) -> dict[str, Any]:
         return {f: getattr(row, f) for f in START_FIELDS + END_FIELDS}
 
 
+def dose_text(store: Store, actor: Actor, session_id: int) -> str:
+    """The session's dose in one sentence, computed from its stored trials."""
+    from fesapp.report.dose import session_dose
+
+    with store.unit_of_work(actor) as repo:
+        session = repo.load_session(session_id)
+        signals = [{s.name: s.array() for s in t.signals} for t in session.trials]
+        dose = session_dose(dict(session.config or {}), signals)
+    charge = (
+        ", ".join(
+            f"channel {c.channel} {c.charge_uc:.0f} uC"
+            if c.charge_uc is not None
+            else f"channel {c.channel} charge not known"
+            for c in dose.channels
+        )
+        or "no stimulation"
+    )
+    top = (
+        f"; highest {dose.max_pulse_width_us:g} us at {dose.max_current_ma:g} mA"
+        if dose.max_pulse_width_us is not None and dose.max_current_ma is not None
+        else ""
+    )
+    return (
+        f"Dose: {dose.stimulated_time_s:.1f} s of stimulation in "
+        f"{dose.stimulated_repetitions} repetitions; {charge}{top}."
+    )
+
+
 def save_chart(store: Store, actor: Actor, session_id: int, values: dict[str, Any]) -> None:
     with store.unit_of_work(actor) as repo:
         repo.save_session_record(session_id, **values)
@@ -123,6 +151,9 @@ class SessionChartScreen(ModalScreen[bool]):
                 "Skin note", Input(_text(v.get(f"skin_{skin}_note")), id=f"chart-skin_{skin}_note")
             )
             if self.part == "end":
+                yield Static(
+                    dose_text(self.app.store, self.app.actor, self.session_id), id="chart-dose"
+                )
                 yield from self._row(
                     "Notes", Input(_text(v.get("notes")), id="chart-notes",
                                    placeholder="the therapist's notes on this session"),
