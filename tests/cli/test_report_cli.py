@@ -149,3 +149,12 @@ def test_unknown_patient_and_both_db_and_mock(as_demo, tmp_path, capsys) -> None
     args = ("DEMO-001", "--mock", "--db", as_demo, "--format", "json", "--out", str(tmp_path))
     assert report(*args) == 2
     assert "either --db or --mock" in capsys.readouterr().err
+
+
+def test_cli_session_export_is_audited(as_demo, tmp_path, capsys) -> None:
+    before = len(_exports(as_demo))
+    assert (
+        fesapp.cli.main(["export", "2", "--mock", "--format", "csv", "--out", str(tmp_path)]) == 0
+    )
+    actor, field, value = _exports(as_demo)[before]
+    assert (actor, field, len(value["files"])) == (DEMO_USERNAME, "session_report", 3)

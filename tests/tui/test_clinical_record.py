@@ -233,3 +233,47 @@ async def test_archive_hides_the_patient_and_an_admin_restores_it(make_app, seed
     with seeded.store.unit_of_work(seeded.admin) as repo:
         fields = [a.field for a in repo.audit_entries("patient", seeded.patient_id)]
     assert fields.count("archived_at") == 2
+
+
+@sync
+async def test_comfort_limit_is_set_on_the_patient_page(make_app, seeded):
+    from fesapp.tui.screens.rating import ComfortLimitScreen
+
+    app = make_app()
+    async with app.run_test(size=SIZE) as pilot:
+        await login(pilot)
+        await pilot.press("enter", "k")
+        await pilot.pause()
+        screen = app.screen
+        assert isinstance(screen, ComfortLimitScreen)
+        assert screen.query_one("#comfort-limit").value == "7"
+        screen.query_one("#comfort-limit").value = "11"
+        await pilot.press("ctrl+s")
+        await pilot.pause()
+        assert "0-10" in str(screen.query_one("#comfort-message").render())
+        screen.query_one("#comfort-limit").value = "5"
+        await pilot.press("ctrl+s")
+        await pilot.pause()
+        assert not isinstance(app.screen, ComfortLimitScreen)
+    with seeded.store.unit_of_work(seeded.admin) as repo:
+        assert repo.get_patient(seeded.patient_id).comfort_limit == 5
+        [row] = [a for a in repo.audit_entries("patient") if a.field == "comfort_limit"]
+    assert (row.actor, row.old_value, row.new_value) == ("demo", "7", "5")
+
+
+@sync
+async def test_a_session_export_from_the_tui_is_audited(make_app, seeded):
+    from tests.tui.test_history_export import open_history
+
+    session_id = recorded_session(seeded)
+    app = make_app()
+    async with app.run_test(size=SIZE) as pilot:
+        await open_history(pilot)
+        await pilot.press("x")
+        await pilot.pause()
+        await pilot.press("ctrl+s")
+        await app.workers.wait_for_complete()
+        await until(pilot, lambda: "Wrote" in str(app.screen.query_one("#export-message").render()))
+    with seeded.store.unit_of_work(seeded.admin) as repo:
+        rows = [(a.actor, a.entity_id, a.field) for a in repo.audit_entries("export")]
+    assert rows == [("demo", session_id, "session_report")] * 3  # html, csv, json

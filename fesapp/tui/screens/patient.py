@@ -21,6 +21,7 @@ class PatientScreen(Screen[None]):
         Binding("h", "history", "History"),
         Binding("g", "progress", "Progress"),
         Binding("a", "archive", "Archive"),
+        Binding("k", "comfort", "Comfort limit"),
         Binding("ctrl+b", "back", "Back"),
     ]
 
@@ -108,6 +109,11 @@ class PatientScreen(Screen[None]):
 
         if self.overview is not None:
             self.app.push_screen(ProgressScreen(self.overview.code))
+
+    def action_comfort(self) -> None:
+        from fesapp.tui.screens.rating import ComfortLimitScreen
+
+        self.app.push_screen(ComfortLimitScreen(self.patient_id))
 
     def action_archive(self) -> None:
         from fesapp.tui.screens.archive import ask_archive

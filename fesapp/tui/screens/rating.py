@@ -15,6 +15,7 @@ from typing import ClassVar
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Vertical
+from textual.screen import ModalScreen
 from textual.widgets import Input, Static
 
 from fesapp.store import Actor, Store, StoreError
@@ -134,3 +135,62 @@ class RatingBar(Vertical, can_focus=True):
             store_rating(self.app.store, self.app.actor, self.session_id, self.trial, None, note)
         self.trial = None
         self.display = False
+
+
+def comfort_limit(store: Store, actor: Actor, patient_id: int) -> int:
+    with store.unit_of_work(actor) as repo:
+        return repo.get_patient(patient_id).comfort_limit
+
+
+def save_comfort_limit(store: Store, actor: Actor, patient_id: int, text: str) -> int:
+    """Parse and store the limit (a whole number 0-10); InvalidData/FormError name the problem."""
+    from fesapp.tui.forms import FormError
+
+    try:
+        value = int(text.strip())
+    except ValueError:
+        raise FormError("comfort_limit", f"{text.strip() or 'nothing'!r} is not 0-10") from None
+    with store.unit_of_work(actor) as repo:
+        return repo.set_comfort_limit(patient_id, value).comfort_limit
+
+
+class ComfortLimitScreen(ModalScreen[int | None]):
+    """The patient's comfort limit: a rating at or above it asks whether to continue."""
+
+    BINDINGS: ClassVar[list[BindingType]] = [
+        Binding("ctrl+s", "save", "Save"),
+        Binding("ctrl+b", "cancel", "Cancel"),
+    ]
+
+    def __init__(self, patient_id: int) -> None:
+        super().__init__()
+        self.patient_id = patient_id
+
+    def compose(self) -> ComposeResult:
+        current = comfort_limit(self.app.store, self.app.actor, self.patient_id)
+        with Vertical(id="comfort-box", classes="dialog"):
+            yield Static(
+                "[b]Comfort limit[/b] (0-10). A rating at or above it after a trial asks "
+                "whether to continue the session. Ctrl+S saves."
+            )
+            yield Input(str(current), id="comfort-limit")
+            yield Static("", id="comfort-message", classes="error")
+
+    def on_input_submitted(self, event: Input.Submitted) -> None:
+        event.stop()
+        self.action_save()
+
+    def action_save(self) -> None:
+        from fesapp.tui.forms import FormError
+
+        text = self.query_one("#comfort-limit", Input).value
+        try:
+            value = save_comfort_limit(self.app.store, self.app.actor, self.patient_id, text)
+        except (FormError, StoreError) as exc:
+            self.query_one("#comfort-message", Static).update(str(exc))
+            return
+        self.app.notify(f"Comfort limit {value} saved.")
+        self.dismiss(value)
+
+    def action_cancel(self) -> None:
+        self.dismiss(None)
