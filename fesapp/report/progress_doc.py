@@ -37,6 +37,10 @@ HEADER = (
 
 
 def _num(value: float | int | None, digits: int = 3) -> str:
+    """3 significant digits, but never an exponent for the hundreds and thousands a clinic
+    reads (charge in uC, pulse widths)."""
+    if isinstance(value, int | float) and not isinstance(value, bool) and abs(value) >= 100:
+        return f"{value:.0f}"
     return number(value, digits)
 
 

@@ -23,6 +23,11 @@ from fesapp.store import StoreError
 from fesapp.tui.widgets.plot import LinePlot
 from fesapp.tui.widgets.topbar import TopBar
 
+# The report's columns (progress_doc.HEADER), short enough for a 120-column terminal.
+COLUMNS = ("Session", "Date", "Status", "Trials", "Vol. err °", "Final err °", "k", "T s",
+           "Stim s", "Reps", "Charge µC", "Max µs", "Max mA", "Comfort max/mean")  # fmt: skip
+assert len(COLUMNS) == len(HEADER)
+
 
 def _series(values: list[float | None]) -> np.ndarray:
     return np.array([np.nan if v is None else v for v in values], dtype=float)
@@ -63,7 +68,7 @@ class ProgressScreen(Screen[None]):
 
     def on_mount(self) -> None:
         table = self.query_one("#progress", DataTable)
-        table.add_columns(*HEADER)
+        table.add_columns(*COLUMNS)
         try:
             _, self.progress = load_progress(self.app.store, self.app.actor, self.code)
         except (ExportError, StoreError) as exc:
