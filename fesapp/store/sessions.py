@@ -106,6 +106,8 @@ class SessionsMixin(RepositoryBase):
         if not account.active:
             raise PermissionDenied(f"account {account.username!r} is disabled")
         patient = self.get_or_raise(Patient, patient_id, "patient")
+        if patient.archived_at is not None:  # the clinical record: archived = no new sessions
+            raise InvalidData(f"patient {patient.code} is archived; an admin must restore it")
         limits = self.db.scalar(
             select(LimitsVersion)
             .where(LimitsVersion.patient_id == patient.id)

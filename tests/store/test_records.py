@@ -157,6 +157,8 @@ def test_archive_hides_keeps_and_an_admin_restores(store, therapist) -> None:
             repo.open_patient(patient.id)
         with pytest.raises(PermissionDenied, match="only an admin"):
             repo.restore_patient(patient.id)
+        with pytest.raises(InvalidData, match="archived; an admin must restore it"):
+            repo.start_session(patient.id, {"task": "reach"})
     with store.unit_of_work(SYSTEM) as repo:
         repo.create_therapist("ada", PASSWORD, "admin")
     admin = store.authenticate("ada", PASSWORD)
