@@ -277,3 +277,23 @@ async def test_a_session_export_from_the_tui_is_audited(make_app, seeded):
     with seeded.store.unit_of_work(seeded.admin) as repo:
         rows = [(a.actor, a.entity_id, a.field) for a in repo.audit_entries("export")]
     assert rows == [("demo", session_id, "session_report")] * 3  # html, csv, json
+
+
+@sync
+async def test_a_put_off_chart_is_filled_in_later_from_the_history(make_app, seeded):
+    from tests.tui.test_history_export import open_history
+
+    session_id = recorded_session(seeded)
+    app = make_app()
+    async with app.run_test(size=SIZE) as pilot:
+        await open_history(pilot)
+        await pilot.press("n")
+        await pilot.pause()
+        assert isinstance(app.screen, SessionChartScreen) and app.screen.part == "end"
+        assert "Dose: " in str(app.screen.query_one("#chart-dose").render())
+        app.screen.query_one("#chart-notes").value = "written the next morning"
+        await pilot.press("ctrl+s")
+        await pilot.pause()
+        assert isinstance(app.screen, HistoryScreen)
+    with seeded.store.unit_of_work(seeded.admin) as repo:
+        assert repo.get_session_record(session_id).notes == "written the next morning"

@@ -24,6 +24,8 @@ def first_channel(samples: np.ndarray) -> np.ndarray:
 class HistoryScreen(Screen[None]):
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("x", "export", "Export session"),
+        Binding("p", "chart('start')", "Electrodes"),
+        Binding("n", "chart('end')", "Notes"),
         Binding("ctrl+b", "back", "Back"),
     ]
 
@@ -139,6 +141,14 @@ class HistoryScreen(Screen[None]):
             self.notify("No session to export.", severity="warning")
             return
         self.app.push_screen(ExportScreen(self.session_id))
+
+    def action_chart(self, part: str) -> None:
+        """The selected session's chart (electrodes and skin before, or skin after and notes),
+        e.g. when the form was put off at the session's start or end."""
+        from fesapp.tui.screens.chart import SessionChartScreen
+
+        if self.session_id is not None:
+            self.app.push_screen(SessionChartScreen(self.session_id, part))
 
     def action_back(self) -> None:
         self.app.pop_screen()
