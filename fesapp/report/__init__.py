@@ -4,7 +4,11 @@ Public API:
 - `export_session(store, actor, session_id, fmt, out_dir, progress=None) -> list[Path]`
 - `load_report(store, actor, session_id) -> SessionReport`; `build_report(session)` from a
   session loaded with `Repository.load_session`; `write_report(report, fmt, out_dir, progress)`.
-- `FORMATS`; errors `ExportError` > `UnknownSession`, `UnknownFormat`, `OutputNotWritable`.
+- `export_patient(store, actor, code, fmt, out_dir, progress=None) -> list[Path]`: the patient's
+  progress across sessions (`fesapp.report.progress`, `.dose`); `load_progress(store, actor, code)`.
+- Every export checks that the actor may open the patient and writes an audit row.
+- `FORMATS`; errors `ExportError` > `UnknownSession`, `UnknownFormat`, `OutputNotWritable`,
+  `UnknownPatient`, `ExportRefused`.
 - The report model (`SessionReport`, `TrialReport`, `Summary`, ...) in `fesapp.report.model`.
 
 Set SOURCE_DATE_EPOCH for byte-identical exports of the same stored session.
@@ -20,18 +24,28 @@ from fesapp.report.export import (
 )
 from fesapp.report.model import SessionReport, TrialReport, build_report
 from fesapp.report.output import ExportError, OutputNotWritable, Progress
+from fesapp.report.patient_export import (
+    ExportRefused,
+    UnknownPatient,
+    export_patient,
+    load_progress,
+)
 
 __all__ = [
     "FORMATS",
     "ExportError",
+    "ExportRefused",
     "OutputNotWritable",
     "Progress",
     "SessionReport",
     "TrialReport",
     "UnknownFormat",
+    "UnknownPatient",
     "UnknownSession",
     "build_report",
+    "export_patient",
     "export_session",
+    "load_progress",
     "load_report",
     "write_report",
 ]

@@ -4,6 +4,9 @@ Public API (import from here):
 - `open_store(url=None, *, migrate=True, clock=..., hasher=None) -> Store`; `upgrade(url)`;
   `status(url) -> DatabaseStatus`; `resolve_url(url)`.
 - `Store.unit_of_work(actor)` -> `Repository`; `Store.authenticate(username, password) -> Actor`.
+- The clinical record (`fesapp.store.records`, on the Repository): `rate_trial`,
+  `record_comfort_decision`, `list_ratings`, `save_session_record`, `get_session_record`,
+  `set_comfort_limit`, `archive_patient`, `restore_patient`, `open_patient`, `record_export`.
 - `Actor`, `SafetyLimits`, `ChannelLimit`, `TrialRecord`, `EventRecord`, models in `.models`.
 - Errors: `StoreError` > `NotFound`, `AlreadyExists`, `PermissionDenied`, `InvalidData`
   (> `PasswordPolicyError`), `AuthError` (> `UnknownUser`, `WrongPassword`, `AccountDisabled`,
