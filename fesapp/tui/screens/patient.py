@@ -19,6 +19,9 @@ class PatientScreen(Screen[None]):
         Binding("s", "new_session", "New session"),
         Binding("l", "limits", "Limits"),
         Binding("h", "history", "History"),
+        Binding("g", "progress", "Progress"),
+        Binding("a", "archive", "Archive"),
+        Binding("k", "comfort", "Comfort limit"),
         Binding("ctrl+b", "back", "Back"),
     ]
 
@@ -100,6 +103,23 @@ class PatientScreen(Screen[None]):
         from fesapp.tui.screens.history import HistoryScreen
 
         self.app.push_screen(HistoryScreen(self.patient_id))
+
+    def action_progress(self) -> None:
+        from fesapp.tui.screens.progress import ProgressScreen
+
+        if self.overview is not None:
+            self.app.push_screen(ProgressScreen(self.overview.code))
+
+    def action_comfort(self) -> None:
+        from fesapp.tui.screens.rating import ComfortLimitScreen
+
+        self.app.push_screen(ComfortLimitScreen(self.patient_id))
+
+    def action_archive(self) -> None:
+        from fesapp.tui.screens.archive import ask_archive
+
+        if self.overview is not None:
+            ask_archive(self, self.patient_id, self.overview.code, self.app.pop_screen)
 
     def action_back(self) -> None:
         self.app.pop_screen()
