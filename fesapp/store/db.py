@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import os
+import sqlite3
 from pathlib import Path
 from typing import Any
 
@@ -39,8 +40,15 @@ def default_url() -> str:
 
 
 def resolve_url(url: str | None = None) -> str:
-    """The database URL: `url` if given, else $FESAPP_DB, else the per-user SQLite file."""
-    return url or os.environ.get(ENV_VAR) or default_url()
+    """The database URL: `url` if given, else $FESAPP_DB, else the per-user SQLite file.
+
+    An explicitly given empty URL (`--db ""`) is refused, not taken as "the default": a typo
+    in a script must not silently act on the clinical database."""
+    if url is not None:
+        if not url.strip():
+            raise StoreError("the database URL is empty: give e.g. sqlite:///path/to/fesapp.db")
+        return url
+    return os.environ.get(ENV_VAR) or default_url()
 
 
 def parse_url(url: str) -> URL:
@@ -51,6 +59,11 @@ def parse_url(url: str) -> URL:
     if parsed.get_backend_name() not in ("sqlite", "postgresql"):
         raise StoreError(
             f"unsupported database {parsed.get_backend_name()!r}: use sqlite or postgresql"
+        )
+    if parsed.get_backend_name() == "sqlite" and sqlite_path(parsed) is None:
+        raise StoreError(
+            f"{url!r} is not a database file (an in-memory database keeps nothing): "
+            "give a file, e.g. sqlite:///path/to/fesapp.db"
         )
     return parsed
 
@@ -106,6 +119,17 @@ def make_engine(url: str | None = None, **options: Any) -> Engine:
         event.listen(engine, "connect", _sqlite_on_connect)
         event.listen(engine, "begin", _sqlite_begin)
     return engine
+
+
+def make_readonly_engine(url: str | None = None) -> Engine:
+    """An Engine that cannot write: SQLite through a read-only `file:` URI (no WAL switch, no
+    pragma that writes, no file created); other databases as `create_engine` gives them."""
+    parsed = parse_url(resolve_url(url))
+    path = sqlite_path(parsed)
+    if path is None:
+        return create_engine(parsed)
+    uri = f"{path.resolve().as_uri()}?mode=ro"
+    return create_engine("sqlite://", creator=lambda: sqlite3.connect(uri, uri=True))
 
 
 def _sqlite_begin(connection: Any) -> None:

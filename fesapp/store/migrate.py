@@ -17,7 +17,14 @@ from alembic.util.exc import CommandError
 from sqlalchemy import Connection, Engine, text
 from sqlalchemy.exc import DBAPIError
 
-from fesapp.store.db import StoreError, make_engine, parse_url, resolve_url, sqlite_path
+from fesapp.store.db import (
+    StoreError,
+    make_engine,
+    make_readonly_engine,
+    parse_url,
+    resolve_url,
+    sqlite_path,
+)
 
 
 def migrations_dir() -> Path:
@@ -70,7 +77,11 @@ def downgrade_engine(engine: Engine, revision: str) -> None:
 
 
 def upgrade(url: str | None = None, revision: str = "head") -> None:
-    """Migrate the database at `url` (see `resolve_url`) to `revision`."""
+    """Migrate the database at `url` (see `resolve_url`) to `revision`; a foreign database is
+    refused untouched (see `fesapp.store.identify`)."""
+    from fesapp.store.identify import check_database
+
+    check_database(url, create=True)
     engine = make_engine(url)
     try:
         upgrade_engine_checked(engine, revision)
@@ -106,11 +117,21 @@ class DatabaseStatus:
 
 
 def status(url: str | None = None) -> DatabaseStatus:
-    """Revision and integrity of the database at `url`, without changing it."""
+    """Revision and integrity of the database at `url`, without changing it: the database is
+    identified first (a foreign one is refused) and then read through a read-only engine."""
+    from fesapp.store.identify import check_database
+
+    check_database(url, create=False)
     path = sqlite_path(parse_url(resolve_url(url)))
-    if path is not None and not path.exists():
-        raise StoreError(f"there is no database file {path} (`fesapp db upgrade` creates it)")
-    engine = make_engine(url)
+    if path is not None and path.stat().st_size == 0:  # an empty file: no schema to read
+        return DatabaseStatus(
+            url=parse_url(resolve_url(url)).render_as_string(hide_password=True),
+            current=None,
+            head=head_revision(),
+            integrity="ok",
+            file_mode=path.stat().st_mode & 0o777,
+        )
+    engine = make_readonly_engine(url)
     try:
         try:
             with engine.connect() as connection:
@@ -123,10 +144,9 @@ def status(url: str | None = None) -> DatabaseStatus:
         except DBAPIError as exc:
             where = engine.url.render_as_string(hide_password=True)
             raise StoreError(f"cannot read the database {where}: {exc.orig}") from exc
-        path = sqlite_path(engine.url)
         mode = path.stat().st_mode & 0o777 if path is not None else None
         return DatabaseStatus(
-            url=engine.url.render_as_string(hide_password=True),
+            url=parse_url(resolve_url(url)).render_as_string(hide_password=True),
             current=current,
             head=head_revision(),
             integrity=integrity,

@@ -37,6 +37,7 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 from sqlalchemy.types import TypeDecorator
 
 from fesapp.store.arrays import decode_array
+from fesapp.store.statuses import SESSION_STATUSES, TRIAL_STATUSES  # one definition
 
 # Named constraints make migrations (and SQLite batch mode) deterministic.
 NAMING_CONVENTION = {
@@ -48,8 +49,6 @@ NAMING_CONVENTION = {
 }
 
 ROLES = ("therapist", "admin")
-SESSION_STATUSES = ("running", "completed", "aborted", "interrupted")
-TRIAL_STATUSES = ("complete", "aborted")
 # The per-sample signals of a trial; a complete trial has every one of them.
 SIGNAL_NAMES = (
     "time_s",
@@ -197,6 +196,11 @@ class TherapySession(Base):
     status: Mapped[str] = mapped_column(String(16))
     end_reason: Mapped[str | None] = mapped_column(Text)
     config: Mapped[dict[str, Any]] = mapped_column(JSON)
+    # The process that runs the session (see fesapp.store.owner): a session still "running"
+    # whose process is gone is marked interrupted; one of a live process is left alone.
+    owner_host: Mapped[str | None] = mapped_column(String(255))
+    owner_pid: Mapped[int | None] = mapped_column(Integer)
+    owner_start: Mapped[str | None] = mapped_column(String(64))
 
     patient: Mapped[Patient] = relationship()
     therapist: Mapped[Therapist] = relationship()
@@ -335,3 +339,13 @@ class AuditEntry(Base):
     field: Mapped[str] = mapped_column(String(64))
     old_value: Mapped[str | None] = mapped_column(Text)
     new_value: Mapped[str | None] = mapped_column(Text)
+
+
+class StoreMeta(Base):
+    """Facts about the database itself, e.g. `kind` = 'demo' for the demo database of mock
+    mode (the only database that may hold the public demo account)."""
+
+    __tablename__ = "store_meta"
+
+    key: Mapped[str] = mapped_column(String(32), primary_key=True)
+    value: Mapped[str] = mapped_column(String(255))

@@ -19,13 +19,15 @@ from contextlib import contextmanager
 
 from argon2 import PasswordHasher
 from sqlalchemy import Engine, select
+from sqlalchemy.exc import DBAPIError, IntegrityError
 from sqlalchemy.orm import sessionmaker
 
 from fesapp.store.accounts import AccountsMixin, AuthError
 from fesapp.store.base import Actor, Clock, utc_now
-from fesapp.store.db import make_engine
-from fesapp.store.migrate import upgrade_engine_checked
-from fesapp.store.models import AuditEntry
+from fesapp.store.db import StoreError, make_engine
+from fesapp.store.identify import check_database
+from fesapp.store.migrate import current_revision, head_revision, upgrade_engine_checked
+from fesapp.store.models import AuditEntry, StoreMeta, Therapist
 from fesapp.store.patients import PatientsMixin
 from fesapp.store.sessions import SessionsMixin
 
@@ -44,6 +46,30 @@ class Repository(PatientsMixin, AccountsMixin, SessionsMixin):
             query = query.where(AuditEntry.entity_id == entity_id)
         return list(self.db.scalars(query))
 
+    # --- the database itself ----------------------------------------------------------------
+    def meta(self, key: str) -> str | None:
+        row = self.db.get(StoreMeta, key)
+        return None if row is None else row.value
+
+    def set_meta(self, key: str, value: str) -> None:
+        self.require_admin("change what the database is")
+        row = self.db.get(StoreMeta, key)
+        old = None if row is None else row.value
+        if row is None:
+            self.db.add(StoreMeta(key=key, value=value))
+        else:
+            row.value = value
+        if old != value:
+            self.audit("store", None, key, old, value)
+
+    def is_demo(self) -> bool:
+        return self.meta("kind") == "demo"
+
+    def has_admin(self) -> bool:
+        """Whether any admin account exists (active or not)."""
+        query = select(Therapist.id).where(Therapist.role == "admin").limit(1)
+        return self.db.scalar(query) is not None
+
 
 class Store:
     """An open database: an Engine plus the clock and password hasher the repository uses."""
@@ -55,6 +81,7 @@ class Store:
         self.clock = clock
         self.hasher = hasher or PasswordHasher()  # argon2-cffi's default type is Argon2id
         self._sessions = sessionmaker(engine, expire_on_commit=False)
+        self.interrupted: list[int] = []  # sessions marked interrupted when this store opened
 
     @property
     def url(self) -> str:
@@ -67,6 +94,14 @@ class Store:
         try:
             yield repo
             session.commit()
+        except IntegrityError:
+            session.rollback()
+            raise
+        except DBAPIError as exc:
+            # e.g. a read-only file, a full disk, a lost server: the driver's message only;
+            # str(exc) would print the statement's parameters (password hashes, signals).
+            session.rollback()
+            raise StoreError(f"the database refused the change: {exc.orig}") from None
         except BaseException:
             session.rollback()
             raise
@@ -83,6 +118,11 @@ class Store:
             raise outcome
         return outcome
 
+    def mark_interrupted(self) -> list[int]:
+        """Mark sessions of dead processes interrupted (see `mark_interrupted_sessions`)."""
+        with self.unit_of_work(Actor.system("recovery")) as repo:
+            return repo.mark_interrupted_sessions()
+
     def close(self) -> None:
         self.engine.dispose()
 
@@ -97,16 +137,35 @@ def open_store(
     url: str | None = None,
     *,
     migrate: bool = True,
+    create: bool = True,
     clock: Clock = utc_now,
     hasher: PasswordHasher | None = None,
 ) -> Store:
-    """Open the database at `url` (else $FESAPP_DB, else the per-user SQLite file), creating
-    it if needed, and migrate it to the head revision unless `migrate=False`."""
+    """Open the database at `url` (else $FESAPP_DB, else the per-user SQLite file) and
+    migrate it to the head revision unless `migrate=False`.
+
+    The database is identified first, by reading only (`fesapp.store.identify`): a foreign
+    database is refused untouched, and with `create=False` so is one that does not exist yet
+    (no file is created). At the head revision, sessions left running by a dead process are
+    marked interrupted; their ids are in `Store.interrupted`."""
+    check_database(url, create=create)
     engine = make_engine(url)
     try:
         if migrate:
             upgrade_engine_checked(engine)
+        store = Store(engine, clock=clock, hasher=hasher)
+        if _at_head(engine):
+            store.interrupted = store.mark_interrupted()
     except BaseException:
         engine.dispose()
         raise
-    return Store(engine, clock=clock, hasher=hasher)
+    return store
+
+
+def _at_head(engine: Engine) -> bool:
+    try:
+        with engine.connect() as connection:
+            return current_revision(connection) == head_revision()
+    except DBAPIError as exc:
+        where = engine.url.render_as_string(hide_password=True)
+        raise StoreError(f"cannot read the database {where}: {exc.orig}") from None

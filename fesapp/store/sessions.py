@@ -30,11 +30,20 @@ from fesapp.store.models import (
     TrialResidual,
     TrialSignal,
 )
+from fesapp.store.owner import is_dead, this_process
+from fesapp.store.statuses import (
+    ABORTED,
+    COMPLETED,
+    END_STATUSES,
+    INTERRUPTED,
+    RUNNING,
+    TRIAL_ABORTED,
+    TRIAL_STATUSES,
+)
 
 # Event kinds: a device or sensor fault; the e-stop; a value clipped to a limit; a limit
 # violation that stopped the trial; something the therapist should see; a free note.
 EVENT_KINDS = ("fault", "estop", "clipped", "violation", "warning", "note")
-END_STATUSES = ("completed", "aborted")
 
 
 class CandidateLike(Protocol):
@@ -116,13 +125,17 @@ class SessionsMixin(RepositoryBase):
             raise InvalidData(
                 f"patient {patient.code} has no safety limits; an admin must set them"
             )
+        owner = this_process()
         session = TherapySession(
             patient_id=patient.id,
             therapist_id=self.actor.therapist_id,
             limits_id=limits.id,
             started_at=self.now(),
-            status="running",
+            status=RUNNING,
             config=_json_object("session configuration", config),
+            owner_host=owner.host,
+            owner_pid=owner.pid,
+            owner_start=owner.start,
         )
         self.db.add(session)
         self.db.flush()
@@ -145,16 +158,17 @@ class SessionsMixin(RepositoryBase):
 
     def _running(self, session_id: int) -> TherapySession:
         session = self.get_session(session_id)
-        if session.status != "running":
+        if session.status != RUNNING:
             raise InvalidData(f"session {session_id} is {session.status}, not running")
         return session
 
     def end_session(
-        self, session_id: int, status: str = "completed", reason: str | None = None
+        self, session_id: int, status: str = COMPLETED, reason: str | None = None
     ) -> TherapySession:
+        """End a running session COMPLETED or ABORTED (see fesapp.store.statuses)."""
         if status not in END_STATUSES:
             raise InvalidData(f"a session ends {' or '.join(END_STATUSES)}, not {status!r}")
-        if status == "aborted" and not reason:
+        if status == ABORTED and not reason:
             raise InvalidData("an aborted session needs a reason")
         session = self._running(session_id)
         self._close(session, status, reason)
@@ -167,14 +181,23 @@ class SessionsMixin(RepositoryBase):
         self.audit_changes("session", session.id, before, after)
 
     def mark_interrupted_sessions(self) -> list[int]:
-        """Sessions left 'running' by a crash become 'interrupted'. Call at start-up only when
-        no other instance of the app uses the same database."""
-        stale = list(
-            self.db.scalars(select(TherapySession).where(TherapySession.status == "running"))
-        )
-        for session in stale:
-            self._close(session, "interrupted", "the application stopped during the session")
-        return [s.id for s in stale]
+        """Sessions left RUNNING by a process that is gone become INTERRUPTED, each with a
+        'warning' event that says why; returns their ids. Sessions of a live process, or of
+        another host (which cannot be checked from here), stay running."""
+        running = self.db.scalars(select(TherapySession).where(TherapySession.status == RUNNING))
+        marked = []
+        for session in list(running):
+            if not is_dead(session.owner_host, session.owner_pid, session.owner_start):
+                continue
+            if session.owner_pid is None:
+                why = "it was started by an older fesapp that did not record its process"
+            else:
+                why = f"its process {session.owner_pid} on {session.owner_host} is gone"
+            reason = f"the application stopped during the session ({why})"
+            self._close(session, INTERRUPTED, reason)
+            self.add_event(session.id, EventRecord("warning", {"detail": reason}))
+            marked.append(session.id)
+        return marked
 
     def list_sessions(self, patient_id: int) -> list[TherapySession]:
         """The patient's sessions, oldest first."""
@@ -244,9 +267,9 @@ class SessionsMixin(RepositoryBase):
         """Store one trial with all its signals, its residual and its events, atomically (the
         unit of work commits them together or not at all)."""
         self._running(session_id)
-        if record.status not in ("complete", "aborted"):
+        if record.status not in TRIAL_STATUSES:
             raise InvalidData(f"trial status must be complete or aborted, not {record.status!r}")
-        if (record.status == "aborted") != bool(record.abort_reason):
+        if (record.status == TRIAL_ABORTED) != bool(record.abort_reason):
             raise InvalidData("an aborted trial needs an abort_reason; a complete one has none")
         if isinstance(record.trial_index, bool) or not isinstance(record.trial_index, int):
             raise InvalidData(f"trial_index must be an integer, got {record.trial_index!r}")

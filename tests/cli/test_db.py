@@ -72,10 +72,12 @@ def test_check_fails_on_damaged_database(tmp_path, capsys) -> None:
 def test_unreadable_file_is_a_clear_error(tmp_path, capsys) -> None:
     path = tmp_path / "x.db"
     path.write_bytes(b"this is not a database" * 100)
+    before = path.read_bytes()
     assert fesapp.cli.main(["db", "check", "--db", f"sqlite:///{path}"]) == 2
-    assert "cannot read the database" in capsys.readouterr().err
+    assert "is not a SQLite database; nothing was changed" in capsys.readouterr().err
     assert fesapp.cli.main(["db", "upgrade", "--db", f"sqlite:///{path}"]) == 2
-    assert "cannot migrate the database" in capsys.readouterr().err
+    assert "is not a SQLite database; nothing was changed" in capsys.readouterr().err
+    assert path.read_bytes() == before
 
 
 def test_bad_url_is_a_usage_error(capsys) -> None:

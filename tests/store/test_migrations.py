@@ -93,3 +93,50 @@ def test_database_from_a_newer_version_is_refused_clearly(db_url: str) -> None:
         engine.dispose()
     with pytest.raises(StoreError, match=r"f00dcafe.*newer fesapp"):
         open_store(db_url)
+
+
+def test_0003_down_and_up_keeps_sessions_and_their_owner_columns_come_back(db_url: str) -> None:
+    from sqlalchemy import text
+
+    engine = make_engine(db_url)
+    try:
+        upgrade_engine(engine, "0002")
+        with engine.begin() as conn:
+            conn.execute(
+                text(
+                    "INSERT INTO therapists (id, username, password_hash, role, active,"
+                    " failed_logins, created_at) VALUES (1, 't', 'h', 'therapist', true, 0,"
+                    " '2026-01-01 00:00:00')"
+                )
+            )
+            conn.execute(text("INSERT INTO patients VALUES (1, 'P-001', '2026-01-01 00:00:00')"))
+            conn.execute(
+                text(
+                    "INSERT INTO limits_versions (id, patient_id, version, created_at,"
+                    " max_frequency_hz, max_pulse_width_step_us, angle_min_rad, angle_max_rad,"
+                    " max_trial_s, max_session_s) VALUES (1, 1, 1, '2026-01-01 00:00:00',"
+                    " 40, 80, -0.3, 2.5, 10, 3600)"
+                )
+            )
+            conn.execute(
+                text(
+                    "INSERT INTO sessions (id, patient_id, therapist_id, limits_id, started_at,"
+                    " status, config) VALUES (1, 1, 1, 1, '2026-01-01 00:00:00', 'running', '{}')"
+                )
+            )
+        upgrade_engine(engine, "0003")
+        columns = {c["name"] for c in inspect(engine).get_columns("sessions")}
+        assert {"owner_host", "owner_pid", "owner_start"} <= columns
+        assert "store_meta" in inspect(engine).get_table_names()
+        with engine.connect() as conn:
+            row = conn.execute(text("SELECT status, owner_pid FROM sessions")).one()
+        assert tuple(row) == ("running", None)  # a pre-0003 session: no owner recorded
+        downgrade_engine(engine, "0002")
+        columns = {c["name"] for c in inspect(engine).get_columns("sessions")}
+        assert "owner_pid" not in columns and "store_meta" not in inspect(engine).get_table_names()
+        with engine.connect() as conn:
+            assert conn.execute(text("SELECT count(*) FROM sessions")).scalar() == 1
+        upgrade_engine(engine)
+        assert _differences(engine) == []
+    finally:
+        engine.dispose()

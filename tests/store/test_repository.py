@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import datetime as dt
+import os
+import socket
 
 import numpy as np
 import pytest
@@ -263,13 +265,66 @@ def test_session_rules(store, therapist) -> None:
             repo.start_session(repo.get_patient_by_code("P-001").id, {"x": object()})
 
 
-def test_interrupted_sessions_are_marked(store, therapist) -> None:
+def test_interrupted_sessions_are_marked_only_when_their_process_is_gone(store, therapist):
+    from fesapp.store.models import TherapySession
+
+    live = _start(store, therapist)
+    dead = _start(store, therapist)
+    remote = _start(store, therapist)
+    legacy = _start(store, therapist)
+    with store.unit_of_work(SYSTEM) as repo:
+        own = repo.get_session(live)
+        assert own.owner_pid == os.getpid() and own.owner_host == socket.gethostname()
+        repo.db.get(TherapySession, dead).owner_pid = _dead_pid()
+        repo.db.get(TherapySession, remote).owner_host = "another-host.example"
+        row = repo.db.get(TherapySession, legacy)  # started before revision 0003
+        row.owner_host = row.owner_pid = row.owner_start = None
+    with store.unit_of_work(SYSTEM) as repo:
+        assert repo.mark_interrupted_sessions() == [dead, legacy]
+    with store.unit_of_work(SYSTEM) as repo:
+        assert repo.get_session(dead).status == "interrupted"
+        assert repo.get_session(live).status == repo.get_session(remote).status == "running"
+        [event] = repo.list_events(dead)
+        assert event.kind == "warning" and "is gone" in event.detail["detail"]
+        assert "older fesapp" in repo.get_session(legacy).end_reason
+        assert repo.mark_interrupted_sessions() == []
+
+
+def test_a_reused_pid_is_not_the_session_owner(store, therapist) -> None:
+    from fesapp.store.models import TherapySession
+
     session_id = _start(store, therapist)
     with store.unit_of_work(SYSTEM) as repo:
+        repo.db.get(TherapySession, session_id).owner_start = "another-boot:1"
         assert repo.mark_interrupted_sessions() == [session_id]
-    with store.unit_of_work(SYSTEM) as repo:
-        assert repo.get_session(session_id).status == "interrupted"
-        assert repo.mark_interrupted_sessions() == []
+
+
+def test_opening_the_store_marks_sessions_of_dead_processes(tmp_path) -> None:
+    from fesapp.store import open_store
+    from fesapp.store.models import TherapySession
+    from tests.store.factories import FAST_HASHER, PASSWORD
+
+    url = f"sqlite:///{tmp_path / 'x.db'}"
+    with open_store(url, hasher=FAST_HASHER) as store:
+        with store.unit_of_work(SYSTEM) as repo:
+            repo.create_therapist("tess", PASSWORD, "therapist")
+            repo.set_limits(repo.create_patient("P-001").id, example_limits())
+        session_id = _start(store, store.authenticate("tess", PASSWORD))
+        with store.unit_of_work(SYSTEM) as repo:
+            repo.db.get(TherapySession, session_id).owner_pid = _dead_pid()
+    with open_store(url, hasher=FAST_HASHER) as store:
+        assert store.interrupted == [session_id]
+        with store.unit_of_work(SYSTEM) as repo:
+            assert repo.get_session(session_id).status == "interrupted"
+
+
+def _dead_pid() -> int:
+    import subprocess
+    import sys
+
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    child.wait()
+    return child.pid
 
 
 def _with(record, **changes):
