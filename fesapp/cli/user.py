@@ -2,7 +2,12 @@
 
 Passwords come from a prompt with confirmation (getpass, not echoed), or from the first line
 of stdin with `--password-stdin` or when stdin is not a terminal (for scripts). A password is
-never printed or logged. Changes are audited as the system actor `system:cli:<os user>`.
+never printed or logged.
+
+Once any admin account exists, every command needs a login (`FESAPP_USER`/`FESAPP_PASSWORD`,
+else a prompt): an admin's for everything, except that anyone may change their own password;
+the changes are audited under that account. The one exception is the first admin of a database
+without one (`user add NAME --role admin`), audited as the system actor `system:cli:<os user>`.
 """
 
 from __future__ import annotations
@@ -74,38 +79,84 @@ def _actor():  # -> fesapp.store.Actor
     return Actor.system(f"cli:{who}"[:56])
 
 
-def _run(args: argparse.Namespace, action) -> None:  # action(repo) -> None
+def _run(
+    args: argparse.Namespace,
+    action,
+    *,
+    bootstrap: bool = False,
+    create: bool = False,
+    password_for: str | None = None,
+) -> None:
+    """`action(repo, password)` in one unit of work as the logged-in account, or, on a
+    database without an admin and only with `bootstrap` (the first admin; listing), as the
+    system actor. Only `create` makes a database that does not exist yet. With `password_for`
+    (the account's name) a new password is read after the login and checked against the
+    policy before anything is written."""
+    from fesapp.cli.login import login
     from fesapp.store import StoreError, open_store
+    from fesapp.store.accounts import check_password_policy
+    from fesapp.store.identify import check_database
+
+    def new_password() -> str | None:
+        if password_for is None:
+            return None
+        password = read_password(args.password_stdin)
+        check_password_policy(password, password_for)
+        return password
 
     try:
-        with open_store(args.db) as store, store.unit_of_work(_actor()) as repo:
-            action(repo)
+        if check_database(args.db, create=create) in ("missing", "empty"):
+            if not bootstrap:
+                raise UsageError(_NO_ADMIN)
+            password = new_password()  # before the database file is created
+            with open_store(args.db, create=create) as store, store.unit_of_work(_actor()) as repo:
+                action(repo, password)
+            return
+        with open_store(args.db, create=False) as store:
+            with store.unit_of_work(_actor()) as repo:
+                has_admin = repo.has_admin()
+            if has_admin:
+                actor = login(store, "an admin's login")
+            elif bootstrap:
+                actor = _actor()
+            else:
+                raise UsageError(_NO_ADMIN)
+            password = new_password()
+            with store.unit_of_work(actor) as repo:
+                action(repo, password)
     except (StoreError, ValueError) as exc:
         raise UsageError(str(exc)) from exc
 
 
-def run_add(args: argparse.Namespace) -> int:
-    from fesapp.store.accounts import check_password_policy
+_NO_ADMIN = (
+    "there is no admin account yet: create one first with `fesapp user add NAME --role admin`"
+)
 
-    password = read_password(args.password_stdin)
-    try:
-        check_password_policy(password, args.name)  # before opening the database
-    except ValueError as exc:
-        raise UsageError(str(exc)) from exc
-    _run(args, lambda repo: repo.create_therapist(args.name, password, args.role))
+
+def run_add(args: argparse.Namespace) -> int:
+    _run(
+        args,
+        lambda repo, password: repo.create_therapist(args.name, password, args.role),
+        bootstrap=args.role == "admin",
+        create=True,
+        password_for=args.name.strip(),
+    )
     print(f"created {args.role} {args.name}")
     return 0
 
 
 def run_passwd(args: argparse.Namespace) -> int:
-    password = read_password(args.password_stdin)
-    _run(args, lambda repo: repo.set_password(args.name, password))
+    _run(
+        args,
+        lambda repo, password: repo.set_password(args.name, password),
+        password_for=args.name.strip(),
+    )
     print(f"password of {args.name} changed")
     return 0
 
 
 def run_set_active(args: argparse.Namespace) -> int:
-    _run(args, lambda repo: repo.set_active(args.name, args.active))
+    _run(args, lambda repo, _: repo.set_active(args.name, args.active))
     print(f"{args.name} {'enabled' if args.active else 'disabled'}")
     return 0
 
@@ -113,14 +164,15 @@ def run_set_active(args: argparse.Namespace) -> int:
 def run_list(args: argparse.Namespace) -> int:
     rows: list[tuple[str, str, str]] = []
 
-    def collect(repo) -> None:
+    def collect(repo, _) -> None:
+        repo.require_admin("list accounts")
         for t in repo.list_therapists():
             state = "active" if t.active else "disabled"
             if t.locked_until is not None and t.locked_until > repo.now():
                 state += f", locked until {t.locked_until:%Y-%m-%d %H:%M} UTC"
             rows.append((t.username, t.role, state))
 
-    _run(args, collect)
+    _run(args, collect, bootstrap=True)
     if not rows:
         print("no accounts")
     width = max((len(r[0]) for r in rows), default=0)

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import contextlib
 import datetime as dt
+import itertools
+import unicodedata
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError, VerifyMismatchError
@@ -66,19 +68,67 @@ class AccountLocked(AuthError):
         return f"Too many failed logins. Try again after {self.until:%H:%M} UTC."
 
 
+def visible(text: str) -> str:
+    """`text` without invisible characters: controls, format characters (zero-width space,
+    joiners, BOM, direction marks), separators and other whitespace."""
+    return "".join(c for c in text if unicodedata.category(c)[0] not in "CZ" and not c.isspace())
+
+
+# A handful of the most common passwords of 10+ characters (the policy's minimum).
+_COMMON = frozenset(
+    {
+        "1234567890",
+        "0987654321",
+        "qwertyuiop",
+        "password12",
+        "password123",
+        "passwort12",
+        "iloveyou12",
+        "1q2w3e4r5t",
+        "qwertzuiop",
+        "azertyuiop",
+        "abcdefghij",
+        "letmein123",
+    }
+)
+
+
+def _weak(password: str) -> str | None:
+    """Why `password` is trivially weak, or None."""
+    text = visible(password).casefold()
+    if len(set(text)) < 4:
+        return "it uses fewer than 4 different characters"
+    steps = {ord(b) - ord(a) for a, b in itertools.pairwise(text)}
+    if steps <= {1} or steps <= {-1}:
+        return "it is a run of consecutive characters"
+    for period in range(1, len(text) // 2 + 1):  # e.g. "abcabcabcabc"
+        if len(text) % period == 0 and text == text[:period] * (len(text) // period):
+            return "it repeats a short pattern"
+    if text in _COMMON:
+        return "it is one of the most common passwords"
+    return None
+
+
 def check_password_policy(password: str, username: str | None = None) -> None:
     if not isinstance(password, str):
         raise PasswordPolicyError("the password must be text")
-    if len(password) < MIN_PASSWORD_LENGTH:
+    if password and not visible(password):
         raise PasswordPolicyError(
-            f"the password is too short: use at least {MIN_PASSWORD_LENGTH} characters"
+            "the password is blank: it has only spaces or invisible characters"
+        )
+    if len(visible(password)) < MIN_PASSWORD_LENGTH:
+        raise PasswordPolicyError(
+            f"the password is too short: use at least {MIN_PASSWORD_LENGTH} visible characters"
         )
     if len(password) > MAX_PASSWORD_LENGTH:
         raise PasswordPolicyError(f"the password is longer than {MAX_PASSWORD_LENGTH} characters")
     if not password.strip():
         raise PasswordPolicyError("the password must not be only spaces")
-    if username is not None and password.casefold() == username.casefold():
+    if username is not None and visible(password).casefold() == username.casefold():
         raise PasswordPolicyError("the password must not be the user name")
+    why = _weak(password)
+    if why is not None:
+        raise PasswordPolicyError(f"the password is too easy to guess: {why}")
 
 
 def check_username(username: str) -> str:
@@ -144,6 +194,8 @@ class AccountsMixin(RepositoryBase):
     def set_active(self, username: str, active: bool) -> Therapist:
         self.require_admin("enable or disable accounts")
         t = self.get_therapist(username)
+        if not active and t.role == "admin" and t.active:
+            self._keep_an_admin(t, "disable")
         before = _account_state(t)
         t.active = bool(active)
         self.audit_changes("therapist", t.id, before, _account_state(t))
@@ -157,10 +209,22 @@ class AccountsMixin(RepositoryBase):
         if role not in ROLES:
             raise InvalidData(f"role must be one of {', '.join(ROLES)}, got {role!r}")
         t = self.get_therapist(username)
+        if role != "admin" and t.role == "admin" and t.active:
+            self._keep_an_admin(t, "demote")
         before = _account_state(t)
         t.role = role
         self.audit_changes("therapist", t.id, before, _account_state(t))
         return t
+
+    def _keep_an_admin(self, t: Therapist, what: str) -> None:
+        others = select(Therapist.id).where(
+            Therapist.role == "admin", Therapist.active.is_(True), Therapist.id != t.id
+        )
+        if self.db.scalar(others.limit(1)) is None:
+            raise InvalidData(
+                f"cannot {what} {t.username!r}: it is the last active admin, and nobody could "
+                "manage accounts any more"
+            )
 
     def check_login(self, username: str, password: str) -> Actor | AuthError:
         """Verify a login and record its effect; returns (not raises) the error so that the

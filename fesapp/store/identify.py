@@ -62,9 +62,7 @@ def identify_sqlite(path: Path) -> str:
     except sqlite3.Error as exc:
         raise StoreError(f"cannot read {path}: {exc}") from None
     try:
-        tables = {
-            r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")
-        }
+        tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
         revisions: list[str] = []
         if VERSION_TABLE in tables:
             revisions = [r[0] for r in conn.execute(f"SELECT version_num FROM {VERSION_TABLE}")]

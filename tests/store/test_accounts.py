@@ -17,7 +17,7 @@ from fesapp.store import (
     WrongPassword,
     open_store,
 )
-from fesapp.store.accounts import LOCKOUT, MAX_FAILED_LOGINS
+from fesapp.store.accounts import LOCKOUT, MAX_FAILED_LOGINS, check_password_policy
 from tests.store.factories import FAST_HASHER, PASSWORD, SYSTEM
 
 
@@ -120,7 +120,21 @@ def test_rehash_on_login_when_parameters_changed(db_url, clock) -> None:
 
 @pytest.mark.parametrize(
     ("password", "message"),
-    [("short", "at least 10 characters"), (" " * 12, "only spaces"), ("ann" * 4, None)],
+    [
+        ("short", "at least 10 visible characters"),
+        (" " * 12, "blank"),
+        ("ann" * 4, None),
+        # issue 12 item 7: blank after stripping invisible characters, trivially weak
+        ("\u200b" * 12, "blank"),
+        ("\u200b\u00a0\ufeff\u2060\t" * 3, "blank"),
+        ("short\u200b\u200b\u200b\u200b\u200b\u200b", "at least 10 visible"),
+        ("a" * 12, "fewer than 4 different"),
+        ("abababababab", "fewer than 4 different"),
+        ("abcdefghijkl", "consecutive"),
+        ("9876543210", "consecutive"),
+        ("abcdeabcdeabcde", "repeats a short pattern"),
+        ("qwertyuiop", "most common"),
+    ],
 )
 def test_password_policy(store, password: str, message: str | None) -> None:
     with (
@@ -128,6 +142,22 @@ def test_password_policy(store, password: str, message: str | None) -> None:
         store.unit_of_work(SYSTEM) as repo,
     ):
         repo.create_therapist("annannannann", password)
+
+
+@pytest.mark.parametrize("password", ["correct horse battery", "x7#Lp9!qR2", "zq8 vw3 mk1 pt"])
+def test_reasonable_passwords_pass_the_policy(password: str) -> None:
+    check_password_policy(password, "ann")
+
+
+def test_the_last_active_admin_cannot_be_disabled_or_demoted(store) -> None:
+    with store.unit_of_work(SYSTEM) as repo:
+        repo.create_therapist("adam", PASSWORD, "admin")
+        with pytest.raises(InvalidData, match="last active admin"):
+            repo.set_active("adam", False)
+        with pytest.raises(InvalidData, match="last active admin"):
+            repo.set_role("adam", "therapist")
+        repo.create_therapist("bob", PASSWORD, "admin")
+        repo.set_active("adam", False)  # another admin remains
 
 
 def test_account_management_rules(store, ann) -> None:

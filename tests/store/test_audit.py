@@ -90,6 +90,7 @@ def test_account_changes(store, clock) -> None:
         ("username", None, "ann"),
     ]
     with store.unit_of_work(SYSTEM) as repo:
+        repo.create_therapist("root", PASSWORD, "admin")  # so ann is not the last admin
         repo.set_role("ann", "admin")
         repo.disable_therapist("ann")
         repo.set_active("ann", False)  # unchanged

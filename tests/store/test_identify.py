@@ -42,7 +42,7 @@ def test_a_foreign_sqlite_file_is_refused_unchanged(tmp_path, how) -> None:
     before = _digest(path)
     assert path.read_bytes()[18:20] == b"\x01\x01"  # rollback journal, not WAL
     url = f"sqlite:///{path}"
-    with pytest.raises(StoreError, match="not a fesapp database.*notes.*nothing was changed"):
+    with pytest.raises(StoreError, match=r"not a fesapp database.*notes.*nothing was changed"):
         if how == "status":
             status(url)
         else:
@@ -91,5 +91,5 @@ def test_create_false_creates_no_file(tmp_path) -> None:
 
 @pytest.mark.parametrize("url", ["sqlite://", "sqlite:///:memory:", "", "   "])
 def test_in_memory_and_empty_urls_are_refused(url) -> None:
-    with pytest.raises(StoreError, match="in-memory|empty"):
+    with pytest.raises(StoreError, match=r"in-memory|empty"):
         open_store(url)
