@@ -3,14 +3,22 @@
 A demo account exists only in a database this module created (safety.md "People"); the UI says
 DEMO on every screen while it is in use. The credentials are public on purpose: they open a
 database of simulated patients that drives emulated devices only.
+
+Which database is the demo one is recorded in it (`store_meta` kind = 'demo'), written only
+when this module creates the database from nothing (no file, an empty file, no tables). A
+database that already has fesapp's schema (`fesapp db upgrade`, a clinical database) is never
+seeded: `open_demo_store` raises `NotADemoDatabase` instead. The one other case accepted is a
+demo database from before the marker existed: the default demo location ($FESAPP_DEMO_DB or
+`demo.db`) holding the demo account, which is then marked.
 """
 
 from __future__ import annotations
 
 import os
 
-from fesapp.store import Actor, ChannelLimit, NotFound, SafetyLimits, Store, open_store
-from fesapp.store.db import default_url
+from fesapp.store import Actor, ChannelLimit, NotFound, SafetyLimits, Store, StoreError, open_store
+from fesapp.store.db import default_url, parse_url, resolve_url
+from fesapp.store.identify import check_database
 
 DEMO_USERNAME = "demo"
 DEMO_PASSWORD = "demo-password"
@@ -35,22 +43,57 @@ def demo_url() -> str:
     return default_url().rsplit("/", 1)[0] + "/demo.db"
 
 
+class NotADemoDatabase(StoreError):
+    """The database exists and is not the demo database: no demo account goes into it."""
+
+
+def is_demo_database(store: Store) -> bool:
+    with store.unit_of_work(Actor.system("demo-check")) as repo:
+        return repo.is_demo()
+
+
 def open_demo_store(url: str | None = None) -> tuple[Store, Actor, int]:
     """Open (creating and seeding on first use) the demo database.
 
-    Returns the store, the demo admin as actor, and the demo patient's id."""
-    store = open_store(url or demo_url())
+    Returns the store, the demo admin as actor, and the demo patient's id. Raises
+    NotADemoDatabase (nothing written) for an existing database that is not the demo one."""
+    url = url or demo_url()
+    fresh = check_database(url, create=True) in ("missing", "empty")
+    store = open_store(url)
+    try:
+        return (store, *_seed(store, url, fresh))
+    except BaseException:
+        store.close()
+        raise
+
+
+def _same(a: str, b: str) -> bool:
+    return parse_url(resolve_url(a)) == parse_url(resolve_url(b))
+
+
+def _seed(store: Store, url: str, fresh: bool) -> tuple[Actor, int]:
     system = Actor.system("demo-seed")
     with store.unit_of_work(system) as repo:
-        if not repo.list_therapists():
-            repo.create_therapist(DEMO_USERNAME, DEMO_PASSWORD, role="admin")
+        if not fresh and not repo.is_demo():
+            legacy = _same(url, demo_url()) and DEMO_USERNAME in {
+                t.username for t in repo.list_therapists()
+            }
+            if not legacy:
+                raise NotADemoDatabase(
+                    f"{store.url} is not the demo database, so it gets no demo account: "
+                    "log in with a real account, or leave out --db to use the demo database"
+                )
+        repo.set_meta("kind", "demo")
+        try:
+            demo = repo.get_therapist(DEMO_USERNAME)
+        except NotFound:
+            demo = repo.create_therapist(DEMO_USERNAME, DEMO_PASSWORD, role="admin")
         try:
             patient = repo.get_patient_by_code(DEMO_PATIENT)
         except NotFound:
             patient = repo.create_patient(DEMO_PATIENT)
         if repo.current_limits(patient.id) is None:
             repo.set_limits(patient.id, DEMO_LIMITS)
-        demo = repo.get_therapist(DEMO_USERNAME)
         actor = Actor(demo.username, demo.role, demo.id)
         patient_id = patient.id
-    return store, actor, patient_id
+    return actor, patient_id

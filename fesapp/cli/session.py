@@ -25,7 +25,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="use emulated devices (the only headless rig)",
     )
     p.add_argument("--trials", type=int, default=10, help="stimulated trials after calibration")
-    p.add_argument("--db", metavar="URL", help="database URL (default: the demo database)")
+    p.add_argument(
+        "--db",
+        metavar="URL",
+        help="database URL (default: the demo database). Any other database needs a real "
+        "login (FESAPP_USER/FESAPP_PASSWORD or a prompt) and --patient",
+    )
+    p.add_argument(
+        "--patient",
+        metavar="CODE",
+        help="the patient's pseudonym code (default: the demo patient of the demo database)",
+    )
     p.add_argument(
         "--realtime",
         action="store_true",
@@ -55,11 +65,50 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _open(args: argparse.Namespace):  # -> (Store, Actor, patient id)
+    """The demo database with its demo account, or any other fesapp database with a real
+    login and `--patient`: the public demo account never enters a clinical database."""
+    from fesapp.cli.login import login
+    from fesapp.demo import NotADemoDatabase, open_demo_store
+    from fesapp.store import StoreError, open_store
+
+    try:
+        store, actor, patient_id = open_demo_store(args.db)
+    except NotADemoDatabase:
+        pass
+    except StoreError as exc:
+        raise UsageError(f"cannot open the database: {exc}") from exc
+    else:
+        if args.patient not in (None, "DEMO-001"):
+            store.close()
+            raise UsageError("the demo database has only the demo patient DEMO-001")
+        return store, actor, patient_id
+    try:
+        store = open_store(args.db, create=False)
+    except StoreError as exc:
+        raise UsageError(f"cannot open the database: {exc}") from exc
+    try:
+        if not args.patient:
+            raise UsageError(
+                f"{store.url} is not the demo database: give --patient CODE (and log in)"
+            )
+        actor = login(store, "a therapist's login (this is not the demo database)")
+        with store.unit_of_work(actor) as repo:
+            patient_id = repo.get_patient_by_code(args.patient.strip()).id
+    except StoreError as exc:
+        store.close()
+        raise UsageError(str(exc)) from exc
+    except BaseException:
+        store.close()
+        raise
+    return store, actor, patient_id
+
+
 def run(args: argparse.Namespace) -> int:
-    from fesapp.demo import open_demo_store
     from fesapp.session.faults import FaultPlan, FaultSpec
     from fesapp.session.setup import SessionConfig, build_session
     from fesapp.session.state import State
+    from fesapp.store import StoreError, statuses
 
     if args.trials < 1:
         raise UsageError(f"--trials must be >= 1, got {args.trials}")
@@ -73,12 +122,20 @@ def run(args: argparse.Namespace) -> int:
             dwell = int(dwell)
         except ValueError:
             raise UsageError(f"--dwell must be a whole number or 'auto', got {dwell!r}") from None
-    store, actor, patient_id = open_demo_store(args.db)
+    store, actor, patient_id = _open(args)
     config = SessionConfig(mode=args.mode, dwell=dwell, realtime=args.realtime)
-    runner = build_session(store, actor, patient_id, config)
+    try:
+        runner = build_session(store, actor, patient_id, config)
+    except (StoreError, LookupError) as exc:  # e.g. no safety limits, a disabled account
+        store.close()
+        raise UsageError(f"cannot start the session: {exc}") from exc
+    except BaseException:
+        store.close()
+        raise
     if specs:
         runner.fault_plan = FaultPlan(specs, config.Ts)
     aborted = 0
+    ended_by = None  # what ended the session early, if anything (then it is ABORTED)
     try:
         print(
             f"session {runner.recorder.session_id}: patient {patient_id}, "
@@ -98,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
             if runner.state is State.SAFE_STOP:
                 if args.on_fault == "end":
                     print("safe stop: ending the session (--on-fault end)")
+                    ended_by = "a fault ended the session (--on-fault end)"
                     break
                 pause = runner.settings.rearm_pause_s
                 print(f"safe stop: automatic re-arm after {pause:g} s (logged)")
@@ -107,17 +165,19 @@ def run(args: argparse.Namespace) -> int:
                     runner.rearm(who="headless automatic re-arm")
                 except Exception as exc:
                     print(f"re-arm failed ({exc}): ending the session")
+                    ended_by = f"re-arm failed: {exc}"
                     break
             summary = runner.run_trial()
             aborted += summary.status == "aborted"
             _line(summary)
-        status = "aborted" if aborted else "completed"
-        runner.end(status, f"{aborted} trial(s) aborted" if aborted else None)
+        # statuses: COMPLETED however many trials aborted, ABORTED only if a fault ended it
+        runner.end(statuses.end_status(ended_by is not None), ended_by)
         done = [t for t in runner.trials if t.status == "complete" and t.error_intent]
         if done:
             first, last = done[0], done[-1]
             print(
-                f"summary: {len(runner.trials)} trials ({aborted} aborted); error vs intended "
+                f"summary: {len(runner.trials)} trials ({aborted} aborted), session "
+                f"{statuses.end_status(ended_by is not None)}; error vs intended "
                 f"movement {first.error_intent:.3f} (trial {first.index}) -> "
                 f"{last.error_intent:.3f} (trial {last.index}) rad; session "
                 f"{runner.recorder.session_id} stored"

@@ -47,10 +47,17 @@ def run(args: argparse.Namespace) -> int:
             store, _, _ = open_demo_store(url)
             credentials: tuple[str, str] | None = (DEMO_USERNAME, DEMO_PASSWORD)
         else:
+            from fesapp.demo import is_demo_database
             from fesapp.store import open_store
 
             store = open_store(url)
             credentials = None
+            if is_demo_database(store):
+                store.close()
+                raise UsageError(
+                    f"{store.url} is the demo database (its admin's password is public): "
+                    "open it with `fesapp --mock`, never for patients"
+                )
     except StoreError as exc:
         raise UsageError(f"cannot open the database: {exc}") from exc
     from fesapp.tui.app import run_tui

@@ -11,6 +11,9 @@
 - `session-<id>-events.csv`: one row per safety event: session_id, patient_code, event_id, at,
   trial_index, trial_time_s, kind, detail (JSON text).
 
+Text cells (patient code, status, abort reason, event kind and detail) that a spreadsheet
+would run as a formula (first character = + - @, tab or CR) get a leading apostrophe (OWASP
+"CSV injection"); numbers are never altered, so "-0.5" stays a number.
 Numbers are exact: integers as integers, floats as Python's shortest round-trip repr (float32 as
 the shortest decimal of the float32). Empty = not recorded. Charge as defined in `model`.
 """
@@ -50,6 +53,14 @@ def _csv(header: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
     return buffer.getvalue()
 
 
+FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
+
+
+def text_cell(value: str) -> str:
+    """`value` made inert for spreadsheets: a leading apostrophe if it could start a formula."""
+    return f"'{value}" if value.startswith(FORMULA_STARTS) else value
+
+
 def _opt(value: object) -> str:
     return "" if value is None else exact_text(value)
 
@@ -61,10 +72,10 @@ def trials_csv(r: SessionReport) -> str:
         rows.append(
             (
                 str(r.session_id),
-                r.patient_code,
+                text_cell(r.patient_code),
                 str(t.index),
-                t.status,
-                t.abort_reason or "",
+                text_cell(t.status),
+                text_cell(t.abort_reason or ""),
                 "" if c is None else str(c.index),
                 "" if c is None else exact_text(c.zeta),
                 "" if c is None else exact_text(c.omega),
@@ -122,13 +133,13 @@ def events_csv(r: SessionReport) -> str:
     rows = (
         (
             str(r.session_id),
-            r.patient_code,
+            text_cell(r.patient_code),
             str(e.id),
             iso(e.at) or "",
             "" if e.trial_index is None else str(e.trial_index),
             _opt(e.trial_time_s),
-            e.kind,
-            json.dumps(dict(e.detail), sort_keys=True, ensure_ascii=False),
+            text_cell(e.kind),
+            text_cell(json.dumps(dict(e.detail), sort_keys=True, ensure_ascii=False)),
         )
         for e in r.events
     )

@@ -5,6 +5,8 @@ Public API (import from here):
   `status(url) -> DatabaseStatus`; `resolve_url(url)`.
 - `Store.unit_of_work(actor)` -> `Repository`; `Store.authenticate(username, password) -> Actor`.
 - `Actor`, `SafetyLimits`, `ChannelLimit`, `TrialRecord`, `EventRecord`, models in `.models`.
+- `check_patient_code(code) -> str` (InvalidData naming `PATIENT_CODE_RULE`); session statuses
+  in `fesapp.store.statuses`.
 - Errors: `StoreError` > `NotFound`, `AlreadyExists`, `PermissionDenied`, `InvalidData`
   (> `PasswordPolicyError`), `AuthError` (> `UnknownUser`, `WrongPassword`, `AccountDisabled`,
   `AccountLocked`); `LimitsError` and `ArrayError` (ValueErrors) for bad values.
@@ -24,12 +26,13 @@ from fesapp.store.db import StoreError, resolve_url
 from fesapp.store.errors import AlreadyExists, InvalidData, NotFound, PermissionDenied
 from fesapp.store.limits import ChannelLimit, LimitsError, SafetyLimits
 from fesapp.store.migrate import DatabaseStatus, status, upgrade
-from fesapp.store.patients import limits_of
+from fesapp.store.patients import PATIENT_CODE_RULE, check_patient_code, limits_of
 from fesapp.store.repository import Repository, Store, open_store
 from fesapp.store.sessions import EVENT_KINDS, EventRecord, TrialRecord
 
 __all__ = [
     "EVENT_KINDS",
+    "PATIENT_CODE_RULE",
     "AccountDisabled",
     "AccountLocked",
     "Actor",
@@ -51,6 +54,7 @@ __all__ = [
     "TrialRecord",
     "UnknownUser",
     "WrongPassword",
+    "check_patient_code",
     "decode_array",
     "encode_array",
     "limits_of",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as dt
+import re
 from dataclasses import asdict
 
 from sqlalchemy import func, or_, select
@@ -18,11 +19,32 @@ IDENTITY_PLACEHOLDER = "(identifying detail not recorded)"
 _UNSET = object()
 
 
-def check_code(code: str) -> str:
+# A pseudonym code: letters, digits and the separators - _ . (not first or last), at least one
+# digit, 2-32 characters, e.g. P-017, DEMO-001, S2026.04. Free text ("John Smith") does not fit,
+# and no code can start a spreadsheet formula (= + - @) in an export.
+PATIENT_CODE_PATTERN = re.compile(r"[A-Za-z0-9](?:[A-Za-z0-9._-]{0,30}[A-Za-z0-9])?")
+PATIENT_CODE_RULE = (
+    "2-32 letters, digits and - _ . (starting and ending with a letter or digit), "
+    "with at least one digit, e.g. P-017; never a name"
+)
+
+
+def check_patient_code(code: str) -> str:
+    """The code stripped of surrounding spaces if it is a valid pseudonym code, else
+    InvalidData whose message says the rule (for the TUI's new-patient dialog too)."""
     value = code.strip() if isinstance(code, str) else ""
-    if not value or len(value) > 64 or not value.isprintable():
-        raise InvalidData(f"pseudonym code {code!r} must be 1-64 printable characters")
+    if (
+        not PATIENT_CODE_PATTERN.fullmatch(value)
+        or len(value) < 2
+        or not any(c.isdigit() for c in value)
+        or not value.isascii()
+    ):
+        shown = code if isinstance(code, str) and len(code) <= 40 else f"{str(code)[:40]}..."
+        raise InvalidData(f"pseudonym code {shown!r} is not valid: use {PATIENT_CODE_RULE}")
     return value
+
+
+check_code = check_patient_code  # the earlier name
 
 
 def limits_of(version: LimitsVersion) -> SafetyLimits:

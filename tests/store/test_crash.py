@@ -54,7 +54,7 @@ def test_sigkill_while_writing_trials_loses_at_most_the_trial_in_progress(tmp_pa
     with open_store(url, hasher=FAST_HASHER) as store:
         with store.unit_of_work(SYSTEM) as repo:
             repo.create_therapist("tess", PASSWORD, "therapist")
-            patient = repo.create_patient("P-CRASH")
+            patient = repo.create_patient("P-CRASH-1")
             repo.set_limits(patient.id, example_limits())
         actor = store.authenticate("tess", PASSWORD)
         with store.unit_of_work(actor) as repo:

@@ -17,9 +17,10 @@ from fesapp.store import (
     LimitsError,
     NotFound,
     PermissionDenied,
+    check_patient_code,
     limits_of,
 )
-from fesapp.store.models import SIGNAL_NAMES, Trial, TrialSignal
+from fesapp.store.models import SIGNAL_NAMES, Patient, Trial, TrialSignal
 from tests.store.factories import SYSTEM, example_limits, make_trial, trial_signals
 
 GRID = {"zeta": [0.7, 1.0], "omega": [5, 8], "k": [0.3], "T": [200, 320]}
@@ -54,6 +55,37 @@ def test_patients_create_get_list_search(store) -> None:
             repo.get_patient(999)
         with pytest.raises(InvalidData, match="pseudonym"):
             repo.create_patient("   ")
+
+
+@pytest.mark.parametrize(
+    "code",
+    [
+        "John Smith",
+        "JohnSmith",
+        "=HYPERLINK(1)",
+        "+1",
+        "-5",
+        "@A1",
+        "P 017",
+        "P-017-",
+        "7",
+        "Müller-1",
+        "P\t01",
+        "a" * 31 + "1" * 2,
+        "P-0\u200b17",
+    ],
+)
+def test_patient_codes_must_be_pseudonyms(store, code: str) -> None:
+    """Issue 12 item 10 / issue 14: "John Smith" was accepted as a patient code."""
+    with store.unit_of_work(SYSTEM) as repo, pytest.raises(InvalidData, match=r"e\.g\. P-017"):
+        repo.create_patient(code)
+
+
+@pytest.mark.parametrize("code", ["P-017", "DEMO-001", "S2026.04", "ab_12", " P-1 "])
+def test_pseudonym_codes_are_accepted(store, code: str) -> None:
+    with store.unit_of_work(SYSTEM) as repo:
+        assert repo.create_patient(code).code == code.strip()
+    assert check_patient_code(code) == code.strip()
 
 
 def test_error_rolls_the_whole_unit_of_work_back(store) -> None:
@@ -258,7 +290,7 @@ def test_session_rules(store, therapist) -> None:
             repo.add_trial(session_id, make_trial(1))
         with pytest.raises(PermissionDenied):
             repo.__class__(repo.db, SYSTEM, repo.clock, repo.hasher).start_session(1, {})
-        patient = repo.create_patient("NO-LIMITS")
+        patient = repo.create_patient("NO-LIMITS-1")
         with pytest.raises(InvalidData, match="no safety limits"):
             repo.start_session(patient.id, CONFIG)
         with pytest.raises(InvalidData, match="JSON"):
@@ -359,7 +391,8 @@ def test_search_treats_wildcards_literally(store) -> None:
     with store.unit_of_work(SYSTEM) as repo:
         repo.create_patient("A_1")
         repo.create_patient("AB1")
-        repo.create_patient("50%")
+        # a code from before validation (issue 12 item 10), as it may still be in a database
+        repo.db.add(Patient(code="50%", created_at=repo.now()))
         assert [p.code for p in repo.search_patients("a_")] == ["A_1"]
         assert [p.code for p in repo.search_patients("%")] == ["50%"]
         assert len(repo.search_patients("")) == 3
