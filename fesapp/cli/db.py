@@ -20,7 +20,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_db_option(up)
     up.set_defaults(func=run_upgrade)
     check = sub.add_parser(
-        "check", help="report schema revision (current vs head) and integrity; exit 1 if not ok"
+        "check",
+        help="report schema revision (current vs head) and integrity, mark sessions left "
+        "running by a dead process as interrupted and list them; exit 1 if not ok",
     )
     add_db_option(check)
     check.set_defaults(func=run_check)
@@ -57,5 +59,45 @@ def run_check(args: argparse.Namespace) -> int:
     if st.file_mode is not None:
         private = "owner only" if st.file_mode & 0o077 == 0 else "READABLE BY OTHERS: chmod 600"
         print(f"file mode: {st.file_mode:04o} ({private})")
+    if st.current == st.head:
+        _report_sessions(args.db)
     print("status:    ok" if st.ok else "status:    NOT OK")
     return 0 if st.ok else 1
+
+
+def _report_sessions(url: str | None) -> None:
+    """Mark sessions of dead processes interrupted (the only write of `db check`, and only on
+    a database identified as fesapp's at the head revision) and list what is still running."""
+    from sqlalchemy import select
+
+    from fesapp.store import StoreError, open_store
+    from fesapp.store.models import TherapySession
+    from fesapp.store.statuses import RUNNING
+
+    try:
+        with open_store(url, migrate=False, create=False) as store:
+            marked = store.interrupted
+            with store.unit_of_work(store_actor()) as repo:
+                running = list(
+                    repo.db.scalars(select(TherapySession).where(TherapySession.status == RUNNING))
+                )
+                live = [(s.id, s.owner_host, s.owner_pid) for s in running]
+    except StoreError as exc:
+        print(f"sessions:  not checked ({exc})")
+        return
+    if marked:
+        ids = ", ".join(str(i) for i in marked)
+        print(
+            f"sessions:  {len(marked)} left running by a process that is gone, now "
+            f"marked interrupted: {ids}"
+        )
+    for sid, host, pid in live:
+        print(f"sessions:  session {sid} is running (process {pid} on {host})")
+    if not marked and not live:
+        print("sessions:  none running")
+
+
+def store_actor():  # -> fesapp.store.Actor
+    from fesapp.cli.user import _actor
+
+    return _actor()

@@ -63,10 +63,20 @@ class StderrProgress:
             print(f"[{done}/{total}] {what}", file=sys.stderr, flush=True)
 
 
+def _hint(mock: bool) -> str:
+    if mock:
+        return "; sessions of the clinical UI are in the clinical database: leave out --mock"
+    return (
+        "; sessions of `fesapp session --mock` and `fesapp --mock` are in the demo database: "
+        "add --mock"
+    )
+
+
 def run_export(args: argparse.Namespace) -> int:
+    """Nothing is created (no database file, no --out folder) unless the session exists."""
     from fesapp.cli.user import _actor
     from fesapp.report import ExportError, export_session
-    from fesapp.store import StoreError, open_store
+    from fesapp.store import NotFound, StoreError, open_store
 
     url = args.db
     if args.mock:
@@ -75,13 +85,24 @@ def run_export(args: argparse.Namespace) -> int:
         from fesapp.demo import demo_url
 
         url = demo_url()
+    if not args.out.strip():
+        raise UsageError("--out is empty: give the folder to write the report into")
     try:
-        with open_store(url) as store:
-            paths = export_session(
-                store, _actor(), args.session_id, args.format, args.out, StderrProgress()
-            )
+        store = open_store(url, create=False)
+    except StoreError as exc:
+        raise UsageError(f"{exc}{_hint(args.mock)}") from exc
+    try:
+        with store.unit_of_work(_actor()) as repo:
+            repo.get_session(args.session_id)
+        paths = export_session(
+            store, _actor(), args.session_id, args.format, args.out, StderrProgress()
+        )
+    except NotFound as exc:
+        raise UsageError(f"{exc} in {store.url}{_hint(args.mock)}") from exc
     except (ExportError, StoreError) as exc:
         raise UsageError(str(exc)) from exc
+    finally:
+        store.close()
     for path in paths:
         print(path)
     return 0

@@ -83,3 +83,37 @@ def test_unreadable_file_is_a_clear_error(tmp_path, capsys) -> None:
 def test_bad_url_is_a_usage_error(capsys) -> None:
     assert fesapp.cli.main(["db", "check", "--db", "mysql://nope/x"]) == 2
     assert "unsupported database" in capsys.readouterr().err
+
+
+def test_check_marks_and_reports_sessions_of_dead_processes(tmp_path, capsys) -> None:
+    """Issue 12 item 8: a crashed session stayed 'running' forever."""
+    import subprocess
+    import sys
+
+    from fesapp.store import Actor, open_store
+    from fesapp.store.models import TherapySession
+    from tests.store.factories import PASSWORD, example_limits
+
+    url = f"sqlite:///{tmp_path / 'x.db'}"
+    system = Actor.system("test")
+    with open_store(url) as store:
+        with store.unit_of_work(system) as repo:
+            repo.create_therapist("tess", PASSWORD, "therapist")
+            repo.set_limits(repo.create_patient("P-001").id, example_limits())
+        tess = store.authenticate("tess", PASSWORD)
+        with store.unit_of_work(tess) as repo:
+            live = repo.start_session(1, {}).id
+            dead = repo.start_session(1, {}).id
+        child = subprocess.Popen([sys.executable, "-c", "pass"])
+        child.wait()
+        with store.unit_of_work(system) as repo:
+            repo.db.get(TherapySession, dead).owner_pid = child.pid
+    assert fesapp.cli.main(["db", "check", "--db", url]) == 0
+    out = capsys.readouterr().out
+    assert f"marked interrupted: {dead}" in out
+    assert f"session {live} is running (process {os.getpid()}" in out
+    with open_store(url) as store, store.unit_of_work(system) as repo:
+        assert repo.get_session(dead).status == "interrupted"
+        assert repo.get_session(live).status == "running"
+    assert fesapp.cli.main(["db", "check", "--db", url]) == 0
+    assert "marked interrupted" not in capsys.readouterr().out

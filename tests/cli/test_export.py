@@ -88,3 +88,27 @@ def test_progress_is_silent_for_the_first_second(capsys) -> None:
     now[0] += 1.5
     progress(2, 3, "figure trials-1")
     assert capsys.readouterr().err == "[2/3] figure trials-1\n"
+
+
+def test_missing_session_creates_nothing_and_mentions_mock(url, tmp_path, capsys) -> None:
+    """Issue 14 item 6: the error did not mention --mock, and an empty database file and the
+    --out folder were created for a session that does not exist."""
+    out = tmp_path / "reports"
+    assert run("9", "--format", "json", "--out", str(out), "--db", url) == 2
+    err = capsys.readouterr().err
+    assert "session 9 does not exist" in err and "add --mock" in err
+    assert not out.exists()
+    missing = tmp_path / "nothing-here.db"
+    assert run("1", "--format", "json", "--out", str(out), "--db", f"sqlite:///{missing}") == 2
+    err = capsys.readouterr().err
+    assert "no database file" in err and "add --mock" in err
+    assert not missing.exists() and not out.exists()
+
+
+def test_mock_export_of_a_missing_session_creates_no_demo_database(tmp_path, monkeypatch, capsys):
+    demo = tmp_path / "demo.db"
+    monkeypatch.setenv("FESAPP_DEMO_DB", f"sqlite:///{demo}")
+    out = tmp_path / "reports"
+    assert run("3", "--mock", "--format", "csv", "--out", str(out)) == 2
+    assert "leave out --mock" in capsys.readouterr().err
+    assert not demo.exists() and not out.exists()
