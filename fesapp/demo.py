@@ -57,7 +57,7 @@ def open_demo_store(url: str | None = None) -> tuple[Store, Actor, int]:
 
     Returns the store, the demo admin as actor, and the demo patient's id. Raises
     NotADemoDatabase (nothing written) for an existing database that is not the demo one."""
-    url = url or demo_url()
+    url = demo_url() if url is None else url  # an empty --db is refused, not the default
     fresh = check_database(url, create=True) in ("missing", "empty")
     store = open_store(url)
     try:

@@ -16,6 +16,7 @@ from fesapp.cli.db import add_db_option
 
 FORMATS = ("html", "pdf", "csv", "json")  # = fesapp.report.FORMATS; literal to keep --help fast
 QUIET_S = 1.0
+MAX_ID = 2**31 - 1  # the largest id an INTEGER column holds on PostgreSQL
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -46,8 +47,8 @@ def _session_id(text: str) -> int:
         raise argparse.ArgumentTypeError(
             f"session id must be a whole number, got {text!r}"
         ) from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"session id must be positive, got {value}")
+    if not 1 <= value <= MAX_ID:
+        raise argparse.ArgumentTypeError(f"session id must be 1 to {MAX_ID}, got {text}")
     return value
 
 
@@ -80,7 +81,7 @@ def run_export(args: argparse.Namespace) -> int:
 
     url = args.db
     if args.mock:
-        if url:
+        if url is not None:
             raise UsageError("give either --db or --mock, not both")
         from fesapp.demo import demo_url
 

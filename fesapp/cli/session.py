@@ -8,6 +8,9 @@ import time
 from fesapp.cli import UsageError
 
 EXIT_ABORTED = 3
+# A session is about 40 trials (the paper's schedule); the patient's maximum session length
+# bounds it further. A mistyped 10**20 would otherwise run (and store) forever.
+MAX_TRIALS = 1000
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -110,8 +113,8 @@ def run(args: argparse.Namespace) -> int:
     from fesapp.session.state import State
     from fesapp.store import StoreError, statuses
 
-    if args.trials < 1:
-        raise UsageError(f"--trials must be >= 1, got {args.trials}")
+    if not 1 <= args.trials <= MAX_TRIALS:
+        raise UsageError(f"--trials must be 1 to {MAX_TRIALS}, got {args.trials}")
     try:
         specs = [FaultSpec.parse(f) for f in args.fault]
     except ValueError as exc:
@@ -122,11 +125,13 @@ def run(args: argparse.Namespace) -> int:
             dwell = int(dwell)
         except ValueError:
             raise UsageError(f"--dwell must be a whole number or 'auto', got {dwell!r}") from None
+        if not 1 <= dwell <= MAX_TRIALS:
+            raise UsageError(f"--dwell must be 1 to {MAX_TRIALS} trials or 'auto', got {dwell}")
     store, actor, patient_id = _open(args)
     config = SessionConfig(mode=args.mode, dwell=dwell, realtime=args.realtime)
     try:
         runner = build_session(store, actor, patient_id, config)
-    except (StoreError, LookupError) as exc:  # e.g. no safety limits, a disabled account
+    except (StoreError, LookupError, ValueError) as exc:  # no limits, a disabled account, ...
         store.close()
         raise UsageError(f"cannot start the session: {exc}") from exc
     except BaseException:

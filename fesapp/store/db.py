@@ -33,6 +33,11 @@ class StoreError(Exception):
     """A database that cannot be opened or used, with the reason."""
 
 
+def one_line(error: object) -> str:
+    """A driver's message on one line (PostgreSQL's span several, with hints)."""
+    return " ".join(str(error).split())
+
+
 def default_url() -> str:
     from platformdirs import user_data_dir
 
@@ -76,16 +81,21 @@ def sqlite_path(url: str | URL) -> Path | None:
     database = parsed.database or ""
     if database in ("", ":memory:") or database.startswith("file:"):
         return None
+    if "\x00" in database:
+        raise StoreError("the database file name contains a NUL character")
     return Path(database).expanduser()
 
 
 def ensure_private_file(path: Path) -> None:
     """Create `path` (and its directory) readable by the owner only, if it does not exist."""
-    path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
     try:
+        path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
         fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600)
     except FileExistsError:
         return
+    except (OSError, ValueError) as exc:
+        reason = getattr(exc, "strerror", None) or exc
+        raise StoreError(f"cannot create the database file {path}: {reason}") from None
     os.close(fd)
     os.chmod(path, 0o600)  # the umask may have removed bits but never adds them; be explicit
 

@@ -22,7 +22,7 @@ from sqlalchemy import create_engine, inspect, text
 from sqlalchemy.engine import URL
 from sqlalchemy.exc import DBAPIError
 
-from fesapp.store.db import StoreError
+from fesapp.store.db import StoreError, one_line
 
 SQLITE_MAGIC = b"SQLite format 3\x00"
 # Tables of the first migration: a database with a revision but without these is not ours.
@@ -44,10 +44,15 @@ def _classify(tables: set[str], revisions: list[str], where: str) -> str:
 
 def identify_sqlite(path: Path) -> str:
     """'missing', 'empty' or 'fesapp' for the SQLite file `path`; StoreError if foreign."""
-    if not path.exists():
-        return "missing"
-    if not path.is_file():
-        raise StoreError(f"{path} is not a file")
+    try:
+        if not path.exists():
+            return "missing"
+        if not path.is_file():
+            raise StoreError(f"{path} is not a file")
+    except OSError as exc:  # e.g. a name too long, a path through a file
+        raise StoreError(
+            f"cannot use {str(path)[:80]!r} as a database file: {exc.strerror}"
+        ) from None
     try:
         with path.open("rb") as f:
             header = f.read(len(SQLITE_MAGIC))
@@ -85,7 +90,7 @@ def identify_server(url: URL) -> str:
                 revisions = list(conn.execute(text(f"SELECT version_num FROM {VERSION_TABLE}")))
                 revisions = [r[0] for r in revisions]
     except DBAPIError as exc:
-        raise StoreError(f"cannot read the database {where}: {exc.orig}") from None
+        raise StoreError(f"cannot read the database {where}: {one_line(exc.orig)}") from None
     finally:
         engine.dispose()
     kind = _classify(tables, revisions, where)

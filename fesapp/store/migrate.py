@@ -21,6 +21,7 @@ from fesapp.store.db import (
     StoreError,
     make_engine,
     make_readonly_engine,
+    one_line,
     parse_url,
     resolve_url,
     sqlite_path,
@@ -95,7 +96,7 @@ def upgrade_engine_checked(engine: Engine, revision: str = "head") -> None:
     try:
         upgrade_engine(engine, revision)
     except DBAPIError as exc:
-        raise StoreError(f"cannot migrate the database {where}: {exc.orig}") from exc
+        raise StoreError(f"cannot migrate the database {where}: {one_line(exc.orig)}") from exc
     except CommandError as exc:  # e.g. a revision this version of fesapp does not know
         raise StoreError(
             f"cannot migrate the database {where}: {exc}. Was it written by a newer fesapp?"
@@ -143,7 +144,7 @@ def status(url: str | None = None) -> DatabaseStatus:
                     integrity = "not applicable"
         except DBAPIError as exc:
             where = engine.url.render_as_string(hide_password=True)
-            raise StoreError(f"cannot read the database {where}: {exc.orig}") from exc
+            raise StoreError(f"cannot read the database {where}: {one_line(exc.orig)}") from exc
         mode = path.stat().st_mode & 0o777 if path is not None else None
         return DatabaseStatus(
             url=parse_url(resolve_url(url)).render_as_string(hide_password=True),

@@ -24,7 +24,7 @@ from sqlalchemy.orm import sessionmaker
 
 from fesapp.store.accounts import AccountsMixin, AuthError
 from fesapp.store.base import Actor, Clock, utc_now
-from fesapp.store.db import StoreError, make_engine
+from fesapp.store.db import StoreError, make_engine, one_line
 from fesapp.store.identify import check_database
 from fesapp.store.migrate import current_revision, head_revision, upgrade_engine_checked
 from fesapp.store.models import AuditEntry, StoreMeta, Therapist
@@ -101,7 +101,7 @@ class Store:
             # e.g. a read-only file, a full disk, a lost server: the driver's message only;
             # str(exc) would print the statement's parameters (password hashes, signals).
             session.rollback()
-            raise StoreError(f"the database refused the change: {exc.orig}") from None
+            raise StoreError(f"the database refused the change: {one_line(exc.orig)}") from None
         except BaseException:
             session.rollback()
             raise
@@ -168,4 +168,4 @@ def _at_head(engine: Engine) -> bool:
             return current_revision(connection) == head_revision()
     except DBAPIError as exc:
         where = engine.url.render_as_string(hide_password=True)
-        raise StoreError(f"cannot read the database {where}: {exc.orig}") from None
+        raise StoreError(f"cannot read the database {where}: {one_line(exc.orig)}") from None
