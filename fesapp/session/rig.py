@@ -177,7 +177,11 @@ def open_mock_rig(
 def open_hardware_rig(
     serial_url: str, can_interface: str, can_channel: str, node_id: int = 1
 ) -> Rig:
-    """The clinic's rig: a RehaStim2 on a serial port and a CANopen encoder on a CAN bus."""
+    """The clinic's rig: a RehaStim2 on a serial port and a CANopen encoder on a CAN bus.
+    An emulator's URL (mock-..., any case) is refused: a session on the emulators is a mock
+    session and must be recorded as one."""
+    if serial_url.split("://", 1)[0].strip().lower().startswith("mock"):
+        raise ValueError(f"{serial_url!r} is an emulated device, not a hardware port")
     from drivers.can_encoder import CanEncoder
     from drivers.rehastim2 import RehaStim2
 

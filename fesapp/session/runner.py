@@ -28,6 +28,7 @@ from fesapp.session.stimmap import StimulationMap
 from fesapp.session.supervisor import SafetySupervisor, SupervisorPolicy
 from fesapp.store.limits import SafetyLimits
 from fesapp.store.sessions import EventRecord, TrialRecord
+from fesapp.store.statuses import COMPLETED
 
 log = logging.getLogger("fesapp.session")
 REALTIME_SWITCH_INTERVAL_S = 0.0005
@@ -424,7 +425,7 @@ class SessionRunner:
         self.recorder.event("note", {"detail": f"re-armed by {who}"})
         self._emit("state", state=State.READY, reason="rearm")
 
-    def end(self, status: str = "completed", reason: str | None = None) -> None:
+    def end(self, status: str = COMPLETED, reason: str | None = None) -> None:
         """End the session: stimulation off (a running trial is stopped first), the session
         closed out in the store. The devices stay open until `close`."""
         if self.state is State.ENDED:

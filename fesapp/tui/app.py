@@ -20,6 +20,7 @@ from textual.widgets import Input
 from fesapp.session.runner import SessionRunner
 from fesapp.session.state import State
 from fesapp.store import Actor, Store
+from fesapp.store.statuses import ABORTED
 
 log = logging.getLogger("fesapp.tui")
 
@@ -132,7 +133,7 @@ class FesApp(App[None]):
                 runner.estop(reason)
                 runner.wait(2.0)  # let the trial thread store the aborted trial
             if runner.state is not State.ENDED:
-                runner.end("aborted", reason)
+                runner.end(ABORTED, reason)  # quitting or a crash ends the session
         except Exception:
             log.exception("safe state on %s", reason)
         finally:

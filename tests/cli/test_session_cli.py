@@ -27,3 +27,25 @@ def test_export_a_headless_mock_session(tmp_path, capsys, monkeypatch):
     assert main(["export", "1", "--mock", "--format", "json", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "session-1.json").exists()
     assert "DEMO-001" in (tmp_path / "session-1.json").read_text()
+
+
+def _statuses(path):
+    from fesapp.store import Actor, open_store
+
+    with open_store(f"sqlite:///{path}") as store, store.unit_of_work(Actor.system("t")) as repo:
+        return [s.status for s in repo.list_sessions(1)]
+
+
+def test_session_status_completed_with_aborted_trials_aborted_only_when_a_fault_ends_it(
+    tmp_path, capsys, monkeypatch
+):
+    """Issue 14 item 4: a headless session with one aborted trial was 'aborted', a TUI one
+    with five was 'completed'. Now (fesapp.store.statuses): ended normally -> completed, with
+    its aborted trials counted; ended by a fault -> aborted."""
+    monkeypatch.setenv("FESAPP_DEMO_DB", f"sqlite:///{tmp_path}/demo.db")
+    argv = ["session", "--mock", "--trials", "2", "--no-ramp", "--fault", "estop@1:0.5"]
+    assert main(argv) == 3  # the exit code still tells that a trial was aborted
+    assert "(1 aborted), session completed" in capsys.readouterr().out
+    assert main([*argv, "--on-fault", "end"]) == 3
+    assert "ending the session (--on-fault end)" in capsys.readouterr().out
+    assert _statuses(tmp_path / "demo.db") == ["completed", "aborted"]

@@ -24,6 +24,7 @@ from textual.widgets import DataTable, Footer, Static
 from fesapp.session.runner import SessionRunner, TrialSummary
 from fesapp.session.setup import SessionConfig
 from fesapp.session.state import State, TransitionError
+from fesapp.store.statuses import COMPLETED
 from fesapp.tui.screens.confirm import ConfirmScreen
 from fesapp.tui.widgets.banner import StateBanner
 from fesapp.tui.widgets.plot import LinePlot
@@ -210,7 +211,7 @@ class LiveSessionScreen(Screen[None]):
     def end(self) -> None:
         runner = self.runner
         try:
-            runner.end("completed")
+            runner.end(COMPLETED)  # however many trials aborted (see store.statuses)
         except Exception as exc:
             self.post_message(RunnerEvent("error", {"message": f"ending failed: {exc}"}))
             self.app.call_from_thread(self._not_busy)
