@@ -69,3 +69,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("fesapp: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:
+        # A store error carries a message for the user by design (fesapp.store.errors); one a
+        # subcommand did not wrap must still not become a traceback. Anything else is a bug.
+        from fesapp.store import StoreError
+
+        if isinstance(exc, StoreError):
+            print(f"fesapp: error: {exc}", file=sys.stderr)
+            return 2
+        raise
