@@ -59,10 +59,44 @@ def run_check(args: argparse.Namespace) -> int:
     if st.file_mode is not None:
         private = "owner only" if st.file_mode & 0o077 == 0 else "READABLE BY OTHERS: chmod 600"
         print(f"file mode: {st.file_mode:04o} ({private})")
+    ok = st.ok
     if st.current == st.head:
         _report_sessions(args.db)
-    print("status:    ok" if st.ok else "status:    NOT OK")
-    return 0 if st.ok else 1
+        ok = _report_demo_account(args.db) and ok
+    print("status:    ok" if ok else "status:    NOT OK")
+    return 0 if ok else 1
+
+
+def _report_demo_account(url: str | None) -> bool:
+    """False if an active account with the public demo password is in a non-demo database
+    (older fesapp versions could put it there, issue 12 item 6)."""
+    from argon2.exceptions import VerificationError
+
+    from fesapp.demo import DEMO_PASSWORD, is_demo_database
+    from fesapp.store import StoreError, open_store
+
+    try:
+        with open_store(url, migrate=False, create=False) as store:
+            if is_demo_database(store):
+                print("accounts:  demo database (public demo account; never for patients)")
+                return True
+            with store.unit_of_work(store_actor()) as repo:
+                public = []
+                for t in repo.list_therapists():
+                    try:
+                        if t.active and store.hasher.verify(t.password_hash, DEMO_PASSWORD):
+                            public.append(t.username)
+                    except (VerificationError, ValueError):
+                        pass
+    except StoreError as exc:
+        print(f"accounts:  not checked ({exc})")
+        return True
+    for name in public:
+        print(
+            f"accounts:  {name!r} has the public demo password: disable it "
+            f"(`fesapp user disable {name}`) or set a new one"
+        )
+    return not public
 
 
 def _report_sessions(url: str | None) -> None:

@@ -117,3 +117,20 @@ def test_check_marks_and_reports_sessions_of_dead_processes(tmp_path, capsys) ->
         assert repo.get_session(live).status == "running"
     assert fesapp.cli.main(["db", "check", "--db", url]) == 0
     assert "marked interrupted" not in capsys.readouterr().out
+
+
+def test_check_flags_the_public_demo_password_in_a_clinical_database(tmp_path, capsys) -> None:
+    """An older fesapp could seed `demo`/`demo-password` into any database (issue 12 item 6)."""
+    from fesapp.demo import DEMO_PASSWORD
+    from fesapp.store import Actor, open_store
+
+    url = f"sqlite:///{tmp_path / 'x.db'}"
+    with open_store(url) as store, store.unit_of_work(Actor.system("old-fesapp")) as repo:
+        repo.create_therapist("demo", DEMO_PASSWORD, "admin")
+        repo.create_therapist("root", "root has a long secret", "admin")
+    assert fesapp.cli.main(["db", "check", "--db", url]) == 1
+    out = capsys.readouterr().out
+    assert "'demo' has the public demo password" in out and "NOT OK" in out
+    with open_store(url) as store, store.unit_of_work(Actor.system("t")) as repo:
+        repo.set_active("demo", False)
+    assert fesapp.cli.main(["db", "check", "--db", url]) == 0
