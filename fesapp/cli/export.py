@@ -17,6 +17,7 @@ from fesapp.cli.db import add_db_option
 
 FORMATS = ("html", "pdf", "csv", "json")  # = fesapp.report.FORMATS; literal to keep --help fast
 QUIET_S = 1.0
+MAX_ID = 2**31 - 1  # the largest id an INTEGER column holds on PostgreSQL
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -47,8 +48,8 @@ def _session_id(text: str) -> int:
         raise argparse.ArgumentTypeError(
             f"session id must be a whole number, got {text!r}"
         ) from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"session id must be positive, got {value}")
+    if not 1 <= value <= MAX_ID:
+        raise argparse.ArgumentTypeError(f"session id must be 1 to {MAX_ID}, got {text}")
     return value
 
 
@@ -64,16 +65,34 @@ class StderrProgress:
             print(f"[{done}/{total}] {what}", file=sys.stderr, flush=True)
 
 
+def _hint(mock: bool) -> str:
+    if mock:
+        return "; sessions of the clinical UI are in the clinical database: leave out --mock"
+    return (
+        "; sessions of `fesapp session --mock` and `fesapp --mock` are in the demo database: "
+        "add --mock"
+    )
+
+
 def run_export(args: argparse.Namespace) -> int:
+    """Nothing is created (no database file, no --out folder) unless the session exists; a
+    login first when the database has accounts (exports are audited)."""
     from fesapp.cli.login import logged_in_store
     from fesapp.report import ExportError, export_session
-    from fesapp.store import StoreError
+    from fesapp.store import NotFound, StoreError
 
-    with logged_in_store(args.db, args.mock) as (store, actor):  # a login: exports are audited
+    if not args.out.strip():
+        raise UsageError("--out is empty: give the folder to write the report into")
+    hint = _hint(args.mock)
+    with logged_in_store(args.db, args.mock, create=False, hint=hint) as (store, actor):
         try:
+            with store.unit_of_work(actor) as repo:
+                repo.get_session(args.session_id)
             paths = export_session(
                 store, actor, args.session_id, args.format, args.out, StderrProgress()
             )
+        except NotFound as exc:
+            raise UsageError(f"{exc} in {store.url}{hint}") from exc
         except (ExportError, StoreError) as exc:
             raise UsageError(str(exc)) from exc
     for path in paths:

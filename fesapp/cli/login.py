@@ -1,8 +1,9 @@
-"""Who exports: a login on the command line (exports need an account and are audited).
+"""Logging in from the command line: `FESAPP_USER` and `FESAPP_PASSWORD` for scripts, else a
+prompt on the terminal. The password is never echoed, printed or logged.
 
-When the database has accounts, the user logs in: from FESAPP_USER and FESAPP_PASSWORD (for
-scripts), else asked on the terminal. `--mock` reads the demo database as its demo account. A
-database without any account cannot export: there is nobody to audit.
+Exports need an account and are audited: `logged_in_store` opens the database and logs in
+(`--mock` reads the demo database as its demo account); a database without any account cannot
+export, as there is nobody to audit.
 """
 
 from __future__ import annotations
@@ -15,20 +16,35 @@ from contextlib import contextmanager
 
 from fesapp.cli import UsageError
 
-USER_ENV, PASSWORD_ENV = "FESAPP_USER", "FESAPP_PASSWORD"
+USER_ENV = "FESAPP_USER"
+PASSWORD_ENV = "FESAPP_PASSWORD"
 
 
-def _ask(prompt: str) -> str:
-    print(prompt, end="", file=sys.stderr, flush=True)
-    line = sys.stdin.readline()
-    if not line:
-        raise UsageError("login cancelled")
-    return line.rstrip("\n")
+def login(store, why: str = "a login"):  # (fesapp.store.Store, str) -> fesapp.store.Actor
+    """The Actor of a successful login; UsageError (one line) otherwise. `why` completes
+    "... needs <why>" in the messages, e.g. "an admin's login"."""
+    from fesapp.store import AuthError
+
+    username, password = os.environ.get(USER_ENV), os.environ.get(PASSWORD_ENV)
+    if not (username and password):
+        if not sys.stdin.isatty():
+            raise UsageError(
+                f"this needs {why}: set {USER_ENV} and {PASSWORD_ENV} (no terminal to ask on)"
+            )
+        try:
+            username = input(f"{why[0].upper()}{why[1:]} is needed. User name: ").strip()
+            password = getpass.getpass("Password: ")
+        except EOFError:
+            raise UsageError(f"this needs {why}; no login given") from None
+    try:
+        return store.authenticate(username, password)
+    except AuthError as exc:
+        raise UsageError(f"login failed: {exc.ui_message}") from None
 
 
-def login(store):  # -> fesapp.store.Actor
-    """The logged-in actor, or UsageError (nothing has been read or written yet)."""
-    from fesapp.store import Actor, AuthError
+def export_login(store):  # -> fesapp.store.Actor
+    """The exporting actor: a database without accounts cannot export (nobody to audit)."""
+    from fesapp.store import Actor
 
     with store.unit_of_work(Actor.system("cli-login")) as repo:
         if not repo.list_therapists():
@@ -36,42 +52,36 @@ def login(store):  # -> fesapp.store.Actor
                 "exports need an account and this database has none: "
                 "create one with `fesapp user add NAME --role therapist`"
             )
-    user, password = os.environ.get(USER_ENV), os.environ.get(PASSWORD_ENV)
-    if not user or password is None:
-        if not sys.stdin.isatty():
-            raise UsageError(
-                f"exports need a login: set {USER_ENV} and {PASSWORD_ENV}, "
-                "or run in a terminal to be asked"
-            )
-        user = user or _ask("fesapp user: ")
-        password = getpass.getpass("password: ", stream=sys.stderr)
-    try:
-        return store.authenticate(user, password)
-    except AuthError as exc:
-        raise UsageError(f"login refused: {exc.ui_message}") from None
+    return login(store, "a login to export")
 
 
 @contextmanager
-def logged_in_store(url: str | None, mock: bool) -> Iterator[tuple[object, object]]:
-    """(store, actor): the demo database as its demo account with `mock`, else a login."""
+def logged_in_store(
+    url: str | None, mock: bool, *, create: bool = True, hint: str = ""
+) -> Iterator[tuple[object, object]]:
+    """(store, actor): the demo database as its demo account with `mock`, else a login.
+    With `create=False` a missing database is refused and nothing is created; `hint` is added
+    to that message."""
     from fesapp.store import StoreError, open_store
 
     if mock:
-        if url:
+        if url is not None:
             raise UsageError("give either --db or --mock, not both")
-        from fesapp.demo import open_demo_store
+        from fesapp.demo import demo_url, open_demo_store
 
         try:
+            if not create:  # refuses a missing demo database without creating it
+                open_store(demo_url(), create=False).close()
             store, actor, _ = open_demo_store()
         except StoreError as exc:
-            raise UsageError(str(exc)) from exc
+            raise UsageError(f"{exc}{hint}") from exc
     else:
         try:
-            store = open_store(url)
+            store = open_store(url, create=create)
         except StoreError as exc:
-            raise UsageError(str(exc)) from exc
+            raise UsageError(f"{exc}{hint}") from exc
         try:
-            actor = login(store)
+            actor = export_login(store)
         except BaseException:
             store.close()
             raise

@@ -188,7 +188,10 @@ def open_hardware_rig(
     device: str = "rehastim2",
 ) -> Rig:
     """The clinic's rig: a stimulator (RehaStim2 or P24) on a serial port and a CANopen
-    encoder on a CAN bus."""
+    encoder on a CAN bus. An emulator's URL (mock-..., any case) is refused: a session on the
+    emulators is a mock session and must be recorded as one."""
+    if serial_url.split("://", 1)[0].strip().lower().startswith("mock"):
+        raise ValueError(f"{serial_url!r} is an emulated device, not a hardware port")
     from drivers.can_encoder import CanEncoder
     from fesapp.session.devices import device as stimulator_device
 

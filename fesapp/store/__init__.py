@@ -8,6 +8,8 @@ Public API (import from here):
   `record_comfort_decision`, `list_ratings`, `save_session_record`, `get_session_record`,
   `set_comfort_limit`, `archive_patient`, `restore_patient`, `open_patient`, `record_export`.
 - `Actor`, `SafetyLimits`, `ChannelLimit`, `TrialRecord`, `EventRecord`, models in `.models`.
+- `check_patient_code(code) -> str` (InvalidData naming `PATIENT_CODE_RULE`); session statuses
+  in `fesapp.store.statuses`.
 - Errors: `StoreError` > `NotFound`, `AlreadyExists`, `PermissionDenied`, `InvalidData`
   (> `PasswordPolicyError`), `AuthError` (> `UnknownUser`, `WrongPassword`, `AccountDisabled`,
   `AccountLocked`); `LimitsError` and `ArrayError` (ValueErrors) for bad values.
@@ -27,12 +29,13 @@ from fesapp.store.db import StoreError, resolve_url
 from fesapp.store.errors import AlreadyExists, InvalidData, NotFound, PermissionDenied
 from fesapp.store.limits import ChannelLimit, LimitsError, SafetyLimits
 from fesapp.store.migrate import DatabaseStatus, status, upgrade
-from fesapp.store.patients import limits_of
+from fesapp.store.patients import PATIENT_CODE_RULE, check_patient_code, limits_of
 from fesapp.store.repository import Repository, Store, open_store
 from fesapp.store.sessions import EVENT_KINDS, EventRecord, TrialRecord
 
 __all__ = [
     "EVENT_KINDS",
+    "PATIENT_CODE_RULE",
     "AccountDisabled",
     "AccountLocked",
     "Actor",
@@ -54,6 +57,7 @@ __all__ = [
     "TrialRecord",
     "UnknownUser",
     "WrongPassword",
+    "check_patient_code",
     "decode_array",
     "encode_array",
     "limits_of",

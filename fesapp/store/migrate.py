@@ -17,7 +17,15 @@ from alembic.util.exc import CommandError
 from sqlalchemy import Connection, Engine, text
 from sqlalchemy.exc import DBAPIError
 
-from fesapp.store.db import StoreError, make_engine, parse_url, resolve_url, sqlite_path
+from fesapp.store.db import (
+    StoreError,
+    make_engine,
+    make_readonly_engine,
+    one_line,
+    parse_url,
+    resolve_url,
+    sqlite_path,
+)
 
 
 def migrations_dir() -> Path:
@@ -70,7 +78,11 @@ def downgrade_engine(engine: Engine, revision: str) -> None:
 
 
 def upgrade(url: str | None = None, revision: str = "head") -> None:
-    """Migrate the database at `url` (see `resolve_url`) to `revision`."""
+    """Migrate the database at `url` (see `resolve_url`) to `revision`; a foreign database is
+    refused untouched (see `fesapp.store.identify`)."""
+    from fesapp.store.identify import check_database
+
+    check_database(url, create=True)
     engine = make_engine(url)
     try:
         upgrade_engine_checked(engine, revision)
@@ -84,7 +96,7 @@ def upgrade_engine_checked(engine: Engine, revision: str = "head") -> None:
     try:
         upgrade_engine(engine, revision)
     except DBAPIError as exc:
-        raise StoreError(f"cannot migrate the database {where}: {exc.orig}") from exc
+        raise StoreError(f"cannot migrate the database {where}: {one_line(exc.orig)}") from exc
     except CommandError as exc:  # e.g. a revision this version of fesapp does not know
         raise StoreError(
             f"cannot migrate the database {where}: {exc}. Was it written by a newer fesapp?"
@@ -106,11 +118,21 @@ class DatabaseStatus:
 
 
 def status(url: str | None = None) -> DatabaseStatus:
-    """Revision and integrity of the database at `url`, without changing it."""
+    """Revision and integrity of the database at `url`, without changing it: the database is
+    identified first (a foreign one is refused) and then read through a read-only engine."""
+    from fesapp.store.identify import check_database
+
+    check_database(url, create=False)
     path = sqlite_path(parse_url(resolve_url(url)))
-    if path is not None and not path.exists():
-        raise StoreError(f"there is no database file {path} (`fesapp db upgrade` creates it)")
-    engine = make_engine(url)
+    if path is not None and path.stat().st_size == 0:  # an empty file: no schema to read
+        return DatabaseStatus(
+            url=parse_url(resolve_url(url)).render_as_string(hide_password=True),
+            current=None,
+            head=head_revision(),
+            integrity="ok",
+            file_mode=path.stat().st_mode & 0o777,
+        )
+    engine = make_readonly_engine(url)
     try:
         try:
             with engine.connect() as connection:
@@ -122,11 +144,10 @@ def status(url: str | None = None) -> DatabaseStatus:
                     integrity = "not applicable"
         except DBAPIError as exc:
             where = engine.url.render_as_string(hide_password=True)
-            raise StoreError(f"cannot read the database {where}: {exc.orig}") from exc
-        path = sqlite_path(engine.url)
+            raise StoreError(f"cannot read the database {where}: {one_line(exc.orig)}") from exc
         mode = path.stat().st_mode & 0o777 if path is not None else None
         return DatabaseStatus(
-            url=engine.url.render_as_string(hide_password=True),
+            url=parse_url(resolve_url(url)).render_as_string(hide_password=True),
             current=current,
             head=head_revision(),
             integrity=integrity,

@@ -104,7 +104,7 @@ def test_export_without_a_login_is_refused_and_writes_nothing(as_demo, tmp_path,
     ):
         assert fesapp.cli.main([*argv, "--db", as_demo, "--format", "json", "--out", str(out)]) == 2
         err = capsys.readouterr().err
-        assert "exports need a login: set FESAPP_USER and FESAPP_PASSWORD" in err
+        assert "this needs a login to export: set FESAPP_USER and FESAPP_PASSWORD" in err
         assert "Traceback" not in err
     assert not out.exists()
     assert _exports(as_demo) == before
@@ -115,7 +115,7 @@ def test_wrong_password_is_refused(as_demo, tmp_path, capsys, monkeypatch) -> No
     monkeypatch.setenv("FESAPP_PASSWORD", "not-the-password")
     out = tmp_path / "out"
     assert report(DEMO_PATIENT, "--db", as_demo, "--format", "csv", "--out", str(out)) == 2
-    assert "login refused: Unknown user name or wrong password." in capsys.readouterr().err
+    assert "login failed: Unknown user name or wrong password." in capsys.readouterr().err
     assert not out.exists()
 
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import datetime as dt
+import os
+import socket
 
 import numpy as np
 import pytest
@@ -15,9 +17,10 @@ from fesapp.store import (
     LimitsError,
     NotFound,
     PermissionDenied,
+    check_patient_code,
     limits_of,
 )
-from fesapp.store.models import SIGNAL_NAMES, Trial, TrialSignal
+from fesapp.store.models import SIGNAL_NAMES, Patient, Trial, TrialSignal
 from tests.store.factories import SYSTEM, example_limits, make_trial, trial_signals
 
 GRID = {"zeta": [0.7, 1.0], "omega": [5, 8], "k": [0.3], "T": [200, 320]}
@@ -52,6 +55,37 @@ def test_patients_create_get_list_search(store) -> None:
             repo.get_patient(999)
         with pytest.raises(InvalidData, match="pseudonym"):
             repo.create_patient("   ")
+
+
+@pytest.mark.parametrize(
+    "code",
+    [
+        "John Smith",
+        "JohnSmith",
+        "=HYPERLINK(1)",
+        "+1",
+        "-5",
+        "@A1",
+        "P 017",
+        "P-017-",
+        "7",
+        "Müller-1",
+        "P\t01",
+        "a" * 31 + "1" * 2,
+        "P-0\u200b17",
+    ],
+)
+def test_patient_codes_must_be_pseudonyms(store, code: str) -> None:
+    """Issue 12 item 10 / issue 14: "John Smith" was accepted as a patient code."""
+    with store.unit_of_work(SYSTEM) as repo, pytest.raises(InvalidData, match=r"e\.g\. P-017"):
+        repo.create_patient(code)
+
+
+@pytest.mark.parametrize("code", ["P-017", "DEMO-001", "S2026.04", "ab_12", " P-1 "])
+def test_pseudonym_codes_are_accepted(store, code: str) -> None:
+    with store.unit_of_work(SYSTEM) as repo:
+        assert repo.create_patient(code).code == code.strip()
+    assert check_patient_code(code) == code.strip()
 
 
 def test_error_rolls_the_whole_unit_of_work_back(store) -> None:
@@ -256,20 +290,73 @@ def test_session_rules(store, therapist) -> None:
             repo.add_trial(session_id, make_trial(1))
         with pytest.raises(PermissionDenied):
             repo.__class__(repo.db, SYSTEM, repo.clock, repo.hasher).start_session(1, {})
-        patient = repo.create_patient("NO-LIMITS")
+        patient = repo.create_patient("NO-LIMITS-1")
         with pytest.raises(InvalidData, match="no safety limits"):
             repo.start_session(patient.id, CONFIG)
         with pytest.raises(InvalidData, match="JSON"):
             repo.start_session(repo.get_patient_by_code("P-001").id, {"x": object()})
 
 
-def test_interrupted_sessions_are_marked(store, therapist) -> None:
+def test_interrupted_sessions_are_marked_only_when_their_process_is_gone(store, therapist):
+    from fesapp.store.models import TherapySession
+
+    live = _start(store, therapist)
+    dead = _start(store, therapist)
+    remote = _start(store, therapist)
+    legacy = _start(store, therapist)
+    with store.unit_of_work(SYSTEM) as repo:
+        own = repo.get_session(live)
+        assert own.owner_pid == os.getpid() and own.owner_host == socket.gethostname()
+        repo.db.get(TherapySession, dead).owner_pid = _dead_pid()
+        repo.db.get(TherapySession, remote).owner_host = "another-host.example"
+        row = repo.db.get(TherapySession, legacy)  # started before revision 0003
+        row.owner_host = row.owner_pid = row.owner_start = None
+    with store.unit_of_work(SYSTEM) as repo:
+        assert repo.mark_interrupted_sessions() == [dead, legacy]
+    with store.unit_of_work(SYSTEM) as repo:
+        assert repo.get_session(dead).status == "interrupted"
+        assert repo.get_session(live).status == repo.get_session(remote).status == "running"
+        [event] = repo.list_events(dead)
+        assert event.kind == "warning" and "is gone" in event.detail["detail"]
+        assert "older fesapp" in repo.get_session(legacy).end_reason
+        assert repo.mark_interrupted_sessions() == []
+
+
+def test_a_reused_pid_is_not_the_session_owner(store, therapist) -> None:
+    from fesapp.store.models import TherapySession
+
     session_id = _start(store, therapist)
     with store.unit_of_work(SYSTEM) as repo:
+        repo.db.get(TherapySession, session_id).owner_start = "another-boot:1"
         assert repo.mark_interrupted_sessions() == [session_id]
-    with store.unit_of_work(SYSTEM) as repo:
-        assert repo.get_session(session_id).status == "interrupted"
-        assert repo.mark_interrupted_sessions() == []
+
+
+def test_opening_the_store_marks_sessions_of_dead_processes(tmp_path) -> None:
+    from fesapp.store import open_store
+    from fesapp.store.models import TherapySession
+    from tests.store.factories import FAST_HASHER, PASSWORD
+
+    url = f"sqlite:///{tmp_path / 'x.db'}"
+    with open_store(url, hasher=FAST_HASHER) as store:
+        with store.unit_of_work(SYSTEM) as repo:
+            repo.create_therapist("tess", PASSWORD, "therapist")
+            repo.set_limits(repo.create_patient("P-001").id, example_limits())
+        session_id = _start(store, store.authenticate("tess", PASSWORD))
+        with store.unit_of_work(SYSTEM) as repo:
+            repo.db.get(TherapySession, session_id).owner_pid = _dead_pid()
+    with open_store(url, hasher=FAST_HASHER) as store:
+        assert store.interrupted == [session_id]
+        with store.unit_of_work(SYSTEM) as repo:
+            assert repo.get_session(session_id).status == "interrupted"
+
+
+def _dead_pid() -> int:
+    import subprocess
+    import sys
+
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    child.wait()
+    return child.pid
 
 
 def _with(record, **changes):
@@ -304,7 +391,8 @@ def test_search_treats_wildcards_literally(store) -> None:
     with store.unit_of_work(SYSTEM) as repo:
         repo.create_patient("A_1")
         repo.create_patient("AB1")
-        repo.create_patient("50%")
+        # a code from before validation (issue 12 item 10), as it may still be in a database
+        repo.db.add(Patient(code="50%", created_at=repo.now()))
         assert [p.code for p in repo.search_patients("a_")] == ["A_1"]
         assert [p.code for p in repo.search_patients("%")] == ["50%"]
         assert len(repo.search_patients("")) == 3
