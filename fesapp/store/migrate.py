@@ -6,6 +6,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -64,16 +66,47 @@ def _lock(connection: Connection) -> None:
         connection.execute(text(f"SELECT pg_advisory_xact_lock({_PG_MIGRATION_LOCK})"))
 
 
+@contextmanager
+def _migration(engine: Engine) -> Iterator[Connection]:
+    """One transaction for a migration: all of it is applied, or none (also on SQLite).
+
+    SQLite: batch mode recreates a table (copy, drop, rename), and dropping a table that other
+    rows refer to fails while foreign keys are enforced. SQLite's own procedure for such schema
+    changes is followed: foreign keys off for the migration (the pragma is a no-op inside a
+    transaction, so it is set before BEGIN), `PRAGMA foreign_key_check` before the commit (any
+    violation rolls everything back), foreign keys on again afterwards."""
+    with engine.connect() as connection:
+        raw = connection.connection.driver_connection if _is_sqlite(connection) else None
+        if raw is not None:
+            raw.execute("PRAGMA foreign_keys=OFF")
+        try:
+            with connection.begin():
+                _lock(connection)
+                yield connection
+                if raw is not None:
+                    broken = connection.exec_driver_sql("PRAGMA foreign_key_check").fetchall()
+                    if broken:
+                        raise StoreError(
+                            f"the migration would break {len(broken)} reference(s) between "
+                            f"tables (first: {tuple(broken[0])}); nothing was changed"
+                        )
+        finally:
+            if raw is not None:
+                raw.execute("PRAGMA foreign_keys=ON")
+
+
+def _is_sqlite(connection: Connection) -> bool:
+    return connection.dialect.name == "sqlite"
+
+
 def upgrade_engine(engine: Engine, revision: str = "head") -> None:
     """Upgrade in one transaction: all of it is applied, or none (also on SQLite)."""
-    with engine.begin() as connection:
-        _lock(connection)
+    with _migration(engine) as connection:
         command.upgrade(alembic_config(connection), revision)
 
 
 def downgrade_engine(engine: Engine, revision: str) -> None:
-    with engine.begin() as connection:
-        _lock(connection)
+    with _migration(engine) as connection:
         command.downgrade(alembic_config(connection), revision)
 
 

@@ -1,7 +1,7 @@
 """Clinical record: per-trial comfort ratings, per-session chart, comfort limit, archive.
 
 Revision ID: 0004
-Revises: 0002
+Revises: 0003
 Create Date: 2026-12-16 03:00:00
 """
 

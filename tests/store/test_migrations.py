@@ -140,3 +140,31 @@ def test_0003_down_and_up_keeps_sessions_and_their_owner_columns_come_back(db_ur
         assert _differences(engine) == []
     finally:
         engine.dispose()
+
+
+def test_every_migration_down_and_up_keeps_a_stored_session_with_its_trials(
+    store, therapist
+) -> None:
+    """A clinic's database is full of rows that refer to each other: batch mode's table rebuilds
+    (SQLite) must not trip over them. Before the fix, 0004's rebuild of `patients` failed with
+    "FOREIGN KEY constraint failed" on any database holding a session."""
+    from sqlalchemy import text
+
+    from tests.store.factories import make_trial
+
+    with store.unit_of_work(therapist) as repo:
+        patient = repo.get_patient_by_code("P-001")
+        session = repo.start_session(patient.id, {"task": "reach"})
+        repo.add_trial(session.id, make_trial(0, 20))
+        repo.add_trial(session.id, make_trial(1, 20, status="aborted"))
+    engine = store.engine
+    scripts = ScriptDirectory.from_config(alembic_config())
+    for revision in [r.revision for r in scripts.walk_revisions()][1:]:  # head ... 0001
+        downgrade_engine(engine, revision)
+        upgrade_engine(engine)
+    with engine.connect() as conn:
+        assert conn.execute(text("SELECT count(*) FROM trials")).scalar() == 2
+        assert conn.execute(text("PRAGMA foreign_key_check")).fetchall() == [] or (
+            engine.dialect.name != "sqlite"
+        )
+    assert _differences(engine) == []
