@@ -103,6 +103,18 @@ class Stimulator(abc.ABC):
     def stop(self) -> None:
         """Stop all stimulation now. Must be safe to call at any time, repeatedly."""
 
+    def update_unless(
+        self, stimulation: Sequence[ChannelStimulation], stopped: Callable[[], bool]
+    ) -> bool:
+        """`update`, unless `stopped()` is true when the frame would be written; False if
+        refused. Drivers override it to call `stopped` under the lock that writes their frames
+        (the stop frame included), so that an e-stop's stop frame is never followed by an
+        update. This default is only as atomic as its caller's own locking."""
+        if stopped():
+            return False
+        self.update(stimulation)
+        return True
+
     def emergency_stop(self) -> object:
         """Put the stop command on the wire at once, without waiting for an answer (e-stop,
         fault paths). Devices without a faster path than `stop` use it."""

@@ -24,7 +24,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from drivers.base import (
@@ -64,6 +64,8 @@ __all__ = [  # the faults are re-exported so callers need one import
     "StimulatorTimeout",
     "StimulatorUsageError",
 ]
+
+_REFUSED = object()  # _transact: `unless` was true, nothing written
 
 
 class RehaStim2(Stimulator):
@@ -177,6 +179,11 @@ class RehaStim2(Stimulator):
     def update(self, stimulation: Sequence[ChannelStimulation]) -> None:
         """StartChannelListMode: start or change stimulation. Give exactly the configured
         channels (any order); every value is validated before anything is sent."""
+        self._update(stimulation, None)
+
+    def _update(
+        self, stimulation: Sequence[ChannelStimulation], unless: Callable[[], bool] | None
+    ) -> bool:
         entries = list(stimulation)
         for entry in entries:
             if not isinstance(entry, ChannelStimulation):
@@ -188,10 +195,20 @@ class RehaStim2(Stimulator):
             )
         ordered = sorted(entries, key=lambda e: e.channel)
         pulses = tuple(sm2.ChannelPulse(e.pulse_width_us, e.current_mA, e.mode) for e in ordered)
-        self._transact(sm2.StartChannelListMode(pulses))
+        if self._transact(sm2.StartChannelListMode(pulses), unless=unless) is _REFUSED:
+            return False
         with self._state:
             self._expected_mode = sm2.StimulationMode.STARTED
         self._reporter.raise_pending()
+        return True
+
+    def update_unless(
+        self, stimulation: Sequence[ChannelStimulation], stopped: Callable[[], bool]
+    ) -> bool:
+        """`update` with `stopped()` checked under the link's write lock, the lock that also
+        writes `emergency_stop`'s frame: no update can follow a stop written after a stop
+        request. False if refused (nothing written)."""
+        return self._update(stimulation, stopped)
 
     def emergency_stop(self) -> int:
         """Write StopChannelListMode now without waiting for its ack; the packet number.
@@ -278,7 +295,7 @@ class RehaStim2(Stimulator):
         return dict(self._link.decoder.dropped)
 
     # ---- transactions and incoming frames -------------------------------------------------
-    def _transact(self, message: Any) -> object:
+    def _transact(self, message: Any, unless: Callable[[], bool] | None = None) -> object:
         if self._closed:
             raise StimulatorUsageError("this RehaStim2 is closed")
         self._link.raise_if_dead()
@@ -288,7 +305,9 @@ class RehaStim2(Stimulator):
         with self._state:
             self._epoch += 1
             self._expected_mode = None
-        pkt = self._link.send(message, expect=sm2.ACK_FOR[message.COMMAND])
+        pkt = self._link.send(message, expect=sm2.ACK_FOR[message.COMMAND], unless=unless)
+        if pkt is None:
+            return _REFUSED
         return self._link.await_answer(pkt, message.COMMAND, self.answer_timeout)
 
     def _on_frame(self, frame: sm2.Frame, message: object) -> None:

@@ -88,12 +88,17 @@ class Link:
         if self.dead is not None:
             raise self.dead.with_traceback(None)
 
-    def send(self, message: Any, expect: int | None) -> int:
-        """Write one frame now; register `expect` (an ack command) for its packet number."""
+    def send(
+        self, message: Any, expect: int | None, unless: Callable[[], bool] | None = None
+    ) -> int | None:
+        """Write one frame now; register `expect` (an ack command) for its packet number.
+        `unless()` true under the write lock: nothing is written, None returned."""
         port = self.port
         if port is None:
             raise StimulatorUsageError("not connected")
         with self.reporter.holding(self._write_lock):
+            if unless is not None and unless():
+                return None
             with self._state:
                 self._pkt = (self._pkt + 1) % 256
                 pkt = self._pkt

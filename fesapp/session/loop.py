@@ -83,12 +83,14 @@ class TrialLoop:
     # --- from any thread --------------------------------------------------------------------
     def request_stop(self, kind: str = "estop", detail: str = "e-stop pressed") -> None:
         """Stop now: the stop frame is written from the calling thread, then the loop ends the
-        trial at its next sample."""
+        trial at its next sample. The flag is set before the stop frame is written and the
+        loop's update checks it under the driver's write lock (`update_unless`), so no update
+        can reach the wire after this stop frame, even from a sample already in progress."""
         with self._stop_lock:
             if self._stop_reason is None:
                 self._stop_reason = (kind, detail)
+            self._stop.set()
             self._write_stop()
-        self._stop.set()
 
     def _write_stop(self) -> None:
         with contextlib.suppress(DeviceFault):  # link dead: the device's watchdog stops it
@@ -160,7 +162,8 @@ class TrialLoop:
                 command = self.map.stimulation(pw)
                 if pw.any() or sending:
                     c1, p1 = time.perf_counter(), time.thread_time()
-                    self.stim.update(command)
+                    if not self.stim.update_unless(command, self._stop.is_set):
+                        raise SafetyStop(*self._stop_reason)  # type: ignore[misc]
                     io[t] += time.perf_counter() - c1
                     io_cpu += time.thread_time() - p1
                     sending = bool(pw.any())
