@@ -17,10 +17,15 @@ Two receive modes (`threaded`):
   from run to run. SDO exchanges (start, recovery) still need someone to deliver the answers
   while canopen's SDO client blocks; for their duration a short-lived Notifier is run.
 
-Samples are stamped with the driver's Clock at reception (not the bus timestamp, which is on
-another time base). Malformed frames are counted in `stats` and ignored, never turned into a
-sample. Faults are SensorFault subclasses, passed to `on_fault` and raised once, oldest first, on
-the caller's next call of start/latest/poll/is_stale/check; a lost link is raised on every call.
+Samples are stamped with the time the frame was received, on the driver's Clock: with
+`bus_timestamps` (the default on a real clock) the frame's own receive timestamp (python-can's
+`Message.timestamp`, wall-clock based: kernel time on socketcan, reader thread on slcan, send time
+on the virtual bus) is carried over to the driver's clock, so a frame that waited in the queue
+until the next poll keeps its true age; without it (simulated clocks, interfaces that give no
+timestamp) the time of processing. Malformed frames are counted in `stats` and ignored, never
+turned into a sample. Faults are SensorFault subclasses, passed to `on_fault` and raised once,
+oldest first, on the caller's next call of start/latest/poll/is_stale/check; a lost link is
+raised on every call.
 A node restart (boot-up while running) is re-configured and re-started, then reported as
 `EncoderRestarted` (recovered or not): samples were missed and the session must decide. An EMCY
 with a non-zero error code is reported as `EncoderEmergency` (its readings may be invalid).
@@ -34,6 +39,7 @@ import contextlib
 import logging
 import math
 import threading
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -124,6 +130,7 @@ class CanEncoder(AngleSensor):
         expected_units_per_rev: int | None = None,
         sdo_timeout_s: float = 0.3,
         on_fault: FaultCallback | None = None,
+        bus_timestamps: bool | None = None,
     ) -> None:
         cia406.validate_node_id(node_id)
         if timer not in TIMER_CHOICES:
@@ -135,6 +142,10 @@ class CanEncoder(AngleSensor):
         self.node_id = node_id
         self.clock: Clock = clock if clock is not None else MonotonicClock()
         self.threaded = threaded
+        # Frame receive times are wall-clock based: they mean something on a real clock only.
+        self.bus_timestamps = (
+            isinstance(self.clock, MonotonicClock) if bus_timestamps is None else bus_timestamps
+        )
         self.timer: TimerChoice = timer
         self.on_fault = on_fault
         self.stats = EncoderStats()
@@ -356,7 +367,7 @@ class CanEncoder(AngleSensor):
             elif msg.is_remote_frame:
                 self.stats.remote_frames += 1
             elif msg.arbitration_id == self._tpdo_cob_id:
-                self._on_tpdo(bytes(msg.data))
+                self._on_tpdo(bytes(msg.data), msg.timestamp)
             elif msg.arbitration_id == 0x700 + self.node_id:
                 self._on_error_control(bytes(msg.data))
             elif msg.arbitration_id == 0x80 + self.node_id:
@@ -366,7 +377,18 @@ class CanEncoder(AngleSensor):
         if fault is not None:  # reported outside the lock: on_fault may call back into us
             self._report(fault)
 
-    def _on_tpdo(self, data: bytes) -> None:
+    def _received_at(self, bus_time: float) -> float:
+        """The frame's receive time on the driver's clock (see the module doc)."""
+        now = self.clock.now()
+        if not self.bus_timestamps or not bus_time > 0:
+            return now
+        waited = time.time() - bus_time
+        # A timestamp in the future (another time base, a wall clock stepped back) cannot say
+        # how long the frame waited: the time of processing then. One in the past is kept
+        # whatever its size: a wrong one makes samples look stale (trials stop), never fresh.
+        return now - waited if waited > 0.0 else now
+
+    def _on_tpdo(self, data: bytes, bus_time: float = 0.0) -> None:
         conversion = self._conversion
         if conversion is None:
             self.stats.other += 1  # not configured yet: not ours to judge
@@ -377,7 +399,7 @@ class CanEncoder(AngleSensor):
         except cia406.Cia406Error:
             self.stats.malformed += 1
             return
-        self._latest = AngleSample(angle, self.clock.now())
+        self._latest = AngleSample(angle, self._received_at(bus_time))
         self._latest_position = position
         self.stats.samples += 1
 

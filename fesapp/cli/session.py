@@ -38,6 +38,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="KIND@TRIAL:SECONDS",
         help="inject a fault, e.g. estop@3:1.5 (repeatable)",
     )
+    p.add_argument(
+        "--sensor-stale-ms",
+        type=float,
+        default=50.0,
+        metavar="MS",
+        help="oldest elbow angle the loop may act on, in ms (more than one period, at most "
+        "100; default 50)",
+    )
     p.add_argument("--mode", choices=("paper", "clinical"), default="clinical")
     p.add_argument("--dwell", help="dwell in trials, or 'auto' (default: the mode's)")
     p.add_argument(
@@ -73,8 +81,17 @@ def run(args: argparse.Namespace) -> int:
             dwell = int(dwell)
         except ValueError:
             raise UsageError(f"--dwell must be a whole number or 'auto', got {dwell!r}") from None
+    from fesapp.session.runner import validate_sensor_stale
+
+    stale_s = args.sensor_stale_ms / 1e3
+    try:
+        validate_sensor_stale(stale_s, SessionConfig.Ts)
+    except ValueError as exc:
+        raise UsageError(f"--sensor-stale-ms: {exc}") from None
     store, actor, patient_id = open_demo_store(args.db)
-    config = SessionConfig(mode=args.mode, dwell=dwell, realtime=args.realtime)
+    config = SessionConfig(
+        mode=args.mode, dwell=dwell, realtime=args.realtime, sensor_stale_s=stale_s
+    )
     runner = build_session(store, actor, patient_id, config)
     if specs:
         runner.fault_plan = FaultPlan(specs, config.Ts)

@@ -138,8 +138,10 @@ def open_mock_rig(
         channel, s.node_id, clock=clock, noise_counts=s.encoder_noise_counts
     )
     stimulator = RehaStim2(f"mock-rehastim2://{name}", clock)
+    # Polled: the loop drains the bus each sample and ages the angle by the frame's receive
+    # timestamp (no receive thread competing with the loop for the interpreter).
     sensor = CanEncoder(
-        s.node_id, interface="virtual", channel=channel, clock=clock, threaded=realtime
+        s.node_id, interface="virtual", channel=channel, clock=clock, threaded=False
     )
     curve = RecruitmentCurve(s.threshold_nC, s.gain_per_nC, s.saturation_nC)
     chans = s.channels
@@ -184,7 +186,9 @@ def open_hardware_rig(
     clock = MonotonicClock()
     return Rig(
         RehaStim2(serial_url, clock),
-        CanEncoder(node_id, interface=can_interface, channel=can_channel, clock=clock),
+        CanEncoder(
+            node_id, interface=can_interface, channel=can_channel, clock=clock, threaded=False
+        ),
         clock,
         "hardware",
         description={

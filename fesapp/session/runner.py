@@ -33,12 +33,37 @@ log = logging.getLogger("fesapp.session")
 REALTIME_SWITCH_INTERVAL_S = 0.0005
 
 
+# The sensor-staleness limit. The encoder sends an angle every period (10 ms); the loop drains
+# the bus each sample and takes a sample's age from its frame's receive timestamp. An angle 30 ms
+# old while the pulse width is held (at most one ramp step per period) is no hazard: the elbow
+# moves a few hundredths of a radian in that time. A sensor silent for 100 ms is: the controller
+# would stimulate blind for 10 periods. 50 ms stops well before that and lets 4 frames in a row be
+# late or lost (a busy bus, a late wake-up) without aborting a therapy trial.
+SENSOR_STALE_DEFAULT_S = 0.05
+SENSOR_STALE_MAX_S = 0.1
+
+
 @dataclass(frozen=True)
 class SessionSettings:
     period_s: float = 0.01
     frequency_hz: float = 25.0
     reset_interval_s: float = 1.0  # rest between trials (simulated time in simulated runs)
     rearm_pause_s: float = 2.0  # headless automatic re-arm waits this long after a fault
+    sensor_stale_s: float = SENSOR_STALE_DEFAULT_S  # oldest angle the loop may act on
+
+    def __post_init__(self) -> None:
+        validate_sensor_stale(self.sensor_stale_s, self.period_s)
+
+
+def validate_sensor_stale(stale_s: float, period_s: float) -> None:
+    """The staleness limit must exceed one period (every sample is at least a period old at
+    worst) and must not exceed the 100 ms at which a silent sensor is a hazard."""
+    if not (isinstance(stale_s, int | float) and period_s < stale_s <= SENSOR_STALE_MAX_S):
+        raise ValueError(
+            f"sensor staleness limit must be more than one control period "
+            f"({1e3 * period_s:g} ms) and at most {1e3 * SENSOR_STALE_MAX_S:g} ms, "
+            f"got {stale_s!r} s"
+        )
 
 
 @dataclass
@@ -79,6 +104,8 @@ class SessionRunner:
         self.settings = settings or SessionSettings()
         self.intention = intention  # the true intended movement, known only in simulation
         self.policy = policy or SupervisorPolicy()
+        if self.policy.max_sensor_age_s is None:
+            self.policy = replace(self.policy, max_sensor_age_s=self.settings.sensor_stale_s)
         self.supervisor = self._supervisor_for(stimulation_map)
         self.machine = StateMachine()
         self.trials: list[TrialSummary] = []
@@ -234,6 +261,8 @@ class SessionRunner:
         self._rest_before_trial()
         rig.begin_movement(self.engine.trial + 1, rest=rest)
         self._settle()
+        if not rig.simulated:
+            rig.sensor.latest()  # drain what queued up between trials: not in the first sample
         schedule = PeriodicSchedule(rig.clock, self.settings.period_s, on_advance=rig.world_tick)
         loop = TrialLoop(
             rig.stimulator, rig.sensor, supervisor, stim_map, schedule, N, self._session_start

@@ -15,7 +15,7 @@ from fesapp.control.patient import SimulatedPatient
 from fesapp.scenarios import builtin
 from fesapp.session.recording import StoreRecorder
 from fesapp.session.rig import MockArmSettings, Rig, open_hardware_rig, open_mock_rig
-from fesapp.session.runner import SessionRunner, SessionSettings
+from fesapp.session.runner import SENSOR_STALE_DEFAULT_S, SessionRunner, SessionSettings
 from fesapp.session.stimmap import ChannelCalibration, StimulationMap
 from fesapp.store import Actor, Store
 
@@ -41,6 +41,7 @@ class SessionConfig:
     can_interface: str = "socketcan"
     can_channel: str = "can0"
     realtime: bool = False  # mock only: real clock instead of simulated time
+    sensor_stale_s: float = SENSOR_STALE_DEFAULT_S  # the rig's sensor-staleness limit
     # Stimulation map; a calibration ramp may replace threshold and gain.
     threshold_us: float = 60.0
     gain_us: float = 80.0
@@ -83,6 +84,7 @@ class SessionConfig:
                 "threshold_us": self.threshold_us,
                 "gain_us": self.gain_us,
             },
+            "safety": {"sensor_stale_s": self.sensor_stale_s},
             "hardware": (
                 {"kind": "mock", "realtime": self.realtime}
                 if self.hardware == "mock"
@@ -104,6 +106,9 @@ def build_session(
     patient: SimulatedPatient | None = None,
 ) -> SessionRunner:
     """A connected runner for `patient_id` (limits from the store), session recorded."""
+    session_settings = SessionSettings(  # validated before any device is opened
+        period_s=config.Ts, frequency_hz=config.frequency_hz, sensor_stale_s=config.sensor_stale_s
+    )
     recorder = StoreRecorder(store, actor, patient_id)
     limits = recorder.limits()
     engine_config = config.engine_config()
@@ -136,7 +141,7 @@ def build_session(
         stim_map,
         limits,
         recorder,
-        SessionSettings(period_s=config.Ts, frequency_hz=config.frequency_hz),
+        session_settings,
         intention=intention,
     )
     try:

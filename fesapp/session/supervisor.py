@@ -33,6 +33,7 @@ class SafetyStop(Exception):
 @dataclass(frozen=True)
 class SupervisorPolicy:
     stale_periods: int = 2
+    max_sensor_age_s: float | None = None  # if set, the staleness limit itself (the rig's)
     max_consecutive_clipped: int = 50  # 0.5 s at 100 Hz of asking for more than allowed
     gross_factor: float = 1.5  # a request above 1.5 x the limit stops at once
 
@@ -104,7 +105,7 @@ class SafetySupervisor:
 
     def check_sensor(self, now: float, sample: AngleSample | None) -> float:
         """The angle to use this sample, or SafetyStop if stale or outside the window."""
-        max_age = self.policy.stale_periods * self.period_s
+        max_age = self.policy.max_sensor_age_s or self.policy.stale_periods * self.period_s
         if sample is None:
             raise SafetyStop("sensor-timeout", "no angle sample received yet")
         age = now - sample.timestamp
