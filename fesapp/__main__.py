@@ -1,3 +1,4 @@
 from fesapp.cli import main
 
-raise SystemExit(main())
+if __name__ == "__main__":  # the real-time process is spawned: it imports this module too
+    raise SystemExit(main())

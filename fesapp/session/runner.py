@@ -160,7 +160,11 @@ class SessionRunner:
 
     def start(self, config: dict[str, Any]) -> int:
         """Record the session (configuration, bank) in the store; returns its id."""
-        return self.recorder.start(config, self.engine.bank.candidates)
+        session_id = self.recorder.start(config, self.engine.bank.candidates)
+        notice = getattr(self.rig, "notice", None)
+        if notice:  # what the OS granted the real-time process, in the session's record
+            self.recorder.event("note", {"detail": notice})
+        return session_id
 
     # --- trials ---------------------------------------------------------------------------
     def calibrate(self) -> TrialSummary:
@@ -256,6 +260,10 @@ class SessionRunner:
         """One run of the real-time loop after the reset interval, the patient starting from
         rest: a trial (`trial_index` set, where faults may be injected) or a calibration ramp."""
         rig = self.rig
+        if getattr(rig, "remote", False):
+            return self._run_remote(
+                stepper, stim_map, supervisor, N, reference, stimulate, rest, trial_index
+            )
         if not rig.simulated:
             gc.collect()  # now, while nothing runs: it can hold the interpreter for ~100 ms
         self._rest_before_trial()
@@ -279,6 +287,54 @@ class SessionRunner:
             supervisor.disarm()
             with self._lock:
                 self._loop = None
+
+    def _run_remote(
+        self,
+        stepper,
+        stim_map: StimulationMap,
+        supervisor: SafetySupervisor,
+        N: int,
+        reference: np.ndarray,
+        stimulate: bool,
+        rest: bool,
+        trial_index: int | None,
+    ) -> TrialResult:
+        """The same run in the real-time process (RemoteRig): the input plan goes over, the
+        finished trial comes back as one message; the plan's own state after the trial (a
+        ramp's findings) is copied back into `stepper`."""
+        rig = self.rig
+        plan = self.fault_plan
+        faults = (
+            ()
+            if plan is None or trial_index is None
+            else tuple(s for s in plan.specs if s.trial == trial_index)
+        )
+        self._rest_before_trial()
+        handle = rig.rt.start_trial(  # type: ignore[attr-defined]
+            stepper=stepper,
+            stimulation_map=stim_map,
+            supervisor=supervisor,
+            N=N,
+            reference=np.asarray(reference),
+            stimulate=stimulate,
+            rest=rest,
+            movement_trial=self.engine.trial + 1,
+            session_start=self._session_start,
+            period_s=self.settings.period_s,
+            faults=faults,
+        )
+        with self._lock:
+            self._loop = handle  # estop() and live() reach the running trial through it
+        try:
+            done = handle.wait(N * self.settings.period_s + 30.0)
+        finally:
+            with self._lock:
+                self._loop = None
+        if plan is not None:
+            plan.fired.extend(s for s in faults if s not in plan.fired)
+        if stepper is not None and done.stepper is not None:
+            stepper.__dict__.update(done.stepper.__dict__)
+        return done.result
 
     def run_trial(self) -> TrialSummary:
         """One stimulated trial, blocking until it ends (the loop runs on its own thread)."""
@@ -504,26 +560,33 @@ class SessionRunner:
             rig.stimulator.service(now)
 
     def _recover_devices(self) -> None:
-        """Before re-arming: collect the device's pending faults; after a device reset
-        (StimulationError, watchdog) initialise channel list mode again; after a lost link
-        open the port anew (which fails if the device is really gone)."""
-        from drivers.rehastim2 import StimulatorLinkLost
-
-        stim = self.rig.stimulator
         channels = [c.channel for c in self.map.channels]
-        for _ in range(10):  # each call raises at most one pending fault
-            try:
-                stim.service()
-                break
-            except StimulatorLinkLost:
-                stim.close()
-                stim = type(stim)(stim.url, self.rig.clock)  # type: ignore[attr-defined]
-                stim.connect()
-                self.rig.stimulator = stim
-            except DeviceFault as exc:
-                log.info("pending stimulator fault before re-arm: %s", exc)
-        stim.configure(channels, self.settings.frequency_hz)
-        stim.stop()
+        if getattr(self.rig, "remote", False):  # the devices live in the real-time process
+            self.rig.recover_devices(channels, self.settings.frequency_hz)  # type: ignore[attr-defined]
+        else:
+            recover_devices(self.rig, channels, self.settings.frequency_hz)
+
+
+def recover_devices(rig: Rig, channels: list[int], frequency_hz: float) -> None:
+    """Before re-arming: collect the device's pending faults; after a device reset
+    (StimulationError, watchdog) initialise channel list mode again; after a lost link
+    open the port anew (which fails if the device is really gone)."""
+    from drivers.rehastim2 import StimulatorLinkLost
+
+    stim = rig.stimulator
+    for _ in range(10):  # each call raises at most one pending fault
+        try:
+            stim.service()
+            break
+        except StimulatorLinkLost:
+            stim.close()
+            stim = type(stim)(stim.url, rig.clock)  # type: ignore[attr-defined]
+            stim.connect()
+            rig.stimulator = stim
+        except DeviceFault as exc:
+            log.info("pending stimulator fault before re-arm: %s", exc)
+    stim.configure(channels, frequency_hz)
+    stim.stop()
 
 
 def _rel(t: float | None, t0: float) -> float | None:

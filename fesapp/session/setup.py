@@ -15,6 +15,8 @@ from fesapp.control.patient import SimulatedPatient
 from fesapp.scenarios import builtin
 from fesapp.session.recording import StoreRecorder
 from fesapp.session.rig import MockArmSettings, Rig, open_hardware_rig, open_mock_rig
+from fesapp.session.rt_client import RemoteRig
+from fesapp.session.rt_messages import RigSpec
 from fesapp.session.runner import SENSOR_STALE_DEFAULT_S, SessionRunner, SessionSettings
 from fesapp.session.stimmap import ChannelCalibration, StimulationMap
 from fesapp.store import Actor, Store
@@ -42,6 +44,16 @@ class SessionConfig:
     can_channel: str = "can0"
     realtime: bool = False  # mock only: real clock instead of simulated time
     sensor_stale_s: float = SENSOR_STALE_DEFAULT_S  # the rig's sensor-staleness limit
+    # The trial loop and the devices in their own process (rt_worker): None = on the real
+    # clock (real-time mock, hardware); simulated sessions stay in one process.
+    rt_process: bool | None = None
+
+    @property
+    def uses_rt_process(self) -> bool:
+        if self.rt_process is not None:
+            return self.rt_process and (self.realtime or self.hardware != "mock")
+        return self.realtime or self.hardware != "mock"
+
     # Stimulation map; a calibration ramp may replace threshold and gain.
     threshold_us: float = 60.0
     gain_us: float = 80.0
@@ -86,7 +98,7 @@ class SessionConfig:
             },
             "safety": {"sensor_stale_s": self.sensor_stale_s},
             "hardware": (
-                {"kind": "mock", "realtime": self.realtime}
+                {"kind": "mock", "realtime": self.realtime, "rt_process": self.uses_rt_process}
                 if self.hardware == "mock"
                 else {
                     "kind": "serial",
@@ -120,12 +132,27 @@ def build_session(
             sc = builtin("paper")
             patient = SimulatedPatient(sc.patient, config.N, config.Ts, (config.target_rad,))
         settings = MockArmSettings(channels=(config.channel,))
-        rig: Rig = open_mock_rig(patient, realtime=config.realtime, settings=settings)
+        if config.uses_rt_process:
+            rig: Rig | RemoteRig = RemoteRig(
+                RigSpec("mock", patient=patient, arm_settings=settings)
+            )
+        else:
+            rig = open_mock_rig(patient, realtime=config.realtime, settings=settings)
         intention = patient.intention
     elif config.hardware == "serial":
         if not config.serial_url:
             raise ValueError("a serial rig needs the stimulator's serial port")
-        rig = open_hardware_rig(config.serial_url, config.can_interface, config.can_channel)
+        if config.uses_rt_process:
+            rig = RemoteRig(
+                RigSpec(
+                    "hardware",
+                    serial_url=config.serial_url,
+                    can_interface=config.can_interface,
+                    can_channel=config.can_channel,
+                )
+            )
+        else:
+            rig = open_hardware_rig(config.serial_url, config.can_interface, config.can_channel)
     else:
         raise ValueError(f"hardware must be 'mock' or 'serial', got {config.hardware!r}")
     stim_map = StimulationMap(

@@ -1,0 +1,324 @@
+"""The application's side of the real-time process: a rig whose devices live in that process.
+
+`RemoteRig` looks to the session runner like a `Rig` (clock, stimulator, sensor, description),
+so the runner, the TUI and the headless command keep their API; trials go through
+`RtProcess.start_trial`, which returns a handle with `request_stop` and `live`, the two things
+other threads ask of a running loop. A heartbeat thread tells the process the application is
+alive; a reader thread hands answers to whoever waits for them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import logging
+import multiprocessing as mp
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from drivers.base import (
+    AngleSample,
+    AngleSensor,
+    ChannelStimulation,
+    MonotonicClock,
+    Stimulator,
+    StimulatorFault,
+)
+from fesapp.session import rt_worker
+from fesapp.session.rt_messages import (
+    CAPACITY,
+    HEARTBEAT_S,
+    MAX_CHANNELS,
+    ROW,
+    Call,
+    EStop,
+    Heartbeat,
+    Ready,
+    RemoteError,
+    Reply,
+    RigSpec,
+    RunTrial,
+    Shutdown,
+    TrialDone,
+)
+
+log = logging.getLogger("fesapp.session.rt")
+START_TIMEOUT_S = 60.0  # spawn + imports + opening the devices, on a loaded machine
+CALL_TIMEOUT_S = 10.0
+
+
+class RealtimeProcessLost(StimulatorFault):
+    """The real-time process ended or stopped answering."""
+
+    kind = "realtime-process"
+
+
+class RemoteDeviceFault(StimulatorFault):
+    """A device fault of the real-time process that could not cross as its own type."""
+
+
+class _Waiter:
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self.message: Any = None
+
+    def set(self, message: Any) -> None:
+        self.message = message
+        self.event.set()
+
+
+class RtProcess:
+    """The spawned real-time process and its command channel."""
+
+    def __init__(self, spec: RigSpec) -> None:
+        ctx = mp.get_context("spawn")
+        self._conn, child = ctx.Pipe(duplex=True)
+        self._live_raw = ctx.RawArray("d", rt_worker.HEADER + CAPACITY * ROW)
+        self.live_table = np.frombuffer(self._live_raw, dtype=np.float64)
+        self.process = ctx.Process(
+            target=rt_worker.main, args=(child, self._live_raw, spec), name="fesapp-rt", daemon=True
+        )
+        self.process.start()
+        child.close()  # only the process holds its end: its death ends our reads
+        self._send_lock = threading.Lock()
+        self._waiters: dict[int, _Waiter] = {}
+        self._waiters_lock = threading.Lock()
+        self._seq = itertools.count(1)
+        self._closed = threading.Event()
+        self._lost: str | None = None
+        if not self._conn.poll(START_TIMEOUT_S):
+            self.process.kill()
+            raise RealtimeProcessLost("the real-time process did not start in time")
+        first = self._conn.recv()
+        if isinstance(first, Reply) and first.error is not None:
+            self.process.join(5.0)
+            raise _as_exception(first.error)
+        assert isinstance(first, Ready)
+        self.ready: Ready = first
+        threading.Thread(target=self._read, name="fesapp-rt-reader", daemon=True).start()
+        threading.Thread(target=self._beat, name="fesapp-rt-heartbeat", daemon=True).start()
+
+    # --- channel ----------------------------------------------------------------------------
+    def send(self, msg: Any) -> None:
+        if self._lost is not None:
+            raise RealtimeProcessLost(self._lost)
+        try:
+            with self._send_lock:
+                self._conn.send(msg)
+        except (OSError, EOFError, ValueError) as exc:
+            raise RealtimeProcessLost(f"the real-time process is gone ({exc})") from None
+
+    def _expect(self, seq: int) -> _Waiter:
+        waiter = _Waiter()
+        with self._waiters_lock:
+            self._waiters[seq] = waiter
+        return waiter
+
+    def _wait(self, seq: int, waiter: _Waiter, timeout: float | None) -> Any:
+        if not waiter.event.wait(timeout):
+            with self._waiters_lock:
+                self._waiters.pop(seq, None)
+            raise RealtimeProcessLost(f"no answer from the real-time process in {timeout:g} s")
+        return waiter.message
+
+    def call(self, target: str, method: str, *args: Any, timeout: float = CALL_TIMEOUT_S) -> Any:
+        seq = next(self._seq)
+        waiter = self._expect(seq)
+        self.send(Call(seq, target, method, args))
+        reply = self._wait(seq, waiter, timeout)
+        if reply.error is not None:
+            raise _as_exception(reply.error)
+        return reply.value
+
+    def estop(self, kind: str = "estop", detail: str = "e-stop pressed") -> None:
+        """To the process's listener at once (not queued behind a trial)."""
+        self.send(EStop(kind, detail, time.monotonic()))
+
+    def start_trial(self, **fields: Any) -> TrialHandle:
+        seq = next(self._seq)
+        waiter = self._expect(seq)
+        self.send(RunTrial(seq, **fields))
+        return TrialHandle(self, seq, waiter)
+
+    def _read(self) -> None:
+        while True:
+            try:
+                msg = self._conn.recv()
+            except (EOFError, OSError):
+                break
+            with self._waiters_lock:
+                waiter = self._waiters.pop(getattr(msg, "seq", -1), None)
+            if waiter is not None:
+                waiter.set(msg)
+        self._lost = "the real-time process ended"
+        if not self._closed.is_set():
+            log.error("the real-time process ended unexpectedly")
+        with self._waiters_lock:
+            waiters, self._waiters = list(self._waiters.values()), {}
+        for waiter in waiters:
+            waiter.set(None)
+
+    def _beat(self) -> None:
+        while not self._closed.wait(HEARTBEAT_S):
+            try:
+                self.send(Heartbeat())
+            except RealtimeProcessLost:
+                return
+
+    def pause_heartbeat(self) -> None:
+        """Tests: the application stops talking (as if hung)."""
+        self._closed.set()
+
+    # --- live table -------------------------------------------------------------------------
+    def live(self, seq: int) -> dict[str, np.ndarray] | None:
+        table = self.live_table
+        if int(table[0]) != seq:
+            return None
+        n, m = int(table[1]), int(table[2])
+        rows = table[rt_worker.HEADER : rt_worker.HEADER + n * ROW].reshape(n, ROW).copy()
+        k = MAX_CHANNELS
+
+        def cols(i: int) -> np.ndarray:
+            return rows[:, 1 + i * k : 1 + i * k + m]
+
+        return {
+            "time": rows[:, 0],
+            "angle": cols(0),
+            "reference": cols(1),
+            "applied_input": cols(2),
+            "pulse_us": cols(3).astype(np.int64),
+        }
+
+    # --- end --------------------------------------------------------------------------------
+    def close(self, timeout: float = 5.0) -> None:
+        if self.process.pid is None:
+            return
+        if self._lost is None and self.process.is_alive():
+            seq = next(self._seq)
+            waiter = self._expect(seq)
+            try:
+                self.send(Shutdown(seq))
+                self._wait(seq, waiter, timeout)
+            except RealtimeProcessLost as exc:
+                log.warning("real-time process shutdown: %s", exc)
+        self._closed.set()
+        self.process.join(timeout)
+        if self.process.is_alive():  # SIGTERM: an e-stop, then exit
+            self.process.terminate()
+            self.process.join(2.0)
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join(1.0)
+        self._conn.close()
+
+
+class TrialHandle:
+    """A trial running in the real-time process: what the runner keeps as its `_loop`."""
+
+    def __init__(self, rt: RtProcess, seq: int, waiter: _Waiter) -> None:
+        self.rt, self.seq, self._waiter = rt, seq, waiter
+
+    def request_stop(self, kind: str = "estop", detail: str = "e-stop pressed") -> None:
+        self.rt.estop(kind, detail)
+
+    def live(self) -> dict[str, np.ndarray] | None:
+        return self.rt.live(self.seq)
+
+    def wait(self, timeout: float) -> TrialDone:
+        msg = self._waiter.event.wait(timeout) and self._waiter.message
+        if not isinstance(msg, TrialDone):
+            if not msg:  # timed out or the process died: make sure nothing stimulates
+                with contextlib.suppress(RealtimeProcessLost):
+                    self.rt.estop("realtime-process", "the real-time process stopped answering")
+            raise RealtimeProcessLost(self.rt._lost or f"no trial result in {timeout:g} s")
+        if msg.error is not None:
+            raise _as_exception(msg.error)
+        return msg
+
+
+class RemoteRig:
+    """A Rig whose devices are opened and driven by the real-time process."""
+
+    remote = True
+    simulated = False
+
+    def __init__(self, spec: RigSpec) -> None:
+        self.rt = RtProcess(spec)
+        self.clock = MonotonicClock()  # CLOCK_MONOTONIC: the same time line in both processes
+        self.kind = spec.kind
+        ready = self.rt.ready
+        self.description = dict(ready.description) | {
+            "realtime_process": {"pid": ready.pid, "notice": ready.notice, "grant": ready.grant}
+        }
+        self.notice = ready.notice
+        self.stimulator = RemoteStimulator(self.rt)
+        self.sensor = RemoteSensor(self.rt)
+        self.emulator = self.encoder_emulator = self.arm = self.patient = self.arm_plant = None
+
+    def begin_movement(self, trial: int, rest: bool = False) -> None:
+        """Done by the process at the start of each trial (RunTrial.movement_trial)."""
+
+    def start_world(self, period_s: float) -> None:
+        self.rt.call("rig", "start_world", period_s)
+
+    def world_tick(self, now: float, *, move_arm: bool = True) -> None:
+        """Only simulated rigs are ticked from outside; this one runs on the real clock."""
+
+    def recover_devices(self, channels: list[int], frequency_hz: float) -> None:
+        self.rt.call("worker", "recover_devices", list(channels), frequency_hz, timeout=30.0)
+
+    def close(self) -> None:
+        self.rt.close()
+
+
+class RemoteStimulator(Stimulator):
+    def __init__(self, rt: RtProcess) -> None:
+        self.rt = rt
+
+    def connect(self, timeout: float = 2.0) -> None:
+        self.rt.call("stimulator", "connect", timeout, timeout=timeout + CALL_TIMEOUT_S)
+
+    def configure(self, channels: Sequence[int], frequency_hz: float) -> None:
+        self.rt.call("stimulator", "configure", list(channels), frequency_hz)
+
+    def update(self, stimulation: Sequence[ChannelStimulation]) -> None:
+        self.rt.call("stimulator", "update", list(stimulation))
+
+    def stop(self) -> None:
+        self.rt.call("stimulator", "stop")
+
+    def emergency_stop(self) -> object:
+        self.rt.estop("estop", "e-stop between trials")
+        return None
+
+    def service(self, now: float | None = None) -> None:
+        self.rt.call("stimulator", "service")
+
+    def close(self) -> None:
+        """Closed by the process at shutdown (RemoteRig.close)."""
+
+
+class RemoteSensor(AngleSensor):
+    def __init__(self, rt: RtProcess) -> None:
+        self.rt = rt
+
+    def start(self, period_s: float) -> None:
+        self.rt.call("sensor", "start", period_s)
+
+    def latest(self) -> AngleSample | None:
+        return self.rt.call("sensor", "latest")
+
+    def close(self) -> None:
+        """Closed by the process at shutdown (RemoteRig.close)."""
+
+
+def _as_exception(error: BaseException) -> BaseException:
+    if isinstance(error, RemoteError) and error.extra.get("device_fault"):
+        fault = RemoteDeviceFault(str(error))
+        fault.kind = error.kind
+        return fault
+    return error

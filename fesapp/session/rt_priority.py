@@ -1,0 +1,72 @@
+"""What the OS grants the real-time process: scheduling class and locked memory.
+
+Asked for in order SCHED_FIFO, SCHED_RR, a negative nice; `mlockall` only where the locked-memory
+limit allows the whole process (a partial lock would make later allocations fail). Nothing here
+ever fails: what was granted is returned for a one-line notice in the session's record.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+import resource
+from typing import Any
+
+RT_PRIORITY = 50  # SCHED_FIFO priority: above ordinary threaded IRQs (50 is their default)
+NICE = -10
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+
+def grant_priority() -> dict[str, Any]:
+    """Raise this process's priority as far as permitted; returns what was granted."""
+    grant: dict[str, Any] = {"policy": "SCHED_OTHER", "priority": 0, "nice": _nice()}
+    for name in ("SCHED_FIFO", "SCHED_RR"):
+        policy = getattr(os, name, None)
+        if policy is None:
+            continue
+        try:
+            prio = min(RT_PRIORITY, os.sched_get_priority_max(policy))
+            os.sched_setscheduler(0, policy, os.sched_param(prio))
+        except (PermissionError, OSError) as exc:
+            grant.setdefault("refused", []).append(f"{name}: {exc.strerror or exc}")
+            continue
+        grant.update(policy=name, priority=prio)
+        break
+    if grant["policy"] == "SCHED_OTHER":
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, NICE)
+        except (PermissionError, OSError) as exc:
+            grant.setdefault("refused", []).append(f"nice {NICE}: {exc.strerror or exc}")
+        grant["nice"] = _nice()
+    grant["memory_locked"], grant["memory_note"] = _lock_memory()
+    return grant
+
+
+def notice(grant: dict[str, Any]) -> str:
+    """The one line a therapist's record shows."""
+    if grant["policy"] == "SCHED_OTHER":
+        sched = f"normal scheduling (nice {grant['nice']}; real-time priority not permitted)"
+    else:
+        sched = f"{grant['policy']} priority {grant['priority']}"
+    memory = (
+        "memory locked" if grant["memory_locked"] else f"memory not locked ({grant['memory_note']})"
+    )
+    return f"real-time process: {sched}, {memory}"
+
+
+def _nice() -> int:
+    return os.getpriority(os.PRIO_PROCESS, 0)
+
+
+def _lock_memory() -> tuple[bool, str]:
+    soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
+    if soft != resource.RLIM_INFINITY and os.geteuid() != 0:
+        return False, f"locked-memory limit {soft // 1024} KiB"
+    name = ctypes.util.find_library("c")
+    if name is None:
+        return False, "no C library"
+    libc = ctypes.CDLL(name, use_errno=True)
+    if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+        return False, os.strerror(ctypes.get_errno())
+    return True, "current and future pages"

@@ -1,0 +1,313 @@
+"""The real-time process: it owns the devices (serial port, CAN bus) and runs the trial loop.
+
+Started by the application (`fesapp.session.rt_client`) with multiprocessing's spawn. Its main
+thread executes commands one at a time (device calls, trials); a listener thread reads the
+command channel all the time, so an e-stop reaches the running loop within a fraction of a
+period and is never queued behind a trial. The listener is also the heartbeat watchdog: when the
+application dies (the channel ends) or says nothing for HEARTBEAT_TIMEOUT_S, the process stops
+stimulation by itself; when the application is gone it then closes the devices and exits.
+
+During a trial the garbage collector is frozen and disabled (collected before, in the reset
+interval); the process asks for real-time scheduling and locked memory (rt_priority) and reports
+what it got. Ctrl-C in the terminal reaches the whole process group: the process ignores SIGINT
+(the application decides), and SIGTERM is an e-stop followed by an orderly exit.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import json
+import os
+import pickle
+import queue
+import signal
+import sys
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from drivers.base import DeviceFault
+from fesapp.session.rt_messages import (
+    HEARTBEAT_TIMEOUT_S,
+    LISTEN_POLL_S,
+    MAX_CHANNELS,
+    ROW,
+    Call,
+    EStop,
+    Heartbeat,
+    Ready,
+    RemoteError,
+    Reply,
+    RigSpec,
+    RunTrial,
+    Shutdown,
+    TrialDone,
+)
+
+SWITCH_INTERVAL_S = 0.0005  # GIL hand-over between the loop and the driver threads
+HEADER = 3  # live table header: trial seq, samples written, channels
+
+
+def main(conn: Any, live_raw: Any, spec: RigSpec) -> None:
+    """The process's entry point (spawned)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    Worker(conn, live_raw, spec).serve()
+
+
+class Worker:
+    def __init__(self, conn: Any, live_raw: Any, spec: RigSpec) -> None:
+        self.conn, self.spec = conn, spec
+        self.live = np.frombuffer(live_raw, dtype=np.float64)
+        self.rig: Any = None
+        self._send_lock = threading.Lock()
+        self._queue: queue.Queue = queue.Queue()
+        self._loop_lock = threading.Lock()
+        self._loop: Any = None
+        self._estop_pending: tuple[str, str] | None = None
+        self._last_heard = time.monotonic()
+        self._silence_reported = False
+        self.stops: list[tuple[str, float]] = []  # (why, when) of every stop this process made
+
+    # --- main thread ------------------------------------------------------------------------
+    def serve(self) -> None:
+        from fesapp.session.rt_priority import grant_priority, notice
+
+        grant = grant_priority()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        try:
+            self.rig = _open_rig(self.spec)
+        except BaseException as exc:
+            self._send(Reply(0, error=_portable(exc)))
+            return
+        signal.signal(signal.SIGTERM, lambda *_: self._on_term())
+        self._send(Ready(notice(grant), grant, dict(self.rig.description), os.getpid()))
+        threading.Thread(target=self._listen, name="fesapp-rt-listener", daemon=True).start()
+        try:
+            while True:
+                msg = self._queue.get()
+                if msg is None:  # the application is gone: stimulation was stopped already
+                    break
+                if isinstance(msg, Shutdown):
+                    self._close_rig()
+                    self._send(Reply(msg.seq))
+                    return
+                if isinstance(msg, RunTrial):
+                    self._send(self._run_trial(msg))
+                elif isinstance(msg, Call):
+                    self._send(self._call(msg))
+        finally:
+            self._close_rig()
+
+    def _call(self, msg: Call) -> Reply:
+        try:
+            if msg.target == "worker":
+                target: Any = self
+            elif msg.target == "rig":
+                target = self.rig
+            else:
+                target = getattr(self.rig, msg.target)
+            return Reply(msg.seq, getattr(target, msg.method)(*msg.args))
+        except BaseException as exc:
+            return Reply(msg.seq, error=_portable(exc))
+
+    def recover_devices(self, channels: list[int], frequency_hz: float) -> None:
+        """The re-arm's device recovery, here where the devices are; clears a pending e-stop."""
+        from fesapp.session.runner import recover_devices
+
+        recover_devices(self.rig, channels, frequency_hz)
+        with self._loop_lock:
+            self._estop_pending = None
+
+    def _run_trial(self, cmd: RunTrial) -> TrialDone:
+        from fesapp.session.faults import FaultPlan
+        from fesapp.session.loop import TrialLoop
+        from fesapp.session.schedule import PeriodicSchedule
+
+        rig = self.rig
+        gc.collect()  # before the schedule starts: a full collection takes tens of ms
+        gc.freeze()  # what exists now is never scanned during the trial
+        gc.disable()
+        try:
+            rig.begin_movement(cmd.movement_trial, rest=cmd.rest)
+            # Two periods for the devices' threads to run after the collection (the encoder's
+            # next frames carry the reset angle), then drain what queued up between trials.
+            time.sleep(2 * cmd.period_s)
+            rig.sensor.latest()
+            schedule = PeriodicSchedule(rig.clock, cmd.period_s)
+            loop = TrialLoop(
+                rig.stimulator,
+                rig.sensor,
+                cmd.supervisor,
+                cmd.stimulation_map,
+                schedule,
+                cmd.N,
+                cmd.session_start,
+            )
+            stepper = cmd.stepper
+            if cmd.faults:
+                stepper = FaultPlan(list(cmd.faults), cmd.period_s).prepare(
+                    cmd.faults[0].trial, rig, loop, stepper
+                )
+            m = len(cmd.stimulation_map.channels)
+            self._live_begin(cmd.seq, m)
+            loop.on_sample = self._live_row
+            if cmd.stimulate:
+                cmd.supervisor.arm()
+        except BaseException as exc:
+            gc.enable()
+            gc.unfreeze()
+            return TrialDone(cmd.seq, None, None, _portable(exc))
+        with self._loop_lock:
+            self._loop = loop
+            pending = self._estop_pending
+        if pending is not None:  # an e-stop arrived while this trial was on its way
+            loop.request_stop(*pending)
+        try:
+            result = loop.run(stepper, cmd.reference, stimulate=cmd.stimulate)
+        finally:
+            gc.enable()
+            gc.unfreeze()
+            cmd.supervisor.disarm()
+            with self._loop_lock:
+                self._loop = None
+        if result.stop_written_at is not None:
+            self.stops.append((result.abort_kind or "stop", result.stop_written_at))
+        return TrialDone(cmd.seq, result, cmd.stepper)
+
+    # --- live table (shared memory; written here, read by the application, never waited on) -
+    def _live_begin(self, seq: int, m: int) -> None:
+        self.live[1] = 0.0
+        self.live[0] = float(seq)
+        self.live[2] = float(m)
+        self._m = m
+
+    def _live_row(self, t: int, time_s: float, y: float, ref, applied, pw) -> None:
+        m = self._m
+        if t * ROW + HEADER + ROW > self.live.size:
+            return
+        row = self.live[HEADER + t * ROW : HEADER + (t + 1) * ROW]
+        row[0] = time_s
+        row[1 : 1 + m] = y
+        row[1 + MAX_CHANNELS : 1 + MAX_CHANNELS + m] = ref
+        row[1 + 2 * MAX_CHANNELS : 1 + 2 * MAX_CHANNELS + m] = applied
+        row[1 + 3 * MAX_CHANNELS : 1 + 3 * MAX_CHANNELS + m] = pw
+        self.live[1] = float(t + 1)  # the count last: a reader never sees a half-written row
+
+    # --- listener thread --------------------------------------------------------------------
+    def _listen(self) -> None:
+        while True:
+            try:
+                if self.conn.poll(LISTEN_POLL_S):
+                    msg = self.conn.recv()
+                    self._last_heard = time.monotonic()
+                    self._silence_reported = False
+                    if isinstance(msg, EStop):
+                        self._estop(msg.kind, msg.detail)
+                    elif not isinstance(msg, Heartbeat):
+                        self._queue.put(msg)
+                        if isinstance(msg, Shutdown):
+                            return
+                elif (
+                    not self._silence_reported
+                    and time.monotonic() - self._last_heard > HEARTBEAT_TIMEOUT_S
+                ):
+                    self._silence_reported = True
+                    self._estop(
+                        "heartbeat-lost",
+                        f"no word from the application for {HEARTBEAT_TIMEOUT_S:g} s",
+                        remember=False,
+                    )
+            except (EOFError, OSError):  # the application died: its end of the channel closed
+                self._estop("application-lost", "the application ended", remember=False)
+                self._queue.put(None)
+                return
+
+    def _estop(self, kind: str, detail: str, remember: bool = True) -> None:
+        """Stop now: the running loop writes the stop frame from this thread; between trials
+        the stimulator is stopped directly (and a trial already on its way aborts at once)."""
+        with self._loop_lock:
+            loop = self._loop
+            if loop is None and remember:
+                self._estop_pending = (kind, detail)
+        if loop is not None:
+            loop.request_stop(kind, detail)
+            return
+        with contextlib.suppress(DeviceFault, RuntimeError):
+            self.rig.stimulator.emergency_stop()
+            self.stops.append((kind, time.monotonic()))
+
+    def _on_term(self) -> None:
+        self._estop("terminated", "the real-time process was told to end", remember=False)
+        self._queue.put(None)
+
+    # --- helpers ----------------------------------------------------------------------------
+    def _send(self, msg: Any) -> None:
+        try:
+            with self._send_lock:
+                self.conn.send(msg)
+        except (OSError, EOFError, ValueError):  # the application is gone: nobody to tell
+            pass
+        except (pickle.PicklingError, TypeError, AttributeError) as exc:
+            with self._send_lock, contextlib.suppress(OSError, EOFError, ValueError):
+                self.conn.send(Reply(getattr(msg, "seq", 0), error=_portable(exc)))
+
+    def _close_rig(self) -> None:
+        if self.rig is None:
+            return
+        rig, self.rig = self.rig, None
+        with self._loop_lock:
+            loop = self._loop
+        if loop is not None:
+            loop.request_stop("application-lost", "closing")
+        try:
+            rig.close()
+        except Exception:  # closing anyway: the device's watchdog stops it
+            pass
+        finally:
+            _write_wire_log(self.spec.wire_log, rig, self.stops)
+
+
+def _open_rig(spec: RigSpec) -> Any:
+    from fesapp.session.rig import open_hardware_rig, open_mock_rig
+
+    if spec.kind == "mock":
+        return open_mock_rig(spec.patient, realtime=True, settings=spec.arm_settings)
+    if spec.kind == "hardware":
+        return open_hardware_rig(
+            spec.serial_url, spec.can_interface, spec.can_channel, spec.node_id
+        )
+    raise ValueError(f"rig kind must be 'mock' or 'hardware', got {spec.kind!r}")
+
+
+def _portable(exc: BaseException) -> BaseException:
+    """The exception itself if it survives pickling, else a RemoteError naming it."""
+    try:
+        pickle.loads(pickle.dumps(exc))
+        return exc
+    except Exception:
+        return RemoteError(
+            type(exc).__name__,
+            str(exc),
+            getattr(exc, "kind", "device"),
+            {"device_fault": isinstance(exc, DeviceFault)},
+        )
+
+
+def _write_wire_log(path: str | None, rig: Any, stops: list[tuple[str, float]]) -> None:
+    """Tests: what the emulated device received, for a test process that cannot see it."""
+    if not path or rig.emulator is None:
+        return
+    frames = [
+        {
+            "time": e.time,
+            "command": int(e.command),
+            "pulses": [p.pulse_width_us for p in getattr(e.message, "pulses", ())],
+        }
+        for e in rig.emulator.received()
+    ]
+    with open(path + ".tmp", "w") as f:
+        json.dump({"frames": frames, "stops": stops}, f)
+    os.replace(path + ".tmp", path)
