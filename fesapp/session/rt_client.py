@@ -90,6 +90,7 @@ class RtProcess:
         self._seq = itertools.count(1)
         self._closed = threading.Event()
         self._lost: str | None = None
+        self._closing = False
         if not self._conn.poll(START_TIMEOUT_S):
             self.process.kill()
             raise RealtimeProcessLost("the real-time process did not start in time")
@@ -155,7 +156,7 @@ class RtProcess:
             if waiter is not None:
                 waiter.set(msg)
         self._lost = "the real-time process ended"
-        if not self._closed.is_set():
+        if not self._closing:
             log.error("the real-time process ended unexpectedly")
         with self._waiters_lock:
             waiters, self._waiters = list(self._waiters.values()), {}
@@ -197,6 +198,7 @@ class RtProcess:
     def close(self, timeout: float = 5.0) -> None:
         if self.process.pid is None:
             return
+        self._closing = True
         if self._lost is None and self.process.is_alive():
             seq = next(self._seq)
             waiter = self._expect(seq)

@@ -121,6 +121,27 @@ class Worker:
         with self._loop_lock:
             self._estop_pending = None
 
+    def wire(self, since: float = 0.0) -> list[tuple[float, int, tuple[int, ...]]]:
+        """Mock rigs: the frames the emulated device received since `since` (time, command,
+        pulse widths), for tests and benchmarks in the application process."""
+        emulator = self.rig.emulator
+        if emulator is None:
+            return []
+        return [
+            (
+                e.time,
+                int(e.command),
+                tuple(p.pulse_width_us for p in getattr(e.message, "pulses", ())),
+            )
+            for e in emulator.received()
+            if e.time >= since
+        ]
+
+    def stimulating(self) -> bool | None:
+        """Mock rigs: whether the emulated device is delivering pulses (None: real device)."""
+        emulator = self.rig.emulator
+        return None if emulator is None else bool(emulator.stimulating)
+
     def _run_trial(self, cmd: RunTrial) -> TrialDone:
         from fesapp.session.faults import FaultPlan
         from fesapp.session.loop import TrialLoop

@@ -1,0 +1,209 @@
+"""The real-time process (issue 11): heartbeat, e-stop across the boundary, a hung application,
+and every fault kind end to end on the real clock through the process.
+
+The emulated RehaStim2 lives in the real-time process; its record of received frames is the
+wire. On the RehaStim2 each stimulation update is a StartChannelListMode frame and
+StopChannelListMode ends stimulation (vendor protocol v1.24, "Channel List Mode").
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from fesapp.session.faults import KINDS, FaultPlan, FaultSpec
+from fesapp.session.rt_messages import HEARTBEAT_S, HEARTBEAT_TIMEOUT_S
+from fesapp.session.state import State
+from protocols import sciencemode2 as sm2
+
+STOP = int(sm2.Command.STOP_CHANNEL_LIST_MODE)
+START = int(sm2.Command.START_CHANNEL_LIST_MODE)
+PERIOD = 0.01
+
+
+@pytest.fixture
+def rt_runner(make_runner):
+    runner = make_runner(realtime=True)
+    assert getattr(runner.rig, "remote", False), "real-time sessions run in the process"
+    return runner
+
+
+def _wait_stimulating(runner, samples: int = 100, timeout: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        live = runner.live()
+        if live is not None and len(live["time"]) > samples and live["pulse_us"].max() > 0:
+            return
+        time.sleep(0.005)
+    raise AssertionError("the trial never stimulated")
+
+
+def _no_start_after_first_stop(frames, since: float) -> float:
+    frames = [f for f in frames if f[0] >= since]
+    stop_at = next(i for i, f in enumerate(frames) if f[1] == STOP)
+    assert [f for f in frames[stop_at:] if f[1] == START] == []
+    return frames[stop_at][0]
+
+
+def test_real_time_session_records_what_the_os_granted(rt_runner, demo):
+    store, actor, _ = demo
+    assert rt_runner.rig.rt.process.pid != os.getpid()
+    with store.unit_of_work(actor) as repo:
+        sid = rt_runner.recorder.session_id
+        notes = [e.detail["detail"] for e in repo.list_events(sid) if e.kind == "note"]
+        config = repo.load_session(sid).config
+    assert any(n.startswith("real-time process: ") for n in notes), notes
+    assert config["rig"]["realtime_process"]["notice"] == rt_runner.rig.notice
+
+
+def test_estop_from_the_application_while_stimulating_no_update_after_stop(rt_runner):
+    rt_runner.calibrate()
+    rt_runner.start_trial()
+    _wait_stimulating(rt_runner)
+    pressed = time.monotonic()
+    rt_runner.estop("therapist pressed e-stop")
+    assert rt_runner.wait(10)
+    summary = rt_runner.trials[-1]
+    assert summary.status == "aborted" and summary.abort_kind == "estop"
+    wire = rt_runner.rig.rt.call("worker", "wire", summary.result.started_at)
+    stop_at = _no_start_after_first_stop(wire, summary.result.started_at)
+    assert stop_at >= pressed
+    assert rt_runner.state is State.SAFE_STOP
+
+
+def test_the_process_stops_stimulation_when_the_application_goes_silent(rt_runner):
+    rt_runner.calibrate()
+    rt_runner.start_trial()
+    _wait_stimulating(rt_runner)
+    silent_from = time.monotonic()
+    rt_runner.rig.rt.pause_heartbeat()
+    assert rt_runner.wait(10)
+    summary = rt_runner.trials[-1]
+    assert summary.abort_kind == "heartbeat-lost"
+    res = summary.result
+    # the last heartbeat left at most one heartbeat interval before silent_from
+    assert res.stop_written_at - silent_from <= HEARTBEAT_TIMEOUT_S + PERIOD
+    assert res.stop_written_at - silent_from >= HEARTBEAT_TIMEOUT_S - HEARTBEAT_S
+    wire = rt_runner.rig.rt.call("worker", "wire", res.started_at)
+    _no_start_after_first_stop(wire, res.started_at)
+
+
+def test_the_process_stops_stimulation_when_its_parent_is_killed(tmp_path):
+    db = f"sqlite:///{tmp_path}/demo.db"
+    wire_log = tmp_path / "wire.json"
+    script = Path(__file__).with_name("rt_parent.py")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    parent = subprocess.Popen(
+        [sys.executable, str(script), db, str(wire_log)],
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    try:
+        session_id, child_pid = map(int, parent.stdout.readline().split()[1:])
+        assert parent.stdout.readline().strip() == "STIMULATING"
+        killed_at = time.monotonic()
+        os.kill(parent.pid, signal.SIGKILL)
+        parent.wait(5)
+        deadline = time.monotonic() + 20
+        while not wire_log.exists() and time.monotonic() < deadline:
+            time.sleep(0.02)
+    finally:
+        parent.kill()
+    log = json.loads(wire_log.read_text())
+    frames = [(f["time"], f["command"], f["pulses"]) for f in log["frames"]]
+    assert any(f[1] == START and f[0] < killed_at and max(f[2]) > 0 for f in frames)
+    stop_at = _no_start_after_first_stop(frames, killed_at)
+    # the channel ends at once when the parent dies; at the latest the heartbeat timeout
+    assert stop_at - killed_at <= HEARTBEAT_TIMEOUT_S + PERIOD
+    assert any(kind == "application-lost" for kind, _ in log["stops"])
+    deadline = time.monotonic() + 10
+    while _alive(child_pid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _alive(child_pid), "the real-time process outlived its application"
+    from fesapp.demo import open_demo_store
+
+    store, actor, _ = open_demo_store(db)
+    try:
+        with store.unit_of_work(actor) as repo:
+            trials = {t.trial_index: t.status for t in repo.list_trials(session_id)}
+    finally:
+        store.close()
+    assert trials.get(0) == "complete"
+    assert trials.get(1) in (None, "aborted"), trials  # never complete
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie (not yet reaped by init) is gone as far as the devices are concerned
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _hog_the_interpreter(until: threading.Event) -> None:
+    """A hung UI: C-level work that holds the GIL ~0.1 s at a time, never reading live data."""
+    data = [random.random() for _ in range(300_000)]
+    while not until.is_set():
+        sorted(data)  # list.sort holds the GIL for its whole run
+
+
+def test_a_hung_application_does_not_delay_the_loop(rt_runner):
+    rt_runner.calibrate()
+    done = threading.Event()
+    hog = threading.Thread(target=_hog_the_interpreter, args=(done,))
+    hog.start()
+    try:
+        summary = rt_runner.run_trial()
+    finally:
+        done.set()
+        hog.join()
+    assert summary.status == "complete", summary.abort_detail
+    assert summary.samples == rt_runner.engine.config.N
+
+
+def test_every_fault_kind_through_the_process_boundary(rt_runner, demo):
+    """Each fault of the in-process fault test, on the real clock in the real-time process:
+    aborted at the fault, stop on the wire within a period (the link fault: the device's
+    watchdog), stored, re-arm needed."""
+    store, actor, _ = demo
+    order = [k for k in KINDS if k != "serial-disconnect"] + ["serial-disconnect"]
+    rt_runner.fault_plan = FaultPlan(
+        [FaultSpec(kind, i + 1, 1.5) for i, kind in enumerate(order)], PERIOD
+    )
+    rt_runner.calibrate()
+    for kind in order:
+        if rt_runner.state is State.SAFE_STOP:
+            time.sleep(0.6)  # the therapist's pause: the injected 0.5 s dropout is over
+            rt_runner.rearm()
+        summary = rt_runner.run_trial()
+        res = summary.result
+        expected = {"sensor-dropout": "sensor-timeout"}.get(kind, kind)
+        assert summary.status == "aborted" and summary.abort_kind == expected, summary
+        # the samples up to the fault at 1.5 s (a dropout is noticed when the newest angle
+        # passes the 50 ms limit; the arm crosses the window's edge soon after the offset)
+        assert 145 <= summary.samples <= 160
+        assert rt_runner.state is State.SAFE_STOP
+        if kind != "serial-disconnect":
+            wire = rt_runner.rig.rt.call("worker", "wire", res.started_at)
+            stop_at = _no_start_after_first_stop(wire, res.started_at)
+            assert stop_at - res.fault_at <= PERIOD
+        else:  # the link is dead: the device's own 1.2 s watchdog stops it
+            time.sleep(1.3)
+        assert rt_runner.rig.rt.call("worker", "stimulating") is False
+    with store.unit_of_work(actor) as repo:
+        trials = repo.list_trials(rt_runner.recorder.session_id)
+    assert [t.status for t in trials] == ["complete"] + ["aborted"] * len(order)
