@@ -1,4 +1,9 @@
-"""E-stop request to stop frame received by the (mock) device, on the real clock."""
+"""E-stop request (in the application process) to the stop frame received by the (mock) device.
+
+By default through the real-time process: the request crosses the command channel to the
+process's listener, which writes the stop frame while the loop runs; the device's record (its
+receive time, CLOCK_MONOTONIC like the request's) is the wire.
+"""
 
 from __future__ import annotations
 
@@ -12,12 +17,19 @@ import numpy as np
 
 from protocols import sciencemode2 as sm2
 
+STOP = int(sm2.Command.STOP_CHANNEL_LIST_MODE)
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--repeat", type=int, default=100, help="e-stops to time (>= 100)")
+    p.add_argument("--repeat", type=int, default=100, help="e-stops to time (>= 20)")
+    p.add_argument(
+        "--in-process", action="store_true", help="the old path: loop thread in this process"
+    )
 
 
-def _ms(v: list[float]) -> dict[str, float]:
+def ms_stats(v: list[float]) -> dict[str, float]:
+    if not v:
+        return {"n": 0}
     a = np.array(v) * 1e3
     return {
         "n": len(v),
@@ -27,41 +39,66 @@ def _ms(v: list[float]) -> dict[str, float]:
     }
 
 
+def wire_stops(runner, since: float) -> list[float]:
+    """Receive times of the stop frames the (mock) device got since `since`."""
+    rig = runner.rig
+    if getattr(rig, "remote", False):
+        return [t for t, cmd, _ in rig.rt.call("worker", "wire", since) if cmd == STOP]
+    return [e.time for e in rig.emulator.received(STOP) if e.time >= since]
+
+
+def estop_latencies(runner, repeat: int, seed: int = 7) -> tuple[list[float], list[str]]:
+    """`repeat` trials each e-stopped somewhere in the stimulated movement; the seconds from
+    the request to the stop frame on the wire, and what went wrong otherwise."""
+    from fesapp.session.state import State
+
+    rng = random.Random(seed)
+    latencies, problems = [], []
+    while len(latencies) + len(problems) < repeat:
+        if runner.state is State.SAFE_STOP:
+            runner.rearm()
+        runner.start_trial()
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            live = runner.live()
+            if live is not None and len(live["time"]) > 20 and live["pulse_us"].max() > 0:
+                break
+            time.sleep(0.002)
+        time.sleep(rng.uniform(0.05, 0.3))  # somewhere in the movement
+        t0 = time.monotonic()
+        runner.estop("benchmark")
+        runner.wait(10)
+        stops = wire_stops(runner, t0)
+        if stops:
+            latencies.append(stops[0] - t0)
+        else:
+            problems.append("no stop frame after the e-stop")
+    if runner.state is State.SAFE_STOP:
+        runner.rearm()
+    return latencies, problems
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     from fesapp.demo import open_demo_store
     from fesapp.session.setup import SessionConfig, build_session
-    from fesapp.session.state import State
 
-    repeat = max(args.repeat, 100)
-    rng = random.Random(7)
-    stop_cmd = sm2.Command.STOP_CHANNEL_LIST_MODE
-    latencies, acked = [], []
+    if args.repeat < 20:
+        from fesapp.cli import UsageError
+
+        raise UsageError(f"--repeat must be at least 20, got {args.repeat}")
+    acked = []
     with tempfile.TemporaryDirectory() as tmp:
         store, actor, patient_id = open_demo_store(f"sqlite:///{tmp}/bench.db")
-        runner = build_session(store, actor, patient_id, SessionConfig(realtime=True))
+        config = SessionConfig(realtime=True, rt_process=not args.in_process)
+        runner = build_session(store, actor, patient_id, config)
         runner.settings = type(runner.settings)(
             **{**runner.settings.__dict__, "reset_interval_s": 0.05}
         )
         try:
             runner.calibrate()
-            emulator = runner.rig.emulator
-            clock = runner.rig.clock
-            while len(latencies) < repeat:
-                runner.start_trial()
-                deadline = time.monotonic() + 5
-                while not emulator.stimulating and time.monotonic() < deadline:
-                    time.sleep(0.001)
-                time.sleep(rng.uniform(0.05, 0.3))  # somewhere in the movement
-                t0 = clock.now()
-                runner.estop("benchmark")
-                runner.wait(5)
-                stops = [e.time for e in emulator.received(stop_cmd) if e.time >= t0]
-                if stops:
-                    latencies.append(stops[0] - t0)
-                if runner.state is State.SAFE_STOP:
-                    runner.rearm()
+            latencies, problems = estop_latencies(runner, args.repeat)
             # Baseline in the same run: a plain stop() that also waits for the device's ack.
-            for _ in range(repeat):
+            for _ in range(20):
                 t0 = time.perf_counter()
                 runner.rig.stimulator.stop()
                 acked.append(time.perf_counter() - t0)
@@ -70,9 +107,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             runner.close()
             store.close()
     return {
-        "clock": "real (time.monotonic); latency = e-stop call to the emulator's receipt of "
-        "StopChannelListMode",
-        "estop_to_stop_frame": _ms(latencies),
-        "baseline_stop_with_ack_roundtrip": _ms(acked),
-        "target_p99_ms": 10,
+        "clock": "CLOCK_MONOTONIC in both processes; latency = e-stop call in the application "
+        "to the emulated device's receipt of StopChannelListMode",
+        "path": "in-process loop thread" if args.in_process else "real-time process",
+        "priority": getattr(runner.rig, "notice", "in-process"),
+        "estop_to_stop_frame": ms_stats(latencies),
+        "problems": problems,
+        "baseline_stop_with_ack_roundtrip": ms_stats(acked),
+        "target_p99_ms": 5,
     }

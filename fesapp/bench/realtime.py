@@ -1,8 +1,13 @@
-"""Real-time loop on the real clock with mock devices: jitter, overruns, compute per sample."""
+"""Real-time loop on the real clock with mock devices: jitter, overruns, compute per sample,
+e-stop latency, optionally under N competing CPU-bound processes (`--load N`)."""
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
+import subprocess
+import sys
 import tempfile
 import time
 from typing import Any
@@ -15,6 +20,53 @@ from fesapp.session.schedule import PeriodicSchedule
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seconds", type=float, default=60.0, help="how long to run trials")
+    p.add_argument(
+        "--load",
+        type=int,
+        default=0,
+        metavar="N",
+        help="start N CPU-bound competing processes (normal priority, not pinned) for the run",
+    )
+    p.add_argument("--estops", type=int, default=20, help="e-stops to time after the trials")
+    p.add_argument(
+        "--in-process", action="store_true", help="the old path: loop thread in this process"
+    )
+    p.add_argument(
+        "--no-priority",
+        action="store_true",
+        help="do not ask for real-time priority or locked memory (the unprivileged case)",
+    )
+
+
+def _check(args: argparse.Namespace) -> None:
+    from fesapp.cli import UsageError
+
+    if not (math.isfinite(args.seconds) and 1.0 <= args.seconds <= 3600.0):
+        raise UsageError(f"--seconds must be between 1 and 3600, got {args.seconds:g}")
+    if not 0 <= args.load <= 64:
+        raise UsageError(f"--load must be between 0 and 64 processes, got {args.load}")
+    if not 0 <= args.estops <= 1000:
+        raise UsageError(f"--estops must be between 0 and 1000, got {args.estops}")
+
+
+def start_load(n: int) -> list[subprocess.Popen]:
+    """N competing CPU-bound processes at normal priority, pinned to nothing."""
+    return [
+        subprocess.Popen(
+            [sys.executable, "-c", "while True: pass"],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        for _ in range(n)
+    ]
+
+
+def stop_load(procs: list[subprocess.Popen]) -> None:
+    for proc in procs:  # only the processes started above, each by its own handle
+        proc.kill()
+    for proc in procs:
+        proc.wait(5)
 
 
 def _stats_us(values: np.ndarray) -> dict[str, float]:
@@ -76,53 +128,82 @@ def step_baseline(samples: int = 400, period: float = 0.01) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
+    from fesapp.bench.estop import estop_latencies, ms_stats
     from fesapp.demo import open_demo_store
     from fesapp.session.setup import SessionConfig, build_session
 
-    with tempfile.TemporaryDirectory() as tmp:
-        store, actor, patient_id = open_demo_store(f"sqlite:///{tmp}/bench.db")
-        runner = build_session(store, actor, patient_id, SessionConfig(realtime=True))
-        try:
-            period = runner.settings.period_s
-            baseline = idle_baseline(min(5.0, args.seconds / 4), period)
-            step = step_baseline(period=period)
-            runner.calibrate()
-            t_end = time.monotonic() + args.seconds
-            results = []
-            while time.monotonic() < t_end:
-                summary = runner.run_trial()
-                results.append(summary.result)
-                if summary.status != "complete":
-                    runner.rearm()
-            runner.end()
-        finally:
-            runner.close()
-            store.close()
+    _check(args)
+    load = start_load(args.load)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            store, actor, patient_id = open_demo_store(f"sqlite:///{tmp}/bench.db")
+            config = SessionConfig(
+                realtime=True, rt_process=not args.in_process, rt_priority=not args.no_priority
+            )
+            runner = build_session(store, actor, patient_id, config)
+            try:
+                period = runner.settings.period_s
+                baseline = idle_baseline(min(5.0, args.seconds / 4), period)
+                step = step_baseline(period=period)
+                runner.calibrate()
+                t_end = time.monotonic() + args.seconds
+                results = []
+                while time.monotonic() < t_end:
+                    summary = runner.run_trial()
+                    results.append(summary.result)
+                    if summary.status != "complete":
+                        runner.rearm()
+                estops, estop_problems = estop_latencies(runner, args.estops)
+                runner.end()
+            finally:
+                runner.close()
+                store.close()
+    finally:
+        stop_load(load)
     late = np.concatenate([r.lateness_s for r in results])
     periods = np.concatenate([np.diff(r.time) for r in results if r.samples > 1])
     compute = np.concatenate([r.compute_s for r in results])
     io = np.concatenate([r.io_s for r in results])
     cpu = np.concatenate([r.compute_cpu_s for r in results])
+    aborted = sum(not r.complete for r in results)
+    lateness, estop = _stats_us(late), ms_stats(estops)
+    over = int((periods > 0.015).sum())
+    overruns = int(sum(r.overruns for r in results))
     return {
-        "clock": "real (time.monotonic), mock devices over the real drivers",
+        "clock": "real (CLOCK_MONOTONIC), mock devices over the real drivers",
+        "path": "in-process loop thread" if args.in_process else "real-time process",
+        "load_processes": args.load,
+        "priority": getattr(runner.rig, "notice", "in-process: the application's priority"),
+        "priority_grant": runner.rig.description.get("realtime_process", {}).get("grant"),
+        "machine": {"cpus": os.cpu_count(), "loadavg_at_end": list(os.getloadavg())},
         "period_ms": period * 1e3,
+        "seconds": args.seconds,
         "trials": len(results),
-        "aborted": sum(not r.complete for r in results),
+        "aborted": aborted,
         "abort_reasons": [f"{r.abort_kind}: {r.abort_detail}" for r in results if not r.complete],
         "samples": int(late.size),
-        "jitter_lateness": _stats_us(late),
+        "wakeup_lateness": lateness,
         "period_max_ms": float(periods.max() * 1e3),
-        "periods_over_15ms": int((periods > 0.015).sum()),
-        "overruns": int(sum(r.overruns for r in results)),
-        "compute_per_sample": _stats_us(compute),
-        "compute_per_sample_note": "wall time of the control step (angle check, NOILC sample "
-        "step, map, limits) without the device calls; it includes waits for the GIL behind the "
-        "in-process mock devices' threads",
-        "compute_cpu_per_sample": _stats_us(cpu),
-        "compute_cpu_note": "CPU time of the loop thread for the same step (thread_time, "
-        "resolution about 1 us): the work itself, without the waits",
+        "periods_over_15ms": over,
+        "overruns": overruns,
+        "control_step_cpu": {
+            "in_loop_cold": _stats_us(cpu),
+            "baseline": step,
+            "note": "CPU time of the loop thread for the control step (angle check, NOILC "
+            "sample step, map, limits) without device calls; in_loop_cold is the step as run "
+            "once per period between sleeps; baseline hot = back to back, cold = with sleeps, "
+            "without devices",
+        },
+        "compute_wall_per_sample": _stats_us(compute),
         "device_io_per_sample": _stats_us(io),
+        "estop_to_stop_frame": estop,
+        "estop_problems": estop_problems,
         "idle_schedule_baseline": baseline,
-        "control_step_baseline_cpu": step,
-        "targets": {"p99_jitter_us": 1000, "max_period_ms": 15, "compute_us": 100},
+        "targets": {
+            "aborted": {"target": 0, "met": aborted == 0},
+            "lateness_p99_us": {"target": 1000, "met": lateness.get("p99_us", 0) <= 1000},
+            "periods_over_15ms": {"target": 0, "met": over == 0},
+            "overruns": {"target": 0, "met": overruns == 0},
+            "estop_p99_ms": {"target": 5, "met": estop.get("p99_ms", 0) <= 5},
+        },
     }

@@ -39,6 +39,7 @@ class RigSpec:
     can_interface: str = "socketcan"
     can_channel: str = "can0"
     node_id: int = 1
+    priority: bool = True  # ask for real-time scheduling and locked memory
     wire_log: str | None = None  # mock: write the emulator's received frames here at exit
 
 

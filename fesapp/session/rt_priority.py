@@ -43,6 +43,18 @@ def grant_priority() -> dict[str, Any]:
     return grant
 
 
+def not_asked() -> dict[str, Any]:
+    """What the process runs with when no priority was asked for (`--no-priority`)."""
+    return {
+        "policy": "SCHED_OTHER",
+        "priority": 0,
+        "nice": _nice(),
+        "memory_locked": False,
+        "memory_note": "not asked",
+        "refused": ["not asked"],
+    }
+
+
 def notice(grant: dict[str, Any]) -> str:
     """The one line a therapist's record shows."""
     if grant["policy"] == "SCHED_OTHER":

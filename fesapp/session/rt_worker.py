@@ -73,9 +73,9 @@ class Worker:
 
     # --- main thread ------------------------------------------------------------------------
     def serve(self) -> None:
-        from fesapp.session.rt_priority import grant_priority, notice
+        from fesapp.session.rt_priority import grant_priority, not_asked, notice
 
-        grant = grant_priority()
+        grant = grant_priority() if self.spec.priority else not_asked()
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         try:
             self.rig = _open_rig(self.spec)

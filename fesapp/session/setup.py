@@ -47,6 +47,7 @@ class SessionConfig:
     # The trial loop and the devices in their own process (rt_worker): None = on the real
     # clock (real-time mock, hardware); simulated sessions stay in one process.
     rt_process: bool | None = None
+    rt_priority: bool = True  # ask the OS for real-time priority and locked memory there
 
     @property
     def uses_rt_process(self) -> bool:
@@ -134,7 +135,7 @@ def build_session(
         settings = MockArmSettings(channels=(config.channel,))
         if config.uses_rt_process:
             rig: Rig | RemoteRig = RemoteRig(
-                RigSpec("mock", patient=patient, arm_settings=settings)
+                RigSpec("mock", patient=patient, arm_settings=settings, priority=config.rt_priority)
             )
         else:
             rig = open_mock_rig(patient, realtime=config.realtime, settings=settings)
@@ -149,6 +150,7 @@ def build_session(
                     serial_url=config.serial_url,
                     can_interface=config.can_interface,
                     can_channel=config.can_channel,
+                    priority=config.rt_priority,
                 )
             )
         else:
