@@ -39,11 +39,13 @@ def ms_stats(v: list[float]) -> dict[str, float]:
     }
 
 
-def wire_stops(runner, since: float) -> list[float]:
-    """Receive times of the stop frames the (mock) device got since `since`."""
+def wire_stops(runner, since: float) -> list[float] | None:
+    """Receive times of the stop frames the (mock) device got since `since`; None when the
+    device is emulated in a process whose record cannot be read (then: the driver's write)."""
     rig = runner.rig
     if getattr(rig, "remote", False):
-        return [t for t, cmd, _ in rig.rt.call("worker", "wire", since) if cmd == STOP]
+        wire = rig.rt.call("worker", "wire", since)
+        return None if wire is None else [t for t, cmd, _ in wire if cmd == STOP]
     return [e.time for e in rig.emulator.received(STOP) if e.time >= since]
 
 
@@ -69,6 +71,9 @@ def estop_latencies(runner, repeat: int, seed: int = 7) -> tuple[list[float], li
         runner.estop("benchmark")
         runner.wait(10)
         stops = wire_stops(runner, t0)
+        if stops is None:  # the driver's own record of writing the stop frame
+            written = runner.trials[-1].result.stop_written_at
+            stops = [] if written is None or written < t0 else [written]
         if stops:
             latencies.append(stops[0] - t0)
         else:

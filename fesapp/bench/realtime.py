@@ -32,6 +32,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--in-process", action="store_true", help="the old path: loop thread in this process"
     )
     p.add_argument(
+        "--serial-pty",
+        action="store_true",
+        help="the stimulator emulated in its own process (`fesapp mock-devices --pty`), "
+        "reached through the real serial driver on a pseudo-terminal",
+    )
+    p.add_argument(
         "--no-priority",
         action="store_true",
         help="do not ask for real-time priority or locked memory (the unprivileged case)",
@@ -60,6 +66,22 @@ def start_load(n: int) -> list[subprocess.Popen]:
         )
         for _ in range(n)
     ]
+
+
+def start_pty_stimulator() -> tuple[subprocess.Popen, str]:
+    """`fesapp mock-devices --pty` in its own process; its pseudo-terminal's path."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "fesapp", "mock-devices", "--pty"],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    line = proc.stdout.readline().strip() if proc.stdout else ""
+    if not line.startswith("rehastim2: "):
+        proc.kill()
+        raise RuntimeError(f"fesapp mock-devices --pty did not start: {line!r}")
+    return proc, line.split(": ", 1)[1]
 
 
 def stop_load(procs: list[subprocess.Popen]) -> None:
@@ -133,12 +155,20 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from fesapp.session.setup import SessionConfig, build_session
 
     _check(args)
+    if args.serial_pty and args.in_process:
+        from fesapp.cli import UsageError
+
+        raise UsageError("--serial-pty runs through the real-time process: drop --in-process")
+    devices = start_pty_stimulator() if args.serial_pty else None
     load = start_load(args.load)
     try:
         with tempfile.TemporaryDirectory() as tmp:
             store, actor, patient_id = open_demo_store(f"sqlite:///{tmp}/bench.db")
             config = SessionConfig(
-                realtime=True, rt_process=not args.in_process, rt_priority=not args.no_priority
+                realtime=True,
+                rt_process=not args.in_process,
+                rt_priority=not args.no_priority,
+                mock_stimulator_url=None if devices is None else devices[1],
             )
             runner = build_session(store, actor, patient_id, config)
             try:
@@ -160,6 +190,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 store.close()
     finally:
         stop_load(load)
+        if devices is not None:
+            devices[0].terminate()  # SIGTERM: the emulator shuts down and prints its counts
+            devices[0].wait(10)
     late = np.concatenate([r.lateness_s for r in results])
     periods = np.concatenate([np.diff(r.time) for r in results if r.samples > 1])
     compute = np.concatenate([r.compute_s for r in results])
@@ -172,6 +205,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     return {
         "clock": "real (CLOCK_MONOTONIC), mock devices over the real drivers",
         "path": "in-process loop thread" if args.in_process else "real-time process",
+        "stimulator": "real serial driver to `fesapp mock-devices --pty` (own process)"
+        if args.serial_pty
+        else "real serial driver to the emulator in the real-time process (mock-rehastim2://)",
         "load_processes": args.load,
         "priority": getattr(runner.rig, "notice", "in-process: the application's priority"),
         "priority_grant": runner.rig.description.get("realtime_process", {}).get("grant"),

@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drivers.base import AngleSensor, Clock, ManualClock, MonotonicClock, Stimulator
+from drivers.mock.rehastim2 import ChannelOutput
+from drivers.rehastim2 import RehaStim2
 from fesapp.control.patient import SimulatedPatient
 
 
@@ -109,7 +111,8 @@ class Rig:
             from drivers.mock.rehastim2 import remove_emulator
 
             self.encoder_emulator.close()  # type: ignore[union-attr]
-            remove_emulator(self.emulator.name)  # type: ignore[union-attr]
+            if self.emulator is not None:  # None: the stimulator is emulated elsewhere
+                remove_emulator(self.emulator.name)  # type: ignore[attr-defined]
         if errors:
             raise errors[0]
 
@@ -121,8 +124,15 @@ def open_mock_rig(
     settings: MockArmSettings | None = None,
     name: str | None = None,
     clock: Clock | None = None,
+    stimulator_url: str | None = None,
 ) -> Rig:
-    """Emulated devices + real drivers + virtual arm. Not yet connected (see `connect_rig`)."""
+    """Emulated devices + real drivers + virtual arm. Not yet connected (see `connect_rig`).
+
+    `stimulator_url`: a RehaStim2 emulated in another process (`fesapp mock-devices --pty`),
+    reached through the real serial driver; the virtual arm then gets what the driver last
+    commanded (that process's output cannot be read from here)."""
+    if stimulator_url is not None:
+        return _open_mock_rig_serial(patient, stimulator_url, settings or MockArmSettings())
     from drivers.can_encoder import CanEncoder
     from drivers.mock.arm import RecruitmentCurve, VirtualArm
     from drivers.mock.encoder import EncoderEmulator, unique_channel
@@ -174,6 +184,89 @@ def open_mock_rig(
             },
         },
     )
+
+
+def _open_mock_rig_serial(
+    patient: SimulatedPatient, stimulator_url: str, s: MockArmSettings
+) -> Rig:
+    from drivers.can_encoder import CanEncoder
+    from drivers.mock.arm import RecruitmentCurve, VirtualArm
+    from drivers.mock.encoder import EncoderEmulator, unique_channel
+
+    clock = MonotonicClock()
+    channel = unique_channel()
+    encoder_emu = EncoderEmulator(
+        channel, s.node_id, clock=clock, noise_counts=s.encoder_noise_counts
+    )
+    stimulator = CommandedRehaStim2(stimulator_url, clock)
+    sensor = CanEncoder(
+        s.node_id, interface="virtual", channel=channel, clock=clock, threaded=False
+    )
+    curve = RecruitmentCurve(s.threshold_nC, s.gain_per_nC, s.saturation_nC)
+    plant = _ArmPlant(patient)
+
+    def stimulation():
+        return stimulator.commanded_output(s.channels)
+
+    arm = VirtualArm(plant, stimulation, [encoder_emu], channels=s.channels, curves=[curve])
+    return Rig(
+        stimulator,
+        sensor,
+        clock,
+        "mock",
+        None,
+        encoder_emu,
+        arm,
+        patient,
+        plant,
+        {
+            "kind": "mock",
+            "stimulator": stimulator_url,
+            "stimulator_process": "external (serial)",
+            "can": f"virtual:{channel}",
+            "node_id": s.node_id,
+        },
+    )
+
+
+class CommandedRehaStim2(RehaStim2):
+    """The real RehaStim2 driver, for a virtual arm whose stimulator is emulated in another
+    process: it remembers what it last put on the wire, and the arm's muscle gets that (every
+    stop clears it)."""
+
+    def __init__(self, url: str, clock: Clock | None = None, **kwargs) -> None:
+        super().__init__(url, clock, **kwargs)
+        self._commanded: dict[int, ChannelOutput] = {}
+
+    def update(self, stimulation) -> None:
+        super().update(stimulation)
+        self._remember(stimulation)
+
+    def update_unless(self, stimulation, stopped) -> bool:
+        sent = super().update_unless(stimulation, stopped)
+        if sent:
+            self._remember(stimulation)
+        return sent
+
+    def stop(self) -> None:
+        self._commanded = {}
+        super().stop()
+
+    def emergency_stop(self) -> object:
+        self._commanded = {}
+        return super().emergency_stop()
+
+    def _remember(self, stimulation) -> None:
+        self._commanded = {
+            e.channel: ChannelOutput(
+                e.channel, e.pulse_width_us > 0, e.pulse_width_us, e.current_mA, e.mode
+            )
+            for e in stimulation
+        }
+
+    def commanded_output(self, channels) -> dict[int, ChannelOutput]:
+        out = self._commanded
+        return {ch: out.get(ch, ChannelOutput(ch, False, 0, 0)) for ch in channels}
 
 
 def open_hardware_rig(

@@ -35,6 +35,7 @@ class RigSpec:
     kind: str  # "mock" | "hardware"
     patient: Any = None  # SimulatedPatient (mock)
     arm_settings: Any = None  # MockArmSettings (mock)
+    stimulator_url: str | None = None  # mock: a RehaStim2 emulated in another process
     serial_url: str | None = None
     can_interface: str = "socketcan"
     can_channel: str = "can0"

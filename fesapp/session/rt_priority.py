@@ -13,7 +13,8 @@ import os
 import resource
 from typing import Any
 
-RT_PRIORITY = 50  # SCHED_FIFO priority: above ordinary threaded IRQs (50 is their default)
+RT_PRIORITY = 50  # the process's threads (emulated devices too): threaded IRQs' default
+LOOP_BOOST = 10  # the loop, its listener and the drivers' threads above the emulated devices
 NICE = -10
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 
@@ -43,6 +44,20 @@ def grant_priority() -> dict[str, Any]:
     return grant
 
 
+def boost_this_thread(grant: dict[str, Any]) -> None:
+    """Raise the calling thread (and the threads it starts later) above the others of the
+    process, if a real-time class was granted (Linux: the policy is per thread)."""
+    policy = getattr(os, grant["policy"], None)
+    if grant["policy"] == "SCHED_OTHER" or policy is None:
+        return
+    prio = min(grant["priority"] + LOOP_BOOST, os.sched_get_priority_max(policy))
+    try:
+        os.sched_setscheduler(0, policy, os.sched_param(prio))
+    except OSError:
+        return
+    grant["loop_priority"] = prio
+
+
 def not_asked() -> dict[str, Any]:
     """What the process runs with when no priority was asked for (`--no-priority`)."""
     return {
@@ -60,7 +75,7 @@ def notice(grant: dict[str, Any]) -> str:
     if grant["policy"] == "SCHED_OTHER":
         sched = f"normal scheduling (nice {grant['nice']}; real-time priority not permitted)"
     else:
-        sched = f"{grant['policy']} priority {grant['priority']}"
+        sched = f"{grant['policy']} priority {grant.get('loop_priority', grant['priority'])}"
     memory = (
         "memory locked" if grant["memory_locked"] else f"memory not locked ({grant['memory_note']})"
     )

@@ -54,7 +54,23 @@ HEADER = 3  # live table header: trial seq, samples written, channels
 def main(conn: Any, live_raw: Any, spec: RigSpec) -> None:
     """The process's entry point (spawned)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _keep_off_the_terminal()
     Worker(conn, live_raw, spec).serve()
+
+
+def _keep_off_the_terminal() -> None:
+    """On a terminal (the TUI) this process's messages would be drawn over the screen: they go
+    to a log file instead (named in the session's record). Pipes and files are kept."""
+    if not os.isatty(2):
+        return
+    import tempfile
+
+    path = os.path.join(tempfile.gettempdir(), f"fesapp-rt-{os.getpid()}.log")
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
+    os.dup2(fd, 1)
+    os.dup2(fd, 2)
+    os.close(fd)
+    os.environ["FESAPP_RT_LOG"] = path
 
 
 class Worker:
@@ -73,7 +89,12 @@ class Worker:
 
     # --- main thread ------------------------------------------------------------------------
     def serve(self) -> None:
-        from fesapp.session.rt_priority import grant_priority, not_asked, notice
+        from fesapp.session.rt_priority import (
+            boost_this_thread,
+            grant_priority,
+            not_asked,
+            notice,
+        )
 
         grant = grant_priority() if self.spec.priority else not_asked()
         sys.setswitchinterval(SWITCH_INTERVAL_S)
@@ -82,8 +103,12 @@ class Worker:
         except BaseException as exc:
             self._send(Reply(0, error=_portable(exc)))
             return
+        boost_this_thread(grant)  # the emulated devices' threads (mock) stay below the loop
         signal.signal(signal.SIGTERM, lambda *_: self._on_term())
-        self._send(Ready(notice(grant), grant, dict(self.rig.description), os.getpid()))
+        description = dict(self.rig.description)
+        if os.environ.get("FESAPP_RT_LOG"):
+            description["realtime_log"] = os.environ["FESAPP_RT_LOG"]
+        self._send(Ready(notice(grant), grant, description, os.getpid()))
         threading.Thread(target=self._listen, name="fesapp-rt-listener", daemon=True).start()
         try:
             while True:
@@ -121,12 +146,13 @@ class Worker:
         with self._loop_lock:
             self._estop_pending = None
 
-    def wire(self, since: float = 0.0) -> list[tuple[float, int, tuple[int, ...]]]:
+    def wire(self, since: float = 0.0) -> list[tuple[float, int, tuple[int, ...]]] | None:
         """Mock rigs: the frames the emulated device received since `since` (time, command,
-        pulse widths), for tests and benchmarks in the application process."""
+        pulse widths), for tests and benchmarks in the application process; None when the
+        device is not emulated here."""
         emulator = self.rig.emulator
         if emulator is None:
-            return []
+            return None
         return [
             (
                 e.time,
@@ -295,7 +321,12 @@ def _open_rig(spec: RigSpec) -> Any:
     from fesapp.session.rig import open_hardware_rig, open_mock_rig
 
     if spec.kind == "mock":
-        return open_mock_rig(spec.patient, realtime=True, settings=spec.arm_settings)
+        return open_mock_rig(
+            spec.patient,
+            realtime=True,
+            settings=spec.arm_settings,
+            stimulator_url=spec.stimulator_url,
+        )
     if spec.kind == "hardware":
         return open_hardware_rig(
             spec.serial_url, spec.can_interface, spec.can_channel, spec.node_id

@@ -48,6 +48,9 @@ class SessionConfig:
     # clock (real-time mock, hardware); simulated sessions stay in one process.
     rt_process: bool | None = None
     rt_priority: bool = True  # ask the OS for real-time priority and locked memory there
+    # mock: the RehaStim2 emulated in another process (`fesapp mock-devices --pty`), reached
+    # through the real serial driver (real-time process only)
+    mock_stimulator_url: str | None = None
 
     @property
     def uses_rt_process(self) -> bool:
@@ -135,7 +138,13 @@ def build_session(
         settings = MockArmSettings(channels=(config.channel,))
         if config.uses_rt_process:
             rig: Rig | RemoteRig = RemoteRig(
-                RigSpec("mock", patient=patient, arm_settings=settings, priority=config.rt_priority)
+                RigSpec(
+                    "mock",
+                    patient=patient,
+                    arm_settings=settings,
+                    priority=config.rt_priority,
+                    stimulator_url=config.mock_stimulator_url,
+                )
             )
         else:
             rig = open_mock_rig(patient, realtime=config.realtime, settings=settings)
