@@ -207,3 +207,37 @@ def test_every_fault_kind_through_the_process_boundary(rt_runner, demo):
     with store.unit_of_work(actor) as repo:
         trials = repo.list_trials(rt_runner.recorder.session_id)
     assert [t.status for t in trials] == ["complete"] + ["aborted"] * len(order)
+
+
+@pytest.fixture
+def pty_stimulator():
+    """The RehaStim2 emulated here, outside the real-time process, on a pseudo-terminal: the
+    real serial driver in the real-time process talks to it over the pty."""
+    from drivers.mock.pty_bridge import PtyBridge
+    from drivers.mock.rehastim2 import RehaStim2Emulator
+
+    emulator = RehaStim2Emulator("rt-pty-test")
+    bridge = PtyBridge(emulator)
+    path = bridge.start()
+    yield emulator, path
+    bridge.stop()
+    emulator.shutdown()
+
+
+def test_real_serial_driver_to_an_emulator_in_another_process(make_runner, pty_stimulator):
+    emulator, path = pty_stimulator
+    runner = make_runner(realtime=True, mock_stimulator_url=path)
+    assert runner.rig.description["stimulator"] == path
+    runner.calibrate()
+    summary = runner.run_trial()
+    assert summary.status == "complete", summary.abort_detail
+    assert max(p.pulse_width_us for e in emulator.received(START) for p in e.message.pulses) > 0
+    runner.start_trial()
+    _wait_stimulating(runner)
+    pressed = time.monotonic()
+    runner.estop("therapist pressed e-stop")
+    assert runner.wait(10)
+    assert runner.trials[-1].abort_kind == "estop"
+    frames = [(e.time, int(e.command), ()) for e in emulator.received()]
+    stop_at = _no_start_after_first_stop(frames, pressed)
+    assert stop_at >= pressed and not emulator.stimulating
