@@ -225,7 +225,10 @@ class TrialHandle:
         self.rt, self.seq, self._waiter = rt, seq, waiter
 
     def request_stop(self, kind: str = "estop", detail: str = "e-stop pressed") -> None:
-        self.rt.estop(kind, detail)
+        try:
+            self.rt.estop(kind, detail)
+        except RealtimeProcessLost as exc:  # nothing left to tell: the device's watchdog
+            log.error("e-stop: %s; the stimulator's own watchdog stops it within 1.2 s", exc)
 
     def live(self) -> dict[str, np.ndarray] | None:
         return self.rt.live(self.seq)
@@ -316,6 +319,32 @@ class RemoteSensor(AngleSensor):
 
     def close(self) -> None:
         """Closed by the process at shutdown (RemoteRig.close)."""
+
+
+def lost_trial(started_at: float, channels: int, detail: str) -> Any:
+    """The trial as the application knows it when the real-time process is gone: aborted,
+    without samples (the process kept them); the device's watchdog stops stimulation."""
+    from fesapp.session.loop import TrialResult
+
+    now = time.monotonic()
+    empty = np.zeros((0, channels))
+    return TrialResult(
+        "aborted",
+        "realtime-process",
+        detail,
+        np.zeros(0),
+        empty,
+        empty,
+        empty,
+        empty,
+        np.zeros((0, channels), dtype=np.int64),
+        np.zeros((0, channels), dtype=np.int64),
+        [],
+        started_at,
+        now,
+        None,
+        now,
+    )
 
 
 def _as_exception(error: BaseException) -> BaseException:

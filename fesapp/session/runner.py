@@ -299,42 +299,13 @@ class SessionRunner:
         rest: bool,
         trial_index: int | None,
     ) -> TrialResult:
-        """The same run in the real-time process (RemoteRig): the input plan goes over, the
-        finished trial comes back as one message; the plan's own state after the trial (a
-        ramp's findings) is copied back into `stepper`."""
-        rig = self.rig
-        plan = self.fault_plan
-        faults = (
-            ()
-            if plan is None or trial_index is None
-            else tuple(s for s in plan.specs if s.trial == trial_index)
-        )
+        """The same run in the real-time process (RemoteRig): see rt_trial."""
+        from fesapp.session.rt_trial import run_remote
+
         self._rest_before_trial()
-        handle = rig.rt.start_trial(  # type: ignore[attr-defined]
-            stepper=stepper,
-            stimulation_map=stim_map,
-            supervisor=supervisor,
-            N=N,
-            reference=np.asarray(reference),
-            stimulate=stimulate,
-            rest=rest,
-            movement_trial=self.engine.trial + 1,
-            session_start=self._session_start,
-            period_s=self.settings.period_s,
-            faults=faults,
+        return run_remote(
+            self, stepper, stim_map, supervisor, N, reference, stimulate, rest, trial_index
         )
-        with self._lock:
-            self._loop = handle  # estop() and live() reach the running trial through it
-        try:
-            done = handle.wait(N * self.settings.period_s + 30.0)
-        finally:
-            with self._lock:
-                self._loop = None
-        if plan is not None:
-            plan.fired.extend(s for s in faults if s not in plan.fired)
-        if stepper is not None and done.stepper is not None:
-            stepper.__dict__.update(done.stepper.__dict__)
-        return done.result
 
     def run_trial(self) -> TrialSummary:
         """One stimulated trial, blocking until it ends (the loop runs on its own thread)."""

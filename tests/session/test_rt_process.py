@@ -241,3 +241,29 @@ def test_real_serial_driver_to_an_emulator_in_another_process(make_runner, pty_s
     frames = [(e.time, int(e.command), ()) for e in emulator.received()]
     stop_at = _no_start_after_first_stop(frames, pressed)
     assert stop_at >= pressed and not emulator.stimulating
+
+
+def test_a_killed_real_time_process_aborts_the_trial_and_the_device_watchdog_stops(
+    make_runner, pty_stimulator, demo
+):
+    """hardware.md: the RehaStim2 stops stimulation by itself 1.2 s after its last valid
+    packet. The real-time process dies mid-trial; the application stores the trial aborted."""
+    store, actor, _ = demo
+    emulator, path = pty_stimulator
+    runner = make_runner(realtime=True, mock_stimulator_url=path)
+    runner.calibrate()
+    runner.start_trial()
+    _wait_stimulating(runner)
+    assert emulator.stimulating
+    os.kill(runner.rig.rt.process.pid, signal.SIGKILL)
+    assert runner.wait(20)
+    summary = runner.trials[-1]
+    assert summary.status == "aborted" and summary.abort_kind == "realtime-process"
+    assert runner.state is State.SAFE_STOP
+    deadline = time.monotonic() + 3
+    while emulator.stimulating and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert not emulator.stimulating and emulator.watchdog_expiries >= 1
+    with store.unit_of_work(actor) as repo:
+        trials = repo.list_trials(runner.recorder.session_id)
+    assert trials[-1].status == "aborted"
