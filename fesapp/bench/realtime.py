@@ -175,9 +175,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 period = runner.settings.period_s
                 baseline = idle_baseline(min(5.0, args.seconds / 4), period)
                 step = step_baseline(period=period)
-                runner.calibrate()
-                t_end = time.monotonic() + args.seconds
                 results = []
+                for _ in range(5):  # the voluntary trial can abort too (counted below)
+                    calibration = runner.calibrate()
+                    if calibration.status == "complete":
+                        break
+                    results.append(calibration.result)
+                    runner.rearm()
+                t_end = time.monotonic() + args.seconds
                 while time.monotonic() < t_end:
                     summary = runner.run_trial()
                     results.append(summary.result)

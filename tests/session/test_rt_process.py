@@ -154,25 +154,57 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def _hog_the_interpreter(until: threading.Event) -> None:
-    """A hung UI: C-level work that holds the GIL ~0.1 s at a time, never reading live data."""
-    data = [random.random() for _ in range(300_000)]
-    while not until.is_set():
-        sorted(data)  # list.sort holds the GIL for its whole run
+def _gil_holding_work(hold_s: float = 0.1) -> list[float]:
+    """Data whose sort holds the GIL about `hold_s` on this machine (list.sort runs in C
+    without releasing it): scaled from a measured sort, so the test means the same on any CPU;
+    well below the 0.5 s after which the silence of the application is a fault of its own."""
+    n = 100_000
+    data = [random.random() for _ in range(n)]
+    took = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        sorted(data)
+        took.append(time.perf_counter() - t0)
+    scale = max(1.0, hold_s / max(min(took), 1e-4))
+    return [random.random() for _ in range(min(int(n * scale), 5_000_000))]
+
+
+def _hung_ui(runner):
+    """A hung UI during one trial: its thread holds the interpreter ~0.1 s at a time, with
+    short gaps (the heartbeat gets through), and never reads the live samples."""
+    data = _gil_holding_work()
+    done = threading.Event()
+
+    def hog() -> None:
+        while not done.is_set():
+            sorted(data)
+            time.sleep(0.005)
+
+    thread = threading.Thread(target=hog)
+    thread.start()
+    try:
+        return runner.run_trial()
+    finally:
+        done.set()
+        thread.join()
 
 
 def test_a_hung_application_does_not_delay_the_loop(rt_runner):
     rt_runner.calibrate()
-    done = threading.Event()
-    hog = threading.Thread(target=_hog_the_interpreter, args=(done,))
-    hog.start()
-    try:
-        summary = rt_runner.run_trial()
-    finally:
-        done.set()
-        hog.join()
+    summary = _hung_ui(rt_runner)
     assert summary.status == "complete", summary.abort_detail
     assert summary.samples == rt_runner.engine.config.N
+
+
+def test_the_same_hung_application_stalls_a_loop_in_its_own_process(make_runner):
+    """The control for the test above: with the loop on a thread of the application (the old
+    design) the same hung UI holds it past the 50 ms staleness limit."""
+    runner = make_runner(realtime=True, rt_process=False)
+    assert not getattr(runner.rig, "remote", False)
+    runner.calibrate()
+    summary = _hung_ui(runner)
+    gaps = summary.result.time[1:] - summary.result.time[:-1]
+    assert summary.status == "aborted" or gaps.max() > 0.05
 
 
 def test_every_fault_kind_through_the_process_boundary(rt_runner, demo):
