@@ -78,17 +78,22 @@ class TrialLoop:
         self._stop_reason: tuple[str, str] | None = None
         self._stop_written_at: float | None = None
         self.fault_injector = None  # tests: callable(sample) run before each sample
+        # callable(t, time, angle, reference, applied, pulse) after each sample: must not block
+        # (the real-time process writes the row into shared memory for live views)
+        self.on_sample = None
         self._live: tuple | None = None  # (samples so far, arrays) for live views
 
     # --- from any thread --------------------------------------------------------------------
     def request_stop(self, kind: str = "estop", detail: str = "e-stop pressed") -> None:
         """Stop now: the stop frame is written from the calling thread, then the loop ends the
-        trial at its next sample."""
+        trial at its next sample. The flag is set before the stop frame is written and the
+        loop's update checks it under the driver's write lock (`update_unless`), so no update
+        can reach the wire after this stop frame, even from a sample already in progress."""
         with self._stop_lock:
             if self._stop_reason is None:
                 self._stop_reason = (kind, detail)
+            self._stop.set()
             self._write_stop()
-        self._stop.set()
 
     def _write_stop(self) -> None:
         with contextlib.suppress(DeviceFault):  # link dead: the device's watchdog stops it
@@ -160,7 +165,8 @@ class TrialLoop:
                 command = self.map.stimulation(pw)
                 if pw.any() or sending:
                     c1, p1 = time.perf_counter(), time.thread_time()
-                    self.stim.update(command)
+                    if not self.stim.update_unless(command, self._stop.is_set):
+                        raise SafetyStop(*self._stop_reason)  # type: ignore[misc]
                     io[t] += time.perf_counter() - c1
                     io_cpu += time.thread_time() - p1
                     sending = bool(pw.any())
@@ -179,6 +185,8 @@ class TrialLoop:
                 cur_arr[t] = [c.current_mA for c in command]
                 n = t + 1
                 self._live = (n, *self._live[1:])  # type: ignore[index]
+                if self.on_sample is not None:
+                    self.on_sample(t, t_arr[t], y, self._live[3][t], applied, pw)
                 if self.schedule.simulated:
                     self.stim.service(now)
                 if getattr(stepper, "done", False):

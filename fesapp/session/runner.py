@@ -34,12 +34,37 @@ log = logging.getLogger("fesapp.session")
 REALTIME_SWITCH_INTERVAL_S = 0.0005
 
 
+# The sensor-staleness limit. The encoder sends an angle every period (10 ms); the loop drains
+# the bus each sample and takes a sample's age from its frame's receive timestamp. An angle 30 ms
+# old while the pulse width is held (at most one ramp step per period) is no hazard: the elbow
+# moves a few hundredths of a radian in that time. A sensor silent for 100 ms is: the controller
+# would stimulate blind for 10 periods. 50 ms stops well before that and lets 4 frames in a row be
+# late or lost (a busy bus, a late wake-up) without aborting a therapy trial.
+SENSOR_STALE_DEFAULT_S = 0.05
+SENSOR_STALE_MAX_S = 0.1
+
+
 @dataclass(frozen=True)
 class SessionSettings:
     period_s: float = 0.01
     frequency_hz: float = 25.0
     reset_interval_s: float = 1.0  # rest between trials (simulated time in simulated runs)
     rearm_pause_s: float = 2.0  # headless automatic re-arm waits this long after a fault
+    sensor_stale_s: float = SENSOR_STALE_DEFAULT_S  # oldest angle the loop may act on
+
+    def __post_init__(self) -> None:
+        validate_sensor_stale(self.sensor_stale_s, self.period_s)
+
+
+def validate_sensor_stale(stale_s: float, period_s: float) -> None:
+    """The staleness limit must exceed one period (every sample is at least a period old at
+    worst) and must not exceed the 100 ms at which a silent sensor is a hazard."""
+    if not (isinstance(stale_s, int | float) and period_s < stale_s <= SENSOR_STALE_MAX_S):
+        raise ValueError(
+            f"sensor staleness limit must be more than one control period "
+            f"({1e3 * period_s:g} ms) and at most {1e3 * SENSOR_STALE_MAX_S:g} ms, "
+            f"got {stale_s!r} s"
+        )
 
 
 @dataclass
@@ -80,6 +105,8 @@ class SessionRunner:
         self.settings = settings or SessionSettings()
         self.intention = intention  # the true intended movement, known only in simulation
         self.policy = policy or SupervisorPolicy()
+        if self.policy.max_sensor_age_s is None:
+            self.policy = replace(self.policy, max_sensor_age_s=self.settings.sensor_stale_s)
         self.supervisor = self._supervisor_for(stimulation_map)
         self.machine = StateMachine()
         self.trials: list[TrialSummary] = []
@@ -134,7 +161,11 @@ class SessionRunner:
 
     def start(self, config: dict[str, Any]) -> int:
         """Record the session (configuration, bank) in the store; returns its id."""
-        return self.recorder.start(config, self.engine.bank.candidates)
+        session_id = self.recorder.start(config, self.engine.bank.candidates)
+        notice = getattr(self.rig, "notice", None)
+        if notice:  # what the OS granted the real-time process, in the session's record
+            self.recorder.event("note", {"detail": notice})
+        return session_id
 
     # --- trials ---------------------------------------------------------------------------
     def calibrate(self) -> TrialSummary:
@@ -230,11 +261,17 @@ class SessionRunner:
         """One run of the real-time loop after the reset interval, the patient starting from
         rest: a trial (`trial_index` set, where faults may be injected) or a calibration ramp."""
         rig = self.rig
+        if getattr(rig, "remote", False):
+            return self._run_remote(
+                stepper, stim_map, supervisor, N, reference, stimulate, rest, trial_index
+            )
         if not rig.simulated:
             gc.collect()  # now, while nothing runs: it can hold the interpreter for ~100 ms
         self._rest_before_trial()
         rig.begin_movement(self.engine.trial + 1, rest=rest)
         self._settle()
+        if not rig.simulated:
+            rig.sensor.latest()  # drain what queued up between trials: not in the first sample
         schedule = PeriodicSchedule(rig.clock, self.settings.period_s, on_advance=rig.world_tick)
         loop = TrialLoop(
             rig.stimulator, rig.sensor, supervisor, stim_map, schedule, N, self._session_start
@@ -251,6 +288,25 @@ class SessionRunner:
             supervisor.disarm()
             with self._lock:
                 self._loop = None
+
+    def _run_remote(
+        self,
+        stepper,
+        stim_map: StimulationMap,
+        supervisor: SafetySupervisor,
+        N: int,
+        reference: np.ndarray,
+        stimulate: bool,
+        rest: bool,
+        trial_index: int | None,
+    ) -> TrialResult:
+        """The same run in the real-time process (RemoteRig): see rt_trial."""
+        from fesapp.session.rt_trial import run_remote
+
+        self._rest_before_trial()
+        return run_remote(
+            self, stepper, stim_map, supervisor, N, reference, stimulate, rest, trial_index
+        )
 
     def run_trial(self) -> TrialSummary:
         """One stimulated trial, blocking until it ends (the loop runs on its own thread)."""
@@ -476,27 +532,34 @@ class SessionRunner:
             rig.stimulator.service(now)
 
     def _recover_devices(self) -> None:
-        """Before re-arming: collect the device's pending faults; after a device reset
-        (StimulationError, watchdog) initialise channel list mode again; after a lost link
-        open the port anew (which fails if the device is really gone)."""
-        from drivers.base import LinkLost
-        from drivers.rehastim2 import StimulatorLinkLost
-
-        stim = self.rig.stimulator
         channels = [c.channel for c in self.map.channels]
-        for _ in range(10):  # each call raises at most one pending fault
-            try:
-                stim.service()
-                break
-            except (StimulatorLinkLost, LinkLost):  # any driver's lost link
-                stim.close()
-                stim = type(stim)(stim.url, self.rig.clock)  # type: ignore[attr-defined]
-                stim.connect()
-                self.rig.stimulator = stim
-            except DeviceFault as exc:
-                log.info("pending stimulator fault before re-arm: %s", exc)
-        stim.configure(channels, self.settings.frequency_hz)
-        stim.stop()
+        if getattr(self.rig, "remote", False):  # the devices live in the real-time process
+            self.rig.recover_devices(channels, self.settings.frequency_hz)  # type: ignore[attr-defined]
+        else:
+            recover_devices(self.rig, channels, self.settings.frequency_hz)
+
+
+def recover_devices(rig: Rig, channels: list[int], frequency_hz: float) -> None:
+    """Before re-arming: collect the device's pending faults; after a device reset
+    (StimulationError, watchdog) initialise channel list mode again; after a lost link
+    open the port anew (which fails if the device is really gone)."""
+    from drivers.base import LinkLost
+    from drivers.rehastim2 import StimulatorLinkLost
+
+    stim = rig.stimulator
+    for _ in range(10):  # each call raises at most one pending fault
+        try:
+            stim.service()
+            break
+        except (StimulatorLinkLost, LinkLost):  # any driver's lost link
+            stim.close()
+            stim = type(stim)(stim.url, rig.clock)  # type: ignore[attr-defined]
+            stim.connect()
+            rig.stimulator = stim
+        except DeviceFault as exc:
+            log.info("pending stimulator fault before re-arm: %s", exc)
+    stim.configure(channels, frequency_hz)
+    stim.stop()
 
 
 def _rel(t: float | None, t0: float) -> float | None:

@@ -16,7 +16,9 @@ from fesapp.scenarios import builtin
 from fesapp.session.devices import device
 from fesapp.session.recording import StoreRecorder
 from fesapp.session.rig import MockArmSettings, Rig, open_hardware_rig, open_mock_rig
-from fesapp.session.runner import SessionRunner, SessionSettings
+from fesapp.session.rt_client import RemoteRig
+from fesapp.session.rt_messages import RigSpec
+from fesapp.session.runner import SENSOR_STALE_DEFAULT_S, SessionRunner, SessionSettings
 from fesapp.session.stimmap import ChannelCalibration, StimulationMap
 from fesapp.store import Actor, Store
 
@@ -43,6 +45,21 @@ class SessionConfig:
     can_interface: str = "socketcan"
     can_channel: str = "can0"
     realtime: bool = False  # mock only: real clock instead of simulated time
+    sensor_stale_s: float = SENSOR_STALE_DEFAULT_S  # the rig's sensor-staleness limit
+    # The trial loop and the devices in their own process (rt_worker): None = on the real
+    # clock (real-time mock, hardware); simulated sessions stay in one process.
+    rt_process: bool | None = None
+    rt_priority: bool = True  # ask the OS for real-time priority and locked memory there
+    # mock: the RehaStim2 emulated in another process (`fesapp mock-devices --pty`), reached
+    # through the real serial driver (real-time process only)
+    mock_stimulator_url: str | None = None
+
+    @property
+    def uses_rt_process(self) -> bool:
+        if self.rt_process is not None:
+            return self.rt_process and (self.realtime or self.hardware != "mock")
+        return self.realtime or self.hardware != "mock"
+
     # Stimulation map; a calibration ramp may replace threshold and gain.
     threshold_us: float = 60.0
     gain_us: float = 80.0
@@ -86,8 +103,9 @@ class SessionConfig:
                 "gain_us": self.gain_us,
             },
             "stimulator": self.device,
+            "safety": {"sensor_stale_s": self.sensor_stale_s},
             "hardware": (
-                {"kind": "mock", "realtime": self.realtime}
+                {"kind": "mock", "realtime": self.realtime, "rt_process": self.uses_rt_process}
                 if self.hardware == "mock"
                 else {
                     "kind": "serial",
@@ -108,6 +126,9 @@ def build_session(
 ) -> SessionRunner:
     """A connected runner for `patient_id` (limits from the store), session recorded."""
     stimulator = device(config.device)  # an unknown device is refused before anything opens
+    session_settings = SessionSettings(  # validated before any device is opened
+        period_s=config.Ts, frequency_hz=config.frequency_hz, sensor_stale_s=config.sensor_stale_s
+    )
     recorder = StoreRecorder(store, actor, patient_id)
     limits = recorder.limits()
     stimulator.check(
@@ -123,16 +144,40 @@ def build_session(
             sc = builtin("paper")
             patient = SimulatedPatient(sc.patient, config.N, config.Ts, (config.target_rad,))
         settings = MockArmSettings(channels=(config.channel,))
-        rig: Rig = open_mock_rig(
-            patient, realtime=config.realtime, settings=settings, device=config.device
-        )
+        if config.uses_rt_process:
+            rig: Rig | RemoteRig = RemoteRig(
+                RigSpec(
+                    "mock",
+                    patient=patient,
+                    arm_settings=settings,
+                    priority=config.rt_priority,
+                    stimulator_url=config.mock_stimulator_url,
+                    device=config.device,
+                )
+            )
+        else:
+            rig = open_mock_rig(
+                patient, realtime=config.realtime, settings=settings, device=config.device
+            )
         intention = patient.intention
     elif config.hardware == "serial":
         if not config.serial_url:
             raise ValueError("a serial rig needs the stimulator's serial port")
-        rig = open_hardware_rig(
-            config.serial_url, config.can_interface, config.can_channel, device=config.device
-        )
+        if config.uses_rt_process:
+            rig = RemoteRig(
+                RigSpec(
+                    "hardware",
+                    serial_url=config.serial_url,
+                    can_interface=config.can_interface,
+                    can_channel=config.can_channel,
+                    priority=config.rt_priority,
+                    device=config.device,
+                )
+            )
+        else:
+            rig = open_hardware_rig(
+                config.serial_url, config.can_interface, config.can_channel, device=config.device
+            )
     else:
         raise ValueError(f"hardware must be 'mock' or 'serial', got {config.hardware!r}")
     stim_map = StimulationMap(
@@ -148,7 +193,7 @@ def build_session(
         stim_map,
         limits,
         recorder,
-        SessionSettings(period_s=config.Ts, frequency_hz=config.frequency_hz),
+        session_settings,
         intention=intention,
     )
     try:

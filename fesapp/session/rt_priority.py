@@ -1,0 +1,99 @@
+"""What the OS grants the real-time process: scheduling class and locked memory.
+
+Asked for in order SCHED_FIFO, SCHED_RR, a negative nice; `mlockall` only where the locked-memory
+limit allows the whole process (a partial lock would make later allocations fail). Nothing here
+ever fails: what was granted is returned for a one-line notice in the session's record.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+import resource
+from typing import Any
+
+RT_PRIORITY = 50  # the process's threads (emulated devices too): threaded IRQs' default
+LOOP_BOOST = 10  # the loop, its listener and the drivers' threads above the emulated devices
+NICE = -10
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+
+def grant_priority() -> dict[str, Any]:
+    """Raise this process's priority as far as permitted; returns what was granted."""
+    grant: dict[str, Any] = {"policy": "SCHED_OTHER", "priority": 0, "nice": _nice()}
+    for name in ("SCHED_FIFO", "SCHED_RR"):
+        policy = getattr(os, name, None)
+        if policy is None:
+            continue
+        try:
+            prio = min(RT_PRIORITY, os.sched_get_priority_max(policy))
+            os.sched_setscheduler(0, policy, os.sched_param(prio))
+        except (PermissionError, OSError) as exc:
+            grant.setdefault("refused", []).append(f"{name}: {exc.strerror or exc}")
+            continue
+        grant.update(policy=name, priority=prio)
+        break
+    if grant["policy"] == "SCHED_OTHER":
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, NICE)
+        except (PermissionError, OSError) as exc:
+            grant.setdefault("refused", []).append(f"nice {NICE}: {exc.strerror or exc}")
+        grant["nice"] = _nice()
+    grant["memory_locked"], grant["memory_note"] = _lock_memory()
+    return grant
+
+
+def boost_this_thread(grant: dict[str, Any]) -> None:
+    """Raise the calling thread (and the threads it starts later) above the others of the
+    process, if a real-time class was granted (Linux: the policy is per thread)."""
+    policy = getattr(os, grant["policy"], None)
+    if grant["policy"] == "SCHED_OTHER" or policy is None:
+        return
+    prio = min(grant["priority"] + LOOP_BOOST, os.sched_get_priority_max(policy))
+    try:
+        os.sched_setscheduler(0, policy, os.sched_param(prio))
+    except OSError:
+        return
+    grant["loop_priority"] = prio
+
+
+def not_asked() -> dict[str, Any]:
+    """What the process runs with when no priority was asked for (`--no-priority`)."""
+    return {
+        "policy": "SCHED_OTHER",
+        "priority": 0,
+        "nice": _nice(),
+        "memory_locked": False,
+        "memory_note": "not asked",
+        "refused": ["not asked"],
+    }
+
+
+def notice(grant: dict[str, Any]) -> str:
+    """The one line a therapist's record shows."""
+    if grant["policy"] == "SCHED_OTHER":
+        sched = f"normal scheduling (nice {grant['nice']}; real-time priority not permitted)"
+    else:
+        sched = f"{grant['policy']} priority {grant.get('loop_priority', grant['priority'])}"
+    memory = (
+        "memory locked" if grant["memory_locked"] else f"memory not locked ({grant['memory_note']})"
+    )
+    return f"real-time process: {sched}, {memory}"
+
+
+def _nice() -> int:
+    return os.getpriority(os.PRIO_PROCESS, 0)
+
+
+def _lock_memory() -> tuple[bool, str]:
+    soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
+    if soft != resource.RLIM_INFINITY and os.geteuid() != 0:
+        return False, f"locked-memory limit {soft // 1024} KiB"
+    name = ctypes.util.find_library("c")
+    if name is None:
+        return False, "no C library"
+    libc = ctypes.CDLL(name, use_errno=True)
+    if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+        return False, os.strerror(ctypes.get_errno())
+    return True, "current and future pages"
