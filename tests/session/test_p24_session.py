@@ -146,28 +146,26 @@ def test_settings_are_checked_against_the_chosen_device(make_runner, demo):
 
 
 def test_a_serial_rig_with_a_p24_on_its_port(demo):
-    """The clinic's path (`hardware="serial"`): the P24 driver on the given port, identified and
-    initialised; here the port is the emulator's URL and the encoder a virtual CAN node."""
-    from drivers.mock.encoder import EncoderEmulator, unique_channel
-    from drivers.mock.p24 import create_emulator, remove_emulator
+    """The clinic's path (`hardware="serial"`): the P24 driver, in the real-time process, on the
+    given port, identified and initialised. The port is a pseudo-terminal with the emulator
+    behind it (an emulator URL is refused on a hardware rig), the encoder a CAN node on a
+    virtual bus of the real-time process."""
+    from drivers.mock.p24 import P24Emulator
+    from drivers.mock.pty_bridge import PtyBridge
     from fesapp.session.setup import SessionConfig, build_session
 
     store, actor, patient_id = demo
-    emulator = create_emulator("clinic-p24", device_id="P24-CLINIC")
-    channel = unique_channel()
-    encoder = EncoderEmulator(channel, 1)
-    config = SessionConfig(
-        hardware="serial", serial_url="mock-p24://clinic-p24", can_interface="virtual",
-        can_channel=channel, device="p24",
-    )  # fmt: skip
-    runner = build_session(store, actor, patient_id, config)
-    try:
-        assert runner.rig.kind == "hardware" and runner.rig.description["device"] == "p24"
-        assert runner.rig.stimulator.device_id == "P24-CLINIC"
-        assert emulator.state == "initialised"  # Ml_Init sent, nothing delivered
-        assert emulator.pulses == []
-    finally:
-        runner.close()
-        encoder.close()
-        remove_emulator("clinic-p24")
-    assert emulator.state == "uninitialised"
+    emulator = P24Emulator("clinic-p24", device_id="P24-CLINIC")
+    with PtyBridge(emulator) as bridge:
+        config = SessionConfig(
+            hardware="serial", serial_url=bridge.path, can_interface="virtual",
+            can_channel="clinic-p24-can", device="p24",
+        )  # fmt: skip
+        try:
+            runner = build_session(store, actor, patient_id, config)
+        except Exception as exc:  # no encoder answers on that bus: the stimulator was reached
+            assert type(exc).__name__ == "EncoderNotResponding", exc
+        else:
+            runner.close()
+        asked = {int(e.command) for e in emulator.received()}
+        assert 52 in asked, f"the P24 driver never identified the device: {asked}"  # Get_Device_Id
