@@ -21,7 +21,22 @@ class GridError(ValueError):
     """A candidate grid that cannot be used, with the reason."""
 
 
-def grid_candidates(grid: Mapping[str, Iterable[float]]) -> list[CandidateParams]:
+class TooManyCandidates(GridError):
+    """A bank above the size limit (memory and time grow with it); the limit can be lifted."""
+
+
+def check_size(count: int, max_candidates: int | None, source: str = "the grid") -> None:
+    """Refuse `count` candidates above `max_candidates` (None: no limit) before building them."""
+    if max_candidates is not None and count > max_candidates:
+        raise TooManyCandidates(
+            f"{source} has {count:,} candidates, above the limit of {max_candidates:,} "
+            f"(memory and time grow with the bank); lift it with --max-candidates {count}"
+        )
+
+
+def grid_candidates(
+    grid: Mapping[str, Iterable[float]], max_candidates: int | None = None
+) -> list[CandidateParams]:
     """The product grid, in the order zeta, omega, k, T (T varies fastest)."""
     missing = [key for key in GRID_KEYS if key not in grid]
     if missing:
@@ -42,6 +57,7 @@ def grid_candidates(grid: Mapping[str, Iterable[float]]) -> list[CandidateParams
         if len(set(values)) != len(values):
             raise GridError(f"grid[{key!r}] has repeated values: {values!r}")
         axes[key] = values
+    check_size(int(np.prod([len(v) for v in axes.values()], dtype=float)), max_candidates)
     try:
         return [
             CandidateParams(z, w, k, int(T) if float(T).is_integer() else T)
@@ -81,8 +97,10 @@ class CandidateBank:
         object.__setattr__(self, "T_index", ti)
 
     @classmethod
-    def from_grid(cls, grid: Mapping[str, Iterable[float]]) -> CandidateBank:
-        return cls(tuple(grid_candidates(grid)))
+    def from_grid(
+        cls, grid: Mapping[str, Iterable[float]], max_candidates: int | None = None
+    ) -> CandidateBank:
+        return cls(tuple(grid_candidates(grid, max_candidates)))
 
     def __len__(self) -> int:
         return len(self.candidates)
@@ -96,18 +114,23 @@ class CandidateBank:
         return np.array([c.k for c in self.candidates])
 
 
-def candidates_from_json(data: object, source: str = "candidate data") -> list[CandidateParams]:
+def candidates_from_json(
+    data: object, source: str = "candidate data", max_candidates: int | None = None
+) -> list[CandidateParams]:
     """Candidates from parsed JSON: a grid `{"zeta": [...], ...}`, a scenario holding one under
     `"grid"`, or a list of `{"zeta", "omega", "k", "T"}` objects (any set, not only a product)."""
     if isinstance(data, dict) and "grid" in data:
         data = data["grid"]
     if isinstance(data, dict):
         try:
-            return grid_candidates(data)
+            return grid_candidates(data, max_candidates)
+        except TooManyCandidates:
+            raise
         except GridError as exc:
             raise GridError(f"{source}: {exc}") from exc
     if not isinstance(data, list) or not data:
         raise GridError(f"{source} must be a grid object or a non-empty list of candidates")
+    check_size(len(data), max_candidates, source)
     out = []
     for n, item in enumerate(data):
         if not isinstance(item, dict) or sorted(item) != sorted(GRID_KEYS):

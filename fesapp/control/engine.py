@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fesapp.control.bank import CandidateBank
+from fesapp.control.clinical import ClinicalState, check_observer
 from fesapp.control.noilc import (
     Observer,
     RiccatiGains,
@@ -41,6 +42,11 @@ class EngineConfig:
     on_switch: str = "reset"
     forgetting: float = 1.0
     observer_gain: tuple[float, ...] | None = None  # O for one joint's state [angle, rate]
+    # Clinical options (not in the paper; the defaults switch them off, see fesapp.control.clinical)
+    hysteresis: float = 0.0  # a challenger must beat the selected residual by this fraction
+    window: int | None = None  # residual memory: at most this many trials since the last change
+    change_ratio: float | None = None  # change detector: new trial's error / its usual level
+    refine: bool = False  # fit (zeta, omega, k, T) continuously around the selected candidate
 
     def __post_init__(self) -> None:
         if int(self.N) != self.N or self.N < 2:
@@ -57,8 +63,19 @@ class EngineConfig:
             raise ValueError(f"on_switch must be one of {ON_SWITCH}, got {self.on_switch!r}")
         if not 0 < self.forgetting <= 1:
             raise ValueError(f"forgetting lambda must be in (0, 1], got {self.forgetting!r}")
-        if self.observer_gain is not None and len(self.observer_gain) != 2:
-            raise ValueError("observer_gain O must have 2 entries (angle, rate) per joint")
+        if self.observer_gain is not None:
+            if len(self.observer_gain) != 2:
+                raise ValueError("observer_gain O must have 2 entries (angle, rate) per joint")
+            if not all(np.isfinite(v) for v in self.observer_gain):
+                raise ValueError(f"observer_gain O must be finite, got {self.observer_gain!r}")
+        if not (np.isfinite(self.hysteresis) and 0 <= self.hysteresis < 1):
+            raise ValueError(f"hysteresis must be in [0, 1), got {self.hysteresis!r}")
+        if self.window is not None and (int(self.window) != self.window or self.window < 1):
+            raise ValueError(f"window must be a whole number of trials >= 1, got {self.window!r}")
+        if self.change_ratio is not None and not (
+            np.isfinite(self.change_ratio) and self.change_ratio > 1
+        ):
+            raise ValueError(f"change_ratio must be a number > 1, got {self.change_ratio!r}")
 
     @property
     def channels(self) -> int:
@@ -86,6 +103,20 @@ class TrialUpdate:
     next_input: np.ndarray  # u_{k+1} if the patient behaves as model q (equals u_k + L_q e_k)
     memory_reset: bool  # the controller started from u = 0 (first selection, or reset switch)
     ranking: np.ndarray = field(repr=False)  # candidate indices by increasing residual
+    # Clinical mode only: the refined model the controller uses (params is the bank's candidate
+    # nearest to it in residual), and whether a change of the patient was detected this trial.
+    estimate: CandidateParams | None = None
+    change_detected: bool = False
+
+    @property
+    def k_estimate(self) -> float | None:
+        """The patient's voluntary effort k as estimated continuously (None in paper mode)."""
+        return None if self.estimate is None else float(self.estimate.k)
+
+    @property
+    def model(self) -> CandidateParams:
+        """The parameters the controller of the next trial is built on."""
+        return self.params if self.estimate is None else self.estimate
 
     @property
     def switched(self) -> bool:
@@ -104,6 +135,10 @@ class _Prepared:
     xhat_prev: np.ndarray
     ff: np.ndarray
     voluntary: np.ndarray
+
+
+def _clinical(c: EngineConfig) -> bool:
+    return bool(c.refine or c.window or c.change_ratio or c.hysteresis)
 
 
 class EmmilcEngine:
@@ -126,6 +161,9 @@ class EmmilcEngine:
         self.residuals = np.zeros(len(bank))
         self.selection: Selection | None = None
         self._prepared: _Prepared | None = None
+        self.clinical = ClinicalState(self) if _clinical(config) else None
+        if self._O is not None:
+            check_observer(self.residual_bank.plants, self._O)
 
     def controller(self, d: int) -> tuple[RiccatiGains, Observer]:
         """Riccati gains and observer of distinct dynamics d, computed on first use."""
@@ -160,13 +198,27 @@ class EmmilcEngine:
             raise ValueError("the trial's input or output contains NaN or infinity")
         k = self.trial + 1
         inc = self.residual_bank.increments(u, y)
-        residuals = c.forgetting * self.residuals + inc
-        selection = select(k, residuals, self.selection, c.dwell)
+        estimate, change = None, False
+        if self.clinical is None:
+            residuals = c.forgetting * self.residuals + inc
+            selection = select(k, residuals, self.selection, c.dwell)
+        else:
+            step = self.clinical.step(k, u, y, inc)
+            residuals, selection, estimate, change = (
+                step.residuals,
+                step.selection,
+                step.estimate,
+                step.change,
+            )
         q = selection.q
         params = self.bank[q]
-        gains, observer = self.controller(int(self.bank.dyn_index[q]))
-        reference = minimum_jerk(self.kernel, params.T, c.N)
-        voluntary = params.k * reference  # H_q r~
+        model = params if estimate is None else estimate
+        if estimate is None:
+            gains, observer = self.controller(int(self.bank.dyn_index[q]))
+        else:
+            gains, observer = self.clinical.controller(estimate)
+        reference = minimum_jerk(self.kernel, model.T, c.N)
+        voluntary = model.k * reference  # H_q r~
         e = reference - y
         reset = self.selection is None or (selection.switched and c.on_switch == "reset")
         x_voluntary = observer.states(voluntary)  # the model's motion from voluntary effort only
@@ -180,6 +232,8 @@ class EmmilcEngine:
         self._prepared = _Prepared(gains, observer, u_prev, xhat_prev, ff, voluntary)
         # Commit the state only once everything above succeeded.
         self.trial, self.residuals, self.selection = k, residuals, selection
+        if self.clinical is not None:
+            self.clinical.commit(step)
         C = gains.plant.C
         return TrialUpdate(
             trial=k,
@@ -193,13 +247,22 @@ class EmmilcEngine:
             next_input=self.next_input(),
             memory_reset=reset,
             ranking=np.argsort(residuals, kind="stable"),
+            estimate=estimate,
+            change_detected=change,
         )
 
 
-# The clinical mode's defaults, chosen from `fesapp simulate --compare` and a sweep over three
-# patient schedules with and without measurement noise (see the README): carrying the input over
-# a switch removes the error spikes of a reset, forgetting (lambda 0.5) lets the bank notice
-# fatigue within a few trials, and a dwell of 3 trials halves the number of switches a patient
-# feels for about the same error.
-CLINICAL_MODE: dict[str, object] = {"forgetting": 0.5, "on_switch": "carry", "dwell": 3}
+# The clinical mode (README, control core): carry the input over a switch (no error spike of a
+# reset), residual memory of at most 10 trials that restarts when a change of the patient is
+# detected, a 20% hysteresis margin on the bank's selection, and the continuous refinement of
+# (zeta, omega, k, T) that the controller and the therapist's k use (fesapp.control.clinical).
+CLINICAL_MODE: dict[str, object] = {
+    "forgetting": 1.0,
+    "on_switch": "carry",
+    "dwell": 1,
+    "hysteresis": 0.2,
+    "window": 10,
+    "change_ratio": 4.0,
+    "refine": True,
+}
 PAPER_MODE: dict[str, object] = {"forgetting": 1.0, "on_switch": "reset", "dwell": 1}

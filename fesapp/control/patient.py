@@ -112,6 +112,10 @@ class SimulatedPatient:
         self._x = np.zeros(self.plant.n)
         self._t = 0
 
+    def true_output(self) -> np.ndarray:
+        """The joint angle the arm really has now, `C x(t)` (no measurement noise)."""
+        return self.plant.C @ self._x
+
     def output(self) -> np.ndarray:
         """The joint angle now, y(t) = C x(t) (+ measurement noise if configured)."""
         y = self.plant.C @ self._x

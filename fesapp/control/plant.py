@@ -12,6 +12,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
+ZETA_RANGE = (1e-3, 100.0)
+OMEGA_RANGE = (1e-2, 1e4)  # rad/s
+K_RANGE = (0.0, 100.0)
+T_MAX = 100_000  # samples
+
 
 @dataclass(frozen=True)
 class CandidateParams:
@@ -24,14 +29,20 @@ class CandidateParams:
     T: int
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.zeta) and self.zeta > 0):
-            raise ValueError(f"zeta must be a positive number, got {self.zeta!r}")
-        if not (np.isfinite(self.omega) and self.omega > 0):
-            raise ValueError(f"omega must be a positive number [rad/s], got {self.omega!r}")
-        if not (np.isfinite(self.k) and self.k >= 0):
-            raise ValueError(f"k must be a non-negative number, got {self.k!r}")
-        if int(self.T) != self.T or self.T < 1:
-            raise ValueError(f"T must be a positive whole number of samples, got {self.T!r}")
+        # Bounds far outside any arm, so that no value overflows the discretisation or makes
+        # the plant numerically zero (omega 1e-12), yet never a limit on a real patient.
+        if not (np.isfinite(self.zeta) and ZETA_RANGE[0] <= self.zeta <= ZETA_RANGE[1]):
+            raise ValueError(f"zeta must be a number in {list(ZETA_RANGE)}, got {self.zeta!r}")
+        if not (np.isfinite(self.omega) and OMEGA_RANGE[0] <= self.omega <= OMEGA_RANGE[1]):
+            raise ValueError(
+                f"omega must be a number in {list(OMEGA_RANGE)} rad/s, got {self.omega!r}"
+            )
+        if not (np.isfinite(self.k) and K_RANGE[0] <= self.k <= K_RANGE[1]):
+            raise ValueError(f"k must be a number in {list(K_RANGE)}, got {self.k!r}")
+        if not (np.isfinite(self.T) and int(self.T) == self.T and 1 <= self.T <= T_MAX):
+            raise ValueError(
+                f"T must be a whole number of samples in [1, {T_MAX}], got {self.T!r}"
+            )
 
     @property
     def dynamics(self) -> tuple[float, float, float]:

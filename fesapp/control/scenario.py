@@ -13,9 +13,22 @@ from typing import Any
 
 import numpy as np
 
-from fesapp.control.bank import CandidateBank
+from fesapp.control.bank import CandidateBank, GridError
 from fesapp.control.engine import EmmilcEngine, EngineConfig, TrialUpdate
 from fesapp.control.patient import SimulatedPatient, parse_schedule
+from fesapp.control.plant import CandidateParams
+
+MAX_TRIALS = 10_000
+MAX_SAMPLES = 100_000
+DEFAULT_MAX_CANDIDATES = 20_000  # a bank larger than this needs an explicit limit (memory, time)
+
+
+@dataclass(frozen=True)
+class Noise:
+    """White Gaussian measurement noise on the angle [rad], reproducible from its seed."""
+
+    std: float = 0.0
+    seed: int = 0
 
 
 @dataclass(frozen=True)
@@ -25,33 +38,107 @@ class Scenario:
     grid: Mapping[str, list[float]]
     patient: tuple
     trials: int
+    noise: Noise = Noise()
+    description: str = ""
 
-    def bank(self) -> CandidateBank:
-        return CandidateBank.from_grid(self.grid)
+    def bank(self, max_candidates: int | None = DEFAULT_MAX_CANDIDATES) -> CandidateBank:
+        return CandidateBank.from_grid(self.grid, max_candidates=max_candidates)
 
     def simulated_patient(self) -> SimulatedPatient:
         c = self.config
-        return SimulatedPatient(self.patient, c.N, c.Ts, c.kernel)
+        return SimulatedPatient(
+            self.patient, c.N, c.Ts, c.kernel, noise_std=self.noise.std, seed=self.noise.seed
+        )
 
 
-def load_scenario(data: Mapping[str, Any]) -> Scenario:
-    """A scenario from its JSON object (see fesapp/scenarios/paper.json)."""
-    try:
-        config = EngineConfig(
-            N=int(data["N"]),
-            Ts=float(data["Ts"]),
-            kernel=tuple(float(v) for v in data["kernel"]),
-            Q=float(data.get("Q", 10.0)),
+def _number(data: Mapping[str, Any], key: str, default: Any = None) -> float:
+    value = data.get(key, default)
+    if value is None:
+        raise ValueError(f"scenario lacks the key {key!r}")
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"scenario {key!r} must be a number, got {value!r}")
+    if not np.isfinite(value):
+        raise ValueError(f"scenario {key!r} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _whole(data: Mapping[str, Any], key: str, default: Any, lo: int, hi: int) -> int:
+    value = _number(data, key, default)
+    if not value.is_integer() or not lo <= value <= hi:
+        raise ValueError(f"scenario {key!r} must be a whole number in [{lo}, {hi}], got {value!r}")
+    return int(value)
+
+
+def _noise(data: Any) -> Noise:
+    if data is None:
+        return Noise()
+    if not isinstance(data, Mapping):
+        raise ValueError('scenario "noise" must be an object {"std": 0.03, "seed": 1}')
+    unknown = sorted(set(data) - {"std", "seed"})
+    if unknown:
+        raise ValueError(f"scenario noise has unknown keys {', '.join(unknown)}")
+    std = _number(data, "std", 0.0)
+    if not 0 <= std <= 1.0:
+        raise ValueError(f"noise std must be in [0, 1] rad, got {std!r}")
+    return Noise(std, _whole(data, "seed", 0, 0, 2**32 - 1))
+
+
+def load_scenario(data: Any) -> Scenario:
+    """A scenario from its JSON object (see fesapp/scenarios/paper.json), fully validated:
+    every error is a ValueError with one sentence that names the bad field."""
+    if not isinstance(data, Mapping):
+        raise ValueError("a scenario must be a JSON object with N, Ts, kernel, grid and patient")
+    kernel = data.get("kernel")
+    if (
+        not isinstance(kernel, list)
+        or not kernel
+        or any(isinstance(v, bool) or not isinstance(v, int | float) for v in kernel)
+        or not all(np.isfinite(v) and abs(v) <= 10 for v in kernel)
+    ):
+        raise ValueError(
+            f'scenario "kernel" must be a list of angles within 10 rad, got {kernel!r}'
         )
-        return Scenario(
-            str(data.get("name", "custom")),
-            config,
-            dict(data["grid"]),
-            parse_schedule(data["patient"]),
-            int(data.get("trials", 40)),
-        )
-    except KeyError as exc:
-        raise ValueError(f"scenario lacks the key {exc}") from exc
+    N = _whole(data, "N", None, 2, MAX_SAMPLES)
+    Ts = _number(data, "Ts", None)
+    if not 1e-5 <= Ts <= 1.0:
+        raise ValueError(f"scenario Ts must be in [1e-5, 1] s, got {Ts!r}")
+    config = EngineConfig(
+        N=N, Ts=Ts, kernel=tuple(float(v) for v in kernel), Q=_number(data, "Q", 10.0)
+    )
+    if not 0 < config.Q <= 1e9:
+        raise ValueError(f"scenario Q must be in (0, 1e9], got {config.Q!r}")
+    grid = data.get("grid")
+    if not isinstance(grid, Mapping):
+        raise ValueError('scenario "grid" must be an object {"zeta": [...], "omega": [...], ...}')
+    if not isinstance(data.get("patient"), list):
+        raise ValueError('scenario "patient" must be a list of phases')
+    patient = parse_schedule(data["patient"])
+    for ph in patient:
+        if ph.params.T > N:
+            raise ValueError(
+                f"patient phase from trial {ph.from_trial}: T = {ph.params.T} samples is longer "
+                f"than the trial (N = {N})"
+            )
+    scenario = Scenario(
+        str(data.get("name", "custom")),
+        config,
+        dict(grid),
+        patient,
+        _whole(data, "trials", 40, 1, MAX_TRIALS),
+        _noise(data.get("noise")),
+        str(data.get("description", "")),
+    )
+    check_grid_fits(scenario.grid, N)
+    return scenario
+
+
+def check_grid_fits(grid: Mapping[str, Any], N: int) -> None:
+    """Refuse candidate durations T longer than the trial (the reference would never arrive)."""
+    T = grid.get("T") if isinstance(grid, Mapping) else None
+    if isinstance(T, list):
+        long = [v for v in T if isinstance(v, int | float) and not isinstance(v, bool) and v > N]
+        if long:
+            raise GridError(f"grid T values {long} are longer than the trial (N = {N} samples)")
 
 
 @dataclass(frozen=True)
@@ -60,33 +147,53 @@ class TrialRecord:
 
     trial: int
     u: np.ndarray  # applied input (N, m)
-    y: np.ndarray  # measured output (N, o)
+    y: np.ndarray  # measured output (N, o), with measurement noise if any
     intention: np.ndarray  # B* r~ of this trial
     update: TrialUpdate
-    error_intent: float  # ||B* r~ - y_k||
+    error_intent: float  # ||B* r~ - y_true||: the movement the arm really made
+    true: CandidateParams | None = None  # the simulated patient on this trial
+    error_intent_measured: float | None = None  # ||B* r~ - y|| on the measured output
 
     def summary(self) -> dict[str, Any]:
         up = self.update
-        return {
+        out: dict[str, Any] = {
             "trial": self.trial,
             "index": up.index,
             "selected": up.params.as_dict(),
             "switched": up.switched,
             "error_reference": up.error_reference,
             "error_intent": self.error_intent,
+            "error_intent_measured": (
+                self.error_intent
+                if self.error_intent_measured is None
+                else self.error_intent_measured
+            ),
         }
+        if self.true is not None:
+            out["true"] = self.true.as_dict()
+        if up.estimate is not None:
+            out["k_estimate"] = up.k_estimate
+            out["estimate"] = up.estimate.as_dict()
+            out["change_detected"] = up.change_detected
+        return out
 
 
 def run_trial(
-    patient: SimulatedPatient, engine: EmmilcEngine, trial: int
+    patient: SimulatedPatient,
+    engine: EmmilcEngine,
+    trial: int,
+    y_true: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One trial, sample by sample: returns the applied input and measured output."""
+    """One trial, sample by sample: returns the applied input and measured output (and fills
+    `y_true`, if given, with the noise-free angle)."""
     N, m = engine.config.N, engine.config.channels
     patient.begin_trial(trial)
     stepper = engine.stepper()
     u = np.zeros((N, m))
     y = np.empty((N, patient.channels))
     for t in range(N):
+        if y_true is not None:
+            y_true[t] = patient.true_output()
         y[t] = patient.output()
         if stepper is not None:
             u[t] = stepper.input(t)
@@ -107,13 +214,27 @@ def simulate(
     config = config or scenario.config
     bank = bank or scenario.bank()
     engine = EmmilcEngine(bank, config)
-    patient = patient or SimulatedPatient(scenario.patient, config.N, config.Ts, config.kernel)
+    if patient is None:
+        n = scenario.noise
+        patient = SimulatedPatient(
+            scenario.patient, config.N, config.Ts, config.kernel, noise_std=n.std, seed=n.seed
+        )
     records = []
     for k in range(1, (trials or scenario.trials) + 1):
-        u, y = run_trial(patient, engine, k)
+        y_true = np.empty((config.N, patient.channels))
+        u, y = run_trial(patient, engine, k, y_true)
         update = engine.update(u, y)
         intention = patient.intention(k)
-        rec = TrialRecord(k, u, y, intention, update, float(np.linalg.norm(intention - y)))
+        rec = TrialRecord(
+            k,
+            u,
+            y,
+            intention,
+            update,
+            float(np.linalg.norm(intention - y_true)),
+            patient.params(k),
+            float(np.linalg.norm(intention - y)),
+        )
         records.append(rec)
         if on_trial:
             on_trial(rec)

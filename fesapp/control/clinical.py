@@ -1,0 +1,183 @@
+"""The clinical mode's estimator (not in the paper): memory that is long while nothing changes
+and cut when a change is detected, hysteresis on the bank's selection, and a continuous fit of
+the patient's parameters around the selected candidate (`fesapp.control.refine`).
+
+After trial k, with the trials since the last detected change (at most `window`) as memory:
+1. Bank residuals `r_i = sum of inc_i over the memory` (paper increments, finite memory).
+2. Refinement: least-squares fit of (zeta, omega, k, T) to memory + trial k, started from the
+   previous estimate and the bank's best candidates.
+3. Change test (a generalised likelihood ratio in spirit): if the joint fit cannot explain trial
+   k, i.e. its squared output error on trial k exceeds `change_ratio` times its mean on the
+   older trials (floored at a measurement-noise level), the patient changed: the memory restarts
+   at trial k, the residuals restart from trial k's increments, and the selection is taken
+   again without dwell or hysteresis.
+4. Selection: the bank's argmin replaces the selected candidate only if it beats it by the
+   hysteresis margin (and the dwell has passed), so that a patient between grid points does not
+   make the selection chatter.
+The controller of trial k+1 is NOILC on the refined model (its reference uses the refined T),
+carrying the input over (bumpless); the refined k is shown to the therapist as `k_estimate`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from fesapp.control.noilc import Observer, RiccatiGains, riccati_gains
+from fesapp.control.plant import CandidateParams, Plant, candidate_plant
+from fesapp.control.refine import FitBounds, TrialWindow, cost, fit
+from fesapp.control.switching import Selection, argmin_lowest
+
+if TYPE_CHECKING:
+    from fesapp.control.engine import EmmilcEngine
+
+# Below this RMS output error per sample the change test does not fire: differences smaller than
+# typical goniometer noise (0.02 rad, about 1 degree) are not a change of the patient.
+NOISE_FLOOR_RAD = 0.02
+STARTS = 3  # bank candidates (best distinct dynamics) the fit starts from, besides the estimate
+
+
+def check_observer(plants: list[Plant], O: np.ndarray) -> None:
+    """Refuse an observer gain that makes `A + O C` unstable for some candidate: within a trial
+    the state estimate would diverge (overflow) instead of following the arm."""
+    for p in plants:
+        rho = float(np.max(np.abs(np.linalg.eigvals(p.A + O @ p.C))))
+        if not rho < 1.0:
+            raise ValueError(
+                f"observer gain O = {O.ravel().tolist()} makes the observer unstable "
+                f"(spectral radius {rho:.3g} >= 1) for some candidate; use a smaller gain"
+            )
+
+
+@dataclass(frozen=True)
+class ClinicalStep:
+    residuals: np.ndarray
+    selection: Selection
+    estimate: CandidateParams | None
+    change: bool
+    memory: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]
+
+
+class ClinicalState:
+    """The clinical estimator's memory across trials (owned by one EmmilcEngine)."""
+
+    def __init__(self, engine: EmmilcEngine) -> None:
+        self.engine = engine
+        c = engine.config
+        self.window = c.window or 10**9
+        self.memory: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...] = ()
+        self.estimate: CandidateParams | None = None
+        cands = engine.bank.candidates
+        lo = [min(getattr(p, a) for p in cands) for a in ("zeta", "omega", "k", "T")]
+        hi = [max(getattr(p, a) for p in cands) for a in ("zeta", "omega", "k", "T")]
+        self.bounds = FitBounds.around(lo, hi, c.N)
+        self._controllers: dict[tuple, tuple[RiccatiGains, Observer]] = {}
+
+    def controller(self, params: CandidateParams) -> tuple[RiccatiGains, Observer]:
+        """NOILC gains and observer of a refined model (the last few are kept)."""
+        key = params.dynamics
+        if key not in self._controllers:
+            c = self.engine.config
+            plant = candidate_plant(*key, c.Ts, c.channels)
+            if len(self._controllers) >= 8:
+                self._controllers.pop(next(iter(self._controllers)))
+            self._controllers[key] = (
+                riccati_gains(plant, c.N, c.Q),
+                Observer(plant, c.N, self.engine._O),
+            )
+        return self._controllers[key]
+
+    def _starts(self, residuals: np.ndarray, q: int, keep_estimate: bool) -> list[np.ndarray]:
+        bank = self.engine.bank
+        starts = []
+        if keep_estimate and self.estimate is not None:
+            # Warm start, plus the selected candidate as a second opinion against a local
+            # minimum (the bank's argmin moves to the right region when the estimate is stuck).
+            return [_vec(self.estimate), _vec(bank[q])]
+        seen: set[int] = set()
+        for i in [q, *np.argsort(residuals, kind="stable")[: 4 * STARTS]]:
+            d = int(bank.dyn_index[i])
+            if d in seen:
+                continue
+            seen.add(d)
+            starts.append(_vec(bank[int(i)]))
+            if len(seen) >= STARTS:
+                break
+        return starts
+
+    def _fit(self, memory, residuals, q, keep_estimate):
+        c = self.engine.config
+        window = TrialWindow([m[0] for m in memory], [m[1] for m in memory])
+        if not c.refine:
+            return None, window
+        starts = self._starts(residuals, q, keep_estimate)
+        return fit(starts, window, self.engine.kernel, c.Ts, self.bounds), window
+
+    def step(self, k: int, u: np.ndarray, y: np.ndarray, inc: np.ndarray) -> ClinicalStep:
+        c = self.engine.config
+        previous = self.engine.selection
+        memory = (*self.memory, (u, y, inc))[-self.window :]
+        residuals = np.sum([m[2] for m in memory], axis=0)
+        q_prev = argmin_lowest(residuals) if previous is None else previous.q
+        result, window = self._fit(memory, residuals, q_prev, keep_estimate=True)
+        change = False
+        if c.change_ratio is not None and len(memory) > 1:
+            x = _vec(self.engine.bank[q_prev]) if result is None else result.params
+            per_trial = _per_trial_cost(x, window, self.engine.kernel, c.Ts)
+            floor = NOISE_FLOOR_RAD**2 * y.size
+            change = bool(per_trial[-1] > c.change_ratio * max(np.mean(per_trial[:-1]), floor))
+        if change:
+            memory = ((u, y, inc),)
+            residuals = inc.copy()
+            result, window = self._fit(memory, residuals, argmin_lowest(residuals), False)
+        selection = self._select(k, residuals, previous, force=change)
+        estimate = None
+        if result is not None:
+            z, w, kk, T = result.params
+            estimate = CandidateParams(float(z), float(w), float(kk), int(T))
+            if not change and _same_model(self.estimate, estimate):
+                estimate = self.estimate  # keep the controller (and the k shown) steady
+        return ClinicalStep(residuals, selection, estimate, change, memory)
+
+    def _select(self, k: int, r: np.ndarray, previous: Selection | None, force: bool) -> Selection:
+        q_f = argmin_lowest(r)
+        if previous is None:
+            return Selection(k, q_f, q_f, switched=False, last_switch=k)
+        q = previous.q
+        margin_ok = r[q_f] < (1.0 - self.engine.config.hysteresis) * r[q]
+        dwell_ok = k - previous.last_switch >= self.engine.config.dwell
+        if q_f != q and (force or (margin_ok and dwell_ok)):
+            return Selection(k, q_f, q_f, switched=True, last_switch=k)
+        return Selection(k, q_f, q, switched=False, last_switch=previous.last_switch)
+
+    def commit(self, step: ClinicalStep) -> None:
+        self.memory = step.memory
+        self.estimate = step.estimate
+
+
+def _same_model(a: CandidateParams | None, b: CandidateParams) -> bool:
+    """Within the fit's resolution: 0.5% in zeta and omega, 0.005 in k, the same T."""
+    if a is None:
+        return False
+    return (
+        abs(a.zeta - b.zeta) <= 0.005 * a.zeta
+        and abs(a.omega - b.omega) <= 0.005 * a.omega
+        and abs(a.k - b.k) <= 0.005
+        and a.T == b.T
+    )
+
+
+def _vec(p: CandidateParams) -> np.ndarray:
+    return np.array([p.zeta, p.omega, p.k, float(p.T)])
+
+
+def _per_trial_cost(x: np.ndarray, window: TrialWindow, kernel: np.ndarray, Ts: float):
+    from fesapp.control.refine import predict
+
+    r = window.y - predict(x, window, kernel, Ts)
+    return np.einsum("btc,btc->b", r, r)
+
+
+__all__ = ["ClinicalState", "check_observer", "cost"]

@@ -1,0 +1,165 @@
+"""Local refinement of the selected model (clinical mode): a continuous least-squares fit of
+(zeta, omega, k, T) to the trials since the last detected change of the patient.
+
+The bank's grid is coarse (the paper's: omega 2, 5, 8, 11; T every 40 samples), so a patient
+between grid points is explained by no candidate: the argmin then chatters between neighbours
+and the reference keeps a T mismatch that no learning removes. The bank still does the global
+part (which region of the parameter box explains the data); this module does the local part,
+an output-error fit started from the bank's best candidates and from the previous estimate.
+
+Model of trial b: `y_b = G_{zeta,omega,k} (k B_T r~ + u_b)` with the applied input u_b, i.e. the
+candidate structure of emmilc.md section 2 with continuous parameters. G is the zero-order-hold
+discretisation of a second-order system, so its transfer function is
+`z^-1 (b1 + b0 z^-1) / (1 - tr(A) z^-1 + det(A) z^-2)` (Cayley-Hamilton on the 2x2 A), and a
+whole window of trials is one `lfilter` call.
+"""
+
+from __future__ import annotations
+
+import cmath
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+AXES = ("zeta", "omega", "k", "T")
+
+
+@dataclass(frozen=True)
+class FitBounds:
+    """Box of the fit: the grid's hull widened by `widen` (a patient may lie outside the grid)."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+
+    @classmethod
+    def around(cls, grid_lo: Sequence[float], grid_hi: Sequence[float], N: int) -> FitBounds:
+        lo = np.array(grid_lo, dtype=float)
+        hi = np.array(grid_hi, dtype=float)
+        span = hi - lo
+        lo2 = np.maximum(lo - 0.5 * span, [0.05, 0.2, 0.0, 2.0])
+        lo2 = np.minimum(lo2, lo)  # never narrower than the grid
+        hi2 = np.maximum(hi + 0.5 * span, lo2 + 1e-6)
+        hi2[3] = min(hi2[3], float(N))
+        lo2[3] = min(lo2[3], hi2[3] - 1.0)
+        return cls(lo2, hi2)
+
+
+def zoh2(zeta: float, omega: float, k: float, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """`(A, B)` of `candidate_plant` for one joint in closed form (the fit evaluates it hundreds
+    of times per trial; a general matrix exponential costs 100x more).
+
+    `A_c = [[0, 1], [-a, -b]]`, `a = w^2 (1 + k)`, `b = 2 z w`: with `s = -b/2`, `q^2 = s^2 - a`,
+    `exp(A_c h) = e^(s h) (cosh(q h) I + sinh(q h)/q (A_c - s I))` (q imaginary when
+    underdamped), and `B = A_c^-1 (A - I) B_c` since `A_c` is invertible (a > 0)."""
+    a = omega * omega * (1.0 + k)
+    b = 2.0 * zeta * omega
+    s = -0.5 * b
+    q = cmath.sqrt(s * s - a)
+    if abs(q * Ts) < 1e-6:  # critically damped: the series of sinh(qh)/q
+        ch, sh = 1.0, Ts
+    else:
+        ch = cmath.cosh(q * Ts).real
+        sh = (cmath.sinh(q * Ts) / q).real
+    e = math.exp(s * Ts)
+    A = e * np.array([[ch - s * sh, sh], [-a * sh, ch + (-b - s) * sh]])
+    w2 = omega * omega
+    # A_c^-1 = [[-b, -1], [a, 0]] / a; (A - I) B_c = w2 * [A01, A11 - 1]
+    v0, v1 = w2 * A[0, 1], w2 * (A[1, 1] - 1.0)
+    B = np.array([(-b * v0 - v1) / a, v0])
+    return A, B
+
+
+def transfer(zeta: float, omega: float, k: float, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """`(num, den)` of the discretised G for `scipy.signal.lfilter` (x(0) = 0, D = 0)."""
+    A, B = zoh2(zeta, omega, k, Ts)
+    tr, det = A[0, 0] + A[1, 1], A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    b1 = float(B[0])  # C = [1, 0]
+    b0 = float((A @ B)[0] - tr * b1)
+    return np.array([0.0, b1, b0]), np.array([1.0, -tr, det])
+
+
+def min_jerk_continuous(kernel: np.ndarray, T: float, N: int) -> np.ndarray:
+    """Minimum-jerk reference with a real-valued duration T (the fit moves T continuously)."""
+    s = np.clip(np.arange(N) / max(T, 1.0), 0.0, 1.0)
+    shape = s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+    return shape[:, None] * kernel[None, :]
+
+
+class TrialWindow:
+    """Inputs and outputs of the trials that the fit explains: arrays (trials, N, channels)."""
+
+    def __init__(self, u: Sequence[np.ndarray], y: Sequence[np.ndarray]) -> None:
+        self.u = np.stack([np.asarray(a, dtype=float) for a in u])
+        self.y = np.stack([np.asarray(a, dtype=float) for a in y])
+
+    def __len__(self) -> int:
+        return len(self.u)
+
+
+def predict(x: np.ndarray, window: TrialWindow, kernel: np.ndarray, Ts: float) -> np.ndarray:
+    """The model's outputs for the window's inputs, (trials, N, channels)."""
+    from scipy.signal import lfilter
+
+    zeta, omega, k, T = (float(v) for v in x)
+    num, den = transfer(zeta, omega, k, Ts)
+    N = window.u.shape[1]
+    v = window.u + k * min_jerk_continuous(kernel, T, N)[None]
+    return lfilter(num, den, v, axis=1)
+
+
+def cost(x: np.ndarray, window: TrialWindow, kernel: np.ndarray, Ts: float) -> float:
+    """Sum of squared output errors over the window [rad^2]."""
+    r = window.y - predict(x, window, kernel, Ts)
+    return float(np.einsum("btc,btc->", r, r))
+
+
+@dataclass(frozen=True)
+class Fit:
+    params: np.ndarray  # (zeta, omega, k, T) with T rounded to a whole sample
+    cost: float  # sum of squared output errors over the window [rad^2]
+    samples: int  # number of output samples the cost sums over
+
+
+def fit(
+    starts: Sequence[np.ndarray],
+    window: TrialWindow,
+    kernel: np.ndarray,
+    Ts: float,
+    bounds: FitBounds,
+    max_nfev: int = 60,
+) -> Fit:
+    """Least-squares output-error fit from each start; the best one, T rounded."""
+    from scipy.optimize import least_squares
+
+    scale = np.maximum(bounds.hi - bounds.lo, 1e-6)
+
+    def residual(z: np.ndarray) -> np.ndarray:
+        x = bounds.lo + z * scale
+        return (window.y - predict(x, window, kernel, Ts)).ravel()
+
+    best: Fit | None = None
+    for x0 in starts:
+        z0 = np.clip((np.asarray(x0, dtype=float) - bounds.lo) / scale, 1e-9, 1 - 1e-9)
+        try:
+            sol = least_squares(
+                residual,
+                z0,
+                bounds=(0.0, 1.0),
+                max_nfev=max_nfev,
+                diff_step=1e-4,
+                ftol=1e-6,
+                xtol=1e-6,
+                gtol=1e-8,
+            )
+        except (ValueError, np.linalg.LinAlgError, FloatingPointError):
+            continue
+        x = bounds.lo + sol.x * scale
+        x[3] = float(np.clip(np.round(x[3]), max(bounds.lo[3], 1.0), bounds.hi[3]))
+        c = cost(x, window, kernel, Ts)
+        if np.isfinite(c) and (best is None or c < best.cost):
+            best = Fit(x, c, int(window.y.size))
+    if best is None:
+        raise ValueError("the local model fit failed from every start")
+    return best
