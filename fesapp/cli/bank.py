@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -41,7 +42,45 @@ def register(sub: argparse._SubParsersAction) -> None:
     dwell.add_argument("--N", type=int, help="samples per trial")
     dwell.add_argument("--Ts", type=float, help="sample period [s]")
     dwell.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
+    _limit_arg(dwell)
     dwell.set_defaults(func=_dwell)
+
+
+DEFAULT_MAX_CANDIDATES = 20_000  # cover checks and dwell grow with the bank (memory and time)
+
+
+def _limit_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--max-candidates",
+        type=int,
+        default=DEFAULT_MAX_CANDIDATES,
+        metavar="N",
+        help=f"refuse candidate sets above N (default {DEFAULT_MAX_CANDIDATES:,})",
+    )
+
+
+def _check_numbers(args: argparse.Namespace) -> None:
+    """One clear line for every number option out of range (never a silent default)."""
+    N, Ts = getattr(args, "N", None), getattr(args, "Ts", None)
+    if N is not None and not 2 <= N <= 100_000:
+        raise UsageError(f"--N must be a whole number of samples in [2, 100000], got {N}")
+    if Ts is not None and not (math.isfinite(Ts) and 1e-5 <= Ts <= 1.0):
+        raise UsageError(f"--Ts must be a sample period in [1e-5, 1] s, got {Ts!r}")
+    Q = getattr(args, "Q", None)
+    if Q is not None and not (math.isfinite(Q) and 0 < Q <= 1e9):
+        raise UsageError(f"--Q must be a number in (0, 1e9], got {Q!r}")
+    kernel = getattr(args, "kernel", None)
+    if kernel is not None and not all(math.isfinite(v) and abs(v) <= 10 for v in kernel):
+        raise UsageError(f"--kernel must be angles within 10 rad, got {kernel!r}")
+    if getattr(args, "max_candidates", 1) < 1:
+        raise UsageError(f"--max-candidates must be >= 1, got {args.max_candidates}")
+    for name in ("samples", "starts"):
+        v = getattr(args, name, None)
+        if v is not None and v > 10**6:
+            raise UsageError(f"--{name} must be at most 1000000, got {v}")
+    radius = getattr(args, "radius", None)
+    if radius is not None and not (math.isfinite(radius) and 0 < radius < 1):
+        raise UsageError(f"--radius must be in (0, 1), got {radius!r}")
 
 
 def _box_args(p: argparse.ArgumentParser, required: bool) -> None:
@@ -54,6 +93,7 @@ def _search_args(p: argparse.ArgumentParser, samples: int, starts: int) -> None:
     p.add_argument("--samples", type=int, default=samples, help=f"box samples (default {samples})")
     p.add_argument("--starts", type=int, default=starts, help="local searches from the worst")
     p.add_argument("--seed", type=int, default=0, help="sample seed")
+    _limit_arg(p)
     p.add_argument("--N", type=int, help="samples per trial (default: scenario, else 400)")
     p.add_argument("--Ts", type=float, help="sample period [s] (default: scenario, else 0.01)")
     p.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
@@ -65,6 +105,8 @@ def parse_range(name: str, text: str) -> tuple[float, float]:
         vals = [float(x) for x in parts]
     except ValueError:
         raise UsageError(f"--{name} must be A:B (numbers), got {text!r}") from None
+    if not all(math.isfinite(v) for v in vals):
+        raise UsageError(f"--{name} must be finite numbers A:B, got {text!r}")
     if len(vals) == 1:
         vals = vals * 2
     if len(vals) != 2 or vals[0] > vals[1]:
@@ -72,14 +114,14 @@ def parse_range(name: str, text: str) -> tuple[float, float]:
     return vals[0], vals[1]
 
 
-def _read(path: str) -> tuple[list, dict]:
+def _read(path: str, max_candidates: int | None) -> tuple[list, dict]:
     """Candidates and the scenario fields (N, Ts, Q, kernel) the file holds, if any."""
     from fesapp.cli.files import read_json
     from fesapp.control.bank import GridError, candidates_from_json
 
     data = read_json(path, "file")
     try:
-        cands = candidates_from_json(data, f"file {path}")
+        cands = candidates_from_json(data, f"file {path}", max_candidates=max_candidates)
     except GridError as exc:
         raise UsageError(str(exc)) from None
     meta = {k: data[k] for k in ("N", "Ts", "Q", "kernel") if isinstance(data, dict) and k in data}
@@ -91,7 +133,8 @@ def _setup(args: argparse.Namespace, meta: dict):
 
     try:
         return MetricSetup(
-            N=args.N or meta.get("N", PAPER_N), Ts=args.Ts or meta.get("Ts", PAPER_TS)
+            N=args.N if args.N is not None else meta.get("N", PAPER_N),
+            Ts=args.Ts if args.Ts is not None else meta.get("Ts", PAPER_TS),
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -111,6 +154,18 @@ def _box(args: argparse.Namespace, cands: list | None):
         raise UsageError(str(exc)) from None
 
 
+def _check_output(args: argparse.Namespace) -> None:
+    for option in ("json", "out"):
+        path = getattr(args, option, None)
+        if path is None:
+            continue
+        p = Path(path)
+        if not p.parent.is_dir():
+            raise UsageError(f"--{option} {path}: the folder {p.parent} does not exist")
+        if p.is_dir():
+            raise UsageError(f"--{option} {path}: is a directory, give a file name")
+
+
 def _emit(result: dict, args: argparse.Namespace) -> None:
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
@@ -125,7 +180,9 @@ def _check(args: argparse.Namespace) -> int:
 
     if args.samples < 1 or args.starts < 0:
         raise UsageError("--samples must be >= 1 and --starts >= 0")
-    cands, meta = _read(args.grid)
+    _check_numbers(args)
+    _check_output(args)
+    cands, meta = _read(args.grid, args.max_candidates)
     setup, box = _setup(args, meta), _box(args, cands)
     t0 = time.perf_counter()
     rep = cover_radius(cands, box, setup, samples=args.samples, starts=args.starts, seed=args.seed)
@@ -148,6 +205,8 @@ def _design(args: argparse.Namespace) -> int:
 
     if args.samples < 1 or args.starts < 0:
         raise UsageError("--samples must be >= 1 and --starts >= 0")
+    _check_numbers(args)
+    _check_output(args)
     setup, box = _setup(args, {}), _box(args, None)
     t0 = time.perf_counter()
     try:
@@ -185,10 +244,13 @@ def _dwell(args: argparse.Namespace) -> int:
     from fesapp.control.bank import CandidateBank
     from fesapp.control.dwell import dwell_per_candidate
 
-    cands, meta = _read(args.grid)
+    _check_numbers(args)
+    _check_output(args)
+    cands, meta = _read(args.grid, args.max_candidates)
     Q = args.Q if args.Q is not None else meta.get("Q", 10.0)
     kernel = args.kernel if args.kernel is not None else meta.get("kernel", [2.0])
-    N, Ts = args.N or meta.get("N", PAPER_N), args.Ts or meta.get("Ts", PAPER_TS)
+    N = args.N if args.N is not None else meta.get("N", PAPER_N)
+    Ts = args.Ts if args.Ts is not None else meta.get("Ts", PAPER_TS)
     try:
         d = dwell_per_candidate(CandidateBank(tuple(cands)), N, Ts, Q, kernel)
     except ValueError as exc:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -11,6 +12,7 @@ from typing import Any
 from fesapp.cli import UsageError
 
 COMPARE_FROM = 16  # --compare averages error_intent over trials 16..40 (after the fatigue)
+DEFAULT_MAX_CANDIDATES = 20_000  # as fesapp.control.scenario (not imported: startup time)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -53,8 +55,37 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="run the paper mode and the clinical mode side by side",
     )
+    p.add_argument(
+        "--suite",
+        nargs="?",
+        const="builtin",
+        metavar="DIR",
+        help="run every scenario of DIR (default: the built-in suite) in both modes, one table",
+    )
+    p.add_argument(
+        "--max-candidates",
+        type=int,
+        default=DEFAULT_MAX_CANDIDATES,
+        metavar="N",
+        help=f"refuse banks above N candidates (default {DEFAULT_MAX_CANDIDATES:,}; "
+        "memory and time grow with the bank)",
+    )
     p.add_argument("--quiet", action="store_true", help="no per-trial table")
     p.set_defaults(func=run)
+
+
+def _writable(path: str | None, option: str, directory: bool = False) -> None:
+    """Refuse an output path whose folder does not exist, before any work is done."""
+    if path is None:
+        return
+    target = Path(path)
+    parent = target if directory and target.exists() else target.parent
+    if directory and target.exists() and not target.is_dir():
+        raise UsageError(f"{option} {path}: exists and is not a directory")
+    if not parent.is_dir():
+        raise UsageError(f"{option} {path}: the folder {parent} does not exist")
+    if not directory and target.is_dir():
+        raise UsageError(f"{option} {path}: is a directory, give a file name")
 
 
 def _scenario(args: argparse.Namespace):
@@ -82,6 +113,10 @@ def _config(args: argparse.Namespace, scenario, bank, mode: str):
         options["forgetting"] = args.forget
     if args.on_switch is not None:
         options["on_switch"] = args.on_switch
+    if args.Q is not None and not (math.isfinite(args.Q) and 0 < args.Q <= 1e9):
+        raise UsageError(f"--Q must be a number in (0, 1e9], got {args.Q!r}")
+    if args.forget is not None and not (math.isfinite(args.forget) and 0 < args.forget <= 1):
+        raise UsageError(f"--forget must be in (0, 1] (forgetting lambda), got {args.forget!r}")
     if args.observer is not None:
         try:
             options["observer_gain"] = tuple(float(v) for v in args.observer.split(","))
@@ -89,6 +124,8 @@ def _config(args: argparse.Namespace, scenario, bank, mode: str):
             raise UsageError(
                 f"--observer must be two numbers O1,O2, got {args.observer!r}"
             ) from exc
+        if not all(math.isfinite(v) for v in options["observer_gain"]):
+            raise UsageError(f"--observer must be two finite numbers, got {args.observer!r}")
     if args.dwell is not None:
         if args.dwell == "auto":
             options["dwell"] = _auto_dwell(bank, scenario, options.get("Q", scenario.config.Q))
@@ -99,10 +136,20 @@ def _config(args: argparse.Namespace, scenario, bank, mode: str):
                 raise UsageError(
                     f"--dwell must be a whole number or 'auto', got {args.dwell!r}"
                 ) from exc
+            if options["dwell"] < 1:
+                raise UsageError(f"--dwell must be at least 1 trial, got {args.dwell!r}")
     try:
-        return with_options(scenario.config, **options)
+        config = with_options(scenario.config, **options)
+        O = config.observer_matrix()
+        if O is not None:
+            from fesapp.control.clinical import check_observer
+            from fesapp.control.plant import candidate_plant
+
+            plants = [candidate_plant(*d, config.Ts, config.channels) for d in bank.dynamics]
+            check_observer(plants, O)
+        return config
     except ValueError as exc:
-        raise UsageError(str(exc)) from exc
+        raise UsageError(f"--observer: {exc}" if "observer" in str(exc) else str(exc)) from exc
 
 
 def _auto_dwell(bank, scenario, Q: float) -> int:
@@ -118,6 +165,7 @@ def _auto_dwell(bank, scenario, Q: float) -> int:
 def _bank(args: argparse.Namespace, scenario):
     from fesapp.cli.files import read_json
     from fesapp.control.bank import CandidateBank, GridError
+    from fesapp.control.scenario import check_grid_fits
 
     grid = read_json(args.grid, "grid file") if args.grid else scenario.grid
     if not isinstance(grid, dict):
@@ -125,8 +173,11 @@ def _bank(args: argparse.Namespace, scenario):
             f"grid file {args.grid} must hold a JSON object "
             '{"zeta": [...], "omega": [...], "k": [...], "T": [...]}'
         )
+    if args.max_candidates < 1:
+        raise UsageError(f"--max-candidates must be >= 1, got {args.max_candidates}")
     try:
-        return CandidateBank.from_grid(grid), grid
+        check_grid_fits(grid, scenario.config.N)
+        return CandidateBank.from_grid(grid, max_candidates=args.max_candidates), grid
     except GridError as exc:
         raise UsageError(f"grid file {args.grid}: {exc}" if args.grid else str(exc)) from exc
 
@@ -163,6 +214,18 @@ def _row(rec, total: int) -> str:
         f"{s['trial']:>5}  {p['zeta']:>5.2f} {p['omega']:>5.1f} {p['k']:>4.2f} "
         f"{p['T']:>4d}  {mark:>6}  {s['error_reference']:>10.4f} {s['error_intent']:>10.4f}"
         f"   [{s['trial']}/{total}]"
+        + _estimate_text(s)
+    )
+
+
+def _estimate_text(s: dict) -> str:
+    e = s.get("estimate")
+    if e is None:
+        return ""
+    change = "  change detected" if s.get("change_detected") else ""
+    return (
+        f"  estimate zeta {e['zeta']:.2f} omega {e['omega']:.1f} k {e['k']:.2f} T {e['T']}"
+        + change
     )
 
 
@@ -171,8 +234,8 @@ def _run_mode(args, scenario, bank, grid, mode: str, echo: bool):
 
     config = _config(args, scenario, bank, mode)
     trials = scenario.trials if args.trials is None else args.trials
-    if trials < 1:
-        raise UsageError(f"--trials must be >= 1, got {trials}")
+    if not 1 <= trials <= 10_000:
+        raise UsageError(f"--trials must be between 1 and 10000, got {trials}")
     if echo:
         print(
             f"{mode} mode: {len(bank)} candidates ({len(bank.dynamics)} distinct dynamics), "
@@ -190,6 +253,12 @@ def _run_mode(args, scenario, bank, grid, mode: str, echo: bool):
 
 
 def run(args: argparse.Namespace) -> int:
+    _writable(args.json, "--json")
+    _writable(args.plot, "--plot", directory=True)
+    if args.suite is not None:
+        from fesapp.cli.simulate_suite import run_suite_command
+
+        return run_suite_command(args.suite, args.json, args.quiet)
     scenario = _scenario(args)
     bank, grid = _bank(args, scenario)
     if args.compare:
@@ -200,6 +269,12 @@ def run(args: argparse.Namespace) -> int:
         f"final: trial {last['trial']}, candidate {last['index']} {last['selected']}, "
         f"‖B* r-y‖ = {last['error_intent']:.4f} rad"
     )
+    if "k_estimate" in last:
+        e = last["estimate"]
+        print(
+            f"estimated patient: zeta {e['zeta']:.3f}, omega {e['omega']:.2f} rad/s, "
+            f"k {e['k']:.3f}, T {e['T'] * config.Ts:.2f} s"
+        )
     if args.json:
         out = {
             "config": _config_dict(scenario, config, bank, grid),

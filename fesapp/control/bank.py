@@ -124,8 +124,8 @@ def candidates_from_json(
     if isinstance(data, dict):
         try:
             return grid_candidates(data, max_candidates)
-        except TooManyCandidates:
-            raise
+        except TooManyCandidates as exc:
+            raise TooManyCandidates(f"{source}: {exc}") from exc
         except GridError as exc:
             raise GridError(f"{source}: {exc}") from exc
     if not isinstance(data, list) or not data:

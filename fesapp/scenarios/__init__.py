@@ -24,3 +24,10 @@ def builtin(name: str) -> Scenario:
     from fesapp.control.scenario import load_scenario
 
     return load_scenario(builtin_data(name))
+
+
+def builtin_suite() -> list[dict[str, Any]]:
+    """The JSON objects of the built-in scenario suite (`fesapp simulate --suite`), by name."""
+    folder = resources.files(__name__).joinpath("suite")
+    files = sorted((f for f in folder.iterdir() if f.name.endswith(".json")), key=lambda f: f.name)
+    return [json.loads(f.read_text()) for f in files]

@@ -1,0 +1,139 @@
+"""The scenario suite (`fesapp simulate --suite`): every scenario in paper and clinical mode,
+the figures a reviewer of the clinical mode asks for, and the targets of issue 13. No IO: the
+caller passes parsed scenarios.
+
+Figures per case and mode (errors in rad, against the movement the patient intends, measured on
+the noise-free angle):
+- `mean_after_change`: mean error over the trials from the first change of the patient on
+  (over all trials when the patient is constant), and `after_each_change` per change;
+- `worst`, `voluntary` (trial 1, no stimulation) and `above_voluntary` (trials worse than it);
+- `switches` and `switches_last10`; `final_k` (k_estimate, else the selected k) and `true_k`.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from fesapp.control.engine import CLINICAL_MODE, PAPER_MODE
+from fesapp.control.scenario import Scenario, TrialRecord, simulate, with_options
+
+MODES: dict[str, dict[str, object]] = {"paper": PAPER_MODE, "clinical": CLINICAL_MODE}
+K_TOLERANCE = 0.1
+CHANGE_RATIO = 1 / 3
+CONSTANT_RATIO = 1.1
+STEADY_TRIALS, LAST_TRIALS = 15, 10
+
+
+def change_trials(records: Sequence[TrialRecord]) -> list[int]:
+    """Trials on which the simulated patient differs from the trial before."""
+    return [b.trial for a, b in itertools.pairwise(records) if a.true != b.true]
+
+
+def mode_figures(records: Sequence[TrialRecord]) -> dict[str, Any]:
+    err = np.array([r.error_intent for r in records])
+    changes = change_trials(records)
+    first = changes[0] if changes else 1
+    bounds = [*changes, len(records) + 1]
+    each = [float(err[a - 1 : b - 1].mean()) for a, b in itertools.pairwise(bounds)]
+    last = records[-1].update
+    final_k = last.k_estimate if last.k_estimate is not None else float(last.params.k)
+    switched = [r.update.switched for r in records]
+    return {
+        "mean_after_change": float(err[first - 1 :].mean()),
+        "after_each_change": each if changes else [],
+        "worst": float(err.max()),
+        "worst_trial": int(err.argmax()) + 1,
+        "voluntary": float(err[0]),
+        "above_voluntary": int(np.sum(err[1:] > err[0])),
+        "switches": int(sum(switched)),
+        "switches_last10": int(sum(switched[-LAST_TRIALS:])),
+        "final_k": float(final_k),
+        "true_k": float(records[-1].true.k) if records[-1].true else float("nan"),
+    }
+
+
+@dataclass(frozen=True)
+class CaseResult:
+    name: str
+    trials: int
+    changes: list[int]
+    steady_end: bool  # the patient is constant over the last 15 trials
+    modes: dict[str, dict[str, Any]]
+
+    @property
+    def ratio(self) -> float:
+        p = self.modes["paper"]["mean_after_change"]
+        return self.modes["clinical"]["mean_after_change"] / p if p > 0 else float("inf")
+
+    def targets(self) -> dict[str, bool]:
+        c = self.modes["clinical"]
+        out = {
+            "error_ratio": self.ratio <= (CHANGE_RATIO if self.changes else CONSTANT_RATIO),
+            "never_above_voluntary": c["above_voluntary"] == 0,
+            "k_within_0.1": abs(c["final_k"] - c["true_k"]) <= K_TOLERANCE,
+        }
+        if self.steady_end:
+            out["settles"] = c["switches_last10"] <= 1
+        return out
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "trials": self.trials,
+            "changes": self.changes,
+            "steady_end": self.steady_end,
+            "ratio_clinical_paper": self.ratio,
+            "targets": self.targets(),
+            **self.modes,
+        }
+
+
+def run_case(
+    scenario: Scenario, modes: dict[str, dict[str, object]] | None = None, bank=None
+) -> CaseResult:
+    modes = modes or MODES
+    bank = bank or scenario.bank()
+    figures, records = {}, []
+    for name, options in modes.items():
+        records = simulate(scenario, with_options(scenario.config, **options), bank=bank)
+        figures[name] = mode_figures(records)
+    changes = change_trials(records)
+    n = len(records)
+    steady = not [c for c in changes if c > n - STEADY_TRIALS + 1]
+    return CaseResult(scenario.name, n, changes, steady, figures)
+
+
+def run_suite(
+    scenarios: Sequence[Scenario], on_case: Callable[[CaseResult], None] | None = None
+) -> list[CaseResult]:
+    out = []
+    for sc in scenarios:
+        res = run_case(sc)
+        out.append(res)
+        if on_case:
+            on_case(res)
+    return out
+
+
+def summary(results: Sequence[CaseResult]) -> dict[str, Any]:
+    """How many cases meet each target (the k target is for >= 90% of the cases)."""
+    total = len(results)
+    counts: dict[str, list[int]] = {}
+    for r in results:
+        for key, ok in r.targets().items():
+            counts.setdefault(key, [0, 0])
+            counts[key][0] += int(ok)
+            counts[key][1] += 1
+    k_share = counts.get("k_within_0.1", [0, 1])
+    return {
+        "cases": total,
+        "targets_met": {k: f"{a}/{b}" for k, (a, b) in counts.items()},
+        "k_share": k_share[0] / max(k_share[1], 1),
+        "all_met": all(a == b for k, (a, b) in counts.items() if k != "k_within_0.1")
+        and k_share[0] >= 0.9 * k_share[1],
+    }
