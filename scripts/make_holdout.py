@@ -1,11 +1,32 @@
-import json, sys, random
+"""A random hold-out set of scenarios (never tuned on).
+
+python scripts/make_holdout.py DIR SEED COUNT
+"""
+
+import json
+import random
+import sys
 from pathlib import Path
-out = Path(sys.argv[1]); rng = random.Random(int(sys.argv[2]))
-GRID = {"zeta": [0.4, 0.7, 1.0, 1.3, 1.6], "omega": [2, 5, 8, 11],
-        "k": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8], "T": [220, 260, 300, 340, 380]}
+
+out = Path(sys.argv[1])
+rng = random.Random(int(sys.argv[2]))
+GRID = {
+    "zeta": [0.4, 0.7, 1.0, 1.3, 1.6],
+    "omega": [2, 5, 8, 11],
+    "k": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8],
+    "T": [220, 260, 300, 340, 380],
+}
+
+
 def rp():
-    return dict(zeta=round(rng.uniform(0.45, 1.6), 3), omega=round(rng.uniform(2.5, 11.5), 2),
-                k=round(rng.uniform(0.1, 0.8), 3), T=rng.randint(210, 390))
+    return dict(
+        zeta=round(rng.uniform(0.45, 1.6), 3),
+        omega=round(rng.uniform(2.5, 11.5), 2),
+        k=round(rng.uniform(0.1, 0.8), 3),
+        T=rng.randint(210, 390),
+    )
+
+
 for n in range(int(sys.argv[3])):
     trials = rng.choice([30, 40, 60])
     kind = rng.choice(["const", "step", "step", "two", "drift"])
@@ -13,18 +34,37 @@ for n in range(int(sys.argv[3])):
     if kind == "step":
         ph.append(dict(from_trial=rng.randint(4, trials - 16), **rp()))
     elif kind == "two":
-        a = rng.randint(4, trials // 2 - 3); b = rng.randint(a + 4, trials - 16)
+        a = rng.randint(4, trials // 2 - 3)
+        b = rng.randint(a + 4, trials - 16)
         ph += [dict(from_trial=a, **rp()), dict(from_trial=b, **rp())]
     elif kind == "drift":
-        end = rp(); s0 = rng.randint(3, 10); L = rng.randint(8, 15)
+        end = rp()
+        s0 = rng.randint(3, 10)
+        L = rng.randint(8, 15)
         for i in range(1, L + 1):
-            f = i / L; p0 = ph[0]
-            ph.append(dict(from_trial=s0 + i, zeta=round(p0["zeta"] + f * (end["zeta"] - p0["zeta"]), 4),
-                           omega=round(p0["omega"] + f * (end["omega"] - p0["omega"]), 4),
-                           k=round(p0["k"] + f * (end["k"] - p0["k"]), 4), T=int(p0["T"] + f * (end["T"] - p0["T"]))))
+            f = i / L
+            p0 = ph[0]
+            ph.append(
+                dict(
+                    from_trial=s0 + i,
+                    zeta=round(p0["zeta"] + f * (end["zeta"] - p0["zeta"]), 4),
+                    omega=round(p0["omega"] + f * (end["omega"] - p0["omega"]), 4),
+                    k=round(p0["k"] + f * (end["k"] - p0["k"]), 4),
+                    T=int(p0["T"] + f * (end["T"] - p0["T"])),
+                )
+            )
         trials = max(trials, s0 + L + 16)
-    d = {"name": f"h{n:02d}_{kind}", "N": 400, "Ts": 0.01, "kernel": [2.0], "Q": 10.0, "trials": trials,
-         "grid": GRID, "patient": ph}
+    d = {
+        "name": f"h{n:02d}_{kind}",
+        "N": 400,
+        "Ts": 0.01,
+        "kernel": [2.0],
+        "Q": 10.0,
+        "trials": trials,
+        "grid": GRID,
+        "patient": ph,
+    }
     std = rng.choice([0, 0, 0.01, 0.03, 0.05])
-    if std: d["noise"] = {"std": std, "seed": rng.randint(0, 999)}
+    if std:
+        d["noise"] = {"std": std, "seed": rng.randint(0, 999)}
     (out / f"{d['name']}.json").write_text(json.dumps(d, indent=1))

@@ -1,14 +1,39 @@
-import json, sys
+"""Writes the built-in scenario suite (fesapp/scenarios/suite): python scripts/make_suite.py DIR"""
+
+import json
+import sys
 from pathlib import Path
+
 out = Path(sys.argv[1])
-GRID = {"zeta": [0.4, 0.7, 1.0, 1.3, 1.6], "omega": [2, 5, 8, 11],
-        "k": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8], "T": [220, 260, 300, 340, 380]}
-def ph(t, z, w, k, T): return {"from_trial": t, "zeta": z, "omega": w, "k": k, "T": T}
+GRID = {
+    "zeta": [0.4, 0.7, 1.0, 1.3, 1.6],
+    "omega": [2, 5, 8, 11],
+    "k": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8],
+    "T": [220, 260, 300, 340, 380],
+}
+
+
+def ph(t, z, w, k, T):
+    return {"from_trial": t, "zeta": z, "omega": w, "k": k, "T": T}
+
+
 def sc(name, desc, patient, trials=40, noise=None):
-    d = {"name": name, "description": desc, "N": 400, "Ts": 0.01, "kernel": [2.0], "Q": 10.0,
-         "trials": trials, "grid": GRID, "patient": patient}
-    if noise: d["noise"] = noise
+    d = {
+        "name": name,
+        "description": desc,
+        "N": 400,
+        "Ts": 0.01,
+        "kernel": [2.0],
+        "Q": 10.0,
+        "trials": trials,
+        "grid": GRID,
+        "patient": patient,
+    }
+    if noise:
+        d["noise"] = noise
     (out / f"{name}.json").write_text(json.dumps(d, indent=1) + "\n")
+
+
 A, B = (1.0, 5, 0.5, 320), (0.7, 8, 0.3, 200)
 sc("paper", "The paper's example: fatigue after trial 14.", [ph(1, *A), ph(15, *B)])
 sc("fatigue_early", "Fatigue after trial 4.", [ph(1, *A), ph(5, *B)])
@@ -16,18 +41,74 @@ sc("fatigue_late", "Fatigue after trial 34 of 50.", [ph(1, *A), ph(35, *B)], tri
 drift = [ph(1, 1.1, 4.5, 0.55, 330)]
 for i, t in enumerate(range(8, 28)):
     f = (i + 1) / 20
-    drift.append(ph(t, round(1.1 - 0.35 * f, 4), round(4.5 + 3.0 * f, 4), round(0.55 - 0.3 * f, 4), int(330 - 110 * f)))
+    drift.append(
+        ph(
+            t,
+            round(1.1 - 0.35 * f, 4),
+            round(4.5 + 3.0 * f, 4),
+            round(0.55 - 0.3 * f, 4),
+            int(330 - 110 * f),
+        )
+    )
 sc("drift", "Slow fatigue: parameters drift over trials 8-27, then constant.", drift, trials=45)
-sc("two_steps", "Two fatigue steps (trials 12 and 26).", [ph(1, *A), ph(12, 0.85, 6.5, 0.4, 260), ph(26, *B)], trials=45)
-sc("recovery", "Fatigued at first, recovers after trial 18.", [ph(1, *B), ph(19, 1.05, 4.8, 0.55, 330)])
-sc("between_grid_a", "Constant patient between grid points (issue 13's example).", [ph(1, 0.85, 6.5, 0.42, 260)])
+sc(
+    "two_steps",
+    "Two fatigue steps (trials 12 and 26).",
+    [ph(1, *A), ph(12, 0.85, 6.5, 0.4, 260), ph(26, *B)],
+    trials=45,
+)
+sc(
+    "recovery",
+    "Fatigued at first, recovers after trial 18.",
+    [ph(1, *B), ph(19, 1.05, 4.8, 0.55, 330)],
+)
+sc(
+    "between_grid_a",
+    "Constant patient between grid points (issue 13's example).",
+    [ph(1, 0.85, 6.5, 0.42, 260)],
+)
 sc("between_grid_b", "Constant patient between grid points.", [ph(1, 1.15, 3.5, 0.65, 290)])
 sc("between_grid_c", "Constant patient between grid points.", [ph(1, 0.55, 9.5, 0.25, 235)])
-sc("outside_grid", "Constant patient outside the grid (stiffer, stronger, faster).", [ph(1, 1.8, 12.5, 0.9, 205)])
-sc("noise_001", "Paper schedule, noise 0.01 rad.", [ph(1, *A), ph(15, *B)], noise={"std": 0.01, "seed": 1})
+sc(
+    "outside_grid",
+    "Constant patient outside the grid (stiffer, stronger, faster).",
+    [ph(1, 1.8, 12.5, 0.9, 205)],
+)
+sc(
+    "noise_001",
+    "Paper schedule, noise 0.01 rad.",
+    [ph(1, *A), ph(15, *B)],
+    noise={"std": 0.01, "seed": 1},
+)
 for seed in (1, 2, 3):
-    sc(f"noise_003_s{seed}", "Paper schedule, noise 0.03 rad.", [ph(1, *A), ph(15, *B)], noise={"std": 0.03, "seed": seed})
-sc("noise_003_between", "Between-grid constant patient, noise 0.03 rad.", [ph(1, 0.85, 6.5, 0.42, 260)], noise={"std": 0.03, "seed": 4})
-sc("noise_005_s1", "Paper schedule, noise 0.05 rad.", [ph(1, *A), ph(15, *B)], noise={"std": 0.05, "seed": 5})
-sc("noise_005_recovery", "Recovery, noise 0.05 rad.", [ph(1, *B), ph(19, 1.05, 4.8, 0.55, 330)], noise={"std": 0.05, "seed": 6})
-sc("long_100", "100 trials: fatigue after trial 50, noise 0.02 rad.", [ph(1, *A), ph(51, *B)], trials=100, noise={"std": 0.02, "seed": 7})
+    sc(
+        f"noise_003_s{seed}",
+        "Paper schedule, noise 0.03 rad.",
+        [ph(1, *A), ph(15, *B)],
+        noise={"std": 0.03, "seed": seed},
+    )
+sc(
+    "noise_003_between",
+    "Between-grid constant patient, noise 0.03 rad.",
+    [ph(1, 0.85, 6.5, 0.42, 260)],
+    noise={"std": 0.03, "seed": 4},
+)
+sc(
+    "noise_005_s1",
+    "Paper schedule, noise 0.05 rad.",
+    [ph(1, *A), ph(15, *B)],
+    noise={"std": 0.05, "seed": 5},
+)
+sc(
+    "noise_005_recovery",
+    "Recovery, noise 0.05 rad.",
+    [ph(1, *B), ph(19, 1.05, 4.8, 0.55, 330)],
+    noise={"std": 0.05, "seed": 6},
+)
+sc(
+    "long_100",
+    "100 trials: fatigue after trial 50, noise 0.02 rad.",
+    [ph(1, *A), ph(51, *B)],
+    trials=100,
+    noise={"std": 0.02, "seed": 7},
+)

@@ -7,8 +7,9 @@ After trial k, with the trials since the last detected change (at most `window`)
 2. Refinement: least-squares fit of (zeta, omega, k, T) to memory + trial k, started from the
    previous estimate and the bank's best candidates.
 3. Change test (a generalised likelihood ratio in spirit): if the joint fit cannot explain trial
-   k, i.e. its squared output error on trial k exceeds `change_ratio` times its mean on the
-   older trials (floored at a measurement-noise level), the patient changed: the memory restarts
+   k, i.e. its mean squared output error on trial k exceeds `change_ratio` times the segment's
+   noise level (the lowest mean squared error a joint fit of the segment reached, floored at
+   (0.02 rad)^2, about 1 degree of goniometer noise), the patient changed: the memory restarts
    at trial k, the residuals restart from trial k's increments, and the selection is taken
    again without dwell or hysteresis.
 4. Selection: the bank's argmin replaces the selected candidate only if it beats it by the
@@ -35,7 +36,8 @@ if TYPE_CHECKING:
 
 # Below this RMS output error per sample the change test does not fire: differences smaller than
 # typical goniometer noise (0.02 rad, about 1 degree) are not a change of the patient.
-NOISE_FLOOR_RAD = 0.02
+NOISE_FLOOR_RAD = 0.005
+ANCHOR = 5  # trials kept from the start of each segment (see _bounded)
 STARTS = 3  # bank candidates (best distinct dynamics) the fit starts from, besides the estimate
 
 
@@ -58,6 +60,7 @@ class ClinicalStep:
     estimate: CandidateParams | None
     change: bool
     memory: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]
+    level: float  # mean squared output error per sample of the segment's best joint fit
 
 
 class ClinicalState:
@@ -69,6 +72,7 @@ class ClinicalState:
         self.window = c.window or 10**9
         self.memory: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...] = ()
         self.estimate: CandidateParams | None = None
+        self.level = float("inf")
         cands = engine.bank.candidates
         lo = [min(getattr(p, a) for p in cands) for a in ("zeta", "omega", "k", "T")]
         hi = [max(getattr(p, a) for p in cands) for a in ("zeta", "omega", "k", "T")]
@@ -118,17 +122,21 @@ class ClinicalState:
     def step(self, k: int, u: np.ndarray, y: np.ndarray, inc: np.ndarray) -> ClinicalStep:
         c = self.engine.config
         previous = self.engine.selection
-        memory = (*self.memory, (u, y, inc))[-self.window :]
+        memory = _bounded((*self.memory, (u, y, inc)), self.window)
         residuals = np.sum([m[2] for m in memory], axis=0)
         q_prev = argmin_lowest(residuals) if previous is None else previous.q
         result, window = self._fit(memory, residuals, q_prev, keep_estimate=True)
-        change = False
+        change, level = False, self.level
         if c.change_ratio is not None and len(memory) > 1:
             x = _vec(self.engine.bank[q_prev]) if result is None else result.params
-            per_trial = _per_trial_cost(x, window, self.engine.kernel, c.Ts)
-            floor = NOISE_FLOOR_RAD**2 * y.size
-            change = bool(per_trial[-1] > c.change_ratio * max(np.mean(per_trial[:-1]), floor))
+            per_trial = _per_trial_cost(x, window, self.engine.kernel, c.Ts) / y.size
+            floor = NOISE_FLOOR_RAD**2
+            change = bool(per_trial[-1] > c.change_ratio * max(level, floor))
+            if not change:
+                # the segment's noise level: the best mean squared error a joint fit reached
+                level = min(level, float(np.mean(per_trial)))
         if change:
+            level = float("inf")
             memory = ((u, y, inc),)
             residuals = inc.copy()
             result, window = self._fit(memory, residuals, argmin_lowest(residuals), False)
@@ -139,7 +147,7 @@ class ClinicalState:
             estimate = CandidateParams(float(z), float(w), float(kk), int(T))
             if not change and _same_model(self.estimate, estimate):
                 estimate = self.estimate  # keep the controller (and the k shown) steady
-        return ClinicalStep(residuals, selection, estimate, change, memory)
+        return ClinicalStep(residuals, selection, estimate, change, memory, level)
 
     def _select(self, k: int, r: np.ndarray, previous: Selection | None, force: bool) -> Selection:
         q_f = argmin_lowest(r)
@@ -155,6 +163,16 @@ class ClinicalState:
     def commit(self, step: ClinicalStep) -> None:
         self.memory = step.memory
         self.estimate = step.estimate
+        self.level = step.level
+
+
+def _bounded(memory: tuple, window: int) -> tuple:
+    """The segment's first ANCHOR trials and its last `window`: right after a change the input
+    is far from converged, and those trials are what separates k from the dynamics (with a
+    converged input every model explains the data about equally); the recent ones follow drift."""
+    if len(memory) <= ANCHOR + window:
+        return memory
+    return (*memory[:ANCHOR], *memory[-window:])
 
 
 def _same_model(a: CandidateParams | None, b: CandidateParams) -> bool:

@@ -44,7 +44,7 @@ class EngineConfig:
     observer_gain: tuple[float, ...] | None = None  # O for one joint's state [angle, rate]
     # Clinical options (not in the paper; the defaults switch them off, see fesapp.control.clinical)
     hysteresis: float = 0.0  # a challenger must beat the selected residual by this fraction
-    window: int | None = None  # residual memory: at most this many trials since the last change
+    window: int | None = None  # memory: the last `window` trials since the last change (+ first 5)
     change_ratio: float | None = None  # change detector: new trial's error / its usual level
     refine: bool = False  # fit (zeta, omega, k, T) continuously around the selected candidate
 
@@ -253,15 +253,16 @@ class EmmilcEngine:
 
 
 # The clinical mode (README, control core): carry the input over a switch (no error spike of a
-# reset), residual memory of at most 10 trials that restarts when a change of the patient is
-# detected, a 20% hysteresis margin on the bank's selection, and the continuous refinement of
-# (zeta, omega, k, T) that the controller and the therapist's k use (fesapp.control.clinical).
+# reset), residual memory (the first 5 and the last 20 trials since the last change) that
+# restarts when a change of the patient is detected, a 20% hysteresis margin on the bank's
+# selection, and the continuous refinement of (zeta, omega, k, T) that the controller and the
+# therapist's k use (fesapp.control.clinical).
 CLINICAL_MODE: dict[str, object] = {
     "forgetting": 1.0,
     "on_switch": "carry",
     "dwell": 1,
     "hysteresis": 0.2,
-    "window": 10,
+    "window": 20,
     "change_ratio": 4.0,
     "refine": True,
 }

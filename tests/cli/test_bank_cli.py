@@ -83,3 +83,46 @@ def test_dwell_command(grid_file, tmp_path):
     res = json.loads(out.read_text())
     assert res["dwell"] >= 2
     assert res["kernel"] == [2.0]
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--N", "0"], "--N must be"),
+        (["--N", "-5"], "--N must be"),
+        (["--Ts", "nan"], "--Ts must be"),
+        (["--zeta", "nan:1"], "finite"),
+        (["--omega", "1:inf"], "finite"),
+        (["--json", "/nonexistent/dir/x.json"], "does not exist"),
+        (["--max-candidates", "4"], "above the limit of 4"),
+    ],
+)
+def test_check_refuses_bad_numbers_with_one_line(grid_file, capsys, extra, message):
+    assert main(["bank", "check", str(grid_file), *extra]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_million_candidates_are_refused_by_check_and_dwell(tmp_path, capsys):
+    big = tmp_path / "big.json"
+    axes = {"zeta": 100, "omega": 100, "k": 10, "T": 10}
+    big.write_text(
+        json.dumps(
+            {
+                a: [round(0.5 + 0.01 * i, 3) if a != "T" else 20 + i for i in range(n)]
+                for a, n in axes.items()
+            }
+        )
+    )
+    for cmd in ("check", "dwell"):
+        assert main(["bank", cmd, str(big)]) == 2
+        err = capsys.readouterr().err
+        assert "1,000,000 candidates" in err and "--max-candidates" in err
+
+
+def test_dwell_refuses_bad_numbers(grid_file, capsys):
+    assert main(["bank", "dwell", str(grid_file), "--N", "0"]) == 2
+    assert main(["bank", "dwell", str(grid_file), "--kernel", "inf"]) == 2
+    assert main(["bank", "dwell", str(grid_file), "--Q", "nan"]) == 2
+    err = capsys.readouterr().err
+    assert "--N must be" in err and "--kernel must be" in err and "--Q must be" in err
