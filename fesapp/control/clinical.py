@@ -131,8 +131,19 @@ class ClinicalState:
             x = _vec(self.engine.bank[q_prev]) if result is None else result.params
             per_trial = _per_trial_cost(x, window, self.engine.kernel, c.Ts) / y.size
             floor = NOISE_FLOOR_RAD**2
-            change = bool(per_trial[-1] > c.change_ratio * max(level, floor))
-            if not change:
+            bad = per_trial > c.change_ratio * max(level, floor)
+            change = bool(bad[-1])
+            if not change and bad.any():
+                # older trials the joint fit cannot explain (a drift, or a change detected
+                # late): the segment restarts after the last of them
+                last_bad = int(np.flatnonzero(bad)[-1])
+                memory = memory[last_bad + 1 :]
+                residuals = np.sum([m[2] for m in memory], axis=0)
+                result, window = self._fit(memory, residuals, q_prev, keep_estimate=True)
+                x = result.params if result is not None else x
+                per_trial = _per_trial_cost(x, window, self.engine.kernel, c.Ts) / y.size
+                level = float("inf") if len(memory) < 2 else level
+            if not change and len(memory) > 1:
                 # the segment's noise level: the best mean squared error a joint fit reached
                 level = min(level, float(np.mean(per_trial)))
         if change:

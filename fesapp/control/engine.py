@@ -263,7 +263,7 @@ CLINICAL_MODE: dict[str, object] = {
     "dwell": 1,
     "hysteresis": 0.2,
     "window": 20,
-    "change_ratio": 4.0,
+    "change_ratio": 2.0,
     "refine": True,
 }
 PAPER_MODE: dict[str, object] = {"forgetting": 1.0, "on_switch": "reset", "dwell": 1}

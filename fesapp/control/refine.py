@@ -16,12 +16,12 @@ whole window of trials is one `lfilter` call.
 
 from __future__ import annotations
 
-import cmath
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from fesapp.control.plant import zoh_joint as zoh2
 
 AXES = ("zeta", "omega", "k", "T")
 
@@ -44,31 +44,6 @@ class FitBounds:
         hi2[3] = min(hi2[3], float(N))
         lo2[3] = min(lo2[3], hi2[3] - 1.0)
         return cls(lo2, hi2)
-
-
-def zoh2(zeta: float, omega: float, k: float, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """`(A, B)` of `candidate_plant` for one joint in closed form (the fit evaluates it hundreds
-    of times per trial; a general matrix exponential costs 100x more).
-
-    `A_c = [[0, 1], [-a, -b]]`, `a = w^2 (1 + k)`, `b = 2 z w`: with `s = -b/2`, `q^2 = s^2 - a`,
-    `exp(A_c h) = e^(s h) (cosh(q h) I + sinh(q h)/q (A_c - s I))` (q imaginary when
-    underdamped), and `B = A_c^-1 (A - I) B_c` since `A_c` is invertible (a > 0)."""
-    a = omega * omega * (1.0 + k)
-    b = 2.0 * zeta * omega
-    s = -0.5 * b
-    q = cmath.sqrt(s * s - a)
-    if abs(q * Ts) < 1e-6:  # critically damped: the series of sinh(qh)/q
-        ch, sh = 1.0, Ts
-    else:
-        ch = cmath.cosh(q * Ts).real
-        sh = (cmath.sinh(q * Ts) / q).real
-    e = math.exp(s * Ts)
-    A = e * np.array([[ch - s * sh, sh], [-a * sh, ch + (-b - s) * sh]])
-    w2 = omega * omega
-    # A_c^-1 = [[-b, -1], [a, 0]] / a; (A - I) B_c = w2 * [A01, A11 - 1]
-    v0, v1 = w2 * A[0, 1], w2 * (A[1, 1] - 1.0)
-    B = np.array([(-b * v0 - v1) / a, v0])
-    return A, B
 
 
 def transfer(zeta: float, omega: float, k: float, Ts: float) -> tuple[np.ndarray, np.ndarray]:

@@ -10,7 +10,7 @@ from fesapp.control.bank import CandidateBank
 from fesapp.control.clinical import check_observer
 from fesapp.control.engine import CLINICAL_MODE, PAPER_MODE, EmmilcEngine, EngineConfig
 from fesapp.control.patient import PatientPhase
-from fesapp.control.plant import CandidateParams, candidate_plant
+from fesapp.control.plant import CandidateParams, candidate_plant, continuous_matrices, zoh
 from fesapp.control.plant import simulate as plant_simulate
 from fesapp.control.reference import minimum_jerk
 from fesapp.control.refine import FitBounds, TrialWindow, fit, predict, zoh2
@@ -36,9 +36,11 @@ def run(sc, mode):
 )
 def test_closed_form_zoh_equals_the_matrix_exponential(zeta, omega, k, Ts):
     A, B = zoh2(zeta, omega, k, Ts)
+    A_e, B_e = zoh(*continuous_matrices(zeta, omega, k)[:2], Ts)  # scipy's expm
+    np.testing.assert_allclose(A, A_e, atol=1e-12, rtol=1e-9)
+    np.testing.assert_allclose(B, B_e[:, 0], atol=1e-12, rtol=1e-9)
     p = candidate_plant(zeta, omega, k, Ts)
-    np.testing.assert_allclose(A, p.A, atol=1e-12, rtol=1e-9)
-    np.testing.assert_allclose(B, p.B[:, 0], atol=1e-12, rtol=1e-9)
+    assert np.array_equal(p.A, A) and np.array_equal(p.B[:, 0], B)
 
 
 def test_prediction_is_the_candidate_plant_on_voluntary_plus_fes():
