@@ -53,7 +53,7 @@ def write_figures(out: Path, scenario, config, records) -> list[Path]:
     paths.append(_save(figures.trials_figure(t, panels), out / "fig5_trials.png"))
     trial = np.array([r.trial for r in records])
     selected = {
-        name: np.array([r.update.params.as_dict()[name] for r in records])
+        name: np.array([r.update.model.as_dict()[name] for r in records])  # clinical: the fit
         for name in figures.PARAMS
     }
     truth = {
