@@ -75,6 +75,10 @@ class SessionConfig:
                 "forgetting": engine.forgetting,
                 "on_switch": engine.on_switch,
                 "observer_gain": engine.observer_gain,
+                "hysteresis": engine.hysteresis,
+                "window": engine.window,
+                "change_ratio": engine.change_ratio,
+                "refine": engine.refine,
             },
             "stimulation": {
                 "channel": self.channel,

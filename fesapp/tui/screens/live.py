@@ -43,11 +43,12 @@ class RunnerEvent(Message):
 def model_text(summary: TrialSummary | None) -> str:
     if summary is None or summary.update is None:
         return "Selected model: none yet (after the first complete trial)"
-    p = summary.update.params
+    p = summary.update.model  # clinical mode: the fitted patient the controller uses
     switched = "  [b yellow]switched[/]" if summary.update.switched else ""
+    fitted = " (fitted)" if summary.update.estimate is not None else ""
     return (
-        f"Selected model (after trial {summary.index}){switched}\n"
-        f"ζ {p.zeta:g}   ω {p.omega:g} rad/s   k {p.k:g}   T {p.T} samples"
+        f"Selected model{fitted} (after trial {summary.index}){switched}\n"
+        f"ζ {p.zeta:.3g}   ω {p.omega:.3g} rad/s   k {p.k:.2f}   T {p.T} samples"
     )
 
 
