@@ -173,4 +173,22 @@ def run_control(args: argparse.Namespace) -> dict[str, Any]:
                 **_update_case(CandidateBank(cands), scenario, 20, data),
             }
         )
+    out["clinical_update"] = clinical_update(scenario, 8 if args.quick else 40)
     return out
+
+
+def clinical_update(scenario, trials: int) -> dict[str, Any]:
+    """Between-trial cost of the clinical mode (bank + local fit + change test) on the paper
+    scenario, per trial: it runs between trials, never in the 10 ms loop."""
+    from fesapp.control.engine import CLINICAL_MODE
+    from fesapp.control.scenario import with_options
+
+    engine = EmmilcEngine(scenario.bank(), with_options(scenario.config, **CLINICAL_MODE))
+    patient = scenario.simulated_patient()
+    times = []
+    for k in range(1, trials + 1):
+        u, y = run_trial(patient, engine, k)
+        t0 = time.perf_counter()
+        engine.update(u, y)
+        times.append(time.perf_counter() - t0)
+    return {"trials": trials, **_ms(times)}
