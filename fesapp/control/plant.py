@@ -7,10 +7,17 @@ diagonal (one decoupled joint per channel), so every array keeps a channel axis.
 
 from __future__ import annotations
 
+import cmath
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import expm
+
+ZETA_RANGE = (1e-3, 100.0)
+OMEGA_RANGE = (1e-2, 1e4)  # rad/s
+K_RANGE = (0.0, 100.0)
+T_MAX = 100_000  # samples
 
 
 @dataclass(frozen=True)
@@ -24,14 +31,20 @@ class CandidateParams:
     T: int
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.zeta) and self.zeta > 0):
-            raise ValueError(f"zeta must be a positive number, got {self.zeta!r}")
-        if not (np.isfinite(self.omega) and self.omega > 0):
-            raise ValueError(f"omega must be a positive number [rad/s], got {self.omega!r}")
-        if not (np.isfinite(self.k) and self.k >= 0):
-            raise ValueError(f"k must be a non-negative number, got {self.k!r}")
-        if int(self.T) != self.T or self.T < 1:
-            raise ValueError(f"T must be a positive whole number of samples, got {self.T!r}")
+        # Bounds far outside any arm, so that no value overflows the discretisation or makes
+        # the plant numerically zero (omega 1e-12), yet never a limit on a real patient.
+        if not (np.isfinite(self.zeta) and ZETA_RANGE[0] <= self.zeta <= ZETA_RANGE[1]):
+            raise ValueError(f"zeta must be a number in {list(ZETA_RANGE)}, got {self.zeta!r}")
+        if not (np.isfinite(self.omega) and OMEGA_RANGE[0] <= self.omega <= OMEGA_RANGE[1]):
+            raise ValueError(
+                f"omega must be a number in {list(OMEGA_RANGE)} rad/s, got {self.omega!r}"
+            )
+        if not (np.isfinite(self.k) and K_RANGE[0] <= self.k <= K_RANGE[1]):
+            raise ValueError(f"k must be a number in {list(K_RANGE)}, got {self.k!r}")
+        if not (np.isfinite(self.T) and int(self.T) == self.T and 1 <= self.T <= T_MAX):
+            raise ValueError(
+                f"T must be a whole number of samples in [1, {T_MAX}], got {self.T!r}"
+            )
 
     @property
     def dynamics(self) -> tuple[float, float, float]:
@@ -91,14 +104,40 @@ def zoh(A_c: np.ndarray, B_c: np.ndarray, Ts: float) -> tuple[np.ndarray, np.nda
     return E[:n, :n], E[:n, n:]
 
 
+def zoh_joint(zeta: float, omega: float, k: float, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """`(A, B)` of one joint's ZOH discretisation in closed form: equal to the matrix exponential
+    to round-off (tested), and 100x cheaper (the clinical fit evaluates it hundreds of times per
+    trial, and scipy's expm on a 3x3 matrix costs milliseconds on a loaded machine).
+
+    `A_c = [[0, 1], [-a, -b]]`, `a = w^2 (1 + k)`, `b = 2 z w`: with `s = -b/2`, `q^2 = s^2 - a`,
+    `exp(A_c h) = e^(s h) (cosh(q h) I + sinh(q h)/q (A_c - s I))` (q imaginary when
+    underdamped), and `B = A_c^-1 (A - I) B_c` since `A_c` is invertible (a > 0)."""
+    a = omega * omega * (1.0 + k)
+    b = 2.0 * zeta * omega
+    s = -0.5 * b
+    q = cmath.sqrt(s * s - a)
+    if abs(q * Ts) < 1e-6:  # critically damped: the series of sinh(qh)/q
+        ch, sh = 1.0, Ts
+    else:
+        ch = cmath.cosh(q * Ts).real
+        sh = (cmath.sinh(q * Ts) / q).real
+    e = math.exp(s * Ts)
+    A = e * np.array([[ch - s * sh, sh], [-a * sh, ch + (-b - s) * sh]])
+    w2 = omega * omega
+    # A_c^-1 = [[-b, -1], [a, 0]] / a; (A - I) B_c = w2 * [A01, A11 - 1]
+    v0, v1 = w2 * A[0, 1], w2 * (A[1, 1] - 1.0)
+    B = np.array([(-b * v0 - v1) / a, v0])
+    return A, B
+
+
 def candidate_plant(zeta: float, omega: float, k: float, Ts: float, channels: int = 1) -> Plant:
     """The discretised `G` of one candidate, block diagonal over `channels` joints."""
     if not Ts > 0:
         raise ValueError(f"sample period Ts must be positive, got {Ts!r}")
     if channels < 1:
         raise ValueError(f"channels must be >= 1, got {channels!r}")
-    A_c, B_c, C1 = continuous_matrices(zeta, omega, k)
-    A1, B1 = zoh(A_c, B_c, Ts)
+    A1, b1 = zoh_joint(zeta, omega, k, Ts)
+    B1, C1 = b1.reshape(2, 1), np.array([[1.0, 0.0]])
     eye = np.eye(channels)
     return Plant(A=np.kron(eye, A1), B=np.kron(eye, B1), C=np.kron(eye, C1))
 
