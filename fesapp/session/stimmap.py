@@ -2,9 +2,12 @@
 
 Above the motor threshold, muscle activation grows about linearly with pulse width until it
 saturates; the model input u is that activation. So `pw = threshold + gain * u` for u > 0,
-rounded to whole microseconds and saturated, and 0 for u <= 0 (no stimulation: FES cannot pull
-the other way). The learning must see what the muscle got: `applied_input` inverts the map on
-the pulse width that was finally sent (after safety clamps and quantisation).
+rounded to whole microseconds, and 0 for u <= 0 (no stimulation: FES cannot pull the other
+way). `pulse_widths` is the REQUEST, not capped at saturation or the device maximum: the safety
+supervisor must see how much the controller asked for (a request above 1.5 x the patient's
+limit stops the trial, which a cap at 500 us would hide for limits of 334 us or more); it caps.
+The learning must see what the muscle got: `applied_input` inverts the map on the pulse width
+that was finally sent (after safety clamps, saturation and quantisation).
 """
 
 from __future__ import annotations
@@ -23,6 +26,9 @@ from fesapp.store.limits import (
 
 DEVICE_MAX_PULSE_US = int(DEVICE_MAX_PULSE_WIDTH_US)
 DEVICE_MIN_PULSE_US = int(DEVICE_MIN_PULSE_WIDTH_US)
+# Requests are reported up to this (any such request is far beyond every limit): keeps an absurd
+# controller output (1e300) an integer the supervisor can compare, not an overflow.
+MAX_REQUEST_US = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -57,18 +63,29 @@ class StimulationMap:
         self.channels = tuple(channels)
 
     def pulse_widths(self, u: np.ndarray) -> np.ndarray:
-        """Requested pulse widths [us] (integers) for the model input u (one per channel)."""
+        """Requested pulse widths [us] (integers) for the model input u (one per channel):
+        NOT capped at saturation, see the module docstring; `saturate` caps them."""
         values = np.asarray(u, dtype=float).reshape(len(self.channels)).tolist()
         out = []
         for c, ui in zip(self.channels, values, strict=True):
             if not math.isfinite(ui):
                 raise ValueError(f"channel {c.channel}: the controller asked for u = {ui}")
             if ui > 0:
-                pw = min(round(c.threshold_us + c.gain_us * ui), c.saturation_us)
-                out.append(max(pw, DEVICE_MIN_PULSE_US))  # what the firmware would deliver
+                pw = min(c.threshold_us + c.gain_us * ui, MAX_REQUEST_US)
+                out.append(max(round(pw), DEVICE_MIN_PULSE_US))  # what the firmware delivers
             else:
                 out.append(0)
         return np.array(out, dtype=np.int64)
+
+    def saturate(self, pulse_widths: np.ndarray) -> np.ndarray:
+        """The requested pulse widths capped at each channel's saturation (int us)."""
+        return np.array(
+            [
+                min(int(pw), c.saturation_us)
+                for c, pw in zip(self.channels, np.asarray(pulse_widths).tolist(), strict=True)
+            ],
+            dtype=np.int64,
+        )
 
     def stimulation(self, pulse_widths: np.ndarray) -> list[ChannelStimulation]:
         return [

@@ -8,6 +8,8 @@ it may send or a `SafetyStop` naming the reason, and then puts the rig in the sa
 - Pulse width and current never above the patient's limits; increases at most
   `max_pulse_width_step_us` per sample (decreases are never limited: stopping must not be
   slowed). A clipped value is recorded; sustained clipping or a gross request stops the trial.
+  The requests come unclipped from the map (`StimulationMap.pulse_widths`), so the gross-request
+  rule holds for every limit; the map's saturation is applied here, after the limit checks.
 """
 
 from __future__ import annotations
@@ -81,6 +83,7 @@ class SafetySupervisor:
                 )
             pw_limit.append(int(ch.max_pulse_width_us))
         self._pw_limit = pw_limit
+        self._saturation = [c.saturation_us for c in self.stimulation_map.channels]
         self._channels = [c.channel for c in self.stimulation_map.channels]
         self._step = int(self.limits.max_pulse_width_step_us)
         self.armed = False
@@ -141,8 +144,8 @@ class SafetySupervisor:
         out = []
         clipped = False
         # Plain Python over the few channels: this runs every 10 ms on the real-time thread.
-        for i, (ch, limit, last) in enumerate(
-            zip(self._channels, self._pw_limit, self.last_pw, strict=True)
+        for i, (ch, limit, saturation, last) in enumerate(
+            zip(self._channels, self._pw_limit, self._saturation, self.last_pw, strict=True)
         ):
             pw = int(requested_pw[i])
             if pw > gross * limit:
@@ -153,6 +156,7 @@ class SafetySupervisor:
             if pw > limit:
                 self._record(ch, "pulse_limit", sample, pw, limit)
                 pw, clipped = limit, True
+            pw = min(pw, saturation)  # the muscle's saturation: physics, not a violation
             if pw > last + step:
                 self._record(ch, "ramp", sample, pw, last + step)
                 pw = last + step

@@ -32,7 +32,10 @@ def test_stimulation_map_threshold_gain_saturation_and_inverse():
     assert m.pulse_widths(np.array([-1.0])).tolist() == [0]
     assert m.pulse_widths(np.array([0.0])).tolist() == [0]
     assert m.pulse_widths(np.array([1.0])).tolist() == [130]
-    assert m.pulse_widths(np.array([100.0])).tolist() == [300]
+    # the request is not capped (the supervisor must see it); saturation caps what is sent
+    assert m.pulse_widths(np.array([100.0])).tolist() == [5080]
+    assert m.saturate(m.pulse_widths(np.array([100.0]))).tolist() == [300]
+    assert m.pulse_widths(np.array([1e300])).tolist() == [1_000_000]  # no integer overflow
     assert m.applied_input(np.array([130]))[0] == pytest.approx(1.0)
     assert m.applied_input(np.array([300]))[0] == pytest.approx(4.4)  # saturated: what was sent
     assert m.applied_input(np.array([0]))[0] == 0.0
@@ -147,3 +150,31 @@ def test_real_schedule_counts_overruns_and_skips_ahead():
     clock.t = 0.035  # the loop was blocked for 3.5 periods
     sched.wait_next()
     assert sched.overruns == 2 and sched.k == 3
+
+
+def test_gross_request_stops_the_trial_for_a_limit_above_334_us():
+    """Issue 12.2: with the request capped at 500 us before the supervisor, 1.5 x 400 us = 600 us
+    could never be exceeded; the supervisor must see the unclipped request."""
+    lim = limits(channels=(ChannelLimit(1, 40, 400),), max_pulse_width_step_us=500)
+    m = StimulationMap((ChannelCalibration(1, threshold_us=60, gain_us=2000, current_mA=30),))
+    s = SafetySupervisor(lim, 0.01, m, 25.0)
+    s.arm()
+    assert s.clamp(0, m.pulse_widths(np.array([0.1]))).tolist() == [260]
+    with pytest.raises(SafetyStop) as err:
+        s.clamp(1, m.pulse_widths(np.array([1.0])))  # asks 2060 us
+    assert err.value.kind == "limit-violation" and "2060 us" in err.value.detail
+
+
+def test_saturation_caps_after_the_limit_checks_without_counting_as_clipping():
+    lim = limits(channels=(ChannelLimit(1, 40, 400),), max_pulse_width_step_us=500)
+    m = StimulationMap(
+        (ChannelCalibration(1, threshold_us=60, gain_us=100, current_mA=30, saturation_us=300),)
+    )
+    s = SafetySupervisor(lim, 0.01, m, 25.0)
+    s.arm()
+    assert s.clamp(0, m.pulse_widths(np.array([3.5]))).tolist() == [300]  # asks 410 us
+    assert (1, "pulse_limit") in s.clips  # 410 us is above the patient's 400 us
+    s = SafetySupervisor(lim, 0.01, m, 25.0)
+    s.arm()
+    assert s.clamp(0, m.pulse_widths(np.array([3.0]))).tolist() == [300]  # asks 360 us
+    assert not s.clips
