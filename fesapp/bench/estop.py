@@ -44,6 +44,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         )
         try:
             runner.calibrate()
+            runner.confirm_map("the benchmark", "the configured map, no ramp")
             emulator = runner.rig.emulator
             clock = runner.rig.clock
             while len(latencies) < repeat:

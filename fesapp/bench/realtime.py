@@ -87,6 +87,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             baseline = idle_baseline(min(5.0, args.seconds / 4), period)
             step = step_baseline(period=period)
             runner.calibrate()
+            runner.confirm_map("the benchmark", "the configured map, no ramp")
             t_end = time.monotonic() + args.seconds
             results = []
             while time.monotonic() < t_end:

@@ -111,11 +111,13 @@ class TrialReport:
     signals: Mapping[str, np.ndarray]  # read-only arrays, axis 0 = time
     residual: np.ndarray | None
     n_events: int
+    is_voluntary: bool | None = None  # from the trial's role event; None: older sessions
 
     @property
     def voluntary(self) -> bool:
-        """Trial 0 is the voluntary-only calibration trial."""
-        return self.index == 0
+        """A voluntary-only calibration trial: marked by the session (a redo after an aborted
+        trial 0 has a later index); sessions stored before the marking: trial 0."""
+        return self.index == 0 if self.is_voluntary is None else self.is_voluntary
 
     @property
     def label(self) -> str:
@@ -231,7 +233,10 @@ def _signals(trial: Trial) -> dict[str, np.ndarray]:
 
 
 def _trial_report(
-    trial: Trial, bank: Mapping[int, CandidateInfo], events: Counter[int | None]
+    trial: Trial,
+    bank: Mapping[int, CandidateInfo],
+    events: Counter[int | None],
+    voluntary: set[int] | None = None,
 ) -> TrialReport:
     signals = _signals(trial)
     selected = None if trial.selected_candidate is None else bank[trial.selected_candidate]
@@ -251,6 +256,7 @@ def _trial_report(
         signals=signals,
         residual=None if trial.residual is None else trial.residual.array(),
         n_events=events[trial.trial_index],
+        is_voluntary=None if voluntary is None else trial.trial_index in voluntary,
     )
 
 
@@ -291,7 +297,10 @@ def build_report(session: TherapySession) -> SessionReport:
         for e in session.events
     )
     per_trial = Counter(e.trial_index for e in events)
-    trials = tuple(_trial_report(t, bank, per_trial) for t in session.trials)
+    marked = {
+        e.trial_index for e in events if e.kind == "note" and e.detail.get("role") == "voluntary"
+    }
+    trials = tuple(_trial_report(t, bank, per_trial, marked or None) for t in session.trials)
     lim = session.limits
     limits = LimitsInfo(
         version=lim.version,

@@ -56,7 +56,8 @@ def figure_specs(report: SessionReport) -> list[FigureSpec]:
     """The figures of `report`, in reading order."""
     specs: list[FigureSpec] = []
     missing = "" if report.intention_recorded else "; intended movement not stored"
-    voluntary = [t for t in report.trials if t.voluntary]
+    # the complete voluntary trial (an aborted attempt before it is in the tables, not here)
+    voluntary = [t for t in report.trials if t.voluntary and t.status == "complete"]
     learning = [t for t in report.trials if not t.voluntary]
     if voluntary:
         specs.append(

@@ -30,6 +30,9 @@ class RampResult:
     threshold_us: float  # the map's threshold (fitted)
     gain_us: float  # the map's gain [us per unit of u]
     reached_rad: float
+    status: str = "complete"  # the ramp's run: "complete" | "aborted" (a fault, the e-stop)
+    abort_kind: str | None = None
+    abort_detail: str | None = None
 
     def as_dict(self) -> dict[str, float | int | None]:
         return {

@@ -6,6 +6,7 @@ Each fault happens at the given time into the given session trial, through the m
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -45,9 +46,26 @@ class FaultSpec:
             raise ValueError(
                 f"unknown fault kind {spec.kind!r}; one of {', '.join(KINDS + EXTRA_KINDS)}"
             )
+        if not math.isfinite(spec.seconds):
+            raise ValueError(f"fault {text!r}: seconds must be a finite number")
         if spec.trial < 0 or spec.seconds < 0:
             raise ValueError(f"fault {text!r}: trial and seconds must not be negative")
         return spec
+
+    def unreachable(self, trial_s: float, last_trial: int) -> str | None:
+        """Why this fault can never happen in a session whose trials last `trial_s` seconds
+        and are numbered up to `last_trial`; None if it can."""
+        if self.seconds >= trial_s:
+            return (
+                f"fault {self.kind}@{self.trial}:{self.seconds:g}: a trial lasts "
+                f"{trial_s:g} s, so {self.seconds:g} s into it never comes"
+            )
+        if self.trial > last_trial:
+            return (
+                f"fault {self.kind}@{self.trial}:{self.seconds:g}: trial {self.trial} never "
+                f"comes (the session's trials are numbered 0-{last_trial})"
+            )
+        return None
 
 
 class InjectedControllerError(RuntimeError):
@@ -57,11 +75,13 @@ class InjectedControllerError(RuntimeError):
 class _FailingStepper:
     """Wraps the controller's stepper and fails at one sample."""
 
-    def __init__(self, inner, at: int) -> None:
-        self.inner, self.at = inner, at
+    def __init__(self, inner, at: int, fired=None) -> None:
+        self.inner, self.at, self.fired = inner, at, fired
 
     def input(self, t: int) -> np.ndarray:
         if t >= self.at:
+            if self.fired is not None:
+                self.fired()
             raise InjectedControllerError(f"injected controller failure at sample {t}")
         return self.inner.input(t)
 
@@ -76,13 +96,15 @@ class FaultPlan:
 
     def prepare(self, trial: int, rig, loop, stepper):
         """Arm the faults of this trial on the loop; returns the (possibly wrapped) stepper."""
-        specs = [s for s in self.specs if s.trial == trial]
+        specs = [s for s in self.specs if s.trial == trial and s not in self.fired]
         if not specs:
             return stepper
         due = {s: round(s.seconds / self.period_s) for s in specs}
         for s in specs:
             if s.kind == "controller-exception" and stepper is not None:
-                stepper = _FailingStepper(stepper, due[s])
+                stepper = _FailingStepper(
+                    stepper, due[s], lambda s=s: s in self.fired or self.fired.append(s)
+                )
 
         def inject(sample: int) -> None:
             for s, at in due.items():
@@ -104,6 +126,10 @@ class FaultPlan:
 
         loop.fault_injector = inject
         return stepper
+
+    def pending(self) -> list[FaultSpec]:
+        """The faults that have not happened (yet)."""
+        return [s for s in self.specs if s not in self.fired]
 
 
 def _freeze(rig, seconds: float) -> None:

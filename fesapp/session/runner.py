@@ -53,6 +53,7 @@ class TrialSummary:
     update: TrialUpdate | None
     error_intent: float | None
     result: TrialResult = field(repr=False)
+    voluntary: bool = False  # a voluntary-only calibration trial (the first, or its redo)
 
     @property
     def selected(self) -> dict[str, Any] | None:
@@ -90,6 +91,10 @@ class SessionRunner:
         self._session_start = rig.clock.now()
         self.last_update: TrialUpdate | None = None
         self._switch_interval: float | None = None
+        # How the stimulation map was established: "ramp" (calibrated in this session),
+        # "confirmed" (a stored/configured map the therapist confirmed), None: not yet, and no
+        # stimulated trial may run.
+        self.map_source: str | None = None
 
     # --- observation ----------------------------------------------------------------------
     @property
@@ -135,9 +140,45 @@ class SessionRunner:
         """Record the session (configuration, bank) in the store; returns its id."""
         return self.recorder.start(config, self.engine.bank.candidates)
 
+    @property
+    def voluntary_done(self) -> bool:
+        """A complete voluntary-only trial was learnt from (the engine's trial 1)."""
+        return self.last_update is not None
+
+    def stimulation_refusal(self) -> str | None:
+        """Why a stimulated trial may not start now (None: it may, state permitting)."""
+        if not self.voluntary_done:
+            return "the voluntary-only calibration trial has not completed yet"
+        if self.map_source is None:
+            return (
+                "the stimulation map is not calibrated in this session: run the stimulation "
+                "ramp, or confirm the stored map"
+            )
+        return None
+
+    def confirm_map(self, who: str = "therapist", reason: str = "stored map confirmed") -> None:
+        """The therapist's explicit confirmation that the current (stored or configured) map
+        may be used without a ramp in this session; recorded as an event."""
+        if self.state not in (State.SETUP, State.READY):
+            raise TransitionError(f"confirm the map between trials (now {self.state.value})")
+        c = self.map.channels[0]
+        self.map_source = "confirmed"
+        self.recorder.event(
+            "note",
+            {
+                "detail": f"stimulation map confirmed by {who}: {reason}",
+                "threshold_us": c.threshold_us,
+                "gain_us": c.gain_us,
+                "current_mA": c.current_mA,
+            },
+        )
+
     # --- trials ---------------------------------------------------------------------------
     def calibrate(self) -> TrialSummary:
-        """Trial 0: a voluntary-only trial (no stimulation at all), the engine's first trial."""
+        """The voluntary-only trial (no stimulation at all), the engine's first trial: trial 0,
+        or, after it was aborted, its redo under the next index, marked voluntary as well."""
+        if self.voluntary_done:
+            raise TransitionError("the voluntary-only calibration trial is already complete")
         self._go(State.CALIBRATION, "voluntary-only trial")
         summary = self._run(stimulate=False)
         if self.state is State.RESET_INTERVAL:
@@ -151,8 +192,10 @@ class SessionRunner:
         when the fit succeeded, uses the calibrated map from now on."""
         from fesapp.session.calibration import RampStepper
 
-        if self.state is not State.READY:
-            raise TransitionError(f"calibrate after the voluntary trial (now {self.state.value})")
+        if self.state is not State.READY or not self.voluntary_done:
+            raise TransitionError(
+                f"the ramp follows the complete voluntary trial (now {self.state.value})"
+            )
         self._go(State.CALIBRATION, "stimulation ramp")
         channel = self.map.channels[0]
         unit = StimulationMap((replace(channel, threshold_us=0.0, gain_us=1.0),))
@@ -167,7 +210,12 @@ class SessionRunner:
         N = int(self.limits.max_trial_s / self.settings.period_s) - 1
         result = self._run_loop(ramp, unit, supervisor, N, np.zeros((N, 1)), rest=True)
         k_nominal = float(np.median(self.engine.bank.k))
-        outcome = ramp.result(k_nominal, channel)
+        outcome = replace(
+            ramp.result(k_nominal, channel),
+            status=result.status,
+            abort_kind=result.abort_kind,
+            abort_detail=result.abort_detail,
+        )
         detail = {
             "ramp": outcome.as_dict(),
             "status": result.status,
@@ -185,6 +233,7 @@ class SessionRunner:
                 (replace(channel, threshold_us=outcome.threshold_us, gain_us=outcome.gain_us),)
             )
             self.supervisor = self._supervisor_for(self.map)
+            self.map_source = "ramp"
         self._go(State.RESET_INTERVAL, "ramp done")
         self._go(State.READY, "calibrated")
         return outcome
@@ -255,6 +304,9 @@ class SessionRunner:
         """One stimulated trial, blocking until it ends (the loop runs on its own thread)."""
         if self.state is not State.READY:
             raise TransitionError(f"a trial can only start when ready (now {self.state.value})")
+        refusal = self.stimulation_refusal()
+        if refusal is not None:
+            raise TransitionError(f"no stimulated trial: {refusal}")
         self._go(State.TRIAL, f"trial {self.next_trial_index}")
         summary = self._run(stimulate=True)
         if self.state is State.RESET_INTERVAL:
@@ -278,6 +330,9 @@ class SessionRunner:
             raise TransitionError("a trial is already running")
         if self.state is not State.READY:
             raise TransitionError(f"a trial can only start when ready (now {self.state.value})")
+        refusal = self.stimulation_refusal()
+        if refusal is not None:
+            raise TransitionError(f"no stimulated trial: {refusal}")
         self._thread = threading.Thread(target=body, name="fesapp-trial", daemon=True)
         self._thread.start()
 
@@ -313,7 +368,18 @@ class SessionRunner:
         if self.state is not State.SAFE_STOP:
             self._go(State.RESET_INTERVAL, "trial ended")
         update, error_intent = None, None
-        events = [
+        voluntary = not stimulate
+        role = (
+            [
+                EventRecord(  # the trial's role, for reports (a redo is not trial 0)
+                    "note",
+                    {"role": "voluntary", "detail": "voluntary-only calibration trial"},
+                )
+            ]
+            if voluntary
+            else []
+        )
+        events = role + [
             EventRecord(
                 "clipped",
                 {
@@ -353,7 +419,7 @@ class SessionRunner:
                     trial_time_s=_rel(result.fault_at, result.started_at),
                 )
             )
-        voluntary = (
+        voluntary_effort = (
             np.zeros_like(result.angle)
             if update is None
             else update.voluntary_output[: result.samples]
@@ -370,7 +436,7 @@ class SessionRunner:
                 "applied_input": result.u_applied,
                 "pulse_width_us": result.pulse_us.astype(np.int16),
                 "current_ma": result.current_mA.astype(np.int16),
-                "voluntary_effort": voluntary,
+                "voluntary_effort": voluntary_effort,
             }
             | ({} if intention is None else {"intention": intention}),
             residual=None if update is None else update.residuals,
@@ -391,6 +457,7 @@ class SessionRunner:
             update,
             error_intent,
             result,
+            voluntary,
         )
         self.trials.append(summary)
         if not result.complete:

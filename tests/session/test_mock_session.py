@@ -16,6 +16,7 @@ def test_ten_trial_session_learns_and_is_stored(make_runner, demo):
     runner = make_runner()
     voluntary = runner.calibrate()
     assert voluntary.status == "complete" and voluntary.result.pulse_us.max() == 0
+    runner.confirm_map("test", "the configured map (the virtual muscle's own)")
     for _ in range(10):
         assert runner.run_trial().status == "complete"
     runner.end()
@@ -41,6 +42,7 @@ def test_each_fault_stops_within_a_period_is_stored_and_needs_rearm(kind, make_r
     runner = make_runner()
     runner.fault_plan = FaultPlan([FaultSpec(kind, 1, 1.5)], runner.settings.period_s)
     runner.calibrate()
+    runner.confirm_map("test")
     emulator = runner.rig.emulator
     summary = runner.run_trial()
     res = summary.result
@@ -80,6 +82,7 @@ def test_each_fault_stops_within_a_period_is_stored_and_needs_rearm(kind, make_r
 def test_device_watchdog_stops_stimulation_when_the_loop_freezes(make_runner):
     runner = make_runner()
     runner.calibrate()
+    runner.confirm_map("test")
     emulator = runner.rig.emulator
     runner.fault_plan = FaultPlan([FaultSpec.parse("loop-freeze@1:1.0")], 0.01)
     summary = runner.run_trial()
@@ -105,6 +108,7 @@ def test_limits_hold_on_the_wire_whatever_the_controller_asks(make_runner, demo)
         repo.set_limits(patient_id, replace(lim, channels=(ChannelLimit(1, 40, 150),)))
     runner = make_runner(gain_us=400.0)  # a map 5x too steep: the controller asks far too much
     runner.calibrate()
+    runner.confirm_map("test")
     for _ in range(3):
         if runner.state is State.SAFE_STOP:
             runner.rearm()
@@ -159,6 +163,7 @@ def test_mock_sessions_store_the_intended_movement_and_reports_plot_it(make_runn
     store, actor, _ = demo
     runner = make_runner()
     runner.calibrate()
+    runner.confirm_map("test")
     runner.run_trial()
     with store.unit_of_work(actor) as repo:
         trial = repo.list_trials(runner.recorder.session_id)[-1]
@@ -168,3 +173,26 @@ def test_mock_sessions_store_the_intended_movement_and_reports_plot_it(make_runn
 
     report = load_report(store, actor, runner.recorder.session_id)
     assert report.intention_recorded
+
+
+def test_a_gross_request_stops_the_trial_on_the_wire_for_a_400_us_limit(make_runner, demo):
+    """Issue 12.2: with a map gain 50x too steep and a 400 us limit the trial stops on the
+    gross-request rule, not after 51 samples at the limit (sustained clipping)."""
+    store, actor, patient_id = demo
+    from dataclasses import replace
+
+    from fesapp.store import ChannelLimit, limits_of
+
+    with store.unit_of_work(actor) as repo:
+        lim = limits_of(repo.current_limits(patient_id))
+        repo.set_limits(
+            patient_id,
+            replace(lim, channels=(ChannelLimit(1, 40, 400),), max_pulse_width_step_us=500),
+        )
+    runner = make_runner(gain_us=4000.0)
+    runner.calibrate()
+    runner.confirm_map("test", "a deliberately wrong map")
+    summary = runner.run_trial()
+    assert summary.status == "aborted" and summary.abort_kind == "limit-violation"
+    assert "in a row" not in summary.abort_detail  # the gross rule, not sustained clipping
+    assert int((summary.result.pulse_us >= 400).sum()) < 20  # not 51 samples at the limit

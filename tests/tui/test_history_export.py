@@ -31,6 +31,7 @@ def recorded_session(seeded, trials: int = 1) -> int:
     runner = build_session(seeded.store, seeded.admin, seeded.patient_id, SessionConfig())
     try:
         runner.calibrate()
+        runner.confirm_map("test")
         for _ in range(trials):
             runner.run_trial()
         runner.end("completed")

@@ -136,7 +136,8 @@ class LiveSessionScreen(Screen[None]):
         if runner is None:
             return None
         state, free = runner.state, not self.busy
-        calibrated = runner.last_update is not None  # a complete trial was learnt from
+        # the voluntary trial learnt from and the map calibrated (ramp) or confirmed
+        calibrated = runner.stimulation_refusal() is None
         allowed = {
             "calibrate": state in (State.SETUP, State.READY) and not calibrated,
             "trial": state is State.READY and calibrated,
@@ -153,7 +154,10 @@ class LiveSessionScreen(Screen[None]):
     @work(thread=True, exclusive=True, exit_on_error=False, group="session")
     def calibrate(self) -> None:
         try:
-            self.runner.calibrate()
+            if not self.runner.voluntary_done:
+                self.runner.calibrate()
+            if self.runner.state is State.READY and self.runner.map_source is None:
+                self.runner.calibrate_ramp()  # the map: stimulated trials need it (issue 12.3)
         except Exception as exc:
             self.post_message(RunnerEvent("error", {"message": str(exc)}))
         finally:
