@@ -43,9 +43,9 @@ def test_the_redo_is_marked_voluntary_in_reports(demo_env, capsys, monkeypatch):
         (1, "complete", True),
         (2, "complete", False),
     ]
+    from fesapp.demo import open_demo_store
     from fesapp.report import load_report
     from fesapp.report.plots import figure_specs
-    from fesapp.demo import open_demo_store
 
     # the report's voluntary-only figure shows the complete trial, not the aborted attempt
     store, actor, _ = open_demo_store(f"sqlite:///{demo_env}/demo.db")
