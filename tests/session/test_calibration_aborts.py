@@ -56,7 +56,7 @@ def test_the_redo_is_marked_voluntary_in_reports(demo_env, capsys, monkeypatch):
     from fesapp import figures
 
     shown = []
-    monkeypatch.setattr(figures, "trial_panels_figure", lambda panels, columns: shown.append(panels))
+    monkeypatch.setattr(figures, "trial_panels_figure", lambda p, columns: shown.append(p))
     next(s for s in figure_specs(report) if s.name == "voluntary").make()
     assert [p["label"] for p in shown[0]] == ["trial 1 (voluntary)"]
 
