@@ -6,6 +6,7 @@ from the screen is exactly what the tests run.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -17,9 +18,19 @@ from fesapp.session.recording import StoreRecorder
 from fesapp.session.rig import MockArmSettings, Rig, open_hardware_rig, open_mock_rig
 from fesapp.session.runner import SessionRunner, SessionSettings
 from fesapp.session.stimmap import ChannelCalibration, StimulationMap
-from fesapp.store import Actor, Store
+from fesapp.store import Actor, SafetyLimits, Store
 
 MODES = {"paper": PAPER_MODE, "clinical": CLINICAL_MODE}
+MIN_TARGET_RAD = math.radians(5.0)  # a smaller movement is not a therapy task (nor measurable)
+
+
+class SessionConfigError(ValueError):
+    """A session configuration the patient's limits or the device do not allow; `errors` lists
+    every problem at once."""
+
+    def __init__(self, errors: list[str]) -> None:
+        self.errors = list(errors)
+        super().__init__("; ".join(self.errors))
 
 
 @dataclass(frozen=True)
@@ -44,6 +55,36 @@ class SessionConfig:
     # Stimulation map; a calibration ramp may replace threshold and gain.
     threshold_us: float = 60.0
     gain_us: float = 80.0
+
+    def problems(self, limits: SafetyLimits) -> list[str]:
+        """Everything about this configuration that the patient's limits forbid (empty: ok)."""
+        errors = []
+        t = self.target_rad
+        if not (isinstance(t, int | float) and math.isfinite(t)):
+            errors.append(f"the target angle must be a finite number, got {t!r}")
+        else:
+            if t < MIN_TARGET_RAD:
+                errors.append(
+                    f"the target angle {math.degrees(t):.1f} deg is below "
+                    f"{math.degrees(MIN_TARGET_RAD):.0f} deg: no movement to learn"
+                )
+            if not limits.angle_min_rad < t < limits.angle_max_rad:
+                errors.append(
+                    f"the target angle {math.degrees(t):.1f} deg is outside the patient's "
+                    f"joint-angle window {math.degrees(limits.angle_min_rad):.1f} to "
+                    f"{math.degrees(limits.angle_max_rad):.1f} deg"
+                )
+        if self.N * self.Ts > limits.max_trial_s:
+            errors.append(
+                f"a trial of {self.N * self.Ts:g} s is longer than the patient's max trial "
+                f"length {limits.max_trial_s:g} s"
+            )
+        if self.frequency_hz > limits.max_frequency_hz:
+            errors.append(
+                f"stimulation frequency {self.frequency_hz:g} Hz exceeds the patient's limit "
+                f"{limits.max_frequency_hz:g} Hz"
+            )
+        return errors
 
     def engine_config(self) -> EngineConfig:
         if self.mode not in MODES:
@@ -106,6 +147,9 @@ def build_session(
     """A connected runner for `patient_id` (limits from the store), session recorded."""
     recorder = StoreRecorder(store, actor, patient_id)
     limits = recorder.limits()
+    problems = config.problems(limits)
+    if problems:
+        raise SessionConfigError(problems)
     engine_config = config.engine_config()
     bank = CandidateBank.from_grid(config.grid)
     engine = EmmilcEngine(bank, engine_config)

@@ -19,8 +19,23 @@ DEVICE_MAX_FREQUENCY_HZ = 50.0
 DEVICE_CHANNELS = range(1, 9)  # channels 1-8 (modules A: 1-4, B: 5-8)
 
 
+# Sane clinical bounds, beyond the device's (a limit outside them is a typing error, not a
+# prescription): an elbow moves within half a turn; a trial is a movement of seconds; a session
+# is at most an afternoon; a channel that may stimulate has some current.
+MIN_CURRENT_MA = 1.0  # a channel with a pulse width limit needs at least this (else: 0 and 0)
+MAX_TRIAL_S = 60.0
+MAX_SESSION_S = 4 * 3600.0
+ANGLE_BOUND_RAD = math.pi
+
+
 class LimitsError(ValueError):
-    """Limits that are outside the device limits or inconsistent; the message names the field."""
+    """Limits outside the device ranges, the clinical bounds, or inconsistent. `errors` lists
+    every problem of the limits set (one sentence each, naming the field); the message joins
+    them, so a therapist fixes them all at once."""
+
+    def __init__(self, errors: str | list[str]) -> None:
+        self.errors = [errors] if isinstance(errors, str) else list(errors)
+        super().__init__("; ".join(self.errors))
 
 
 @dataclass(frozen=True)
@@ -69,60 +84,102 @@ class SafetyLimits:
         return out
 
 
-def _number(name: str, value: object) -> float:
+def _number(name: str, value: object, errors: list[str]) -> float | None:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise LimitsError(f"{name} must be a finite number, got {value!r}")
+        errors.append(f"{name} must be a finite number, got {value!r}")
+        return None
     return float(value)
 
 
 def validate_limits(limits: SafetyLimits) -> None:
-    """Raise LimitsError with a specific message for the first offending field."""
+    """Raise LimitsError listing every offending field (see `limits_errors`)."""
+    errors = limits_errors(limits)
+    if errors:
+        raise LimitsError(errors)
+
+
+def limits_errors(limits: SafetyLimits) -> list[str]:
+    """Every problem of a limits set against the device ranges (vendor protocol: current
+    0-130 mA, pulse width 0 or 20-500 us, 1-50 Hz) and the clinical bounds above."""
+    errors: list[str] = []
     if not limits.channels:
-        raise LimitsError("limits need at least one channel")
+        errors.append("limits need at least one channel")
     seen: set[int] = set()
     for ch in limits.channels:
         if isinstance(ch.channel, bool) or not isinstance(ch.channel, int):
-            raise LimitsError(f"channel must be an integer 1-8, got {ch.channel!r}")
+            errors.append(f"channel must be an integer 1-8, got {ch.channel!r}")
+            continue
         if ch.channel not in DEVICE_CHANNELS:
-            raise LimitsError(f"channel {ch.channel} does not exist; the stimulator has 1-8")
+            errors.append(f"channel {ch.channel} does not exist; the stimulator has 1-8")
         if ch.channel in seen:
-            raise LimitsError(f"channel {ch.channel} is listed twice")
+            errors.append(f"channel {ch.channel} is listed twice")
         seen.add(ch.channel)
-        current = _number(f"channel {ch.channel} max current", ch.max_current_ma)
-        if not 0 <= current <= DEVICE_MAX_CURRENT_MA:
-            raise LimitsError(
+        current = _number(f"channel {ch.channel} max current", ch.max_current_ma, errors)
+        if current is not None and not 0 <= current <= DEVICE_MAX_CURRENT_MA:
+            errors.append(
                 f"channel {ch.channel} max current {current:g} mA is outside the device range "
                 f"0-{DEVICE_MAX_CURRENT_MA:g} mA"
             )
-        width = _number(f"channel {ch.channel} max pulse width", ch.max_pulse_width_us)
-        if not (width == 0 or DEVICE_MIN_PULSE_WIDTH_US <= width <= DEVICE_MAX_PULSE_WIDTH_US):
-            raise LimitsError(
+            current = None
+        width = _number(f"channel {ch.channel} max pulse width", ch.max_pulse_width_us, errors)
+        if width is not None and not (
+            width == 0 or DEVICE_MIN_PULSE_WIDTH_US <= width <= DEVICE_MAX_PULSE_WIDTH_US
+        ):
+            errors.append(
                 f"channel {ch.channel} max pulse width {width:g} us is outside the device range "
                 f"(0, or {DEVICE_MIN_PULSE_WIDTH_US:g}-{DEVICE_MAX_PULSE_WIDTH_US:g} us)"
             )
-    freq = _number("max stimulation frequency", limits.max_frequency_hz)
-    if not DEVICE_MIN_FREQUENCY_HZ <= freq <= DEVICE_MAX_FREQUENCY_HZ:
-        raise LimitsError(
+            width = None
+        if current is not None and width is not None and (width > 0) != (current > 0):
+            errors.append(
+                f"channel {ch.channel}: a current of {current:g} mA with a pulse width of "
+                f"{width:g} us cannot stimulate: set both to 0 (channel off) or a current of at "
+                f"least {MIN_CURRENT_MA:g} mA and a pulse width of "
+                f"{DEVICE_MIN_PULSE_WIDTH_US:g}-{DEVICE_MAX_PULSE_WIDTH_US:g} us"
+            )
+        elif current is not None and 0 < current < MIN_CURRENT_MA:
+            errors.append(
+                f"channel {ch.channel} max current {current:g} mA is below "
+                f"{MIN_CURRENT_MA:g} mA (0 switches the channel off)"
+            )
+    freq = _number("max stimulation frequency", limits.max_frequency_hz, errors)
+    if freq is not None and not DEVICE_MIN_FREQUENCY_HZ <= freq <= DEVICE_MAX_FREQUENCY_HZ:
+        errors.append(
             f"max stimulation frequency {freq:g} Hz is outside the device range "
             f"{DEVICE_MIN_FREQUENCY_HZ:g}-{DEVICE_MAX_FREQUENCY_HZ:g} Hz"
         )
-    step = _number("max pulse-width change per sample", limits.max_pulse_width_step_us)
-    if not 0 < step <= DEVICE_MAX_PULSE_WIDTH_US:
-        raise LimitsError(
-            f"max pulse-width change per sample {step:g} us must be above 0 and at most "
-            f"{DEVICE_MAX_PULSE_WIDTH_US:g} us"
+    step = _number("max pulse-width change per sample", limits.max_pulse_width_step_us, errors)
+    # The first step from rest (0 us) is a pulse of `step` us: below 20 us the device refuses it.
+    if step is not None and not DEVICE_MIN_PULSE_WIDTH_US <= step <= DEVICE_MAX_PULSE_WIDTH_US:
+        errors.append(
+            f"max pulse-width change per sample {step:g} us must be "
+            f"{DEVICE_MIN_PULSE_WIDTH_US:g}-{DEVICE_MAX_PULSE_WIDTH_US:g} us (the first step "
+            f"from 0 is a pulse of that width; the device cannot deliver less than "
+            f"{DEVICE_MIN_PULSE_WIDTH_US:g} us)"
         )
-    lo = _number("joint-angle window minimum", limits.angle_min_rad)
-    hi = _number("joint-angle window maximum", limits.angle_max_rad)
-    if not lo < hi:
-        raise LimitsError(f"joint-angle window minimum {lo:g} rad must be below its maximum {hi:g}")
-    if not (-2 * math.pi <= lo and hi <= 2 * math.pi):
-        raise LimitsError(f"joint-angle window {lo:g}..{hi:g} rad exceeds one turn (2 pi)")
-    trial = _number("max trial length", limits.max_trial_s)
-    session = _number("max session length", limits.max_session_s)
-    if not trial > 0:
-        raise LimitsError(f"max trial length must be positive, got {trial:g} s")
-    if not session >= trial:
-        raise LimitsError(
+    lo = _number("joint-angle window minimum", limits.angle_min_rad, errors)
+    hi = _number("joint-angle window maximum", limits.angle_max_rad, errors)
+    if lo is not None and hi is not None and not lo < hi:
+        errors.append(f"joint-angle window minimum {lo:g} rad must be below its maximum {hi:g}")
+    for name, value in (("minimum", lo), ("maximum", hi)):
+        if value is not None and not -ANGLE_BOUND_RAD <= value <= ANGLE_BOUND_RAD:
+            errors.append(
+                f"joint-angle window {name} {value:g} rad ({math.degrees(value):.0f} deg) is "
+                f"beyond half a turn (+-{ANGLE_BOUND_RAD:.3f} rad, 180 deg)"
+            )
+    trial = _number("max trial length", limits.max_trial_s, errors)
+    session = _number("max session length", limits.max_session_s, errors)
+    if trial is not None and not 0 < trial <= MAX_TRIAL_S:
+        errors.append(
+            f"max trial length must be positive and at most {MAX_TRIAL_S:g} s, got {trial:g} s"
+        )
+    if session is not None and not session <= MAX_SESSION_S:
+        errors.append(
+            f"max session length {session:g} s is above {MAX_SESSION_S:g} s "
+            f"({MAX_SESSION_S / 3600:g} h)"
+        )
+    if trial is not None and session is not None and not session >= trial:
+        errors.append(
             f"max session length {session:g} s must be at least the max trial length {trial:g} s"
         )
+    return errors
