@@ -31,6 +31,7 @@ from fesapp.store.sessions import EventRecord, TrialRecord
 
 log = logging.getLogger("fesapp.session")
 REALTIME_SWITCH_INTERVAL_S = 0.0005
+SETTLE_PERIODS = 10  # real clock: longest wait for the reset arm's angle before a trial
 
 
 @dataclass(frozen=True)
@@ -281,8 +282,9 @@ class SessionRunner:
         if not rig.simulated:
             gc.collect()  # now, while nothing runs: it can hold the interpreter for ~100 ms
         self._rest_before_trial()
+        reset_at = rig.clock.now()
         rig.begin_movement(self.engine.trial + 1, rest=rest)
-        self._settle()
+        self._settle(reset_at)
         schedule = PeriodicSchedule(rig.clock, self.settings.period_s, on_advance=rig.world_tick)
         loop = TrialLoop(
             rig.stimulator, rig.sensor, supervisor, stim_map, schedule, N, self._session_start
@@ -533,13 +535,26 @@ class SessionRunner:
             now = schedule.wait_next()
             rig.stimulator.service(now)
 
-    def _settle(self) -> None:
-        """Simulated: one period for the reset arm's angle to reach the driver."""
-        rig = self.rig
+    def _settle(self, reset_at: float) -> None:
+        """The trial's first sample must be the arm's angle now, not the last one received
+        before the reset (issue 14.3: a real-clock trial read the previous trial's final angle,
+        0.667 rad, then 0). Simulated: one period delivers the reset arm's angle to the driver.
+        Real clock: wait for two samples received after the reset (the first may have been in
+        flight before it), at most `SETTLE_PERIODS`; a sensor that sends nothing is then caught
+        by the supervisor's staleness check on the first sample."""
+        rig, period = self.rig, self.settings.period_s
         if rig.simulated:
-            now = rig.clock.advance(self.settings.period_s)  # type: ignore[attr-defined]
+            now = rig.clock.advance(period)  # type: ignore[attr-defined]
             rig.world_tick(now, move_arm=False)
             rig.stimulator.service(now)
+            return
+        fresh: set[float] = set()
+        deadline = time.monotonic() + SETTLE_PERIODS * period
+        while len(fresh) < 2 and time.monotonic() < deadline:
+            sample = rig.sensor.latest()
+            if sample is not None and sample.timestamp > reset_at:
+                fresh.add(sample.timestamp)
+            time.sleep(period / 5)
 
     def _recover_devices(self) -> None:
         """Before re-arming: collect the device's pending faults; after a device reset

@@ -61,12 +61,8 @@ def test_the_redo_is_marked_voluntary_in_reports(demo_env, capsys, monkeypatch):
     assert [p["label"] for p in shown[0]] == ["trial 1 (voluntary)"]
 
 
-def test_on_fault_end_after_an_aborted_voluntary_trial_runs_no_stimulated_trial(
-    demo_env, capsys
-):
-    code = main(
-        ["session", "--mock", "--trials", "2", "--fault", "estop@0:1", "--on-fault", "end"]
-    )
+def test_on_fault_end_after_an_aborted_voluntary_trial_runs_no_stimulated_trial(demo_env, capsys):
+    code = main(["session", "--mock", "--trials", "2", "--fault", "estop@0:1", "--on-fault", "end"])
     out = capsys.readouterr().out
     assert code == 3
     assert "no stimulated trial: the voluntary-only calibration trial has not completed" in out
