@@ -206,6 +206,7 @@ class SessionRunner:
             self.settings.period_s,
             min(limit, channel.saturation_us),
             float(self.engine.kernel[0]),
+            angle_max_rad=self.limits.angle_max_rad,
         )
         supervisor = self._supervisor_for(unit)
         N = int(self.limits.max_trial_s / self.settings.period_s) - 1
