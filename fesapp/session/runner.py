@@ -157,11 +157,29 @@ class SessionRunner:
             )
         return None
 
-    def confirm_map(self, who: str = "therapist", reason: str = "stored map confirmed") -> None:
-        """The therapist's explicit confirmation that the current (stored or configured) map
-        may be used without a ramp in this session; recorded as an event."""
+    def confirm_map(
+        self,
+        who: str = "therapist",
+        reason: str = "stored map confirmed",
+        *,
+        threshold_us: float | None = None,
+        gain_us: float | None = None,
+    ) -> None:
+        """The therapist's explicit confirmation that a map may be used without a ramp in this
+        session: the configured one, or a stored one (e.g. a previous session's ramp) given by
+        `threshold_us` and `gain_us`; recorded as an event."""
         if self.state not in (State.SETUP, State.READY):
             raise TransitionError(f"confirm the map between trials (now {self.state.value})")
+        if threshold_us is not None or gain_us is not None:
+            c = self.map.channels[0]
+            stored = replace(
+                c,
+                threshold_us=c.threshold_us if threshold_us is None else float(threshold_us),
+                gain_us=c.gain_us if gain_us is None else float(gain_us),
+            )  # ChannelCalibration validates the values
+            stored_map = StimulationMap((stored,))
+            self.supervisor = self._supervisor_for(stored_map)  # refuses a current too high
+            self.map = stored_map
         c = self.map.channels[0]
         self.map_source = "confirmed"
         self.recorder.event(

@@ -168,3 +168,16 @@ def test_a_fired_fault_does_not_fire_again_in_a_redo():
     with pytest.raises(RuntimeError):
         wrapped.input(60)
     assert plan.pending() == [] and plan.prepare(2, None, Loop(), Stepper()).__class__ is Stepper
+
+
+def test_a_stored_map_confirmed_by_the_therapist_is_used(make_runner):
+    runner = make_runner()
+    runner.calibrate()
+    with pytest.raises(ValueError, match="gain must be positive"):
+        runner.confirm_map("therapist A", "last week's ramp", threshold_us=61.0, gain_us=0.0)
+    assert runner.map_source is None
+    runner.confirm_map("therapist A", "last week's ramp", threshold_us=61.0, gain_us=79.0)
+    c = runner.map.channels[0]
+    assert (c.threshold_us, c.gain_us, runner.map_source) == (61.0, 79.0, "confirmed")
+    assert runner.supervisor.stimulation_map is runner.map
+    assert runner.run_trial().status == "complete"

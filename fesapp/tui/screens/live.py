@@ -303,7 +303,7 @@ class LiveSessionScreen(Screen[None]):
 def trial_cells(s: TrialSummary) -> tuple[str, ...]:
     u = s.update
     model = "" if u is None else f"{u.params.zeta:g}/{u.params.omega:g}/{u.params.k:g}/{u.params.T}"
-    note = "voluntary only" if s.index == 0 else ""
+    note = "voluntary only" if s.voluntary else ""
     if s.abort_kind:
         note = f"{s.abort_kind}: {s.abort_detail}"
     return (
