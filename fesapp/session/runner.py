@@ -242,6 +242,13 @@ class SessionRunner:
             "abort": result.abort_kind,
             "rate_us_per_s": rate_us_per_s,
             "k_nominal": k_nominal,
+            # the settled fit points, for whoever checks the fit later
+            "points": [
+                {"fraction": f, "moved_rad": a, "pulse_width_us": p}
+                for f, (a, p) in sorted(ramp.points.items())
+            ],
+            "rest_rad": ramp.rest,
+            "stopped_near_window_max": ramp.stopped_by_ceiling,
         }
         self.recorder.event("note", {"detail": "stimulation calibration", **detail})
         if not result.complete:

@@ -92,3 +92,8 @@ def test_the_ramp_finds_the_virtual_muscle_on_both_clocks(realtime, make_runner)
     assert ramp.gain_us == pytest.approx(TRUE_GAIN_US, rel=0.1)  # k_nominal is the bank's
     assert 60 <= ramp.motor_threshold_us <= 75
     assert runner.map_source == "ramp" and runner.state is State.READY
+    with runner.recorder.store.unit_of_work(runner.recorder.actor) as repo:
+        events = repo.list_events(runner.recorder.session_id)
+    detail = [e.detail for e in events if e.detail.get("detail") == "stimulation calibration"]
+    points = detail[-1]["points"]
+    assert [p["fraction"] for p in points] == [0.25, 0.75] and abs(detail[-1]["rest_rad"]) < 0.05
