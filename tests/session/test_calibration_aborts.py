@@ -181,3 +181,27 @@ def test_a_stored_map_confirmed_by_the_therapist_is_used(make_runner):
     assert (c.threshold_us, c.gain_us, runner.map_source) == (61.0, 79.0, "confirmed")
     assert runner.supervisor.stimulation_map is runner.map
     assert runner.run_trial().status == "complete"
+
+
+def test_an_unexpected_error_mid_session_never_leaves_the_session_running(
+    demo_env, capsys, monkeypatch
+):
+    """Issue 12: `--fault estop@1:nan` used to crash mid-session and leave it 'running'. Any
+    error that still escapes ends the stored session as aborted before it propagates."""
+    from fesapp.session.runner import SessionRunner
+
+    def broken(self):
+        raise RuntimeError("simulated internal error")
+
+    monkeypatch.setattr(SessionRunner, "run_trial", broken)
+    with pytest.raises(RuntimeError, match="simulated internal error"):
+        main(["session", "--mock", "--trials", "1", "--no-ramp"])
+    from fesapp.demo import open_demo_store
+
+    store, actor, patient_id = open_demo_store(f"sqlite:///{demo_env}/demo.db")
+    try:
+        with store.unit_of_work(actor) as repo:
+            (session,) = repo.list_sessions(patient_id)
+            assert session.status == "aborted" and "stopped with an error" in session.end_reason
+    finally:
+        store.close()
