@@ -2,11 +2,14 @@
 voluntary role (issue 14.2), and fault specs that cannot happen are refused (issue 12)."""
 
 import json
+import math
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fesapp.cli import main
-from fesapp.session.faults import FaultPlan, FaultSpec
+from fesapp.session.faults import EXTRA_KINDS, KINDS, FaultPlan, FaultSpec
 from fesapp.session.state import State, TransitionError
 
 
@@ -205,3 +208,29 @@ def test_an_unexpected_error_mid_session_never_leaves_the_session_running(
             assert session.status == "aborted" and "stopped with an error" in session.end_reason
     finally:
         store.close()
+
+
+_NUMBERS = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+    st.integers(-10, 10**6).map(str),
+    st.sampled_from(["nan", "inf", "-inf", "1e400", "NaN", "Infinity", "", " ", "1_0", "0x10"]),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    kind=st.one_of(st.sampled_from(KINDS), st.text(max_size=12)),
+    trial=_NUMBERS,
+    seconds=_NUMBERS,
+)
+def test_any_fault_text_is_a_valid_spec_or_one_value_error(kind, trial, seconds):
+    text = f"{kind}@{trial}:{seconds}"
+    try:
+        spec = FaultSpec.parse(text)
+    except ValueError as exc:
+        assert str(exc) and "\n" not in str(exc)
+        return
+    assert spec.kind in KINDS + EXTRA_KINDS and spec.trial >= 0
+    assert math.isfinite(spec.seconds) and spec.seconds >= 0
+    why = spec.unreachable(4.0, 12)
+    assert (why is None) == (spec.seconds < 4.0 and spec.trial <= 12)
