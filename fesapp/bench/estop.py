@@ -120,6 +120,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         )
         try:
             runner.calibrate()
+            runner.confirm_map("the benchmark", "the configured map, no ramp")
             latencies, problems = estop_latencies(
                 runner, args.repeat, stop=stop_command(args.device)
             )

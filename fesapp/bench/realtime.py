@@ -182,6 +182,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                         break
                     results.append(calibration.result)
                     runner.rearm()
+                runner.confirm_map("the benchmark", "the configured map, no ramp")
                 t_end = time.monotonic() + args.seconds
                 while time.monotonic() < t_end:
                     summary = runner.run_trial()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 from fesapp.cli import UsageError
@@ -150,7 +151,6 @@ def run(args: argparse.Namespace) -> int:
         validate_sensor_stale(stale_s, SessionConfig.Ts)
     except ValueError as exc:
         raise UsageError(f"--sensor-stale-ms: {exc}") from None
-    store, actor, patient_id = _open(args)
     config = SessionConfig(
         mode=args.mode,
         dwell=dwell,
@@ -158,6 +158,13 @@ def run(args: argparse.Namespace) -> int:
         device=args.device,
         sensor_stale_s=stale_s,
     )
+    # Faults that can never happen are refused, not silently ignored. Trial indices run to
+    # --trials, plus one redo of the voluntary trial per fault that aborts it.
+    for spec in specs:
+        why = spec.unreachable(config.N * config.Ts, args.trials + len(specs))
+        if why:
+            raise UsageError(why)
+    store, actor, patient_id = _open(args)
     try:
         runner = build_session(store, actor, patient_id, config)
     except DeviceRangeError as exc:  # limits or settings the chosen stimulator cannot deliver
@@ -171,8 +178,6 @@ def run(args: argparse.Namespace) -> int:
         raise
     if specs:
         runner.fault_plan = FaultPlan(specs, config.Ts)
-    aborted = 0
-    ended_by = None  # what ended the session early, if anything (then it is ABORTED)
     try:
         print(
             f"session {runner.recorder.session_id}: patient {patient_id}, "
@@ -180,50 +185,129 @@ def run(args: argparse.Namespace) -> int:
             f"{'real' if args.realtime else 'simulated'} time"
         )
         _identity(runner.rig.stimulator)
-        _line(runner.calibrate())
-        if not args.no_ramp and runner.state is State.READY:
-            ramp = runner.calibrate_ramp()
+        aborted, ramps, ended_by = _calibrate(runner, args)
+        refusal = runner.stimulation_refusal()
+        if refusal is not None:
+            print(f"no stimulated trial: {refusal}")
+            ended_by = ended_by or refusal
+        else:
+            for _ in range(args.trials):
+                if runner.state is State.SAFE_STOP:
+                    ended_by = _recover(runner, args)
+                    if ended_by:
+                        break
+                summary = runner.run_trial()
+                aborted += summary.status == "aborted"
+                _line(summary)
+        failed = bool(aborted) or refusal is not None
+        # statuses: COMPLETED however many trials aborted, ABORTED only if a fault ended it
+        status = statuses.end_status(ended_by is not None)
+        runner.end(status, ended_by)
+        _summary(runner, aborted, ramps, status)
+        if runner.fault_plan is not None:
+            for spec in runner.fault_plan.pending():
+                print(
+                    f"warning: fault {spec.kind}@{spec.trial}:{spec.seconds:g} never happened "
+                    "(its trial did not run to that time)",
+                    file=sys.stderr,
+                )
+    finally:
+        try:
+            if runner.state is not State.ENDED:  # an unexpected error: never left "running"
+                runner.end(statuses.ABORTED, "the session command stopped with an error")
+        finally:
+            runner.close()
+            store.close()
+    return EXIT_ABORTED if failed else 0
+
+
+CALIBRATION_ATTEMPTS = 3  # per step; each aborted attempt is shown and counted
+
+
+def _calibrate(runner, args: argparse.Namespace) -> tuple[int, int, str | None]:
+    """The voluntary trial, then the ramp (or the configured map confirmed by --no-ramp), each
+    redone after a logged re-arm when it aborts. Returns (aborted runs, ramp runs, what ended
+    the session early or None)."""
+    from fesapp.session.state import State
+
+    aborted = ramps = 0
+    for _ in range(CALIBRATION_ATTEMPTS):
+        summary = runner.calibrate()
+        _line(summary)
+        if summary.status == "complete":
+            break
+        aborted += 1
+        ended_by = _recover(runner, args)
+        if ended_by:
+            return aborted, ramps, ended_by
+    if not runner.voluntary_done or runner.state is not State.READY:
+        return aborted, ramps, None
+    if args.no_ramp:
+        c = runner.map.channels[0]
+        runner.confirm_map("the headless command", "--no-ramp: the configured map, no ramp")
+        print(
+            f"ramp: skipped (--no-ramp); configured map threshold {c.threshold_us:.1f} us, "
+            f"gain {c.gain_us:.1f} us per unit input, confirmed by --no-ramp",
+            flush=True,
+        )
+        return aborted, ramps, None
+    for _ in range(CALIBRATION_ATTEMPTS):
+        ramp = runner.calibrate_ramp()
+        ramps += 1
+        if ramp.status == "complete":
             print(
                 f"ramp: motor threshold {ramp.motor_threshold_us} us, target movement at "
                 f"{ramp.target_us} us; map threshold {ramp.threshold_us:.1f} us, gain "
                 f"{ramp.gain_us:.1f} us per unit input",
                 flush=True,
             )
-        for _ in range(args.trials):
-            if runner.state is State.SAFE_STOP:
-                if args.on_fault == "end":
-                    print("safe stop: ending the session (--on-fault end)")
-                    ended_by = "a fault ended the session (--on-fault end)"
-                    break
-                pause = runner.settings.rearm_pause_s
-                print(f"safe stop: automatic re-arm after {pause:g} s (logged)")
-                if args.realtime:
-                    time.sleep(pause)
-                try:
-                    runner.rearm(who="headless automatic re-arm")
-                except Exception as exc:
-                    print(f"re-arm failed ({exc}): ending the session")
-                    ended_by = f"re-arm failed: {exc}"
-                    break
-            summary = runner.run_trial()
-            aborted += summary.status == "aborted"
-            _line(summary)
-        # statuses: COMPLETED however many trials aborted, ABORTED only if a fault ended it
-        runner.end(statuses.end_status(ended_by is not None), ended_by)
-        done = [t for t in runner.trials if t.status == "complete" and t.error_intent]
-        if done:
-            first, last = done[0], done[-1]
-            print(
-                f"summary: {len(runner.trials)} trials ({aborted} aborted), session "
-                f"{statuses.end_status(ended_by is not None)}; error vs intended "
-                f"movement {first.error_intent:.3f} (trial {first.index}) -> "
-                f"{last.error_intent:.3f} (trial {last.index}) rad; session "
-                f"{runner.recorder.session_id} stored"
-            )
-    finally:
-        runner.close()
-        store.close()
-    return EXIT_ABORTED if aborted else 0
+            if ramp.target_us is None:
+                print(
+                    f"ramp: the target movement was not reached within the limits (reached "
+                    f"{ramp.reached_rad:.2f} rad): the map is not calibrated",
+                    flush=True,
+                )
+            break
+        aborted += 1
+        print(f"ramp: ABORTED   {ramp.abort_kind}: {ramp.abort_detail}", flush=True)
+        ended_by = _recover(runner, args)
+        if ended_by:
+            return aborted, ramps, ended_by
+    return aborted, ramps, None
+
+
+def _recover(runner, args: argparse.Namespace) -> str | None:
+    """After a safe stop: the logged automatic re-arm (None), or why the session ends
+    (--on-fault end, a failed re-arm)."""
+    if args.on_fault == "end":
+        print("safe stop: ending the session (--on-fault end)")
+        return "a fault ended the session (--on-fault end)"
+    pause = runner.settings.rearm_pause_s
+    print(f"safe stop: automatic re-arm after {pause:g} s (logged)")
+    if args.realtime:
+        time.sleep(pause)
+    try:
+        runner.rearm(who="headless automatic re-arm")
+    except Exception as exc:
+        print(f"re-arm failed ({exc}): ending the session")
+        return f"re-arm failed: {exc}"
+    return None
+
+
+def _summary(runner, aborted: int, ramps: int, status: str) -> None:
+    n_aborted = sum(t.status == "aborted" for t in runner.trials)
+    head = (
+        f"summary: {len(runner.trials)} trials ({n_aborted} aborted), {ramps} ramp(s) "
+        f"({aborted - n_aborted} aborted), session {status}"
+    )
+    done = [t for t in runner.trials if t.status == "complete" and t.error_intent]
+    if done:
+        first, last = done[0], done[-1]
+        head += (
+            f"; error vs intended movement {first.error_intent:.3f} (trial {first.index}) -> "
+            f"{last.error_intent:.3f} (trial {last.index}) rad"
+        )
+    print(f"{head}; session {runner.recorder.session_id} stored")
 
 
 def _identity(stim) -> None:
@@ -241,8 +325,9 @@ def _identity(stim) -> None:
 def _line(s) -> None:
     if s.status == "complete":
         p = s.selected
+        role = " (voluntary)" if s.voluntary else ""
         print(
-            f"trial {s.index:>2}: complete  model zeta={p['zeta']:g} omega={p['omega']:g} "
+            f"trial {s.index:>2}: complete{role}  model zeta={p['zeta']:g} omega={p['omega']:g} "
             f"k={p['k']:g} T={p['T']}{' (switch)' if s.update.switched else ''}  "
             f"|B_q r-y|={s.update.error_reference:.3f}  |B* r-y|={s.error_intent:.3f}  "
             f"max pulse {int(s.result.pulse_us.max())} us",

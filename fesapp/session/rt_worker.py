@@ -171,6 +171,7 @@ class Worker:
     def _run_trial(self, cmd: RunTrial) -> TrialDone:
         from fesapp.session.faults import FaultPlan
         from fesapp.session.loop import TrialLoop
+        from fesapp.session.runner import wait_for_fresh_angle
         from fesapp.session.schedule import PeriodicSchedule
 
         rig = self.rig
@@ -178,11 +179,11 @@ class Worker:
         gc.freeze()  # what exists now is never scanned during the trial
         gc.disable()
         try:
+            reset_at = rig.clock.now()
             rig.begin_movement(cmd.movement_trial, rest=cmd.rest)
-            # Two periods for the devices' threads to run after the collection (the encoder's
-            # next frames carry the reset angle), then drain what queued up between trials.
-            time.sleep(2 * cmd.period_s)
-            rig.sensor.latest()
+            # The first sample must be the reset arm's angle (issue 14.3), not what queued up
+            # between trials: wait for fresh frames, draining the bus.
+            wait_for_fresh_angle(rig.sensor, reset_at, cmd.period_s)
             schedule = PeriodicSchedule(rig.clock, cmd.period_s)
             loop = TrialLoop(
                 rig.stimulator,

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from drivers.base import DeviceFault
+from drivers.base import AngleSensor, DeviceFault
 from fesapp.control.engine import EmmilcEngine, TrialUpdate
 from fesapp.session.loop import TrialLoop, TrialResult
 from fesapp.session.recording import SessionRecorder, utc
@@ -32,6 +32,7 @@ from fesapp.store.statuses import COMPLETED
 
 log = logging.getLogger("fesapp.session")
 REALTIME_SWITCH_INTERVAL_S = 0.0005
+SETTLE_PERIODS = 10  # real clock: longest wait for the reset arm's angle before a trial
 
 
 # The sensor-staleness limit. The encoder sends an angle every period (10 ms); the loop drains
@@ -79,6 +80,7 @@ class TrialSummary:
     update: TrialUpdate | None
     error_intent: float | None
     result: TrialResult = field(repr=False)
+    voluntary: bool = False  # a voluntary-only calibration trial (the first, or its redo)
 
     @property
     def selected(self) -> dict[str, Any] | None:
@@ -118,6 +120,10 @@ class SessionRunner:
         self._session_start = rig.clock.now()
         self.last_update: TrialUpdate | None = None
         self._switch_interval: float | None = None
+        # How the stimulation map was established: "ramp" (calibrated in this session),
+        # "confirmed" (a stored/configured map the therapist confirmed), None: not yet, and no
+        # stimulated trial may run.
+        self.map_source: str | None = None
 
     # --- observation ----------------------------------------------------------------------
     @property
@@ -167,9 +173,63 @@ class SessionRunner:
             self.recorder.event("note", {"detail": notice})
         return session_id
 
+    @property
+    def voluntary_done(self) -> bool:
+        """A complete voluntary-only trial was learnt from (the engine's trial 1)."""
+        return self.last_update is not None
+
+    def stimulation_refusal(self) -> str | None:
+        """Why a stimulated trial may not start now (None: it may, state permitting)."""
+        if not self.voluntary_done:
+            return "the voluntary-only calibration trial has not completed yet"
+        if self.map_source is None:
+            return (
+                "the stimulation map is not calibrated in this session: run the stimulation "
+                "ramp, or confirm the stored map"
+            )
+        return None
+
+    def confirm_map(
+        self,
+        who: str = "therapist",
+        reason: str = "stored map confirmed",
+        *,
+        threshold_us: float | None = None,
+        gain_us: float | None = None,
+    ) -> None:
+        """The therapist's explicit confirmation that a map may be used without a ramp in this
+        session: the configured one, or a stored one (e.g. a previous session's ramp) given by
+        `threshold_us` and `gain_us`; recorded as an event."""
+        if self.state not in (State.SETUP, State.READY):
+            raise TransitionError(f"confirm the map between trials (now {self.state.value})")
+        if threshold_us is not None or gain_us is not None:
+            c = self.map.channels[0]
+            stored = replace(
+                c,
+                threshold_us=c.threshold_us if threshold_us is None else float(threshold_us),
+                gain_us=c.gain_us if gain_us is None else float(gain_us),
+            )  # ChannelCalibration validates the values
+            stored_map = StimulationMap((stored,))
+            self.supervisor = self._supervisor_for(stored_map)  # refuses a current too high
+            self.map = stored_map
+        c = self.map.channels[0]
+        self.map_source = "confirmed"
+        self.recorder.event(
+            "note",
+            {
+                "detail": f"stimulation map confirmed by {who}: {reason}",
+                "threshold_us": c.threshold_us,
+                "gain_us": c.gain_us,
+                "current_mA": c.current_mA,
+            },
+        )
+
     # --- trials ---------------------------------------------------------------------------
     def calibrate(self) -> TrialSummary:
-        """Trial 0: a voluntary-only trial (no stimulation at all), the engine's first trial."""
+        """The voluntary-only trial (no stimulation at all), the engine's first trial: trial 0,
+        or, after it was aborted, its redo under the next index, marked voluntary as well."""
+        if self.voluntary_done:
+            raise TransitionError("the voluntary-only calibration trial is already complete")
         self._go(State.CALIBRATION, "voluntary-only trial")
         summary = self._run(stimulate=False)
         if self.state is State.RESET_INTERVAL:
@@ -183,8 +243,10 @@ class SessionRunner:
         when the fit succeeded, uses the calibrated map from now on."""
         from fesapp.session.calibration import RampStepper
 
-        if self.state is not State.READY:
-            raise TransitionError(f"calibrate after the voluntary trial (now {self.state.value})")
+        if self.state is not State.READY or not self.voluntary_done:
+            raise TransitionError(
+                f"the ramp follows the complete voluntary trial (now {self.state.value})"
+            )
         self._go(State.CALIBRATION, "stimulation ramp")
         channel = self.map.channels[0]
         unit = StimulationMap((replace(channel, threshold_us=0.0, gain_us=1.0),))
@@ -194,18 +256,31 @@ class SessionRunner:
             self.settings.period_s,
             min(limit, channel.saturation_us),
             float(self.engine.kernel[0]),
+            angle_max_rad=self.limits.angle_max_rad,
         )
         supervisor = self._supervisor_for(unit)
         N = int(self.limits.max_trial_s / self.settings.period_s) - 1
         result = self._run_loop(ramp, unit, supervisor, N, np.zeros((N, 1)), rest=True)
         k_nominal = float(np.median(self.engine.bank.k))
-        outcome = ramp.result(k_nominal, channel)
+        outcome = replace(
+            ramp.result(k_nominal, channel),
+            status=result.status,
+            abort_kind=result.abort_kind,
+            abort_detail=result.abort_detail,
+        )
         detail = {
             "ramp": outcome.as_dict(),
             "status": result.status,
             "abort": result.abort_kind,
             "rate_us_per_s": rate_us_per_s,
             "k_nominal": k_nominal,
+            # the settled fit points, for whoever checks the fit later
+            "points": [
+                {"fraction": f, "moved_rad": a, "pulse_width_us": p}
+                for f, (a, p) in sorted(ramp.points.items())
+            ],
+            "rest_rad": ramp.rest,
+            "stopped_near_window_max": ramp.stopped_by_ceiling,
         }
         self.recorder.event("note", {"detail": "stimulation calibration", **detail})
         if not result.complete:
@@ -217,6 +292,7 @@ class SessionRunner:
                 (replace(channel, threshold_us=outcome.threshold_us, gain_us=outcome.gain_us),)
             )
             self.supervisor = self._supervisor_for(self.map)
+            self.map_source = "ramp"
         self._go(State.RESET_INTERVAL, "ramp done")
         self._go(State.READY, "calibrated")
         return outcome
@@ -268,10 +344,9 @@ class SessionRunner:
         if not rig.simulated:
             gc.collect()  # now, while nothing runs: it can hold the interpreter for ~100 ms
         self._rest_before_trial()
+        reset_at = rig.clock.now()
         rig.begin_movement(self.engine.trial + 1, rest=rest)
-        self._settle()
-        if not rig.simulated:
-            rig.sensor.latest()  # drain what queued up between trials: not in the first sample
+        self._settle(reset_at)
         schedule = PeriodicSchedule(rig.clock, self.settings.period_s, on_advance=rig.world_tick)
         loop = TrialLoop(
             rig.stimulator, rig.sensor, supervisor, stim_map, schedule, N, self._session_start
@@ -312,6 +387,9 @@ class SessionRunner:
         """One stimulated trial, blocking until it ends (the loop runs on its own thread)."""
         if self.state is not State.READY:
             raise TransitionError(f"a trial can only start when ready (now {self.state.value})")
+        refusal = self.stimulation_refusal()
+        if refusal is not None:
+            raise TransitionError(f"no stimulated trial: {refusal}")
         self._go(State.TRIAL, f"trial {self.next_trial_index}")
         summary = self._run(stimulate=True)
         if self.state is State.RESET_INTERVAL:
@@ -335,6 +413,9 @@ class SessionRunner:
             raise TransitionError("a trial is already running")
         if self.state is not State.READY:
             raise TransitionError(f"a trial can only start when ready (now {self.state.value})")
+        refusal = self.stimulation_refusal()
+        if refusal is not None:
+            raise TransitionError(f"no stimulated trial: {refusal}")
         self._thread = threading.Thread(target=body, name="fesapp-trial", daemon=True)
         self._thread.start()
 
@@ -370,7 +451,18 @@ class SessionRunner:
         if self.state is not State.SAFE_STOP:
             self._go(State.RESET_INTERVAL, "trial ended")
         update, error_intent = None, None
-        events = [
+        voluntary = not stimulate
+        role = (
+            [
+                EventRecord(  # the trial's role, for reports (a redo is not trial 0)
+                    "note",
+                    {"role": "voluntary", "detail": "voluntary-only calibration trial"},
+                )
+            ]
+            if voluntary
+            else []
+        )
+        events = role + [
             EventRecord(
                 "clipped",
                 {
@@ -410,7 +502,7 @@ class SessionRunner:
                     trial_time_s=_rel(result.fault_at, result.started_at),
                 )
             )
-        voluntary = (
+        voluntary_effort = (
             np.zeros_like(result.angle)
             if update is None
             else update.voluntary_output[: result.samples]
@@ -427,7 +519,7 @@ class SessionRunner:
                 "applied_input": result.u_applied,
                 "pulse_width_us": result.pulse_us.astype(np.int16),
                 "current_ma": result.current_mA.astype(np.int16),
-                "voluntary_effort": voluntary,
+                "voluntary_effort": voluntary_effort,
             }
             | ({} if intention is None else {"intention": intention}),
             residual=None if update is None else update.residuals,
@@ -448,6 +540,7 @@ class SessionRunner:
             update,
             error_intent,
             result,
+            voluntary,
         )
         self.trials.append(summary)
         if not result.complete:
@@ -523,13 +616,17 @@ class SessionRunner:
             now = schedule.wait_next()
             rig.stimulator.service(now)
 
-    def _settle(self) -> None:
-        """Simulated: one period for the reset arm's angle to reach the driver."""
-        rig = self.rig
+    def _settle(self, reset_at: float) -> None:
+        """The trial's first sample must be the arm's angle now, not the last one received
+        before the reset (issue 14.3). Simulated: one period delivers the reset arm's angle to
+        the driver. Real clock: see `wait_for_fresh_angle`."""
+        rig, period = self.rig, self.settings.period_s
         if rig.simulated:
-            now = rig.clock.advance(self.settings.period_s)  # type: ignore[attr-defined]
+            now = rig.clock.advance(period)  # type: ignore[attr-defined]
             rig.world_tick(now, move_arm=False)
             rig.stimulator.service(now)
+            return
+        wait_for_fresh_angle(rig.sensor, reset_at, period)
 
     def _recover_devices(self) -> None:
         channels = [c.channel for c in self.map.channels]
@@ -537,6 +634,23 @@ class SessionRunner:
             self.rig.recover_devices(channels, self.settings.frequency_hz)  # type: ignore[attr-defined]
         else:
             recover_devices(self.rig, channels, self.settings.frequency_hz)
+
+
+def wait_for_fresh_angle(
+    sensor: AngleSensor, reset_at: float, period_s: float, periods: int = SETTLE_PERIODS
+) -> None:
+    """Real clock, before a trial: wait for two samples received after the reset at
+    `reset_at` (the first may have been in flight before it), at most `periods` periods. A
+    real-clock trial otherwise read the previous trial's final angle (0.667 rad) in its first
+    sample, then 0 (issue 14.3). A sensor that sends nothing is then caught by the supervisor's
+    staleness check on the first sample."""
+    fresh: set[float] = set()
+    deadline = time.monotonic() + periods * period_s
+    while len(fresh) < 2 and time.monotonic() < deadline:
+        sample = sensor.latest()
+        if sample is not None and sample.timestamp > reset_at:
+            fresh.add(sample.timestamp)
+        time.sleep(period_s / 5)
 
 
 def recover_devices(rig: Rig, channels: list[int], frequency_hz: float) -> None:

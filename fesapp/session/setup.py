@@ -6,6 +6,7 @@ from the screen is exactly what the tests run.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,9 +21,19 @@ from fesapp.session.rt_client import RemoteRig
 from fesapp.session.rt_messages import RigSpec
 from fesapp.session.runner import SENSOR_STALE_DEFAULT_S, SessionRunner, SessionSettings
 from fesapp.session.stimmap import ChannelCalibration, StimulationMap
-from fesapp.store import Actor, Store
+from fesapp.store import Actor, SafetyLimits, Store
 
 MODES = {"paper": PAPER_MODE, "clinical": CLINICAL_MODE}
+MIN_TARGET_RAD = math.radians(5.0)  # a smaller movement is not a therapy task (nor measurable)
+
+
+class SessionConfigError(ValueError):
+    """A session configuration the patient's limits or the device do not allow; `errors` lists
+    every problem at once."""
+
+    def __init__(self, errors: list[str]) -> None:
+        self.errors = list(errors)
+        super().__init__("; ".join(self.errors))
 
 
 @dataclass(frozen=True)
@@ -63,6 +74,36 @@ class SessionConfig:
     # Stimulation map; a calibration ramp may replace threshold and gain.
     threshold_us: float = 60.0
     gain_us: float = 80.0
+
+    def problems(self, limits: SafetyLimits) -> list[str]:
+        """Everything about this configuration that the patient's limits forbid (empty: ok)."""
+        errors = []
+        t = self.target_rad
+        if not (isinstance(t, int | float) and math.isfinite(t)):
+            errors.append(f"the target angle must be a finite number, got {t!r}")
+        else:
+            if t < MIN_TARGET_RAD:
+                errors.append(
+                    f"the target angle {math.degrees(t):.1f} deg is below "
+                    f"{math.degrees(MIN_TARGET_RAD):.0f} deg: no movement to learn"
+                )
+            if not limits.angle_min_rad < t < limits.angle_max_rad:
+                errors.append(
+                    f"the target angle {math.degrees(t):.1f} deg is outside the patient's "
+                    f"joint-angle window {math.degrees(limits.angle_min_rad):.1f} to "
+                    f"{math.degrees(limits.angle_max_rad):.1f} deg"
+                )
+        if self.N * self.Ts > limits.max_trial_s:
+            errors.append(
+                f"a trial of {self.N * self.Ts:g} s is longer than the patient's max trial "
+                f"length {limits.max_trial_s:g} s"
+            )
+        if self.frequency_hz > limits.max_frequency_hz:
+            errors.append(
+                f"stimulation frequency {self.frequency_hz:g} Hz exceeds the patient's limit "
+                f"{limits.max_frequency_hz:g} Hz"
+            )
+        return errors
 
     def engine_config(self) -> EngineConfig:
         if self.mode not in MODES:
@@ -139,6 +180,9 @@ def build_session(
         limits, channel=config.channel, current_mA=config.current_mA,
         frequency_hz=config.frequency_hz,
     )  # fmt: skip
+    problems = config.problems(limits)
+    if problems:
+        raise SessionConfigError(problems)
     engine_config = config.engine_config()
     bank = CandidateBank.from_grid(config.grid)
     engine = EmmilcEngine(bank, engine_config)
