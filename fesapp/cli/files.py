@@ -18,8 +18,6 @@ def read_json(path: str | Path, what: str) -> Any:
         raise UsageError(f"{what} {path} does not exist") from None
     except json.JSONDecodeError as exc:
         raise UsageError(f"{what} {path} is not valid JSON: {exc}") from None
-    except RecursionError:
-        raise UsageError(f"{what} {path} is nested too deeply to be a fesapp file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise UsageError(f"{what} {path} cannot be read: {exc}") from None
     except RecursionError:  # json's decoder recurses once per nesting level

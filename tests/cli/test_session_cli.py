@@ -45,7 +45,8 @@ def test_session_status_completed_with_aborted_trials_aborted_only_when_a_fault_
     monkeypatch.setenv("FESAPP_DEMO_DB", f"sqlite:///{tmp_path}/demo.db")
     argv = ["session", "--mock", "--trials", "2", "--no-ramp", "--fault", "estop@1:0.5"]
     assert main(argv) == 3  # the exit code still tells that a trial was aborted
-    assert "(1 aborted), session completed" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "trials (1 aborted)" in out and "session completed" in out
     assert main([*argv, "--on-fault", "end"]) == 3
     assert "ending the session (--on-fault end)" in capsys.readouterr().out
     assert _statuses(tmp_path / "demo.db") == ["completed", "aborted"]

@@ -19,6 +19,7 @@ def main() -> None:
     runner = setup.build_session(store, actor, patient_id, setup.SessionConfig(realtime=True))
     print(f"SESSION {runner.recorder.session_id} {runner.rig.rt.process.pid}", flush=True)
     runner.calibrate()
+    runner.confirm_map("the test", "the configured map, no ramp")
     runner.start_trial()
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:

@@ -50,6 +50,7 @@ class _StopInsideSample:
 def test_estop_inside_a_sample_is_not_followed_by_that_samples_update(make_runner):
     runner = make_runner()
     runner.calibrate()
+    runner.confirm_map("the test", "the configured map, no ramp")
     runner.fault_plan = _StopInsideSample(at=120)
     emulator = runner.rig.emulator
     summary = runner.run_trial()
@@ -62,6 +63,7 @@ def test_estop_inside_a_sample_is_not_followed_by_that_samples_update(make_runne
 def test_injected_estop_at_the_top_of_a_sample_sends_no_update_after_stop(make_runner):
     runner = make_runner()
     runner.calibrate()
+    runner.confirm_map("the test", "the configured map, no ramp")
     runner.fault_plan = FaultPlan([FaultSpec("estop", 1, 1.5)], runner.settings.period_s)
     emulator = runner.rig.emulator
     summary = runner.run_trial()

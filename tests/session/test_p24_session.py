@@ -19,6 +19,7 @@ def test_a_p24_session_learns_like_a_rehastim2_one(make_runner):
     assert runner.rig.device == "p24" and runner.rig.description["device"] == "p24"
     assert runner.rig.stimulator.device_id == "P24EMU0001"
     runner.calibrate()
+    runner.confirm_map("the test", "the configured map, no ramp")
     for _ in range(5):
         assert runner.run_trial().status == "complete"
     errors = [t.error_intent for t in runner.trials]
@@ -34,6 +35,7 @@ def test_each_fault_gives_the_rehastim2_outcome(kind, make_runner, demo):
     runner = make_runner(device="p24")
     runner.fault_plan = FaultPlan([FaultSpec(kind, 1, 1.5)], runner.settings.period_s)
     runner.calibrate()
+    runner.confirm_map("the test", "the configured map, no ramp")
     emulator = runner.rig.emulator
     summary = runner.run_trial()
     res = summary.result
@@ -68,6 +70,7 @@ def test_each_fault_gives_the_rehastim2_outcome(kind, make_runner, demo):
 def test_software_estop_from_another_thread_stops_a_p24_within_one_period(make_runner):
     runner = make_runner(device="p24")
     runner.calibrate()
+    runner.confirm_map("the test", "the configured map, no ramp")
     emulator = runner.rig.emulator
     pressed: list[float] = []
 
@@ -97,6 +100,7 @@ def test_a_loop_freeze_shorter_than_two_seconds_does_not_stop_a_p24(make_runner)
     no substitute for the hardware e-stop the README asks for."""
     runner = make_runner(device="p24")
     runner.calibrate()
+    runner.confirm_map("the test", "the configured map, no ramp")
     runner.fault_plan = FaultPlan([FaultSpec.parse("loop-freeze@1:1.0")], 0.01)
     t0 = runner.run_trial().result.started_at
     emulator = runner.rig.emulator
@@ -119,6 +123,7 @@ def test_limits_hold_on_the_p24_wire(make_runner, demo):
         repo.set_limits(patient_id, replace(lim, channels=(ChannelLimit(1, 40, 150),)))
     runner = make_runner(device="p24", gain_us=400.0)
     runner.calibrate()
+    runner.confirm_map("the test", "the configured map, no ramp")
     for _ in range(3):
         if runner.state is State.SAFE_STOP:
             runner.rearm()

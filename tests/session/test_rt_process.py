@@ -67,6 +67,7 @@ def test_real_time_session_records_what_the_os_granted(rt_runner, demo):
 
 def test_estop_from_the_application_while_stimulating_no_update_after_stop(rt_runner):
     rt_runner.calibrate()
+    rt_runner.confirm_map("the test", "the configured map, no ramp")
     rt_runner.start_trial()
     _wait_stimulating(rt_runner)
     pressed = time.monotonic()
@@ -82,6 +83,7 @@ def test_estop_from_the_application_while_stimulating_no_update_after_stop(rt_ru
 
 def test_the_process_stops_stimulation_when_the_application_goes_silent(rt_runner):
     rt_runner.calibrate()
+    rt_runner.confirm_map("the test", "the configured map, no ramp")
     rt_runner.start_trial()
     _wait_stimulating(rt_runner)
     silent_from = time.monotonic()
@@ -191,6 +193,7 @@ def _hung_ui(runner):
 
 def test_a_hung_application_does_not_delay_the_loop(rt_runner):
     rt_runner.calibrate()
+    rt_runner.confirm_map("the test", "the configured map, no ramp")
     summary = _hung_ui(rt_runner)
     assert summary.status == "complete", summary.abort_detail
     assert summary.samples == rt_runner.engine.config.N
@@ -202,6 +205,7 @@ def test_the_same_hung_application_stalls_a_loop_in_its_own_process(make_runner)
     runner = make_runner(realtime=True, rt_process=False)
     assert not getattr(runner.rig, "remote", False)
     runner.calibrate()
+    runner.confirm_map("the test", "the configured map, no ramp")
     summary = _hung_ui(runner)
     gaps = summary.result.time[1:] - summary.result.time[:-1]
     assert summary.status == "aborted" or gaps.max() > 0.05
@@ -217,6 +221,7 @@ def test_every_fault_kind_through_the_process_boundary(rt_runner, demo):
         [FaultSpec(kind, i + 1, 1.5) for i, kind in enumerate(order)], PERIOD
     )
     rt_runner.calibrate()
+    rt_runner.confirm_map("the test", "the configured map, no ramp")
     for kind in order:
         if rt_runner.state is State.SAFE_STOP:
             time.sleep(0.6)  # the therapist's pause: the injected 0.5 s dropout is over
@@ -261,6 +266,7 @@ def test_real_serial_driver_to_an_emulator_in_another_process(make_runner, pty_s
     runner = make_runner(realtime=True, mock_stimulator_url=path)
     assert runner.rig.description["stimulator"] == path
     runner.calibrate()
+    runner.confirm_map("the test", "the configured map, no ramp")
     summary = runner.run_trial()
     assert summary.status == "complete", summary.abort_detail
     assert max(p.pulse_width_us for e in emulator.received(START) for p in e.message.pulses) > 0
@@ -284,6 +290,7 @@ def test_a_killed_real_time_process_aborts_the_trial_and_the_device_watchdog_sto
     emulator, path = pty_stimulator
     runner = make_runner(realtime=True, mock_stimulator_url=path)
     runner.calibrate()
+    runner.confirm_map("the test", "the configured map, no ramp")
     runner.start_trial()
     _wait_stimulating(runner)
     assert emulator.stimulating
