@@ -25,6 +25,27 @@ def check_code(code: str) -> str:
     return value
 
 
+_CODE_CHARS = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789-_.")
+
+
+def validate_patient_code(code: str) -> None:
+    """A pseudonym code such as P-017: letters, digits, '-', '_' or '.', no spaces, at most 32
+    characters, with at least one digit (so a name like 'John Smith' is refused).
+    Raises ValueError naming the problem."""
+    if not isinstance(code, str) or not code.strip():
+        raise ValueError("Give a pseudonym code, e.g. P-017.")
+    value = code.strip()
+    if len(value) > 32:
+        raise ValueError("A pseudonym code has at most 32 characters.")
+    if " " in value or not set(value) <= _CODE_CHARS:
+        raise ValueError(
+            "A pseudonym code uses only letters, digits, '-', '_' and '.', without spaces "
+            "(e.g. P-017): never the patient's name."
+        )
+    if not any(ch.isdigit() for ch in value):
+        raise ValueError("A pseudonym code contains a number (e.g. P-017): never a name.")
+
+
 def limits_of(version: LimitsVersion) -> SafetyLimits:
     """The value object of a stored limits version."""
     return SafetyLimits(

@@ -1,10 +1,12 @@
 """The therapist's terminal application: screens over the store, the session runner and reports.
 
-Safety in the UI (safety.md): Space and Escape are the e-stop on every screen (App bindings
-with priority, so no widget can swallow them while a session is live); nothing starts
-stimulation except the explicit trial key in the READY state; leaving the app or a crash puts
-the rig in the safe state and releases it (`safe_state`, called from unmount, from the
-exception handler and from `run_tui`'s finally).
+Safety in the UI (safety.md): while a session is live, Space is the e-stop on every screen (an
+App binding with priority, so no widget, text field or dialog can swallow it), and so is Esc
+while the rig stimulates or calibrates (a hand reaching for "cancel" then means "stop"). With
+no session live, Space and Esc do what they do everywhere else: Space ticks a box or types a
+space, Esc closes a dialog. Nothing starts stimulation except the explicit trial key in READY;
+leaving the app or a crash puts the rig in the safe state and releases it (`safe_state`,
+called from unmount, from the exception handler and from `run_tui`'s finally).
 """
 
 from __future__ import annotations
@@ -15,7 +17,6 @@ from typing import Any, ClassVar
 
 from textual.app import App
 from textual.binding import Binding, BindingType
-from textual.widgets import Input
 
 from fesapp.session.runner import SessionRunner
 from fesapp.session.state import State
@@ -29,8 +30,8 @@ class FesApp(App[None]):
     TITLE = "fesapp"
     ENABLE_COMMAND_PALETTE = False
     BINDINGS: ClassVar[list[BindingType]] = [
-        Binding("space", "estop_space", "E-STOP", priority=True, key_display="Space"),
-        Binding("escape", "estop", "E-STOP", priority=True, show=False),
+        Binding("space", "estop", "E-STOP", priority=True, key_display="Space"),
+        Binding("escape", "estop_escape", "E-STOP", priority=True, show=False),
         Binding("ctrl+q", "quit", "Quit", priority=True),
     ]
 
@@ -98,12 +99,22 @@ class FesApp(App[None]):
                 log.exception("closing the rig")
 
     # --- e-stop -----------------------------------------------------------------------------
-    def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
-        # Space types a space in a text field unless a session is live: then it is the e-stop.
-        typing_text = isinstance(self.focused, Input) and not self.session_live
-        return not (action == "estop_space" and typing_text)
+    @property
+    def stimulating(self) -> bool:
+        """The rig may be stimulating now: a trial or the calibration is running."""
+        runner = self.runner
+        return runner is not None and runner.state in (State.TRIAL, State.CALIBRATION)
 
-    def action_estop_space(self) -> None:
+    def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
+        # False lets the key through to the screen (and hides the e-stop from the footer when
+        # there is nothing to stop): Space ticks the export boxes, Esc closes the dialog.
+        if action == "estop":
+            return self.session_live
+        if action == "estop_escape":
+            return self.stimulating
+        return True
+
+    def action_estop_escape(self) -> None:
         self.action_estop()
 
     def action_estop(self) -> None:

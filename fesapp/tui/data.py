@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fesapp.store import Actor, SafetyLimits, Store, limits_of
+from fesapp.units import deg
 
 
 def when(value: dt.datetime | None) -> str:
@@ -192,7 +193,10 @@ def limits_lines(limits: SafetyLimits | None) -> list[tuple[str, str]]:
     lines += [
         ("Max frequency", f"{limits.max_frequency_hz:g} Hz"),
         ("Max pulse-width change", f"{limits.max_pulse_width_step_us:g} us per sample"),
-        ("Joint-angle window", f"{limits.angle_min_rad:g} .. {limits.angle_max_rad:g} rad"),
+        (
+            "Joint-angle window",
+            f"{deg(limits.angle_min_rad):.0f}° .. {deg(limits.angle_max_rad):.0f}°",
+        ),
         ("Max trial", f"{limits.max_trial_s:g} s"),
         ("Max session", f"{limits.max_session_s:g} s"),
     ]

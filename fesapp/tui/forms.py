@@ -1,7 +1,8 @@
 """Form text -> validated values, with one clear message per bad field (no Textual here).
 
 The screens hand in the raw text of their inputs; everything a clinician can type wrong is
-caught here and named, so the same checks are unit-tested without a terminal.
+caught here and named, so the same checks are unit-tested without a terminal. Angles are typed
+and shown in degrees, converted to the stored radians here.
 """
 
 from __future__ import annotations
@@ -17,8 +18,8 @@ from fesapp.store import ChannelLimit, LimitsError, SafetyLimits
 LIMIT_FIELDS: tuple[tuple[str, str], ...] = (
     ("max_frequency_hz", "Max stimulation frequency [Hz]"),
     ("max_pulse_width_step_us", "Max pulse-width change per sample [us]"),
-    ("angle_min_rad", "Joint-angle window minimum [rad]"),
-    ("angle_max_rad", "Joint-angle window maximum [rad]"),
+    ("angle_min_deg", "Joint-angle window minimum [°]"),
+    ("angle_max_deg", "Joint-angle window maximum [°]"),
     ("max_trial_s", "Max trial length [s]"),
     ("max_session_s", "Max session length [s]"),
 )
@@ -26,6 +27,8 @@ CHANNEL_FIELDS: tuple[tuple[str, str], ...] = (
     ("max_current_ma", "max current [mA]"),
     ("max_pulse_width_us", "max pulse width [us]"),
 )
+DEG_FIELDS = {"angle_min_deg": "angle_min_rad", "angle_max_deg": "angle_max_rad"}
+MIN_TARGET_DEG = 5.0  # a smaller movement is no exercise (and 0 is no movement at all)
 MAX_BANK_SIZE = 5000  # a bigger bank makes the between-trial update too slow for a session
 
 
@@ -72,13 +75,82 @@ def limits_form_values(limits: SafetyLimits | None) -> dict[str, str]:
         for name, _ in CHANNEL_FIELDS:
             values[channel_key(number_, name)] = "" if ch is None else f"{getattr(ch, name):g}"
     for name, _ in LIMIT_FIELDS:
-        values[name] = "" if limits is None else f"{getattr(limits, name):g}"
+        if limits is None:
+            values[name] = ""
+        elif name in DEG_FIELDS:
+            values[name] = f"{math.degrees(getattr(limits, DEG_FIELDS[name])):.4g}"
+        else:
+            values[name] = f"{getattr(limits, name):g}"
     return values
 
 
-def limits_from_form(values: Mapping[str, str], channels: tuple[int, ...]) -> SafetyLimits:
+def _scalar(name: str, value: float) -> tuple[str, float]:
+    """A form field's value as the SafetyLimits field (degrees -> radians)."""
+    if name in DEG_FIELDS:
+        return DEG_FIELDS[name], math.radians(value)
+    return name, value
+
+
+def limits_problems(
+    values: Mapping[str, str], channels: tuple[int, ...], baseline: SafetyLimits
+) -> list[FormError]:
+    """Every bad field of the editor at once (the store's validation names only the first).
+
+    Each typed value is checked alone against `baseline` (a valid set: the current limits), so
+    every field gets its own message; a cross-field problem left over is reported last."""
+    problems: list[FormError] = []
+    parsed: dict[str, float] = {}
+    labels = {channel_key(ch, n): f"channel {ch} {label}" for ch in channels
+              for n, label in CHANNEL_FIELDS}  # fmt: skip
+    labels |= dict(LIMIT_FIELDS)
+    for key, label in labels.items():
+        try:
+            parsed[key] = number(key, label.split(" [")[0], values[key])
+        except FormError as exc:
+            problems.append(exc)
+    lo, hi = parsed.get("angle_min_deg"), parsed.get("angle_max_deg")
+    if lo is not None and hi is not None and not lo < hi:
+        problems.append(
+            FormError(
+                "angle_min_deg",
+                f"Joint-angle window minimum {lo:g}° must be below its maximum {hi:g}°",
+            )
+        )
+        parsed.pop("angle_min_deg")
+    for key, value in parsed.items():
+        try:
+            _with(baseline, key, value)
+        except LimitsError as exc:
+            problems.append(FormError(key, str(exc)))
+    if not problems:
+        try:
+            limits_from_form(values, channels, baseline)
+        except (FormError, LimitsError) as exc:
+            problems.append(FormError(getattr(exc, "field", "") or "", str(exc)))
+    return problems
+
+
+def _with(baseline: SafetyLimits, key: str, value: float) -> SafetyLimits:
+    """`baseline` with one form field changed (validated as a whole on construction)."""
+    from dataclasses import replace
+
+    if key.startswith("ch"):
+        ch_text, name = key[2:].split(".", 1)
+        ch = int(ch_text)
+        chans = [c for c in baseline.channels if c.channel != ch]
+        old = next((c for c in baseline.channels if c.channel == ch), baseline.channels[0])
+        chans.append(replace(old, channel=ch, **{name: value}))
+        return replace(baseline, channels=tuple(chans))
+    field, converted = _scalar(key, value)
+    return replace(baseline, **{field: converted})
+
+
+def limits_from_form(
+    values: Mapping[str, str], channels: tuple[int, ...], baseline: SafetyLimits | None = None
+) -> SafetyLimits:
     """SafetyLimits from the editor's text; FormError for text, LimitsError (from the store's
-    own validation against the device limits) for values out of range."""
+    own validation against the device limits) for values out of range. An angle left as shown
+    for `baseline` keeps its exact stored radians (the degrees shown are rounded)."""
     chans = []
     for ch in channels:
         current = number(
@@ -92,7 +164,18 @@ def limits_from_form(values: Mapping[str, str], channels: tuple[int, ...]) -> Sa
             values[channel_key(ch, "max_pulse_width_us")],
         )
         chans.append(ChannelLimit(ch, current, width))
-    scalars = {name: number(name, label, values[name]) for name, label in LIMIT_FIELDS}
+    scalars = dict(_scalar(name, number(name, label, values[name])) for name, label in LIMIT_FIELDS)
+    lo, hi = (number(n, n, values[n]) for n in DEG_FIELDS)
+    if not lo < hi:
+        raise FormError(
+            "angle_min_deg",
+            f"Joint-angle window minimum {lo:g}° must be below its maximum {hi:g}°",
+        )
+    if baseline is not None:
+        shown = limits_form_values(baseline)
+        for name, field in DEG_FIELDS.items():
+            if values[name].strip() == shown[name]:
+                scalars[field] = getattr(baseline, field)
     return SafetyLimits(channels=tuple(chans), **scalars)
 
 
@@ -100,7 +183,7 @@ def limits_from_form(values: Mapping[str, str], channels: tuple[int, ...]) -> Sa
 class SessionForm:
     """The new-session screen's text inputs (defaults: the paper's task and preset)."""
 
-    target_rad: str = "2.0"
+    target_deg: str = "114.6"  # the paper's 2.0 rad
     durations_s: str = "2.2 2.6 3.0 3.4 3.8"
     bank: str = "paper"  # "paper" | "custom"
     zeta: str = "0.4 0.7 1.0 1.3 1.6"
@@ -169,13 +252,21 @@ def session_config_from_form(
     """A SessionConfig the patient's limits allow, or FormError naming the first bad input."""
     if limits is None:
         raise FormError("limits", "This patient has no safety limits yet: an admin must set them")
-    target = number("target_rad", "Target angle", form.target_rad)
-    if not limits.angle_min_rad < target < limits.angle_max_rad:
+    target_deg = number("target_deg", "Target angle", form.target_deg)
+    lo, hi = math.degrees(limits.angle_min_rad), math.degrees(limits.angle_max_rad)
+    if not lo < target_deg < hi:
         raise FormError(
-            "target_rad",
-            f"Target angle {target:g} rad is outside the patient's joint-angle window "
-            f"{limits.angle_min_rad:g}..{limits.angle_max_rad:g} rad",
+            "target_deg",
+            f"Target angle {target_deg:g}° is outside the patient's joint-angle window "
+            f"{lo:.0f}°..{hi:.0f}°",
         )
+    if target_deg < MIN_TARGET_DEG:
+        raise FormError(
+            "target_deg",
+            f"Target angle {target_deg:g}° is too small: the movement must be at least "
+            f"{MIN_TARGET_DEG:g}°",
+        )
+    target = math.radians(target_deg)
     grid = grid_from_form(form)
     Q = number("Q", "Q", form.Q)
     if Q <= 0:
@@ -244,6 +335,7 @@ __all__ = [
     "grid_from_form",
     "limits_form_values",
     "limits_from_form",
+    "limits_problems",
     "number",
     "number_list",
     "session_config_from_form",

@@ -143,12 +143,12 @@ async def test_new_session_form_names_a_bad_value_and_tests_the_mock_rig(make_ap
         await pilot.pause()
         screen = app.screen
         assert isinstance(screen, NewSessionScreen)
-        screen.query_one("#f-target_rad", Input).value = "3"  # outside the window -0.35..2.6
+        screen.query_one("#f-target_deg", Input).value = "170"  # outside the window -20..149°
         await pilot.press("ctrl+s")
         await pilot.pause()
         message = str(screen.query_one("#session-message").render())
         assert "outside the patient's joint-angle window" in message
-        assert app.focused is screen.query_one("#f-target_rad")
+        assert app.focused is screen.query_one("#f-target_deg")
         assert app.runner is None  # nothing built, nothing connected
         await pilot.press("ctrl+t")
         await app.workers.wait_for_complete()

@@ -22,7 +22,10 @@ from fesapp.tui.forms import (
 def test_limits_round_trip_through_the_form():
     values = limits_form_values(DEMO_LIMITS)
     assert values["ch1.max_current_ma"] == "40"
-    assert limits_from_form(values, (1,)) == DEMO_LIMITS
+    assert values["angle_min_deg"] == "-20.05"  # shown in degrees
+    assert limits_from_form(values, (1,), DEMO_LIMITS) == DEMO_LIMITS  # exact radians kept
+    typed = limits_from_form(values | {"angle_max_deg": "120"}, (1,), DEMO_LIMITS)
+    assert typed.angle_max_rad == pytest.approx(2.0944, abs=1e-4)
 
 
 @pytest.mark.parametrize(
@@ -32,7 +35,7 @@ def test_limits_round_trip_through_the_form():
         ("ch1.max_current_ma", "131", LimitsError, "outside the device range 0-130 mA"),
         ("ch1.max_pulse_width_us", "10", LimitsError, "0, or 20-500 us"),
         ("max_frequency_hz", "60", LimitsError, "outside the device range 1-50 Hz"),
-        ("angle_min_rad", "3", LimitsError, "must be below its maximum"),
+        ("angle_min_deg", "170", FormError, "must be below its maximum"),
         ("max_trial_s", "nan", FormError, "must be a finite number"),
         ("max_session_s", "5", LimitsError, "at least the max trial length"),
     ],
@@ -53,7 +56,8 @@ def test_default_session_form_gives_the_paper_task():
 @pytest.mark.parametrize(
     ("change", "field", "message"),
     [
-        ({"target_rad": "2.8"}, "target_rad", "outside the patient's joint-angle window"),
+        ({"target_deg": "160"}, "target_deg", "outside the patient's joint-angle window"),
+        ({"target_deg": "0"}, "target_deg", "too small"),
         ({"durations_s": "2.2, 5"}, "durations_s", "outside the trial"),
         ({"durations_s": ""}, "durations_s", "at least one value"),
         ({"Q": "0"}, "Q", "above 0"),

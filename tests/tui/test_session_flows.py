@@ -31,8 +31,14 @@ async def open_live_session(pilot):
 
 
 async def calibrate(pilot, runner):
+    """C: the voluntary trial 0 and then the stimulation ramp, until T works."""
     await pilot.press("c")
-    await until(pilot, lambda: runner.state is State.READY and len(runner.trials) == 1)
+    screen = pilot.app.screen
+    await until(
+        pilot,
+        lambda: runner.state is State.READY and not screen.busy and screen.ramp_done,
+        what="calibrated (voluntary trial and ramp)",
+    )
     await pilot.pause()
 
 

@@ -1,4 +1,5 @@
-"""A yes/no question that only an explicit Y answers (Escape and Space stay the e-stop)."""
+"""A yes/no question that only an explicit Y answers; N or Esc answer no (while the rig
+stimulates, Esc and Space are the app's e-stop instead, and the question stays open)."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ class ConfirmScreen(ModalScreen[bool]):
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("y", "answer(True)", "Yes"),
         Binding("n", "answer(False)", "No"),
+        Binding("escape", "answer(False)", "No", show=False),
     ]
 
     def __init__(self, question: str, yes: str = "Yes (Y)", no: str = "No (N)") -> None:

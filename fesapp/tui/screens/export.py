@@ -35,6 +35,7 @@ class ExportScreen(ModalScreen[list[Path] | None]):
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("ctrl+s", "export", "Export"),
         Binding("ctrl+b", "close", "Close"),
+        Binding("escape", "close", "Close", show=False),
     ]
 
     def __init__(self, session_id: int) -> None:

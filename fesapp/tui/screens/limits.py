@@ -1,4 +1,8 @@
-"""The safety-limits editor: admins edit, everyone else reads. Saving makes a new version."""
+"""The safety-limits editor: admins edit, everyone else reads. Saving makes a new version.
+
+Every bad field is named at once (each next to its input's label, the first one focused);
+leaving with unsaved edits asks whether to drop them. Angles are in degrees.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +14,7 @@ from textual.containers import Grid, Horizontal, VerticalScroll
 from textual.screen import Screen
 from textual.widgets import Button, Footer, Input, Static
 
+from fesapp.demo import DEMO_LIMITS
 from fesapp.store import LimitsError, StoreError
 from fesapp.tui import data
 from fesapp.tui.forms import (
@@ -19,7 +24,9 @@ from fesapp.tui.forms import (
     channel_key,
     limits_form_values,
     limits_from_form,
+    limits_problems,
 )
+from fesapp.tui.screens.confirm import ConfirmScreen
 from fesapp.tui.widgets.topbar import TopBar
 
 
@@ -44,6 +51,7 @@ class LimitsScreen(Screen[None]):
         )
         yield TopBar("Safety limits")
         values = limits_form_values(self.limits)
+        self.saved_values = values
         self.channels = tuple(c.channel for c in self.limits.channels) if self.limits else (1,)
         with VerticalScroll(classes="page"):
             yield Static(f"Safety limits of patient [b]{self.code}[/b]", classes="heading")
@@ -62,6 +70,10 @@ class LimitsScreen(Screen[None]):
                 for name, label in LIMIT_FIELDS:
                     yield Static(label, classes="label", markup=False)
                     yield Input(values[name], id=_input_id(name), disabled=not editable)
+            yield Static(
+                "Device ranges: current 0-130 mA, pulse width 0 or 20-500 us, frequency 1-50 Hz.",
+                classes="hint",
+            )
             yield Static("", id="limits-message")
             if editable:
                 with Horizontal(classes="buttons"):
@@ -84,13 +96,25 @@ class LimitsScreen(Screen[None]):
 
     def action_save(self) -> None:
         message = self.query_one("#limits-message", Static)
+        values = self.values()
+        problems = limits_problems(values, self.channels, self.limits or DEMO_LIMITS)
+        for inp in self.query(Input):
+            inp.remove_class("-invalid")
+        if problems:
+            lines = "\n".join(f"  • {p}" for p in problems)
+            count = "1 problem" if len(problems) == 1 else f"{len(problems)} problems"
+            message.update(f"[b red]Not saved ({count}):[/]\n{lines}")
+            for p in problems:
+                if self.query("#" + _input_id(p.field)):
+                    self.query_one("#" + _input_id(p.field), Input).add_class("-invalid")
+            first = problems[0].field
+            if self.query("#" + _input_id(first)):
+                self.query_one("#" + _input_id(first), Input).focus()
+            return
         try:
-            limits = limits_from_form(self.values(), self.channels)
-        except (FormError, LimitsError) as exc:
+            limits = limits_from_form(values, self.channels, self.limits)
+        except (FormError, LimitsError) as exc:  # limits_problems already caught these
             message.update(f"[b red]Not saved:[/] {exc}")
-            field = getattr(exc, "field", None)
-            if field:
-                self.query_one("#" + _input_id(field), Input).focus()
             return
         try:
             version = data.save_limits(self.app.store, self.app.actor, self.patient_id, limits)
@@ -98,8 +122,29 @@ class LimitsScreen(Screen[None]):
             message.update(f"[b red]Not saved:[/] {exc}")
             return
         self.limits = limits
+        self.saved_values = values
         message.update(f"Saved as version {version}.")
         self.notify(f"Limits saved as version {version}.")
 
+    def unsaved(self) -> bool:
+        return self.values() != self.saved_values
+
     def action_back(self) -> None:
-        self.app.pop_screen()
+        if not self.unsaved():
+            self.app.pop_screen()
+            return
+
+        def answer(drop: bool | None) -> None:
+            if drop:
+                self.app.pop_screen()
+            else:
+                self.notify("Your edits are kept: Ctrl+S saves them as a new version.")
+
+        self.app.push_screen(
+            ConfirmScreen(
+                "The limits were edited but not saved. Leave and drop the edits?",
+                "Drop edits and leave (Y)",
+                "Keep editing (N)",
+            ),
+            answer,
+        )

@@ -1,10 +1,11 @@
 """The live session: state banner, trial keys, live plots, the selected model, the trials.
 
-Keys (each only in the state where it makes sense; the footer greys out the others):
-C calibration (trial 0, voluntary only, no stimulation; again if it was stopped) · T the next
-stimulated trial (READY and calibrated only, never automatic) · R re-arm after a safe stop
-(asks first) · E end the session (asks first). Space/Escape (the app's e-stop) work here as
-everywhere.
+Keys (each only in the state where it makes sense; the footer shows only the keys that work
+now, and a key pressed at the wrong time says why): C calibration (the voluntary-only trial 0,
+then the stimulation ramp that calibrates the map, as headless sessions do; after a stop, what
+is left of it) · T the next stimulated trial (READY and calibrated only, never automatic) ·
+R re-arm after a safe stop (asks first) · E end the session (asks first). Space is the e-stop
+here as on every screen (Esc too while stimulating).
 """
 
 from __future__ import annotations
@@ -21,13 +22,26 @@ from textual.message import Message
 from textual.screen import Screen
 from textual.widgets import DataTable, Footer, Static
 
+from fesapp.session.calibration import RampResult
 from fesapp.session.runner import SessionRunner, TrialSummary
 from fesapp.session.setup import SessionConfig
 from fesapp.session.state import State, TransitionError
 from fesapp.tui.screens.confirm import ConfirmScreen
+from fesapp.tui.screens.live_text import (
+    TRIAL_COLUMNS,
+    Progress,
+    guidance,
+    model_text,
+    ramp_text,
+    refusal,
+    stop_text,
+    trial_cells,
+    trial_progress,
+)
 from fesapp.tui.widgets.banner import StateBanner
 from fesapp.tui.widgets.plot import LinePlot
 from fesapp.tui.widgets.topbar import TopBar
+from fesapp.units import deg, deg_array
 
 POLL_S = 0.1  # live plots at 10 Hz: plenty for a 4 s movement, cheap for the UI
 
@@ -40,28 +54,18 @@ class RunnerEvent(Message):
         self.kind, self.data = kind, data
 
 
-def model_text(summary: TrialSummary | None) -> str:
-    if summary is None or summary.update is None:
-        return "Selected model: none yet (after the first complete trial)"
-    p = summary.update.params
-    switched = "  [b yellow]switched[/]" if summary.update.switched else ""
-    return (
-        f"Selected model (after trial {summary.index}){switched}\n"
-        f"ζ {p.zeta:g}   ω {p.omega:g} rad/s   k {p.k:g}   T {p.T} samples"
-    )
-
-
 class LiveSessionScreen(Screen[None]):
     # A held key auto-repeats: T pressed within this time after the state became READY (or a
     # trial was refused) is taken for the repeat of the previous press, not a new decision.
     REPEAT_GUARD_S: ClassVar[float] = 1.0
 
     BINDINGS: ClassVar[list[BindingType]] = [
-        Binding("c", "calibrate", "Calibrate (trial 0)"),
+        Binding("c", "calibrate", "Calibrate"),
         Binding("t", "trial", "Start trial"),
         Binding("r", "rearm", "Re-arm"),
         Binding("e", "end", "End session"),
     ]
+    KEYS: ClassVar[dict[str, str]] = {"c": "calibrate", "t": "trial", "r": "rearm", "e": "end"}
 
     def __init__(self, patient_id: int, code: str, config: SessionConfig) -> None:
         super().__init__()
@@ -69,12 +73,19 @@ class LiveSessionScreen(Screen[None]):
         self.busy = False  # calibration, re-arm or end in a worker
         self.shown_trials = 0
         self.ready_since = time.monotonic()
+        self.ramp: RampResult | None = None
+        self.ramp_done = False
+        self.ramp_aborted = False
 
     @property
     def runner(self) -> SessionRunner:
         runner = self.app.runner
         assert runner is not None, "the live screen needs a runner"
         return runner
+
+    @property
+    def period_s(self) -> float:
+        return self.config.Ts
 
     def compose(self) -> ComposeResult:
         runner = self.runner
@@ -84,7 +95,8 @@ class LiveSessionScreen(Screen[None]):
         yield Static(
             f"Patient [b]{self.code}[/b] · session {runner.recorder.session_id} · "
             f"{self.config.mode} mode · {len(runner.engine.bank)} candidate models · "
-            f"channel {self.config.channel}, {self.config.current_mA} mA",
+            f"channel {self.config.channel}, {self.config.current_mA} mA · "
+            f"trial {self.config.N * self.config.Ts:g} s",
             id="session-info",
         )
         yield StateBanner(id="banner")
@@ -93,8 +105,8 @@ class LiveSessionScreen(Screen[None]):
                 yield LinePlot(
                     "Elbow angle",
                     ("reference", "angle"),
-                    (limits.angle_min_rad, limits.angle_max_rad),
-                    unit="rad",
+                    (round(deg(limits.angle_min_rad)), round(deg(limits.angle_max_rad))),
+                    unit="°",
                     id="angle-plot",
                 )
                 yield LinePlot(
@@ -106,17 +118,18 @@ class LiveSessionScreen(Screen[None]):
                     id="stim-plot",
                 )
             with Vertical(id="model-panel"):
-                yield Static(model_text(None), id="model")
-                yield Static("[b]Five lowest residuals[/b]")
+                yield Static(model_text(None, self.period_s), id="model")
+                yield Static(ramp_text(None), id="ramp")
+                yield Static("[b]Five best-fitting models[/b] (lowest residual)")
                 yield DataTable(id="residuals", cursor_type="none")
         yield DataTable(id="trials", cursor_type="none", zebra_stripes=True)
         yield Footer()
 
     def on_mount(self) -> None:
-        self.query_one("#residuals", DataTable).add_columns("residual", "ζ", "ω", "k", "T")
-        self.query_one("#trials", DataTable).add_columns(
-            "Trial", "Status", "‖e‖ ref", "‖e‖ intent", "Switch", "Model ζ/ω/k/T", "Note"
+        self.query_one("#residuals", DataTable).add_columns(
+            "residual", "ζ", "ω [rad/s]", "k", "T [s]"
         )
+        self.query_one("#trials", DataTable).add_columns(*TRIAL_COLUMNS)
         self.runner.listeners.append(self._listener)
         self.set_interval(POLL_S, self.poll)
         self.poll()
@@ -131,38 +144,64 @@ class LiveSessionScreen(Screen[None]):
         self.post_message(RunnerEvent(kind, data))
 
     # --- keys -------------------------------------------------------------------------------
-    def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
+    def progress(self) -> Progress | None:
         runner = self.app.runner
         if runner is None:
             return None
-        state, free = runner.state, not self.busy
-        calibrated = runner.last_update is not None  # a complete trial was learnt from
-        allowed = {
-            "calibrate": state in (State.SETUP, State.READY) and not calibrated,
-            "trial": state is State.READY and calibrated,
-            "rearm": state is State.SAFE_STOP,
-            "end": state in (State.SETUP, State.READY, State.SAFE_STOP),
-        }.get(action, True)
-        return True if allowed and free else None
+        voluntary = runner.last_update is not None  # a complete trial was learnt from
+        return Progress(runner.state, voluntary, self.ramp_done, self.busy)
+
+    def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
+        if action not in self.KEYS.values():
+            return True
+        progress = self.progress()
+        # False hides the key from the footer: it shows only the keys that work now.
+        return progress is not None and refusal(action, progress) is None
+
+    def on_key(self, event) -> None:
+        # A session key pressed when it does not work: say why instead of doing nothing.
+        action = self.KEYS.get(event.key)
+        progress = self.progress()
+        if action is None or progress is None:
+            return
+        why = refusal(action, progress)
+        if why is not None:
+            event.stop()
+            self.notify(why, severity="warning", timeout=4)
 
     def action_calibrate(self) -> None:
         self.busy = True
         self.refresh_bindings()
-        self.calibrate()
+        self.poll()
+        self.calibrate(run_voluntary=self.runner.last_update is None)
 
     @work(thread=True, exclusive=True, exit_on_error=False, group="session")
-    def calibrate(self) -> None:
+    def calibrate(self, run_voluntary: bool) -> None:
+        """The calibration as headless sessions run it: the voluntary-only trial 0, then (when
+        it completed) the slow stimulation ramp that calibrates the stimulation map."""
+        runner = self.runner
         try:
-            self.runner.calibrate()
+            if run_voluntary:
+                runner.calibrate()
+            if runner.state is State.READY:
+                ramp = runner.calibrate_ramp()
+                aborted = runner.state is State.SAFE_STOP
+                self.app.call_from_thread(self._ramp_finished, ramp, aborted)
         except Exception as exc:
             self.post_message(RunnerEvent("error", {"message": str(exc)}))
         finally:
             self.app.call_from_thread(self._not_busy)
 
+    def _ramp_finished(self, ramp: RampResult, aborted: bool) -> None:
+        self.ramp, self.ramp_done, self.ramp_aborted = ramp, not aborted, aborted
+        self.query_one("#ramp", Static).update(ramp_text(ramp, aborted))
+        if not aborted and ramp.target_us is None:
+            self.notify(ramp_text(ramp), severity="warning", timeout=10)
+
     def action_trial(self) -> None:
         if time.monotonic() - self.ready_since < self.REPEAT_GUARD_S:
             self.ready_since = time.monotonic()  # keep ignoring while the key repeats
-            self.notify("The last trial has just ended: press T again to start the next one.")
+            self.notify("The last step has just ended: press T again to start the next trial.")
             return
         try:
             self.runner.start_trial()  # its own thread; results come as listener events
@@ -225,6 +264,7 @@ class LiveSessionScreen(Screen[None]):
 
     def _not_busy(self) -> None:
         self.busy = False
+        self.refresh_bindings()
         self.poll()
 
     # --- updates ----------------------------------------------------------------------------
@@ -243,42 +283,73 @@ class LiveSessionScreen(Screen[None]):
                 self.ready_since = time.monotonic()
             banner.state = runner.state
             self.refresh_bindings()
-        banner.detail = self._detail(runner)
+        progress = self.progress()
+        assert progress is not None
+        banner.hint = guidance(progress)
         live = runner.live()
+        banner.detail = self._detail(runner, live)
         if live is not None:
-            self._plot(live["reference"], live["angle"], live["pulse_us"], len(live["time"]))
+            self._plot_live(runner, live)
         if len(runner.trials) != self.shown_trials:
-            self._show_trials(runner.trials[self.shown_trials :])
+            new = runner.trials[self.shown_trials :]
             self.shown_trials = len(runner.trials)
+            self._show_trials(new)
 
-    def _detail(self, runner: SessionRunner) -> str:
-        if runner.state is State.SAFE_STOP and runner.trials:
+    def _detail(self, runner: SessionRunner, live: dict[str, np.ndarray] | None) -> str:
+        state = runner.state
+        if live is not None and state in (State.TRIAL, State.CALIBRATION):
+            n = len(live["time"])
+            if state is State.TRIAL:
+                what = f"trial {runner.next_trial_index}"
+                return trial_progress(what, n, self.config.N, self.period_s)
+            if runner.last_update is None:
+                return trial_progress("voluntary trial 0", n, self.config.N, self.period_s)
+            pulse = int(live["pulse_us"][-1, 0]) if n else 0
+            ramp = trial_progress("stimulation ramp", n, None, self.period_s)
+            return f"{ramp}, pulse width {pulse} us (ends at the target movement)"
+        if state is State.SAFE_STOP and runner.trials:
             last = runner.trials[-1]
             if last.abort_kind:
-                return f"trial {last.index} stopped: {last.abort_kind} ({last.abort_detail})"
-        if runner.state is State.READY:
-            if runner.last_update is None:
-                return "not calibrated: C runs the voluntary-only trial first"
+                return stop_text(last)
+        if state is State.SAFE_STOP and self.ramp_aborted:
+            return "The stimulation ramp was stopped; re-arm (R), then C runs it again."
+        if state is State.READY and runner.last_update is not None and self.ramp_done:
             return f"next: trial {runner.next_trial_index}"
         return ""
 
-    def _plot(self, reference, angle, pulse, _n: int) -> None:
-        N = self.runner.engine.config.N
-        ref = np.asarray(reference)[:, 0] if np.ndim(reference) == 2 else reference
-        self.query_one("#angle-plot", LinePlot).set_data([ref[: len(angle)], angle[:, 0]], N)
-        self.query_one("#stim-plot", LinePlot).set_data([np.asarray(pulse)[:, 0]], N)
+    def _plot_live(self, runner: SessionRunner, live: dict[str, np.ndarray]) -> None:
+        """The running trial: its whole reference from the start, the angle so far."""
+        N = self.config.N
+        if runner.state is State.TRIAL and runner.last_update is not None:
+            reference = runner.last_update.reference  # what this trial tracks, all of it
+        else:
+            reference = live["reference"]
+        n = len(live["time"])
+        if runner.state is State.CALIBRATION and runner.last_update is not None:
+            N = max(n, int(runner.limits.max_trial_s / self.period_s) - 1)  # the ramp
+        self._plot(reference, live["angle"], live["pulse_us"], N)
+
+    def _plot(self, reference, angle, pulse, length: int) -> None:
+        ref = np.asarray(reference)
+        ref = ref[:, 0] if ref.ndim == 2 else ref
+        angle = np.asarray(angle)
+        angle = angle[:, 0] if angle.ndim == 2 else angle
+        self.query_one("#angle-plot", LinePlot).set_data([deg_array(ref), deg_array(angle)], length)
+        self.query_one("#stim-plot", LinePlot).set_data([np.asarray(pulse)[:, 0]], length)
 
     def _show_trials(self, summaries: list[TrialSummary]) -> None:
         table = self.query_one("#trials", DataTable)
         for s in summaries:
-            table.add_row(*trial_cells(s))
+            table.add_row(*trial_cells(s, self.period_s))
             table.move_cursor(row=table.row_count - 1)
         last = summaries[-1]
         r = last.result
-        self._plot(r.reference, r.angle, r.pulse_us, r.samples)
+        self._plot(r.reference, r.angle, r.pulse_us, self.config.N)
         if last.update is not None:
-            self.query_one("#model", Static).update(model_text(last))
+            self.query_one("#model", Static).update(model_text(last, self.period_s))
             self._show_residuals(last)
+        if last.abort_kind:
+            self.notify(stop_text(last), title="Trial stopped", severity="error", timeout=15)
 
     def _show_residuals(self, summary: TrialSummary) -> None:
         table = self.query_one("#residuals", DataTable)
@@ -292,22 +363,5 @@ class LiveSessionScreen(Screen[None]):
                 f"{p.zeta:g}",
                 f"{p.omega:g}",
                 f"{p.k:g}",
-                str(p.T),
+                f"{p.T * self.period_s:.2f}",
             )
-
-
-def trial_cells(s: TrialSummary) -> tuple[str, ...]:
-    u = s.update
-    model = "" if u is None else f"{u.params.zeta:g}/{u.params.omega:g}/{u.params.k:g}/{u.params.T}"
-    note = "voluntary only" if s.index == 0 else ""
-    if s.abort_kind:
-        note = f"{s.abort_kind}: {s.abort_detail}"
-    return (
-        str(s.index),
-        s.status,
-        "" if u is None else f"{u.error_reference:.3f}",
-        "" if s.error_intent is None else f"{s.error_intent:.3f}",
-        "yes" if u is not None and u.switched else "",
-        model,
-        note,
-    )

@@ -32,8 +32,8 @@ from fesapp.tui.forms import FormError, SessionForm, session_config_from_form
 from fesapp.tui.widgets.topbar import TopBar
 
 TEXT_FIELDS: tuple[tuple[str, str], ...] = (
-    ("target_rad", "Target angle [rad]"),
-    ("durations_s", "Durations [s] (T axis)"),
+    ("target_deg", "Target angle [°] (elbow extension)"),
+    ("durations_s", "Movement durations T [s]"),
     ("Q", "Q (tracking weight)"),
     ("dwell", "Dwell [trials]"),
     ("current_mA", "Current [mA]"),
@@ -106,6 +106,10 @@ class NewSessionScreen(Screen[None]):
                 yield Button("Test connection (Ctrl+T)", id="test")
                 yield Button("Build session (Ctrl+S)", id="start", variant="primary")
         yield Footer()
+
+    def on_mount(self) -> None:
+        # Typing starts in the first field: nothing typed is dropped, Ctrl+S builds what is shown.
+        self.query_one(f"#f-{TEXT_FIELDS[0][0]}", Input).focus()
 
     def _choice(self, name: str, value: str) -> RadioSet:
         options = CHOICES[name]

@@ -11,6 +11,7 @@ from textual.screen import ModalScreen, Screen
 from textual.widgets import Button, DataTable, Footer, Input, Static
 
 from fesapp.store import StoreError
+from fesapp.store.patients import validate_patient_code
 from fesapp.tui import data
 from fesapp.tui.widgets.topbar import TopBar
 
@@ -18,7 +19,10 @@ from fesapp.tui.widgets.topbar import TopBar
 class NewPatientScreen(ModalScreen[int | None]):
     """Ask for the pseudonym code (no names here: codes only)."""
 
-    BINDINGS: ClassVar[list[BindingType]] = [Binding("ctrl+b", "cancel", "Cancel")]
+    BINDINGS: ClassVar[list[BindingType]] = [
+        Binding("ctrl+b", "cancel", "Cancel"),
+        Binding("escape", "cancel", "Cancel", show=False),
+    ]
 
     def compose(self) -> ComposeResult:
         with Vertical(id="new-patient-box", classes="dialog"):
@@ -28,6 +32,9 @@ class NewPatientScreen(ModalScreen[int | None]):
             with Horizontal(classes="buttons"):
                 yield Button("Create", id="create", variant="primary")
                 yield Button("Cancel", id="cancel")
+
+    def on_mount(self) -> None:
+        self.query_one("#code", Input).focus()
 
     def on_input_submitted(self) -> None:
         self.create()
@@ -44,6 +51,7 @@ class NewPatientScreen(ModalScreen[int | None]):
     def create(self) -> None:
         code = self.query_one("#code", Input).value
         try:
+            validate_patient_code(code)
             patient_id = data.create_patient(self.app.store, self.app.actor, code)
         except (StoreError, ValueError) as exc:
             self.query_one("#new-patient-message", Static).update(str(exc))

@@ -11,8 +11,8 @@ from fesapp.session.state import State
 BANNER: dict[State, tuple[str, str, str]] = {
     State.SETUP: ("NOT CALIBRATED", "C: voluntary-only trial 0 (no stimulation)", "setup"),
     State.CALIBRATION: ("CALIBRATING", "voluntary only, no stimulation", "calibration"),
-    State.READY: ("READY", "T: start the next trial", "ready"),
-    State.TRIAL: ("STIMULATING", "Space or Esc: E-STOP", "stimulating"),
+    State.READY: ("READY", "", "ready"),  # the screen says which key works (calibrated?)
+    State.TRIAL: ("STIMULATING", "Space: E-STOP", "stimulating"),
     State.RESET_INTERVAL: ("RESET INTERVAL", "no stimulation, learning from the trial", "reset"),
     State.SAFE_STOP: ("SAFE STOP", "stimulation stopped · R: re-arm", "safe-stop"),
     State.ENDED: ("SESSION ENDED", "no stimulation", "ended"),
@@ -24,9 +24,11 @@ class StateBanner(Static):
 
     state: reactive[State] = reactive(State.SETUP)
     detail: reactive[str] = reactive("")
+    hint: reactive[str] = reactive("")  # the screen's key guidance; the state's default if ""
 
     def render(self) -> str:
-        headline, hint, _ = BANNER[self.state]
+        headline, default, _ = BANNER[self.state]
+        hint = self.hint or default
         extra = f"\n{self.detail}" if self.detail else ""
         return f"[b]{headline}[/b]\n{hint}{extra}"
 

@@ -1,0 +1,158 @@
+"""What the live screen says, as plain functions of the runner's values (no widgets here).
+
+Angles in degrees, errors as RMS degrees, durations in seconds, the model as ζ/ω/k/T; key
+guidance that names only keys that work in the current state.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from fesapp.session.calibration import RampResult
+from fesapp.session.runner import TrialSummary
+from fesapp.session.state import State
+from fesapp.units import fmt_rms_deg, model_params_text, seconds
+from fesapp.wording import abort_sentence, next_step
+
+
+@dataclass(frozen=True)
+class Progress:
+    """Where the session stands, for the key checks and the banner."""
+
+    state: State
+    voluntary_done: bool  # a complete voluntary-only trial 0 was learnt from
+    ramp_done: bool  # the stimulation ramp finished (map calibrated or default kept)
+    busy: bool  # a worker (calibration, re-arm, end) is running
+
+    @property
+    def calibrated(self) -> bool:
+        return self.voluntary_done and self.ramp_done
+
+
+def refusal(action: str, p: Progress) -> str | None:
+    """Why a live-screen key does nothing now (None: it works)."""
+    if p.busy and action in ("calibrate", "trial", "rearm", "end"):
+        return "Wait: the calibration, re-arm or end in progress must finish first."
+    s = p.state
+    if s in (State.TRIAL, State.CALIBRATION) and action in ("calibrate", "trial", "rearm", "end"):
+        return "Stimulation or calibration is running: Space stops it."
+    if s is State.RESET_INTERVAL and action in ("calibrate", "trial", "rearm", "end"):
+        return "Learning from the last trial: a moment."
+    if action == "calibrate":
+        if s is State.SAFE_STOP:
+            return "Safe stop: press R to re-arm first."
+        if p.calibrated:
+            return "Already calibrated: T starts the next trial."
+        return None
+    if action == "trial":
+        if s is State.SAFE_STOP:
+            return "Safe stop: press R to re-arm first (re-arming does not stimulate)."
+        if not p.voluntary_done:
+            return "Not calibrated yet: press C for the voluntary trial and the ramp first."
+        if not p.ramp_done:
+            return "The stimulation ramp is not done: press C to run it."
+        return None
+    if action == "rearm":
+        return None if s is State.SAFE_STOP else "Nothing to re-arm: the session is not stopped."
+    if action == "end":
+        return None if s in (State.SETUP, State.READY, State.SAFE_STOP) else "Not now."
+    return None
+
+
+def guidance(p: Progress) -> str:
+    """The banner's hint: the keys that work now, in plain words."""
+    s = p.state
+    if s is State.TRIAL:
+        return "Space: E-STOP"
+    if s is State.CALIBRATION:
+        return "Space: E-STOP · patient relaxed, no voluntary movement during the ramp"
+    if s is State.RESET_INTERVAL:
+        return "no stimulation, learning from the trial"
+    if s is State.ENDED:
+        return "no stimulation"
+    if p.busy:
+        return "please wait"
+    if s is State.SAFE_STOP:
+        return "stimulation stopped · R: re-arm · E: end the session"
+    if not p.voluntary_done:
+        return "C: calibrate (voluntary trial 0, then the stimulation ramp) · E: end"
+    if not p.ramp_done:
+        return "C: run the stimulation ramp (patient relaxed) · E: end"
+    return "T: start the next trial · E: end the session"
+
+
+def stop_text(summary: TrialSummary) -> str:
+    """Why the last trial stopped and what to do, in the therapist's words."""
+    kind = summary.abort_kind
+    return f"Trial {summary.index}: {abort_sentence(kind)} {next_step(kind)}".strip()
+
+
+def model_text(summary: TrialSummary | None, period_s: float) -> str:
+    if summary is None or summary.update is None:
+        return "Selected model: none yet (after the first complete trial)"
+    p = summary.update.params
+    switched = "  [b yellow]switched[/]" if summary.update.switched else ""
+    return (
+        f"Selected model (after trial {summary.index}){switched}\n"
+        f"{model_params_text(p.zeta, p.omega, p.k, p.T, period_s)}"
+    )
+
+
+def ramp_text(ramp: RampResult | None, aborted: bool = False) -> str:
+    if aborted:
+        return "Stimulation ramp: stopped before the end; C runs it again after re-arming."
+    if ramp is None:
+        return "Stimulation ramp: not run yet."
+    if ramp.target_us is None:
+        return (
+            "Stimulation ramp: the target movement was not reached within the limits; "
+            "the default stimulation map is used."
+        )
+    return (
+        f"Stimulation ramp: joint moved at {ramp.motor_threshold_us} us, target movement at "
+        f"{ramp.target_us} us (map threshold {ramp.threshold_us:.0f} us, "
+        f"gain {ramp.gain_us:.0f} us per unit)."
+    )
+
+
+def trial_progress(what: str, done_samples: int, total_samples: int | None, period_s: float) -> str:
+    """'trial 3: 1.2 s of 4.0 s, 2.8 s left' (no total: the ramp ends when the target is met)."""
+    elapsed = seconds(done_samples, period_s)
+    if total_samples is None:
+        return f"{what}: {elapsed:.1f} s"
+    total = seconds(total_samples, period_s)
+    return f"{what}: {elapsed:.1f} s of {total:.1f} s, {max(total - elapsed, 0.0):.1f} s left"
+
+
+def trial_cells(s: TrialSummary, period_s: float) -> tuple[str, ...]:
+    u = s.update
+    model = (
+        ""
+        if u is None
+        else model_params_text(u.params.zeta, u.params.omega, u.params.k, u.params.T, period_s)
+    )
+    note = "voluntary only" if s.index == 0 else ""
+    if s.abort_kind:
+        note = abort_sentence(s.abort_kind)
+    return (
+        str(s.index),
+        s.status,
+        f"{seconds(s.samples, period_s):.1f}",
+        "" if u is None else fmt_rms_deg(u.error_reference, s.samples),
+        "" if s.error_intent is None else fmt_rms_deg(s.error_intent, s.samples),
+        "yes" if u is not None and u.switched else "",
+        model,
+        note,
+    )
+
+
+TRIAL_COLUMNS = (
+    "Trial",
+    "Status",
+    "Length [s]",
+    "RMS error vs reference [°]",
+    "RMS error vs intended [°]",
+    "Switch",
+    "Selected model",
+    "Note",
+)

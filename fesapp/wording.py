@@ -1,0 +1,152 @@
+"""Plain sentences for a therapist: why a trial stopped and what to do, what an event means.
+
+The session layer records machine kinds ('sensor-timeout') and details in SI; the screens and
+the reports say the same thing in the same words, from here. No Textual or matplotlib.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from fesapp.units import deg
+
+# abort kind -> (what happened, what to do next)
+ABORTS: dict[str, tuple[str, str]] = {
+    "estop": (
+        "Stopped with the e-stop.",
+        "Check the patient; press R to re-arm when ready.",
+    ),
+    "sensor-timeout": (
+        "The elbow-angle sensor stopped sending, so stimulation was stopped at once.",
+        "Check the encoder cable and its CAN connection, then press R to re-arm "
+        "(re-arming checks the devices) and run the trial again.",
+    ),
+    "angle-out-of-range": (
+        "The elbow left the patient's allowed joint-angle window, so stimulation was stopped.",
+        "Check the patient's arm and the encoder's mounting, then press R to re-arm.",
+    ),
+    "trial-too-long": (
+        "The trial ran longer than the patient's maximum trial length.",
+        "Press R to re-arm; if it happens again, ask an admin to review the limits.",
+    ),
+    "session-too-long": (
+        "The session reached the patient's maximum session length.",
+        "End the session (E); a new session can start after a rest.",
+    ),
+    "limit-violation": (
+        "The controller asked for more stimulation than the patient's limits allow.",
+        "Check the electrodes and the current; press R to re-arm, or end the session.",
+    ),
+    "controller-exception": (
+        "The controller failed during the trial (a software fault).",
+        "End the session (E) and report the problem; the session record keeps the details.",
+    ),
+    "loop-exception": (
+        "The trial loop failed (a software fault).",
+        "End the session (E) and report the problem; the session record keeps the details.",
+    ),
+    "stim-error": (
+        "The stimulator reported an error (for example electrode contact).",
+        "Check the electrodes and their cables, then press R to re-arm.",
+    ),
+    "serial-disconnect": (
+        "The connection to the stimulator was lost.",
+        "Check the stimulator's USB/serial cable and that it is switched on, then press R.",
+    ),
+    "stimulator-nack": (
+        "The stimulator refused a command.",
+        "Press R to re-arm (the stimulator is set up again); end the session if it repeats.",
+    ),
+    "stimulator-timeout": (
+        "The stimulator stopped answering.",
+        "Check the stimulator and its cable, then press R to re-arm.",
+    ),
+    "stimulator-reset": (
+        "The stimulator restarted during the trial.",
+        "Press R to re-arm (the stimulator is set up again).",
+    ),
+}
+
+
+def abort_sentence(kind: str | None, detail: str | None = None) -> str:
+    """Why a trial stopped, in plain words ('' when it did not stop)."""
+    if not kind:
+        return ""
+    what, _ = ABORTS.get(kind, (f"The trial stopped ({kind.replace('-', ' ')}).", ""))
+    return what
+
+
+def next_step(kind: str | None) -> str:
+    """What the therapist can do after an abort of `kind`."""
+    if not kind:
+        return ""
+    return ABORTS.get(kind, ("", "Check the patient and the rig, then press R to re-arm."))[1]
+
+
+def abort_reason_sentence(reason: str | None) -> str:
+    """A stored abort reason ('kind: detail') as a sentence with its technical detail."""
+    if not reason:
+        return ""
+    kind, _, detail = reason.partition(": ")
+    if kind not in ABORTS:
+        return reason
+    return f"{abort_sentence(kind)} ({detail})" if detail else abort_sentence(kind)
+
+
+def _num(value: Any, unit: str = "", digits: str = "g") -> str:
+    if not isinstance(value, int | float) or isinstance(value, bool):
+        return "unknown"
+    return f"{value:{digits}}{(' ' + unit) if unit else ''}"
+
+
+def event_sentence(kind: str, detail: Mapping[str, Any]) -> str:
+    """A stored session event (kind and JSON detail) as one plain sentence."""
+    d = dict(detail or {})
+    if kind == "clipped":
+        what = "pulse-width limit" if d.get("kind") == "pulse_limit" else "pulse-width change"
+        return (
+            f"Channel {d.get('channel', '?')}: the controller asked for up to "
+            f"{_num(d.get('max_requested_us'), 'us')}; held at the {what} "
+            f"{_num(d.get('limit_us'), 'us')} for {d.get('count', '?')} samples "
+            f"from sample {d.get('first_sample', '?')}."
+        )
+    if kind in ("estop", "fault"):
+        sentence = abort_sentence(d.get("kind") or kind, d.get("detail"))
+        if kind == "estop" and not d.get("kind"):
+            during = d.get("during")
+            sentence = "E-stop pressed" + (f" while {during.replace('_', ' ')}." if during else ".")
+        if d.get("detail"):
+            sentence += f" Detail: {d['detail']}."
+        if isinstance(d.get("stop_written_at_s"), int | float) and isinstance(
+            d.get("fault_at_s"), int | float
+        ):
+            ms = 1e3 * (d["stop_written_at_s"] - d["fault_at_s"])
+            sentence += f" Stop command sent {ms:.0f} ms after the fault."
+        return sentence
+    if kind == "note" and "ramp" in d:
+        r = d.get("ramp") or {}
+        if d.get("status") != "complete":
+            return f"Stimulation calibration ramp stopped early ({d.get('abort') or 'aborted'})."
+        if r.get("target_us") is None:
+            return (
+                "Stimulation calibration ramp: the target movement was not reached within the "
+                f"patient's limits (moved {_num(_deg(r.get('reached_rad')), '°', '.0f')}); "
+                "the default stimulation map was kept."
+            )
+        return (
+            f"Stimulation calibration ramp: the joint first moved at "
+            f"{_num(r.get('motor_threshold_us'), 'us')}, the target movement at "
+            f"{_num(r.get('target_us'), 'us')}; map threshold "
+            f"{_num(r.get('threshold_us'), 'us', '.0f')}, gain {_num(r.get('gain_us'), '', '.0f')} "
+            "us per unit input."
+        )
+    if kind == "note" and isinstance(d.get("detail"), str):
+        text = d["detail"]
+        return text[:1].upper() + text[1:] + ("" if text.endswith(".") else ".")
+    parts = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in sorted(d.items()))
+    return f"{kind.replace('_', ' ').capitalize()}" + (f": {parts}." if parts else ".")
+
+
+def _deg(rad: Any) -> float | None:
+    return deg(rad) if isinstance(rad, int | float) and not isinstance(rad, bool) else None
