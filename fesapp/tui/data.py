@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fesapp.store import Actor, SafetyLimits, Store, limits_of
-from fesapp.units import deg
+from fesapp.units import deg, period_of
 
 
 def when(value: dt.datetime | None) -> str:
@@ -58,6 +58,7 @@ class TrialRow:
     switched: bool
     selected_candidate: int | None
     abort_reason: str
+    selected: tuple[float, float, float, int] | None = None  # zeta, omega, k, T [samples]
 
 
 @dataclass(frozen=True)
@@ -163,20 +164,31 @@ def save_limits(store: Store, actor: Actor, patient_id: int, limits: SafetyLimit
 
 
 def session_trials(store: Store, actor: Actor, session_id: int) -> list[TrialRow]:
+    """The session's trials, each with its selected model's parameters."""
+    from fesapp.store.models import Candidate
+
     with store.unit_of_work(actor) as repo:
-        return [
-            TrialRow(
-                t.trial_index,
-                t.status,
-                t.n_samples,
-                t.error_reference,
-                t.error_intent,
-                bool(t.switched),
-                t.selected_candidate,
-                t.abort_reason or "",
+        rows = []
+        for t in repo.list_trials(session_id):
+            selected = None
+            if t.selected_candidate is not None:
+                c = repo.db.get(Candidate, (session_id, t.selected_candidate))
+                if c is not None:
+                    selected = (c.zeta, c.omega, c.k, c.T)
+            rows.append(
+                TrialRow(
+                    t.trial_index,
+                    t.status,
+                    t.n_samples,
+                    t.error_reference,
+                    t.error_intent,
+                    bool(t.switched),
+                    t.selected_candidate,
+                    t.abort_reason or "",
+                    selected,
+                )
             )
-            for t in repo.list_trials(session_id)
-        ]
+        return rows
 
 
 def limits_lines(limits: SafetyLimits | None) -> list[tuple[str, str]]:
@@ -211,6 +223,7 @@ class SessionFigures:
     pulse_max_us: float
     samples_per_trial: int
     signals: dict[int, dict[str, np.ndarray]]  # trial index -> signal name -> samples
+    period_s: float = 0.01  # the control sample period
 
 
 def session_figures(store: Store, actor: Actor, session_id: int) -> SessionFigures:
@@ -221,10 +234,12 @@ def session_figures(store: Store, actor: Actor, session_id: int) -> SessionFigur
             t.trial_index: {sig.name: sig.array() for sig in t.signals} for t in session.trials
         }
         N = (session.config.get("task") or {}).get("N")
+        period = period_of(session.config)
     longest = max((len(s["angle"]) for s in signals.values() if "angle" in s), default=1)
     return SessionFigures(
         (limits.angle_min_rad, limits.angle_max_rad),
         max(c.max_pulse_width_us for c in limits.channels),
         int(N) if isinstance(N, int) and N > 0 else longest,
         signals,
+        period,
     )

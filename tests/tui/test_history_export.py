@@ -60,7 +60,39 @@ async def test_history_lists_sessions_with_their_trials_and_error_curve(make_app
         trials = screen.query_one("#trials")
         assert trials.row_count == 3
         assert [trials.get_row_at(i)[1] for i in range(3)] == ["complete"] * 3
-        assert len(screen.query_one("#errors").data) == 3
+        chart = str(screen.query_one("#errors").render())
+        assert chart.splitlines()[-1].split() == ["trial", "0", "1", "2"]  # trial numbers
+        assert "┤" in chart and "°" in str(screen.query_one("#chart-label").render())
+        row = trials.get_row_at(2)
+        assert row[2] == "4.0"  # length in seconds
+        assert 0 < float(row[3]) < 90  # RMS error in degrees, not a 2-norm in radians
+        assert row[6].startswith("ζ ") and "rad/s" in row[6] and row[6].endswith(" s")
+
+
+@sync
+async def test_history_shows_an_aborted_trial_in_place(make_app, seeded):
+    from fesapp.session.faults import FaultPlan, FaultSpec
+
+    runner = build_session(seeded.store, seeded.admin, seeded.patient_id, SessionConfig())
+    try:
+        runner.calibrate()
+        runner.fault_plan = FaultPlan([FaultSpec("sensor-dropout", 1, 1.0)], 0.01)
+        runner.run_trial()
+        runner.rearm()
+        runner.run_trial()
+        runner.end("completed")
+    finally:
+        runner.close()
+    app = make_app()
+    async with app.run_test(size=SIZE) as pilot:
+        await open_history(pilot)
+        lines = str(app.screen.query_one("#errors").render()).splitlines()
+        assert lines[-1].split() == ["trial", "0", "1", "2"]
+        bottom = lines[-3]  # the lowest row of bars: trial 1 is marked aborted in its column
+        columns = bottom[bottom.index("┤") + 1 :]
+        assert columns[4:8].strip() == "✗" and "✗" not in columns[:4] + columns[8:]
+        note = app.screen.query_one("#trials").get_row_at(1)[7]
+        assert "sensor stopped sending" in note
 
 
 @pytest.mark.skipif(not REPORTS, reason="reports not merged yet (fesapp.report is missing)")

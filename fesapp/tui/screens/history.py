@@ -1,4 +1,8 @@
-"""History: a patient's past sessions, each with its trials and error curve; export from here."""
+"""History: a patient's past sessions, each with its trials and error chart; export from here.
+
+Errors are the RMS error per trial in degrees; the selected model is shown as ζ/ω/k/T; the
+chart has an axis, the trial numbers, and aborted trials in their place (✗).
+"""
 
 from __future__ import annotations
 
@@ -9,11 +13,60 @@ from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Horizontal, Vertical
 from textual.screen import Screen
-from textual.widgets import DataTable, Footer, Sparkline, Static
+from textual.widgets import DataTable, Footer, Static
 
 from fesapp.tui import data
+from fesapp.tui.charts import bar_chart
 from fesapp.tui.widgets.plot import LinePlot
 from fesapp.tui.widgets.topbar import TopBar
+from fesapp.units import deg, deg_array, model_params_text, rms_deg, seconds
+from fesapp.wording import abort_reason_sentence
+
+TRIAL_COLUMNS = (
+    "Trial",
+    "Status",
+    "Length [s]",
+    "RMS error vs reference [°]",
+    "RMS error vs intended [°]",
+    "Switch",
+    "Selected model",
+    "Note",
+)
+
+
+def trial_cells(t: data.TrialRow, period_s: float) -> tuple[str, ...]:
+    def rms(norm: float | None) -> str:
+        value = rms_deg(norm, t.samples)
+        return "" if value is None else f"{value:.1f}"
+
+    model = "" if t.selected is None else model_params_text(*t.selected, period_s)
+    note = abort_reason_sentence(t.abort_reason) or ("voluntary only" if t.index == 0 else "")
+    return (
+        str(t.index),
+        t.status,
+        f"{seconds(t.samples, period_s):.1f}",
+        rms(t.error_reference),
+        rms(t.error_intent),
+        "yes" if t.switched else "",
+        model,
+        note,
+    )
+
+
+def error_chart(trials: list[data.TrialRow], width: int) -> str:
+    """The RMS error vs the reference per trial, aborted trials marked in place."""
+    if not trials:
+        return ""
+    values = [rms_deg(t.error_reference, t.samples) for t in trials]
+    lines = bar_chart(
+        values,
+        [str(t.index) for t in trials],
+        [t.status == "aborted" for t in trials],
+        height=5,
+        width=width,
+        unit="trial",
+    )
+    return "\n".join(lines)
 
 
 def first_channel(samples: np.ndarray) -> np.ndarray:
@@ -40,13 +93,14 @@ class HistoryScreen(Screen[None]):
             yield Static("", id="history-title", classes="heading")
             yield DataTable(id="sessions", cursor_type="row", zebra_stripes=True)
             yield Static("", id="trials-title")
-            yield Static("Error against the reference per trial:", id="sparkline-label")
-            yield Sparkline([], id="errors")
+            yield Static(
+                "RMS error against the reference per trial [°] (✗ = aborted)",
+                id="chart-label",
+            )
+            yield Static("", id="errors", markup=False)
             yield DataTable(id="trials", cursor_type="row", zebra_stripes=True)
             with Horizontal(id="history-plots"):
-                yield LinePlot(
-                    "Angle", ("reference", "angle"), (0.0, 1.0), unit="rad", id="h-angle"
-                )
+                yield LinePlot("Angle", ("reference", "angle"), (0.0, 1.0), unit="°", id="h-angle")
                 yield LinePlot(
                     "Stimulation",
                     ("pulse width",),
@@ -62,9 +116,7 @@ class HistoryScreen(Screen[None]):
         self.query_one("#history-title", Static).update(f"Sessions of patient [b]{code}[/b]")
         sessions = self.query_one("#sessions", DataTable)
         sessions.add_columns("Session", "Started (UTC)", "Ended", "Status", "Trials", "Therapist")
-        self.query_one("#trials", DataTable).add_columns(
-            "Trial", "Status", "Samples", "‖e‖ ref", "‖e‖ intent", "Switch", "Model #", "Note"
-        )
+        self.query_one("#trials", DataTable).add_columns(*TRIAL_COLUMNS)
         rows = data.session_rows(self.app.store, self.app.actor, self.patient_id)
         for s in rows:
             sessions.add_row(
@@ -97,8 +149,9 @@ class HistoryScreen(Screen[None]):
         sig = {name: first_channel(a) for name, a in figures.signals[index].items()}
         n = figures.samples_per_trial  # an aborted trial shows where it stopped
         angle = self.query_one("#h-angle", LinePlot)
-        angle.title, angle.y_range = f"Trial {index}: angle", figures.angle_range
-        angle.set_data([sig["reference"], sig["angle"]], n)
+        lo, hi = figures.angle_range
+        angle.title, angle.y_range = f"Trial {index}: angle", (round(deg(lo)), round(deg(hi)))
+        angle.set_data([deg_array(sig["reference"]), deg_array(sig["angle"])], n)
         pulse = self.query_one("#h-pulse", LinePlot)
         pulse.y_range = (0.0, figures.pulse_max_us)
         pulse.set_data([sig["pulse_width_us"]], n)
@@ -112,22 +165,12 @@ class HistoryScreen(Screen[None]):
         self.query_one("#trials-title", Static).update(
             f"[b]Session {session_id}[/b]: {len(trials)} trials"
         )
-        errors = [t.error_reference for t in trials if t.error_reference is not None]
-        self.query_one("#errors", Sparkline).data = errors
+        width = max(self.size.width - 4, 40)
+        self.query_one("#errors", Static).update(error_chart(trials, width))
         table = self.query_one("#trials", DataTable)
         table.clear()
         for t in trials:
-            cells = (
-                str(t.index),
-                t.status,
-                str(t.samples),
-                "" if t.error_reference is None else f"{t.error_reference:.3f}",
-                "" if t.error_intent is None else f"{t.error_intent:.3f}",
-                "yes" if t.switched else "",
-                "" if t.selected_candidate is None else str(t.selected_candidate),
-                t.abort_reason or ("voluntary only" if t.index == 0 else ""),
-            )
-            table.add_row(*cells, key=str(t.index))
+            table.add_row(*trial_cells(t, self.figures.period_s), key=str(t.index))
         if trials:
             table.move_cursor(row=len(trials) - 1)  # the last trial's figure
             self.show_trial(trials[-1].index)
