@@ -1,7 +1,9 @@
 """Figures a clinician reads, like the paper's Figs. 4-6, from plain arrays.
 
 matplotlib's object API only (Figure, never pyplot state), so figures can be made in worker
-threads and in tests. Used by `fesapp simulate --plot` and by the session reports.
+threads and in tests. Used by `fesapp simulate --plot` and by the session reports (which
+hand in degrees, pulse widths in us and charge in uC; the simulation keeps the paper's units).
+Stimulation axes never go below zero: a stimulator delivers no negative pulse.
 """
 
 from __future__ import annotations
@@ -56,8 +58,10 @@ def trials_figure(
         if i == 0:
             ax.legend(fontsize=6, loc="lower right")
         ax2 = fig.add_subplot(grid[2 * r + 1, c], sharex=ax)
-        ax2.plot(t, np.asarray(tr["input"])[:, 0], "C3", lw=1)
-        ax2.set_ylabel("FES u", fontsize=7)
+        # What is applied: a negative controller request delivers no stimulation at all.
+        ax2.plot(t, np.maximum(np.asarray(tr["input"])[:, 0], 0.0), "C3", lw=1)
+        ax2.set_ylim(bottom=0.0)
+        ax2.set_ylabel("applied FES input u\n[model units, ≥ 0]", fontsize=7)
         ax2.tick_params(labelsize=7)
         ax2.set_xlabel("time [s]", fontsize=7)
     return fig
@@ -67,15 +71,17 @@ def switching_figure(
     trial: np.ndarray,
     selected: Mapping[str, np.ndarray],
     truth: Mapping[str, np.ndarray] | None = None,
+    T_unit: str = "samples",
 ) -> Figure:
-    """Paper Fig. 6: the switching signal as the selected zeta, omega, k, T per trial."""
+    """Paper Fig. 6: the switching signal as the selected zeta, omega, k, T per trial (T in
+    `T_unit`: the values are plotted as given)."""
     fig = Figure(figsize=(7, 6), layout="constrained")
     axes = fig.subplots(len(PARAMS), 1, sharex=True)
     for ax, name in zip(axes, PARAMS, strict=True):
         ax.step(trial, selected[name], where="post", label="selected")
         if truth is not None:
             ax.step(trial, truth[name], "k--", where="post", lw=1, label="true")
-        ax.set_ylabel(LABELS[name])
+        ax.set_ylabel(f"T [{T_unit}]" if name == "T" else LABELS[name])
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
     axes[-1].set_xlabel("trial")
@@ -84,19 +90,32 @@ def switching_figure(
 
 
 def error_figure(
-    trial: np.ndarray, series: Mapping[str, np.ndarray], title: str = "Tracking error per trial"
+    trial: np.ndarray,
+    series: Mapping[str, np.ndarray],
+    title: str = "Tracking error per trial",
+    ylabel: str = "‖error‖₂ [rad]",
 ) -> Figure:
-    """Error norms per trial, one line per series (e.g. vs reference, vs intention)."""
+    """Errors per trial, one line per series (e.g. vs reference, vs intention); NaN = none
+    (an aborted trial), drawn as a gap at its trial number."""
     fig = Figure(figsize=(7, 3.5), layout="constrained")
     ax = fig.add_subplot()
     for name, values in series.items():
         ax.plot(trial, values, marker="o", ms=3, label=name)
     ax.set_xlabel("trial")
-    ax.set_ylabel("‖error‖₂ [rad]")
+    ax.set_ylabel(ylabel)
+    ax.set_ylim(bottom=0.0)
+    _trial_ticks(ax, trial)
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend()
     return fig
+
+
+def _trial_ticks(ax, trial: np.ndarray) -> None:
+    """Every trial number on the axis while they are few enough to read."""
+    trial = np.asarray(trial)
+    if 0 < len(trial) <= 30:
+        ax.set_xticks(trial)
 
 
 def _columns(values: np.ndarray | None) -> np.ndarray | None:
@@ -124,7 +143,8 @@ def trial_panels_figure(
     below the applied stimulation input.
 
     Each panel maps 'label' and 'time' to values and may hold 'angle', 'reference', 'intention',
-    'voluntary', 'input' arrays (missing ones are not drawn) and a 'note' shown in the panel.
+    'voluntary' arrays in degrees and 'pulse_width_us' (missing ones are not drawn) and a 'note'
+    shown in the panel.
     """
     n = len(panels)
     cols = min(columns, max(n, 1))
@@ -153,14 +173,16 @@ def trial_panels_figure(
                 color="C3",
             )
         if i == 0:
-            ax.set_ylabel("angle [rad]", fontsize=7)
+            ax.set_ylabel("elbow angle [°]", fontsize=7)
             if ax.get_lines():
                 ax.legend(fontsize=6, loc="lower right")
         ax2 = fig.add_subplot(grid[2 * r + 1, c], sharex=ax)
-        _plot(ax2, t, panel.get("input"), "C3", "FES u", lw=1)
-        if panel.get("input") is None:
+        _plot(ax2, t, panel.get("pulse_width_us"), "C3", "pulse width", lw=1)
+        if panel.get("pulse_width_us") is None:
             ax2.text(0.5, 0.5, "not recorded", transform=ax2.transAxes, ha="center", fontsize=7)
-        ax2.set_ylabel("FES u", fontsize=7)
+        ax2.set_ylim(bottom=0.0)
+        if c == 0:
+            ax2.set_ylabel("pulse width [us]", fontsize=7)
         ax2.tick_params(labelsize=7)
         ax2.set_xlabel("time [s]", fontsize=7)
         ax2.grid(alpha=0.3)
@@ -173,8 +195,9 @@ def stimulation_figure(
     trial: np.ndarray,
     max_pulse_width_us: np.ndarray,
     max_current_ma: np.ndarray,
-    total_charge_nc: np.ndarray,
+    total_charge: np.ndarray,
     title: str = "Stimulation per trial",
+    charge_unit: str = "nC",
 ) -> Figure:
     """Per trial: the largest pulse width and current sent, and the total charge (NaN = none
     recorded)."""
@@ -183,12 +206,13 @@ def stimulation_figure(
     series = (
         (max_pulse_width_us, "max pulse\nwidth [us]"),
         (max_current_ma, "max current\n[mA]"),
-        (total_charge_nc, "total charge\n[nC]"),
+        (total_charge, f"total charge\n[{charge_unit}]"),
     )
     for ax, (values, label) in zip(axes, series, strict=True):
         ax.bar(trial, values, color="C3", width=0.7)
         ax.set_ylabel(label, fontsize=8)
         ax.grid(alpha=0.3, axis="y")
     axes[-1].set_xlabel("trial")
+    _trial_ticks(axes[-1], trial)
     fig.suptitle(title)
     return fig

@@ -103,7 +103,7 @@ def _num(value: Any, unit: str = "", digits: str = "g") -> str:
 def event_sentence(kind: str, detail: Mapping[str, Any]) -> str:
     """A stored session event (kind and JSON detail) as one plain sentence."""
     d = dict(detail or {})
-    if kind == "clipped":
+    if kind == "clipped" and {"max_requested_us", "limit_us"} <= d.keys():
         what = "pulse-width limit" if d.get("kind") == "pulse_limit" else "pulse-width change"
         return (
             f"Channel {d.get('channel', '?')}: the controller asked for up to "
@@ -141,8 +141,8 @@ def event_sentence(kind: str, detail: Mapping[str, Any]) -> str:
             f"{_num(r.get('threshold_us'), 'us', '.0f')}, gain {_num(r.get('gain_us'), '', '.0f')} "
             "us per unit input."
         )
-    if kind == "note" and isinstance(d.get("detail"), str):
-        text = d["detail"]
+    if kind == "note" and isinstance(d.get("detail") or d.get("text"), str):
+        text = d.get("detail") or d["text"]
         return text[:1].upper() + text[1:] + ("" if text.endswith(".") else ".")
     parts = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in sorted(d.items()))
     return f"{kind.replace('_', ' ').capitalize()}" + (f": {parts}." if parts else ".")

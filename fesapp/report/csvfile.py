@@ -1,18 +1,25 @@
 """CSV export: three files, UTF-8, comma-separated, '\\n' line ends, a header row each.
 
-- `session-<id>-trials.csv`: one row per trial (metrics): session_id, patient_code,
-  trial_index, status, abort_reason, selected_candidate, zeta, omega, k, T, switched (0/1),
-  error_reference, error_intent, started_at, ended_at, duration_s, n_samples,
-  max_pulse_width_us, max_current_ma, total_charge_nc, stimulated_samples, n_events.
-- `session-<id>-signals.csv`: per-sample signals in WIDE format, one row per (trial, sample):
-  trial_index, sample, then one column per signal; a signal with several columns (e.g. pulse
-  width per stimulation channel) gives `name[j]` columns, j = 0.. in the session's channel
-  order. A value a trial does not have (e.g. an aborted trial without all signals) is empty.
-- `session-<id>-events.csv`: one row per safety event: session_id, patient_code, event_id, at,
-  trial_index, trial_time_s, kind, detail (JSON text).
+Every header names its unit (`_deg`, `_s`, `_us`, `_ma`, `_uc`, `_rad_per_s`); angles are in
+degrees, as a therapist reads them (the JSON export keeps the stored radians exactly).
 
-Numbers are exact: integers as integers, floats as Python's shortest round-trip repr (float32 as
-the shortest decimal of the float32). Empty = not recorded. Charge as defined in `model`.
+- `session-<id>-trials.csv`: one row per trial (metrics): session_id, patient_code,
+  trial_index, status, abort_reason, selected_candidate, zeta, omega_rad_per_s, k, T_s,
+  T_samples, switched (0/1), rms_error_reference_deg, rms_error_intent_deg, the paper's error
+  2-norms error_reference_norm_rad and error_intent_norm_rad, started_at, ended_at,
+  duration_s, n_samples, max_pulse_width_us, max_current_ma, total_charge_uc,
+  stimulated_samples, n_events.
+- `session-<id>-signals.csv`: per-sample signals in WIDE format, one row per (trial, sample):
+  trial_index, sample, then one column per signal, named with its unit (angles as
+  `angle_deg`, `reference_deg`, ...; the model input as `applied_input_model_units`); a signal
+  with several columns (e.g. pulse width per stimulation channel) gives `name[j]` columns,
+  j = 0.. in the session's channel order. A value a trial does not have is empty.
+- `session-<id>-events.csv`: one row per safety event: session_id, patient_code, event_id, at,
+  trial_index, trial_time_s, kind, description (a sentence), detail (JSON text).
+
+Numbers: integers as integers, floats as Python's shortest round-trip repr (float32 as the
+shortest decimal of the float32); degrees and uC are converted from the stored SI values.
+Empty = not recorded. Charge as defined in `model`.
 """
 
 from __future__ import annotations
@@ -29,17 +36,31 @@ from fesapp.report.model import SessionReport
 from fesapp.report.output import Steps, write_text
 from fesapp.report.render import exact_text, iso
 from fesapp.store.models import SIGNAL_NAMES
+from fesapp.units import deg_array, seconds, uc
+from fesapp.wording import event_sentence
 
 TRIAL_HEADER = (
     "session_id", "patient_code", "trial_index", "status", "abort_reason",
-    "selected_candidate", "zeta", "omega", "k", "T", "switched", "error_reference",
-    "error_intent", "started_at", "ended_at", "duration_s", "n_samples", "max_pulse_width_us",
-    "max_current_ma", "total_charge_nc", "stimulated_samples", "n_events",
+    "selected_candidate", "zeta", "omega_rad_per_s", "k", "T_s", "T_samples", "switched",
+    "rms_error_reference_deg", "rms_error_intent_deg", "error_reference_norm_rad",
+    "error_intent_norm_rad", "started_at", "ended_at", "duration_s", "n_samples",
+    "max_pulse_width_us", "max_current_ma", "total_charge_uc", "stimulated_samples", "n_events",
 )  # fmt: skip
 EVENT_HEADER = (
     "session_id", "patient_code", "event_id", "at", "trial_index", "trial_time_s", "kind",
-    "detail",
+    "description", "detail",
 )  # fmt: skip
+# stored signal -> (CSV name with its unit, converted to degrees?)
+SIGNAL_COLUMNS: dict[str, tuple[str, bool]] = {
+    "time_s": ("time_s", False),
+    "reference": ("reference_deg", True),
+    "angle": ("angle_deg", True),
+    "intention": ("intention_deg", True),
+    "voluntary_effort": ("voluntary_effort_deg", True),
+    "applied_input": ("applied_input_model_units", False),
+    "pulse_width_us": ("pulse_width_us", False),
+    "current_ma": ("current_ma", False),
+}
 
 
 def _csv(header: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
@@ -69,8 +90,11 @@ def trials_csv(r: SessionReport) -> str:
                 "" if c is None else exact_text(c.zeta),
                 "" if c is None else exact_text(c.omega),
                 "" if c is None else exact_text(c.k),
+                "" if c is None else exact_text(seconds(c.T, r.period_s)),
                 "" if c is None else str(c.T),
                 "1" if t.switched else "0",
+                _opt(t.rms_error_reference_deg),
+                _opt(t.rms_error_intent_deg),
                 _opt(t.error_reference),
                 _opt(t.error_intent),
                 iso(t.started_at) or "",
@@ -79,7 +103,7 @@ def trials_csv(r: SessionReport) -> str:
                 str(t.n_samples),
                 _opt(s.max_pulse_width_us),
                 _opt(s.max_current_ma),
-                _opt(s.total_charge_nc),
+                _opt(uc(s.total_charge_nc)),
                 str(s.stimulated_samples),
                 str(t.n_events),
             )
@@ -104,10 +128,16 @@ def _signal_columns(r: SessionReport) -> list[tuple[str, int | None]]:
 
 def signals_csv(r: SessionReport) -> str:
     columns = _signal_columns(r)
-    header = ["trial_index", "sample"] + [n if j is None else f"{n}[{j}]" for n, j in columns]
+    names = {n: SIGNAL_COLUMNS.get(n, (n, False))[0] for n, _ in columns}
+    header = ["trial_index", "sample"] + [
+        names[n] if j is None else f"{names[n]}[{j}]" for n, j in columns
+    ]
     rows = []
     for t in r.trials:
-        flat = {n: a.reshape(len(a), -1) for n, a in t.signals.items()}
+        flat = {
+            n: (deg_array(a) if SIGNAL_COLUMNS.get(n, ("", False))[1] else a).reshape(len(a), -1)
+            for n, a in t.signals.items()
+        }
         for i in range(t.n_samples):
             row = [str(t.index), str(i)]
             for name, j in columns:
@@ -128,6 +158,7 @@ def events_csv(r: SessionReport) -> str:
             "" if e.trial_index is None else str(e.trial_index),
             _opt(e.trial_time_s),
             e.kind,
+            event_sentence(e.kind, e.detail),
             json.dumps(dict(e.detail), sort_keys=True, ensure_ascii=False),
         )
         for e in r.events

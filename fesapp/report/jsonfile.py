@@ -1,6 +1,8 @@
 """JSON export: everything stored about the session, in one file `session-<id>.json`.
 
 Keys are sorted, one value per line (indent 1), UTF-8, a final newline. Times are ISO 8601 UTC.
+Values are the stored SI values (angles in rad, errors as the paper's 2-norm in rad, charge in
+nC), with the RMS errors in degrees added per trial for reading.
 Signals keep their stored dtype and shape: `{"dtype": "<f8", "shape": [n, m], "values": [...]}`
 with nested lists; float32 values are written as the shortest decimal that reads back to the same
 float32, non-finite values as null. The configuration is the stored JSON, unchanged.
@@ -53,6 +55,8 @@ def _trial(t: TrialReport) -> dict[str, Any]:
         "switched": t.switched,
         "error_reference": exact(t.error_reference),
         "error_intent": exact(t.error_intent),
+        "rms_error_reference_deg": exact(t.rms_error_reference_deg),
+        "rms_error_intent_deg": exact(t.rms_error_intent_deg),
         "started_at": iso(t.started_at),
         "ended_at": iso(t.ended_at),
         "duration_s": exact(t.duration_s),

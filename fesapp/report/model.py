@@ -12,6 +12,8 @@ Definitions used in every format:
   w us at I mA carries w*I nC, so this is the charge of one pulse per control sample at that
   sample's setting. The pulses actually delivered follow the stimulation frequency, not the
   control rate: multiply by (frequency * sample period) for the delivered charge.
+- Errors: stored as the paper's 2-norm over a trial's samples in radians (JSON keeps it);
+  clinical formats show the RMS error in degrees, rms = norm / sqrt(samples x columns).
 - The intended movement (paper B* r~) is not a stored signal; reports say so and show the
   selected reference instead. Nothing is estimated in its place.
 """
@@ -27,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from fesapp.store.models import TherapySession, Trial
+from fesapp.units import period_of, rms_deg
 
 INTENTION_SIGNAL = "intention"  # stored only where known (simulated patients, mock rigs)
 INTENTION_NOTE = (
@@ -34,9 +37,9 @@ INTENTION_NOTE = (
     "selected reference in its place. Errors against the intention are shown only where stored."
 )
 CHARGE_NOTE = (
-    "Total charge = sum over control samples and channels of pulse width [us] x current [mA], "
-    "in nC: one pulse per control sample at that sample's setting. Delivered charge = this x "
-    "stimulation frequency x sample period."
+    "Total charge = sum over control samples and channels of pulse width [us] x current [mA] "
+    "(1 us x 1 mA = 1 nC), shown in uC: one pulse per control sample at that sample's setting. "
+    "Delivered charge = this x stimulation frequency x sample period."
 )
 CONFIG_KEYS = ("task", "grid", "Q", "dwell", "modes", "hardware")
 
@@ -118,6 +121,21 @@ class TrialReport:
         return self.index == 0
 
     @property
+    def error_columns(self) -> int:
+        """Columns of the angle signals the error norms run over (one per joint output)."""
+        ref = self.signals.get("reference")
+        return 1 if ref is None or ref.ndim == 1 else int(np.prod(ref.shape[1:]))
+
+    @property
+    def rms_error_reference_deg(self) -> float | None:
+        """The error against the selected reference as an RMS in degrees."""
+        return rms_deg(self.error_reference, self.n_samples, self.error_columns)
+
+    @property
+    def rms_error_intent_deg(self) -> float | None:
+        return rms_deg(self.error_intent, self.n_samples, self.error_columns)
+
+    @property
     def label(self) -> str:
         text = f"trial {self.index}"
         if self.voluntary:
@@ -136,6 +154,8 @@ class Summary:
     final_trial: int | None  # last complete trial with an error value
     final_error_reference: float | None
     final_error_intent: float | None
+    final_rms_reference_deg: float | None
+    final_rms_intent_deg: float | None
     selected: CandidateInfo | None  # the model selected in the last trial that had one
     n_switches: int
     stimulation: StimulationTotals
@@ -159,6 +179,7 @@ class SessionReport:
     events: tuple[EventInfo, ...]
     summary: Summary
     intention_recorded: bool
+    period_s: float = 0.01  # the control sample period (config task Ts)
 
     @property
     def title(self) -> str:
@@ -273,6 +294,8 @@ def _summary(trials: tuple[TrialReport, ...], events: tuple[EventInfo, ...]) -> 
         final_trial=None if final is None else final.index,
         final_error_reference=None if final is None else final.error_reference,
         final_error_intent=None if final is None else final.error_intent,
+        final_rms_reference_deg=None if final is None else final.rms_error_reference_deg,
+        final_rms_intent_deg=None if final is None else final.rms_error_intent_deg,
         selected=selected,
         n_switches=sum(t.switched for t in trials),
         stimulation=_combine([t.stimulation for t in trials]),
@@ -324,4 +347,5 @@ def build_report(session: TherapySession) -> SessionReport:
         events=events,
         summary=_summary(trials, events),
         intention_recorded=any(INTENTION_SIGNAL in t.signals for t in trials),
+        period_s=period_of(config),
     )

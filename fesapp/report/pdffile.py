@@ -1,7 +1,8 @@
 """PDF export `session-<id>.pdf` through matplotlib's PdfPages: text pages drawn as figures.
 
-Pages: the session, summary, configuration and limits as text (A4 portrait, as many pages as
-needed); the trial table and the event table (A4 landscape, 30 rows a page); then one page per
+Every page is A4 landscape (one page size for printing and filing) and numbered "page k of n"
+with n the true total. Pages: the session, summary, configuration and limits as text (as many
+pages as needed); the trial table and the event table (30 rows a page); then one page per
 figure of `plots`. Info dictionary: Title (session and pseudonym code), Creator, and
 CreationDate = ModDate = the export time (SOURCE_DATE_EPOCH when set).
 """
@@ -30,11 +31,11 @@ from fesapp.report.tables import (
     trials_table,
 )
 
-A4 = (8.27, 11.69)
 A4_LANDSCAPE = (11.69, 8.27)
-LINES_PER_PAGE = 62
+PAGE_SIZE = A4_LANDSCAPE  # every page
+LINES_PER_PAGE = 44
 ROWS_PER_PAGE = 30
-WRAP = 84  # characters of a value column on a portrait text page
+WRAP = 120  # characters of a value column on a text page
 CELL = {"Trials": 60}  # longest cell text in a landscape table before it is cut
 CELL_DEFAULT = 120
 
@@ -60,8 +61,8 @@ def _text_lines(r: SessionReport) -> list[Line]:
     return lines
 
 
-def _text_page(lines: list[Line], page: int, pages: int) -> Figure:
-    fig = Figure(figsize=A4)
+def _text_page(lines: list[Line]) -> Figure:
+    fig = Figure(figsize=PAGE_SIZE)
     step = 0.92 / LINES_PER_PAGE
     y = 0.96
     for style, key, value in lines:
@@ -74,9 +75,8 @@ def _text_page(lines: list[Line], page: int, pages: int) -> Figure:
             fig.text(0.06, y, key, fontsize=7.5, color="#444", va="top")
         else:
             fig.text(0.08, y, key, fontsize=8, va="top")
-            fig.text(0.30, y, value, fontsize=8, va="top")
+            fig.text(0.25, y, value, fontsize=8, va="top")
         y -= step
-    fig.text(0.94, 0.02, f"page {page} of {pages}", fontsize=7, ha="right")
     return fig
 
 
@@ -95,7 +95,7 @@ def _cut(text: str, limit: int) -> str:
 
 
 def _table_page(table: Table, rows: list[tuple[str, ...]], part: str) -> Figure:
-    fig = Figure(figsize=A4_LANDSCAPE)
+    fig = Figure(figsize=PAGE_SIZE)
     fig.text(0.04, 0.96, table.title + part, fontsize=12, weight="bold", va="top")
     ax = fig.add_axes((0.03, 0.05, 0.94, 0.86))
     ax.set_axis_off()
@@ -131,7 +131,7 @@ def _table_pages(table: Table) -> list[Callable[[], Figure]]:
 def _pages(r: SessionReport) -> list[tuple[str, Callable[[], Figure]]]:
     text = _paginate_text(_text_lines(r))
     pages: list[tuple[str, Callable[[], Figure]]] = [
-        (f"text page {i}", lambda lines=lines, i=i: _text_page(lines, i, len(text)))
+        (f"text page {i}", lambda lines=lines: _text_page(lines))
         for i, lines in enumerate(text, start=1)
     ]
     pages += [("trial table", make) for make in _table_pages(trials_table(r))]
@@ -155,9 +155,13 @@ def steps(report: SessionReport) -> int:
 def render(report: SessionReport, tracker: Steps) -> bytes:
     buffer = io.BytesIO()
     meta = pdf_metadata(report.title, generated_at())
+    pages = _pages(report)
     with PdfPages(buffer, metadata=meta) as pdf:
-        for what, make in _pages(report):
-            pdf.savefig(make(), facecolor="white")
+        for k, (what, make) in enumerate(pages, start=1):
+            fig = make()
+            fig.set_size_inches(*PAGE_SIZE)  # figures too: one page size throughout
+            fig.text(0.985, 0.012, f"page {k} of {len(pages)}", fontsize=7, ha="right")
+            pdf.savefig(fig, facecolor="white")
             tracker.advance(what)
     return buffer.getvalue()
 

@@ -1,4 +1,6 @@
-"""The figures of a session report (like the paper's Figs. 4-6), from the report model only.
+"""The figures of a session report (the paper's Figs. 4-6 redrawn for a clinician: angles in
+degrees, stimulation as pulse width in us, errors as RMS degrees, charge in uC), from the
+report model only.
 
 Figures are described first and drawn on demand (`FigureSpec.make`), so that a writer draws,
 saves and drops one at a time and can report progress between them.
@@ -14,6 +16,8 @@ from matplotlib.figure import Figure
 
 from fesapp import figures
 from fesapp.report.model import INTENTION_SIGNAL, SessionReport, TrialReport
+from fesapp.units import deg_array, uc
+from fesapp.wording import abort_reason_sentence
 
 TRIALS_PER_FIGURE = 8  # 4 columns x 2 rows: one A4 page, readable panels
 
@@ -29,19 +33,28 @@ def _panel(trial: TrialReport, intention_note: bool) -> dict[str, object]:
     s = trial.signals
     note = None
     if trial.status == "aborted":
-        note = f"aborted: {trial.abort_reason}"
+        note = f"aborted: {abort_reason_sentence(trial.abort_reason)}"
     elif intention_note and INTENTION_SIGNAL not in s:
         note = "intended movement not stored"
+
+    def degrees(name: str) -> np.ndarray | None:
+        values = s.get(name)
+        return None if values is None else deg_array(values)
+
     return {
         "label": trial.label,
         "time": s.get("time_s", np.zeros(0)),
-        "angle": s.get("angle"),
-        "reference": s.get("reference"),
-        "intention": s.get(INTENTION_SIGNAL),
-        "voluntary": s.get("voluntary_effort"),
-        "input": s.get("applied_input"),
+        "angle": degrees("angle"),
+        "reference": degrees("reference"),
+        "intention": degrees(INTENTION_SIGNAL),
+        "voluntary": degrees("voluntary_effort"),
+        "pulse_width_us": s.get("pulse_width_us"),
         "note": note,
     }
+
+
+def _trials_title(first: int, last: int) -> str:
+    return f"Trial {first}" if first == last else f"Trials {first} to {last}"
 
 
 def _chunks(items: Sequence[TrialReport], size: int) -> list[Sequence[TrialReport]]:
@@ -62,7 +75,7 @@ def figure_specs(report: SessionReport) -> list[FigureSpec]:
         specs.append(
             FigureSpec(
                 "voluntary",
-                f"Voluntary-only calibration trial (cf. paper Fig. 4){missing}",
+                f"Voluntary-only calibration trial (no stimulation){missing}",
                 lambda: figures.trial_panels_figure(
                     [_panel(t, True) for t in voluntary], columns=1
                 ),
@@ -74,8 +87,8 @@ def figure_specs(report: SessionReport) -> list[FigureSpec]:
         specs.append(
             FigureSpec(
                 f"trials-{n}",
-                f"Trials {first}-{last}: angle, selected reference, estimated voluntary "
-                f"effort, applied stimulation (cf. paper Fig. 5){missing}",
+                f"{_trials_title(first, last)}: elbow angle, selected reference, estimated "
+                f"voluntary effort, stimulation pulse width{missing}",
                 lambda chunk=chunk: figures.trial_panels_figure(
                     [_panel(t, False) for t in chunk], columns=4
                 ),
@@ -89,22 +102,25 @@ def figure_specs(report: SessionReport) -> list[FigureSpec]:
             )
             for name in figures.PARAMS
         }
+        selected["T"] = selected["T"] * report.period_s  # seconds, as everywhere else
         specs.append(
             FigureSpec(
                 "switching",
-                "Switching signal: selected zeta, omega, k, T per trial (cf. paper Fig. 6)",
-                lambda: figures.switching_figure(index, selected),
+                "Selected model per trial: zeta, omega, k, T",
+                lambda: figures.switching_figure(index, selected, T_unit="s"),
             )
         )
-        series = {"vs selected reference": _values([t.error_reference for t in report.trials])}
-        intent = _values([t.error_intent for t in report.trials])
+        series = {
+            "vs selected reference": _values([t.rms_error_reference_deg for t in report.trials])
+        }
+        intent = _values([t.rms_error_intent_deg for t in report.trials])
         if not np.isnan(intent).all():
             series["vs intended movement"] = intent
         specs.append(
             FigureSpec(
                 "error",
-                "Tracking error per trial",
-                lambda: figures.error_figure(index, series),
+                "RMS tracking error per trial (aborted trials have none)",
+                lambda: figures.error_figure(index, series, ylabel="RMS error [°]"),
             )
         )
         stim = [t.stimulation for t in report.trials]
@@ -116,7 +132,8 @@ def figure_specs(report: SessionReport) -> list[FigureSpec]:
                     index,
                     _values([s.max_pulse_width_us for s in stim]),
                     _values([s.max_current_ma for s in stim]),
-                    _values([s.total_charge_nc for s in stim]),
+                    _values([uc(s.total_charge_nc) for s in stim]),
+                    charge_unit="uC",
                 ),
             )
         )

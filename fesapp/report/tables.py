@@ -1,12 +1,18 @@
-"""The report's tables as plain text rows, shared by the HTML and PDF writers."""
+"""The report's tables as plain text rows, shared by the HTML and PDF writers.
+
+What a clinician reads: angles in degrees, errors as RMS degrees, durations in seconds, the
+model as zeta/omega/k/T (T in seconds), charge in uC, events and aborts as sentences; every
+column header names its unit.
+"""
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 
 from fesapp.report.model import CandidateInfo, SessionReport, StimulationTotals
 from fesapp.report.render import number, when
+from fesapp.units import deg, fmt_uc, seconds, uc
+from fesapp.wording import abort_reason_sentence, event_sentence
 
 
 @dataclass(frozen=True)
@@ -18,16 +24,18 @@ class Table:
 
 
 TRIAL_COLUMNS = (
-    "trial", "status", "abort reason", "model", "zeta", "omega", "k", "T", "switched",
-    "error vs ref", "error vs intent", "duration [s]", "samples", "max PW [us]",
-    "max I [mA]", "charge [nC]", "events",
+    "trial", "status", "why it stopped", "zeta", "omega [rad/s]", "k", "T [s]", "switched",
+    "RMS error vs reference [°]", "RMS error vs intended [°]", "duration [s]",
+    "max pulse width [us]", "max current [mA]", "charge [uC]", "events",
 )  # fmt: skip
 
 
-def model_text(c: CandidateInfo | None) -> str:
+def model_text(c: CandidateInfo | None, period_s: float = 0.01) -> str:
     if c is None:
         return "none"
-    return f"#{c.index}: zeta {c.zeta:g}, omega {c.omega:g}, k {c.k:g}, T {c.T}"
+    return (
+        f"zeta {c.zeta:g}, omega {c.omega:g} rad/s, k {c.k:g}, T {number(seconds(c.T, period_s))} s"
+    )
 
 
 def _stim_text(s: StimulationTotals) -> str:
@@ -35,9 +43,13 @@ def _stim_text(s: StimulationTotals) -> str:
         return "not recorded"
     return (
         f"max pulse width {number(s.max_pulse_width_us)} us, max current "
-        f"{number(s.max_current_ma)} mA, total charge {number(s.total_charge_nc)} nC, "
+        f"{number(s.max_current_ma)} mA, total charge {fmt_uc(s.total_charge_nc)}, "
         f"{s.stimulated_samples} stimulated samples"
     )
+
+
+def _deg_text(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1f}°"
 
 
 def session_table(r: SessionReport) -> Table:
@@ -55,15 +67,17 @@ def session_table(r: SessionReport) -> Table:
 
 def summary_table(r: SessionReport) -> Table:
     s = r.summary
-    aborted = "; ".join(f"trial {i}: {why}" for i, why in s.aborted) or "none"
+    aborted = (
+        "; ".join(f"trial {i}: {abort_reason_sentence(why)}" for i, why in s.aborted) or "none"
+    )
     events = ", ".join(f"{kind} {count}" for kind, count in s.events_by_kind) or "none"
     final = "-" if s.final_trial is None else f"trial {s.final_trial}"
     rows = [
         ("trials", f"{s.n_trials} ({s.n_complete} complete, {s.n_aborted} aborted)"),
         ("aborted trials", aborted),
-        ("final errors", f"{final}: vs reference {number(s.final_error_reference)} rad, "
-                         f"vs intention {number(s.final_error_intent)} rad"),
-        ("selected model", model_text(s.selected)),
+        ("final RMS errors", f"{final}: vs reference {_deg_text(s.final_rms_reference_deg)}, "
+                             f"vs intended movement {_deg_text(s.final_rms_intent_deg)}"),
+        ("selected model", model_text(s.selected, r.period_s)),
         ("model switches", str(s.n_switches)),
         ("stimulation totals", _stim_text(s.stimulation)),
         ("safety events", events),
@@ -80,7 +94,7 @@ def limits_table(r: SessionReport) -> Table:
     rows = [
         ("max frequency", f"{number(lim.max_frequency_hz)} Hz"),
         ("max pulse-width step", f"{number(lim.max_pulse_width_step_us)} us per sample"),
-        ("angle window", f"{number(lim.angle_min_rad)} .. {number(lim.angle_max_rad)} rad"),
+        ("angle window", f"{deg(lim.angle_min_rad):.0f}° .. {deg(lim.angle_max_rad):.0f}°"),
         ("max trial / session", f"{number(lim.max_trial_s)} s / {number(lim.max_session_s)} s"),
     ]
     rows += [
@@ -99,20 +113,18 @@ def trials_table(r: SessionReport) -> Table:
             (
                 str(t.index) + (" (voluntary)" if t.voluntary else ""),
                 t.status,
-                t.abort_reason or "",
-                "-" if c is None else str(c.index),
+                abort_reason_sentence(t.abort_reason),
                 "-" if c is None else number(c.zeta),
                 "-" if c is None else number(c.omega),
                 "-" if c is None else number(c.k),
-                "-" if c is None else str(c.T),
+                "-" if c is None else number(seconds(c.T, r.period_s)),
                 "yes" if t.switched else "no",
-                number(t.error_reference),
-                number(t.error_intent),
+                "-" if t.rms_error_reference_deg is None else f"{t.rms_error_reference_deg:.1f}",
+                "-" if t.rms_error_intent_deg is None else f"{t.rms_error_intent_deg:.1f}",
                 number(t.duration_s),
-                str(t.n_samples),
                 number(s.max_pulse_width_us),
                 number(s.max_current_ma),
-                number(s.total_charge_nc),
+                number(uc(s.total_charge_nc)),
                 str(t.n_events),
             )
         )
@@ -126,11 +138,12 @@ def events_table(r: SessionReport) -> Table:
             "-" if e.trial_index is None else str(e.trial_index),
             number(e.trial_time_s),
             e.kind,
-            json.dumps(dict(e.detail), sort_keys=True, ensure_ascii=False),
+            event_sentence(e.kind, e.detail),
         )
         for e in r.events
     )
-    return Table("Safety events", ("time", "trial", "t in trial [s]", "kind", "detail"), rows)
+    header = ("time (UTC)", "trial", "time in trial [s]", "kind", "what happened")
+    return Table("Safety events", header, rows)
 
 
 def all_tables(r: SessionReport) -> list[Table]:

@@ -17,7 +17,12 @@ def pdf_text(data: bytes) -> str:
         try:
             content = zlib.decompress(stream.group(1))
         except zlib.error:
-            continue
+            # a stream whose data ends in "\r" loses that byte to the pattern: decompress
+            # what is there (the text operators come long before the end)
+            try:
+                content = zlib.decompressobj().decompress(stream.group(1) + b"\r")
+            except zlib.error:
+                continue
         for block in _TEXT_BLOCK.finditer(content):
             parts = [s[1:-1] for s in _STRING.findall(block.group(1))]
             raw = b"".join(parts)

@@ -217,3 +217,35 @@ def test_a_session_without_trials_exports_in_every_format(tmp_path, epoch) -> No
     assert doc["trials"] == [] and doc["session"]["ended_at"] is None
     html = (tmp_path / "out" / f"session-{session_id}.html").read_text()
     assert "0 (0 complete, 0 aborted)" in html and "not recorded" in html
+
+
+def test_pdf_pages_are_one_size_and_numbered_truly(exports) -> None:
+    import re as _re
+
+    pdf = exports["a"]["session-1.pdf"]
+    n = page_count(pdf)
+    boxes = set(_re.findall(rb"/MediaBox \[([^\]]+)\]", pdf))
+    assert len(boxes) == 1, f"pages come in {len(boxes)} sizes"
+    numbers = _re.findall(r"page (\d+) of (\d+)", pdf_text(pdf))
+    assert [int(k) for k, _ in numbers] == list(range(1, n + 1))
+    assert {int(total) for _, total in numbers} == {n}
+
+
+def test_clinical_report_text_has_units_and_no_paper_references(exports) -> None:
+    html = exports["a"]["session-1.html"].decode()
+    assert "cf. paper" not in html and "Trials 1-" not in html
+    assert "RMS error vs reference [°]" in html and "charge [uC]" in html
+    assert " nC," not in html and "FES u" not in html
+    trials_header = exports["a"]["session-1-trials.csv"].decode().splitlines()[0].split(",")
+    unitless = {"session_id", "patient_code", "trial_index", "status", "abort_reason",
+                "selected_candidate", "zeta", "k", "switched", "started_at", "ended_at",
+                "n_samples", "stimulated_samples", "n_events"}  # fmt: skip
+    assert all(h in unitless or _unit(h) for h in trials_header), trials_header
+    signals_header = exports["a"]["session-1-signals.csv"].decode().splitlines()[0].split(",")
+    assert all(_unit(h) for h in signals_header[2:]), signals_header
+
+
+def _unit(header: str) -> bool:
+    name = header.split("[")[0]
+    units = ("_deg", "_s", "_us", "_ma", "_uc", "_rad", "_rad_per_s", "_model_units", "_samples")
+    return name.endswith(units)

@@ -114,3 +114,33 @@ def test_stimulation_totals_edge_cases() -> None:
 def test_summarize_value() -> None:
     assert summarize_value([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8]) == "8 values, 0.1..0.8"
     assert summarize_value({"b": 1, "a": [1, 2]}) == "a: [1, 2]; b: 1"
+
+
+def test_tables_speak_degrees_seconds_and_sentences(report) -> None:
+    from fesapp.report.tables import events_table, limits_table, summary_table, trials_table
+
+    trials = trials_table(report)
+    assert all(
+        "[" in h
+        for h in trials.header
+        if h not in ("trial", "status", "why it stopped", "zeta", "k", "switched", "events")
+    )
+    row = dict(zip(trials.header, trials.rows[1], strict=True))
+    # 2-norm 0.25 rad over 60 samples -> RMS 0.0323 rad = 1.85°
+    assert row["RMS error vs reference [°]"] == "1.8"
+    assert row["T [s]"] == "0.4" and row["omega [rad/s]"] == "5"
+    assert row["charge [uC]"] == "70.96"
+    summary = dict(summary_table(report).rows)
+    assert summary["final RMS errors"].endswith("°") and "rad" not in summary["final RMS errors"]
+    assert "#" not in summary["selected model"] and summary["selected model"].endswith(" s")
+    assert "uC" in summary["stimulation totals"] and "nC" not in summary["stimulation totals"]
+    assert "°" in dict(limits_table(report).rows)["angle window"]
+    descriptions = [r[-1] for r in events_table(report).rows]
+    assert descriptions[-1] == "Patient tired after trial 5."
+    assert not any(d.startswith("{") for d in descriptions)
+
+
+def test_figure_titles_are_clinical() -> None:
+    from fesapp.report.plots import _trials_title
+
+    assert _trials_title(9, 9) == "Trial 9" and _trials_title(1, 8) == "Trials 1 to 8"
