@@ -127,7 +127,8 @@ def limits_problems(
             limits_from_form(values, channels, baseline)
         except (FormError, LimitsError) as exc:
             problems.append(FormError(getattr(exc, "field", "") or "", str(exc)))
-    return problems
+    order = list(labels)  # in the editor's order, so the first one named is the first field
+    return sorted(problems, key=lambda p: order.index(p.field) if p.field in order else len(order))
 
 
 def _with(baseline: SafetyLimits, key: str, value: float) -> SafetyLimits:

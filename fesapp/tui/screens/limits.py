@@ -16,6 +16,13 @@ from textual.widgets import Button, Footer, Input, Static
 
 from fesapp.demo import DEMO_LIMITS
 from fesapp.store import LimitsError, StoreError
+from fesapp.store.limits import (
+    DEVICE_MAX_CURRENT_MA,
+    DEVICE_MAX_FREQUENCY_HZ,
+    DEVICE_MAX_PULSE_WIDTH_US,
+    DEVICE_MIN_FREQUENCY_HZ,
+    DEVICE_MIN_PULSE_WIDTH_US,
+)
 from fesapp.tui import data
 from fesapp.tui.forms import (
     CHANNEL_FIELDS,
@@ -28,6 +35,13 @@ from fesapp.tui.forms import (
 )
 from fesapp.tui.screens.confirm import ConfirmScreen
 from fesapp.tui.widgets.topbar import TopBar
+
+BOUNDS_TEXT = (
+    f"Allowed: current 0-{DEVICE_MAX_CURRENT_MA:g} mA and pulse width 0 (off) or "
+    f"{DEVICE_MIN_PULSE_WIDTH_US:g}-{DEVICE_MAX_PULSE_WIDTH_US:g} us per channel; frequency "
+    f"{DEVICE_MIN_FREQUENCY_HZ:g}-{DEVICE_MAX_FREQUENCY_HZ:g} Hz; pulse-width change above 0; "
+    "angle window minimum below maximum (degrees); max session at least the max trial."
+)
 
 
 def _input_id(key: str) -> str:
@@ -70,10 +84,7 @@ class LimitsScreen(Screen[None]):
                 for name, label in LIMIT_FIELDS:
                     yield Static(label, classes="label", markup=False)
                     yield Input(values[name], id=_input_id(name), disabled=not editable)
-            yield Static(
-                "Device ranges: current 0-130 mA, pulse width 0 or 20-500 us, frequency 1-50 Hz.",
-                classes="hint",
-            )
+            yield Static(BOUNDS_TEXT, id="limits-bounds", classes="hint")
             yield Static("", id="limits-message")
             if editable:
                 with Horizontal(classes="buttons"):
