@@ -84,6 +84,13 @@ def model_params_text(
     return f"ζ {zeta:g} · ω {omega:g} rad/s · k {k:g} · T {seconds(T_samples, period_s):.2f} s"
 
 
+def model_params_short(
+    zeta: float, omega: float, k: float, T_samples: int | float, period_s: float
+) -> str:
+    """The same for a table cell: 'ζ 0.7, ω 5, k 0.3, T 3.0 s' (ω in rad/s, named in the header)."""
+    return f"ζ {zeta:g}, ω {omega:g}, k {k:g}, T {seconds(T_samples, period_s):.2f} s"
+
+
 def period_of(config: Mapping[str, Any] | None, default: float = 0.01) -> float:
     """The control sample period [s] recorded in a session configuration ('task': {'Ts'})."""
     task = (config or {}).get("task") or {}

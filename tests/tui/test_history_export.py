@@ -66,7 +66,7 @@ async def test_history_lists_sessions_with_their_trials_and_error_curve(make_app
         row = trials.get_row_at(2)
         assert row[2] == "4.0"  # length in seconds
         assert 0 < float(row[3]) < 90  # RMS error in degrees, not a 2-norm in radians
-        assert row[6].startswith("ζ ") and "rad/s" in row[6] and row[6].endswith(" s")
+        assert row[6].startswith("ζ ") and ", ω " in row[6] and row[6].endswith(" s")
 
 
 @sync

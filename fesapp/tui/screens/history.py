@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import ClassVar
 
 import numpy as np
+from rich.text import Text
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Horizontal, Vertical
@@ -19,17 +20,17 @@ from fesapp.tui import data
 from fesapp.tui.charts import bar_chart
 from fesapp.tui.widgets.plot import LinePlot
 from fesapp.tui.widgets.topbar import TopBar
-from fesapp.units import deg, deg_array, model_params_text, rms_deg, seconds
+from fesapp.units import deg, deg_array, model_params_short, rms_deg, seconds
 from fesapp.wording import abort_reason_sentence
 
 TRIAL_COLUMNS = (
     "Trial",
     "Status",
     "Length [s]",
-    "RMS error vs reference [°]",
-    "RMS error vs intended [°]",
+    "RMS vs ref [°]",
+    "RMS vs intended [°]",
     "Switch",
-    "Selected model",
+    "Selected model (ω in rad/s)",
     "Note",
 )
 
@@ -39,7 +40,7 @@ def trial_cells(t: data.TrialRow, period_s: float) -> tuple[str, ...]:
         value = rms_deg(norm, t.samples)
         return "" if value is None else f"{value:.1f}"
 
-    model = "" if t.selected is None else model_params_text(*t.selected, period_s)
+    model = "" if t.selected is None else model_params_short(*t.selected, period_s)
     note = abort_reason_sentence(t.abort_reason) or ("voluntary only" if t.index == 0 else "")
     return (
         str(t.index),
@@ -116,7 +117,8 @@ class HistoryScreen(Screen[None]):
         self.query_one("#history-title", Static).update(f"Sessions of patient [b]{code}[/b]")
         sessions = self.query_one("#sessions", DataTable)
         sessions.add_columns("Session", "Started (UTC)", "Ended", "Status", "Trials", "Therapist")
-        self.query_one("#trials", DataTable).add_columns(*TRIAL_COLUMNS)
+        # Text labels: "[s]" would be read as markup (strike-through) and vanish.
+        self.query_one("#trials", DataTable).add_columns(*(Text(h) for h in TRIAL_COLUMNS))
         rows = data.session_rows(self.app.store, self.app.actor, self.patient_id)
         for s in rows:
             sessions.add_row(

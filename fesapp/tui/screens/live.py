@@ -14,6 +14,7 @@ import time
 from typing import Any, ClassVar
 
 import numpy as np
+from rich.text import Text
 from textual import work
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
@@ -126,10 +127,11 @@ class LiveSessionScreen(Screen[None]):
         yield Footer()
 
     def on_mount(self) -> None:
+        # Text labels: "[s]" would be read as markup (strike-through) and vanish.
         self.query_one("#residuals", DataTable).add_columns(
-            "residual", "ζ", "ω [rad/s]", "k", "T [s]"
+            *(Text(h) for h in ("residual", "ζ", "ω [rad/s]", "k", "T [s]"))
         )
-        self.query_one("#trials", DataTable).add_columns(*TRIAL_COLUMNS)
+        self.query_one("#trials", DataTable).add_columns(*(Text(h) for h in TRIAL_COLUMNS))
         self.runner.listeners.append(self._listener)
         self.set_interval(POLL_S, self.poll)
         self.poll()

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from fesapp.session.calibration import RampResult
 from fesapp.session.runner import TrialSummary
 from fesapp.session.state import State
-from fesapp.units import fmt_rms_deg, model_params_text, seconds
+from fesapp.units import model_params_short, model_params_text, rms_deg, seconds
 from fesapp.wording import abort_sentence, next_step
 
 
@@ -124,12 +124,17 @@ def trial_progress(what: str, done_samples: int, total_samples: int | None, peri
     return f"{what}: {elapsed:.1f} s of {total:.1f} s, {max(total - elapsed, 0.0):.1f} s left"
 
 
+def _rms(norm: float | None, samples: int) -> str:
+    value = rms_deg(norm, samples)
+    return "" if value is None else f"{value:.1f}"  # the header names the unit
+
+
 def trial_cells(s: TrialSummary, period_s: float) -> tuple[str, ...]:
     u = s.update
     model = (
         ""
         if u is None
-        else model_params_text(u.params.zeta, u.params.omega, u.params.k, u.params.T, period_s)
+        else model_params_short(u.params.zeta, u.params.omega, u.params.k, u.params.T, period_s)
     )
     note = "voluntary only" if s.index == 0 else ""
     if s.abort_kind:
@@ -138,8 +143,8 @@ def trial_cells(s: TrialSummary, period_s: float) -> tuple[str, ...]:
         str(s.index),
         s.status,
         f"{seconds(s.samples, period_s):.1f}",
-        "" if u is None else fmt_rms_deg(u.error_reference, s.samples),
-        "" if s.error_intent is None else fmt_rms_deg(s.error_intent, s.samples),
+        "" if u is None else _rms(u.error_reference, s.samples),
+        "" if s.error_intent is None else _rms(s.error_intent, s.samples),
         "yes" if u is not None and u.switched else "",
         model,
         note,
@@ -150,9 +155,9 @@ TRIAL_COLUMNS = (
     "Trial",
     "Status",
     "Length [s]",
-    "RMS error vs reference [°]",
-    "RMS error vs intended [°]",
+    "RMS vs ref [°]",
+    "RMS vs intended [°]",
     "Switch",
-    "Selected model",
+    "Selected model (ω in rad/s)",
     "Note",
 )
