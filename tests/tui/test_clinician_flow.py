@@ -89,6 +89,7 @@ async def test_a_stopped_ramp_is_run_again_with_c_after_re_arming(make_app, monk
         await pilot.pause()
         assert runner.state is State.CALIBRATION and emulator.stimulating
         assert "stimulation ramp:" in banner(app) and "pulse width" in banner(app)
+        assert "the patient stays relaxed" in banner(app) and "Space: E-STOP" in banner(app)
         await pilot.press("space")
         await until(pilot, lambda: not app.screen.busy and runner.state is State.SAFE_STOP)
         assert not emulator.stimulating and app.screen.ramp_aborted
@@ -188,3 +189,24 @@ async def test_space_ticks_an_export_box_and_esc_closes_the_dialog(make_app, see
         await pilot.press("escape")
         await pilot.pause()
         assert isinstance(app.screen, HistoryScreen)
+
+
+@sync
+async def test_while_stimulating_the_screen_shows_time_left_and_the_whole_reference(make_app):
+    app = make_app()
+    async with app.run_test(size=SIZE) as pilot:
+        runner = await open_live_session(pilot)
+        await calibrate(pilot, runner)
+        hold = HoldTrial(trial=1, sample=60)
+        runner.fault_plan = hold
+        await pilot.press("t")
+        await until(pilot, hold.reached.is_set, what="trial 1 stimulating")
+        await pilot.pause(0.3)  # a poll of the live signals
+        text = banner(app)
+        assert "STIMULATING" in text and "trial 1: 0.6 s of 4.0 s, 3.4 s left" in text
+        plot = app.screen.query_one("#angle-plot")
+        reference, angle = plot.series
+        assert len(reference) == 400 and len(angle) == 60  # the reference drawn in full
+        assert reference.max() > 100  # degrees (the 2 rad target), not radians
+        await pilot.press("space")
+        await until(pilot, lambda: len(runner.trials) == 2)

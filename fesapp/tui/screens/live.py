@@ -15,7 +15,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 from rich.text import Text
-from textual import work
+from textual import events, work
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Horizontal, Vertical
@@ -160,7 +160,7 @@ class LiveSessionScreen(Screen[None]):
         # False hides the key from the footer: it shows only the keys that work now.
         return progress is not None and refusal(action, progress) is None
 
-    def on_key(self, event) -> None:
+    def on_key(self, event: events.Key) -> None:
         # A session key pressed when it does not work: say why instead of doing nothing.
         action = self.KEYS.get(event.key)
         progress = self.progress()

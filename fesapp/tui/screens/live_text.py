@@ -64,8 +64,10 @@ def guidance(p: Progress) -> str:
     s = p.state
     if s is State.TRIAL:
         return "Space: E-STOP"
+    if s is State.CALIBRATION and not p.voluntary_done:
+        return "voluntary trial 0: the patient moves alone, no stimulation · Space: E-STOP"
     if s is State.CALIBRATION:
-        return "Space: E-STOP · patient relaxed, no voluntary movement during the ramp"
+        return "Space: E-STOP · stimulation ramp: the patient stays relaxed, no own movement"
     if s is State.RESET_INTERVAL:
         return "no stimulation, learning from the trial"
     if s is State.ENDED:
