@@ -21,6 +21,7 @@ Definitions used in every format:
 from __future__ import annotations
 
 import datetime as dt
+import math
 from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -235,8 +236,28 @@ def summarize_value(value: Any, width: int = 6) -> str:
     return str(value)
 
 
+def _clinical_rows(config: Mapping[str, Any]) -> list[tuple[str, str]]:
+    """The task as a therapist states it: target angle in degrees, durations in seconds."""
+    task = config.get("task")
+    if not isinstance(task, Mapping):
+        return []
+    period = period_of(config)
+    rows = []
+    target = task.get("target_rad", (task.get("kernel_rad") or [None])[0])
+    if isinstance(target, int | float):
+        rows.append(("target angle", f"{math.degrees(target):.1f}°"))
+    N = task.get("N")
+    if isinstance(N, int):
+        rows.append(("trial length", f"{N * period:g} s ({N} samples of {period * 1e3:g} ms)"))
+    durations = task.get("durations_samples") or (config.get("grid") or {}).get("T")
+    if isinstance(durations, list) and durations:
+        text = ", ".join(f"{d * period:g}" for d in durations if isinstance(d, int | float))
+        rows.append(("movement durations T", f"{text} s"))
+    return rows
+
+
 def _config_summary(config: Mapping[str, Any], bank_size: int) -> tuple[tuple[str, str], ...]:
-    rows = [
+    rows = _clinical_rows(config) + [
         (key, summarize_value(config[key]) if key in config else "not recorded")
         for key in CONFIG_KEYS
     ]

@@ -27,6 +27,8 @@ def test_header_and_configuration(report, fixed) -> None:
     rows = dict(report.config_summary)
     assert rows["Q"] == "10" and rows["dwell"] == "1"
     assert rows["candidate bank"] == "4 candidates"
+    assert rows["target angle"] == "85.9°"  # the stored 1.5 rad, as a therapist reads it
+    assert rows["movement durations T"].endswith(" s")
     assert [(c.zeta, c.omega, c.k, c.T) for c in report.candidates] == BANK
 
 
