@@ -93,6 +93,8 @@ async def test_a_stopped_ramp_is_run_again_with_c_after_re_arming(make_app, monk
         await pilot.press("space")
         await until(pilot, lambda: not app.screen.busy and runner.state is State.SAFE_STOP)
         assert not emulator.stimulating and app.screen.ramp_aborted
+        assert "Stimulation ramp: Stopped with the e-stop" in banner(app)
+        assert "C then runs it again" in banner(app)
         await pilot.press("t")  # no trial: the ramp is not done
         await pilot.pause()
         assert any("re-arm first" in n for n in notices(app))

@@ -33,6 +33,7 @@ from fesapp.tui.screens.live_text import (
     Progress,
     guidance,
     model_text,
+    ramp_stop_text,
     ramp_text,
     refusal,
     stop_text,
@@ -314,7 +315,8 @@ class LiveSessionScreen(Screen[None]):
             if last.abort_kind:
                 return stop_text(last)
         if state is State.SAFE_STOP and self.ramp_aborted:
-            return "The stimulation ramp was stopped; re-arm (R), then C runs it again."
+            stops = [why for _, to, why in runner.machine.history if to is State.SAFE_STOP]
+            return ramp_stop_text(stops[-1] if stops else "stopped")
         if state is State.READY and runner.last_update is not None and self.ramp_done:
             return f"next: trial {runner.next_trial_index}"
         return ""

@@ -12,7 +12,7 @@ from fesapp.session.calibration import RampResult
 from fesapp.session.runner import TrialSummary
 from fesapp.session.state import State
 from fesapp.units import model_params_short, model_params_text, rms_deg, seconds
-from fesapp.wording import abort_sentence, next_step
+from fesapp.wording import ABORTS, abort_sentence, next_step
 
 
 @dataclass(frozen=True)
@@ -87,6 +87,14 @@ def stop_text(summary: TrialSummary) -> str:
     """Why the last trial stopped and what to do, in the therapist's words."""
     kind = summary.abort_kind
     return f"Trial {summary.index}: {abort_sentence(kind)} {next_step(kind)}".strip()
+
+
+def ramp_stop_text(reason: str) -> str:
+    """Why the stimulation ramp stopped (the state machine's safe-stop reason) and what next."""
+    kind = reason.partition(": ")[0]
+    if kind in ABORTS:
+        return f"Stimulation ramp: {abort_sentence(kind)} {next_step(kind)} C then runs it again."
+    return f"Stimulation ramp stopped ({reason}): press R to re-arm, then C runs it again."
 
 
 def model_text(summary: TrialSummary | None, period_s: float) -> str:
