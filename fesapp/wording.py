@@ -6,6 +6,7 @@ the reports say the same thing in the same words, from here. No Textual or matpl
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from typing import Any
 
@@ -84,13 +85,27 @@ def next_step(kind: str | None) -> str:
     return ABORTS.get(kind, ("", "Check the patient and the rig, then press R to re-arm."))[1]
 
 
+_NUMBER = r"-?\d+(?:\.\d+)?(?:e-?\d+)?"
+_RANGE_RAD = re.compile(rf"\[\s*({_NUMBER})\s*,\s*({_NUMBER})\s*\]\s*rad\b")
+_VALUE_RAD = re.compile(rf"({_NUMBER})\s*rad\b(?!/)")
+
+
+def degrees_text(text: str) -> str:
+    """Technical text with angles in rad ('angle 2.650 rad outside [-0.350, 2.600] rad') in
+    degrees ('angle 151.8° outside [-20.1°, 149.0°]'); rad/s and other text unchanged."""
+    text = _RANGE_RAD.sub(lambda m: f"[{deg(float(m[1])):.1f}°, {deg(float(m[2])):.1f}°]", text)
+    return _VALUE_RAD.sub(lambda m: f"{deg(float(m[1])):.1f}°", text)
+
+
 def abort_reason_sentence(reason: str | None) -> str:
-    """A stored abort reason ('kind: detail') as a sentence with its technical detail."""
+    """A stored abort reason ('kind: detail') as a sentence with its technical detail (angles
+    in degrees)."""
     if not reason:
         return ""
     kind, _, detail = reason.partition(": ")
     if kind not in ABORTS:
-        return reason
+        return degrees_text(reason)
+    detail = degrees_text(detail)
     return f"{abort_sentence(kind)} ({detail})" if detail else abort_sentence(kind)
 
 
@@ -117,7 +132,7 @@ def event_sentence(kind: str, detail: Mapping[str, Any]) -> str:
             during = d.get("during")
             sentence = "E-stop pressed" + (f" while {during.replace('_', ' ')}." if during else ".")
         if d.get("detail"):
-            sentence += f" Detail: {d['detail']}."
+            sentence += f" Detail: {degrees_text(str(d['detail']))}."
         if isinstance(d.get("stop_written_at_s"), int | float) and isinstance(
             d.get("fault_at_s"), int | float
         ):

@@ -122,11 +122,12 @@ def test_pseudonym_code_only(exports) -> None:
 def test_aborted_trial_and_reason_in_summary(exports) -> None:
     html = exports["a"]["session-1.html"].decode()
     summary = html[html.index("<h2>Summary</h2>") : html.index("<h2>Configuration</h2>")]
-    assert f"trial 4: {ABORT_REASON}" in summary
+    shown = "angle-window: angle 132.4° above the limit 126.1°"  # ABORT_REASON in degrees
+    assert f"trial 4: {shown}" in summary
     assert "6 (5 complete, 1 aborted)" in summary
     assert '<tr class="aborted">' in html
     pdf = pdf_text(exports["a"]["session-1.pdf"])
-    assert f"trial 4: {ABORT_REASON}" in pdf
+    assert "trial 4: angle-window: angle 132.4" in pdf
     doc = json.loads(exports["a"]["session-1.json"])
     assert doc["summary"]["aborted"] == [[4, ABORT_REASON]]
     trials = exports["a"]["session-1-trials.csv"].decode().splitlines()

@@ -61,3 +61,12 @@ def test_simulation_stimulation_axis_never_goes_below_zero():
     assert stim_axis.get_ylim()[0] == 0.0
     assert "FES u" not in stim_axis.get_ylabel() and "model units" in stim_axis.get_ylabel()
     assert min(stim_axis.get_lines()[0].get_ydata()) == 0.0
+
+
+def test_angles_in_technical_details_read_in_degrees():
+    from fesapp.wording import degrees_text
+
+    text = degrees_text("angle 2.650 rad outside [-0.350, 2.600] rad; omega 5 rad/s")
+    assert text == "angle 151.8° outside [-20.1°, 149.0°]; omega 5 rad/s"
+    reason = "angle-out-of-range: angle 2.650 rad outside [-0.350, 2.600] rad"
+    assert abort_reason_sentence(reason).endswith("(angle 151.8° outside [-20.1°, 149.0°])")
