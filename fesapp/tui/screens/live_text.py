@@ -12,7 +12,7 @@ from fesapp.session.calibration import RampResult
 from fesapp.session.runner import TrialSummary
 from fesapp.session.state import State
 from fesapp.units import model_params_short, model_params_text, rms_deg, seconds
-from fesapp.wording import ABORTS, abort_sentence, next_step
+from fesapp.wording import ABORTS, abort_sentence, degrees_text, next_step
 
 
 @dataclass(frozen=True)
@@ -86,7 +86,8 @@ def guidance(p: Progress) -> str:
 def stop_text(summary: TrialSummary) -> str:
     """Why the last trial stopped and what to do, in the therapist's words."""
     kind = summary.abort_kind
-    return f"Trial {summary.index}: {abort_sentence(kind)} {next_step(kind)}".strip()
+    detail = f" ({degrees_text(summary.abort_detail)})" if summary.abort_detail else ""
+    return f"Trial {summary.index}: {abort_sentence(kind)}{detail} {next_step(kind)}".strip()
 
 
 def ramp_stop_text(reason: str) -> str:
