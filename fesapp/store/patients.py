@@ -47,6 +47,11 @@ def check_patient_code(code: str) -> str:
 check_code = check_patient_code  # the earlier name
 
 
+def validate_patient_code(code: str) -> None:
+    """The TUI dialog's check: `check_patient_code`, raising ValueError naming the problem."""
+    check_patient_code(code)
+
+
 def limits_of(version: LimitsVersion) -> SafetyLimits:
     """The value object of a stored limits version."""
     return SafetyLimits(
