@@ -66,5 +66,5 @@ def test_a_formula_in_code_reason_or_detail_is_exported_as_text(tmp_path) -> Non
     assert trials[0]["abort_reason"] == "'@SUM(A1) reached"
     assert events[0]["patient_code"] == "'" + HOSTILE
     signals = _rows(by_name["signals.csv"])
-    negatives = [r["reference"] for r in signals if r["reference"].startswith("-")]
+    negatives = [r["reference_deg"] for r in signals if r["reference_deg"].startswith("-")]
     assert negatives and all(float(v) < 0 for v in negatives)  # numbers stay numbers

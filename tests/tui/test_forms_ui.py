@@ -99,7 +99,7 @@ async def test_a_name_is_refused_as_a_patient_code(make_app, seeded):
         await pilot.press("enter")
         await pilot.pause()
         assert isinstance(app.screen, NewPatientScreen)
-        assert "never the patient's name" in str(
+        assert "never a name" in str(
             app.screen.query_one("#new-patient-message").render()
         )
         app.screen.query_one("#code", Input).value = "P-017"

@@ -77,6 +77,7 @@ async def test_history_shows_an_aborted_trial_in_place(make_app, seeded):
     runner = build_session(seeded.store, seeded.admin, seeded.patient_id, SessionConfig())
     try:
         runner.calibrate()
+        runner.confirm_map("test")
         runner.fault_plan = FaultPlan([FaultSpec("sensor-dropout", 1, 1.0)], 0.01)
         runner.run_trial()
         runner.rearm()

@@ -166,6 +166,8 @@ class LiveSessionScreen(Screen[None]):
         return Progress(runner.state, runner.voluntary_done, mapped, self.busy)
 
     def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
+        if action == "chart":  # no form over the live plots while the rig stimulates
+            return not self.app.stimulating
         if action not in self.KEYS.values():
             return True
         progress = self.progress()
