@@ -9,9 +9,12 @@ for a payload that does not fit the command, `UnsupportedCommand` for a command 
 Limits and the project's choices on them: `protocols.sciencemode2_params`. Here:
 - Channels are 1-8 in this API; SinglePulse sends channel - 1 (0-7) on the wire.
 - 16-bit fields are MSB first (the tables and all drivers; the text's "little endian" is wrong).
-- Payloads the description does not spell out: Init carries one byte (protocol version),
-  UnknownCommand one byte (the command number it did not know), GetStimulationModeAck two
-  bytes (result, mode).
+- Payloads: Init carries one byte (protocol version), UnknownCommand one byte (the command
+  number it did not know), GetStimulationModeAck two bytes (result, mode) when the result is 0
+  and only the result otherwise (vendor 4.2: "if Result != 0, then byte 8 = stop byte"). Every
+  other answer carries only its result, so a refusal always decodes as a NACK, never a bad frame.
+- InitChannelListMode: channel execution 1 ("as fast as possible") is refused, the vendor marks
+  it "not yet implemented" (Table 2).
 """
 
 from __future__ import annotations
@@ -155,23 +158,34 @@ class GetStimulationMode(_Empty):
 
 @dataclass(frozen=True)
 class GetStimulationModeAck:
+    """The device's stimulation mode; `mode` is None when the result is not 0 (vendor 4.2: an
+    error answer ends after the result byte)."""
+
     COMMAND: ClassVar[int] = Command.GET_STIMULATION_MODE_ACK
     result: int = 0
-    mode: int = StimulationMode.START
+    mode: int | None = StimulationMode.START
 
     def __post_init__(self) -> None:
         check_int("result", self.result, -128, 127)
-        check_int("mode", self.mode, 0, 2)
+        if self.result != Result.OK:
+            object.__setattr__(self, "mode", None)
+        else:
+            check_int("mode", self.mode, 0, 2)
 
     @property
     def ok(self) -> bool:
         return self.result == Result.OK
 
     def to_payload(self) -> bytes:
+        if self.mode is None:
+            return bytes((self.result & 0xFF,))
         return bytes((self.result & 0xFF, self.mode))
 
     @classmethod
     def from_payload(cls, payload: bytes) -> GetStimulationModeAck:
+        if payload and payload[0] != Result.OK:
+            _expect_len(cls, payload, 1)  # a refusal carries nothing after the result
+            return cls(_int8(payload[0]), None)
         _expect_len(cls, payload, 2)
         return cls(_int8(payload[0]), payload[1])
 
@@ -200,7 +214,12 @@ class InitChannelListMode:
         check_main_time_code(self.main_time_code)
         check_int("low_frequency_factor", self.low_frequency_factor, 0, 7)
         check_int("group_time_code", self.group_time_code, GROUP_TIME_CODE_MIN, 255)
-        check_int("channel_execution", self.channel_execution, 0, 1)
+        if self.channel_execution != 0:
+            raise ParameterError(
+                "channel_execution",
+                self.channel_execution,
+                "0 (fixed 1.5 ms slots); 1 is 'not yet implemented' in the firmware (Table 2)",
+            )
 
     @classmethod
     def for_frequency(cls, channels: tuple[int, ...], frequency_hz: float) -> InitChannelListMode:

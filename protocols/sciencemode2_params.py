@@ -149,6 +149,21 @@ def check_main_time_code(code: object) -> int:
     return code  # type: ignore[return-value]
 
 
+def check_group_timing(main_time_code: int, group_time_code: int, modes: object) -> None:
+    """Table 2: t1 >= nPgr * t2, nPgr = 1, 2 or 3 for the largest pulse group mode used
+    (0 single, 1 doublet, 2 triplet). One-shot (code 0) has no t1 and nothing to check."""
+    if main_time_code == 0:
+        return
+    n_pgr = 1 + max((int(m) for m in modes), default=0)  # type: ignore[attr-defined]
+    t1, t2 = main_time_ms(main_time_code), group_time_ms(group_time_code)
+    if t1 < n_pgr * t2:
+        raise ParameterError(
+            "pulse group mode",
+            PULSE_MODES.get(n_pgr - 1, n_pgr - 1),
+            f"t1 = {t1:g} ms must be >= {n_pgr} x t2 = {n_pgr * t2:g} ms (Table 2)",
+        )
+
+
 def check_frequency(frequency_hz: object) -> float:
     ok = isinstance(frequency_hz, int | float) and not isinstance(frequency_hz, bool)
     if not ok or not FREQUENCY_MIN_HZ <= frequency_hz <= FREQUENCY_MAX_HZ:  # type: ignore[operator]
@@ -208,6 +223,7 @@ __all__ = [
     "check_channels",
     "check_current",
     "check_frequency",
+    "check_group_timing",
     "check_int",
     "check_main_time_code",
     "check_pulse_width",

@@ -127,6 +127,7 @@ ALL_MESSAGES = [
     sm2.Watchdog(),
     sm2.GetStimulationMode(),
     sm2.GetStimulationModeAck(0, 2),
+    sm2.GetStimulationModeAck(-8),
     sm2.InitChannelListMode((1, 3, 8), 38, 2, (3,), 20, 0),
     sm2.InitChannelListModeAck(-2),
     sm2.StartChannelListMode((sm2.ChannelPulse(500, 130, 2), sm2.ChannelPulse(0, 0, 0))),
@@ -159,7 +160,9 @@ def test_payload_layouts() -> None:
     assert start.to_payload() == bytes([1, 0x01, 0x2C, 25, 0, 0, 20, 0])
     assert sm2.SinglePulse(1, 256, 9).to_payload() == bytes([0, 1, 0, 9])  # channel 1 -> 0
     assert sm2.StimulationError(-3).to_payload() == b"\xfd"
-    assert sm2.GetStimulationModeAck(-1, 0).to_payload() == b"\xff\x00"
+    # vendor 4.2: "if Result != 0, then byte 8 = stop byte": no mode byte after a refusal
+    assert sm2.GetStimulationModeAck(-1, 0).to_payload() == b"\xff"
+    assert sm2.GetStimulationModeAck(0, 1).to_payload() == b"\x00\x01"
 
 
 @pytest.mark.parametrize(
@@ -184,6 +187,8 @@ def test_payload_layouts() -> None:
         (lambda: sm2.InitChannelListMode((1,), 38, 0, (2,)), "low_frequency_channels"),
         (lambda: sm2.InitChannelListMode((1,), 38, group_time_code=12), "group_time_code"),
         (lambda: sm2.StartChannelListMode(()), "pulses"),
+        # Table 2: channel execution 1 "as fast as possible" is "not yet implemented"
+        (lambda: sm2.InitChannelListMode((1,), 38, channel_execution=1), "channel_execution"),
         (lambda: sm2.main_time_code_for_frequency(0.5), "frequency_hz"),
         (lambda: sm2.main_time_code_for_frequency(51), "frequency_hz"),
         (lambda: sm2.main_time_code_for_frequency(True), "frequency_hz"),
@@ -328,3 +333,47 @@ def test_a_flipped_bit_never_yields_a_different_frame(
     # the damaged frame is never accepted (only a frame genuinely present in the bytes could be).
     assert frame not in got
     assert all(f.encode() in bytes(raw) for f in got)
+
+
+# ---- vendor section 4.2: an answer with a non-zero result carries nothing after the result ----
+@pytest.mark.parametrize("result", [-1, -8])
+def test_get_stimulation_mode_refusal_decodes_as_a_nack_not_a_bad_frame(result: int) -> None:
+    """Vendor 4.2 GetStimulationModeAck: "if Result != 0, then byte 8 = stop byte"."""
+    raw = sm2.encode(9, sm2.Command.GET_STIMULATION_MODE_ACK, bytes((result & 0xFF,)))
+    (frame,) = sm2.StreamDecoder().feed(raw)
+    ack = sm2.decode_message(frame)
+    assert isinstance(ack, sm2.GetStimulationModeAck)
+    assert (ack.ok, ack.result, ack.mode) == (False, result, None)
+
+
+def test_get_stimulation_mode_success_needs_its_mode_byte() -> None:
+    frame = sm2.Frame(1, sm2.Command.GET_STIMULATION_MODE_ACK, b"\x00")
+    with pytest.raises(sm2.MalformedPayload):
+        sm2.decode_message(frame)
+    frame = sm2.Frame(1, sm2.Command.GET_STIMULATION_MODE_ACK, b"\xf8\x00")
+    with pytest.raises(sm2.MalformedPayload):  # a refusal followed by data is not the vendor's
+        sm2.decode_message(frame)
+
+
+@pytest.mark.parametrize("ack", [c for c in sm2.COMMAND_FOR_ACK], ids=lambda c: sm2.Command(c).name)
+@pytest.mark.parametrize("result", [-1, -2, -3, -8])
+def test_every_answer_type_decodes_a_refusal(ack: int, result: int) -> None:
+    """Vendor 4.1-4.3: every Ack is [echo packet number, command, result, stop byte] when the
+    result is an error; each decodes to a message whose `ok` is False."""
+    message = sm2.decode_message(sm2.Frame(3, ack, bytes((result & 0xFF,))))
+    assert message.ok is False  # type: ignore[attr-defined]
+    assert message.result == result  # type: ignore[attr-defined]
+
+
+# ---- Table 2: t1 >= nPgr * t2 ----
+def test_group_timing_table_2() -> None:
+    """Table 2: "t1 >= nPgr * t2", nPgr = 1, 2, 3 for single, doublet, triplet."""
+    t1_40 = 78  # t1 = 78 * 0.5 + 1 = 40 ms
+    t2_16 = 29  # t2 = 29 * 0.5 + 1.5 = 16 ms
+    sm2.check_group_timing(t1_40, t2_16, [0, 1])  # 40 >= 2 x 16
+    with pytest.raises(sm2.ParameterError, match="3 x t2 = 48 ms"):
+        sm2.check_group_timing(t1_40, t2_16, [0, 2])  # 40 < 3 x 16
+    sm2.check_group_timing(t1_40, 13, [2])  # 40 >= 3 x 8
+    with pytest.raises(sm2.ParameterError):
+        sm2.check_group_timing(14, 13, [1])  # t1 = 8 ms < 2 x 8 ms
+    sm2.check_group_timing(0, 255, [2])  # one-shot: no t1
