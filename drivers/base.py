@@ -108,6 +108,15 @@ class Stimulator(abc.ABC):
         fault paths). Devices without a faster path than `stop` use it."""
         return self.stop()
 
+    def arm(self) -> None:  # noqa: B027 - optional hook
+        """A trial starts: allow updates again after a stop (drivers that refuse updates after a
+        stop, and devices that need their stimulation mode prepared again, do it here)."""
+
+    def delivered(self) -> Sequence[ChannelStimulation] | None:
+        """The stimulation in force now as the device confirmed it (an update takes effect at
+        the device's next pulse), or None if the driver cannot tell (then: what was sent)."""
+        return None
+
     def service(self, now: float | None = None) -> None:  # noqa: B027 - optional hook
         """Keep-alive step for drivers run without a background thread (simulated time)."""
 

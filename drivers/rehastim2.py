@@ -1,30 +1,43 @@
 """HASOMED RehaStim2 driver (ScienceMode2 over serial), behind `drivers.base.Stimulator`.
 
-Design (details of the link layer in `drivers.rehastim2_link`):
-- Synchronous read-on-demand, no reader thread: input is read when a command waits for its
-  answer or when `service()` drains it. Answers are matched by packet number and ack command;
-  the driver handles everything else (the device's Init, StimulationError, keep-alive acks).
-  With the emulator under a `ManualClock` answers are in the buffer as soon as the write
-  returns, so everything is deterministic and nothing sleeps.
-- Keep-alive: `service(now)` sends GetStimulationMode when nothing was sent for
-  `keepalive_interval` (0.25 s: half the required 0.5 s, a fifth of the device's 1.2 s
-  watchdog) and checks that its ack arrives within `answer_timeout` and reports the mode the
-  driver expects. Real rigs let a background thread call it every 20 ms (`background=True`, the
-  default unless the clock is a ManualClock); a simulated session calls `service(now)` itself
-  every control period. Command answer timeouts are real time; keep-alive timing uses the clock.
+Follows the vendor's "ScienceMode2 - Description and Protocol" v1.24 (../shared/vendor/):
+- Modes (3.6, Figure 4; `sm2.FIGURE_4`): the driver tracks the device's stimulation mode from
+  the answers, in order, and checks every answer against it (an accepted command the figure does
+  not allow, or a GetStimulationMode that reports another mode, is a protocol fault). Stop leads
+  back to *start mode*, so the trial cycle is: `configure()` (InitChannelListMode) at connect,
+  `arm()` at each trial start (InitChannelListMode again if the device is in start mode), updates
+  (StartChannelListMode), `stop()` at the trial's end (start mode again).
+- InitAck echoes the packet number of the device's Init (4.1).
+- Pacing (1.3): an update sent faster than the main interval t1 would be overwritten before it
+  is executed, so `update()` sends at most one StartChannelListMode per t1, only when the value
+  changed (the newest value is kept and sent when t1 has passed); the keep-alive
+  (GetStimulationMode after 0.25 s without a packet) feeds the 1.2 s watchdog and checks the mode.
+- Latency (2.3: answers within 100 ms, on average < 20 ms): `update()` never waits. Commands
+  are pipelined, answers matched by packet number, at most `max_in_flight` unanswered, and each
+  must be answered within `answer_timeout` (0.15 s: the 100 ms maximum plus margin) or it is a
+  StimulatorTimeout. `delivered()` is the stimulation the device has acknowledged (in force from
+  its next pulse), which is what the learning and a virtual arm must use.
+- Defence in depth: after `stop()` / `emergency_stop()` the driver refuses `update()`
+  (StimulatorDisarmed) until `configure()` or `arm()`; the check and the stop frame's write are
+  under one lock, so no update can follow a stop frame on the wire.
 - Faults: every fault goes to `on_fault` (run outside the driver's I/O locks, so it may call
-  stop()). A fault found inside a caller's own command is raised there; one found elsewhere
-  (keep-alive, an unsolicited frame) is raised by the caller's next configure/update/service.
-  A lost port is persistent: every later call raises StimulatorLinkLost.
-- `stop()` / `emergency_stop()`: any thread, any time; the stop frame is written at once.
+  stop()). A fault found in a caller's own blocking command is raised there; one found elsewhere
+  (an answer, the keep-alive, an unsolicited frame) is raised by the caller's next call. A lost
+  port is persistent: every later call raises StimulatorLinkLost.
+
+Blocking calls (connect, configure, stop) wait on the driver's clock: with a `ManualClock` the
+driver lets simulated time pass while it waits (it is then the only one waiting), so simulated
+sessions stay deterministic with the emulator's latency on. Real rigs run the keep-alive on a
+background thread every 20 ms (`background`, default unless the clock is a ManualClock); a
+simulated session calls `service(now)` every control period.
 """
 
 from __future__ import annotations
 
 import logging
 import threading
-import time
-from collections.abc import Sequence
+from collections import deque
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from drivers.base import (
@@ -39,6 +52,7 @@ from drivers.rehastim2_faults import (
     FaultReporter,
     RehaStim2Fault,
     StimulationErrorFault,
+    StimulatorDisarmed,
     StimulatorLinkLost,
     StimulatorNack,
     StimulatorProtocolError,
@@ -46,17 +60,22 @@ from drivers.rehastim2_faults import (
     StimulatorTimeout,
     StimulatorUsageError,
 )
-from drivers.rehastim2_link import SERIAL_SETTINGS, Link
+from drivers.rehastim2_link import SERIAL_SETTINGS, InFlight, Link
 from protocols import sciencemode2 as sm2
 
 log = logging.getLogger(__name__)
 
 SERVICE_PERIOD_S = 0.02  # background keep-alive thread
+MANUAL_WAIT_STEP_S = 0.001  # simulated time let pass per step of a blocking wait
+MODE = sm2.StimulationMode
+CMD = sm2.Command
+_WAITED = object()  # InFlight.info of a command a blocking call waits for
 __all__ = [  # the faults are re-exported so callers need one import
     "SERIAL_SETTINGS",
     "RehaStim2",
     "RehaStim2Fault",
     "StimulationErrorFault",
+    "StimulatorDisarmed",
     "StimulatorLinkLost",
     "StimulatorNack",
     "StimulatorProtocolError",
@@ -77,38 +96,55 @@ class RehaStim2(Stimulator):
         keepalive_interval: float = 0.25,
         background: bool | None = None,
         supported_versions: Sequence[int] = (1,),
+        max_in_flight: int = 4,
     ) -> None:
         if not 0 < keepalive_interval <= 0.5:
             raise ValueError(f"keepalive_interval must be in (0, 0.5] s, got {keepalive_interval}")
         if not 0 < answer_timeout <= 1.0:
             raise ValueError(f"answer_timeout must be in (0, 1] s, got {answer_timeout}")
+        if not 1 <= max_in_flight <= 16:
+            raise ValueError(f"max_in_flight must be in 1..16, got {max_in_flight}")
         self.url = url
         self.clock: Clock = clock if clock is not None else MonotonicClock()
         self.on_fault = on_fault
         self.answer_timeout = answer_timeout
         self.keepalive_interval = keepalive_interval
+        self.max_in_flight = max_in_flight
         self.background = (
             not isinstance(self.clock, ManualClock) if background is None else background
         )
         self.supported_versions = tuple(supported_versions)
-        self._state = threading.RLock()
-        self._service_lock = threading.RLock()  # one keep-alive step at a time
-        self._keepalive: tuple[int, float, int] | None = None  # pkt, sent at, epoch
-        self._epoch = 0  # bumped by every state-changing command
-        self._expected_mode: int | None = None
-        self._connected_at: float | None = None
-        self._handshaking = False
+        self._state = threading.RLock()  # modes, values, counters
+        self._send_lock = threading.RLock()  # "armed?" + the write, atomically (e-stop race)
+        self._service_lock = threading.RLock()
         self._reporter = FaultReporter(self.clock, lambda: self.on_fault)
         self._link = Link(url, self.clock, self._reporter)
         self._link.on_frame = self._on_frame
+        self._link.on_answer = self._on_answer
+        self._handshaking = False
         self._connected = False
         self._closed = False
         self._thread: threading.Thread | None = None
         self._thread_stop = threading.Event()
+        self._mode: int | None = None  # the device's mode as of the last answer (Figure 4)
+        self._planned: int | None = None  # its mode once everything in flight is accepted
+        self._armed = False
+        self._wanted: tuple[sm2.ChannelPulse, ...] | None = None  # newest update asked for
+        self._sent: tuple[sm2.ChannelPulse, ...] | None = None  # newest update on the wire
+        self._last_update_at: float | None = None
+        self._delivered: tuple[sm2.ChannelPulse, ...] | None = None  # acknowledged
+        self._done: dict[int, object] = {}  # answers (or faults) of blocking commands
         self.channels: tuple[int, ...] = ()
         self.main_time_code = 0
+        self.group_time_code = sm2.GROUP_TIME_CODE_MIN
+        self._init: sm2.InitChannelListMode | None = None
         self.device_version: int | None = None
         self.unexpected_answers = 0
+        self.updates_sent = 0
+        self.updates_skipped = 0  # values superseded before pacing allowed sending them
+        self.busy_answers = 0
+        self.max_outstanding = 0
+        self.answer_latencies: deque[float] = deque(maxlen=20_000)  # seconds, driver clock
 
     # ---- public API -----------------------------------------------------------------------
     def connect(self, timeout: float = 2.0) -> None:
@@ -119,38 +155,30 @@ class RehaStim2(Stimulator):
         if self._link.port is not None:
             raise StimulatorUsageError("already connected")
         self._link.open()
+        self._handshaking = True
         try:
-            self._handshake(timeout)
+            answered = lambda: self.device_version is not None or self._reporter.has_pending  # noqa: E731
+            if not self._wait(answered, timeout):
+                fault = StimulatorTimeout(CMD.INIT, -1, timeout)
+                self._reporter.report(fault, pending=False)
+                raise fault
+            self._reporter.raise_pending()
+            while self._link.pump(block=False):  # answer Init frames already queued, quietly
+                pass
+            self._reporter.raise_pending()
         except BaseException:
             self._link.close()
             self._link.closed = False  # a failed connect may be retried
             raise
+        finally:
+            self._handshaking = False
         self._connected = True
-        self._connected_at = self.clock.now()
-        self._expected_mode = sm2.StimulationMode.START
+        self._mode = self._planned = MODE.START
         if self.background:
             self._thread = threading.Thread(
                 target=self._run, name="rehastim2-keepalive", daemon=True
             )
             self._thread.start()
-
-    def _handshake(self, timeout: float) -> None:
-        self._handshaking = True
-        deadline = time.monotonic() + timeout
-        try:
-            while self.device_version is None:
-                self._link.raise_if_dead()
-                self._reporter.raise_pending()
-                if time.monotonic() >= deadline:
-                    fault = StimulatorTimeout(sm2.Command.INIT, -1, timeout)
-                    self._report(fault, pending=False)
-                    raise fault
-                self._link.pump(block=True)
-            while self._link.pump(block=False):  # answer Init frames already queued, quietly
-                pass
-        finally:
-            self._handshaking = False
-        self._reporter.raise_pending()
 
     def configure(
         self,
@@ -159,24 +187,48 @@ class RehaStim2(Stimulator):
         *,
         low_frequency_factor: int = 0,
         low_frequency_channels: Sequence[int] = (),
+        group_time_code: int = sm2.GROUP_TIME_CODE_MIN,
     ) -> None:
         """InitChannelListMode for `channels` (1-8) at `frequency_hz` (1-50 Hz, rounded to the
-        0.5 ms main-time grid; the delivered value is `frequency_hz` afterwards)."""
+        0.5 ms main-time grid; the delivered value is `frequency_hz` afterwards). From any mode:
+        a device not in start mode is stopped first (Figure 4). Arms the driver."""
         message = sm2.InitChannelListMode(
             tuple(channels),
             sm2.main_time_code_for_frequency(frequency_hz),
             low_frequency_factor,
             tuple(low_frequency_channels),
+            group_time_code,
         )
-        self._transact(message)
+        self._check_usable()
+        if self._planned != MODE.START:
+            self._command(sm2.StopChannelListMode())
         with self._state:
+            self._init = message
             self.channels, self.main_time_code = message.channels, message.main_time_code
-            self._expected_mode = sm2.StimulationMode.INITIALISED
+            self.group_time_code = message.group_time_code
+        self._command(message)
+        self._arm_values()
         self._reporter.raise_pending()
 
+    def arm(self) -> None:
+        """A trial starts: allow updates again. After a stop the device is in start mode, so
+        InitChannelListMode (the configured list) goes out first, pipelined: nothing waits."""
+        self._check_usable()
+        self._reporter.raise_pending()
+        if self._init is None:
+            raise StimulatorUsageError("arm() before configure()")
+        with self._send_lock:
+            if self._planned not in (MODE.INITIALISED, MODE.STARTED):
+                if self._planned != MODE.START:  # unknown after a fault: stop first
+                    self._send(sm2.StopChannelListMode())
+                self._send(self._init)
+            self._arm_values()
+
     def update(self, stimulation: Sequence[ChannelStimulation]) -> None:
-        """StartChannelListMode: start or change stimulation. Give exactly the configured
-        channels (any order); every value is validated before anything is sent."""
+        """Start or change stimulation: exactly the configured channels (any order), validated
+        before anything is sent. Never waits: the value goes out now if t1 has passed since the
+        last update and fewer than `max_in_flight` commands are unanswered, else as soon as
+        both allow (on a later update() or service()); an unchanged value is not sent again."""
         entries = list(stimulation)
         for entry in entries:
             if not isinstance(entry, ChannelStimulation):
@@ -188,42 +240,74 @@ class RehaStim2(Stimulator):
             )
         ordered = sorted(entries, key=lambda e: e.channel)
         pulses = tuple(sm2.ChannelPulse(e.pulse_width_us, e.current_mA, e.mode) for e in ordered)
-        self._transact(sm2.StartChannelListMode(pulses))
-        with self._state:
-            self._expected_mode = sm2.StimulationMode.STARTED
+        sm2.check_group_timing(self.main_time_code, self.group_time_code, [p.mode for p in pulses])
+        self._check_usable()
+        now = self.clock.now()
+        self._io(now)
+        self._reporter.raise_pending()
+        with self._send_lock:
+            if not self._armed:
+                raise StimulatorDisarmed(
+                    "update refused: stimulation was stopped; re-arm (configure, or arm at the "
+                    "start of a trial) first"
+                )
+            with self._state:
+                if self._wanted is not None and self._wanted != self._sent:
+                    self.updates_skipped += 1
+                self._wanted = pulses
+            self._flush(now)
+        self._io(now)  # an answer already there (no waiting) is checked now
         self._reporter.raise_pending()
 
+    def delivered(self) -> list[ChannelStimulation] | None:
+        """The stimulation the device has acknowledged, in force from its next pulse: zeros
+        before the first update and after a stop. None before configure()."""
+        with self._state:
+            if not self.channels:
+                return None
+            pulses = self._delivered
+            if pulses is None or self._mode != MODE.STARTED:
+                return [ChannelStimulation(ch, 0, 0) for ch in self.channels]
+            return [
+                ChannelStimulation(ch, p.pulse_width_us, p.current_mA, p.mode)
+                for ch, p in zip(self.channels, pulses, strict=True)
+            ]
+
     def emergency_stop(self) -> int:
-        """Write StopChannelListMode now without waiting for its ack; the packet number.
-        A negative ack arriving later is reported as a fault."""
+        """Write StopChannelListMode now without waiting for its ack; its packet number (-1
+        before connect). Refuses updates from here on. A stop already unanswered is not sent
+        twice; its late or negative answer is reported as a fault."""
         self._link.raise_if_dead()
         if not self._connected or self._closed:
             return -1
-        with self._state:
-            self._epoch += 1
-            self._expected_mode = None
-        return self._link.send(sm2.StopChannelListMode(), expect=None)
+        with self._send_lock:
+            self._disarm()
+            pending = self._stop_in_flight()
+            return pending if pending is not None else self._send(sm2.StopChannelListMode())
 
     def stop(self) -> None:
-        """Write StopChannelListMode at once, then wait for its ack. Any thread, any time;
-        a no-op before connect and after close. Raises on NACK, timeout or a lost port."""
+        """Stop now and wait for the ack (a stop already on the wire is waited for; if its
+        answer never comes the stop is sent once more). Any thread, any time; a no-op before
+        connect and after close. Raises on NACK, timeout or a lost port."""
         if not self._connected or self._closed:
             return
         self._link.raise_if_dead()
-        with self._state:
-            self._epoch += 1
-            self._expected_mode = None
-        stop = sm2.Command.STOP_CHANNEL_LIST_MODE
-        pkt = self._link.send(sm2.StopChannelListMode(), expect=sm2.ACK_FOR[stop])
-        self._link.await_answer(pkt, stop, self.answer_timeout)
-        with self._state:
-            self._expected_mode = (
-                sm2.StimulationMode.INITIALISED if self.channels else sm2.StimulationMode.START
-            )
+        with self._send_lock:
+            self._disarm()
+            pkt = self._stop_in_flight()
+            if pkt is None:
+                pkt = self._send(sm2.StopChannelListMode(), _WAITED)
+        try:
+            self._await(pkt, CMD.STOP_CHANNEL_LIST_MODE)
+        except StimulatorTimeout:
+            with self._send_lock:
+                pkt = self._send(sm2.StopChannelListMode(), _WAITED)  # the retry
+            self._await(pkt, CMD.STOP_CHANNEL_LIST_MODE)
 
     def service(self, now: float | None = None) -> None:
-        """Keep-alive step: drain input, check the last keep-alive's answer, send a new one
-        when due. Raises a pending fault. Call every control period when background=False."""
+        """Keep-alive step: read answers, check timeouts, send a paced update that waited, send
+        a keep-alive when due. Raises a pending fault. Call every control period when
+        background=False."""
         if not self._connected:
             raise StimulatorUsageError("service() before connect()")
         self._link.raise_if_dead()
@@ -265,9 +349,18 @@ class RehaStim2(Stimulator):
 
     @property
     def expected_mode(self) -> int | None:
-        """The stimulation mode the device should be in (0 start, 1 initialised, 2 started);
-        None while a command's answer is outstanding or after an emergency stop."""
-        return self._expected_mode
+        """The device's stimulation mode as of the last answer (0 start, 1 initialised,
+        2 started); None when unknown (after a refused or unanswered command)."""
+        return self._mode
+
+    @property
+    def armed(self) -> bool:
+        return self._armed
+
+    @property
+    def outstanding(self) -> int:
+        """Commands on the wire without an answer yet."""
+        return len(self._link.in_flight)
 
     @property
     def is_connected(self) -> bool:
@@ -277,78 +370,213 @@ class RehaStim2(Stimulator):
     def dropped_frames(self) -> dict[str, int]:
         return dict(self._link.decoder.dropped)
 
-    # ---- transactions and incoming frames -------------------------------------------------
-    def _transact(self, message: Any) -> object:
+    # ---- sending and waiting ---------------------------------------------------------------
+    def _check_usable(self) -> None:
         if self._closed:
             raise StimulatorUsageError("this RehaStim2 is closed")
         self._link.raise_if_dead()
         if not self._connected:
             raise StimulatorUsageError("not connected: call connect() first")
-        self._reporter.raise_pending()
+
+    def _send(self, message: Any, info: object = None) -> int:
+        """Write a command (caller holds _send_lock); the planned mode follows Figure 4."""
+        cmd = int(message.COMMAND)
         with self._state:
-            self._epoch += 1
-            self._expected_mode = None
-        pkt = self._link.send(message, expect=sm2.ACK_FOR[message.COMMAND])
-        return self._link.await_answer(pkt, message.COMMAND, self.answer_timeout)
+            if cmd != CMD.GET_STIMULATION_MODE:
+                planned = self._planned
+                self._planned = None if planned is None else sm2.next_stimulation_mode(planned, cmd)
+                if cmd == CMD.STOP_CHANNEL_LIST_MODE:
+                    self._planned = MODE.START
+            self._done.pop(self._link.next_packet, None)  # a stale outcome of a wrapped number
+        pkt = self._link.send(message, expect=sm2.ACK_FOR[cmd], info=info)
+        with self._state:
+            self.max_outstanding = max(self.max_outstanding, len(self._link.in_flight))
+        return pkt
+
+    def _flush(self, now: float) -> None:
+        """Send the newest wanted value if it changed, t1 has passed and a slot is free."""
+        with self._send_lock:
+            with self._state:
+                wanted = self._wanted
+                if not self._armed or wanted is None or wanted == self._sent:
+                    return
+                t1 = sm2.main_time_ms(self.main_time_code) / 1000.0
+                last = self._last_update_at
+                if last is not None and now - last < t1 - 1e-9:
+                    return
+                if len(self._link.in_flight) >= self.max_in_flight:
+                    return
+                self._sent, self._last_update_at = wanted, now
+                self.updates_sent += 1
+            self._send(sm2.StartChannelListMode(wanted), info=wanted)
+
+    def _arm_values(self) -> None:
+        with self._state:
+            self._armed = True
+            self._wanted = self._sent = self._last_update_at = None
+
+    def _disarm(self) -> None:
+        with self._state:
+            self._armed = False
+            self._wanted = None
+
+    def _stop_in_flight(self) -> int | None:
+        stops = [f.pkt for f in self._link.in_flight if f.command == CMD.STOP_CHANNEL_LIST_MODE]
+        return stops[-1] if stops else None
+
+    def _command(self, message: Any) -> object:
+        """Send and wait for the ack (configure's commands)."""
+        with self._send_lock:
+            pkt = self._send(message, _WAITED)
+        return self._await(pkt, int(message.COMMAND))
+
+    def _await(self, pkt: int, command: int) -> object:
+        """The answer to `pkt` (its checks done by _on_answer); raises its fault otherwise."""
+        ok = self._wait(lambda: pkt in self._done, self.answer_timeout * 1.5)
+        with self._state:
+            answer = self._done.pop(pkt, None)
+        if not ok:
+            fault = StimulatorTimeout(command, pkt, self.answer_timeout)
+            self._reporter.report(fault, pending=False)
+            raise fault
+        if isinstance(answer, RehaStim2Fault):  # reported (not pending) by _on_answer/_on_timeout
+            raise answer.with_traceback(None)
+        return answer
+
+    def _wait(self, done: Callable[[], bool], timeout: float) -> bool:
+        """Pump input until `done()` or `timeout` s of driver clock; a ManualClock is advanced
+        (simulated time passes while the driver waits)."""
+        manual = isinstance(self.clock, ManualClock)
+        deadline = self.clock.now() + timeout
+        while True:
+            self._link.raise_if_dead()
+            now = self.clock.now()
+            self._io(now, wait=not manual)
+            if done():
+                return True
+            if now >= deadline:
+                return False
+            if manual:
+                self.clock.advance(MANUAL_WAIT_STEP_S)  # type: ignore[attr-defined]
+
+    def _io(self, now: float, wait: bool = False) -> None:
+        """Read what arrived (answers are checked as they come), then check timeouts."""
+        self._link.pump(block=wait)
+        while self._link.pump(block=False):
+            pass
+        for flight in self._link.overdue(now, self.answer_timeout):
+            self._on_timeout(flight)
+
+    # ---- answers and incoming frames -------------------------------------------------------
+    def _on_answer(self, flight: InFlight, message: object) -> None:
+        """An answer to a command in flight: check it against Figure 4, in answer order."""
+        now = self.clock.now()
+        fault: RehaStim2Fault | None = None
+        with self._state:
+            self.answer_latencies.append(now - flight.sent_at)
+            result = getattr(message, "result", sm2.Result.OK)
+            cmd = flight.command
+            if isinstance(message, sm2.UnknownCommand):
+                fault = StimulatorProtocolError(f"device does not know {message} (packet "
+                                                f"{flight.pkt})")  # fmt: skip
+            elif result == sm2.Result.BUSY and cmd == CMD.START_CHANNEL_LIST_MODE:
+                self.busy_answers += 1  # 5.1 -8: not executed; the newest value goes again
+                if self._sent == flight.info:
+                    self._sent = None
+            elif result != sm2.Result.OK:
+                fault = StimulatorNack(cmd, flight.pkt, result)
+                self._mode = self._planned = None
+                self._armed = False
+            elif cmd == CMD.GET_STIMULATION_MODE:
+                mode = message.mode  # type: ignore[attr-defined]
+                if self._mode is not None and mode != self._mode:
+                    fault = StimulatorProtocolError(
+                        f"device reports stimulation mode {mode}, expected {self._mode}"
+                    )
+                    self._armed = False
+                self._mode = mode
+            else:
+                after = None if self._mode is None else sm2.next_stimulation_mode(self._mode, cmd)
+                if self._mode is not None and after is None:
+                    fault = StimulatorProtocolError(
+                        f"device accepted {sm2.Command(cmd).name} in mode {self._mode}, which "
+                        "Figure 4 does not allow"
+                    )
+                self._mode = after if after is not None else (
+                    MODE.START if cmd == CMD.STOP_CHANNEL_LIST_MODE else None
+                )
+                if cmd == CMD.START_CHANNEL_LIST_MODE:
+                    self._delivered = flight.info  # type: ignore[assignment]
+                elif cmd == CMD.STOP_CHANNEL_LIST_MODE:
+                    self._delivered = None
+            blocking = flight.info is _WAITED
+            self._keep(flight, fault if fault is not None else message)
+        if fault is not None:
+            self._reporter.report(fault, pending=not blocking)
+
+    def _on_timeout(self, flight: InFlight) -> None:
+        fault = StimulatorTimeout(flight.command, flight.pkt, self.answer_timeout)
+        with self._state:
+            self._mode = self._planned = None
+            self._armed = False
+            blocking = flight.info is _WAITED
+            self._keep(flight, fault)
+        self._reporter.report(fault, pending=not blocking)
+
+    def _keep(self, flight: InFlight, outcome: object) -> None:
+        """File the outcome of a command someone may wait for (blocking calls; every stop,
+        since stop() waits for an e-stop's frame rather than sending another)."""
+        if flight.info is _WAITED or flight.command == CMD.STOP_CHANNEL_LIST_MODE:
+            self._done[flight.pkt] = outcome
+            while len(self._done) > 32:
+                del self._done[next(iter(self._done))]
 
     def _on_frame(self, frame: sm2.Frame, message: object) -> None:
-        """Every frame that is not the answer a command waits for (called under the read lock)."""
+        """Every frame that answers nothing in flight (called under the read lock)."""
         cmd, pkt = frame.command, frame.packet_number
         if isinstance(message, sm2.Init):
-            self._on_init(message)
+            self._on_init(pkt, message)
             return
         if isinstance(message, sm2.StimulationError):
-            with self._state:
-                self._epoch += 1
-                self._expected_mode = sm2.StimulationMode.START
-            self._report(StimulationErrorFault(message.code), pending=True)
+            self._device_reset()
+            self._reporter.report(StimulationErrorFault(message.code), pending=True)
             return
         with self._state:
             self.unexpected_answers += 1
         result = getattr(message, "result", 0)
         if result != sm2.Result.OK:
-            self._report(StimulatorNack(sm2.COMMAND_FOR_ACK.get(cmd, cmd), pkt, result), True)
+            self._reporter.report(StimulatorNack(sm2.COMMAND_FOR_ACK.get(cmd, cmd), pkt, result),
+                                  True)  # fmt: skip
         elif isinstance(message, sm2.UnknownCommand):
-            self._report(StimulatorProtocolError(f"unexpected {message} (packet {pkt})"), True)
+            self._reporter.report(StimulatorProtocolError(f"unexpected {message} (packet {pkt})"),
+                                  True)  # fmt: skip
 
-    def _check_keepalive_answer(self, ack: object, pkt: int, epoch: int) -> None:
-        if not isinstance(ack, sm2.GetStimulationModeAck):
-            self._report(StimulatorProtocolError(f"keep-alive (packet {pkt}) got {ack}"), True)
-        elif not ack.ok:
-            self._report(StimulatorNack(sm2.Command.GET_STIMULATION_MODE, pkt, ack.result), True)
-        elif epoch == self._epoch and self._expected_mode not in (None, ack.mode):
-            self._report(
-                StimulatorProtocolError(
-                    f"device reports stimulation mode {ack.mode}, expected {self._expected_mode}"
-                ),
-                pending=True,
-            )
+    def _device_reset(self) -> None:
+        """The device is back in start mode (StimulationError, watchdog, restart): stop
+        sending, nothing in flight will be executed."""
+        with self._state:
+            self._mode = self._planned = MODE.START
+            self._armed = False
+            self._wanted, self._delivered = None, None
+        if not self._handshaking:
+            self._link.forget_all()
 
-    def _on_init(self, init: sm2.Init) -> None:
+    def _on_init(self, pkt: int, init: sm2.Init) -> None:
         ok = init.version in self.supported_versions
         result = sm2.Result.OK if ok else sm2.Result.INCOMPATIBLE_VERSION
-        self._link.send(sm2.InitAck(result), expect=None)
+        self._link.send(sm2.InitAck(result), expect=None, echo=pkt)  # 4.1: echo packet number
         if not ok:
-            self._report(
-                StimulatorProtocolError(
-                    f"device protocol version {init.version} not in {self.supported_versions}"
-                ),
-                pending=True,
+            fault = StimulatorProtocolError(
+                f"device protocol version {init.version} not in {self.supported_versions}"
             )
+            self._reporter.report(fault, pending=True)
             return
-        with self._state:
-            self.device_version = init.version
-            fresh = self._handshaking or (
-                self._connected_at is not None
-                and self._epoch == 0
-                and self.clock.now() - self._connected_at < 0.6
-            )
-            if fresh:  # a repeat of the handshake Init, before any command
-                return
-            self._epoch += 1
-            self._expected_mode = sm2.StimulationMode.START
-            self.channels, self.main_time_code = (), 0
-        self._report(
+        first = self.device_version is None or self._handshaking
+        self.device_version = init.version
+        if first or not self._connected:
+            return  # the handshake Init, or a repeat of it queued before we answered
+        self._device_reset()
+        self._reporter.report(
             StimulatorReset(
                 "device sent Init again (watchdog expired or restart): stimulation has stopped"
             ),
@@ -358,36 +586,14 @@ class RehaStim2(Stimulator):
     # ---- keep-alive ---------------------------------------------------------------------------
     def _service(self, now: float) -> None:
         with self._service_lock:
-            self._keepalive_step(now)
-
-    def _keepalive_step(self, now: float) -> None:
-        if self._link.dead is not None or self._closed or self._handshaking:
-            return
-        self._link.pump(block=False)
-        with self._state:
-            ka, epoch = self._keepalive, self._epoch
-        if ka is not None:  # the previous keep-alive: answered, still in time, or timed out
-            pkt, sent_at, sent_epoch = ka
-            answer = self._link.take_answer(pkt)
-            if answer is not None or now - sent_at > self.answer_timeout:
-                self._keepalive = None
-                if answer is not None:
-                    self._check_keepalive_answer(answer, pkt, sent_epoch)
-                else:
-                    self._link.forget(pkt)
-                    timeout = StimulatorTimeout(
-                        sm2.Command.GET_STIMULATION_MODE, pkt, self.answer_timeout
-                    )
-                    self._report(timeout, pending=True)
-        if now - self._link.last_tx >= self.keepalive_interval:
-            # registered before the write, so whoever reads the answer files it for us
-            pkt = self._link.send(
-                sm2.GetStimulationMode(), expect=sm2.Command.GET_STIMULATION_MODE_ACK
-            )
-            if self._keepalive is None:
-                self._keepalive = (pkt, now, epoch)
-            else:
-                self._link.forget(pkt)  # still waiting for the previous one: watchdog feed only
+            if self._link.dead is not None or self._closed or self._handshaking:
+                return
+            self._io(now)
+            self._flush(now)
+            due = now - self._link.last_tx >= self.keepalive_interval
+            if due and len(self._link.in_flight) < self.max_in_flight:
+                with self._send_lock:
+                    self._send(sm2.GetStimulationMode())
 
     def _run(self) -> None:
         while not self._thread_stop.wait(SERVICE_PERIOD_S):
@@ -397,10 +603,6 @@ class RehaStim2(Stimulator):
                 pass  # reported through on_fault and raised on the caller's next call
             except Exception as exc:  # never lose an error in this thread
                 fault = StimulatorProtocolError(f"keep-alive thread failed: {exc!r}")
-                self._report(fault, pending=True)
+                self._reporter.report(fault, pending=True)
             if self._link.dead is not None:
                 return
-
-    # ---- faults -------------------------------------------------------------------------------
-    def _report(self, fault: RehaStim2Fault, pending: bool) -> None:
-        self._reporter.report(fault, pending)

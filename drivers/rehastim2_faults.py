@@ -65,6 +65,11 @@ class StimulatorProtocolError(RehaStim2Fault):
     or a stimulation mode other than the one the driver expects."""
 
 
+class StimulatorDisarmed(RehaStim2Fault):
+    """An update after a stop or e-stop, before the driver was re-armed (configure() or arm()
+    at the start of a trial): refused, nothing sent. Defence in depth behind the session."""
+
+
 class StimulatorUsageError(RuntimeError):
     """A call the driver's state does not allow (not connected, closed): a programming error."""
 
@@ -127,6 +132,11 @@ class FaultReporter:
             fault = self._pending[0]
             self._pending.clear()
         raise fault.with_traceback(None)
+
+    @property
+    def has_pending(self) -> bool:
+        with self._lock:
+            return bool(self._pending)
 
     @property
     def history(self) -> list[RehaStim2Fault]:

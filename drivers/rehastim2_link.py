@@ -1,21 +1,26 @@
 """The ScienceMode2 serial link under the RehaStim2 driver: port, packet numbers, answer matching.
 
-Synchronous read-on-demand: bytes are read only when someone needs them (`await_answer` for a
-command, `pump` from the keep-alive step). Each decoded frame that answers a registered packet
-number (with the expected ack command, or UnknownCommand) is filed for its waiter; every other
-frame goes to `on_frame` (the driver: Init, StimulationError, keep-alive acks, strays).
+Read-on-demand: bytes are read only when someone needs them (`pump`, from the driver's calls and
+its keep-alive step). Commands are pipelined: `send` registers the packet number with the ack it
+expects (an `InFlight`) *before* writing, and each decoded frame that answers a registered packet
+(with the expected ack command, or UnknownCommand) goes to `on_answer` with its registration;
+every other frame goes to `on_frame` (Init, StimulationError, strays). `overdue` hands back the
+registrations older than the answer timeout (vendor 2.3: MaxResponseTime 100 ms).
 
-Locks: read -> write -> state, never in another order. The write lock is held only for the
-duration of one write (never while waiting for an answer), so a stop frame goes out at once
-from any thread. A port error makes the link dead for good (`StimulatorLinkLost`).
+Locks: read -> write -> state, never in another order; callbacks run outside the state lock. The
+write lock is held only for one write, so a stop frame goes out at once from any thread. A port
+error makes the link dead for good (`StimulatorLinkLost`). A port this process already holds is
+refused with a clear fault (opening a tty twice fails deep in termios otherwise).
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
+import termios
 import threading
-import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import serial
@@ -24,9 +29,7 @@ from drivers.base import Clock
 from drivers.rehastim2_faults import (
     FaultReporter,
     StimulatorLinkLost,
-    StimulatorNack,
     StimulatorProtocolError,
-    StimulatorTimeout,
     StimulatorUsageError,
 )
 from protocols import sciencemode2 as sm2
@@ -42,9 +45,30 @@ SERIAL_SETTINGS: dict[str, Any] = {
 }
 READ_TIMEOUT_S = 0.005  # one blocking read while waiting for an answer
 WRITE_TIMEOUT_S = 0.1
-PORT_ERRORS = (serial.SerialException, OSError)
+PORT_ERRORS = (serial.SerialException, OSError, termios.error)
 
 FrameHandler = Callable[[sm2.Frame, object], None]
+
+
+@dataclass(frozen=True)
+class InFlight:
+    """A command on the wire waiting for its answer."""
+
+    pkt: int
+    command: int
+    expect: int  # the ack command
+    sent_at: float  # driver clock
+    info: object = None  # what the driver needs when the answer comes (e.g. the pulses)
+
+
+AnswerHandler = Callable[[InFlight, object], None]
+
+_held_ports: set[str] = set()  # ports this process has open (a tty opened twice breaks)
+_held_lock = threading.Lock()
+
+
+def _port_key(url: str) -> str:
+    return url if "://" in url else os.path.realpath(url)
 
 
 class Link:
@@ -53,6 +77,7 @@ class Link:
         self.clock = clock
         self.reporter = reporter
         self.on_frame: FrameHandler | None = None
+        self.on_answer: AnswerHandler | None = None
         self.port: serial.SerialBase | None = None
         self.decoder = sm2.StreamDecoder()
         self.dead: StimulatorLinkLost | None = None
@@ -62,20 +87,33 @@ class Link:
         self._write_lock = threading.Lock()
         self._state = threading.Lock()
         self._pkt = -1
-        self._waiting: dict[int, int] = {}  # packet number -> ack command expected
-        self._answers: dict[int, tuple[int, object]] = {}
+        self._waiting: dict[int, InFlight] = {}  # packet number -> its registration
+        self._key: str | None = None
 
     def open(self) -> None:
         if self.url.lower().startswith("mock-rehastim2://"):
             import drivers.mock  # noqa: F401  (registers the URL scheme with pyserial)
+        key = _port_key(self.url)
+        with _held_lock:
+            if key in _held_ports:
+                fault = StimulatorLinkLost(
+                    f"cannot open {self.url}: this program already has it open "
+                    "(close the other connection first)"
+                )
+                self.reporter.report(fault, pending=False)
+                raise fault
+            _held_ports.add(key)
         try:
             self.port = serial.serial_for_url(
                 self.url, timeout=READ_TIMEOUT_S, write_timeout=WRITE_TIMEOUT_S, **SERIAL_SETTINGS
             )
         except (*PORT_ERRORS, ValueError) as exc:
+            with _held_lock:
+                _held_ports.discard(key)
             fault = StimulatorLinkLost(f"cannot open {self.url}: {exc}")
             self.reporter.report(fault, pending=False)
             raise fault from exc
+        self._key = key
 
     def close(self) -> None:
         self.closed = True
@@ -83,23 +121,32 @@ class Link:
         if port is not None:
             with contextlib.suppress(PORT_ERRORS):
                 port.close()
+        with _held_lock:
+            if self._key is not None:
+                _held_ports.discard(self._key)
+            self._key = None
 
     def raise_if_dead(self) -> None:
         if self.dead is not None:
             raise self.dead.with_traceback(None)
 
-    def send(self, message: Any, expect: int | None) -> int:
-        """Write one frame now; register `expect` (an ack command) for its packet number."""
+    def send(
+        self, message: Any, expect: int | None, *, info: object = None, echo: int | None = None
+    ) -> int:
+        """Write one frame now with the next packet number (or `echo`, for an InitAck: 4.1);
+        register `expect` (an ack command) for it before the write. Returns the packet number."""
         port = self.port
         if port is None:
             raise StimulatorUsageError("not connected")
         with self.reporter.holding(self._write_lock):
             with self._state:
-                self._pkt = (self._pkt + 1) % 256
-                pkt = self._pkt
+                if echo is None:
+                    self._pkt = (self._pkt + 1) % 256
+                pkt = self._pkt if echo is None else echo
                 if expect is not None:
-                    self._waiting[pkt] = expect
-                    self._answers.pop(pkt, None)
+                    self._waiting[pkt] = InFlight(
+                        pkt, int(message.COMMAND), expect, self.clock.now(), info
+                    )
             try:
                 port.write(sm2.encode_message(pkt, message))
             except PORT_ERRORS as exc:
@@ -107,46 +154,30 @@ class Link:
             self.last_tx = self.clock.now()
         return pkt
 
-    def await_answer(self, pkt: int, command: int, timeout: float) -> object:
-        """The ack of `command` sent as `pkt`, within `timeout` s of real time (bytes on a wire
-        take real time whatever the session clock says); typed faults otherwise."""
-        expect = sm2.ACK_FOR[command]
-        deadline = time.monotonic() + timeout
-        while True:
-            with self._state:
-                answer = self._answers.pop(pkt, None)
-                if answer is not None:
-                    self._waiting.pop(pkt, None)
-            if answer is not None:
-                break
-            self.raise_if_dead()
-            if time.monotonic() >= deadline:
-                with self._state:
-                    self._waiting.pop(pkt, None)
-                self._fail(StimulatorTimeout(command, pkt, timeout))
-            if not self.pump(block=True):
-                time.sleep(0.0005)  # a port that does not block (mock): do not spin hot
-        answer_command, message = answer
-        if answer_command != expect:
-            self._fail(StimulatorProtocolError(f"packet {pkt}: expected ack {expect}: {message}"))
-        result = getattr(message, "result", 0)
-        if result != sm2.Result.OK:
-            self._fail(StimulatorNack(command, pkt, result))
-        return message
-
-    def take_answer(self, pkt: int) -> object | None:
-        """The answer to `pkt` if it has arrived (no waiting); the registration ends with it."""
+    @property
+    def next_packet(self) -> int:
+        """The packet number the next `send` uses (sends are serialised by the driver)."""
         with self._state:
-            answer = self._answers.pop(pkt, None)
-            if answer is not None:
-                self._waiting.pop(pkt, None)
-        return None if answer is None else answer[1]
+            return (self._pkt + 1) % 256
 
-    def forget(self, pkt: int) -> None:
-        """Stop expecting an answer to `pkt` (a late one then goes to on_frame)."""
+    @property
+    def in_flight(self) -> list[InFlight]:
         with self._state:
-            self._waiting.pop(pkt, None)
-            self._answers.pop(pkt, None)
+            return list(self._waiting.values())
+
+    def overdue(self, now: float, timeout: float) -> list[InFlight]:
+        """Registrations older than `timeout`, removed (a late answer then goes to on_frame)."""
+        with self._state:
+            late = [f for f in self._waiting.values() if now - f.sent_at > timeout]
+            for f in late:
+                del self._waiting[f.pkt]
+        return late
+
+    def forget_all(self) -> list[InFlight]:
+        """The device reset: nothing in flight will be answered."""
+        with self._state:
+            gone, self._waiting = list(self._waiting.values()), {}
+        return gone
 
     def pump(self, block: bool) -> bool:
         """Read what is there (block: wait up to one read timeout for a byte), dispatch it."""
@@ -175,16 +206,18 @@ class Link:
             self.reporter.report(fault, pending=True)
             return
         with self._state:
-            expected = self._waiting.get(frame.packet_number)
-            if frame.command in (expected, sm2.Command.UNKNOWN_COMMAND) and expected is not None:
-                self._answers[frame.packet_number] = (frame.command, message)
-                return
-        if self.on_frame is not None:
+            flight = self._waiting.get(frame.packet_number)
+            if flight is not None and frame.command in (
+                flight.expect,
+                sm2.Command.UNKNOWN_COMMAND,
+            ):
+                del self._waiting[frame.packet_number]
+            else:
+                flight = None
+        if flight is not None and self.on_answer is not None:
+            self.on_answer(flight, message)
+        elif self.on_frame is not None:
             self.on_frame(frame, message)
-
-    def _fail(self, fault: Any) -> None:
-        self.reporter.report(fault, pending=False)
-        raise fault
 
     def _lost(self, exc: BaseException) -> None:
         with self._state:

@@ -52,6 +52,24 @@ class StimulationMode(IntEnum):
     STARTED = 2
 
 
+# Figure 4 (section 3.6; vendor/README.md): the stimulation mode after a command the device
+# accepts in a mode; a pair not listed is refused with -3 (wrong mode). Stop leads from every
+# mode back to start mode, so a new trial needs InitChannelListMode again.
+FIGURE_4: dict[tuple[int, int], int] = {
+    (StimulationMode.START, Command.INIT_CHANNEL_LIST_MODE): StimulationMode.INITIALISED,
+    (StimulationMode.INITIALISED, Command.START_CHANNEL_LIST_MODE): StimulationMode.STARTED,
+    (StimulationMode.STARTED, Command.START_CHANNEL_LIST_MODE): StimulationMode.STARTED,
+    (StimulationMode.START, Command.SINGLE_PULSE): StimulationMode.START,
+    **{(m, Command.STOP_CHANNEL_LIST_MODE): StimulationMode.START for m in StimulationMode},
+    **{(m, Command.GET_STIMULATION_MODE): m for m in StimulationMode},
+}
+
+
+def next_stimulation_mode(mode: int, command: int) -> int | None:
+    """Figure 4: the mode after `command` in `mode`, or None if the device refuses it (-3)."""
+    return FIGURE_4.get((mode, command))
+
+
 class ErrorCode(IntEnum):
     """StimulationError codes (signed int8)."""
 
@@ -204,6 +222,7 @@ def error_meaning(code: int) -> str:
 __all__ = [
     "CHANNELS",
     "CURRENT_MAX_MA",
+    "FIGURE_4",
     "FREQUENCY_MAX_HZ",
     "FREQUENCY_MIN_HZ",
     "GROUP_TIME_CODE_MIN",
@@ -232,5 +251,6 @@ __all__ = [
     "group_time_ms",
     "main_time_code_for_frequency",
     "main_time_ms",
+    "next_stimulation_mode",
     "result_meaning",
 ]

@@ -1,18 +1,33 @@
 """A RehaStim2 emulator that speaks ScienceMode2, opened through pyserial as mock-rehastim2://NAME.
 
-The emulator is the device; `drivers.mock.rehastim2_serial.Serial` is the port a host opens on it.
-Behaviour follows hardware.md: Init every 500 ms until acknowledged, answers with results, NACK
-(-1) on a bad CRC/length, -2 parameter error, -3 wrong mode, UnknownCommand for commands it does
-not take, and the 1200 ms watchdog (no valid packet: stop stimulation, reset modes, send Init
-again). Project choices: StopChannelListMode keeps the channel list (mode 1, "initialised");
-InitChannelListMode is accepted in modes 0 and 1 and refused (-3) while stimulating; stimulation
+The emulator is the device as HASOMED's "ScienceMode2 - Description and Protocol" v1.24 describes
+it (../shared/vendor/): Init every 500 ms until acknowledged by an InitAck that echoes its packet
+number (4.1); answers with results, NACK (-1) on a bad CRC/length, -2 parameter error, -3 wrong
+mode, UnknownCommand for commands it does not take; the 1200 ms watchdog (no valid packet: stop
+stimulation, reset modes, send Init again; 2.3, 5.2).
+
+Stimulation modes (3.6, Figure 4): start mode --InitChannelListMode--> initialised
+--StartChannelListMode--> started (Start again = update); StopChannelListMode from any mode back
+to *start mode*; SinglePulse only in start mode. Everything else is answered -3 (wrong mode):
+Start in start mode, Init in initialised or started, SinglePulse outside start mode. A refused
+GetStimulationModeAck carries only its result (4.2). Doublets/triplets need t1 >= nPgr * t2 and
+channel execution 1 is "not yet implemented" (Table 2): both -2. Project choices: stimulation
 commands before the Init handshake are refused (-3); pulse widths 1-19 us are refused (-2) like
 everything `protocols.sciencemode2` refuses to encode (the firmware would raise them to 20).
 
+Timing (1.3, 2.3; `drivers.mock.rehastim2_output`): a command is checked against the mode when
+it arrives (so the mode a later command sees is the one the earlier ones left), its answer goes
+out after a latency drawn per answer (default: the vendor's 10-24 ms, rarely up to 100 ms),
+answers in order, and its effect on the output happens with the answer (the execution latency).
+Parameters are used at the next t1 tick; updates replaced before a tick are recorded as
+overwritten. `delivered_pulses` / `overwritten_updates` are the record; `output()` is what the
+channels deliver now (the virtual arm reads it).
+
 Time: all time-based behaviour runs in `poll(now)`, from the emulator's clock. Every host read and
-write polls first, so with a `ManualClock` the emulator is deterministic (answers are put in the
-output buffer synchronously inside the host's write). With a real clock (`realtime=True`, the
-default for a non-manual clock) a small thread polls every 10 ms and host reads may block.
+write polls first, so with a `ManualClock` the emulator is deterministic (a zero-latency answer is
+in the output buffer when the host's write returns; others appear when the clock reaches them).
+With a real clock (`realtime=True`, the default for a non-manual clock) a thread polls at each
+due answer and t1 tick (and every 10 ms), and host reads may block.
 
 Fault injection: `inject_stimulation_error(code)`, `disconnect()`/`reconnect()` (the port raises
 SerialException like a pulled USB adapter), `drop_answers(True)` (everything the device sends is
@@ -23,11 +38,18 @@ lost), `inject_busy(n)` (-8 busy), `inject_bytes(raw)` (line garbage).
 from __future__ import annotations
 
 import threading
+from collections import deque
 from dataclasses import dataclass
 
 import serial
 
 from drivers.base import Clock, ManualClock, MonotonicClock
+from drivers.mock.rehastim2_output import (
+    DeliveredPulse,
+    Latency,
+    OverwrittenUpdate,
+    PulseGenerator,
+)
 from protocols import sciencemode2 as sm2
 
 WATCHDOG_TIMEOUT_S = 1.2
@@ -60,6 +82,17 @@ class RecordEntry:
     note: str = ""
 
 
+@dataclass
+class _Job:
+    """An answer due at `due`, and what executing its command does to the output."""
+
+    due: float
+    pkt: int
+    answer: object
+    effect: tuple | None = None  # ("start", channels, t1_s, pulses) | ("stop",)
+    epoch: int = 0
+
+
 class RehaStim2Emulator:
     def __init__(
         self,
@@ -68,11 +101,14 @@ class RehaStim2Emulator:
         *,
         protocol_version: int = 1,
         realtime: bool | None = None,
+        latency: Latency | None = None,
     ) -> None:
         self.name = name
         self.clock: Clock = clock if clock is not None else MonotonicClock()
         self.protocol_version = sm2.Init(protocol_version).version
         self.realtime = not isinstance(self.clock, ManualClock) if realtime is None else realtime
+        self.latency = latency if latency is not None else Latency()
+        self._rng = self.latency.sampler()
         self._cond = threading.Condition(threading.RLock())
         self._tx = bytearray()
         self._decoder = sm2.StreamDecoder(on_reject=self._on_reject)
@@ -82,7 +118,12 @@ class RehaStim2Emulator:
         self.mode = sm2.StimulationMode.START
         self.channels: tuple[int, ...] = ()
         self.main_time_code = 0
-        self._pulses: dict[int, sm2.ChannelPulse] = {}
+        self.group_time_code = sm2.GROUP_TIME_CODE_MIN
+        self._jobs: deque[_Job] = deque()
+        self._last_due = self._now
+        self._epoch = 0  # bumped when the device resets: effects of older commands are void
+        self._output = PulseGenerator()
+        self._init_packets: set[int] = set()  # Init packet numbers not yet acknowledged
         self._last_valid: float | None = None
         self._next_init = self._now
         self._device_pkt = 0
@@ -102,27 +143,63 @@ class RehaStim2Emulator:
 
     # ---- time ---------------------------------------------------------------------------
     def _run(self) -> None:
-        while not self._stop_thread.wait(0.01):
-            self.poll()
+        with self._cond:
+            while not self._stop_thread.is_set():
+                self.poll()
+                nxt = self._next_event()
+                wait = 0.01 if nxt is None else min(0.01, max(nxt - self.clock.now(), 0.0))
+                self._cond.wait(wait)
+
+    def _next_event(self) -> float | None:
+        times = []
+        if self._jobs:
+            times.append(self._jobs[0].due)
+        if self._output.next_tick is not None:
+            times.append(self._output.next_tick)
+        if self.acknowledged and self._last_valid is not None:
+            times.append(self._last_valid + WATCHDOG_TIMEOUT_S + 1e-9)
+        return min(times) if times else None
 
     def poll(self, now: float | None = None) -> None:
-        """Run the time-based behaviour (Init repeat, watchdog) up to `now`."""
+        """Run the time-based behaviour up to `now`, in time order: due answers (and their
+        effects), t1 ticks, the watchdog, the Init repeat."""
         with self._cond:
             now = self.clock.now() if now is None else now
-            self._now = max(self._now, now)
-            last = self._last_valid
-            if self.acknowledged and last is not None and self._now - last > WATCHDOG_TIMEOUT_S:
-                self._expire()
+            now = max(self._now, now)
+            while True:
+                nxt = self._next_event()
+                if nxt is None or nxt > now:
+                    break
+                self._now = max(self._now, nxt)
+                if self._jobs and self._jobs[0].due == nxt:
+                    self._finish(self._jobs.popleft())
+                elif self._output.next_tick == nxt:
+                    self._output.tick()
+                else:
+                    self._expire()
+            self._now = now
             if not self.acknowledged and self._now >= self._next_init:
-                self._send_unsolicited(sm2.Init(self.protocol_version))
+                self._init_packets.add(self._send_unsolicited(sm2.Init(self.protocol_version)))
                 self._next_init = self._now + INIT_PERIOD_S
+
+    def _finish(self, job: _Job) -> None:
+        """A command's execution completes: its answer goes out, its effect happens."""
+        if job.effect is not None and job.epoch == self._epoch:
+            if job.effect[0] == "start":
+                _, channels, t1_s, pulses = job.effect
+                self._output.apply(self._now, job.pkt, channels, t1_s, pulses)
+            else:
+                self._output.halt(self._now, "stop")
+        self._emit(job.pkt, job.answer)
 
     def _expire(self) -> None:
         due = self._last_valid + WATCHDOG_TIMEOUT_S  # type: ignore[operator]
         self._event(f"watchdog expired (due at {due:.3f} s): stimulation stopped, modes reset")
         self.watchdog_expiries += 1
-        self._reset_to_start()
+        self._reset_to_start("watchdog")
+        self._jobs.clear()  # a reset device answers nothing it had not answered yet
         self.acknowledged = False
+        self._init_packets.clear()
         self._next_init = self._now
 
     def shutdown(self) -> None:
@@ -201,14 +278,14 @@ class RehaStim2Emulator:
         self._last_valid = self._now  # any frame with a good CRC feeds the watchdog
         cmd, pkt = frame.command, frame.packet_number
         if cmd == sm2.Command.INIT_ACK:
-            if isinstance(message, sm2.InitAck) and message.ok and not self.acknowledged:
-                self.acknowledged = True
-                self._event("handshake complete")
+            self._on_init_ack(pkt, message)
         elif cmd == sm2.Command.WATCHDOG:
             pass
         elif cmd == sm2.Command.GET_STIMULATION_MODE:
-            result = sm2.Result.OK if message is not None else sm2.Result.PARAMETER_ERROR
-            self._answer(pkt, sm2.GetStimulationModeAck(result, self.mode))
+            if message is None:
+                self._answer(pkt, sm2.GetStimulationModeAck(sm2.Result.PARAMETER_ERROR, None))
+            else:
+                self._answer(pkt, sm2.GetStimulationModeAck(sm2.Result.OK, self.mode))
         elif cmd in (
             sm2.Command.INIT_CHANNEL_LIST_MODE,
             sm2.Command.START_CHANNEL_LIST_MODE,
@@ -216,47 +293,67 @@ class RehaStim2Emulator:
             sm2.Command.SINGLE_PULSE,
         ):
             ack = sm2.MESSAGE_TYPES[sm2.ACK_FOR[cmd]]
-            self._answer(pkt, ack(self._execute(cmd, message)))
+            result, effect = self._execute(cmd, message)
+            self._answer(pkt, ack(result), effect)
         else:  # unknown, MOTOmed range, or a device -> PC command sent by the host
             self._answer(pkt, sm2.UnknownCommand(cmd))
 
-    def _execute(self, cmd: int, message: object | None) -> int:
-        """Apply a stimulation command; the ack result."""
+    def _on_init_ack(self, pkt: int, message: object | None) -> None:
+        """4.1: InitAck echoes the packet number of the Init it answers; any other is ignored
+        (the device keeps repeating Init)."""
+        if not isinstance(message, sm2.InitAck) or not message.ok or self.acknowledged:
+            return
+        if pkt not in self._init_packets:
+            self._event(f"InitAck packet {pkt} echoes no Init sent ({sorted(self._init_packets)})")
+            return
+        self.acknowledged = True
+        self._init_packets.clear()
+        self._event("handshake complete")
+
+    def _execute(self, cmd: int, message: object | None) -> tuple[int, tuple | None]:
+        """Check a stimulation command against Figure 4 on arrival; its result and its effect
+        on the output (applied when the answer goes out)."""
+        mode = sm2.StimulationMode
         if cmd == sm2.Command.STOP_CHANNEL_LIST_MODE:
             if message is None:
-                return sm2.Result.PARAMETER_ERROR
-            was = self.mode
-            self._pulses.clear()
-            self.mode = sm2.StimulationMode.INITIALISED if self.channels else 0
-            if was == sm2.StimulationMode.STARTED:
+                return sm2.Result.PARAMETER_ERROR, None
+            if self.mode == mode.STARTED:
                 self._event("stimulation stopped by StopChannelListMode")
-            return sm2.Result.OK
+            self.mode, self.channels, self.main_time_code = mode.START, (), 0
+            return sm2.Result.OK, ("stop",)
         if self._busy:
             self._busy -= 1
-            return sm2.Result.BUSY
+            return sm2.Result.BUSY, None
         if not self.acknowledged:
-            return sm2.Result.WRONG_MODE
+            return sm2.Result.WRONG_MODE, None
         if message is None:
-            return sm2.Result.PARAMETER_ERROR
+            return sm2.Result.PARAMETER_ERROR, None
         if isinstance(message, sm2.InitChannelListMode):
-            if self.mode == sm2.StimulationMode.STARTED:
-                return sm2.Result.WRONG_MODE
+            if self.mode != mode.START:
+                return sm2.Result.WRONG_MODE, None
             self.channels, self.main_time_code = message.channels, message.main_time_code
-            self.mode = sm2.StimulationMode.INITIALISED
-            return sm2.Result.OK
+            self.group_time_code = message.group_time_code
+            self.mode = mode.INITIALISED
+            return sm2.Result.OK, None
         if isinstance(message, sm2.StartChannelListMode):
-            if self.mode == sm2.StimulationMode.START:
-                return sm2.Result.WRONG_MODE
+            if self.mode == mode.START:
+                return sm2.Result.WRONG_MODE, None
             if len(message.pulses) != len(self.channels):
-                return sm2.Result.PARAMETER_ERROR
-            self._pulses = dict(zip(self.channels, message.pulses, strict=True))
-            self.mode = sm2.StimulationMode.STARTED
-            return sm2.Result.OK
+                return sm2.Result.PARAMETER_ERROR, None
+            try:
+                sm2.check_group_timing(
+                    self.main_time_code, self.group_time_code, [p.mode for p in message.pulses]
+                )
+            except sm2.ParameterError:
+                return sm2.Result.PARAMETER_ERROR, None
+            self.mode = mode.STARTED
+            t1_s = sm2.main_time_ms(self.main_time_code) / 1000.0
+            return sm2.Result.OK, ("start", self.channels, t1_s, message.pulses)
         if isinstance(message, sm2.SinglePulse):
-            if self.mode == sm2.StimulationMode.STARTED:
-                return sm2.Result.WRONG_MODE
+            if self.mode != mode.START:
+                return sm2.Result.WRONG_MODE, None
             self._event(f"single pulse on channel {message.channel}")
-            return sm2.Result.OK
+            return sm2.Result.OK, None
         raise AssertionError(f"unhandled stimulation command {cmd}")  # pragma: no cover
 
     def _on_reject(self, rejected: sm2.Rejected) -> None:
@@ -265,23 +362,29 @@ class RehaStim2Emulator:
         self._log("rx", pkt if complete else None, cmd if complete else None, None,
                   rejected.raw, rejected.reason)  # fmt: skip
         if complete and cmd in sm2.ACK_FOR and pkt is not None:
-            if cmd == sm2.Command.GET_STIMULATION_MODE:
-                ack: object = sm2.GetStimulationModeAck(sm2.Result.TRANSFER_ERROR, self.mode)
-            else:
-                ack = sm2.MESSAGE_TYPES[sm2.ACK_FOR[cmd]](sm2.Result.TRANSFER_ERROR)
+            ack = sm2.MESSAGE_TYPES[sm2.ACK_FOR[cmd]](sm2.Result.TRANSFER_ERROR)
             self._answer(pkt, ack)
 
-    def _reset_to_start(self) -> None:
-        self._pulses.clear()
+    def _reset_to_start(self, why: str) -> None:
+        self._epoch += 1
+        self._output.halt(self._now, why)
         self.channels, self.main_time_code = (), 0
         self.mode = sm2.StimulationMode.START
 
-    def _answer(self, pkt: int, message: object) -> None:
-        self._emit(pkt, message)
+    def _answer(self, pkt: int, message: object, effect: tuple | None = None) -> None:
+        """Queue an answer after this answer's latency, never before an earlier answer."""
+        due = max(self._now + self.latency.draw(self._rng), self._last_due)
+        self._last_due = due
+        self._jobs.append(_Job(due, pkt, message, effect, self._epoch))
+        if due <= self._now:
+            self.poll(self._now)
+        else:
+            self._cond.notify_all()  # the real-time thread recomputes its next wake-up
 
-    def _send_unsolicited(self, message: object) -> None:
+    def _send_unsolicited(self, message: object) -> int:
         self._device_pkt = (self._device_pkt + 1) % 256
         self._emit(self._device_pkt, message)
+        return self._device_pkt
 
     def _emit(self, pkt: int, message: object) -> None:
         raw = sm2.encode_message(pkt, message)  # type: ignore[arg-type]
@@ -307,8 +410,8 @@ class RehaStim2Emulator:
         with self._cond:
             self.poll()
             self._event(f"injected stimulation error {code}: {sm2.error_meaning(code)}")
-            self._reset_to_start()
-            self._send_unsolicited(message)
+            self._reset_to_start("stimulation error")
+            self._send_unsolicited(message)  # at once: an information packet, not an answer
 
     def disconnect(self) -> None:
         """The port vanishes (USB pulled): host reads/writes raise SerialException."""
@@ -348,17 +451,47 @@ class RehaStim2Emulator:
     def stimulating(self) -> bool:
         return self.mode == sm2.StimulationMode.STARTED
 
-    def output(self) -> dict[int, ChannelOutput]:
-        """Per channel 1-8: what is being delivered now (inactive channels report zeros)."""
+    @property
+    def pulsing(self) -> bool:
+        """The channel list is being processed (pulses at every t1 tick)."""
         with self._cond:
+            return self._output.running
+
+    def output(self, now: float | None = None) -> dict[int, ChannelOutput]:
+        """Per channel 1-8: what is being delivered now, i.e. the parameters of the last t1
+        tick while the list runs (inactive channels report zeros)."""
+        with self._cond:
+            self.poll(now)
             out = {}
+            running = self._output.running
             for ch in sm2.CHANNELS:
-                p = self._pulses.get(ch) if self.stimulating else None
+                p = self._output.in_force.get(ch) if running else None
                 if p is None:
                     out[ch] = ChannelOutput(ch, False, 0, 0)
                 else:
                     out[ch] = ChannelOutput(ch, True, p.pulse_width_us, p.current_mA, p.mode)
             return out
+
+    @property
+    def delivered_pulses(self) -> list[DeliveredPulse]:
+        """Every pulse really generated, oldest first (the last RECORD_LIMIT)."""
+        with self._cond:
+            return list(self._output.delivered)
+
+    @property
+    def overwritten_updates(self) -> list[OverwrittenUpdate]:
+        """Updates replaced before any pulse used them (1.3: sent faster than t1)."""
+        with self._cond:
+            return list(self._output.overwritten)
+
+    def answers(self, result: int | None = None) -> list[RecordEntry]:
+        """Answers sent (optionally only those with `result`)."""
+        return [
+            e
+            for e in self.sent()
+            if e.command in sm2.COMMAND_FOR_ACK
+            if result is None or getattr(e.message, "result", None) == result
+        ]
 
     @property
     def record(self) -> list[RecordEntry]:

@@ -135,6 +135,8 @@ class TrialLoop:
         n = 0
         sending = False
         try:
+            if stimulate:
+                self.stim.arm()  # a stopped driver refuses updates until the trial re-arms it
             for t in range(N):
                 if self._stop.is_set():
                     raise SafetyStop(*self._stop_reason)  # type: ignore[misc]
@@ -164,7 +166,7 @@ class TrialLoop:
                     io[t] += time.perf_counter() - c1
                     io_cpu += time.thread_time() - p1
                     sending = bool(pw.any())
-                applied = self.map.applied_input(pw)
+                applied = self.map.applied_input(_in_force(self.stim, self.map, pw))
                 if stepper is not None:
                     try:
                         stepper.update(t, applied, np.full(m, y))
@@ -191,6 +193,8 @@ class TrialLoop:
         except DeviceFault as fault:
             fault = _root_cause(self.stim, fault, started)
             status, kind, detail = "aborted", _fault_kind(fault), str(fault)
+            if self._stop_reason is not None:  # the e-stop came first; the driver then refused
+                kind, detail = self._stop_reason
         except Exception as exc:  # the loop never dies with stimulation on
             status, kind, detail = "aborted", "loop-exception", f"{type(exc).__name__}: {exc}"
         if status == "aborted":
@@ -221,6 +225,16 @@ class TrialLoop:
             np.array(self.schedule.lateness[late0:]),
             cpu[:n],
         )
+
+
+def _in_force(stim: Stimulator, smap: StimulationMap, sent: np.ndarray) -> np.ndarray:
+    """The pulse widths the device has in force (what the muscle gets), where the driver can
+    tell; else what was sent."""
+    delivered = stim.delivered()
+    if delivered is None:
+        return sent
+    by_channel = {d.channel: d.pulse_width_us for d in delivered}
+    return np.array([by_channel.get(c.channel, 0) for c in smap.channels], dtype=np.int64)
 
 
 def _root_cause(stim: Stimulator, fault: DeviceFault, since: float) -> DeviceFault:

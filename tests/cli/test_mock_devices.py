@@ -31,7 +31,7 @@ def test_bridge_with_a_real_serial_port() -> None:
             while not frames and time.monotonic() < deadline:
                 frames = decoder.feed(port.read(port.in_waiting or 1))
             assert sm2.decode_message(frames[0]) == sm2.Init(1)  # the 500 ms Init, through the pty
-            port.write(sm2.encode_message(0, sm2.InitAck(0)))
+            port.write(sm2.encode_message(frames[0].packet_number, sm2.InitAck(0)))  # 4.1 echo
             port.write(sm2.encode_message(1, sm2.GetStimulationMode()))
             answers: list[sm2.Frame] = []
             while not answers and time.monotonic() < deadline:

@@ -12,6 +12,7 @@ import serial
 
 import drivers.mock  # registers mock-rehastim2://
 from drivers.base import ChannelStimulation, ManualClock, StimulatorFault
+from drivers.mock.rehastim2_output import Latency
 from drivers.mock.rehastim2 import (
     RehaStim2Emulator,
     create_emulator,
@@ -21,6 +22,7 @@ from drivers.mock.rehastim2 import (
 from drivers.rehastim2 import RehaStim2
 from drivers.rehastim2_faults import (
     StimulationErrorFault,
+    StimulatorDisarmed,
     StimulatorLinkLost,
     StimulatorNack,
     StimulatorProtocolError,
@@ -42,7 +44,7 @@ def clock() -> ManualClock:
 @pytest.fixture
 def emulator(clock: ManualClock) -> Iterator[RehaStim2Emulator]:
     name = f"test-{next(_names)}"
-    emu = create_emulator(name, clock=clock)
+    emu = create_emulator(name, clock=clock, latency=Latency.none())  # timing tests: own
     yield emu
     remove_emulator(name)
 
@@ -107,9 +109,19 @@ def test_emulator_sends_init_every_500_ms_until_acknowledged(
     inits = emulator.sent(C.INIT)
     assert [round(e.time - 100.0, 2) for e in inits] == [0.0, 0.5, 1.0, 1.5, 2.0]
     assert all(e.message == sm2.Init(1) for e in inits)
-    emulator.host_write(sm2.encode_message(0, sm2.InitAck(0)))
+    # vendor 4.1: InitAck carries the *echo* packet number of the Init; any other is ignored
+    wrong = (inits[-1].packet_number + 100) % 256
+    emulator.host_write(sm2.encode_message(wrong, sm2.InitAck(0)))
+    assert not emulator.acknowledged
+    emulator.host_write(sm2.encode_message(inits[-1].packet_number, sm2.InitAck(0)))
     run(clock, emulator, None, 1.0)
     assert len(emulator.sent(C.INIT)) == 5 and emulator.acknowledged
+
+
+def _ack_init(emulator: RehaStim2Emulator) -> None:
+    """Answer the emulator's newest Init as the vendor requires (echo its packet number)."""
+    emulator.host_write(sm2.encode_message(emulator.sent(C.INIT)[-1].packet_number, sm2.InitAck(0)))
+    assert emulator.acknowledged
 
 
 def _exchange(emulator: RehaStim2Emulator, raw: bytes) -> list[object]:
@@ -122,7 +134,7 @@ def _exchange(emulator: RehaStim2Emulator, raw: bytes) -> list[object]:
 def test_emulator_answers_with_results(emulator: RehaStim2Emulator) -> None:
     init = sm2.encode_message(9, sm2.InitChannelListMode((1, 2), 48))
     assert _exchange(emulator, init) == [(9, sm2.InitChannelListModeAck(-3))]  # no handshake yet
-    emulator.host_write(sm2.encode_message(0, sm2.InitAck(0)))
+    _ack_init(emulator)
     assert _exchange(emulator, init) == [(9, sm2.InitChannelListModeAck(0))]
     one = sm2.encode(10, C.START_CHANNEL_LIST_MODE, bytes([0, 0, 100, 10]))  # 1 entry for 2 ch
     assert _exchange(emulator, one) == [(10, sm2.StartChannelListModeAck(-2))]
@@ -130,7 +142,8 @@ def test_emulator_answers_with_results(emulator: RehaStim2Emulator) -> None:
     assert _exchange(emulator, bad_pw) == [(11, sm2.StartChannelListModeAck(-2))]
     corrupt = bytearray(sm2.encode_message(12, sm2.GetStimulationMode()))
     corrupt[2] ^= 0x10
-    assert _exchange(emulator, bytes(corrupt)) == [(12, sm2.GetStimulationModeAck(-1, 1))]
+    # vendor 4.2: a refused GetStimulationModeAck ends after its result byte
+    assert _exchange(emulator, bytes(corrupt)) == [(12, sm2.GetStimulationModeAck(-1, None))]
     assert _exchange(emulator, sm2.encode(13, 50)) == [(13, sm2.UnknownCommand(50))]
     assert _exchange(emulator, sm2.encode(14, C.INIT)) == [(14, sm2.UnknownCommand(C.INIT))]
     ok = sm2.encode(15, C.START_CHANNEL_LIST_MODE, bytes([0, 0, 200, 20, 1, 0, 100, 10]))
@@ -140,15 +153,17 @@ def test_emulator_answers_with_results(emulator: RehaStim2Emulator) -> None:
     stop = sm2.encode_message(16, sm2.StopChannelListMode())
     assert _exchange(emulator, stop) == [(16, sm2.StopChannelListModeAck(0))]
     assert not any(o.active for o in emulator.output().values())
-    assert emulator.mode == sm2.StimulationMode.INITIALISED
+    # vendor 3.6, Figure 4: StopChannelListMode leads back to *start mode*, not "initialised"
+    assert emulator.mode == sm2.StimulationMode.START
 
 
 def test_emulator_record_format(emulator: RehaStim2Emulator) -> None:
-    emulator.host_write(sm2.encode_message(0, sm2.InitAck(0)))
+    _ack_init(emulator)
     first, received = emulator.record[0], emulator.received()[0]
     assert first.direction == "tx" and first.message == sm2.Init(1) and first.time == 100.0
     assert first.raw == sm2.encode_message(first.packet_number, sm2.Init(1))  # type: ignore[arg-type]
-    assert (received.direction, received.packet_number, received.command) == ("rx", 0, 2)
+    assert (received.direction, received.command) == ("rx", 2)
+    assert received.packet_number == first.packet_number  # the echo (4.1)
     assert received.message == sm2.InitAck(0)
     assert "handshake complete" in emulator.events()
 
@@ -172,7 +187,8 @@ def test_handshake(driver: RehaStim2, emulator: RehaStim2Emulator) -> None:
 
 
 def test_configure_update_stop(
-    driver: RehaStim2, emulator: RehaStim2Emulator, faults: list[StimulatorFault]
+    driver: RehaStim2, emulator: RehaStim2Emulator, faults: list[StimulatorFault],
+    clock: ManualClock,
 ) -> None:
     driver.configure([2, 1], 40)
     assert driver.channels == (1, 2) and driver.frequency_hz == pytest.approx(40.0)
@@ -183,12 +199,19 @@ def test_configure_update_stop(
     assert (out[1].active, out[1].pulse_width_us, out[1].current_mA) == (True, 250, 30)
     assert (out[2].active, out[2].pulse_width_us, out[2].current_mA) == (True, 100, 10)
     assert not out[3].active
-    driver.update(stim((1, 0, 0), (2, 500, 130)))
+    driver.update(stim((1, 0, 0), (2, 500, 130)))  # within t1 (25 ms): held, not sent yet
+    assert emulator.output()[2].pulse_width_us == 100
+    run(clock, emulator, driver, 0.05)  # sent once t1 passed, in force at the next tick
     assert emulator.output()[2].pulse_width_us == 500 and emulator.output()[1].current_mA == 0
     driver.stop()
     assert not emulator.stimulating and not any(o.active for o in emulator.output().values())
-    driver.update(stim((1, 100, 5), (2, 100, 5)))  # channel list kept after stop
+    assert emulator.mode == sm2.StimulationMode.START  # Figure 4
+    driver.arm()  # the next trial: InitChannelListMode again, then the update
+    driver.update(stim((1, 100, 5), (2, 100, 5)))
     assert emulator.stimulating
+    assert [e.command for e in emulator.received()][-3:] == [C.STOP_CHANNEL_LIST_MODE,
+        C.INIT_CHANNEL_LIST_MODE, C.START_CHANNEL_LIST_MODE]  # fmt: skip
+    assert emulator.answers(sm2.Result.WRONG_MODE) == []
     assert faults == []
 
 
@@ -258,9 +281,10 @@ def test_frozen_driver_lets_the_watchdog_expire(
         driver.service()
     assert isinstance(faults[-1], StimulatorReset)
     assert emulator.acknowledged  # the driver answered the new Init
-    with pytest.raises(StimulatorNack) as info:
-        driver.update(stim((1, 200, 20)))  # the device needs a new init
-    assert info.value.result == sm2.Result.WRONG_MODE
+    sent = len(emulator.received())
+    with pytest.raises(StimulatorDisarmed):  # the device is in start mode: refused, not sent
+        driver.update(stim((1, 200, 20)))
+    assert len(emulator.received()) == sent
     driver.configure([1], 25)
     driver.update(stim((1, 200, 20)))
     assert emulator.stimulating
@@ -294,21 +318,47 @@ def test_unsolicited_negative_ack_and_malformed_answer_are_faults(
     assert len(faults) == 2
 
 
-def test_wrong_mode_nack_update_before_configure(driver: RehaStim2, faults: list) -> None:
-    with pytest.raises(StimulatorNack) as info:
+def test_update_before_configure_is_refused_without_sending(
+    driver: RehaStim2, emulator: RehaStim2Emulator
+) -> None:
+    """Start in start mode would be answered -3 (Figure 4): the driver does not send it."""
+    sent = len(emulator.received())
+    with pytest.raises(StimulatorDisarmed):
         driver.update(stim((1, 100, 10)))
+    assert len(emulator.received()) == sent
+
+
+def test_wrong_mode_answer_is_a_nack(
+    driver: RehaStim2, emulator: RehaStim2Emulator, faults: list
+) -> None:
+    """Vendor 5.1 -3: a command the device refuses in its mode is a typed NACK fault."""
+    with pytest.raises(StimulatorNack) as info:
+        driver._command(sm2.StartChannelListMode((sm2.ChannelPulse(100, 10),)))
     assert info.value.result == -3 and info.value.command == C.START_CHANNEL_LIST_MODE
     assert faults == [info.value]
 
 
-def test_busy_nack(driver: RehaStim2, emulator: RehaStim2Emulator) -> None:
+def test_busy_answer_to_an_update_resends_it(
+    driver: RehaStim2, emulator: RehaStim2Emulator, clock: ManualClock, faults: list
+) -> None:
+    """Vendor 5.1 -8 "wait for the response packet": a busy update was not executed; the
+    driver sends the newest value again at the next t1 instead of failing the trial."""
     driver.configure([1], 25)
     emulator.inject_busy(1)
-    with pytest.raises(StimulatorNack, match="busy") as info:
-        driver.update(stim((1, 100, 10)))
-    assert info.value.result == sm2.Result.BUSY
     driver.update(stim((1, 100, 10)))
-    assert emulator.stimulating
+    assert driver.busy_answers == 1 and not emulator.stimulating
+    run(clock, emulator, driver, 0.05)
+    assert emulator.stimulating and faults == []
+    assert len(emulator.received(C.START_CHANNEL_LIST_MODE)) == 2
+
+
+def test_busy_answer_to_configure_is_a_nack(
+    driver: RehaStim2, emulator: RehaStim2Emulator
+) -> None:
+    emulator.inject_busy(1)
+    with pytest.raises(StimulatorNack, match="busy") as info:
+        driver.configure([1], 25)
+    assert info.value.result == sm2.Result.BUSY
 
 
 def _forged_pulse(pulse_width_us: int, current_mA: int) -> sm2.ChannelPulse:
@@ -325,7 +375,7 @@ def test_parameter_nack_for_values_forced_past_validation(
 ) -> None:
     driver.configure([1], 25)
     with pytest.raises(StimulatorNack) as info:
-        driver._transact(sm2.StartChannelListMode((_forged_pulse(pw, cur),)))
+        driver._command(sm2.StartChannelListMode((_forged_pulse(pw, cur),)))
     assert info.value.result == sm2.Result.PARAMETER_ERROR
     assert not emulator.stimulating and faults == [info.value]
 
@@ -372,11 +422,13 @@ def test_stimulation_error_during_an_update_is_raised_by_that_update(
     driver.configure([1], 25)
     driver.update(stim((1, 100, 10)))
     emulator.inject_stimulation_error(sm2.ErrorCode.ELECTRODE)
-    with pytest.raises(StimulatorFault):
-        driver.update(stim((1, 120, 10)))  # -3 NACK: the device is back in start mode
-    with pytest.raises(StimulationErrorFault):
+    sent = len(emulator.received())
+    with pytest.raises(StimulationErrorFault):  # read before anything is sent: no -3 answer
         driver.update(stim((1, 120, 10)))
-    assert {type(f) for f in faults} == {StimulatorNack, StimulationErrorFault}
+    with pytest.raises(StimulatorDisarmed):  # back in start mode: refused until re-armed
+        driver.update(stim((1, 120, 10)))
+    assert len(emulator.received()) == sent
+    assert [type(f) for f in faults] == [StimulationErrorFault]
 
 
 def test_fault_callback_may_stop_the_device(
@@ -505,33 +557,38 @@ def test_close_stops_stimulation(driver: RehaStim2, emulator: RehaStim2Emulator)
     assert emulator.received()[-1].command == C.STOP_CHANNEL_LIST_MODE
 
 
-def test_emergency_stop_from_another_thread_while_a_command_waits(
-    emulator: RehaStim2Emulator, clock: ManualClock
-) -> None:
-    drv = RehaStim2(f"mock-rehastim2://{emulator.name}", clock, answer_timeout=0.5)
-    drv.connect()
-    drv.configure([1], 25)
-    drv.update(stim((1, 100, 10)))
-    emulator.drop_answers()
-    done = threading.Event()
+def test_emergency_stop_from_another_thread_while_a_command_waits() -> None:
+    name = f"test-rt-{next(_names)}"
+    emulator = create_emulator(name)  # real clock: the worker really waits
+    drv = RehaStim2(f"mock-rehastim2://{name}", answer_timeout=0.5, background=False)
+    try:
+        drv.connect()
+        drv.configure([1], 25)
+        drv.update(stim((1, 100, 10)))
+        emulator.drop_answers()
+        done = threading.Event()
 
-    def blocked_update() -> None:
-        with pytest.raises(StimulatorTimeout):
-            drv.update(stim((1, 150, 10)))
-        done.set()
+        def blocked_command() -> None:
+            with pytest.raises(StimulatorTimeout):
+                drv._command(sm2.GetStimulationMode())
+            done.set()
 
-    worker = threading.Thread(target=blocked_update)
-    worker.start()
-    while not emulator.received(C.START_CHANNEL_LIST_MODE)[1:]:
-        time.sleep(0.001)
-    drv.emergency_stop()  # does not wait for the lock the waiting update would hold
-    assert not done.is_set()
-    assert emulator.received()[-1].command == C.STOP_CHANNEL_LIST_MODE
-    assert not emulator.stimulating
-    worker.join(2.0)
-    assert done.is_set()  # the update timed out as it should (its answer was dropped)
-    emulator.drop_answers(False)
-    drv.close()
+        worker = threading.Thread(target=blocked_command)
+        worker.start()
+        while not emulator.received(C.GET_STIMULATION_MODE):
+            time.sleep(0.001)
+        drv.emergency_stop()  # does not wait for the waiting command
+        assert not done.is_set()
+        assert emulator.received()[-1].command == C.STOP_CHANNEL_LIST_MODE
+        assert not emulator.stimulating
+        with pytest.raises(StimulatorDisarmed):
+            drv.update(stim((1, 100, 10)))
+        worker.join(2.0)
+        assert done.is_set()  # the command timed out as it should (its answer was dropped)
+        emulator.drop_answers(False)
+    finally:
+        drv.close()
+        remove_emulator(name)
 
 
 @pytest.mark.slow
