@@ -12,13 +12,13 @@ import serial
 
 import drivers.mock  # registers mock-rehastim2://
 from drivers.base import ChannelStimulation, ManualClock, StimulatorFault
-from drivers.mock.rehastim2_output import Latency
 from drivers.mock.rehastim2 import (
     RehaStim2Emulator,
     create_emulator,
     get_emulator,
     remove_emulator,
 )
+from drivers.mock.rehastim2_output import Latency
 from drivers.rehastim2 import RehaStim2
 from drivers.rehastim2_faults import (
     StimulationErrorFault,
