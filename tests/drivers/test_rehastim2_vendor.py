@@ -220,7 +220,7 @@ def test_driver_paces_updates_to_t1_and_never_waits(slow: RehaStim2Emulator, clo
     assert drv.max_outstanding <= drv.max_in_flight
     assert slow.answers(R.WRONG_MODE) == [] and drv.faults == []
     lat = sorted(drv.answer_latencies)
-    assert 0.010 <= lat[0] and lat[-1] <= 0.100 + 0.011  # seen at the next 10 ms poll
+    assert lat[0] >= 0.010 and lat[-1] <= 0.100 + 0.011  # seen at the next 10 ms poll
     unchanged = len(slow.received(C.START_CHANNEL_LIST_MODE))
     for _ in range(20):
         drv.update([ChannelStimulation(1, 120, 20)])
