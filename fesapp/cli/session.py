@@ -1,13 +1,31 @@
-"""`fesapp session --mock`: a whole therapy session headless, through the mock devices."""
+"""`fesapp session --mock | --stimulator PORT`: a whole therapy session headless, through the
+mock devices, or on a real RehaStim2 at PORT with a virtual arm (the bench test)."""
 
 from __future__ import annotations
 
 import argparse
+import logging
 import time
 
 from fesapp.cli import UsageError
 
 EXIT_ABORTED = 3
+# faults injected through the emulated stimulator, which a bench session does not have
+BENCH_UNSUPPORTED_FAULTS = ("stim-error", "serial-disconnect", "loop-freeze")
+
+
+def _device_problem(port: str | None, exc: Exception) -> str:
+    """One line naming the port for a stimulator that cannot be opened or does not answer."""
+    from drivers.rehastim2 import StimulatorLinkLost, StimulatorTimeout
+
+    if isinstance(exc, StimulatorTimeout):
+        return (
+            f"no RehaStim2 answered on {port} (no Init within 2 s): is it switched on, in "
+            "ScienceMode2, and on this port?"
+        )
+    if isinstance(exc, StimulatorLinkLost):
+        return str(exc) if str(port) in str(exc) else f"{port}: {exc}"
+    return f"stimulator at {port or 'mock'}: {exc}"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -18,11 +36,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "real wire protocols, the virtual arm. Exit 0 when every "
         "trial completed, 3 when any trial was aborted by a fault.",
     )
-    p.add_argument(
-        "--mock",
-        action="store_true",
-        required=True,
-        help="use emulated devices (the only headless rig)",
+    rig = p.add_mutually_exclusive_group(required=True)
+    rig.add_argument("--mock", action="store_true", help="use emulated devices")
+    rig.add_argument(
+        "--stimulator",
+        metavar="PORT",
+        help="a real RehaStim2 at PORT (serial device or pyserial URL, e.g. the pty of "
+        "`fesapp mock-devices --pty`) driving a virtual arm and emulated encoder; real time",
     )
     p.add_argument("--trials", type=int, default=10, help="stimulated trials after calibration")
     p.add_argument("--db", metavar="URL", help="database URL (default: the demo database)")
@@ -56,8 +76,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from drivers.base import DeviceFault
     from fesapp.demo import open_demo_store
-    from fesapp.session.faults import FaultPlan, FaultSpec
+    from fesapp.session.faults import KINDS, FaultPlan, FaultSpec
     from fesapp.session.setup import SessionConfig, build_session
     from fesapp.session.state import State
 
@@ -73,9 +94,32 @@ def run(args: argparse.Namespace) -> int:
             dwell = int(dwell)
         except ValueError:
             raise UsageError(f"--dwell must be a whole number or 'auto', got {dwell!r}") from None
+    bench = args.stimulator is not None
+    if bench:
+        # the driver's fault log would repeat what the one-line error and the trial lines say
+        logging.getLogger("drivers").addHandler(logging.NullHandler())
+        if not args.stimulator.strip():
+            raise UsageError("--stimulator needs a serial port, e.g. /dev/ttyUSB0")
+        needs_emulator = [s.kind for s in specs if s.kind in BENCH_UNSUPPORTED_FAULTS]
+        if needs_emulator:
+            usable = ", ".join(k for k in KINDS if k not in BENCH_UNSUPPORTED_FAULTS)
+            raise UsageError(
+                f"--fault {needs_emulator[0]} needs the emulated stimulator (--mock); with "
+                f"--stimulator use {usable}"
+            )
     store, actor, patient_id = open_demo_store(args.db)
-    config = SessionConfig(mode=args.mode, dwell=dwell, realtime=args.realtime)
-    runner = build_session(store, actor, patient_id, config)
+    config = SessionConfig(
+        mode=args.mode,
+        dwell=dwell,
+        realtime=args.realtime or bench,
+        hardware="bench" if bench else "mock",
+        serial_url=args.stimulator,
+    )
+    try:
+        runner = build_session(store, actor, patient_id, config)
+    except DeviceFault as exc:
+        store.close()
+        raise UsageError(_device_problem(args.stimulator, exc)) from None
     if specs:
         runner.fault_plan = FaultPlan(specs, config.Ts)
     aborted = 0
@@ -83,7 +127,8 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"session {runner.recorder.session_id}: patient {patient_id}, "
             f"{len(runner.engine.bank)} candidates, {args.mode} mode, "
-            f"{'real' if args.realtime else 'simulated'} time"
+            f"{'real' if config.realtime else 'simulated'} time"
+            + (f", RehaStim2 at {args.stimulator} with a virtual arm" if bench else "")
         )
         _line(runner.calibrate())
         if not args.no_ramp and runner.state is State.READY:
@@ -101,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
                     break
                 pause = runner.settings.rearm_pause_s
                 print(f"safe stop: automatic re-arm after {pause:g} s (logged)")
-                if args.realtime:
+                if config.realtime:
                     time.sleep(pause)
                 try:
                     runner.rearm(who="headless automatic re-arm")

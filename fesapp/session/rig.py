@@ -76,8 +76,8 @@ class Rig:
             self.encoder_emulator.set_angle(0.0)  # type: ignore[union-attr]
 
     def start_world(self, period_s: float) -> None:
-        """Real-time mock: a thread ticks the arm at the control period."""
-        if self.kind != "mock" or self.simulated or self._world_thread is not None:
+        """Real-time mock (or bench): a thread ticks the arm at the control period."""
+        if self.arm is None or self.simulated or self._world_thread is not None:
             return
 
         def run() -> None:
@@ -110,6 +110,8 @@ class Rig:
 
             self.encoder_emulator.close()  # type: ignore[union-attr]
             remove_emulator(self.emulator.name)  # type: ignore[union-attr]
+        elif self.encoder_emulator is not None:  # bench: a real stimulator, a virtual arm
+            self.encoder_emulator.close()  # type: ignore[attr-defined]
         if errors:
             raise errors[0]
 
@@ -194,6 +196,60 @@ def open_hardware_rig(
             "node_id": node_id,
         },
     )
+
+
+def open_bench_rig(
+    serial_url: str, patient: SimulatedPatient, settings: MockArmSettings | None = None
+) -> Rig:
+    """A real RehaStim2 at `serial_url` (a serial device or any pyserial URL, e.g. the pty of
+    `fesapp mock-devices --pty`) with a virtual arm and an emulated encoder: the arm is driven by
+    what the stimulator acknowledged (`delivered()`), on the real clock. The clinical engineer's
+    bench test with the stimulator on a resistor load, before a patient is connected."""
+    from drivers.can_encoder import CanEncoder
+    from drivers.mock.arm import RecruitmentCurve, VirtualArm
+    from drivers.mock.encoder import EncoderEmulator, unique_channel
+    from drivers.rehastim2 import RehaStim2
+
+    s = settings or MockArmSettings()
+    clock = MonotonicClock()
+    channel = unique_channel()
+    encoder_emu = EncoderEmulator(
+        channel, s.node_id, clock=clock, noise_counts=s.encoder_noise_counts
+    )
+    sensor = CanEncoder(s.node_id, interface="virtual", channel=channel, clock=clock, threaded=True)
+    plant = _ArmPlant(patient)
+    rig = Rig(
+        RehaStim2(serial_url, clock),
+        sensor,
+        clock,
+        "bench",
+        None,
+        encoder_emu,
+        None,
+        patient,
+        plant,
+        {"kind": "bench", "stimulator": serial_url, "can": f"virtual:{channel}"},
+    )
+
+    def stimulation() -> dict:
+        delivered = rig.stimulator.delivered() or []  # the driver in use (re-made on reconnect)
+        by_ch = {d.channel: d for d in delivered}
+        return {ch: _Acknowledged(by_ch.get(ch)) for ch in s.channels}
+
+    curve = RecruitmentCurve(s.threshold_nC, s.gain_per_nC, s.saturation_nC)
+    rig.arm = VirtualArm(
+        plant, stimulation, [encoder_emu], channels=s.channels, curves=[curve] * len(s.channels)
+    )
+    return rig
+
+
+class _Acknowledged:
+    """A channel's acknowledged stimulation in the shape the virtual arm reads."""
+
+    def __init__(self, stim: object | None) -> None:
+        self.pulse_width_us = getattr(stim, "pulse_width_us", 0)
+        self.current_mA = getattr(stim, "current_mA", 0)
+        self.active = self.pulse_width_us > 0
 
 
 class _ArmPlant:

@@ -14,7 +14,13 @@ from fesapp.control.engine import CLINICAL_MODE, PAPER_MODE, EmmilcEngine, Engin
 from fesapp.control.patient import SimulatedPatient
 from fesapp.scenarios import builtin
 from fesapp.session.recording import StoreRecorder
-from fesapp.session.rig import MockArmSettings, Rig, open_hardware_rig, open_mock_rig
+from fesapp.session.rig import (
+    MockArmSettings,
+    Rig,
+    open_bench_rig,
+    open_hardware_rig,
+    open_mock_rig,
+)
 from fesapp.session.runner import SessionRunner, SessionSettings
 from fesapp.session.stimmap import ChannelCalibration, StimulationMap
 from fesapp.store import Actor, Store
@@ -36,7 +42,7 @@ class SessionConfig:
     frequency_hz: float = 25.0
     current_mA: int = 30
     channel: int = 1
-    hardware: str = "mock"  # "mock" | "serial"
+    hardware: str = "mock"  # "mock" | "serial" | "bench" (real stimulator, virtual arm)
     serial_url: str | None = None
     can_interface: str = "socketcan"
     can_channel: str = "can0"
@@ -86,6 +92,8 @@ class SessionConfig:
             "hardware": (
                 {"kind": "mock", "realtime": self.realtime}
                 if self.hardware == "mock"
+                else {"kind": "bench", "serial_url": self.serial_url, "realtime": True}
+                if self.hardware == "bench"
                 else {
                     "kind": "serial",
                     "serial_url": self.serial_url,
@@ -110,19 +118,26 @@ def build_session(
     bank = CandidateBank.from_grid(config.grid)
     engine = EmmilcEngine(bank, engine_config)
     intention = None
-    if config.hardware == "mock":
+    if config.hardware in ("mock", "bench"):
         if patient is None:
             sc = builtin("paper")
             patient = SimulatedPatient(sc.patient, config.N, config.Ts, (config.target_rad,))
         settings = MockArmSettings(channels=(config.channel,))
-        rig: Rig = open_mock_rig(patient, realtime=config.realtime, settings=settings)
+        if config.hardware == "bench":
+            if not config.serial_url:
+                raise ValueError("a bench rig needs the stimulator's serial port")
+            rig: Rig = open_bench_rig(config.serial_url, patient, settings)
+        else:
+            rig = open_mock_rig(patient, realtime=config.realtime, settings=settings)
         intention = patient.intention
     elif config.hardware == "serial":
         if not config.serial_url:
             raise ValueError("a serial rig needs the stimulator's serial port")
         rig = open_hardware_rig(config.serial_url, config.can_interface, config.can_channel)
     else:
-        raise ValueError(f"hardware must be 'mock' or 'serial', got {config.hardware!r}")
+        raise ValueError(
+            f"hardware must be 'mock', 'serial' or 'bench', got {config.hardware!r}"
+        )
     stim_map = StimulationMap(
         (
             ChannelCalibration(
