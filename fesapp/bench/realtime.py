@@ -75,6 +75,29 @@ def step_baseline(samples: int = 400, period: float = 0.01) -> dict[str, Any]:
     return out
 
 
+def _stimulator_figures(rig: Any, results: list) -> dict[str, Any]:
+    """What the RehaStim2 driver saw with the emulator's vendor latency on (2.3: answers
+    within 100 ms, on average < 20 ms): update rate, pipeline depth, answer latency."""
+    stim, emu = rig.stimulator, rig.emulator
+    seconds = sum(float(r.ended_at - r.started_at) for r in results) or float("nan")
+    lat = np.array(getattr(stim, "answer_latencies", ()), dtype=float) * 1e3
+    return {
+        "emulator_latency": repr(getattr(emu, "latency", None)),
+        "updates_sent_per_s": getattr(stim, "updates_sent", 0) / seconds,
+        "updates_held_by_pacing": getattr(stim, "updates_skipped", 0),
+        "answers_outstanding_max": getattr(stim, "max_outstanding", None),
+        "answer_latency_ms": {
+            "n": int(lat.size),
+            "p50": float(np.percentile(lat, 50)) if lat.size else None,
+            "p99": float(np.percentile(lat, 99)) if lat.size else None,
+            "max": float(lat.max()) if lat.size else None,
+        },
+        "overwritten_updates": len(getattr(emu, "overwritten_updates", ())),
+        "wrong_mode_answers": len(emu.answers(-3)) if emu is not None else None,
+        "watchdog_expiries": getattr(emu, "watchdog_expiries", None),
+    }
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     from fesapp.demo import open_demo_store
     from fesapp.session.setup import SessionConfig, build_session
@@ -86,7 +109,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             period = runner.settings.period_s
             baseline = idle_baseline(min(5.0, args.seconds / 4), period)
             step = step_baseline(period=period)
-            runner.calibrate()
+            for _ in range(3):  # a loaded machine can starve the voluntary trial too
+                if runner.calibrate().status == "complete":
+                    break
+                runner.rearm()
             t_end = time.monotonic() + args.seconds
             results = []
             while time.monotonic() < t_end:
@@ -95,6 +121,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 if summary.status != "complete":
                     runner.rearm()
             runner.end()
+            stimulator = _stimulator_figures(runner.rig, results)
         finally:
             runner.close()
             store.close()
@@ -122,6 +149,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "compute_cpu_note": "CPU time of the loop thread for the same step (thread_time, "
         "resolution about 1 us): the work itself, without the waits",
         "device_io_per_sample": _stats_us(io),
+        "stimulator": stimulator,
         "idle_schedule_baseline": baseline,
         "control_step_baseline_cpu": step,
         "targets": {"p99_jitter_us": 1000, "max_period_ms": 15, "compute_us": 100},
