@@ -49,6 +49,9 @@ def test_connection(
         report.add(False, "no stimulator serial port given")
     else:
         report.add(*_probe_stimulator(serial_url))
+    if hardware == "bench":
+        report.add(True, "bench rig: virtual arm and emulated encoder, no CAN bus needed")
+        return report
     report.add(*_probe_encoder(can_interface, can_channel, node_id, wait_s))
     return report
 

@@ -111,7 +111,7 @@ class SessionForm:
     mode: str = "clinical"
     current_mA: str = "30"
     channel: str = "1"
-    hardware: str = "mock"  # "mock" | "serial"
+    hardware: str = "mock"  # "mock" | "serial" | "bench" (serial stimulator, virtual arm)
     serial_url: str = ""
     can_interface: str = "socketcan"
     can_channel: str = "can0"
@@ -220,8 +220,12 @@ def session_config_from_form(
             "can_interface": form.can_interface.strip() or "socketcan",
             "can_channel": form.can_channel.strip(),
         }
+    elif form.hardware == "bench":  # a real stimulator on a resistor load, the virtual arm
+        if not form.serial_url.strip():
+            raise FormError("serial_url", "Give the stimulator's serial port, e.g. /dev/ttyUSB0")
+        hardware = {"hardware": "bench", "serial_url": form.serial_url.strip(), "realtime": True}
     else:
-        raise FormError("hardware", "Hardware must be mock or serial")
+        raise FormError("hardware", "Hardware must be mock, serial or bench")
     return SessionConfig(
         target_rad=target,
         grid=grid,

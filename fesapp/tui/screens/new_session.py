@@ -52,7 +52,7 @@ RIG_FIELDS: tuple[tuple[str, str], ...] = (
 CHOICES: dict[str, tuple[str, ...]] = {
     "bank": ("paper", "custom"),
     "mode": ("clinical", "paper"),
-    "hardware": ("mock", "serial"),
+    "hardware": ("mock", "serial", "bench"),  # bench: serial stimulator, virtual arm
 }
 
 
