@@ -603,6 +603,9 @@ def test_real_time_background_keepalive() -> None:
         drv.update(stim((1, 100, 10), (2, 100, 10)))
         time.sleep(1.6)  # longer than the device's 1.2 s watchdog
         assert emulator.stimulating and emulator.watchdog_expiries == 0
+        # the emulator's default latency on the real clock: 10-24 ms typical, 100 ms at most
+        assert emulator.delivered_pulses and min(drv.answer_latencies) >= 0.009
+        assert max(drv.answer_latencies) <= drv.answer_timeout
         emulator.inject_stimulation_error(-2)
         deadline = time.monotonic() + 1.0
         while not faults and time.monotonic() < deadline:

@@ -326,3 +326,19 @@ def test_a_real_tty_held_twice_is_a_clear_fault() -> None:
             first.close()
     finally:
         emulator.shutdown()
+
+
+def test_stop_is_sent_once_more_when_its_answer_never_comes(slow: RehaStim2Emulator, clock) -> None:
+    """Vendor 5.3: no response within MaxResponseTime -> check and send the command again."""
+    drv = _driver(slow, clock)
+    drv.configure([1], 25)
+    drv.arm()
+    drv.update([ChannelStimulation(1, 200, 20)])
+    before = len(slow.received())
+    slow.drop_answers()
+    with pytest.raises(StimulatorTimeout):
+        drv.stop()
+    assert [e.command for e in slow.received()[before:]] == [C.STOP_CHANNEL_LIST_MODE] * 2
+    assert not slow.stimulating  # the device stopped at the first frame all the same
+    slow.drop_answers(False)
+    drv.close()

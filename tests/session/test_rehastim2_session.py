@@ -38,6 +38,15 @@ def test_session_with_estop_and_stimulation_error_rearms_cleanly(make_runner):
     for i, cmd in enumerate(cmds):
         if cmd == C.START_CHANNEL_LIST_MODE and cmds[i - 1] != C.START_CHANNEL_LIST_MODE:
             assert cmds[i - 1] == C.INIT_CHANNEL_LIST_MODE
+    # after the e-stop, only stop frames and keep-alives until the re-arm initialises again
+    estopped = next(t for t in runner.trials if t.abort_kind == "estop").result
+    received = emulator.received()
+    first = next(i for i, e in enumerate(received)
+                 if e.command == C.STOP_CHANNEL_LIST_MODE and e.time >= estopped.fault_at - 0.02)  # fmt: skip
+    until = next(i for i in range(first, len(received))
+                 if received[i].command == C.INIT_CHANNEL_LIST_MODE)  # fmt: skip
+    between = {e.command for e in received[first:until]}
+    assert between <= {C.STOP_CHANNEL_LIST_MODE, C.GET_STIMULATION_MODE}, between
     starts = [e.time for e in emulator.received(C.START_CHANNEL_LIST_MODE)]
     t1 = 1 / runner.rig.stimulator.frequency_hz
     assert min(b - a for a, b in itertools.pairwise(starts)) >= t1 - 1e-9
