@@ -41,8 +41,9 @@ def test_session_with_estop_and_stimulation_error_rearms_cleanly(make_runner):
     # after the e-stop, only stop frames and keep-alives until the re-arm initialises again
     estopped = next(t for t in runner.trials if t.abort_kind == "estop").result
     received = emulator.received()
+    t_estop = estopped.fault_at - 0.02
     first = next(i for i, e in enumerate(received)
-                 if e.command == C.STOP_CHANNEL_LIST_MODE and e.time >= estopped.fault_at - 0.02)  # fmt: skip
+                 if e.command == C.STOP_CHANNEL_LIST_MODE and e.time >= t_estop)  # fmt: skip
     until = next(i for i in range(first, len(received))
                  if received[i].command == C.INIT_CHANNEL_LIST_MODE)  # fmt: skip
     between = {e.command for e in received[first:until]}
