@@ -48,6 +48,7 @@ from drivers.base import (
     MonotonicClock,
     Stimulator,
 )
+from drivers.rehastim2_answers import WAITED, AnswerChecks
 from drivers.rehastim2_faults import (
     FaultReporter,
     RehaStim2Fault,
@@ -60,7 +61,7 @@ from drivers.rehastim2_faults import (
     StimulatorTimeout,
     StimulatorUsageError,
 )
-from drivers.rehastim2_link import SERIAL_SETTINGS, InFlight, Link
+from drivers.rehastim2_link import SERIAL_SETTINGS, Link
 from protocols import sciencemode2 as sm2
 
 log = logging.getLogger(__name__)
@@ -69,7 +70,6 @@ SERVICE_PERIOD_S = 0.02  # background keep-alive thread
 MANUAL_WAIT_STEP_S = 0.001  # simulated time let pass per step of a blocking wait
 MODE = sm2.StimulationMode
 CMD = sm2.Command
-_WAITED = object()  # InFlight.info of a command a blocking call waits for
 __all__ = [  # the faults are re-exported so callers need one import
     "SERIAL_SETTINGS",
     "RehaStim2",
@@ -85,7 +85,7 @@ __all__ = [  # the faults are re-exported so callers need one import
 ]
 
 
-class RehaStim2(Stimulator):
+class RehaStim2(AnswerChecks, Stimulator):
     def __init__(
         self,
         url: str,
@@ -296,12 +296,12 @@ class RehaStim2(Stimulator):
             self._disarm()
             pkt = self._stop_in_flight()
             if pkt is None:
-                pkt = self._send(sm2.StopChannelListMode(), _WAITED)
+                pkt = self._send(sm2.StopChannelListMode(), WAITED)
         try:
             self._await(pkt, CMD.STOP_CHANNEL_LIST_MODE)
         except StimulatorTimeout:
             with self._send_lock:
-                pkt = self._send(sm2.StopChannelListMode(), _WAITED)  # the retry
+                pkt = self._send(sm2.StopChannelListMode(), WAITED)  # the retry
             self._await(pkt, CMD.STOP_CHANNEL_LIST_MODE)
 
     def service(self, now: float | None = None) -> None:
@@ -427,7 +427,7 @@ class RehaStim2(Stimulator):
     def _command(self, message: Any) -> object:
         """Send and wait for the ack (configure's commands)."""
         with self._send_lock:
-            pkt = self._send(message, _WAITED)
+            pkt = self._send(message, WAITED)
         return self._await(pkt, int(message.COMMAND))
 
     def _await(self, pkt: int, command: int) -> object:
@@ -466,122 +466,6 @@ class RehaStim2(Stimulator):
             pass
         for flight in self._link.overdue(now, self.answer_timeout):
             self._on_timeout(flight)
-
-    # ---- answers and incoming frames -------------------------------------------------------
-    def _on_answer(self, flight: InFlight, message: object) -> None:
-        """An answer to a command in flight: check it against Figure 4, in answer order."""
-        now = self.clock.now()
-        fault: RehaStim2Fault | None = None
-        with self._state:
-            self.answer_latencies.append(now - flight.sent_at)
-            result = getattr(message, "result", sm2.Result.OK)
-            cmd = flight.command
-            if isinstance(message, sm2.UnknownCommand):
-                fault = StimulatorProtocolError(f"device does not know {message} (packet "
-                                                f"{flight.pkt})")  # fmt: skip
-            elif result == sm2.Result.BUSY and cmd == CMD.START_CHANNEL_LIST_MODE:
-                self.busy_answers += 1  # 5.1 -8: not executed; the newest value goes again
-                if self._sent == flight.info:
-                    self._sent = None
-            elif result != sm2.Result.OK:
-                fault = StimulatorNack(cmd, flight.pkt, result)
-                self._mode = self._planned = None
-                self._armed = False
-            elif cmd == CMD.GET_STIMULATION_MODE:
-                mode = message.mode  # type: ignore[attr-defined]
-                if self._mode is not None and mode != self._mode:
-                    fault = StimulatorProtocolError(
-                        f"device reports stimulation mode {mode}, expected {self._mode}"
-                    )
-                    self._armed = False
-                self._mode = mode
-            else:
-                after = None if self._mode is None else sm2.next_stimulation_mode(self._mode, cmd)
-                if self._mode is not None and after is None:
-                    fault = StimulatorProtocolError(
-                        f"device accepted {sm2.Command(cmd).name} in mode {self._mode}, which "
-                        "Figure 4 does not allow"
-                    )
-                self._mode = after if after is not None else (
-                    MODE.START if cmd == CMD.STOP_CHANNEL_LIST_MODE else None
-                )
-                if cmd == CMD.START_CHANNEL_LIST_MODE:
-                    self._delivered = flight.info  # type: ignore[assignment]
-                elif cmd == CMD.STOP_CHANNEL_LIST_MODE:
-                    self._delivered = None
-            blocking = flight.info is _WAITED
-            self._keep(flight, fault if fault is not None else message)
-        if fault is not None:
-            self._reporter.report(fault, pending=not blocking)
-
-    def _on_timeout(self, flight: InFlight) -> None:
-        fault = StimulatorTimeout(flight.command, flight.pkt, self.answer_timeout)
-        with self._state:
-            self._mode = self._planned = None
-            self._armed = False
-            blocking = flight.info is _WAITED
-            self._keep(flight, fault)
-        self._reporter.report(fault, pending=not blocking)
-
-    def _keep(self, flight: InFlight, outcome: object) -> None:
-        """File the outcome of a command someone may wait for (blocking calls; every stop,
-        since stop() waits for an e-stop's frame rather than sending another)."""
-        if flight.info is _WAITED or flight.command == CMD.STOP_CHANNEL_LIST_MODE:
-            self._done[flight.pkt] = outcome
-            while len(self._done) > 32:
-                del self._done[next(iter(self._done))]
-
-    def _on_frame(self, frame: sm2.Frame, message: object) -> None:
-        """Every frame that answers nothing in flight (called under the read lock)."""
-        cmd, pkt = frame.command, frame.packet_number
-        if isinstance(message, sm2.Init):
-            self._on_init(pkt, message)
-            return
-        if isinstance(message, sm2.StimulationError):
-            self._device_reset()
-            self._reporter.report(StimulationErrorFault(message.code), pending=True)
-            return
-        with self._state:
-            self.unexpected_answers += 1
-        result = getattr(message, "result", 0)
-        if result != sm2.Result.OK:
-            self._reporter.report(StimulatorNack(sm2.COMMAND_FOR_ACK.get(cmd, cmd), pkt, result),
-                                  True)  # fmt: skip
-        elif isinstance(message, sm2.UnknownCommand):
-            self._reporter.report(StimulatorProtocolError(f"unexpected {message} (packet {pkt})"),
-                                  True)  # fmt: skip
-
-    def _device_reset(self) -> None:
-        """The device is back in start mode (StimulationError, watchdog, restart): stop
-        sending, nothing in flight will be executed."""
-        with self._state:
-            self._mode = self._planned = MODE.START
-            self._armed = False
-            self._wanted, self._delivered = None, None
-        if not self._handshaking:
-            self._link.forget_all()
-
-    def _on_init(self, pkt: int, init: sm2.Init) -> None:
-        ok = init.version in self.supported_versions
-        result = sm2.Result.OK if ok else sm2.Result.INCOMPATIBLE_VERSION
-        self._link.send(sm2.InitAck(result), expect=None, echo=pkt)  # 4.1: echo packet number
-        if not ok:
-            fault = StimulatorProtocolError(
-                f"device protocol version {init.version} not in {self.supported_versions}"
-            )
-            self._reporter.report(fault, pending=True)
-            return
-        first = self.device_version is None or self._handshaking
-        self.device_version = init.version
-        if first or not self._connected:
-            return  # the handshake Init, or a repeat of it queued before we answered
-        self._device_reset()
-        self._reporter.report(
-            StimulatorReset(
-                "device sent Init again (watchdog expired or restart): stimulation has stopped"
-            ),
-            pending=True,
-        )
 
     # ---- keep-alive ---------------------------------------------------------------------------
     def _service(self, now: float) -> None:

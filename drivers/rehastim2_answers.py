@@ -1,0 +1,149 @@
+"""How the RehaStim2 driver reads the device: every answer checked against Figure 4 in answer
+order, timeouts, and the frames nobody waits for (Init, StimulationError, strays).
+
+A mixin of `drivers.rehastim2.RehaStim2` (split out for size); it uses the driver's state.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from drivers.rehastim2_faults import (
+    RehaStim2Fault,
+    StimulationErrorFault,
+    StimulatorNack,
+    StimulatorProtocolError,
+    StimulatorReset,
+    StimulatorTimeout,
+)
+from drivers.rehastim2_link import InFlight
+from protocols import sciencemode2 as sm2
+
+MODE = sm2.StimulationMode
+CMD = sm2.Command
+WAITED = object()  # InFlight.info of a command a blocking call waits for
+
+
+class AnswerChecks:
+    """Answer handling of the RehaStim2 driver (mixin)."""
+
+    _state: Any
+    _reporter: Any
+    _link: Any
+
+    # ---- answers and incoming frames -------------------------------------------------------
+    def _on_answer(self, flight: InFlight, message: object) -> None:
+        """An answer to a command in flight: check it against Figure 4, in answer order."""
+        now = self.clock.now()
+        fault: RehaStim2Fault | None = None
+        with self._state:
+            self.answer_latencies.append(now - flight.sent_at)
+            result = getattr(message, "result", sm2.Result.OK)
+            cmd = flight.command
+            if isinstance(message, sm2.UnknownCommand):
+                fault = StimulatorProtocolError(f"device does not know {message} (packet "
+                                                f"{flight.pkt})")  # fmt: skip
+            elif result == sm2.Result.BUSY and cmd == CMD.START_CHANNEL_LIST_MODE:
+                self.busy_answers += 1  # 5.1 -8: not executed; the newest value goes again
+                if self._sent == flight.info:
+                    self._sent = None
+            elif result != sm2.Result.OK:
+                fault = StimulatorNack(cmd, flight.pkt, result)
+                self._mode = self._planned = None
+                self._armed = False
+            elif cmd == CMD.GET_STIMULATION_MODE:
+                mode = message.mode  # type: ignore[attr-defined]
+                if self._mode is not None and mode != self._mode:
+                    fault = StimulatorProtocolError(
+                        f"device reports stimulation mode {mode}, expected {self._mode}"
+                    )
+                    self._armed = False
+                self._mode = mode
+            else:
+                after = None if self._mode is None else sm2.next_stimulation_mode(self._mode, cmd)
+                if self._mode is not None and after is None:
+                    fault = StimulatorProtocolError(
+                        f"device accepted {sm2.Command(cmd).name} in mode {self._mode}, which "
+                        "Figure 4 does not allow"
+                    )
+                self._mode = after if after is not None else (
+                    MODE.START if cmd == CMD.STOP_CHANNEL_LIST_MODE else None
+                )
+                if cmd == CMD.START_CHANNEL_LIST_MODE:
+                    self._delivered = flight.info  # type: ignore[assignment]
+                elif cmd == CMD.STOP_CHANNEL_LIST_MODE:
+                    self._delivered = None
+            blocking = flight.info is WAITED
+            self._keep(flight, fault if fault is not None else message)
+        if fault is not None:
+            self._reporter.report(fault, pending=not blocking)
+
+    def _on_timeout(self, flight: InFlight) -> None:
+        fault = StimulatorTimeout(flight.command, flight.pkt, self.answer_timeout)
+        with self._state:
+            self._mode = self._planned = None
+            self._armed = False
+            blocking = flight.info is WAITED
+            self._keep(flight, fault)
+        self._reporter.report(fault, pending=not blocking)
+
+    def _keep(self, flight: InFlight, outcome: object) -> None:
+        """File the outcome of a command someone may wait for (blocking calls; every stop,
+        since stop() waits for an e-stop's frame rather than sending another)."""
+        if flight.info is WAITED or flight.command == CMD.STOP_CHANNEL_LIST_MODE:
+            self._done[flight.pkt] = outcome
+            while len(self._done) > 32:
+                del self._done[next(iter(self._done))]
+
+    def _on_frame(self, frame: sm2.Frame, message: object) -> None:
+        """Every frame that answers nothing in flight (called under the read lock)."""
+        cmd, pkt = frame.command, frame.packet_number
+        if isinstance(message, sm2.Init):
+            self._on_init(pkt, message)
+            return
+        if isinstance(message, sm2.StimulationError):
+            self._device_reset()
+            self._reporter.report(StimulationErrorFault(message.code), pending=True)
+            return
+        with self._state:
+            self.unexpected_answers += 1
+        result = getattr(message, "result", 0)
+        if result != sm2.Result.OK:
+            self._reporter.report(StimulatorNack(sm2.COMMAND_FOR_ACK.get(cmd, cmd), pkt, result),
+                                  True)  # fmt: skip
+        elif isinstance(message, sm2.UnknownCommand):
+            self._reporter.report(StimulatorProtocolError(f"unexpected {message} (packet {pkt})"),
+                                  True)  # fmt: skip
+
+    def _device_reset(self) -> None:
+        """The device is back in start mode (StimulationError, watchdog, restart): stop
+        sending, nothing in flight will be executed."""
+        with self._state:
+            self._mode = self._planned = MODE.START
+            self._armed = False
+            self._wanted, self._delivered = None, None
+        if not self._handshaking:
+            self._link.forget_all()
+
+    def _on_init(self, pkt: int, init: sm2.Init) -> None:
+        ok = init.version in self.supported_versions
+        result = sm2.Result.OK if ok else sm2.Result.INCOMPATIBLE_VERSION
+        self._link.send(sm2.InitAck(result), expect=None, echo=pkt)  # 4.1: echo packet number
+        if not ok:
+            fault = StimulatorProtocolError(
+                f"device protocol version {init.version} not in {self.supported_versions}"
+            )
+            self._reporter.report(fault, pending=True)
+            return
+        first = self.device_version is None or self._handshaking
+        self.device_version = init.version
+        if first or not self._connected:
+            return  # the handshake Init, or a repeat of it queued before we answered
+        self._device_reset()
+        self._reporter.report(
+            StimulatorReset(
+                "device sent Init again (watchdog expired or restart): stimulation has stopped"
+            ),
+            pending=True,
+        )
+
