@@ -52,6 +52,24 @@ class StimulationMode(IntEnum):
     STARTED = 2
 
 
+# Figure 4 (section 3.6; vendor/README.md): the stimulation mode after a command the device
+# accepts in a mode; a pair not listed is refused with -3 (wrong mode). Stop leads from every
+# mode back to start mode, so a new trial needs InitChannelListMode again.
+FIGURE_4: dict[tuple[int, int], int] = {
+    (StimulationMode.START, Command.INIT_CHANNEL_LIST_MODE): StimulationMode.INITIALISED,
+    (StimulationMode.INITIALISED, Command.START_CHANNEL_LIST_MODE): StimulationMode.STARTED,
+    (StimulationMode.STARTED, Command.START_CHANNEL_LIST_MODE): StimulationMode.STARTED,
+    (StimulationMode.START, Command.SINGLE_PULSE): StimulationMode.START,
+    **{(m, Command.STOP_CHANNEL_LIST_MODE): StimulationMode.START for m in StimulationMode},
+    **{(m, Command.GET_STIMULATION_MODE): m for m in StimulationMode},
+}
+
+
+def next_stimulation_mode(mode: int, command: int) -> int | None:
+    """Figure 4: the mode after `command` in `mode`, or None if the device refuses it (-3)."""
+    return FIGURE_4.get((mode, command))
+
+
 class ErrorCode(IntEnum):
     """StimulationError codes (signed int8)."""
 
@@ -149,6 +167,21 @@ def check_main_time_code(code: object) -> int:
     return code  # type: ignore[return-value]
 
 
+def check_group_timing(main_time_code: int, group_time_code: int, modes: object) -> None:
+    """Table 2: t1 >= nPgr * t2, nPgr = 1, 2 or 3 for the largest pulse group mode used
+    (0 single, 1 doublet, 2 triplet). One-shot (code 0) has no t1 and nothing to check."""
+    if main_time_code == 0:
+        return
+    n_pgr = 1 + max((int(m) for m in modes), default=0)  # type: ignore[attr-defined]
+    t1, t2 = main_time_ms(main_time_code), group_time_ms(group_time_code)
+    if t1 < n_pgr * t2:
+        raise ParameterError(
+            "pulse group mode",
+            PULSE_MODES.get(n_pgr - 1, n_pgr - 1),
+            f"t1 = {t1:g} ms must be >= {n_pgr} x t2 = {n_pgr * t2:g} ms (Table 2)",
+        )
+
+
 def check_frequency(frequency_hz: object) -> float:
     ok = isinstance(frequency_hz, int | float) and not isinstance(frequency_hz, bool)
     if not ok or not FREQUENCY_MIN_HZ <= frequency_hz <= FREQUENCY_MAX_HZ:  # type: ignore[operator]
@@ -189,6 +222,7 @@ def error_meaning(code: int) -> str:
 __all__ = [
     "CHANNELS",
     "CURRENT_MAX_MA",
+    "FIGURE_4",
     "FREQUENCY_MAX_HZ",
     "FREQUENCY_MIN_HZ",
     "GROUP_TIME_CODE_MIN",
@@ -208,6 +242,7 @@ __all__ = [
     "check_channels",
     "check_current",
     "check_frequency",
+    "check_group_timing",
     "check_int",
     "check_main_time_code",
     "check_pulse_width",
@@ -216,5 +251,6 @@ __all__ = [
     "group_time_ms",
     "main_time_code_for_frequency",
     "main_time_ms",
+    "next_stimulation_mode",
     "result_meaning",
 ]

@@ -149,6 +149,35 @@ def step_baseline(samples: int = 400, period: float = 0.01) -> dict[str, Any]:
     return out
 
 
+def _stimulator_figures_of(rig: Any, results: list) -> dict[str, Any] | None:
+    """`stimulator_figures` where the devices are: in the real-time process, or here."""
+    seconds = sum(float(r.ended_at - r.started_at) for r in results) or float("nan")
+    if getattr(rig, "remote", False):
+        return rig.rt.call("worker", "stimulator_figures", seconds)
+    return stimulator_figures(rig.stimulator, rig.emulator, seconds)
+
+
+def stimulator_figures(stim: Any, emu: Any, seconds: float) -> dict[str, Any]:
+    """What the RehaStim2 driver saw with the emulator's vendor latency on (2.3: answers
+    within 100 ms, on average < 20 ms): update rate, pipeline depth, answer latency."""
+    lat = np.array(getattr(stim, "answer_latencies", ()), dtype=float) * 1e3
+    return {
+        "emulator_latency": repr(getattr(emu, "latency", None)),
+        "updates_sent_per_s": getattr(stim, "updates_sent", 0) / seconds,
+        "updates_held_by_pacing": getattr(stim, "updates_skipped", 0),
+        "answers_outstanding_max": getattr(stim, "max_outstanding", None),
+        "answer_latency_ms": {
+            "n": int(lat.size),
+            "p50": float(np.percentile(lat, 50)) if lat.size else None,
+            "p99": float(np.percentile(lat, 99)) if lat.size else None,
+            "max": float(lat.max()) if lat.size else None,
+        },
+        "overwritten_updates": len(getattr(emu, "overwritten_updates", ())),
+        "wrong_mode_answers": len(emu.answers(-3)) if hasattr(emu, "answers") else None,
+        "watchdog_expiries": getattr(emu, "watchdog_expiries", None),
+    }
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     from fesapp.bench.estop import estop_latencies, ms_stats
     from fesapp.demo import open_demo_store
@@ -191,6 +220,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                         runner.rearm()
                 estops, estop_problems = estop_latencies(runner, args.estops)
                 runner.end()
+                stimulator = _stimulator_figures_of(runner.rig, results)
             finally:
                 runner.close()
                 store.close()
@@ -240,6 +270,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "device_io_per_sample": _stats_us(io),
         "estop_to_stop_frame": estop,
         "estop_problems": estop_problems,
+        "stimulator_figures": stimulator,
         "idle_schedule_baseline": baseline,
         "targets": {
             "aborted": {"target": 0, "met": aborted == 0},

@@ -1,8 +1,10 @@
-"""`fesapp session --mock`: a whole therapy session headless, through the mock devices."""
+"""`fesapp session --mock | --stimulator PORT`: a whole therapy session headless, through the
+mock devices, or on a real RehaStim2 at PORT with a virtual arm (the bench test)."""
 
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 import time
 
@@ -13,6 +15,23 @@ EXIT_ABORTED = 3
 # bounds it further. A mistyped 10**20 would otherwise run (and store) forever.
 MAX_TRIALS = 1000
 
+# faults injected through the emulated stimulator, which a bench session does not have
+BENCH_UNSUPPORTED_FAULTS = ("stim-error", "serial-disconnect", "loop-freeze")
+
+
+def _device_problem(port: str | None, exc: Exception) -> str:
+    """One line naming the port for a stimulator that cannot be opened or does not answer."""
+    from drivers.rehastim2 import StimulatorLinkLost, StimulatorTimeout
+
+    if isinstance(exc, StimulatorTimeout):
+        return (
+            f"no RehaStim2 answered on {port} (no Init within 2 s): is it switched on, in "
+            "ScienceMode2, and on this port?"
+        )
+    if isinstance(exc, StimulatorLinkLost):
+        return str(exc) if str(port) in str(exc) else f"{port}: {exc}"
+    return f"stimulator at {port or 'mock'}: {exc}"
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -22,11 +41,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "real wire protocols, the virtual arm. Exit 0 when every "
         "trial completed, 3 when any trial was aborted by a fault.",
     )
-    p.add_argument(
-        "--mock",
-        action="store_true",
-        required=True,
-        help="use emulated devices (the only headless rig)",
+    rig = p.add_mutually_exclusive_group(required=True)
+    rig.add_argument("--mock", action="store_true", help="use emulated devices")
+    rig.add_argument(
+        "--stimulator",
+        metavar="PORT",
+        help="a real RehaStim2 at PORT (serial device or pyserial URL, e.g. the pty of "
+        "`fesapp mock-devices --pty`) driving a virtual arm and emulated encoder; real time",
     )
     p.add_argument(
         "--device",
@@ -124,7 +145,8 @@ def _open(args: argparse.Namespace):  # -> (Store, Actor, patient id)
 
 
 def run(args: argparse.Namespace) -> int:
-    from fesapp.session.faults import FaultPlan, FaultSpec
+    from drivers.base import DeviceFault
+    from fesapp.session.faults import KINDS, FaultPlan, FaultSpec
     from fesapp.session.setup import SessionConfig, build_session
     from fesapp.session.state import State
     from fesapp.store import StoreError, statuses
@@ -151,12 +173,33 @@ def run(args: argparse.Namespace) -> int:
         validate_sensor_stale(stale_s, SessionConfig.Ts)
     except ValueError as exc:
         raise UsageError(f"--sensor-stale-ms: {exc}") from None
+    bench = args.stimulator is not None
+    if bench:
+        # the driver's fault log would repeat what the one-line error and the trial lines say
+        logging.getLogger("drivers").addHandler(logging.NullHandler())
+        if not args.stimulator.strip():
+            raise UsageError("--stimulator needs a serial port, e.g. /dev/ttyUSB0")
+        if args.device != "rehastim2":
+            raise UsageError(
+                "--stimulator drives a RehaStim2 bench rig; a P24 on a port is reached through "
+                "the TUI's serial rig (a P24 bench session is not supported yet)"
+            )
+        needs_emulator = [s.kind for s in specs if s.kind in BENCH_UNSUPPORTED_FAULTS]
+        if needs_emulator:
+            usable = ", ".join(k for k in KINDS if k not in BENCH_UNSUPPORTED_FAULTS)
+            raise UsageError(
+                f"--fault {needs_emulator[0]} needs the emulated stimulator (--mock); with "
+                f"--stimulator use {usable}"
+            )
+        args.realtime = True  # a real stimulator runs on the real clock
     config = SessionConfig(
         mode=args.mode,
         dwell=dwell,
         realtime=args.realtime,
         device=args.device,
         sensor_stale_s=stale_s,
+        hardware="bench" if bench else "mock",
+        serial_url=args.stimulator,
     )
     # Faults that can never happen are refused, not silently ignored. Trial indices run to
     # --trials, plus one redo of the voluntary trial per fault that aborts it.
@@ -170,6 +213,9 @@ def run(args: argparse.Namespace) -> int:
     except DeviceRangeError as exc:  # limits or settings the chosen stimulator cannot deliver
         store.close()
         raise UsageError(str(exc)) from exc
+    except DeviceFault as exc:  # the stimulator cannot be opened, or nothing answers
+        store.close()
+        raise UsageError(_device_problem(args.stimulator, exc)) from None
     except (StoreError, LookupError, ValueError) as exc:  # no limits, a disabled account, ...
         store.close()
         raise UsageError(f"cannot start the session: {exc}") from exc
@@ -182,7 +228,8 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"session {runner.recorder.session_id}: patient {patient_id}, "
             f"{len(runner.engine.bank)} candidates, {args.mode} mode, "
-            f"{'real' if args.realtime else 'simulated'} time"
+            f"{'real' if config.realtime else 'simulated'} time"
+            + (f", RehaStim2 at {args.stimulator} with a virtual arm" if bench else "")
         )
         _identity(runner.rig.stimulator)
         aborted, ramps, ended_by = _calibrate(runner, args)

@@ -32,7 +32,7 @@ CAPACITY = 12_000  # samples: two minutes at 100 Hz, longer than any trial limit
 class RigSpec:
     """What the real-time process opens: the mock world or the clinic's devices."""
 
-    kind: str  # "mock" | "hardware"
+    kind: str  # "mock" | "bench" | "hardware"
     patient: Any = None  # SimulatedPatient (mock)
     arm_settings: Any = None  # MockArmSettings (mock)
     stimulator_url: str | None = None  # mock: a RehaStim2 emulated in another process

@@ -163,6 +163,12 @@ class Worker:
             if e.time >= since
         ]
 
+    def stimulator_figures(self, seconds: float) -> dict[str, Any]:
+        """`fesapp bench realtime`: what the stimulator driver and its emulator saw."""
+        from fesapp.bench.realtime import stimulator_figures
+
+        return stimulator_figures(self.rig.stimulator, self.rig.emulator, seconds)
+
     def stimulating(self) -> bool | None:
         """Mock rigs: whether the emulated device is delivering pulses (None: real device)."""
         emulator = self.rig.emulator
@@ -319,7 +325,7 @@ class Worker:
 
 
 def _open_rig(spec: RigSpec) -> Any:
-    from fesapp.session.rig import open_hardware_rig, open_mock_rig
+    from fesapp.session.rig import open_bench_rig, open_hardware_rig, open_mock_rig
 
     if spec.kind == "mock":
         return open_mock_rig(
@@ -329,11 +335,13 @@ def _open_rig(spec: RigSpec) -> Any:
             stimulator_url=spec.stimulator_url,
             device=spec.device,
         )
+    if spec.kind == "bench":  # a real stimulator at the port, a virtual arm and encoder
+        return open_bench_rig(spec.serial_url, spec.patient, spec.arm_settings)
     if spec.kind == "hardware":
         return open_hardware_rig(
             spec.serial_url, spec.can_interface, spec.can_channel, spec.node_id, spec.device
         )
-    raise ValueError(f"rig kind must be 'mock' or 'hardware', got {spec.kind!r}")
+    raise ValueError(f"rig kind must be 'mock', 'bench' or 'hardware', got {spec.kind!r}")
 
 
 def _portable(exc: BaseException) -> BaseException:

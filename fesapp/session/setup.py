@@ -16,7 +16,13 @@ from fesapp.control.patient import SimulatedPatient
 from fesapp.scenarios import builtin
 from fesapp.session.devices import device
 from fesapp.session.recording import StoreRecorder
-from fesapp.session.rig import MockArmSettings, Rig, open_hardware_rig, open_mock_rig
+from fesapp.session.rig import (
+    MockArmSettings,
+    Rig,
+    open_bench_rig,
+    open_hardware_rig,
+    open_mock_rig,
+)
 from fesapp.session.rt_client import RemoteRig
 from fesapp.session.rt_messages import RigSpec
 from fesapp.session.runner import SENSOR_STALE_DEFAULT_S, SessionRunner, SessionSettings
@@ -50,7 +56,7 @@ class SessionConfig:
     frequency_hz: float = 25.0
     current_mA: int = 30
     channel: int = 1
-    hardware: str = "mock"  # "mock" | "serial"
+    hardware: str = "mock"  # "mock" | "serial" | "bench" (real stimulator, virtual arm)
     device: str = "rehastim2"  # the stimulator: a key of fesapp.session.devices.DEVICES
     serial_url: str | None = None
     can_interface: str = "socketcan"
@@ -152,6 +158,8 @@ class SessionConfig:
             "hardware": (
                 {"kind": "mock", "realtime": self.realtime, "rt_process": self.uses_rt_process}
                 if self.hardware == "mock"
+                else {"kind": "bench", "serial_url": self.serial_url, "realtime": True}
+                if self.hardware == "bench"
                 else {
                     "kind": "serial",
                     "serial_url": self.serial_url,
@@ -187,13 +195,28 @@ def build_session(
     bank = CandidateBank.from_grid(config.grid)
     engine = EmmilcEngine(bank, engine_config)
     intention = None
-    if config.hardware == "mock":
+    if config.hardware in ("mock", "bench"):
         if patient is None:
             sc = builtin("paper")
             patient = SimulatedPatient(sc.patient, config.N, config.Ts, (config.target_rad,))
         settings = MockArmSettings(channels=(config.channel,))
-        if config.uses_rt_process:
-            rig: Rig | RemoteRig = RemoteRig(
+        if config.hardware == "bench":
+            if not config.serial_url:
+                raise ValueError("a bench rig needs the stimulator's serial port")
+            if config.uses_rt_process:  # the real stimulator's port belongs to that process
+                rig: Rig | RemoteRig = RemoteRig(
+                    RigSpec(
+                        "bench",
+                        patient=patient,
+                        arm_settings=settings,
+                        serial_url=config.serial_url,
+                        priority=config.rt_priority,
+                    )
+                )
+            else:
+                rig = open_bench_rig(config.serial_url, patient, settings)
+        elif config.uses_rt_process:
+            rig = RemoteRig(
                 RigSpec(
                     "mock",
                     patient=patient,
@@ -227,7 +250,9 @@ def build_session(
                 config.serial_url, config.can_interface, config.can_channel, device=config.device
             )
     else:
-        raise ValueError(f"hardware must be 'mock' or 'serial', got {config.hardware!r}")
+        raise ValueError(
+            f"hardware must be 'mock', 'serial' or 'bench', got {config.hardware!r}"
+        )
     stim_map = StimulationMap(
         (
             ChannelCalibration(
