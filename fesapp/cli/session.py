@@ -20,17 +20,18 @@ BENCH_UNSUPPORTED_FAULTS = ("stim-error", "serial-disconnect", "loop-freeze")
 
 
 def _device_problem(port: str | None, exc: Exception) -> str:
-    """One line naming the port for a stimulator that cannot be opened or does not answer."""
-    from drivers.rehastim2 import StimulatorLinkLost, StimulatorTimeout
-
-    if isinstance(exc, StimulatorTimeout):
+    """One line naming the port for a stimulator that cannot be opened or does not answer (the
+    fault may come from the real-time process, under its type's name)."""
+    kind = getattr(exc, "type_name", "") or type(exc).__name__
+    text = getattr(exc, "message", "") or str(exc)
+    if kind == "StimulatorTimeout":
         return (
             f"no RehaStim2 answered on {port} (no Init within 2 s): is it switched on, in "
             "ScienceMode2, and on this port?"
         )
-    if isinstance(exc, StimulatorLinkLost):
-        return str(exc) if str(port) in str(exc) else f"{port}: {exc}"
-    return f"stimulator at {port or 'mock'}: {exc}"
+    if kind == "StimulatorLinkLost":
+        return text if str(port) in text else f"{port}: {text}"
+    return f"stimulator at {port or 'mock'}: {text}"
 
 
 def register(sub: argparse._SubParsersAction) -> None:

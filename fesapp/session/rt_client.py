@@ -58,7 +58,11 @@ class RealtimeProcessLost(StimulatorFault):
 
 
 class RemoteDeviceFault(StimulatorFault):
-    """A device fault of the real-time process that could not cross as its own type."""
+    """A device fault of the real-time process that could not cross as its own type;
+    `type_name` is that type's name and `message` its text."""
+
+    type_name: str = ""
+    message: str = ""
 
 
 class _Waiter:
@@ -350,6 +354,6 @@ def lost_trial(started_at: float, channels: int, detail: str) -> Any:
 def _as_exception(error: BaseException) -> BaseException:
     if isinstance(error, RemoteError) and error.extra.get("device_fault"):
         fault = RemoteDeviceFault(str(error))
-        fault.kind = error.kind
+        fault.kind, fault.type_name, fault.message = error.kind, error.type_name, error.message
         return fault
     return error
