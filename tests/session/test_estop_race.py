@@ -74,15 +74,15 @@ def test_injected_estop_at_the_top_of_a_sample_sends_no_update_after_stop(make_r
 
 
 def test_driver_checks_the_stop_flag_under_the_lock_that_writes_frames(make_runner):
-    """update_unless: the flag is read while the link's write lock is held (the lock the stop
-    frame is written under), so a stop requested before that point always wins."""
+    """update_unless: the flag is read while the driver's send lock is held (the lock under
+    which emergency_stop disarms and writes the stop frame), so a stop requested before that
+    point always wins."""
     runner = make_runner()
     stim, emulator = runner.rig.stimulator, runner.rig.emulator
-    link = stim._link
     seen = []
 
     def stopped() -> bool:
-        seen.append(link._write_lock.locked())
+        seen.append(stim._send_lock._is_owned())
         return True
 
     before = len(emulator.received(START))

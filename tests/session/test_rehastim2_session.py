@@ -18,6 +18,7 @@ def test_session_with_estop_and_stimulation_error_rearms_cleanly(make_runner):
         [FaultSpec("estop", 1, 1.0), FaultSpec("stim-error", 3, 1.5)], runner.settings.period_s
     )
     runner.calibrate()
+    runner.confirm_map("the test", "the configured map, no ramp")
     statuses = []
     for _ in range(5):
         if runner.state is State.SAFE_STOP:
@@ -56,6 +57,7 @@ def test_session_with_estop_and_stimulation_error_rearms_cleanly(make_runner):
 def test_learning_uses_the_pulse_width_the_device_acknowledged(make_runner):
     runner = make_runner()
     runner.calibrate()
+    runner.confirm_map("the test", "the configured map, no ramp")
     summary = runner.run_trial()
     assert summary.status == "complete"
     res = summary.result
