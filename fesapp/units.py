@@ -81,14 +81,16 @@ def model_params_text(
     zeta: float, omega: float, k: float, T_samples: int | float, period_s: float
 ) -> str:
     """The selected model as the paper names it: 'ζ 0.7 · ω 5 rad/s · k 0.3 · T 3.0 s'."""
-    return f"ζ {zeta:g} · ω {omega:g} rad/s · k {k:g} · T {seconds(T_samples, period_s):.2f} s"
+    # 3 significant digits: a fitted model (clinical mode) is not known to 6 digits
+    T_s = seconds(T_samples, period_s)
+    return f"ζ {zeta:.3g} · ω {omega:.3g} rad/s · k {k:.3g} · T {T_s:.2f} s"
 
 
 def model_params_short(
     zeta: float, omega: float, k: float, T_samples: int | float, period_s: float
 ) -> str:
     """The same for a table cell: 'ζ 0.7, ω 5, k 0.3, T 3.0 s' (ω in rad/s, named in the header)."""
-    return f"ζ {zeta:g}, ω {omega:g}, k {k:g}, T {seconds(T_samples, period_s):.2f} s"
+    return f"ζ {zeta:.3g}, ω {omega:.3g}, k {k:.3g}, T {seconds(T_samples, period_s):.2f} s"
 
 
 def period_of(config: Mapping[str, Any] | None, default: float = 0.01) -> float:
