@@ -1,12 +1,15 @@
 """A random hold-out set of scenarios (never tuned on).
 
-python scripts/make_holdout.py DIR SEED COUNT
+python -m fesapp.scenarios.make_holdout DIR SEED COUNT
 """
 
 import json
 import random
 import sys
 from pathlib import Path
+
+if __name__ != "__main__":  # a command that writes files, not a module to import
+    raise ImportError(f"run it: python -m {__name__} ...")
 
 out = Path(sys.argv[1])
 rng = random.Random(int(sys.argv[2]))

@@ -1,8 +1,14 @@
-"""Writes the built-in scenario suite (fesapp/scenarios/suite): python scripts/make_suite.py DIR"""
+"""Writes the built-in scenario suite (fesapp/scenarios/suite).
+
+python -m fesapp.scenarios.make_suite DIR
+"""
 
 import json
 import sys
 from pathlib import Path
+
+if __name__ != "__main__":  # a command that writes files, not a module to import
+    raise ImportError(f"run it: python -m {__name__} ...")
 
 out = Path(sys.argv[1])
 GRID = {
