@@ -107,6 +107,12 @@ class P24(Stimulator):
         self._sent: sm4.MlUpdate | None = None
         self._sent_at = -1e9
         self._pending: sm4.MlUpdate | None = None
+        # what each unanswered Ml_Update asked for, and the last one the device acknowledged
+        self._pending_stim: tuple[ChannelStimulation, ...] | None = None
+        self._stim_by_pkt: dict[int, tuple[ChannelStimulation, ...]] = {}
+        self._acked: tuple[ChannelStimulation, ...] | None = None
+        # "stopped?" + the write, atomically: an emergency stop is never followed by an update
+        self._send_lock = threading.RLock()
         self._last_poll = -1e9
         self._reported: dict[int, int] = {}  # channel -> state already reported
         self._epoch = 0  # bumped by every command that changes what the device does
@@ -149,6 +155,7 @@ class P24(Stimulator):
             self.channels, self.period_ms, self.initialised = chans, period, True
             self._estopped = False
             self._running, self._sent, self._pending = False, None, None
+            self._acked, self._pending_stim = None, None
             self._reported.clear()
         self._reporter.raise_pending()
 
@@ -169,7 +176,7 @@ class P24(Stimulator):
         with self._state:
             if message == (self._pending or self._sent):
                 return
-            self._pending = message
+            self._pending, self._pending_stim = message, tuple(stimulation)
         self._send_due(self.clock.now())
         self._reporter.raise_pending()
 
@@ -179,11 +186,32 @@ class P24(Stimulator):
         self._link.raise_if_dead()
         if not self._connected or self._closed:
             return -1
+        with self._send_lock:
+            with self._state:
+                self._pending, self._running, self.initialised = None, False, False
+                self._sent, self._estopped, self._acked = None, True, None
+                self._epoch += 1
+            return self._link.send(sm4.MlStop(), sync=False)
+
+    def update_unless(
+        self, stimulation: Sequence[ChannelStimulation], stopped: Any
+    ) -> bool:
+        """`update` unless `stopped()`, checked under the send lock that `emergency_stop`
+        holds while it writes Ml_Stop: no update can follow a stop requested before it."""
+        with self._send_lock:
+            if stopped():
+                return False
+            self.update(stimulation)
+        return True
+
+    def delivered(self) -> list[ChannelStimulation] | None:
+        """The stimulation the device acknowledged (an Ml_Update answered OK), in force from its
+        next pulse; zeros before the first and after a stop. None before configure()."""
         with self._state:
-            self._pending, self._running, self.initialised = None, False, False
-            self._sent, self._estopped = None, True
-            self._epoch += 1
-        return self._link.send(sm4.MlStop(), sync=False)
+            if not self.channels:
+                return None
+            by_ch = {e.channel: e for e in self._acked or ()}
+            return [by_ch.get(ch, ChannelStimulation(ch, 0, 0)) for ch in self.channels]
 
     def stop(self) -> None:
         """Pulses off now, acknowledged: an Ml_Update with no channel enabled (after an
@@ -197,7 +225,7 @@ class P24(Stimulator):
             message: Any = sm4.MlUpdate() if self.initialised else sm4.MlStop()
         self._transact(message, self.answer_timeout)
         with self._state:
-            self._running = False
+            self._running, self._acked = False, None
             self._sent = message if isinstance(message, sm4.MlUpdate) else None
             self._sent_at = self.clock.now()
 
@@ -265,17 +293,21 @@ class P24(Stimulator):
         return sm4.MlUpdate(chans)
 
     def _send_due(self, now: float) -> None:
-        with self._state:
-            message = self._pending
-            if message is None or not self.initialised:
-                return
-            starting = not self._running
-            if not starting and now - self._sent_at < (self.period_ms or 0) / 1000 - 1e-6:
-                return  # paced: the device would overwrite it before delivering it
-            self._pending, self._sent, self._sent_at = None, message, now
-            self._running = bool(message.channels)
-            self._epoch += 1
-        self._link.send(message, sync=False)
+        with self._send_lock:
+            with self._state:
+                message, stim = self._pending, self._pending_stim
+                if message is None or not self.initialised:
+                    return
+                starting = not self._running
+                if not starting and now - self._sent_at < (self.period_ms or 0) / 1000 - 1e-6:
+                    return  # paced: the device would overwrite it before delivering it
+                self._pending, self._sent, self._sent_at = None, message, now
+                self._running = bool(message.channels)
+                self._epoch += 1
+            pkt = self._link.send(message, sync=False)
+            with self._state:
+                if stim is not None:
+                    self._stim_by_pkt[pkt] = stim
 
     def _service(self, now: float) -> None:
         if self._link.dead is not None or self._closed:
@@ -286,6 +318,7 @@ class P24(Stimulator):
         with self._state:
             for p, _ in late:
                 self._poll_epoch.pop(p, None)
+                self._stim_by_pkt.pop(p, None)
         for pkt, cmd in late:
             self._report(StimulatorTimeout(cmd - 1, pkt, self.answer_timeout))
         if now - self._last_poll >= self.poll_interval - 1e-6:  # float clock steps
@@ -354,6 +387,11 @@ class P24(Stimulator):
             with self._state:
                 current = self._poll_epoch.pop(pkt, None) == self._epoch
             self._on_status(message, current)
+        elif command == sm4.Command.ML_UPDATE:
+            with self._state:
+                stim = self._stim_by_pkt.pop(pkt, None)
+                if stim is not None and not self._estopped and self.initialised:
+                    self._acked = stim
 
     def _on_status(self, status: sm4.MlGetCurrentDataAck, current: bool) -> None:
         """`current`: no update or stop was sent since the poll, so the running flags
@@ -368,6 +406,7 @@ class P24(Stimulator):
             stopped = current and self._running and not status.stimulating and not faults
             if faults or stopped:
                 self._running, self.initialised, self._sent = False, False, None
+                self._acked = None
         for fault in faults:
             self._report(fault)
         if stopped:
@@ -377,13 +416,14 @@ class P24(Stimulator):
         if result == sm4.Result.NOT_INITIALIZED_ERROR:
             with self._state:
                 self.initialised, self._running, self._sent = False, False, None
+                self._acked = None
             return StimulatorReset(
                 f"{sm4.Command(command).name} refused: the device is not initialised "
                 "(it restarted, or stopped because it was not polled)"
             )
         if result in _RESULT_STATE:
             with self._state:
-                self.initialised, self._running = False, False
+                self.initialised, self._running, self._acked = False, False, None
             return StimulationErrorFault(0, _RESULT_STATE[result])
         return StimulatorNack(command, pkt, result)
 

@@ -17,6 +17,7 @@ MAX_TRIALS = 1000
 
 # faults injected through the emulated stimulator, which a bench session does not have
 BENCH_UNSUPPORTED_FAULTS = ("stim-error", "serial-disconnect", "loop-freeze")
+_DEVICE_NAMES = {"rehastim2": "RehaStim2", "p24": "RehaStim P24 / RehaMove3"}
 
 
 def _device_problem(port: str | None, exc: Exception) -> str:
@@ -26,8 +27,8 @@ def _device_problem(port: str | None, exc: Exception) -> str:
     text = getattr(exc, "message", "") or str(exc)
     if kind == "StimulatorTimeout":
         return (
-            f"no RehaStim2 answered on {port} (no Init within 2 s): is it switched on, in "
-            "ScienceMode2, and on this port?"
+            f"no stimulator answered on {port} ({text}): is it switched on, in ScienceMode "
+            "(RehaStim2: ScienceMode2; P24: ScienceMode4), and on this port?"
         )
     if kind == "StimulatorLinkLost":
         return text if str(port) in text else f"{port}: {text}"
@@ -180,11 +181,6 @@ def run(args: argparse.Namespace) -> int:
         logging.getLogger("drivers").addHandler(logging.NullHandler())
         if not args.stimulator.strip():
             raise UsageError("--stimulator needs a serial port, e.g. /dev/ttyUSB0")
-        if args.device != "rehastim2":
-            raise UsageError(
-                "--stimulator drives a RehaStim2 bench rig; a P24 on a port is reached through "
-                "the TUI's serial rig (a P24 bench session is not supported yet)"
-            )
         needs_emulator = [s.kind for s in specs if s.kind in BENCH_UNSUPPORTED_FAULTS]
         if needs_emulator:
             usable = ", ".join(k for k in KINDS if k not in BENCH_UNSUPPORTED_FAULTS)
@@ -226,11 +222,13 @@ def run(args: argparse.Namespace) -> int:
     if specs:
         runner.fault_plan = FaultPlan(specs, config.Ts)
     try:
+        where = f", {_DEVICE_NAMES[args.device]} at {args.stimulator} with a virtual arm"
+        where = where if bench else ""
         print(
             f"session {runner.recorder.session_id}: patient {patient_id}, "
             f"{len(runner.engine.bank)} candidates, {args.mode} mode, "
             f"{'real' if config.realtime else 'simulated'} time"
-            + (f", RehaStim2 at {args.stimulator} with a virtual arm" if bench else "")
+            + where
         )
         _identity(runner.rig.stimulator)
         aborted, ramps, ended_by = _calibrate(runner, args)

@@ -312,16 +312,20 @@ def open_hardware_rig(
 
 
 def open_bench_rig(
-    serial_url: str, patient: SimulatedPatient, settings: MockArmSettings | None = None
+    serial_url: str,
+    patient: SimulatedPatient,
+    settings: MockArmSettings | None = None,
+    device: str = "rehastim2",
 ) -> Rig:
-    """A real RehaStim2 at `serial_url` (a serial device or any pyserial URL, e.g. the pty of
-    `fesapp mock-devices --pty`) with a virtual arm and an emulated encoder: the arm is driven by
-    what the stimulator acknowledged (`delivered()`), on the real clock. The clinical engineer's
-    bench test with the stimulator on a resistor load, before a patient is connected."""
+    """A real stimulator (RehaStim2 or P24) at `serial_url` (a serial device or any pyserial
+    URL, e.g. the pty of `fesapp mock-devices --pty`) with a virtual arm and an emulated encoder:
+    the arm is driven by what the stimulator acknowledged (`delivered()`), on the real clock.
+    The clinical engineer's bench test with the stimulator on a resistor load, before a patient
+    is connected."""
     from drivers.can_encoder import CanEncoder
     from drivers.mock.arm import RecruitmentCurve, VirtualArm
     from drivers.mock.encoder import EncoderEmulator, unique_channel
-    from drivers.rehastim2 import RehaStim2
+    from fesapp.session.devices import device as stimulator_device
 
     s = settings or MockArmSettings()
     clock = MonotonicClock()
@@ -332,7 +336,7 @@ def open_bench_rig(
     sensor = CanEncoder(s.node_id, interface="virtual", channel=channel, clock=clock, threaded=True)
     plant = _ArmPlant(patient)
     rig = Rig(
-        RehaStim2(serial_url, clock),
+        stimulator_device(device).open(serial_url, clock),
         sensor,
         clock,
         "bench",
@@ -341,7 +345,8 @@ def open_bench_rig(
         None,
         patient,
         plant,
-        {"kind": "bench", "stimulator": serial_url, "can": f"virtual:{channel}"},
+        {"kind": "bench", "device": device, "stimulator": serial_url, "can": f"virtual:{channel}"},
+        device=device,
     )
 
     def stimulation() -> dict:

@@ -336,7 +336,7 @@ def _open_rig(spec: RigSpec) -> Any:
             device=spec.device,
         )
     if spec.kind == "bench":  # a real stimulator at the port, a virtual arm and encoder
-        return open_bench_rig(spec.serial_url, spec.patient, spec.arm_settings)
+        return open_bench_rig(spec.serial_url, spec.patient, spec.arm_settings, spec.device)
     if spec.kind == "hardware":
         return open_hardware_rig(
             spec.serial_url, spec.can_interface, spec.can_channel, spec.node_id, spec.device

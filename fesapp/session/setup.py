@@ -211,10 +211,11 @@ def build_session(
                         arm_settings=settings,
                         serial_url=config.serial_url,
                         priority=config.rt_priority,
+                        device=config.device,
                     )
                 )
             else:
-                rig = open_bench_rig(config.serial_url, patient, settings)
+                rig = open_bench_rig(config.serial_url, patient, settings, config.device)
         elif config.uses_rt_process:
             rig = RemoteRig(
                 RigSpec(

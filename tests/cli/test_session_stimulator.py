@@ -49,7 +49,7 @@ def test_a_port_where_nothing_answers_is_one_line_naming_it(tmp_path, capsys, mo
         os.close(master)
         os.close(slave)
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and f"no RehaStim2 answered on {path}" in err
+    assert err.count("\n") == 1 and f"no stimulator answered on {path}" in err
 
 
 def test_faults_that_need_the_emulator_are_refused(tmp_path, capsys, monkeypatch):
@@ -59,3 +59,24 @@ def test_faults_that_need_the_emulator_are_refused(tmp_path, capsys, monkeypatch
     with pytest.raises(SystemExit) as info:  # argparse: one rig or the other
         main(["session", "--mock", "--stimulator", "/dev/ttyUSB0"])
     assert info.value.code == 2
+
+
+def test_bench_session_with_a_p24_on_a_pseudo_terminal(tmp_path, capsys, monkeypatch):
+    """`--stimulator PORT --device p24` (issue 16): the P24 driver over a real tty to the
+    emulated P24, as `fesapp mock-devices --pty --device p24` gives it; the virtual arm moves
+    with the Ml_Updates the device acknowledged."""
+    from drivers.mock.p24 import P24Emulator
+
+    monkeypatch.setenv("FESAPP_DEMO_DB", f"sqlite:///{tmp_path}/demo.db")
+    emulator = P24Emulator("bench-p24")  # real clock, execution times and answer latency
+    with PtyBridge(emulator) as bridge:
+        rc = main(
+            ["session", "--stimulator", bridge.path, "--device", "p24", "--trials", "1",
+             "--no-ramp"]
+        )  # fmt: skip
+    out = capsys.readouterr().out
+    assert f"RehaStim P24 / RehaMove3 at {bridge.path} with a virtual arm" in out
+    assert "trial  1:" in out and rc in (0, 3)  # 3 only if this loaded machine starved a trial
+    if "trial  1: complete" in out:
+        assert emulator.pulses, "a complete stimulated trial delivered pulses"
+        assert "max pulse 0 us" not in out.split("trial  1:")[1].splitlines()[0], out

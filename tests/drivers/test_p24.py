@@ -289,3 +289,38 @@ def test_real_time_round_trip_through_the_url() -> None:
         driver.close()
         remove_emulator(name)
     assert emulator.state == "uninitialised"  # close() sends Ml_Stop
+
+
+def test_delivered_is_what_the_device_acknowledged_and_nothing_after_a_stop(rig) -> None:
+    """The learning and the bench rig's virtual arm use what the P24 confirmed (an Ml_Update
+    answered OK), not what was asked: zeros until the answer, zeros again after a stop."""
+    clock, emulator, driver, _ = rig()
+    driver.connect()
+    assert driver.delivered() is None  # not configured: the driver cannot tell
+    driver.configure([1], 25.0)
+    assert [d.pulse_width_us for d in driver.delivered()] == [0]
+    driver.update([ChannelStimulation(1, 180, 30)])
+    assert [d.pulse_width_us for d in driver.delivered()] == [0]  # asked, not yet answered
+    run(clock, emulator, driver, 0.2, pw=180)
+    assert [(d.pulse_width_us, d.current_mA) for d in driver.delivered()] == [(180, 30)]
+    driver.emergency_stop()
+    assert [d.pulse_width_us for d in driver.delivered()] == [0]
+
+
+def test_update_unless_checks_the_stop_under_the_lock_that_writes_ml_stop(rig) -> None:
+    """Issue 12.1 for the P24: the loop's "stopped?" is read under the send lock that
+    emergency_stop holds while it writes Ml_Stop, so no update follows a requested stop."""
+    _, emulator, driver, _ = rig()
+    driver.connect()
+    driver.configure([1], 25.0)
+    seen = []
+
+    def stopped() -> bool:
+        seen.append(driver._send_lock._is_owned())
+        return True
+
+    before = len(emulator.received(UPDATE))
+    assert driver.update_unless([ChannelStimulation(1, 150, 30)], stopped) is False
+    assert seen == [True] and len(emulator.received(UPDATE)) == before
+    assert driver.update_unless([ChannelStimulation(1, 150, 30)], lambda: False) is True
+    assert len(emulator.received(UPDATE)) == before + 1
