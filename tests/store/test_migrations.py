@@ -164,7 +164,6 @@ def test_every_migration_down_and_up_keeps_a_stored_session_with_its_trials(
         upgrade_engine(engine)
     with engine.connect() as conn:
         assert conn.execute(text("SELECT count(*) FROM trials")).scalar() == 2
-        assert conn.execute(text("PRAGMA foreign_key_check")).fetchall() == [] or (
-            engine.dialect.name != "sqlite"
-        )
+        if engine.dialect.name == "sqlite":  # PostgreSQL enforces references at every step
+            assert conn.execute(text("PRAGMA foreign_key_check")).fetchall() == []
     assert _differences(engine) == []
