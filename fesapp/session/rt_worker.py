@@ -140,7 +140,7 @@ class Worker:
 
     def recover_devices(self, channels: list[int], frequency_hz: float) -> None:
         """The re-arm's device recovery, here where the devices are; clears a pending e-stop."""
-        from fesapp.session.runner import recover_devices
+        from fesapp.session.recover import recover_devices
 
         recover_devices(self.rig, channels, frequency_hz)
         with self._loop_lock:
@@ -176,8 +176,8 @@ class Worker:
 
     def _run_trial(self, cmd: RunTrial) -> TrialDone:
         from fesapp.session.faults import FaultPlan
+        from fesapp.session.local_trial import wait_for_fresh_angle
         from fesapp.session.loop import TrialLoop
-        from fesapp.session.runner import wait_for_fresh_angle
         from fesapp.session.schedule import PeriodicSchedule
 
         rig = self.rig
