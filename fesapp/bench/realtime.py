@@ -38,6 +38,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "reached through the real serial driver on a pseudo-terminal",
     )
     p.add_argument(
+        "--no-probe",
+        action="store_true",
+        help="do not time the loop's phases (the probe explains each period over 15 ms; "
+        "it costs the loop some tens of microseconds per sample)",
+    )
+    p.add_argument(
         "--no-priority",
         action="store_true",
         help="do not ask for real-time priority or locked memory (the unprivileged case)",
@@ -178,6 +184,30 @@ def stimulator_figures(stim: Any, emu: Any, seconds: float) -> dict[str, Any]:
     }
 
 
+def _probe_env(on: bool):
+    """Ask the real-time process (started after this) to probe its loop; returns the undo."""
+    from fesapp.bench.rt_probe import PROBE_ENV
+
+    old = os.environ.get(PROBE_ENV)
+    if on:
+        os.environ[PROBE_ENV] = "1"
+
+    def undo() -> None:
+        if old is None:
+            os.environ.pop(PROBE_ENV, None)
+        else:
+            os.environ[PROBE_ENV] = old
+
+    return undo
+
+
+def _probe_report(rig: Any) -> dict[str, Any] | None:
+    """What the real-time process's probe found (None: in-process or probe off)."""
+    if not getattr(rig, "remote", False):
+        return None
+    return rig.rt.call("worker", "probe_report")
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     from fesapp.bench.estop import estop_latencies, ms_stats
     from fesapp.demo import open_demo_store
@@ -189,6 +219,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
         raise UsageError("--serial-pty runs through the real-time process: drop --in-process")
     devices = start_pty_stimulator() if args.serial_pty else None
+    probe_env = _probe_env(not getattr(args, "no_probe", False) and not args.in_process)
     load = start_load(args.load)
     try:
         with tempfile.TemporaryDirectory() as tmp:
@@ -218,6 +249,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                     results.append(summary.result)
                     if summary.status != "complete":
                         runner.rearm()
+                probe = _probe_report(runner.rig)
                 estops, estop_problems = estop_latencies(runner, args.estops)
                 runner.end()
                 stimulator = _stimulator_figures_of(runner.rig, results)
@@ -225,6 +257,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 runner.close()
                 store.close()
     finally:
+        probe_env()
         stop_load(load)
         if devices is not None:
             devices[0].terminate()  # SIGTERM: the emulator shuts down and prints its counts
@@ -272,6 +305,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "estop_problems": estop_problems,
         "stimulator_figures": stimulator,
         "idle_schedule_baseline": baseline,
+        "long_periods_explained": probe,
         "targets": {
             "aborted": {"target": 0, "met": aborted == 0},
             "lateness_p99_us": {"target": 1000, "met": lateness.get("p99_us", 0) <= 1000},

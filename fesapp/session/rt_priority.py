@@ -11,10 +11,13 @@ import ctypes
 import ctypes.util
 import os
 import resource
+import threading
+from collections.abc import Iterable
 from typing import Any
 
 RT_PRIORITY = 50  # the process's threads (emulated devices too): threaded IRQs' default
-LOOP_BOOST = 10  # the loop, its listener and the drivers' threads above the emulated devices
+LOOP_BOOST = 10  # the loop and its listener above every other thread of the process
+HELPER_BELOW = 1  # the other Python threads (drivers, emulated devices) just below the loop
 NICE = -10
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 
@@ -56,6 +59,50 @@ def boost_this_thread(grant: dict[str, Any]) -> None:
     except OSError:
         return
     grant["loop_priority"] = prio
+
+
+def place_threads(
+    grant: dict[str, Any],
+    top: Iterable[int],
+    python_threads: Iterable[int] | None = None,
+) -> dict[int, int]:
+    """The GIL's priority ceiling: every Python thread of the process at one real-time level
+    just below the loop, the threads in `top` (the loop, the e-stop listener) at the loop's.
+
+    The threads share one interpreter lock: a thread holding it but preempted stalls the loop
+    however high the loop's own priority (the benchmark's probe found the loop blocked 5-8 ms,
+    neither running nor runnable, while emulated-device threads at the base level 50 held the
+    lock under competing real-time work). Threads started before the grant or by a device call
+    inherited whatever their creator had. At HELPER_BELOW under the loop a lock holder can be
+    preempted only by the loop (which then waits for the lock, handing the CPU back) or by
+    tasks above the loop. Native threads (OpenBLAS) never hold the lock and are left alone: a
+    real-time spin-wait of theirs could take a CPU. Returns {thread id: priority set}."""
+    policy = getattr(os, grant["policy"], None)
+    loop = grant.get("loop_priority")
+    if grant["policy"] == "SCHED_OTHER" or policy is None or loop is None:
+        return {}
+    helper = max(grant["priority"], loop - HELPER_BELOW)
+    grant["helper_priority"] = helper
+    top = set(top)
+    tids = (
+        [t.native_id for t in threading.enumerate()] if python_threads is None else python_threads
+    )
+    placed: dict[int, int] = {}
+    for tid in tids:
+        if tid is None:
+            continue
+        want = loop if tid in top else helper
+        try:
+            if (
+                os.sched_getscheduler(tid) == policy
+                and os.sched_getparam(tid).sched_priority == want
+            ):
+                continue
+            os.sched_setscheduler(tid, policy, os.sched_param(want))
+        except OSError:  # the thread ended meanwhile, or the OS refused: it keeps its level
+            continue
+        placed[tid] = want
+    return placed
 
 
 def not_asked() -> dict[str, Any]:

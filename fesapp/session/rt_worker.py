@@ -86,6 +86,11 @@ class Worker:
         self._last_heard = time.monotonic()
         self._silence_reported = False
         self.stops: list[tuple[str, float]] = []  # (why, when) of every stop this process made
+        self._probe_on = _probe_enabled()  # `fesapp bench realtime` only: see bench.rt_probe
+        self._long_periods: list[dict[str, Any]] = []
+        self._census: dict[str, Any] = {}
+        self._grant: dict[str, Any] = {"policy": "SCHED_OTHER"}
+        self._top: set[int] = set()
 
     # --- main thread ------------------------------------------------------------------------
     def serve(self) -> None:
@@ -94,6 +99,7 @@ class Worker:
             grant_priority,
             not_asked,
             notice,
+            place_threads,
         )
 
         grant = grant_priority() if self.spec.priority else not_asked()
@@ -103,13 +109,16 @@ class Worker:
         except BaseException as exc:
             self._send(Reply(0, error=_portable(exc)))
             return
-        boost_this_thread(grant)  # the emulated devices' threads (mock) stay below the loop
+        boost_this_thread(grant)  # the loop's level; every other Python thread just below it
         signal.signal(signal.SIGTERM, lambda *_: self._on_term())
         description = dict(self.rig.description)
         if os.environ.get("FESAPP_RT_LOG"):
             description["realtime_log"] = os.environ["FESAPP_RT_LOG"]
         self._send(Ready(notice(grant), grant, description, os.getpid()))
-        threading.Thread(target=self._listen, name="fesapp-rt-listener", daemon=True).start()
+        listener = threading.Thread(target=self._listen, name="fesapp-rt-listener", daemon=True)
+        listener.start()
+        self._grant, self._top = grant, {threading.get_native_id(), listener.native_id}
+        place_threads(grant, self._top)  # the device threads _open_rig started
         try:
             while True:
                 msg = self._queue.get()
@@ -178,9 +187,13 @@ class Worker:
         from fesapp.session.faults import FaultPlan
         from fesapp.session.local_trial import wait_for_fresh_angle
         from fesapp.session.loop import TrialLoop
+        from fesapp.session.rt_priority import place_threads
         from fesapp.session.schedule import PeriodicSchedule
 
         rig = self.rig
+        # Threads the device calls started since the last trial (keep-alive, mock arm) took
+        # the priority of the thread that started them: all below the loop now (see there).
+        place_threads(self._grant, self._top)
         gc.collect()  # before the schedule starts: a full collection takes tens of ms
         gc.freeze()  # what exists now is never scanned during the trial
         gc.disable()
@@ -205,6 +218,7 @@ class Worker:
                 stepper = FaultPlan(list(cmd.faults), cmd.period_s).prepare(
                     cmd.faults[0].trial, rig, loop, stepper
                 )
+            probe = self._install_probe(loop, cmd.N)
             m = len(cmd.stimulation_map.channels)
             self._live_begin(cmd.seq, m)
             loop.on_sample = self._live_row
@@ -229,7 +243,34 @@ class Worker:
                 self._loop = None
         if result.stop_written_at is not None:
             self.stops.append((result.abort_kind or "stop", result.stop_written_at))
+        if probe is not None:
+            probe.close()
+            self._long_periods += probe.explain(cmd.seq)
+            self._census = {"before_trial": probe.census_before, "after_trial": probe.threads()}
         return TrialDone(cmd.seq, result, cmd.stepper)
+
+    # --- bench probe (off unless `fesapp bench realtime` asked for it) -------------------------
+    def _install_probe(self, loop: Any, N: int) -> Any:
+        if not self._probe_on:
+            return None
+        from fesapp.bench.rt_probe import LoopProbe
+
+        probe = LoopProbe(N)
+        probe.install(loop)
+        return probe
+
+    def probe_report(self) -> dict[str, Any] | None:
+        """`fesapp bench realtime`: every period over 15 ms explained, and this process's
+        threads with their scheduling (None when the probe is off)."""
+        if not self._probe_on:
+            return None
+        from fesapp.bench.rt_probe import summarize, thread_census
+
+        return {
+            "long_periods": self._long_periods,
+            "summary": summarize(self._long_periods),
+            "threads": self._census or {"now": thread_census()},
+        }
 
     # --- live table (shared memory; written here, read by the application, never waited on) -
     def _live_begin(self, seq: int, m: int) -> None:
@@ -322,6 +363,12 @@ class Worker:
             pass
         finally:
             _write_wire_log(self.spec.wire_log, rig, self.stops)
+
+
+def _probe_enabled() -> bool:
+    from fesapp.bench.rt_probe import PROBE_ENV
+
+    return os.environ.get(PROBE_ENV) == "1"
 
 
 def _open_rig(spec: RigSpec) -> Any:

@@ -3,6 +3,14 @@
 Deadlines are `start + k * period`, never `last wake + period`, so jitter does not accumulate.
 A sample that starts more than one period late is an overrun: counted, and the schedule skips
 ahead rather than bursting to catch up (a burst would send stale decisions to the muscle).
+
+Real clock: one sleep to SPIN_S before the deadline, then a busy wait that keeps the
+interpreter lock. The earlier final approach (`sleep(0)` in a loop) released the GIL at every
+turn just before the deadline, and the loop then waited for whichever thread had taken it:
+`fesapp bench realtime`'s probe found the long periods to be wake-ups blocked 5-8 ms with the
+loop thread neither running nor runnable. SPIN_S stays below the GIL switch interval (0.5 ms)
+so that no waiting thread forces the GIL away during the spin; the sleep before it absorbs the
+wait for the GIL after waking.
 """
 
 from __future__ import annotations
@@ -11,6 +19,8 @@ import time
 from collections.abc import Callable
 
 from drivers.base import Clock, ManualClock
+
+SPIN_S = 0.0004  # busy wait before each deadline, GIL held (< the switch interval)
 
 
 class PeriodicSchedule:
@@ -47,12 +57,12 @@ class PeriodicSchedule:
             self.overruns += missed
             self.k += missed
             target = self.deadline()
-        while True:
-            remaining = target - self.clock.now()
-            if remaining <= 0:
-                break
-            # sleep most of the way, then a short spin for sub-millisecond wake-up accuracy
-            time.sleep(remaining - 0.0005 if remaining > 0.0015 else 0)
-        woke = self.clock.now()
+        remaining = target - self.clock.now()
+        if remaining > SPIN_S:
+            time.sleep(remaining - SPIN_S)  # the one call that releases the GIL
+        now = self.clock.now()
+        while now < target:  # no sleep(0): it would hand the GIL to another thread
+            now = self.clock.now()
+        woke = now
         self.lateness.append(woke - target)
         return woke

@@ -1,0 +1,297 @@
+"""Bench-only probe of the real-time loop (`fesapp bench realtime`): what made a period long.
+
+Installed by the real-time process on each trial's loop when the benchmark sets PROBE_ENV
+before starting it (the product loop carries no instrumentation of its own). Per sample it
+timestamps the phases (sensor read, stimulator send, the control step between them, the wait
+for the next deadline) and, at each phase boundary, reads the loop thread's CPU time and its
+run-queue wait (/proc/thread-self/schedstat), and at each wake-up every thread's CPU time. A
+period over the limit is then explained by the phase that was late and by what the loop thread
+did meanwhile:
+
+- runnable, not running (run-queue wait): another thread or process had the CPU;
+- running (CPU time beyond the phase's typical cost): the work itself, or, in a virtual
+  machine, the host taking the virtual CPU (steal is counted as the guest thread's CPU time);
+- blocked (neither): waiting for the interpreter lock (GIL) or a driver lock held by another
+  thread; the thread of the process that used the most CPU in that period is named.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+PROBE_ENV = "FESAPP_RT_PROBE"
+LONG_PERIOD_S = 0.015
+# columns of the per-sample table
+READ0, READ1, SEND0, SEND1, WAIT0, TARGET, WOKE = range(7)
+RQ_START, RQ_WAIT, RQ_WOKE, CPU_START, CPU_WAIT, CPU_WOKE = range(7, 13)
+RUNS_WAIT, RUNS_WOKE, STEAL_WAIT, STEAL_WOKE = range(13, 17)
+COLUMNS = 17
+USER_HZ = 100  # /proc/stat's unit
+POLICIES = {0: "SCHED_OTHER", 1: "SCHED_FIFO", 2: "SCHED_RR", 3: "SCHED_BATCH", 5: "SCHED_IDLE"}
+
+
+def enabled() -> bool:
+    return os.environ.get(PROBE_ENV) == "1"
+
+
+def _schedstat(fd: int) -> tuple[float, float]:
+    """(CPU time, run-queue wait) of one thread [s] from its schedstat."""
+    fields = os.pread(fd, 96, 0).split()
+    return int(fields[0]) * 1e-9, int(fields[1]) * 1e-9
+
+
+def _runs(fd: int) -> int:
+    """How many times the thread has been put on a CPU: a sleep woken once adds one; a wait
+    for the GIL (a futex) after the wake-up adds another."""
+    return int(os.pread(fd, 96, 0).split()[2])
+
+
+def _steal(fd: int) -> float:
+    """The machine's stolen time so far [s] (the host running something else than this
+    virtual machine's CPUs), in /proc/stat's 10 ms ticks."""
+    return int(os.pread(fd, 128, 0).split(b"\n", 1)[0].split()[8]) / USER_HZ
+
+
+def thread_census() -> list[dict[str, Any]]:
+    """Every thread of this process: Python name (native threads: none), scheduling policy
+    and priority, CPU time and run-queue wait so far."""
+    names = {t.native_id: t.name for t in threading.enumerate()}
+    out = []
+    for tid in sorted(int(t) for t in os.listdir("/proc/self/task")):
+        try:
+            policy = os.sched_getscheduler(tid)
+            prio = os.sched_getparam(tid).sched_priority
+            with open(f"/proc/self/task/{tid}/schedstat", "rb") as f:
+                cpu_ns, wait_ns = (int(x) for x in f.read().split()[:2])
+        except OSError:  # ended meanwhile
+            continue
+        out.append(
+            {
+                "tid": tid,
+                "name": names.get(tid, "(native thread, not Python: e.g. OpenBLAS)"),
+                "policy": POLICIES.get(policy, str(policy)),
+                "priority": prio,
+                "cpu_s": round(cpu_ns * 1e-9, 4),
+                "runqueue_wait_s": round(wait_ns * 1e-9, 4),
+            }
+        )
+    return out
+
+
+class _TimedSensor:
+    def __init__(self, sensor: Any, probe: LoopProbe) -> None:
+        self._sensor, self._probe = sensor, probe
+
+    def latest(self) -> Any:
+        p = self._probe
+        p.sample_start()
+        try:
+            return self._sensor.latest()
+        finally:
+            p.row[READ1] = time.monotonic()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._sensor, name)
+
+
+class _TimedStimulator:
+    def __init__(self, stim: Any, probe: LoopProbe) -> None:
+        self._stim, self._probe = stim, probe
+
+    def update_unless(self, stimulation: Any, stopped: Any) -> bool:
+        row = self._probe.row
+        row[SEND0] = time.monotonic()
+        try:
+            return self._stim.update_unless(stimulation, stopped)
+        finally:
+            row[SEND1] = time.monotonic()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stim, name)
+
+
+class LoopProbe:
+    """One trial's probe; `install` before `loop.run`, `explain` after it."""
+
+    def __init__(self, N: int) -> None:
+        self.table = np.zeros((N + 1, COLUMNS))
+        self.t = -1
+        self.row = self.table[0]
+        self._fd = os.open("/proc/thread-self/schedstat", os.O_RDONLY)  # the loop's thread
+        self._stat = os.open("/proc/stat", os.O_RDONLY)
+        self._tasks: list[tuple[int, int]] = []
+        for tid in os.listdir("/proc/self/task"):
+            try:
+                fd = os.open(f"/proc/self/task/{tid}/schedstat", os.O_RDONLY)
+            except OSError:
+                continue
+            self._tasks.append((int(tid), fd))
+        self.threads_cpu = np.zeros((N + 1, len(self._tasks)))
+        self.census_before = thread_census()
+
+    def install(self, loop: Any) -> None:
+        loop.sensor = _TimedSensor(loop.sensor, self)
+        loop.stim = _TimedStimulator(loop.stim, self)
+        wait_next = loop.schedule.wait_next
+        schedule = loop.schedule
+
+        def timed_wait() -> float:
+            row = self.row
+            row[WAIT0] = time.monotonic()
+            row[CPU_WAIT], row[RQ_WAIT] = _schedstat(self._fd)
+            row[RUNS_WAIT], row[STEAL_WAIT] = _runs(self._fd), _steal(self._stat)
+            woke = wait_next()
+            row[WOKE], row[TARGET] = woke, schedule.deadline()
+            row[CPU_WOKE], row[RQ_WOKE] = _schedstat(self._fd)
+            row[RUNS_WOKE], row[STEAL_WOKE] = _runs(self._fd), _steal(self._stat)
+            self._snapshot_threads()
+            return woke
+
+        schedule.wait_next = timed_wait
+
+    def sample_start(self) -> None:
+        self.t += 1
+        if self.t >= len(self.table):
+            self.t = len(self.table) - 1
+        self.row = row = self.table[self.t]
+        row[READ0] = time.monotonic()
+        row[CPU_START], row[RQ_START] = _schedstat(self._fd)
+
+    def _snapshot_threads(self) -> None:
+        cpu = self.threads_cpu[self.t]
+        for i, (_, fd) in enumerate(self._tasks):
+            try:
+                cpu[i] = _schedstat(fd)[0]
+            except OSError:
+                cpu[i] = np.nan
+
+    def close(self) -> None:
+        for fd in [self._fd, self._stat] + [fd for _, fd in self._tasks]:
+            os.close(fd)
+        self._after = thread_census()
+        self._tasks_names = {c["tid"]: c["name"] for c in self._after}
+
+    def threads(self) -> list[dict[str, Any]]:
+        """The thread census taken when the trial ended."""
+        return getattr(self, "_after", None) or thread_census()
+
+    def explain(self, trial: int, limit_s: float = LONG_PERIOD_S) -> list[dict[str, Any]]:
+        """Each period over `limit_s` between samples t and t+1, with the late phase."""
+        n = self.t + 1
+        tab = self.table[:n]
+        if n < 2:
+            return []
+        names = getattr(self, "_tasks_names", {})
+        out = []
+        period = tab[1:, READ0] - tab[:-1, READ0]
+        work = tab[:, WAIT0] - tab[:, READ0]
+        typical_work = float(np.median(work[:-1]))
+        for t in np.flatnonzero(period > limit_s):
+            a, b = tab[t], tab[t + 1]
+            send = a[SEND1] - a[SEND0] if a[SEND0] else 0.0
+            phases = {
+                "sensor_read": a[READ1] - a[READ0],
+                "control_step": a[WAIT0] - a[READ0] - (a[READ1] - a[READ0]) - send,
+                "stimulator_send": send,
+                "sleep": a[WOKE] - a[WAIT0],
+                "after_wake": b[READ0] - a[WOKE],
+            }
+            overran = a[WAIT0] > a[TARGET]
+            if overran:  # the sample's own work ran past the next deadline
+                late_phase = max(
+                    ("sensor_read", "control_step", "stimulator_send"), key=phases.__getitem__
+                )
+                span = a[WAIT0] - a[READ0]
+                rq = a[RQ_WAIT] - a[RQ_START]
+                cpu = a[CPU_WAIT] - a[CPU_START]
+                excess = span - typical_work
+            else:  # it waited, and woke late
+                late_phase = "wake-up"
+                span = a[WOKE] - a[WAIT0]
+                rq = a[RQ_WOKE] - a[RQ_WAIT]
+                cpu = a[CPU_WOKE] - a[CPU_WAIT]
+                excess = a[WOKE] - a[TARGET]
+            blocked = span - rq - cpu - (0.0 if overran else max(a[TARGET] - a[WAIT0], 0.0))
+            steal = a[STEAL_WOKE] - a[STEAL_WAIT]
+            runs = int(a[RUNS_WOKE] - a[RUNS_WAIT])
+            out.append(
+                {
+                    "trial": trial,
+                    "sample": int(t),
+                    "period_ms": round(period[t] * 1e3, 3),
+                    "phases_ms": {k: round(v * 1e3, 3) for k, v in phases.items()},
+                    "late_phase": late_phase,
+                    "late_by_ms": round(excess * 1e3, 3),
+                    "loop_thread_ms": {
+                        "runqueue_wait": round(rq * 1e3, 3),
+                        "cpu": round(cpu * 1e3, 3),
+                        "blocked_beyond_plan": round(blocked * 1e3, 3),
+                        "times_scheduled_in_wait": runs,
+                    },
+                    "machine_steal_ms": round(steal * 1e3, 1),
+                    "cause": _cause(rq, cpu, blocked, overran, typical_work, runs, steal),
+                    "busiest_other_thread": self._busiest(t, names),
+                }
+            )
+        return out
+
+    def _busiest(self, t: int, names: dict[int, str]) -> dict[str, Any] | None:
+        """The thread of this process other than the loop that used the most CPU between the
+        wake-ups before and after the long period."""
+        if t < 1:
+            return None
+        used = self.threads_cpu[t] - self.threads_cpu[t - 1]
+        loop_tid = threading.get_native_id()
+        best, best_tid = -1.0, None
+        for i, (tid, _) in enumerate(self._tasks):
+            if tid != loop_tid and np.isfinite(used[i]) and used[i] > best:
+                best, best_tid = float(used[i]), tid
+        if best_tid is None:
+            return None
+        return {"tid": best_tid, "name": names.get(best_tid, "?"), "cpu_ms": round(best * 1e3, 3)}
+
+
+def _cause(
+    rq: float,
+    cpu: float,
+    blocked: float,
+    overran: bool,
+    typical: float,
+    runs: int = 2,
+    steal: float = 0.0,
+) -> str:
+    """The plain sentence for the largest share of the late interval. A thread blocked beyond
+    its planned sleep that was put on a CPU only once in the wait was woken late by its timer
+    (not by the GIL: a GIL wait after the wake-up needs a second wake-up)."""
+    share = {"runqueue": rq, "cpu": cpu - (typical if overran else 0.0), "blocked": blocked}
+    kind = max(share, key=share.__getitem__)
+    if steal > 0 and steal >= 0.5 * max(share.values()):
+        return "the host took the virtual CPU (steal time during the period)"
+    if kind == "blocked" and not overran and runs <= 1:
+        return (
+            "timer woke the thread late (the kernel or the virtual machine delivered the "
+            "wake-up late; no GIL wait)"
+        )
+    if kind == "runqueue":
+        return "runnable but not running: another thread or process had the CPU"
+    if kind == "cpu":
+        return (
+            "running: the phase used the CPU that long (in a virtual machine this includes "
+            "time the host took the virtual CPU)"
+        )
+    return "blocked: waiting for the interpreter lock (GIL) or a lock held by another thread"
+
+
+def summarize(long_periods: list[dict[str, Any]]) -> dict[str, Any]:
+    """How many long periods each late phase and each cause explains."""
+    by_phase: dict[str, int] = {}
+    by_cause: dict[str, int] = {}
+    for p in long_periods:
+        by_phase[p["late_phase"]] = by_phase.get(p["late_phase"], 0) + 1
+        by_cause[p["cause"]] = by_cause.get(p["cause"], 0) + 1
+    return {"by_late_phase": by_phase, "by_cause": by_cause}

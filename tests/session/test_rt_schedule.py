@@ -1,0 +1,137 @@
+"""The real-time loop's wake-up and its threads' priorities: logic only, no timing asserts."""
+
+import os
+
+import numpy as np
+import pytest
+
+from fesapp.bench import rt_probe
+from fesapp.session import rt_priority, schedule
+from fesapp.session.schedule import SPIN_S, PeriodicSchedule
+
+
+class SteppingClock:
+    """A real-clock stand-in: a sleep moves it by the time slept, each reading by 10 us."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def now(self) -> float:
+        self.t += 1e-5
+        return self.t
+
+
+def test_the_wake_up_sleeps_once_then_spins_without_releasing_the_gil(monkeypatch):
+    clock = SteppingClock()
+    sleeps: list[tuple[float, float]] = []  # (when, how long)
+
+    def sleep(s: float) -> None:
+        sleeps.append((clock.t, s))
+        clock.t += s
+
+    monkeypatch.setattr(schedule.time, "sleep", sleep)
+    sched = PeriodicSchedule(clock, 0.01)
+    woke = [sched.wait_next() for _ in range(3)]
+    # one sleep per period, ending SPIN_S before the deadline; never sleep(0), which would
+    # hand the interpreter lock to another thread just before the deadline
+    assert len(sleeps) == 3
+    for k, (w, (at, s)) in enumerate(zip(woke, sleeps, strict=True), start=1):
+        assert s > 0 and at + s == pytest.approx(sched.deadline(k) - SPIN_S)
+        assert sched.deadline(k) <= w < sched.deadline(k) + 1e-4  # the spin ends at it
+    assert SPIN_S < 0.0005  # below the real-time process's GIL switch interval
+
+
+def test_a_wake_up_already_late_does_not_sleep(monkeypatch):
+    clock = SteppingClock()
+    monkeypatch.setattr(schedule.time, "sleep", lambda s: pytest.fail(f"slept {s}"))
+    sched = PeriodicSchedule(clock, 0.01)
+    clock.t = 0.0099  # within SPIN_S of the deadline: spin only
+    assert sched.wait_next() >= 0.01
+
+
+def _fake_sched(monkeypatch, levels):
+    calls = {}
+    monkeypatch.setattr(rt_priority.os, "sched_getscheduler", lambda tid: levels[tid][0])
+    monkeypatch.setattr(
+        rt_priority.os, "sched_getparam", lambda tid: os.sched_param(levels[tid][1])
+    )
+
+    def setsched(tid, policy, param):
+        if tid == 4:
+            raise ProcessLookupError(3, "No such process")  # ended meanwhile
+        calls[tid] = (policy, param.sched_priority)
+
+    monkeypatch.setattr(rt_priority.os, "sched_setscheduler", setsched)
+    return calls
+
+
+def test_every_python_thread_runs_just_below_the_loop(monkeypatch):
+    fifo = os.SCHED_FIFO
+    # 1 the loop, 2 the listener, 3 a device thread at the old base level, 4 one that ended,
+    # 5 a keep-alive started by a device call at the loop's level
+    levels = {1: (fifo, 60), 2: (fifo, 60), 3: (fifo, 50), 4: (fifo, 50), 5: (fifo, 60)}
+    calls = _fake_sched(monkeypatch, levels)
+    grant = {"policy": "SCHED_FIFO", "priority": 50, "loop_priority": 60}
+    placed = rt_priority.place_threads(grant, top={1, 2}, python_threads=[1, 2, 3, 4, 5])
+    assert calls == {3: (fifo, 59), 5: (fifo, 59)} and placed == {3: 59, 5: 59}
+    assert grant["helper_priority"] == 60 - rt_priority.HELPER_BELOW
+
+
+def test_no_real_time_grant_places_nothing(monkeypatch):
+    calls = _fake_sched(monkeypatch, {1: (0, 0)})
+    grant = rt_priority.not_asked()
+    assert rt_priority.place_threads(grant, top={1}, python_threads=[1, 2]) == {}
+    assert calls == {}
+
+
+def _probe_with(rows):
+    """A probe whose table holds `rows` (dicts of column: value) as if a trial ran."""
+    probe = rt_probe.LoopProbe(len(rows))
+    probe.close()
+    for t, row in enumerate(rows):
+        for col, v in row.items():
+            probe.table[t, col] = v
+    probe.t = len(rows) - 1
+    return probe
+
+
+def _sample(start, wait0, woke, **extra):
+    P = rt_probe
+    row = {P.READ0: start, P.READ1: start + 1e-4, P.WAIT0: wait0, P.WOKE: woke}
+    row[P.TARGET] = extra.pop("target", start + 0.01)
+    row.update({getattr(P, k): v for k, v in extra.items()})
+    return row
+
+
+def test_the_probe_names_the_late_phase_of_each_long_period():
+    rows = [_sample(0.00, 0.0005, 0.0100, RUNS_WOKE=1)]
+    # sample 1 woke 8 ms late, runnable all that time: another thread had the CPU
+    rows.append(_sample(0.01, 0.0105, 0.0280, target=0.02, RQ_WOKE=0.0079, RUNS_WOKE=2))
+    # sample 2's control step ran 12 ms, past the next deadline
+    rows.append(_sample(0.028, 0.040, 0.040, target=0.030, CPU_WAIT=0.012))
+    rows.append(_sample(0.045, 0.0455, 0.05))
+    found = _probe_with(rows).explain(trial=3)
+    assert [(p["sample"], p["late_phase"]) for p in found] == [(1, "wake-up"), (2, "control_step")]
+    assert found[0]["cause"].startswith("runnable but not running")
+    assert found[0]["late_by_ms"] == pytest.approx(8.0)
+    assert found[1]["cause"].startswith("running")
+    assert rt_probe.summarize(found)["by_late_phase"] == {"wake-up": 1, "control_step": 1}
+
+
+def test_a_late_timer_is_told_apart_from_a_gil_wait():
+    # blocked 6 ms beyond the planned sleep: put on a CPU once (the timer) or twice (then GIL)
+    for runs, cause in ((1, "timer woke the thread late"), (2, "blocked: waiting for the")):
+        rows = [
+            _sample(0.0, 0.0005, 0.01),
+            _sample(0.01, 0.0105, 0.026, target=0.02, RUNS_WOKE=runs),
+            _sample(0.026, 0.0265, 0.03),
+        ]
+        (found,) = _probe_with(rows).explain(trial=1)
+        assert found["cause"].startswith(cause), found
+
+
+def test_the_thread_census_names_this_thread_and_its_policy():
+    census = rt_probe.thread_census()
+    me = [c for c in census if c["name"] == "MainThread"]
+    assert me and me[0]["policy"] in rt_probe.POLICIES.values()
+    assert np.isfinite(me[0]["cpu_s"])
