@@ -66,6 +66,11 @@ log = logging.getLogger(__name__)
 
 _TEMP_NOTIFIER_CYCLE = 0.005  # its stop() waits up to one cycle
 _NOTIFIER_CYCLE = 0.1
+# A USB-CAN adapter speaking SLCAN (CANable, CANUSB; python-can's interface "slcan", channel =
+# its serial port): the adapter needs a bit rate before "O" opens it (Lawicel CANUSB manual),
+# 500 kbit/s is the encoder's (its EDS lists 50-1000 kbit/s); a USB CDC adapter does not reset
+# when the port opens, so python-can's 2 s wait after opening is not needed.
+SLCAN_DEFAULTS: dict[str, object] = {"bitrate": 500_000, "sleep_after_open": 0.0}
 __all__ = [
     "CanEncoder",
     "CanLinkError",
@@ -112,6 +117,9 @@ class CanEncoder(AngleSensor):
       interface/channel/bitrate. eds: the object dictionary (default: the shipped EDS).
     zero_offset_rad: calibrated offset subtracted from the encoder angle (see protocols.cia406).
     expected_units_per_rev: if given, the node's 0x6001 must equal it.
+    bus_options: more keyword arguments for python-can's bus (e.g. tty_baudrate for slcan);
+      interface "slcan" gets SLCAN_DEFAULTS unless given, and in polled mode a serial timeout
+      of 0 (python-can's 1 ms default would block every drain of the bus by 1 ms).
     """
 
     def __init__(
@@ -131,6 +139,7 @@ class CanEncoder(AngleSensor):
         sdo_timeout_s: float = 0.3,
         on_fault: FaultCallback | None = None,
         bus_timestamps: bool | None = None,
+        bus_options: dict[str, object] | None = None,
     ) -> None:
         cia406.validate_node_id(node_id)
         if timer not in TIMER_CHOICES:
@@ -172,8 +181,13 @@ class CanEncoder(AngleSensor):
         self._own_bus = bus is None
         if bus is None:
             kwargs: dict[str, object] = {"interface": interface, "channel": channel}
+            if interface == "slcan":
+                kwargs |= SLCAN_DEFAULTS
+                if not threaded:
+                    kwargs["timeout"] = 0.0
             if bitrate is not None:
                 kwargs["bitrate"] = bitrate
+            kwargs |= dict(bus_options or {})
             try:
                 bus = can.Bus(**kwargs)
             except (can.CanError, OSError, ValueError) as exc:
