@@ -100,7 +100,8 @@ def test_frames_reach_the_host_only_while_open(adapter):
         deadline = time.monotonic() + 2
         while msg is None and time.monotonic() < deadline:
             msg = bus.recv(0.1)
-        assert msg is not None and msg.arbitration_id == 0x181 and bytes(msg.data) == b"\x01\x02\x03\x04"
+        assert msg is not None and msg.arbitration_id == 0x181
+        assert bytes(msg.data) == b"\x01\x02\x03\x04"
         bus.close()  # "C": the channel closes, the port stays
         time.sleep(0.05)
         peer.send(can.Message(arbitration_id=0x182, data=b"\x05", is_extended_id=False))
