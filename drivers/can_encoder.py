@@ -71,6 +71,10 @@ _NOTIFIER_CYCLE = 0.1
 # 500 kbit/s is the encoder's (its EDS lists 50-1000 kbit/s); a USB CDC adapter does not reset
 # when the port opens, so python-can's 2 s wait after opening is not needed.
 SLCAN_DEFAULTS: dict[str, object] = {"bitrate": 500_000, "sleep_after_open": 0.0}
+# Polled mode drains the bus each sample; python-can's slcan ends every drain with one read of
+# its serial timeout (default 1 ms). 0 would make its reader spin while canopen waits for an
+# SDO answer (a busy thread at the loop's priority); half a millisecond does neither.
+SLCAN_POLLED_READ_TIMEOUT_S = 0.0005
 __all__ = [
     "CanEncoder",
     "CanLinkError",
@@ -118,8 +122,8 @@ class CanEncoder(AngleSensor):
     zero_offset_rad: calibrated offset subtracted from the encoder angle (see protocols.cia406).
     expected_units_per_rev: if given, the node's 0x6001 must equal it.
     bus_options: more keyword arguments for python-can's bus (e.g. tty_baudrate for slcan);
-      interface "slcan" gets SLCAN_DEFAULTS unless given, and in polled mode a serial timeout
-      of 0 (python-can's 1 ms default would block every drain of the bus by 1 ms).
+      interface "slcan" gets SLCAN_DEFAULTS unless given, and in polled mode the serial read
+      timeout SLCAN_POLLED_READ_TIMEOUT_S.
     """
 
     def __init__(
@@ -184,7 +188,7 @@ class CanEncoder(AngleSensor):
             if interface == "slcan":
                 kwargs |= SLCAN_DEFAULTS
                 if not threaded:
-                    kwargs["timeout"] = 0.0
+                    kwargs["timeout"] = SLCAN_POLLED_READ_TIMEOUT_S
             if bitrate is not None:
                 kwargs["bitrate"] = bitrate
             kwargs |= dict(bus_options or {})

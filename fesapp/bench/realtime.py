@@ -161,8 +161,17 @@ def stimulator_figures(stim: Any, emu: Any, seconds: float) -> dict[str, Any]:
     """What the RehaStim2 driver saw with the emulator's vendor latency on (2.3: answers
     within 100 ms, on average < 20 ms): update rate, pipeline depth, answer latency."""
     lat = np.array(getattr(stim, "answer_latencies", ()), dtype=float) * 1e3
+    if hasattr(emu, "figures"):  # the emulator runs in the mock-world process
+        emu_figures = emu.figures()
+    else:
+        emu_figures = {
+            "latency": repr(getattr(emu, "latency", None)),
+            "overwritten_updates": len(getattr(emu, "overwritten_updates", ())),
+            "wrong_mode_answers": len(emu.answers(-3)) if hasattr(emu, "answers") else None,
+            "watchdog_expiries": getattr(emu, "watchdog_expiries", None),
+        }
     return {
-        "emulator_latency": repr(getattr(emu, "latency", None)),
+        "emulator_latency": emu_figures["latency"],
         "updates_sent_per_s": getattr(stim, "updates_sent", 0) / seconds,
         "updates_held_by_pacing": getattr(stim, "updates_skipped", 0),
         "answers_outstanding_max": getattr(stim, "max_outstanding", None),
@@ -172,9 +181,9 @@ def stimulator_figures(stim: Any, emu: Any, seconds: float) -> dict[str, Any]:
             "p99": float(np.percentile(lat, 99)) if lat.size else None,
             "max": float(lat.max()) if lat.size else None,
         },
-        "overwritten_updates": len(getattr(emu, "overwritten_updates", ())),
-        "wrong_mode_answers": len(emu.answers(-3)) if hasattr(emu, "answers") else None,
-        "watchdog_expiries": getattr(emu, "watchdog_expiries", None),
+        "overwritten_updates": emu_figures["overwritten_updates"],
+        "wrong_mode_answers": emu_figures["wrong_mode_answers"],
+        "watchdog_expiries": emu_figures["watchdog_expiries"],
     }
 
 

@@ -19,8 +19,6 @@ from typing import Any
 import numpy as np
 
 from drivers.base import AngleSensor, Clock, ManualClock, MonotonicClock, Stimulator
-from drivers.mock.rehastim2 import ChannelOutput
-from drivers.rehastim2 import RehaStim2
 from fesapp.control.patient import SimulatedPatient
 
 
@@ -130,34 +128,75 @@ def open_mock_rig(
     name: str | None = None,
     clock: Clock | None = None,
     device: str = "rehastim2",
-    stimulator_url: str | None = None,
 ) -> Rig:
-    """Emulated devices + real drivers + virtual arm. Not yet connected (see `connect_rig`).
-
-    `stimulator_url`: a RehaStim2 emulated in another process (`fesapp mock-devices --pty`),
-    reached through the real serial driver; the virtual arm then gets what the driver last
-    commanded (that process's output cannot be read from here)."""
-    if stimulator_url is not None:
-        return _open_mock_rig_serial(patient, stimulator_url, settings or MockArmSettings())
+    """Emulated devices + real drivers + virtual arm, all in this process. Not yet connected
+    (see `connect_rig`). Real-time mock sessions put the devices in a process of their own
+    instead (`fesapp.session.mock_world`)."""
     from drivers.can_encoder import CanEncoder
-    from drivers.mock.arm import RecruitmentCurve, VirtualArm
-    from drivers.mock.encoder import EncoderEmulator, unique_channel
     from fesapp.session.devices import device as stimulator_device
 
     stim_device = stimulator_device(device)
     s = settings or MockArmSettings()
     clock = clock or (MonotonicClock() if realtime else ManualClock())
-    name = name or f"rig-{uuid.uuid4().hex[:10]}"
-    emulator: Any = stim_device.create_emulator(name, clock)
-    channel = unique_channel()
-    encoder_emu = EncoderEmulator(
-        channel, s.node_id, clock=clock, noise_counts=s.encoder_noise_counts
-    )
-    stimulator = stim_device.open(stim_device.mock_url(name), clock)
+    parts = mock_devices(patient, s, clock, device, name)
+    stimulator = stim_device.open(stim_device.mock_url(parts.name), clock)
     # Polled: the loop drains the bus each sample and ages the angle by the frame's receive
     # timestamp (no receive thread competing with the loop for the interpreter).
     sensor = CanEncoder(
-        s.node_id, interface="virtual", channel=channel, clock=clock, threaded=False
+        s.node_id, interface="virtual", channel=parts.channel, clock=clock, threaded=False
+    )
+    return Rig(
+        stimulator,
+        sensor,
+        clock,
+        "mock",
+        parts.emulator,
+        parts.encoder_emulator,
+        parts.arm,
+        patient,
+        parts.plant,
+        device=device,
+        description={
+            "kind": "mock",
+            "device": device,
+            "stimulator": stim_device.mock_url(parts.name),
+            "can": f"virtual:{parts.channel}",
+            "node_id": s.node_id,
+            "recruitment": recruitment(s),
+        },
+    )
+
+
+@dataclass
+class MockDevices:
+    """The emulated world of a mock rig: stimulator emulator, encoder emulator on a virtual
+    CAN bus `channel`, and the virtual arm driven by the emulator's output (what the emulated
+    device delivers)."""
+
+    name: str
+    emulator: Any
+    channel: str
+    encoder_emulator: Any
+    arm: Any
+    plant: _ArmPlant
+
+
+def mock_devices(
+    patient: SimulatedPatient,
+    s: MockArmSettings,
+    clock: Clock,
+    device: str = "rehastim2",
+    name: str | None = None,
+) -> MockDevices:
+    from drivers.mock.arm import RecruitmentCurve, VirtualArm
+    from drivers.mock.encoder import EncoderEmulator, unique_channel
+    from fesapp.session.devices import device as stimulator_device
+
+    name = name or f"rig-{uuid.uuid4().hex[:10]}"
+    emulator: Any = stimulator_device(device).create_emulator(name, clock)
+    channel = unique_channel()
+    encoder_emu = EncoderEmulator(
+        channel, s.node_id, clock=clock, noise_counts=s.encoder_noise_counts
     )
     curve = RecruitmentCurve(s.threshold_nC, s.gain_per_nC, s.saturation_nC)
     chans = s.channels
@@ -168,113 +207,15 @@ def open_mock_rig(
 
     plant = _ArmPlant(patient)
     arm = VirtualArm(plant, stimulation, [encoder_emu], channels=chans, curves=[curve] * len(chans))
-    return Rig(
-        stimulator,
-        sensor,
-        clock,
-        "mock",
-        emulator,
-        encoder_emu,
-        arm,
-        patient,
-        plant,
-        device=device,
-        description={
-            "kind": "mock",
-            "device": device,
-            "stimulator": stim_device.mock_url(name),
-            "can": f"virtual:{channel}",
-            "node_id": s.node_id,
-            "recruitment": {
-                "threshold_nC": s.threshold_nC,
-                "gain_per_nC": s.gain_per_nC,
-                "saturation_nC": s.saturation_nC,
-            },
-        },
-    )
+    return MockDevices(name, emulator, channel, encoder_emu, arm, plant)
 
 
-def _open_mock_rig_serial(
-    patient: SimulatedPatient, stimulator_url: str, s: MockArmSettings
-) -> Rig:
-    from drivers.can_encoder import CanEncoder
-    from drivers.mock.arm import RecruitmentCurve, VirtualArm
-    from drivers.mock.encoder import EncoderEmulator, unique_channel
-
-    clock = MonotonicClock()
-    channel = unique_channel()
-    encoder_emu = EncoderEmulator(
-        channel, s.node_id, clock=clock, noise_counts=s.encoder_noise_counts
-    )
-    stimulator = CommandedRehaStim2(stimulator_url, clock)
-    sensor = CanEncoder(
-        s.node_id, interface="virtual", channel=channel, clock=clock, threaded=False
-    )
-    curve = RecruitmentCurve(s.threshold_nC, s.gain_per_nC, s.saturation_nC)
-    plant = _ArmPlant(patient)
-
-    def stimulation():
-        return stimulator.commanded_output(s.channels)
-
-    arm = VirtualArm(plant, stimulation, [encoder_emu], channels=s.channels, curves=[curve])
-    return Rig(
-        stimulator,
-        sensor,
-        clock,
-        "mock",
-        None,
-        encoder_emu,
-        arm,
-        patient,
-        plant,
-        {
-            "kind": "mock",
-            "stimulator": stimulator_url,
-            "stimulator_process": "external (serial)",
-            "can": f"virtual:{channel}",
-            "node_id": s.node_id,
-        },
-    )
-
-
-class CommandedRehaStim2(RehaStim2):
-    """The real RehaStim2 driver, for a virtual arm whose stimulator is emulated in another
-    process: it remembers what it last put on the wire, and the arm's muscle gets that (every
-    stop clears it)."""
-
-    def __init__(self, url: str, clock: Clock | None = None, **kwargs) -> None:
-        super().__init__(url, clock, **kwargs)
-        self._commanded: dict[int, ChannelOutput] = {}
-
-    def update(self, stimulation) -> None:
-        super().update(stimulation)
-        self._remember(stimulation)
-
-    def update_unless(self, stimulation, stopped) -> bool:
-        sent = super().update_unless(stimulation, stopped)
-        if sent:
-            self._remember(stimulation)
-        return sent
-
-    def stop(self) -> None:
-        self._commanded = {}
-        super().stop()
-
-    def emergency_stop(self) -> object:
-        self._commanded = {}
-        return super().emergency_stop()
-
-    def _remember(self, stimulation) -> None:
-        self._commanded = {
-            e.channel: ChannelOutput(
-                e.channel, e.pulse_width_us > 0, e.pulse_width_us, e.current_mA, e.mode
-            )
-            for e in stimulation
-        }
-
-    def commanded_output(self, channels) -> dict[int, ChannelOutput]:
-        out = self._commanded
-        return {ch: out.get(ch, ChannelOutput(ch, False, 0, 0)) for ch in channels}
+def recruitment(s: MockArmSettings) -> dict[str, float]:
+    return {
+        "threshold_nC": s.threshold_nC,
+        "gain_per_nC": s.gain_per_nC,
+        "saturation_nC": s.saturation_nC,
+    }
 
 
 def open_hardware_rig(

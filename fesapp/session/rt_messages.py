@@ -35,7 +35,9 @@ class RigSpec:
     kind: str  # "mock" | "bench" | "hardware"
     patient: Any = None  # SimulatedPatient (mock)
     arm_settings: Any = None  # MockArmSettings (mock)
-    stimulator_url: str | None = None  # mock: a RehaStim2 emulated in another process
+    # mock: the emulated devices and the arm in their own process (fesapp.session.mock_world);
+    # False: in the real-time process itself, as threads (the old design, for comparison)
+    mock_world: bool = True
     serial_url: str | None = None
     can_interface: str = "socketcan"
     can_channel: str = "can0"

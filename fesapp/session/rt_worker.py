@@ -327,13 +327,13 @@ class Worker:
 def _open_rig(spec: RigSpec) -> Any:
     from fesapp.session.rig import open_bench_rig, open_hardware_rig, open_mock_rig
 
+    if spec.kind == "mock" and spec.mock_world:  # the devices in a process of their own
+        from fesapp.session.mock_world_client import open_world_rig
+
+        return open_world_rig(spec.patient, spec.arm_settings, spec.device)
     if spec.kind == "mock":
         return open_mock_rig(
-            spec.patient,
-            realtime=True,
-            settings=spec.arm_settings,
-            stimulator_url=spec.stimulator_url,
-            device=spec.device,
+            spec.patient, realtime=True, settings=spec.arm_settings, device=spec.device
         )
     if spec.kind == "bench":  # a real stimulator at the port, a virtual arm and encoder
         return open_bench_rig(spec.serial_url, spec.patient, spec.arm_settings, spec.device)

@@ -67,9 +67,9 @@ class SessionConfig:
     # clock (real-time mock, hardware); simulated sessions stay in one process.
     rt_process: bool | None = None
     rt_priority: bool = True  # ask the OS for real-time priority and locked memory there
-    # mock: the RehaStim2 emulated in another process (`fesapp mock-devices --pty`), reached
-    # through the real serial driver (real-time process only)
-    mock_stimulator_url: str | None = None
+    # real-time mock: the emulated devices and the arm in a process of their own (the mock
+    # world, reached over ptys by the real drivers); False: threads of the real-time process
+    mock_world: bool = True
 
     @property
     def uses_rt_process(self) -> bool:
@@ -156,7 +156,12 @@ class SessionConfig:
             "stimulator": self.device,
             "safety": {"sensor_stale_s": self.sensor_stale_s},
             "hardware": (
-                {"kind": "mock", "realtime": self.realtime, "rt_process": self.uses_rt_process}
+                {
+                    "kind": "mock",
+                    "realtime": self.realtime,
+                    "rt_process": self.uses_rt_process,
+                    "mock_world": self.uses_rt_process and self.mock_world,
+                }
                 if self.hardware == "mock"
                 else {"kind": "bench", "serial_url": self.serial_url, "realtime": True}
                 if self.hardware == "bench"
@@ -223,7 +228,7 @@ def build_session(
                     patient=patient,
                     arm_settings=settings,
                     priority=config.rt_priority,
-                    stimulator_url=config.mock_stimulator_url,
+                    mock_world=config.mock_world,
                     device=config.device,
                 )
             )

@@ -263,7 +263,7 @@ def pty_stimulator():
 
 def test_real_serial_driver_to_an_emulator_in_another_process(make_runner, pty_stimulator):
     emulator, path = pty_stimulator
-    runner = make_runner(realtime=True, mock_stimulator_url=path)
+    runner = make_runner(realtime=True, hardware="bench", serial_url=path)
     assert runner.rig.description["stimulator"] == path
     runner.calibrate()
     runner.confirm_map("the test", "the configured map, no ramp")
@@ -288,7 +288,7 @@ def test_a_killed_real_time_process_aborts_the_trial_and_the_device_watchdog_sto
     packet. The real-time process dies mid-trial; the application stores the trial aborted."""
     store, actor, _ = demo
     emulator, path = pty_stimulator
-    runner = make_runner(realtime=True, mock_stimulator_url=path)
+    runner = make_runner(realtime=True, hardware="bench", serial_url=path)
     runner.calibrate()
     runner.confirm_map("the test", "the configured map, no ramp")
     runner.start_trial()

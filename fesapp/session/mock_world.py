@@ -1,0 +1,264 @@
+"""The mock world: emulated devices and the virtual arm in a process of their own (issue 11).
+
+Real devices are outside the application: their timing does not depend on its interpreter. In
+real-time mock sessions this process plays them. It hosts the stimulator emulator (RehaStim2 or
+P24) on a pseudo-terminal (`PtyBridge`), the CiA 406 encoder emulator behind an emulated SLCAN
+USB-CAN adapter on a second pty (`SlcanAdapter`), and the virtual arm with the simulated patient,
+driven by what the emulated stimulator delivers (its `output()`, as in `open_mock_rig`) and
+ticked at the control period. The real-time process opens the REAL drivers on the two ptys
+(the stimulator's serial driver; `CanEncoder` through python-can's slcan interface).
+
+Started by `fesapp.session.mock_world_client.MockWorld` as `python -m fesapp.session.mock_world
+FD`: FD is one end of a socket pair carrying pickled messages (multiprocessing's Connection).
+The parent sends a `WorldSpec`, the world answers `WorldReady` (the two pty paths), then
+executes `WorldCall`s one at a time (answering those that ask for a reply). It exits when its
+parent dies: the channel ends (EOF) or the parent's pid changes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+import threading
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
+from typing import Any
+
+PARENT_CHECK_S = 0.1
+SWITCH_INTERVAL_S = 0.0005
+DISCONNECT_HOLD_S = 0.5  # the injected encoder silence of `sensor-dropout` (faults.py)
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    patient: Any  # SimulatedPatient
+    arm_settings: Any  # MockArmSettings
+    device: str = "rehastim2"
+    parent_pid: int = 0
+
+
+@dataclass(frozen=True)
+class WorldReady:
+    stimulator_path: str
+    encoder_path: str
+    pid: int
+    description: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class WorldCall:
+    seq: int
+    method: str
+    args: tuple = ()
+    reply: bool = True
+
+
+@dataclass(frozen=True)
+class WorldReply:
+    seq: int
+    value: Any = None
+    error: str | None = None
+
+
+class World:
+    """The devices and the arm; every public method is a command of the channel."""
+
+    def __init__(self, spec: WorldSpec) -> None:
+        from drivers.base import MonotonicClock
+        from drivers.mock.pty_bridge import PtyBridge
+        from drivers.mock.slcan import SlcanAdapter
+        from fesapp.session.rig import MockArmSettings, mock_devices
+
+        self.spec = spec
+        self.clock = MonotonicClock()
+        self.settings = spec.arm_settings or MockArmSettings()
+        self.parts = mock_devices(spec.patient, self.settings, self.clock, spec.device)
+        self.bridge = PtyBridge(self.parts.emulator)
+        self.adapter = SlcanAdapter(self.parts.channel)
+        self.stimulator_path = self.bridge.start()
+        self.encoder_path = self.adapter.start()
+        self._lock = threading.Lock()  # the arm, the patient and the encoder's angle
+        self._stop = threading.Event()
+        self._ticker: threading.Thread | None = None
+        self.unplugged = False
+
+    # --- commands ---------------------------------------------------------------------------
+    def begin_movement(self, trial: int, rest: bool = False) -> None:
+        """The patient starts trial `trial` from rest (the arm and the encoder at 0)."""
+        with self._lock:
+            patient = self.parts.plant.patient
+            if rest:
+                patient.begin_rest(trial)
+            else:
+                patient.begin_trial(trial)
+            self.parts.plant.offset_rad = 0.0
+            self.parts.encoder_emulator.set_angle(0.0)
+
+    def start_world(self, period_s: float) -> None:
+        """The arm ticks at the control period from now on (once)."""
+        if self._ticker is not None:
+            return
+
+        def run() -> None:
+            nxt = self.clock.now()
+            while not self._stop.is_set():
+                nxt += period_s
+                delay = nxt - self.clock.now()
+                if delay > 0:
+                    self._stop.wait(delay)
+                elif delay < -period_s:  # stalled (machine load): no burst of catch-up ticks
+                    nxt = self.clock.now()
+                with self._lock:
+                    self.parts.arm.tick()
+
+        self._ticker = threading.Thread(target=run, name="mock-world-arm", daemon=True)
+        self._ticker.start()
+
+    def arm_offset(self, offset_rad: float) -> None:
+        """The arm is seen `offset_rad` away from where it is (angle-out-of-range)."""
+        with self._lock:
+            self.parts.plant.offset_rad = float(offset_rad)
+
+    def encoder_dropout(self, seconds: float = DISCONNECT_HOLD_S) -> None:
+        self.parts.encoder_emulator.dropout(seconds)
+
+    def stimulation_error(self) -> None:
+        self.parts.emulator.inject_stimulation_error()
+
+    def unplug_stimulator(self) -> None:
+        """The stimulator's USB cable is pulled: its port hangs up (the pty closes)."""
+        self.parts.emulator.disconnect()
+        self.bridge.stop()
+        self.unplugged = True
+
+    def reset(self) -> None:
+        """Clear the arm's injected offset. An encoder dropout ends by itself; an unplugged
+        port stays unplugged, as in the in-process mock."""
+        with self._lock:
+            self.parts.plant.offset_rad = 0.0
+
+    def received(self, command: int | None = None, since: float = float("-inf")) -> list:
+        """The frames the emulated stimulator received (its record entries)."""
+        return [e for e in self.parts.emulator.received(command) if e.time >= since]
+
+    def stimulating(self) -> bool:
+        return bool(self.parts.emulator.stimulating)
+
+    def figures(self) -> dict[str, Any]:
+        emu = self.parts.emulator
+        return {
+            "latency": repr(getattr(emu, "latency", None)),
+            "overwritten_updates": len(getattr(emu, "overwritten_updates", ())),
+            "wrong_mode_answers": len(emu.answers(-3)) if hasattr(emu, "answers") else None,
+            "watchdog_expiries": getattr(emu, "watchdog_expiries", None),
+        }
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._ticker is not None:
+            self._ticker.join(timeout=1.0)
+        with contextlib.suppress(Exception):
+            self.bridge.stop()
+        with contextlib.suppress(Exception):
+            self.adapter.stop()
+        with contextlib.suppress(Exception):
+            self.parts.encoder_emulator.close()
+        with contextlib.suppress(Exception):
+            self.parts.emulator.shutdown()
+
+    def description(self) -> dict[str, Any]:
+        from fesapp.session.rig import recruitment
+
+        return {
+            "pid": os.getpid(),
+            "scheduling": _scheduling(),
+            "stimulator_pty": self.stimulator_path,
+            "encoder_pty": self.encoder_path,
+            "recruitment": recruitment(self.settings),
+        }
+
+
+COMMANDS = frozenset(
+    {
+        "begin_movement",
+        "start_world",
+        "arm_offset",
+        "encoder_dropout",
+        "stimulation_error",
+        "unplug_stimulator",
+        "reset",
+        "received",
+        "stimulating",
+        "figures",
+    }
+)
+
+
+def _scheduling() -> str:
+    """This process's scheduling class (inherited from the real-time process that started it:
+    a device model that load cannot delay, below the loop's boosted thread)."""
+    try:
+        policy = os.sched_getscheduler(0)
+        prio = os.sched_getparam(0).sched_priority
+    except (AttributeError, OSError):
+        return "unknown"
+    names = {getattr(os, n, None): n for n in ("SCHED_OTHER", "SCHED_FIFO", "SCHED_RR")}
+    name = names.get(policy, str(policy))
+    return f"{name} priority {prio}" if prio else f"{name} (nice {os.getpriority(0, 0)})"
+
+
+def serve(conn: Connection) -> None:
+    spec: WorldSpec = conn.recv()
+    try:
+        world = World(spec)
+    except Exception as exc:
+        conn.send(WorldReply(0, error=f"{type(exc).__name__}: {exc}"))
+        return
+    try:
+        conn.send(
+            WorldReady(world.stimulator_path, world.encoder_path, os.getpid(), world.description())
+        )
+        while True:
+            if spec.parent_pid and os.getppid() != spec.parent_pid:
+                return  # the parent died (we were re-parented)
+            if not conn.poll(PARENT_CHECK_S):
+                continue
+            msg = conn.recv()  # EOFError: the parent is gone
+            if msg is None:
+                return
+            value, error = None, None
+            try:
+                if msg.method not in COMMANDS:
+                    raise ValueError(f"unknown mock-world command {msg.method!r}")
+                value = getattr(world, msg.method)(*msg.args)
+            except Exception as exc:
+                error = f"{type(exc).__name__}: {exc}"
+            if msg.reply:
+                conn.send(WorldReply(msg.seq, value, error))
+    except (EOFError, OSError):
+        return
+    finally:
+        world.close()
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else argv
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the application's to handle
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+    # Many device threads share this interpreter: hand it over quickly, so an answer that is
+    # due is not held back a 5 ms switch interval per thread in its way.
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    conn = Connection(int(argv[0]))
+    try:
+        serve(conn)
+    finally:
+        with contextlib.suppress(OSError):
+            conn.close()
+
+
+if __name__ == "__main__":  # run as the module itself, so its messages pickle under its name
+    from fesapp.session import mock_world
+
+    mock_world.main()

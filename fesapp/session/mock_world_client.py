@@ -1,0 +1,258 @@
+"""The real-time process's side of the mock world (`fesapp.session.mock_world`).
+
+`open_world_rig` starts the world process and opens the REAL drivers on its two ptys: the
+stimulator's serial driver (RehaStim2 or P24) and `CanEncoder` through python-can's slcan
+interface. The rig it returns looks like an in-process mock rig to the code that injects faults
+and reads the wire (`rig.emulator`, `rig.encoder_emulator`, `rig.arm_plant`): those are proxies
+whose calls become commands to the world. Fault injections are sent without waiting for an
+answer (the loop never blocks on the world); everything else waits for its reply.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import os
+import socket
+import subprocess
+import sys
+import threading
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from typing import Any
+
+from drivers.base import MonotonicClock
+from fesapp.session.mock_world import WorldCall, WorldReady, WorldReply, WorldSpec
+from fesapp.session.rig import MockArmSettings, Rig
+
+START_TIMEOUT_S = 60.0  # interpreter start + imports on a loaded machine
+CALL_TIMEOUT_S = 10.0
+
+
+class MockWorldError(RuntimeError):
+    """The mock world refused a command, did not start, or is gone."""
+
+
+class MockWorld:
+    """The world process and its command channel (one caller at a time)."""
+
+    def __init__(self, patient: Any, settings: MockArmSettings, device: str = "rehastim2") -> None:
+        ours, theirs = socket.socketpair()
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "fesapp.session.mock_world", str(theirs.fileno())],
+            pass_fds=(theirs.fileno(),),
+            stdin=subprocess.DEVNULL,
+            env=env,
+        )
+        theirs.close()  # only the world holds its end: our death ends its reads
+        self._conn = Connection(ours.detach())
+        self._lock = threading.Lock()
+        self._seq = itertools.count(1)
+        self._conn.send(WorldSpec(patient, settings, device, os.getpid()))
+        if not self._conn.poll(START_TIMEOUT_S):
+            self.kill()
+            raise MockWorldError("the mock world did not start in time")
+        first = self._conn.recv()
+        if isinstance(first, WorldReply):
+            self.kill()
+            raise MockWorldError(f"the mock world did not start: {first.error}")
+        assert isinstance(first, WorldReady)
+        self.ready: WorldReady = first
+        self.closed = False
+
+    @property
+    def pid(self) -> int:
+        return self.process.pid
+
+    def call(self, method: str, *args: Any, timeout: float = CALL_TIMEOUT_S) -> Any:
+        with self._lock:
+            seq = next(self._seq)
+            try:
+                self._conn.send(WorldCall(seq, method, args))
+                while True:
+                    if not self._conn.poll(timeout):
+                        raise MockWorldError(f"the mock world did not answer {method} in time")
+                    reply = self._conn.recv()
+                    if reply.seq == seq:
+                        break
+            except (OSError, EOFError) as exc:
+                raise MockWorldError(f"the mock world is gone ({exc})") from None
+        if reply.error is not None:
+            raise MockWorldError(f"mock world {method}: {reply.error}")
+        return reply.value
+
+    def send(self, method: str, *args: Any) -> None:
+        """A command without an answer (fault injection inside a sample)."""
+        with self._lock:
+            try:
+                self._conn.send(WorldCall(next(self._seq), method, args, reply=False))
+            except (OSError, EOFError) as exc:
+                raise MockWorldError(f"the mock world is gone ({exc})") from None
+
+    def close(self, timeout: float = 5.0) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        with contextlib.suppress(OSError, EOFError):
+            self._conn.send(None)
+        try:
+            self.process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.kill()
+        self._conn.close()
+
+    def kill(self) -> None:
+        with contextlib.suppress(ProcessLookupError):
+            self.process.kill()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.process.wait(5.0)
+
+
+class EmulatorProxy:
+    """`rig.emulator` of a world rig: the stimulator emulator in the world process."""
+
+    def __init__(self, world: MockWorld, name: str) -> None:
+        self.world, self.name = world, name
+        self._final: list | None = None  # the record, kept when the world closes
+
+    def inject_stimulation_error(self) -> None:
+        self.world.send("stimulation_error")
+
+    def disconnect(self) -> None:
+        self.world.send("unplug_stimulator")
+
+    def received(self, command: int | None = None, since: float = float("-inf")) -> list:
+        if self._final is not None:
+            return [
+                e
+                for e in self._final
+                if e.time >= since and (command is None or e.command == command)
+            ]
+        return self.world.call("received", command, since)
+
+    @property
+    def stimulating(self) -> bool:
+        return bool(self.world.call("stimulating"))
+
+    def figures(self) -> dict[str, Any]:
+        """The emulator's counts for `fesapp bench realtime` (latency, overwritten updates,
+        wrong-mode answers, watchdog expiries)."""
+        return self.world.call("figures")
+
+    def keep_record(self) -> None:
+        """Before the world closes: its record stays readable here (the wire log)."""
+        with contextlib.suppress(MockWorldError):
+            self._final = self.world.call("received", None, float("-inf"))
+
+
+class EncoderProxy:
+    def __init__(self, world: MockWorld) -> None:
+        self.world = world
+
+    def dropout(self, duration_s: float) -> None:
+        self.world.send("encoder_dropout", duration_s)
+
+    def close(self) -> None:
+        """Closed with the world."""
+
+
+class ArmPlantProxy:
+    """`rig.arm_plant`: setting `offset_rad` moves the arm's reported angle in the world."""
+
+    def __init__(self, world: MockWorld) -> None:
+        self.world = world
+        self._offset = 0.0
+
+    @property
+    def offset_rad(self) -> float:
+        return self._offset
+
+    @offset_rad.setter
+    def offset_rad(self, value: float) -> None:
+        self._offset = float(value)
+        self.world.send("arm_offset", self._offset)
+
+
+@dataclass
+class WorldRig(Rig):
+    """A mock rig whose devices run in the mock-world process (real clock only)."""
+
+    world: MockWorld | None = None
+
+    def world_tick(self, now: float, *, move_arm: bool = True) -> None:
+        """The world runs on the real clock by itself."""
+
+    def begin_movement(self, trial: int, rest: bool = False) -> None:
+        assert self.world is not None
+        self.world.call("begin_movement", trial, rest)
+        if isinstance(self.arm_plant, ArmPlantProxy):
+            self.arm_plant._offset = 0.0
+
+    def start_world(self, period_s: float) -> None:
+        assert self.world is not None
+        self.world.call("start_world", period_s)
+
+    def close(self) -> None:
+        errors = []
+        for closer in (self.stimulator.close, self.sensor.close):
+            try:
+                closer()
+            except Exception as exc:  # keep closing the rest; report after
+                errors.append(exc)
+        if isinstance(self.emulator, EmulatorProxy):
+            self.emulator.keep_record()
+        if self.world is not None:
+            self.world.close()
+        if errors:
+            raise errors[0]
+
+
+def open_world_rig(
+    patient: Any, settings: MockArmSettings | None = None, device: str = "rehastim2"
+) -> WorldRig:
+    """Start the mock world and open the real drivers on its ptys. Not yet connected."""
+    from drivers.can_encoder import CanEncoder
+    from fesapp.session.devices import device as stimulator_device
+
+    s = settings or MockArmSettings()
+    clock = MonotonicClock()
+    world = MockWorld(patient, s, device)
+    ready = world.ready
+    try:
+        stimulator = stimulator_device(device).open(ready.stimulator_path, clock)
+    except BaseException:
+        world.close()
+        raise
+    try:
+        sensor = CanEncoder(
+            s.node_id, interface="slcan", channel=ready.encoder_path, clock=clock, threaded=False
+        )
+    except BaseException:
+        with contextlib.suppress(Exception):
+            stimulator.close()
+        world.close()
+        raise
+    return WorldRig(
+        stimulator,
+        sensor,
+        clock,
+        "mock",
+        EmulatorProxy(world, f"world-{world.pid}"),
+        EncoderProxy(world),
+        None,
+        None,
+        ArmPlantProxy(world),
+        device=device,
+        description={
+            "kind": "mock",
+            "device": device,
+            "stimulator": ready.stimulator_path,
+            "can": f"slcan:{ready.encoder_path}",
+            "node_id": s.node_id,
+            "recruitment": ready.description.get("recruitment"),
+            "mock_devices": "own process (mock world)",
+            "mock_world": ready.description,
+        },
+        world=world,
+    )
