@@ -18,7 +18,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "Run a stimulator emulator and expose it as a serial device: a RehaStim2 speaking "
             "ScienceMode2 (prints 'rehastim2: PATH'; open PATH at 460800 8E1) or, with "
             "--device p24, a RehaStim P24 speaking ScienceMode4 mid level (prints 'p24: PATH'; "
-            "3000000 8N2). Runs until Ctrl-C."
+            "3000000 8N2); and a CiA 406 elbow encoder behind an emulated SLCAN USB-CAN adapter "
+            "(prints 'encoder: PATH (slcan)'; python-can interface slcan, channel PATH, node 1, "
+            "500 kbit/s), reporting a virtual arm moved by the emulated stimulator's output. "
+            "Runs until Ctrl-C."
         ),
     )
     parser.add_argument(
@@ -51,8 +54,6 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--protocol-version must be 0-255, got {args.protocol_version}")
     if sys.platform == "win32":
         raise UsageError("--pty needs a POSIX system (pseudo-terminals)")
-    from drivers.mock.pty_bridge import PtyBridge
-
     if args.device == "p24":
         from drivers.mock.p24 import P24Emulator
 
@@ -63,19 +64,20 @@ def run(args: argparse.Namespace) -> int:
 
         emulator = RehaStim2Emulator("pty", protocol_version=args.protocol_version)
         line = "serial 460800 8E1"
-    bridge = PtyBridge(emulator)
+    world = _world(emulator, args.device)
     try:
-        print(f"{args.device}: {bridge.start()}", flush=True)
+        print(f"{args.device}: {world.stimulator_path}", flush=True)
+        print(f"encoder: {world.encoder_path} (slcan)", flush=True)
         print(f"{line}; Ctrl-C to stop", file=sys.stderr, flush=True)
         deadline = None if args.seconds is None else time.monotonic() + args.seconds
         try:
             while deadline is None or time.monotonic() < deadline:
                 time.sleep(0.05 if deadline is None else min(0.05, deadline - time.monotonic()))
+                world.housekeeping()
         except KeyboardInterrupt:
             pass
     finally:
-        bridge.stop()
-        emulator.shutdown()
+        world.close()
     extra = f", pulses delivered {len(emulator.pulses)}" if args.device == "p24" else ""
     print(
         f"{args.device}: received {len(emulator.received())} frames, sent "
@@ -83,3 +85,19 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     return 0
+
+
+def _world(emulator: Any, device: str) -> Any:
+    """The emulated devices with the virtual arm: a patient at rest (no voluntary effort of
+    its own), moved only by what the emulated stimulator delivers, ticked every 10 ms."""
+    from fesapp.control.patient import SimulatedPatient
+    from fesapp.scenarios import builtin
+    from fesapp.session.mock_world import SWITCH_INTERVAL_S, World, WorldSpec
+
+    sc = builtin("paper")
+    patient = SimulatedPatient(sc.patient, sc.config.N, sc.config.Ts, sc.config.kernel)
+    patient.begin_rest(0)
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    world = World(WorldSpec(patient, None, device), emulator)
+    world.start_world(sc.config.Ts)
+    return world

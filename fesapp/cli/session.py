@@ -52,6 +52,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         "`fesapp mock-devices --pty`) driving a virtual arm and emulated encoder; real time",
     )
     p.add_argument(
+        "--can-interface",
+        metavar="NAME",
+        help="with --stimulator: the elbow encoder is a real CANopen node on this python-can "
+        "interface (e.g. slcan for a CANable adapter, socketcan) instead of the emulated one",
+    )
+    p.add_argument(
+        "--can-channel",
+        metavar="CHANNEL",
+        help="the CAN channel of --can-interface (slcan: the adapter's serial port, e.g. "
+        "/dev/ttyACM0 or the encoder pty of `fesapp mock-devices --pty`; socketcan: can0)",
+    )
+    p.add_argument(
         "--device",
         choices=("rehastim2", "p24"),
         default="rehastim2",
@@ -176,6 +188,16 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UsageError(f"--sensor-stale-ms: {exc}") from None
     bench = args.stimulator is not None
+    real_encoder = bool(args.can_interface or args.can_channel)
+    if real_encoder and not (bench and args.can_interface and args.can_channel):
+        raise UsageError("--can-interface and --can-channel go together, with --stimulator PORT")
+    if real_encoder:  # a real encoder: only the faults a real rig can have on purpose
+        bad = [s.kind for s in specs if s.kind not in ("estop", "controller-exception")]
+        if bad:
+            raise UsageError(
+                f"--fault {bad[0]} needs the emulated devices; with a real encoder use "
+                "estop, controller-exception"
+            )
     if bench:
         # the driver's fault log would repeat what the one-line error and the trial lines say
         logging.getLogger("drivers").addHandler(logging.NullHandler())
@@ -195,8 +217,10 @@ def run(args: argparse.Namespace) -> int:
         realtime=args.realtime,
         device=args.device,
         sensor_stale_s=stale_s,
-        hardware="bench" if bench else "mock",
+        hardware="serial" if real_encoder else "bench" if bench else "mock",
         serial_url=args.stimulator,
+        can_interface=args.can_interface or "socketcan",
+        can_channel=args.can_channel or "can0",
     )
     # Faults that can never happen are refused, not silently ignored. Trial indices run to
     # --trials, plus one redo of the voluntary trial per fault that aborts it.
@@ -223,6 +247,11 @@ def run(args: argparse.Namespace) -> int:
         runner.fault_plan = FaultPlan(specs, config.Ts)
     try:
         where = f", {_DEVICE_NAMES[args.device]} at {args.stimulator} with a virtual arm"
+        if real_encoder:
+            where = (
+                f", {_DEVICE_NAMES[args.device]} at {args.stimulator}, encoder on "
+                f"{args.can_interface}:{args.can_channel}"
+            )
         where = where if bench else ""
         print(
             f"session {runner.recorder.session_id}: patient {patient_id}, "
@@ -372,10 +401,12 @@ def _line(s) -> None:
     if s.status == "complete":
         p = s.selected
         role = " (voluntary)" if s.voluntary else ""
+        # against the intended movement: known only when the patient is simulated here
+        intent = "n/a" if s.error_intent is None else f"{s.error_intent:.3f}"
         print(
             f"trial {s.index:>2}: complete{role}  model zeta={p['zeta']:g} omega={p['omega']:g} "
             f"k={p['k']:g} T={p['T']}{' (switch)' if s.update.switched else ''}  "
-            f"|B_q r-y|={s.update.error_reference:.3f}  |B* r-y|={s.error_intent:.3f}  "
+            f"|B_q r-y|={s.update.error_reference:.3f}  |B* r-y|={intent}  "
             f"max pulse {int(s.result.pulse_us.max())} us",
             flush=True,
         )

@@ -18,6 +18,7 @@ parent dies: the channel ends (EOF) or the parent's pid changes.
 from __future__ import annotations
 
 import contextlib
+import gc
 import os
 import signal
 import sys
@@ -27,6 +28,7 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 PARENT_CHECK_S = 0.1
+YOUNG_GC_S = 1.0
 SWITCH_INTERVAL_S = 0.0005
 DISCONNECT_HOLD_S = 0.5  # the injected encoder silence of `sensor-dropout` (faults.py)
 
@@ -65,7 +67,7 @@ class WorldReply:
 class World:
     """The devices and the arm; every public method is a command of the channel."""
 
-    def __init__(self, spec: WorldSpec) -> None:
+    def __init__(self, spec: WorldSpec, emulator: Any = None) -> None:
         from drivers.base import MonotonicClock
         from drivers.mock.pty_bridge import PtyBridge
         from drivers.mock.slcan import SlcanAdapter
@@ -74,7 +76,9 @@ class World:
         self.spec = spec
         self.clock = MonotonicClock()
         self.settings = spec.arm_settings or MockArmSettings()
-        self.parts = mock_devices(spec.patient, self.settings, self.clock, spec.device)
+        self.parts = mock_devices(
+            spec.patient, self.settings, self.clock, spec.device, emulator=emulator
+        )
         self.bridge = PtyBridge(self.parts.emulator)
         self.adapter = SlcanAdapter(self.parts.channel)
         self.stimulator_path = self.bridge.start()
@@ -83,6 +87,21 @@ class World:
         self._stop = threading.Event()
         self._ticker: threading.Thread | None = None
         self.unplugged = False
+        self._gc_at = 0.0
+        # A device answers on time: no full collection of the growing records (measured: 26
+        # and 62 ms stalls, answers late past the driver's 150 ms). What exists now is never
+        # scanned; `housekeeping` collects the young objects and freezes the survivors.
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+
+    def housekeeping(self) -> None:
+        """Every YOUNG_GC_S: collect what was allocated since (short), then freeze it."""
+        now = self.clock.now()
+        if now - self._gc_at >= YOUNG_GC_S:
+            self._gc_at = now
+            gc.collect(1)
+            gc.freeze()
 
     # --- commands ---------------------------------------------------------------------------
     def begin_movement(self, trial: int, rest: bool = False) -> None:
@@ -223,6 +242,7 @@ def serve(conn: Connection) -> None:
         while True:
             if spec.parent_pid and os.getppid() != spec.parent_pid:
                 return  # the parent died (we were re-parented)
+            world.housekeeping()
             if not conn.poll(PARENT_CHECK_S):
                 continue
             msg = conn.recv()  # EOFError: the parent is gone

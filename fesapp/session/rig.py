@@ -187,13 +187,17 @@ def mock_devices(
     clock: Clock,
     device: str = "rehastim2",
     name: str | None = None,
+    emulator: Any = None,
 ) -> MockDevices:
+    """`emulator`: a stimulator emulator made by the caller (else one of `device`, registered
+    under `name` for its mock URL)."""
     from drivers.mock.arm import RecruitmentCurve, VirtualArm
     from drivers.mock.encoder import EncoderEmulator, unique_channel
     from fesapp.session.devices import device as stimulator_device
 
-    name = name or f"rig-{uuid.uuid4().hex[:10]}"
-    emulator: Any = stimulator_device(device).create_emulator(name, clock)
+    name = name or getattr(emulator, "name", None) or f"rig-{uuid.uuid4().hex[:10]}"
+    if emulator is None:
+        emulator = stimulator_device(device).create_emulator(name, clock)
     channel = unique_channel()
     encoder_emu = EncoderEmulator(
         channel, s.node_id, clock=clock, noise_counts=s.encoder_noise_counts
