@@ -55,6 +55,7 @@ class DeviceFault(Exception):
 
 class StimulatorFault(DeviceFault):
     kind = "stimulator"
+    time: float | None = None  # the driver clock when it was detected (set by FaultReporter)
 
 
 class SensorFault(DeviceFault):

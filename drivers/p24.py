@@ -22,6 +22,7 @@ level's rules from the vendor's C library (smpt_ml_client.h):
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 from collections.abc import Sequence
@@ -35,8 +36,8 @@ from drivers.base import (
     MonotonicClock,
     Stimulator,
 )
+from drivers.faults import FaultReporter
 from drivers.p24_faults import (
-    FaultReporter,
     P24Fault,
     StimulationErrorFault,
     StimulatorLinkLost,
@@ -89,7 +90,9 @@ class P24(Stimulator):
         self.background = (
             not isinstance(self.clock, ManualClock) if background is None else background
         )
-        self._reporter = FaultReporter(self.clock, lambda: self.on_fault)
+        self._reporter: FaultReporter[Any] = FaultReporter(
+            self.clock, lambda: self.on_fault, device="P24", logger=log
+        )
         self._link = Link(url, self.clock, self._reporter)
         self._link.on_answer, self._link.on_other = self._on_answer, self._on_other
         self._state = threading.RLock()
@@ -186,7 +189,7 @@ class P24(Stimulator):
         self._link.raise_if_dead()
         if not self._connected or self._closed:
             return -1
-        with self._send_lock:
+        with self._sending():
             with self._state:
                 self._pending, self._running, self.initialised = None, False, False
                 self._sent, self._estopped, self._acked = None, True, None
@@ -198,7 +201,7 @@ class P24(Stimulator):
     ) -> bool:
         """`update` unless `stopped()`, checked under the send lock that `emergency_stop`
         holds while it writes Ml_Stop: no update can follow a stop requested before it."""
-        with self._send_lock:
+        with self._sending():
             if stopped():
                 return False
             self.update(stimulation)
@@ -293,7 +296,7 @@ class P24(Stimulator):
         return sm4.MlUpdate(chans)
 
     def _send_due(self, now: float) -> None:
-        with self._send_lock:
+        with self._sending():
             with self._state:
                 message, stim = self._pending, self._pending_stim
                 if message is None or not self.initialised:
@@ -341,6 +344,10 @@ class P24(Stimulator):
                 return
 
     # ---- commands and answers ----------------------------------------------------------
+    def _sending(self) -> contextlib.AbstractContextManager[None]:
+        """The send lock, taken so that on_fault runs only once it is released."""
+        return self._reporter.holding(self._send_lock)
+
     def _check_usable(self) -> None:
         if self._closed:
             raise StimulatorUsageError("this P24 is closed")

@@ -7,20 +7,12 @@ way whichever stimulator raised it; nothing here imports the RehaStim2 driver.
 
 from __future__ import annotations
 
-import logging
-import threading
-from collections.abc import Callable
-
-from drivers.base import Clock, FaultCallback, LinkLost, StimulatorFault
+from drivers.base import LinkLost, StimulatorFault
 from protocols import sciencemode4 as sm4
-
-log = logging.getLogger("drivers.p24")
 
 
 class P24Fault(StimulatorFault):
     """Base of every P24 fault. `time` is the driver clock when it was detected."""
-
-    time: float | None = None
 
 
 def _command_name(command: int) -> str:
@@ -77,52 +69,3 @@ class StimulatorProtocolError(P24Fault):
 
 class StimulatorUsageError(RuntimeError):
     """A call the driver's state does not allow (not connected, closed): a programming error."""
-
-
-class FaultReporter:
-    """Records faults, passes each to `on_fault` (never while the reporting thread holds the
-    driver's read lock: queued and run after it is released, so a callback may call stop()),
-    and keeps asynchronous ones for the caller's next call (`raise_pending`)."""
-
-    def __init__(self, clock: Clock, callback: Callable[[], FaultCallback | None]) -> None:
-        self._clock, self._callback = clock, callback
-        self._lock = threading.Lock()
-        self._history: list[P24Fault] = []
-        self._pending: list[P24Fault] = []
-        self._unnotified: list[P24Fault] = []
-        self.deferred = threading.local()
-
-    def report(self, fault: P24Fault, pending: bool) -> None:
-        fault.time = self._clock.now()
-        with self._lock:
-            self._history.append(fault)
-            self._unnotified.append(fault)
-            if pending:
-                self._pending.append(fault)
-        log.warning("P24 fault: %s", fault)
-        if not getattr(self.deferred, "on", False):
-            self.notify()
-
-    def raise_pending(self) -> None:
-        with self._lock:
-            if not self._pending:
-                return
-            fault = self._pending[0]
-            self._pending.clear()
-        raise fault.with_traceback(None)
-
-    @property
-    def history(self) -> list[P24Fault]:
-        with self._lock:
-            return list(self._history)
-
-    def notify(self) -> None:
-        with self._lock:
-            faults, self._unnotified = self._unnotified, []
-        callback = self._callback()
-        for fault in faults:
-            if callback is not None:
-                try:
-                    callback(fault)
-                except Exception:
-                    log.exception("on_fault callback raised")

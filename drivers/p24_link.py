@@ -5,8 +5,9 @@ for an answer (`wait`) or the keep-alive step drains them (`pump`). A packet is 
 "sync" (its caller waits for the answer) or "async" (the answer goes to `on_answer` when it
 arrives; `expire` lists those never answered). Unsolicited packets (General_Error) and late
 answers go to `on_other`. The write lock is held for one write only, so Ml_Stop goes out at
-once from any thread; fault callbacks never run while this thread holds the read lock. A port
-error makes the link dead for good (StimulatorLinkLost).
+once from any thread; fault callbacks never run while this thread holds the read or write
+lock (`drivers.faults.FaultReporter.holding`). A port error makes the link dead for good
+(StimulatorLinkLost).
 """
 
 from __future__ import annotations
@@ -20,8 +21,8 @@ from typing import Any
 import serial
 
 from drivers.base import Clock
+from drivers.faults import FaultReporter
 from drivers.p24_faults import (
-    FaultReporter,
     StimulatorLinkLost,
     StimulatorProtocolError,
     StimulatorTimeout,
@@ -89,8 +90,7 @@ class Link:
         if port is None:
             raise StimulatorUsageError("not connected")
         ack = sm4.ACK_FOR[message.COMMAND]
-        error = None
-        with self._write_lock:
+        with self.reporter.holding(self._write_lock):  # on_fault runs after the release
             with self._state:
                 self._pkt = (self._pkt + 1) % sm4.PACKET_MODULO
                 pkt = self._pkt
@@ -104,9 +104,7 @@ class Link:
             try:
                 port.write(sm4.encode_message(pkt, message))
             except PORT_ERRORS as exc:
-                error = exc
-        if error is not None:  # reported outside the write lock: on_fault may call stop()
-            self._lost(error)
+                self._lost(exc)
         return pkt
 
     def wait(self, pkt: int, command: int, timeout: float) -> tuple[int, object]:
@@ -141,8 +139,7 @@ class Link:
         port = self.port
         if port is None or self.dead is not None:
             return False
-        with self._read_lock:
-            self.reporter.deferred.on = True
+        with self.reporter.holding(self._read_lock):  # on_fault runs after the release
             try:
                 n = port.in_waiting
                 data = port.read(n) if n else (port.read(1) if block else b"")
@@ -155,9 +152,6 @@ class Link:
                     with contextlib.suppress(StimulatorLinkLost):
                         self._lost(exc)
                 data = b""
-            finally:
-                self.reporter.deferred.on = False
-        self.reporter.notify()
         return bool(data)
 
     def _dispatch(self, frame: sm4.Frame) -> None:

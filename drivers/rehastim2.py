@@ -34,6 +34,7 @@ simulated session calls `service(now)` every control period.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 from collections import deque
@@ -48,9 +49,9 @@ from drivers.base import (
     MonotonicClock,
     Stimulator,
 )
+from drivers.faults import FaultReporter
 from drivers.rehastim2_answers import WAITED, AnswerChecks
 from drivers.rehastim2_faults import (
-    FaultReporter,
     RehaStim2Fault,
     StimulationErrorFault,
     StimulatorDisarmed,
@@ -117,7 +118,9 @@ class RehaStim2(AnswerChecks, Stimulator):
         self._state = threading.RLock()  # modes, values, counters
         self._send_lock = threading.RLock()  # "armed?" + the write, atomically (e-stop race)
         self._service_lock = threading.RLock()
-        self._reporter = FaultReporter(self.clock, lambda: self.on_fault)
+        self._reporter: FaultReporter[Any] = FaultReporter(
+            self.clock, lambda: self.on_fault, device="RehaStim2", logger=log
+        )
         self._link = Link(url, self.clock, self._reporter)
         self._link.on_frame = self._on_frame
         self._link.on_answer = self._on_answer
@@ -217,7 +220,7 @@ class RehaStim2(AnswerChecks, Stimulator):
         self._reporter.raise_pending()
         if self._init is None:
             raise StimulatorUsageError("arm() before configure()")
-        with self._send_lock:
+        with self._sending():
             if self._planned not in (MODE.INITIALISED, MODE.STARTED):
                 if self._planned != MODE.START:  # unknown after a fault: stop first
                     self._send(sm2.StopChannelListMode())
@@ -245,7 +248,7 @@ class RehaStim2(AnswerChecks, Stimulator):
         now = self.clock.now()
         self._io(now)
         self._reporter.raise_pending()
-        with self._send_lock:
+        with self._sending():
             if not self._armed:
                 raise StimulatorDisarmed(
                     "update refused: stimulation was stopped; re-arm (configure, or arm at the "
@@ -265,7 +268,7 @@ class RehaStim2(AnswerChecks, Stimulator):
         """`update` unless `stopped()`, checked under the send lock, the lock under which
         `emergency_stop` writes its frame and disarms: no update can follow a stop written after
         a stop request (issue 12.1). False if refused (nothing sent)."""
-        with self._send_lock:
+        with self._sending():
             if stopped():
                 return False
             self.update(stimulation)
@@ -292,7 +295,7 @@ class RehaStim2(AnswerChecks, Stimulator):
         self._link.raise_if_dead()
         if not self._connected or self._closed:
             return -1
-        with self._send_lock:
+        with self._sending():
             self._disarm()
             pending = self._stop_in_flight()
             return pending if pending is not None else self._send(sm2.StopChannelListMode())
@@ -304,7 +307,7 @@ class RehaStim2(AnswerChecks, Stimulator):
         if not self._connected or self._closed:
             return
         self._link.raise_if_dead()
-        with self._send_lock:
+        with self._sending():
             self._disarm()
             pkt = self._stop_in_flight()
             if pkt is None:
@@ -312,7 +315,7 @@ class RehaStim2(AnswerChecks, Stimulator):
         try:
             self._await(pkt, CMD.STOP_CHANNEL_LIST_MODE)
         except StimulatorTimeout:
-            with self._send_lock:
+            with self._sending():
                 pkt = self._send(sm2.StopChannelListMode(), WAITED)  # the retry
             self._await(pkt, CMD.STOP_CHANNEL_LIST_MODE)
 
@@ -383,6 +386,10 @@ class RehaStim2(AnswerChecks, Stimulator):
         return dict(self._link.decoder.dropped)
 
     # ---- sending and waiting ---------------------------------------------------------------
+    def _sending(self) -> contextlib.AbstractContextManager[None]:
+        """The send lock, taken so that on_fault runs only once it is released."""
+        return self._reporter.holding(self._send_lock)
+
     def _check_usable(self) -> None:
         if self._closed:
             raise StimulatorUsageError("this RehaStim2 is closed")
@@ -407,7 +414,7 @@ class RehaStim2(AnswerChecks, Stimulator):
 
     def _flush(self, now: float) -> None:
         """Send the newest wanted value if it changed, t1 has passed and a slot is free."""
-        with self._send_lock:
+        with self._sending():
             with self._state:
                 wanted = self._wanted
                 if not self._armed or wanted is None or wanted == self._sent:
@@ -438,7 +445,7 @@ class RehaStim2(AnswerChecks, Stimulator):
 
     def _command(self, message: Any) -> object:
         """Send and wait for the ack (configure's commands)."""
-        with self._send_lock:
+        with self._sending():
             pkt = self._send(message, WAITED)
         return self._await(pkt, int(message.COMMAND))
 
@@ -488,7 +495,7 @@ class RehaStim2(AnswerChecks, Stimulator):
             self._flush(now)
             due = now - self._link.last_tx >= self.keepalive_interval
             if due and len(self._link.in_flight) < self.max_in_flight:
-                with self._send_lock:
+                with self._sending():
                     self._send(sm2.GetStimulationMode())
 
     def _run(self) -> None:

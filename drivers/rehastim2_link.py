@@ -26,8 +26,8 @@ from typing import Any
 import serial
 
 from drivers.base import Clock
+from drivers.faults import FaultReporter
 from drivers.rehastim2_faults import (
-    FaultReporter,
     StimulatorLinkLost,
     StimulatorProtocolError,
     StimulatorUsageError,
