@@ -10,9 +10,11 @@ smpt_definitions_data_types.h):
 - Keep-alive: once running, Ml_Get_Current_Data at least every 2 s, else stimulation stops
   (the emulator then leaves the mid level, like Ml_Stop: `watchdog_expiries` counts it).
 - Execution times: Ml_Init 2 x 40 ms, Ml_Stop 40 ms before their answers (pulses stop at once
-  on Ml_Stop); other answers after `answer_latency_s`. These apply when `timed_answers` (the
-  default on a real clock); with a ManualClock answers are in the buffer when the write
-  returns, unless `timed_answers=True`, then they wait for `poll(now)` to reach their time.
+  on Ml_Stop); other answers after `latency` (default 2 ms fixed; `answer_latency_s` or the
+  URL's query set it; each answer keeps its own time, so a poll may be answered before a slow
+  Ml_Init). These apply when `timed_answers` (the default on a real clock); with a ManualClock
+  answers are in the buffer when the write returns, unless `timed_answers=True`, then they
+  wait for `poll(now)` to reach their time.
 - Per-channel states (Smpt_Ml_Channel_State) and stop_all_channels_on_error from Ml_Init.
 - Bad CRC/length: the request's answer with result 1 (transfer error); unknown or
   device-to-PC command numbers: Unknown_Cmd (result 11, invalid command).
@@ -23,60 +25,40 @@ a device reset loses all state and sends nothing.
 Fault injection: `inject_channel_error(channel, state)` (electrode error, low current, timeout),
 `inject_stimulation_error()` (electrode error on the first active channel: the session's
 `stim-error`), `inject_reset()`, `inject_general_error(result)`, `disconnect()`/`reconnect()`,
-`drop_answers()`, `inject_bytes(raw)`. `pulses` records every pulse delivered.
+`drop_answers()`, `inject_bytes(raw)`. `pulses` records every pulse delivered (the newest
+RECORD_LIMIT); the host side of the wire and the record are `emulator_base.SerialEmulator`'s.
 """
 
 from __future__ import annotations
 
-import threading
-from dataclasses import dataclass
-
-import serial
-
-from drivers.base import Clock, ManualClock, MonotonicClock
+from drivers.base import Clock
+from drivers.mock.emulator_base import (  # noqa: F401  (RecordEntry re-exported)
+    AnswerQueue,
+    ChannelOutput,
+    DeliveredPulse,
+    Latency,
+    PulseRecord,
+    RecordEntry,
+    Registry,
+    SerialEmulator,
+)
 from protocols import sciencemode4 as sm4
 
 KEEPALIVE_TIMEOUT_S = 2.0
 INIT_EXECUTION_S = 0.08
 STOP_EXECUTION_S = 0.04
 LINE_SETTINGS = {"baudrate": 3_000_000, "bytesize": 8, "parity": "N", "stopbits": 2}
-MAX_PULSE_RECORD = 200_000
 UNINITIALISED, INITIALISED, RUNNING = "uninitialised", "initialised", "running"
+Pulse = DeliveredPulse  # one delivered pulse pattern: when, where, phase width, amplitude
 
 
-@dataclass(frozen=True)
-class ChannelOutput:
-    """What one channel is delivering now (the virtual arm reads this)."""
+class P24Emulator(SerialEmulator):
+    SCHEME = "mock-p24"
+    LINE_SETTINGS = LINE_SETTINGS
+    LINE_TEXT = "3000000 8N2"
+    DROP_REASONS = sm4.DROP_REASONS
+    DEFAULT_LATENCY = Latency.fixed(0.002)
 
-    channel: int
-    active: bool
-    pulse_width_us: int
-    current_mA: float
-    mode: int = 0
-
-
-@dataclass(frozen=True)
-class Pulse:
-    """One delivered pulse pattern: when, where, phase width [us] and amplitude [mA]."""
-
-    time: float
-    channel: int
-    pulse_width_us: int
-    current_mA: float
-
-
-@dataclass(frozen=True)
-class RecordEntry:
-    time: float
-    direction: str  # "rx" host -> device, "tx" device -> host, "event"
-    packet_number: int | None
-    command: int | None
-    message: object | None
-    raw: bytes
-    note: str = ""
-
-
-class P24Emulator:
     def __init__(
         self,
         name: str = "p24",
@@ -87,36 +69,29 @@ class P24Emulator:
         sciencemode: tuple[int, int, int] = (4, 0, 5),
         realtime: bool | None = None,
         timed_answers: bool | None = None,
-        answer_latency_s: float = 0.002,
+        answer_latency_s: float | None = None,
+        latency: Latency | None = None,
     ) -> None:
-        self.name = name
-        self.clock: Clock = clock if clock is not None else MonotonicClock()
-        self.realtime = not isinstance(self.clock, ManualClock) if realtime is None else realtime
+        self._init_wire(name, clock, realtime, sm4.StreamDecoder(on_reject=self._on_reject))
         self.timed_answers = self.realtime if timed_answers is None else timed_answers
-        self.answer_latency_s = answer_latency_s
+        if latency is None:  # answer_latency_s: a fixed latency, as before the URL query
+            fixed = answer_latency_s is not None
+            latency = Latency.fixed(answer_latency_s) if fixed else self.DEFAULT_LATENCY
+        self.latency = latency
+        self._rng = latency.sampler()
         self.identity = sm4.GetDeviceIdAck(0, device_id)
         self.version = sm4.GetVersionMainAck(0, firmware, sciencemode)
-        self._cond = threading.Condition(threading.RLock())
-        self._tx = bytearray()
-        self._due: list[tuple[float, bytes, int, int, object]] = []  # answers not yet out
-        self._decoder = sm4.StreamDecoder(on_reject=self._on_reject)
-        self._record: list[RecordEntry] = []
-        self.pulses: list[Pulse] = []
-        self._now = self.clock.now()
+        # answers not yet out: (raw, packet, command, message), each at its own time
+        self._due: AnswerQueue[tuple[bytes, int, int, object]] = AnswerQueue(in_order=False)
+        self._pulses = PulseRecord()
         self.state = UNINITIALISED
         self.stop_all_on_error = True
         self._config: dict[int, sm4.ChannelConfig] = {}
         self._next_pulse: dict[int, float] = {}
         self.channel_state: dict[int, int] = dict.fromkeys(sm4.CHANNELS, sm4.ChannelState.OK)
         self._keepalive_from: float | None = None
-        self._disconnected = self._drop = False
-        self.line_ok = True
         self.watchdog_expiries = 0
-        self._stop_thread = threading.Event()
-        self._thread: threading.Thread | None = None
-        if self.realtime:
-            self._thread = threading.Thread(target=self._run, name=f"p24-{name}", daemon=True)
-            self._thread.start()
+        self._start_thread(self._run, f"p24-{name}")
 
     # ---- time ---------------------------------------------------------------------------
     def _run(self) -> None:
@@ -136,82 +111,18 @@ class P24Emulator:
                 self.watchdog_expiries += 1
                 self._leave_mid_level()
             self._deliver(t)
-            ready = [d for d in self._due if d[0] <= t]
-            if ready:
-                self._due = [d for d in self._due if d[0] > t]
-                for _, raw, pkt, cmd, message in ready:
-                    self._put(raw, pkt, cmd, message)
+            for raw, pkt, cmd, message in self._due.pop_ready(t):
+                self._put(raw, pkt, cmd, message)
 
     def _deliver(self, until: float) -> None:
         for ch, cfg in self._config.items():
             nxt, period = self._next_pulse[ch], cfg.period_ms / 1000
+            point = cfg.points[0]
             while nxt <= until + 1e-12:
-                if len(self.pulses) < MAX_PULSE_RECORD:
-                    self.pulses.append(Pulse(nxt, ch, cfg.points[0].time_us,
-                                             abs(cfg.points[0].current_mA)))  # fmt: skip
+                pulse = DeliveredPulse(nxt, ch, point.time_us, abs(point.current_mA))
+                self._pulses.delivered.append(pulse)
                 nxt += period
             self._next_pulse[ch] = nxt
-
-    def shutdown(self) -> None:
-        self._stop_thread.set()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=1.0)
-        with self._cond:
-            self._cond.notify_all()
-
-    # ---- the host side of the wire ------------------------------------------------------
-    def host_write(self, data: bytes) -> None:
-        with self._cond:
-            self.poll()
-            self._check_connected()
-            if not self.line_ok:
-                self._event(f"{len(data)} bytes garbled by wrong line settings")
-                return
-            for frame in self._decoder.feed(bytes(data)):
-                self._handle(frame)
-
-    def host_read(self, size: int, timeout: float | None = 0.0) -> bytes:
-        with self._cond:
-            self.poll()
-            self._check_connected()
-            if self.realtime and timeout != 0 and len(self._tx) < size:
-                stopped = self._stop_thread.is_set
-                self._cond.wait_for(
-                    lambda: len(self._tx) >= size or self._disconnected or stopped(), timeout
-                )
-                self._check_connected()
-            if not self.line_ok:
-                self._tx.clear()
-            out = bytes(self._tx[:size])
-            del self._tx[:size]
-            return out
-
-    def host_in_waiting(self) -> int:
-        with self._cond:
-            self.poll()
-            self._check_connected()
-            return len(self._tx) if self.line_ok else 0
-
-    def host_reset_input(self) -> None:
-        with self._cond:
-            self._tx.clear()
-
-    def host_open(self) -> None:
-        with self._cond:
-            if self._disconnected:
-                raise serial.SerialException(f"mock-p24://{self.name}: no such device")
-            self._event("port opened")
-
-    def set_line_settings(self, **settings: object) -> None:
-        with self._cond:
-            wrong = {k: v for k, v in settings.items() if LINE_SETTINGS.get(k, v) != v}
-            self.line_ok = not wrong
-            if wrong:
-                self._event(f"line settings differ from 3000000 8N2: {wrong}")
-
-    def _check_connected(self) -> None:
-        if self._disconnected:
-            raise serial.SerialException(f"mock-p24://{self.name}: device disconnected")
 
     # ---- protocol -----------------------------------------------------------------------
     def _handle(self, frame: sm4.Frame) -> None:
@@ -305,11 +216,12 @@ class P24Emulator:
     def _answer(self, pkt: int, message: object, delay: float = 0.0) -> None:
         raw = sm4.encode_message(pkt, message)  # type: ignore[arg-type]
         cmd = message.COMMAND  # type: ignore[attr-defined]
-        if self._drop:
+        if self._drop_answers:
             self._log("tx", pkt, cmd, message, raw, "dropped (drop_answers)")
             return
         if self.timed_answers:
-            self._due.append((self._now + delay + self.answer_latency_s, raw, pkt, cmd, message))
+            due = self._now + delay + self.latency.draw(self._rng)
+            self._due.push(due, (raw, pkt, cmd, message))
         else:
             self._put(raw, pkt, cmd, message)
 
@@ -317,13 +229,6 @@ class P24Emulator:
         self._tx += raw
         self._log("tx", pkt, cmd, message, raw)
         self._cond.notify_all()
-
-    def _log(self, direction: str, pkt: int | None, cmd: int | None, message: object | None,
-             raw: bytes, note: str = "") -> None:  # fmt: skip
-        self._record.append(RecordEntry(self._now, direction, pkt, cmd, message, raw, note))
-
-    def _event(self, note: str) -> None:
-        self._log("event", None, None, None, b"", note)
 
     # ---- fault injection ------------------------------------------------------------------
     def inject_channel_error(
@@ -360,31 +265,13 @@ class P24Emulator:
         with self._cond:
             self._answer(0, sm4.GeneralError(result))
 
-    def disconnect(self) -> None:
-        with self._cond:
-            self._disconnected = True
-            self._event("injected disconnect: port vanished")
-            self._cond.notify_all()
-
-    def reconnect(self) -> None:
-        with self._cond:
-            self._disconnected = False
-            self._tx.clear()
-            self._decoder.reset()
-            self._event("port reappeared")
-
-    def drop_answers(self, enabled: bool = True) -> None:
-        with self._cond:
-            self._drop = enabled
-            self._event(f"drop_answers {'on' if enabled else 'off'}")
-
-    def inject_bytes(self, raw: bytes) -> None:
-        with self._cond:
-            self._tx += raw
-            self._log("tx", None, None, None, bytes(raw), "injected bytes")
-            self._cond.notify_all()
-
     # ---- observation ------------------------------------------------------------------------
+    @property
+    def pulses(self) -> list[DeliveredPulse]:
+        """Every pulse delivered, oldest first (the newest RECORD_LIMIT)."""
+        with self._cond:
+            return list(self._pulses.delivered)
+
     @property
     def stimulating(self) -> bool:
         return bool(self._config)
@@ -401,48 +288,17 @@ class P24Emulator:
                     out[ch] = ChannelOutput(ch, True, p.time_us, abs(p.current_mA))
             return out
 
-    @property
-    def record(self) -> list[RecordEntry]:
-        with self._cond:
-            return list(self._record)
-
-    def received(self, command: int | None = None) -> list[RecordEntry]:
-        return [e for e in self.record if e.direction == "rx" and e.note not in sm4.DROP_REASONS
-                and (command is None or e.command == command)]  # fmt: skip
-
-    def sent(self, command: int | None = None) -> list[RecordEntry]:
-        return [e for e in self.record if e.direction == "tx" and e.command is not None
-                and not e.note and (command is None or e.command == command)]  # fmt: skip
-
-    def events(self) -> list[str]:
-        return [e.note for e in self.record if e.direction == "event"]
-
-
-_registry: dict[str, P24Emulator] = {}
-_registry_lock = threading.Lock()
+registry: Registry[P24Emulator] = Registry(P24Emulator, "a P24 emulator")
 
 
 def create_emulator(name: str, clock: Clock | None = None, **kwargs: object) -> P24Emulator:
     """A new emulator reachable as mock-p24://NAME; ValueError if NAME is taken."""
-    if not name or "/" in name or "?" in name:
-        raise ValueError(f"emulator name {name!r} must be non-empty without '/' or '?'")
-    with _registry_lock:
-        if name in _registry:
-            raise ValueError(f"a P24 emulator named {name!r} exists already")
-        emulator = P24Emulator(name, clock, **kwargs)  # type: ignore[arg-type]
-        _registry[name] = emulator
-        return emulator
+    return registry.create(name, clock, **kwargs)
 
 
 def get_or_create_emulator(name: str) -> P24Emulator:
-    with _registry_lock:
-        if name not in _registry:
-            _registry[name] = P24Emulator(name)
-        return _registry[name]
+    return registry.get_or_create(name)[0]
 
 
 def remove_emulator(name: str) -> None:
-    with _registry_lock:
-        emulator = _registry.pop(name, None)
-    if emulator is not None:
-        emulator.shutdown()
+    registry.remove(name)

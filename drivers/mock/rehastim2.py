@@ -37,22 +37,19 @@ lost), `inject_busy(n)` (-8 busy), `inject_bytes(raw)` (line garbage).
 
 from __future__ import annotations
 
-import threading
-from collections import deque
 from dataclasses import dataclass
 
-import serial
-
-from drivers.base import Clock, ManualClock, MonotonicClock
-from drivers.mock.rehastim2_observe import (  # noqa: F401  (ChannelOutput re-exported)
+from drivers.base import Clock
+from drivers.mock.emulator_base import (  # noqa: F401  (ChannelOutput, RecordEntry re-exported)
+    AnswerQueue,
     ChannelOutput,
-    EmulatorObservation,
-    RecordEntry,
-)
-from drivers.mock.rehastim2_output import (
     Latency,
-    PulseGenerator,
+    RecordEntry,
+    Registry,
+    SerialEmulator,
 )
+from drivers.mock.rehastim2_observe import EmulatorObservation
+from drivers.mock.rehastim2_output import PulseGenerator
 from protocols import sciencemode2 as sm2
 
 WATCHDOG_TIMEOUT_S = 1.2
@@ -62,16 +59,22 @@ LINE_SETTINGS = {"baudrate": 460800, "bytesize": 8, "parity": "E", "stopbits": 1
 
 @dataclass
 class _Job:
-    """An answer due at `due`, and what executing its command does to the output."""
+    """An answer waiting for its time, and what executing its command does to the output."""
 
-    due: float
     pkt: int
     answer: object
     effect: tuple | None = None  # ("start", channels, t1_s, pulses) | ("stop",)
     epoch: int = 0
 
 
-class RehaStim2Emulator(EmulatorObservation):
+class RehaStim2Emulator(EmulatorObservation, SerialEmulator):
+    SCHEME = "mock-rehastim2"
+    LINE_SETTINGS = LINE_SETTINGS
+    LINE_TEXT = "460800 8E1"
+    DROP_REASONS = sm2.DROP_REASONS
+    DISCONNECTED = "device disconnected (read/write failed)"
+    DEFAULT_LATENCY = Latency()
+
     def __init__(
         self,
         name: str = "rehastim2",
@@ -81,43 +84,26 @@ class RehaStim2Emulator(EmulatorObservation):
         realtime: bool | None = None,
         latency: Latency | None = None,
     ) -> None:
-        self.name = name
-        self.clock: Clock = clock if clock is not None else MonotonicClock()
+        self._init_wire(name, clock, realtime, sm2.StreamDecoder(on_reject=self._on_reject))
         self.protocol_version = sm2.Init(protocol_version).version
-        self.realtime = not isinstance(self.clock, ManualClock) if realtime is None else realtime
-        self.latency = latency if latency is not None else Latency()
+        self.latency = latency if latency is not None else self.DEFAULT_LATENCY
         self._rng = self.latency.sampler()
-        self._cond = threading.Condition(threading.RLock())
-        self._tx = bytearray()
-        self._decoder = sm2.StreamDecoder(on_reject=self._on_reject)
-        self._record: list[RecordEntry] = []
-        self._now = self.clock.now()
         self.acknowledged = False
         self.mode = sm2.StimulationMode.START
         self.channels: tuple[int, ...] = ()
         self.main_time_code = 0
         self.group_time_code = sm2.GROUP_TIME_CODE_MIN
-        self._jobs: deque[_Job] = deque()
-        self._last_due = self._now
+        self._jobs: AnswerQueue[_Job] = AnswerQueue(in_order=True, start=self._now)
         self._epoch = 0  # bumped when the device resets: effects of older commands are void
         self._output = PulseGenerator()
         self._init_packets: set[int] = set()  # Init packet numbers not yet acknowledged
         self._last_valid: float | None = None
         self._next_init = self._now
         self._device_pkt = 0
-        self._disconnected = False
-        self._drop_answers = False
         self._busy = 0
-        self.line_ok = True
         self.watchdog_expiries = 0
-        self._stop_thread = threading.Event()
-        self._thread: threading.Thread | None = None
         self.poll(self._now)  # powered on: the first Init goes out at once
-        if self.realtime:
-            self._thread = threading.Thread(
-                target=self._run, name=f"rehastim2-emulator-{name}", daemon=True
-            )
-            self._thread.start()
+        self._start_thread(self._run, f"rehastim2-emulator-{name}")
 
     # ---- time ---------------------------------------------------------------------------
     def _run(self) -> None:
@@ -130,8 +116,8 @@ class RehaStim2Emulator(EmulatorObservation):
 
     def _next_event(self) -> float | None:
         times = []
-        if self._jobs:
-            times.append(self._jobs[0].due)
+        if self._jobs.next_due is not None:
+            times.append(self._jobs.next_due)
         if self._output.next_tick is not None:
             times.append(self._output.next_tick)
         if self.acknowledged and self._last_valid is not None:
@@ -149,8 +135,8 @@ class RehaStim2Emulator(EmulatorObservation):
                 if nxt is None or nxt > now:
                     break
                 self._now = max(self._now, nxt)
-                if self._jobs and self._jobs[0].due == nxt:
-                    self._finish(self._jobs.popleft())
+                if self._jobs.next_due == nxt:
+                    self._finish(self._jobs.pop_next())
                 elif self._output.next_tick == nxt:
                     self._output.tick()
                 else:
@@ -179,71 +165,6 @@ class RehaStim2Emulator(EmulatorObservation):
         self.acknowledged = False
         self._init_packets.clear()
         self._next_init = self._now
-
-    def shutdown(self) -> None:
-        """Stop the real-time poll thread (if any)."""
-        self._stop_thread.set()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=1.0)
-        with self._cond:
-            self._cond.notify_all()
-
-    # ---- the host side of the wire (used by the pyserial port and the pty bridge) -------
-    def host_write(self, data: bytes) -> None:
-        with self._cond:
-            self.poll()
-            self._check_connected()
-            if not self.line_ok:
-                self._event(f"{len(data)} bytes garbled by wrong line settings")
-                return
-            for frame in self._decoder.feed(bytes(data)):
-                self._handle(frame)
-
-    def host_read(self, size: int, timeout: float | None = 0.0) -> bytes:
-        """Up to `size` bytes; in real-time mode waits up to `timeout` s (None = until data)."""
-        with self._cond:
-            self.poll()
-            self._check_connected()
-            if self.realtime and timeout != 0 and len(self._tx) < size:
-                stopped = self._stop_thread.is_set
-                self._cond.wait_for(
-                    lambda: len(self._tx) >= size or self._disconnected or stopped(), timeout
-                )
-                self._check_connected()
-            if not self.line_ok:
-                self._tx.clear()
-            out = bytes(self._tx[:size])
-            del self._tx[:size]
-            return out
-
-    def host_in_waiting(self) -> int:
-        with self._cond:
-            self.poll()
-            self._check_connected()
-            return len(self._tx) if self.line_ok else 0
-
-    def host_reset_input(self) -> None:
-        with self._cond:
-            self._tx.clear()
-
-    def host_open(self) -> None:
-        with self._cond:
-            if self._disconnected:
-                raise serial.SerialException(f"mock-rehastim2://{self.name}: no such device")
-            self._event("port opened")
-
-    def set_line_settings(self, **settings: object) -> None:
-        with self._cond:
-            wrong = {k: v for k, v in settings.items() if LINE_SETTINGS.get(k, v) != v}
-            self.line_ok = not wrong
-            if wrong:
-                self._event(f"line settings differ from 460800 8E1: {wrong}")
-
-    def _check_connected(self) -> None:
-        if self._disconnected:
-            raise serial.SerialException(
-                f"mock-rehastim2://{self.name}: device disconnected (read/write failed)"
-            )
 
     # ---- protocol -----------------------------------------------------------------------
     def _handle(self, frame: sm2.Frame) -> None:
@@ -351,9 +272,8 @@ class RehaStim2Emulator(EmulatorObservation):
 
     def _answer(self, pkt: int, message: object, effect: tuple | None = None) -> None:
         """Queue an answer after this answer's latency, never before an earlier answer."""
-        due = max(self._now + self.latency.draw(self._rng), self._last_due)
-        self._last_due = due
-        self._jobs.append(_Job(due, pkt, message, effect, self._epoch))
+        due = self._jobs.push(self._now + self.latency.draw(self._rng),
+                              _Job(pkt, message, effect, self._epoch))  # fmt: skip
         if due <= self._now:
             self.poll(self._now)
         else:
@@ -374,53 +294,26 @@ class RehaStim2Emulator(EmulatorObservation):
         self._log("tx", pkt, cmd, message, raw)
         self._cond.notify_all()
 
-    def _log(self, direction: str, pkt: int | None, cmd: int | None, message: object | None,
-             raw: bytes, note: str = "") -> None:  # fmt: skip
-        self._record.append(RecordEntry(self._now, direction, pkt, cmd, message, raw, note))
-
-    def _event(self, note: str) -> None:
-        self._log("event", None, None, None, b"", note)
-
-
-_registry: dict[str, RehaStim2Emulator] = {}
-_registry_lock = threading.Lock()
+registry: Registry[RehaStim2Emulator] = Registry(RehaStim2Emulator, "an emulator")
 
 
 def create_emulator(name: str, clock: Clock | None = None, **kwargs: object) -> RehaStim2Emulator:
     """A new emulator reachable as mock-rehastim2://NAME; ValueError if NAME is taken."""
-    if not name or "/" in name or "?" in name:
-        raise ValueError(f"emulator name {name!r} must be non-empty without '/' or '?'")
-    with _registry_lock:
-        if name in _registry:
-            raise ValueError(f"an emulator named {name!r} exists already")
-        emulator = RehaStim2Emulator(name, clock, **kwargs)  # type: ignore[arg-type]
-        _registry[name] = emulator
-        return emulator
+    return registry.create(name, clock, **kwargs)
 
 
 def get_emulator(name: str) -> RehaStim2Emulator:
-    with _registry_lock:
-        try:
-            return _registry[name]
-        except KeyError:
-            raise LookupError(f"no emulator named {name!r} (have {sorted(_registry)})") from None
+    return registry.get(name)
 
 
 def get_or_create_emulator(name: str) -> RehaStim2Emulator:
     """The emulator NAME; created with a real-time clock if it does not exist yet."""
-    with _registry_lock:
-        if name not in _registry:
-            _registry[name] = RehaStim2Emulator(name)
-        return _registry[name]
+    return registry.get_or_create(name)[0]
 
 
 def remove_emulator(name: str) -> None:
-    with _registry_lock:
-        emulator = _registry.pop(name, None)
-    if emulator is not None:
-        emulator.shutdown()
+    registry.remove(name)
 
 
 def emulator_names() -> list[str]:
-    with _registry_lock:
-        return sorted(_registry)
+    return registry.names()

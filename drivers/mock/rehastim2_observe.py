@@ -1,42 +1,19 @@
 """The RehaStim2 emulator's fault injection and observation (a mixin of
-`drivers.mock.rehastim2.RehaStim2Emulator`, split out for size; it uses the emulator's state)."""
+`drivers.mock.rehastim2.RehaStim2Emulator`, split out for size; it uses the emulator's state).
+ChannelOutput and RecordEntry are the shared ones of `drivers.mock.emulator_base`."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
-from drivers.mock.rehastim2_output import DeliveredPulse, OverwrittenUpdate
+from drivers.mock.emulator_base import ChannelOutput, DeliveredPulse, RecordEntry
+from drivers.mock.rehastim2_output import OverwrittenUpdate
 from protocols import sciencemode2 as sm2
 
 
-@dataclass(frozen=True)
-class ChannelOutput:
-    """What one channel is delivering right now."""
-
-    channel: int
-    active: bool
-    pulse_width_us: int
-    current_mA: int
-    mode: int = 0
-
-
-@dataclass(frozen=True)
-class RecordEntry:
-    """One line of the emulator's record. direction: "rx" = host -> device, "tx" = device ->
-    host, "event" = a state change or injected fault (then only `note` is meaningful)."""
-
-    time: float
-    direction: str
-    packet_number: int | None
-    command: int | None
-    message: object | None
-    raw: bytes
-    note: str = ""
-
-
 class EmulatorObservation:
-    """Fault injection (`inject_*`, `disconnect`, `drop_answers`) and the record (mixin)."""
+    """The RehaStim2's own fault injection and what its channels deliver (mixin; the wire's
+    faults and the record are `drivers.mock.emulator_base.SerialEmulator`'s)."""
 
     _cond: Any
     _output: Any
@@ -53,38 +30,11 @@ class EmulatorObservation:
             self._reset_to_start("stimulation error")
             self._send_unsolicited(message)  # at once: an information packet, not an answer
 
-    def disconnect(self) -> None:
-        """The port vanishes (USB pulled): host reads/writes raise SerialException."""
-        with self._cond:
-            self._disconnected = True
-            self._event("injected disconnect: port vanished")
-            self._cond.notify_all()
-
-    def reconnect(self) -> None:
-        with self._cond:
-            self._disconnected = False
-            self._tx.clear()
-            self._decoder.reset()
-            self._event("port reappeared")
-
-    def drop_answers(self, enabled: bool = True) -> None:
-        """While enabled, everything the device sends is lost (it still executes commands)."""
-        with self._cond:
-            self._drop_answers = enabled
-            self._event(f"drop_answers {'on' if enabled else 'off'}")
-
     def inject_busy(self, count: int = 1) -> None:
         """Answer the next `count` stimulation commands (not stop) with -8 busy."""
         with self._cond:
             self._busy = int(count)
             self._event(f"injected busy for {count} command(s)")
-
-    def inject_bytes(self, raw: bytes) -> None:
-        """Put raw bytes (garbage, partial frames) on the line towards the host."""
-        with self._cond:
-            self._tx += raw
-            self._log("tx", None, None, None, bytes(raw), "injected bytes")
-            self._cond.notify_all()
 
     # ---- observation ------------------------------------------------------------------------
     @property
@@ -132,28 +82,3 @@ class EmulatorObservation:
             if e.command in sm2.COMMAND_FOR_ACK
             if result is None or getattr(e.message, "result", None) == result
         ]
-
-    @property
-    def record(self) -> list[RecordEntry]:
-        with self._cond:
-            return list(self._record)
-
-    def received(self, command: int | None = None) -> list[RecordEntry]:
-        """Frames received with a good CRC (optionally only those of one command)."""
-        return [
-            e
-            for e in self.record
-            if e.direction == "rx" and e.note not in sm2.DROP_REASONS
-            if command is None or e.command == command
-        ]
-
-    def sent(self, command: int | None = None) -> list[RecordEntry]:
-        return [
-            e
-            for e in self.record
-            if e.direction == "tx" and e.command is not None and not e.note
-            if command is None or e.command == command
-        ]
-
-    def events(self) -> list[str]:
-        return [e.note for e in self.record if e.direction == "event"]

@@ -2,8 +2,9 @@
 
 Vendor figures (ScienceMode2 v1.24 section 2.3, Table 7; the vendor README): the device answers a
 command within MaxResponseTime = 100 ms, on average in under 20 ms, and executes stimulation
-commands with a latency of 10-24 ms. `Latency` draws one delay per answer from that: uniform in
-10-24 ms, and with a small probability (the tail) uniform in 24-100 ms. Answers leave in the
+commands with a latency of 10-24 ms. `Latency` (drivers.mock.emulator_base) draws one delay per
+answer from that: uniform in 10-24 ms, and with a small probability (the tail) uniform in
+24-100 ms. Answers leave in the
 order their commands arrived (a later answer never overtakes an earlier one).
 
 Section 1.3: the continuous channel list is processed every main interval t1, and an update sent
@@ -15,58 +16,15 @@ any tick used them are recorded as overwritten.
 
 from __future__ import annotations
 
-import random
-from collections import deque
 from dataclasses import dataclass
 
+from drivers.mock.emulator_base import (  # noqa: F401  (Latency, RECORD_LIMIT re-exported)
+    RECORD_LIMIT,
+    DeliveredPulse,
+    Latency,
+    PulseRecord,
+)
 from protocols import sciencemode2 as sm2
-
-RECORD_LIMIT = 200_000  # delivered pulses kept (about 2 h at 25 Hz)
-
-
-@dataclass(frozen=True)
-class Latency:
-    """Answer latency [s] drawn per answer. `Latency.none()` answers at once."""
-
-    typical_min_s: float = 0.010
-    typical_max_s: float = 0.024
-    tail_probability: float = 0.01
-    max_s: float = 0.100
-    seed: int | None = 0
-
-    def __post_init__(self) -> None:
-        if not 0 <= self.typical_min_s <= self.typical_max_s <= self.max_s:
-            raise ValueError(f"need 0 <= typical min <= typical max <= max, got {self}")
-        if not 0 <= self.tail_probability <= 1:
-            raise ValueError(f"tail_probability must be in [0, 1], got {self.tail_probability}")
-
-    @classmethod
-    def none(cls) -> Latency:
-        return cls(0.0, 0.0, 0.0, 0.0)
-
-    @classmethod
-    def fixed(cls, seconds: float) -> Latency:
-        return cls(seconds, seconds, 0.0, seconds)
-
-    def sampler(self) -> random.Random:
-        return random.Random(self.seed)
-
-    def draw(self, rng: random.Random) -> float:
-        if self.tail_probability and rng.random() < self.tail_probability:
-            return rng.uniform(self.typical_max_s, self.max_s)
-        return rng.uniform(self.typical_min_s, self.typical_max_s)
-
-
-@dataclass(frozen=True)
-class DeliveredPulse:
-    """One pulse (or pulse group) the device really generated on one channel at `time`."""
-
-    time: float
-    channel: int
-    pulse_width_us: int
-    current_mA: int
-    mode: int
-    packet_number: int  # the StartChannelListMode whose parameters it used
 
 
 @dataclass(frozen=True)
@@ -90,8 +48,9 @@ class PulseGenerator:
         self._params: tuple[int, dict[int, sm2.ChannelPulse]] | None = None  # pkt, pulses
         self._used = True  # the current parameters were delivered at least once
         self.in_force: dict[int, sm2.ChannelPulse] = {}  # as of the last tick
-        self.delivered: deque[DeliveredPulse] = deque(maxlen=RECORD_LIMIT)
-        self.overwritten: list[OverwrittenUpdate] = []
+        self.record = PulseRecord()
+        self.delivered = self.record.delivered
+        self.overwritten: list[OverwrittenUpdate] = self.record.overwritten
 
     def apply(self, now: float, pkt: int, channels: tuple[int, ...], t1_s: float,
               pulses: tuple[sm2.ChannelPulse, ...]) -> None:  # fmt: skip
