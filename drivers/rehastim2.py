@@ -15,8 +15,9 @@ Follows the vendor's "ScienceMode2 - Description and Protocol" v1.24 (../shared/
 - Latency (2.3: answers within 100 ms, on average < 20 ms): `update()` never waits. Commands
   are pipelined, answers matched by packet number, at most `max_in_flight` unanswered, and each
   must be answered within `answer_timeout` (0.15 s: the 100 ms maximum plus margin) or it is a
-  StimulatorTimeout. `delivered()` is the stimulation the device has acknowledged (in force from
-  its next pulse), which is what the learning and a virtual arm must use.
+  StimulatorTimeout. `delivered()` is the stimulation the device has acknowledged (used from
+  its next t1 tick unless overwritten within that window, which the driver cannot see; see
+  its docstring), which is what the learning and a virtual arm must use.
 - Defence in depth: after `stop()` / `emergency_stop()` the driver refuses `update()`
   (StimulatorDisarmed) until `configure()` or `arm()`; the check and the stop frame's write are
   under one lock, so no update can follow a stop frame on the wire.
@@ -273,8 +274,21 @@ class RehaStim2(Sending, AnswerChecks, Stimulator):
         return True
 
     def delivered(self) -> list[ChannelStimulation] | None:
-        """The stimulation the device has acknowledged, in force from its next pulse: zeros
-        before the first update and after a stop. None before configure()."""
+        """The parameters of the newest StartChannelListMode the device acknowledged: zeros
+        before the first update and after a stop; None before configure().
+
+        What that means, and what it cannot mean (vendor 1.3, 4.2): the ack's result 0 says
+        the device "sent new parameters to stimulation units"; every t1 tick from then on
+        uses them until the next update is acknowledged. It does not say a pulse used them.
+        The ack carries no tick or pulse count and no command reports the t1 phase, so the
+        driver cannot tell whether an update was overwritten: two updates sent t1 apart can
+        still execute less than t1 apart (10-24 ms execution latency, up to 100 ms), and
+        then the first may fall in the same t1 window as the second and never be delivered.
+        For the samples between its ack and the next one, delivered() then reports a value
+        no pulse had (the last pulse had the update before it). The error is confined to one
+        t1 window and to values the loop asked for in that window; an update that is not
+        replaced within t1 of its execution is delivered at the next tick. The emulator's
+        `overwritten_updates` shows how often it happens (tests/drivers/test_delivered.py)."""
         with self._state:
             if not self.channels:
                 return None
