@@ -22,7 +22,6 @@ level's rules from the vendor's C library (smpt_ml_client.h):
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import threading
 from collections.abc import Sequence
@@ -32,11 +31,7 @@ from drivers.base import (
     ChannelStimulation,
     Clock,
     FaultCallback,
-    ManualClock,
-    MonotonicClock,
-    Stimulator,
 )
-from drivers.faults import FaultReporter
 from drivers.p24_answers import P24Answers
 from drivers.p24_faults import (
     P24Fault,
@@ -49,6 +44,7 @@ from drivers.p24_faults import (
     StimulatorUsageError,
 )
 from drivers.p24_link import SERIAL_SETTINGS, Link
+from drivers.serial_stimulator import SerialStimulator
 from protocols import sciencemode4 as sm4
 
 log = logging.getLogger(__name__)
@@ -60,7 +56,13 @@ __all__ = ["P24", "SERIAL_SETTINGS", "StimulationErrorFault", "StimulatorLinkLos
            "StimulatorUsageError"]  # fmt: skip
 
 
-class P24(P24Answers, Stimulator):
+class P24(P24Answers, SerialStimulator):
+    DEVICE = "P24"
+    FAULT = P24Fault
+    PROTOCOL_ERROR = StimulatorProtocolError
+    USAGE_ERROR = StimulatorUsageError
+    SERVICE_PERIOD_S = SERVICE_PERIOD_S
+
     def __init__(
         self,
         url: str,
@@ -75,21 +77,11 @@ class P24(P24Answers, Stimulator):
             raise ValueError(f"poll_interval must be in (0, 0.5] s, got {poll_interval}")
         if not 0 < answer_timeout <= 1.0:
             raise ValueError(f"answer_timeout must be in (0, 1] s, got {answer_timeout}")
-        self.url, self.on_fault = url, on_fault
-        self.clock: Clock = clock if clock is not None else MonotonicClock()
+        self._init_serial(url, clock, on_fault, background, log)
         self.answer_timeout, self.poll_interval = answer_timeout, poll_interval
-        self.background = (
-            not isinstance(self.clock, ManualClock) if background is None else background
-        )
-        self._reporter: FaultReporter[Any] = FaultReporter(
-            self.clock, lambda: self.on_fault, device="P24", logger=log
-        )
         self._link = Link(url, self.clock, self._reporter)
         self._link.on_answer, self._link.on_other = self._on_answer, self._on_other
         self._state = threading.RLock()
-        self._connected = self._closed = False
-        self._thread: threading.Thread | None = None
-        self._thread_stop = threading.Event()
         self.device_id: str | None = None
         self.firmware: str | None = None
         self.sciencemode_version: str | None = None
@@ -105,8 +97,6 @@ class P24(P24Answers, Stimulator):
         self._pending_stim: tuple[ChannelStimulation, ...] | None = None
         self._stim_by_pkt: dict[int, tuple[ChannelStimulation, ...]] = {}
         self._acked: tuple[ChannelStimulation, ...] | None = None
-        # "stopped?" + the write, atomically: an emergency stop is never followed by an update
-        self._send_lock = threading.RLock()
         self._last_poll = -1e9
         self._reported: dict[int, int] = {}  # channel -> state already reported
         self._epoch = 0  # bumped by every command that changes what the device does
@@ -132,9 +122,7 @@ class P24(P24Answers, Stimulator):
         self.device_id, self.firmware = ident.device_id, version.firmware_text
         self.sciencemode_version = ".".join(str(v) for v in version.sciencemode)
         self._connected = True
-        if self.background:
-            self._thread = threading.Thread(target=self._run, name="p24-keepalive", daemon=True)
-            self._thread.start()
+        self._start_keepalive("p24-keepalive")
 
     def configure(self, channels: Sequence[int], frequency_hz: float) -> None:
         """Ml_Init for `channels` (1-8) at `frequency_hz` (the period on the 0.5 ms grid)."""
@@ -187,17 +175,6 @@ class P24(P24Answers, Stimulator):
                 self._epoch += 1
             return self._link.send(sm4.MlStop(), sync=False)
 
-    def update_unless(
-        self, stimulation: Sequence[ChannelStimulation], stopped: Any
-    ) -> bool:
-        """`update` unless `stopped()`, checked under the send lock that `emergency_stop`
-        holds while it writes Ml_Stop: no update can follow a stop requested before it."""
-        with self._sending():
-            if stopped():
-                return False
-            self.update(stimulation)
-        return True
-
     def delivered(self) -> list[ChannelStimulation] | None:
         """The stimulation the device acknowledged (an Ml_Update answered OK), in force from its
         next pulse; zeros before the first and after a stop. None before configure()."""
@@ -223,45 +200,12 @@ class P24(P24Answers, Stimulator):
             self._sent = message if isinstance(message, sm4.MlUpdate) else None
             self._sent_at = self.clock.now()
 
-    def service(self, now: float | None = None) -> None:
-        """Read answers, send a due update and the keep-alive poll; raise a pending fault.
-        Call every control period when background=False (simulated time)."""
-        if not self._connected:
-            raise StimulatorUsageError("service() before connect()")
-        self._link.raise_if_dead()
-        self._service(self.clock.now() if now is None else now)
-        self._reporter.raise_pending()
-
-    def close(self) -> None:
-        """Stop stimulation if the link allows (Ml_Stop), end the thread, close the port."""
-        if self._closed:
-            return
-        self._thread_stop.set()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=1.0)
-        if self._connected and self._link.dead is None:
-            try:
-                self._transact(sm4.MlStop(), self.answer_timeout)
-            except P24Fault as exc:
-                log.warning("Ml_Stop during close failed: %s", exc)
-        self._closed = True
-        self._link.close()
-
-    @property
-    def faults(self) -> list[P24Fault]:
-        return self._reporter.history
-
-    @property
-    def is_connected(self) -> bool:
-        return self._connected and not self._closed and self._link.dead is None
+    def _stop_for_close(self) -> None:
+        self._transact(sm4.MlStop(), self.answer_timeout)  # high voltage off
 
     @property
     def frequency_hz(self) -> float | None:
         return None if self.period_ms is None else 1000.0 / self.period_ms
-
-    @property
-    def dropped_frames(self) -> dict[str, int]:
-        return dict(self._link.decoder.dropped)
 
     # ---- messages -------------------------------------------------------------------------
     def _message(self, stimulation: Sequence[ChannelStimulation]) -> sm4.MlUpdate:
@@ -323,29 +267,7 @@ class P24(P24Answers, Stimulator):
             with self._state:
                 self._poll_epoch[pkt] = epoch
 
-    def _run(self) -> None:
-        while not self._thread_stop.wait(SERVICE_PERIOD_S):
-            try:
-                self._service(self.clock.now())
-            except P24Fault:
-                pass  # reported through on_fault and raised on the caller's next call
-            except Exception as exc:  # never lose an error in this thread
-                self._report(StimulatorProtocolError(f"keep-alive thread failed: {exc!r}"))
-            if self._link.dead is not None:
-                return
-
     # ---- commands and answers ----------------------------------------------------------
-    def _sending(self) -> contextlib.AbstractContextManager[None]:
-        """The send lock, taken so that on_fault runs only once it is released."""
-        return self._reporter.holding(self._send_lock)
-
-    def _check_usable(self) -> None:
-        if self._closed:
-            raise StimulatorUsageError("this P24 is closed")
-        self._link.raise_if_dead()
-        if not self._connected:
-            raise StimulatorUsageError("not connected: call connect() first")
-
     def _transact(self, message: Any, timeout: float, connecting: bool = False) -> object:
         """Send and wait for the answer; typed faults for a refusal or an unknown command."""
         if not connecting:

@@ -38,18 +38,13 @@ from __future__ import annotations
 import logging
 import threading
 from collections import deque
-from collections.abc import Callable, Sequence
-from typing import Any
+from collections.abc import Sequence
 
 from drivers.base import (
     ChannelStimulation,
     Clock,
     FaultCallback,
-    ManualClock,
-    MonotonicClock,
-    Stimulator,
 )
-from drivers.faults import FaultReporter
 from drivers.rehastim2_answers import WAITED, AnswerChecks
 from drivers.rehastim2_faults import (
     RehaStim2Fault,
@@ -64,6 +59,7 @@ from drivers.rehastim2_faults import (
 )
 from drivers.rehastim2_link import SERIAL_SETTINGS, Link
 from drivers.rehastim2_sending import Sending
+from drivers.serial_stimulator import SerialStimulator
 from protocols import sciencemode2 as sm2
 
 log = logging.getLogger(__name__)
@@ -85,7 +81,13 @@ __all__ = [  # the faults are re-exported so callers need one import
 ]
 
 
-class RehaStim2(Sending, AnswerChecks, Stimulator):
+class RehaStim2(Sending, AnswerChecks, SerialStimulator):
+    DEVICE = "RehaStim2"
+    FAULT = RehaStim2Fault
+    PROTOCOL_ERROR = StimulatorProtocolError
+    USAGE_ERROR = StimulatorUsageError
+    SERVICE_PERIOD_S = 0.02  # background keep-alive thread
+
     def __init__(
         self,
         url: str,
@@ -104,30 +106,17 @@ class RehaStim2(Sending, AnswerChecks, Stimulator):
             raise ValueError(f"answer_timeout must be in (0, 1] s, got {answer_timeout}")
         if not 1 <= max_in_flight <= 16:
             raise ValueError(f"max_in_flight must be in 1..16, got {max_in_flight}")
-        self.url = url
-        self.clock: Clock = clock if clock is not None else MonotonicClock()
-        self.on_fault = on_fault
+        self._init_serial(url, clock, on_fault, background, log)
         self.answer_timeout = answer_timeout
         self.keepalive_interval = keepalive_interval
         self.max_in_flight = max_in_flight
-        self.background = (
-            not isinstance(self.clock, ManualClock) if background is None else background
-        )
         self.supported_versions = tuple(supported_versions)
         self._state = threading.RLock()  # modes, values, counters
-        self._send_lock = threading.RLock()  # "armed?" + the write, atomically (e-stop race)
         self._service_lock = threading.RLock()
-        self._reporter: FaultReporter[Any] = FaultReporter(
-            self.clock, lambda: self.on_fault, device="RehaStim2", logger=log
-        )
         self._link = Link(url, self.clock, self._reporter)
         self._link.on_frame = self._on_frame
         self._link.on_answer = self._on_answer
         self._handshaking = False
-        self._connected = False
-        self._closed = False
-        self._thread: threading.Thread | None = None
-        self._thread_stop = threading.Event()
         self._mode: int | None = None  # the device's mode as of the last answer (Figure 4)
         self._planned: int | None = None  # its mode once everything in flight is accepted
         self._armed = False
@@ -176,11 +165,7 @@ class RehaStim2(Sending, AnswerChecks, Stimulator):
             self._handshaking = False
         self._connected = True
         self._mode = self._planned = MODE.START
-        if self.background:
-            self._thread = threading.Thread(
-                target=self._run, name="rehastim2-keepalive", daemon=True
-            )
-            self._thread.start()
+        self._start_keepalive("rehastim2-keepalive")
 
     def configure(
         self,
@@ -261,18 +246,6 @@ class RehaStim2(Sending, AnswerChecks, Stimulator):
         self._io(now)  # an answer already there (no waiting) is checked now
         self._reporter.raise_pending()
 
-    def update_unless(
-        self, stimulation: Sequence[ChannelStimulation], stopped: Callable[[], bool]
-    ) -> bool:
-        """`update` unless `stopped()`, checked under the send lock, the lock under which
-        `emergency_stop` writes its frame and disarms: no update can follow a stop written after
-        a stop request (issue 12.1). False if refused (nothing sent)."""
-        with self._sending():
-            if stopped():
-                return False
-            self.update(stimulation)
-        return True
-
     def delivered(self) -> list[ChannelStimulation] | None:
         """The parameters of the newest StartChannelListMode the device acknowledged: zeros
         before the first update and after a stop; None before configure().
@@ -331,48 +304,14 @@ class RehaStim2(Sending, AnswerChecks, Stimulator):
                 pkt = self._send(sm2.StopChannelListMode(), WAITED)  # the retry
             self._await(pkt, CMD.STOP_CHANNEL_LIST_MODE)
 
-    def service(self, now: float | None = None) -> None:
-        """Keep-alive step: read answers, check timeouts, send a paced update that waited, send
-        a keep-alive when due. Raises a pending fault. Call every control period when
-        background=False."""
-        if not self._connected:
-            raise StimulatorUsageError("service() before connect()")
-        self._link.raise_if_dead()
-        self._service(self.clock.now() if now is None else now)
-        self._reporter.raise_pending()
-
-    def close(self) -> None:
-        """Stop stimulation if the link allows, end the keep-alive thread, close the port."""
-        if self._closed:
-            return
-        self._thread_stop.set()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=1.0)
-        if self._connected and self._link.dead is None:
-            try:
-                self.stop()
-            except RehaStim2Fault as exc:  # already reported through on_fault
-                log.warning("stop during close failed: %s", exc)
-        self._closed = True
-        self._link.close()
-
-    def __enter__(self) -> RehaStim2:
-        self.connect()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def _stop_for_close(self) -> None:
+        self.stop()
 
     @property
     def frequency_hz(self) -> float | None:
         return (
             sm2.frequency_for_main_time_code(self.main_time_code) if self.main_time_code else None
         )
-
-    @property
-    def faults(self) -> list[RehaStim2Fault]:
-        """Every fault reported so far, oldest first."""
-        return self._reporter.history
 
     @property
     def expected_mode(self) -> int | None:
@@ -388,11 +327,3 @@ class RehaStim2(Sending, AnswerChecks, Stimulator):
     def outstanding(self) -> int:
         """Commands on the wire without an answer yet."""
         return len(self._link.in_flight)
-
-    @property
-    def is_connected(self) -> bool:
-        return self._connected and not self._closed and self._link.dead is None
-
-    @property
-    def dropped_frames(self) -> dict[str, int]:
-        return dict(self._link.decoder.dropped)

@@ -2,13 +2,12 @@
 update, blocking commands that wait on the driver's clock, and the keep-alive step.
 
 A mixin of `drivers.rehastim2.RehaStim2` (split out for size); it uses the driver's state. The
-send lock is taken through the fault reporter, so on_fault runs only after its release.
+send lock is taken through the fault reporter (`_sending`, drivers.serial_stimulator), so
+on_fault runs only after its release.
 """
 
 from __future__ import annotations
 
-import contextlib
-import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -16,13 +15,10 @@ from drivers.base import ManualClock
 from drivers.rehastim2_answers import WAITED
 from drivers.rehastim2_faults import (
     RehaStim2Fault,
-    StimulatorProtocolError,
     StimulatorTimeout,
-    StimulatorUsageError,
 )
 from protocols import sciencemode2 as sm2
 
-SERVICE_PERIOD_S = 0.02  # background keep-alive thread
 MANUAL_WAIT_STEP_S = 0.001  # simulated time let pass per step of a blocking wait
 MODE = sm2.StimulationMode
 CMD = sm2.Command
@@ -36,21 +32,10 @@ class Sending:
     _service_lock: Any
     _reporter: Any
     _link: Any
-    _thread_stop: threading.Event
+    _sending: Callable[[], Any]  # drivers.serial_stimulator.SerialStimulator
     clock: Any
 
     # ---- sending and waiting ---------------------------------------------------------------
-    def _sending(self) -> contextlib.AbstractContextManager[None]:
-        """The send lock, taken so that on_fault runs only once it is released."""
-        return self._reporter.holding(self._send_lock)
-
-    def _check_usable(self) -> None:
-        if self._closed:
-            raise StimulatorUsageError("this RehaStim2 is closed")
-        self._link.raise_if_dead()
-        if not self._connected:
-            raise StimulatorUsageError("not connected: call connect() first")
-
     def _send(self, message: Any, info: object = None) -> int:
         """Write a command (caller holds _send_lock); the planned mode follows Figure 4."""
         cmd = int(message.COMMAND)
@@ -151,15 +136,3 @@ class Sending:
             if due and len(self._link.in_flight) < self.max_in_flight:
                 with self._sending():
                     self._send(sm2.GetStimulationMode())
-
-    def _run(self) -> None:
-        while not self._thread_stop.wait(SERVICE_PERIOD_S):
-            try:
-                self._service(self.clock.now())
-            except RehaStim2Fault:
-                pass  # reported through on_fault and raised on the caller's next call
-            except Exception as exc:  # never lose an error in this thread
-                fault = StimulatorProtocolError(f"keep-alive thread failed: {exc!r}")
-                self._reporter.report(fault, pending=True)
-            if self._link.dead is not None:
-                return
