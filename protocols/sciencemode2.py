@@ -28,28 +28,30 @@ length, so the work per input byte is bounded.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 from protocols.sciencemode2_messages import *  # noqa: F403  (the typed messages, re-exported)
 from protocols.sciencemode2_messages import __all__ as _message_names
 from protocols.sciencemode2_params import *  # noqa: F403  (limits and validation, re-exported)
 from protocols.sciencemode2_params import __all__ as _param_names
-
-START = 0xF0
-STOP = 0x0F
-ESCAPE = 0x81
-XOR = 0x55
-STUFFED = frozenset((START, STOP, ESCAPE))
-# Bytes that may follow an escape inside the body: the stuffed forms of F0, 0F, 81.
-_ESCAPED = frozenset(b ^ XOR for b in STUFFED)
+from protocols.sciencemode_framing import (  # noqa: F401  (the shared framing, re-exported)
+    DROP_REASONS,
+    ESCAPE,
+    START,
+    STOP,
+    STUFFED,
+    XOR,
+    Rejected,
+    stuff,
+    unstuff,
+)
+from protocols.sciencemode_framing import ESCAPED as _ESCAPED
+from protocols.sciencemode_framing import INCOMPLETE as _INCOMPLETE
+from protocols.sciencemode_framing import StreamDecoder as _FramingDecoder
 
 MAX_PAYLOAD = 60  # "data (< 61 bytes)", counted before stuffing
 # pkt# and cmd plus the payload, each possibly stuffed to two bytes.
 MAX_STUFFED_BODY = 2 * (2 + MAX_PAYLOAD)
-
-# Reasons a candidate frame is dropped (keys of StreamDecoder.dropped).
-DROP_REASONS = ("bad_header", "bad_escape", "truncated", "too_long", "bad_length", "bad_crc")
 
 
 def _crc_table() -> tuple[int, ...]:
@@ -71,36 +73,6 @@ def crc8(data: bytes) -> int:
     for byte in data:
         crc = _CRC_TABLE[crc ^ byte]
     return crc
-
-
-def stuff(data: bytes) -> bytes:
-    """Escape F0, 0F and 81 as `81, b^55`; every other byte passes unchanged."""
-    out = bytearray()
-    for byte in data:
-        if byte in STUFFED:
-            out += bytes((ESCAPE, byte ^ XOR))
-        else:
-            out.append(byte)
-    return bytes(out)
-
-
-def unstuff(data: bytes) -> bytes:
-    """Inverse of `stuff`; raises ValueError on a raw F0/0F or a bad escape sequence."""
-    out = bytearray()
-    i = 0
-    while i < len(data):
-        byte = data[i]
-        if byte == ESCAPE:
-            if i + 1 >= len(data) or data[i + 1] not in _ESCAPED:
-                raise ValueError(f"bad escape sequence at byte {i}")
-            out.append(data[i + 1] ^ XOR)
-            i += 2
-            continue
-        if byte in (START, STOP):
-            raise ValueError(f"unescaped 0x{byte:02X} at byte {i}")
-        out.append(byte)
-        i += 1
-    return bytes(out)
 
 
 def encode(packet_number: int, command: int, payload: bytes = b"") -> bytes:
@@ -132,72 +104,9 @@ class Frame:
         return encode(self.packet_number, self.command, self.payload)
 
 
-@dataclass(frozen=True)
-class Rejected:
-    """A dropped candidate frame. packet_number/command are best-effort (unverified) and only
-    set for complete frames dropped for a bad length or CRC, so a device can NACK them."""
-
-    reason: str
-    raw: bytes
-    packet_number: int | None = None
-    command: int | None = None
-
-
-_INCOMPLETE = object()
-
-
-class StreamDecoder:
-    """Turns arbitrary chunks of a byte stream into frames; never raises on bad input.
-
-    `dropped` counts rejected candidates by reason (see DROP_REASONS); `garbage_bytes` counts
-    bytes not part of any valid frame; `frames` counts the frames returned. `on_reject`, if
-    given, is called with a `Rejected` for every dropped candidate.
-    """
-
-    def __init__(self, on_reject: Callable[[Rejected], None] | None = None) -> None:
-        self._buf = bytearray()
-        self.on_reject = on_reject
-        self.dropped: dict[str, int] = dict.fromkeys(DROP_REASONS, 0)
-        self.garbage_bytes = 0
-        self.frames = 0
-
-    @property
-    def pending(self) -> int:
-        """Bytes held back as the beginning of a possible frame."""
-        return len(self._buf)
-
-    def reset(self) -> None:
-        self._buf.clear()
-
-    def feed(self, data: bytes) -> list[Frame]:
-        self._buf += data
-        buf = self._buf
-        out: list[Frame] = []
-        pos = 0
-        while True:
-            start = buf.find(START, pos)
-            if start < 0:
-                self.garbage_bytes += len(buf) - pos
-                pos = len(buf)
-                break
-            self.garbage_bytes += start - pos
-            result = self._parse(buf, start)
-            if result is _INCOMPLETE:
-                pos = start
-                break
-            if isinstance(result, Rejected):
-                self.dropped[result.reason] += 1
-                self.garbage_bytes += 1  # the F0 that began it; the rest is scanned again
-                if self.on_reject is not None:
-                    self.on_reject(result)
-                pos = start + 1
-                continue
-            frame, end = result
-            out.append(frame)
-            self.frames += 1
-            pos = end
-        del buf[:pos]
-        return out
+class StreamDecoder(_FramingDecoder):
+    """Turns arbitrary chunks of a byte stream into ScienceMode2 frames; never raises on bad
+    input (the scan and counters: `protocols.sciencemode_framing.StreamDecoder`)."""
 
     @staticmethod
     def _parse(buf: bytearray, start: int) -> object:

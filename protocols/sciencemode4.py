@@ -27,24 +27,30 @@ Size), so the work per input byte is bounded and the decoder never raises on bad
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 from protocols.sciencemode4_messages import *  # noqa: F403  (typed messages, re-exported)
 from protocols.sciencemode4_messages import __all__ as _message_names
+from protocols.sciencemode_framing import (  # noqa: F401  (the shared framing, re-exported)
+    DROP_REASONS,
+    ESCAPE,
+    START,
+    STOP,
+    STUFFED,
+    XOR,
+    Rejected,
+    stuff,
+    unstuff,
+)
+from protocols.sciencemode_framing import ESCAPED as _ESCAPED
+from protocols.sciencemode_framing import INCOMPLETE as _INCOMPLETE
+from protocols.sciencemode_framing import StreamDecoder as _FramingDecoder
 
-START = 0xF0
-STOP = 0x0F
-ESCAPE = 0x81
-XOR = 0x55
-STUFFED = frozenset((START, STOP, ESCAPE))
-_ESCAPED = frozenset(b ^ XOR for b in STUFFED)
 HEADER = 9  # start byte + four escaped header bytes
 MIN_PACKET = 12  # Smpt_Length_Min_Packet_Size: header, two command bytes, stop
 MAX_PACKET = 1200  # Smpt_Length_Max_Packet_Size
 PACKET_MODULO = 64
 MAX_COMMAND = 1023
-DROP_REASONS = ("bad_header", "bad_escape", "truncated", "too_long", "bad_length", "bad_crc")
 
 
 def _crc_table() -> tuple[int, ...]:
@@ -66,36 +72,6 @@ def crc16(data: bytes) -> int:
     for byte in data:
         crc = (_CRC_TABLE[((crc >> 8) ^ byte) & 0xFF] ^ (crc << 8)) & 0xFFFF
     return crc
-
-
-def stuff(data: bytes) -> bytes:
-    """Escape F0, 0F and 81 as `81, b^55`; every other byte passes unchanged."""
-    out = bytearray()
-    for byte in data:
-        if byte in STUFFED:
-            out += bytes((ESCAPE, byte ^ XOR))
-        else:
-            out.append(byte)
-    return bytes(out)
-
-
-def unstuff(data: bytes) -> bytes:
-    """Inverse of `stuff`; raises ValueError on a raw F0/0F or a bad escape sequence."""
-    out = bytearray()
-    i = 0
-    while i < len(data):
-        byte = data[i]
-        if byte == ESCAPE:
-            if i + 1 >= len(data) or data[i + 1] not in _ESCAPED:
-                raise ValueError(f"bad escape sequence at byte {i}")
-            out.append(data[i + 1] ^ XOR)
-            i += 2
-            continue
-        if byte in (START, STOP):
-            raise ValueError(f"unescaped 0x{byte:02X} at byte {i}")
-        out.append(byte)
-        i += 1
-    return bytes(out)
 
 
 def command_word(packet_number: int, command: int) -> bytes:
@@ -139,72 +115,6 @@ class Frame:
         return encode(self.packet_number, self.command, self.payload)
 
 
-@dataclass(frozen=True)
-class Rejected:
-    """A dropped candidate. packet_number/command are best-effort (unverified), set only for
-    complete packets dropped for a bad length or CRC, so a device can answer a transfer error."""
-
-    reason: str
-    raw: bytes
-    packet_number: int | None = None
-    command: int | None = None
-
-
-_INCOMPLETE = object()
-
-
-class StreamDecoder:
-    """Arbitrary chunks of a byte stream in, packets out; never raises on bad input.
-
-    `dropped` counts rejected candidates by reason (DROP_REASONS), `garbage_bytes` the bytes
-    outside valid packets, `frames` the packets returned; `on_reject` sees every Rejected.
-    """
-
-    def __init__(self, on_reject: Callable[[Rejected], None] | None = None) -> None:
-        self._buf = bytearray()
-        self.on_reject = on_reject
-        self.dropped: dict[str, int] = dict.fromkeys(DROP_REASONS, 0)
-        self.garbage_bytes = 0
-        self.frames = 0
-
-    @property
-    def pending(self) -> int:
-        return len(self._buf)
-
-    def reset(self) -> None:
-        self._buf.clear()
-
-    def feed(self, data: bytes) -> list[Frame]:
-        self._buf += data
-        buf = self._buf
-        out: list[Frame] = []
-        pos = 0
-        while True:
-            start = buf.find(START, pos)
-            if start < 0:
-                self.garbage_bytes += len(buf) - pos
-                pos = len(buf)
-                break
-            self.garbage_bytes += start - pos
-            result = _parse(buf, start)
-            if result is _INCOMPLETE:
-                pos = start
-                break
-            if isinstance(result, Rejected):
-                self.dropped[result.reason] += 1
-                self.garbage_bytes += 1
-                if self.on_reject is not None:
-                    self.on_reject(result)
-                pos = start + 1
-                continue
-            frame, end = result  # type: ignore[misc]
-            out.append(frame)
-            self.frames += 1
-            pos = end
-        del buf[:pos]
-        return out
-
-
 def _parse(buf: bytearray, start: int) -> object:
     """(Frame, end index), a Rejected, or _INCOMPLETE for the candidate at buf[start]."""
     n = len(buf)
@@ -246,6 +156,13 @@ def _parse(buf: bytearray, start: int) -> object:
     if crc16(body) != checksum:
         return Rejected("bad_crc", raw, pkt, cmd)
     return Frame(pkt, cmd, plain[2:]), i + 1  # type: ignore[arg-type]
+
+
+class StreamDecoder(_FramingDecoder):
+    """Arbitrary chunks of a byte stream in, ScienceMode4 packets out; never raises on bad
+    input (the scan and counters: `protocols.sciencemode_framing.StreamDecoder`)."""
+
+    _parse = staticmethod(_parse)
 
 
 __all__ = [

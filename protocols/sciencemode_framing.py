@@ -1,0 +1,126 @@
+"""The byte framing ScienceMode2 (RehaStim2) and ScienceMode4 (P24 / RehaMove3) share: start,
+stop and escape bytes, the stuffing rule, and the stream decoder's scan and resynchronisation.
+
+Pure codec: no IO, threads or clocks. What differs per protocol (header layout, checksum,
+length rule, packet numbering) is each module's own `_parse(buf, start)`: it returns a
+(frame, end index), a `Rejected`, or `INCOMPLETE` for the candidate at buf[start], and the
+decoder here does the rest. Both vendor documents (ScienceMode2 v1.24 section 4; the
+ScienceMode4 C library's smpt_packet_internal.c) use F0 / 0F / 81 with XOR 0x55.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+START = 0xF0
+STOP = 0x0F
+ESCAPE = 0x81
+XOR = 0x55
+STUFFED = frozenset((START, STOP, ESCAPE))
+# Bytes that may follow an escape inside the body: the stuffed forms of F0, 0F, 81.
+ESCAPED = frozenset(b ^ XOR for b in STUFFED)
+# Reasons a candidate frame is dropped (keys of StreamDecoder.dropped).
+DROP_REASONS = ("bad_header", "bad_escape", "truncated", "too_long", "bad_length", "bad_crc")
+INCOMPLETE = object()  # _parse: the candidate may still become a frame; wait for more bytes
+
+
+def stuff(data: bytes) -> bytes:
+    """Escape F0, 0F and 81 as `81, b^55`; every other byte passes unchanged."""
+    out = bytearray()
+    for byte in data:
+        if byte in STUFFED:
+            out += bytes((ESCAPE, byte ^ XOR))
+        else:
+            out.append(byte)
+    return bytes(out)
+
+
+def unstuff(data: bytes) -> bytes:
+    """Inverse of `stuff`; raises ValueError on a raw F0/0F or a bad escape sequence."""
+    out = bytearray()
+    i = 0
+    while i < len(data):
+        byte = data[i]
+        if byte == ESCAPE:
+            if i + 1 >= len(data) or data[i + 1] not in ESCAPED:
+                raise ValueError(f"bad escape sequence at byte {i}")
+            out.append(data[i + 1] ^ XOR)
+            i += 2
+            continue
+        if byte in (START, STOP):
+            raise ValueError(f"unescaped 0x{byte:02X} at byte {i}")
+        out.append(byte)
+        i += 1
+    return bytes(out)
+
+
+@dataclass(frozen=True)
+class Rejected:
+    """A dropped candidate frame. packet_number/command are best-effort (unverified) and only
+    set for complete frames dropped for a bad length or CRC, so a device can answer them with
+    a transfer error."""
+
+    reason: str
+    raw: bytes
+    packet_number: int | None = None
+    command: int | None = None
+
+
+class StreamDecoder:
+    """Arbitrary chunks of a byte stream in, frames out; never raises on bad input.
+
+    A candidate starts at every raw F0; a failed candidate is counted by reason and scanning
+    restarts at the byte after its F0, so a valid frame inside rejected bytes is still found.
+    `dropped` counts rejected candidates by reason (DROP_REASONS), `garbage_bytes` the bytes
+    outside valid frames, `frames` the frames returned; `on_reject` sees every Rejected.
+    Subclasses set `_parse` (the protocol's candidate parser, a staticmethod).
+    """
+
+    _parse: ClassVar[Callable[[bytearray, int], object]]
+
+    def __init__(self, on_reject: Callable[[Rejected], None] | None = None) -> None:
+        self._buf = bytearray()
+        self.on_reject = on_reject
+        self.dropped: dict[str, int] = dict.fromkeys(DROP_REASONS, 0)
+        self.garbage_bytes = 0
+        self.frames = 0
+
+    @property
+    def pending(self) -> int:
+        """Bytes held back as the beginning of a possible frame."""
+        return len(self._buf)
+
+    def reset(self) -> None:
+        self._buf.clear()
+
+    def feed(self, data: bytes) -> list[Any]:
+        self._buf += data
+        buf = self._buf
+        out: list[Any] = []
+        pos = 0
+        while True:
+            start = buf.find(START, pos)
+            if start < 0:
+                self.garbage_bytes += len(buf) - pos
+                pos = len(buf)
+                break
+            self.garbage_bytes += start - pos
+            result = self._parse(buf, start)
+            if result is INCOMPLETE:
+                pos = start
+                break
+            if isinstance(result, Rejected):
+                self.dropped[result.reason] += 1
+                self.garbage_bytes += 1  # the F0 that began it; the rest is scanned again
+                if self.on_reject is not None:
+                    self.on_reject(result)
+                pos = start + 1
+                continue
+            frame, end = result  # type: ignore[misc]
+            out.append(frame)
+            self.frames += 1
+            pos = end
+        del buf[:pos]
+        return out
