@@ -42,10 +42,10 @@ from protocols.sciencemode_framing import (  # noqa: F401  (the shared framing, 
     STUFFED,
     XOR,
     Rejected,
+    scan_body,
     stuff,
     unstuff,
 )
-from protocols.sciencemode_framing import ESCAPED as _ESCAPED
 from protocols.sciencemode_framing import INCOMPLETE as _INCOMPLETE
 from protocols.sciencemode_framing import StreamDecoder as _FramingDecoder
 
@@ -111,7 +111,6 @@ class StreamDecoder(_FramingDecoder):
     @staticmethod
     def _parse(buf: bytearray, start: int) -> object:
         """Frame and end index, a Rejected, or _INCOMPLETE for the candidate at buf[start]."""
-        n = len(buf)
         header = buf[start : start + 5]
         for offset in (1, 3):  # the escapes in front of checksum and length
             if len(header) > offset and header[offset] != ESCAPE:
@@ -119,25 +118,9 @@ class StreamDecoder(_FramingDecoder):
         if len(header) < 5:
             return _INCOMPLETE
         checksum, length = header[2] ^ XOR, header[4] ^ XOR
-        i = start + 5
-        while True:
-            if i >= n:
-                return _INCOMPLETE
-            byte = buf[i]
-            if byte == STOP:
-                break
-            if byte == START:
-                return Rejected("truncated", bytes(buf[start:i]))
-            if byte == ESCAPE:
-                if i + 1 >= n:
-                    return _INCOMPLETE
-                if buf[i + 1] not in _ESCAPED:
-                    return Rejected("bad_escape", bytes(buf[start : i + 2]))
-                i += 2
-            else:
-                i += 1
-            if i - start - 5 > MAX_STUFFED_BODY:
-                return Rejected("too_long", bytes(buf[start:i]))
+        i = scan_body(buf, start, start + 5, MAX_STUFFED_BODY)
+        if not isinstance(i, int):
+            return i  # Rejected or _INCOMPLETE
         body = bytes(buf[start + 5 : i])
         raw = bytes(buf[start : i + 1])
         plain = unstuff(body)  # cannot fail: the loop above checked every escape

@@ -39,10 +39,10 @@ from protocols.sciencemode_framing import (  # noqa: F401  (the shared framing, 
     STUFFED,
     XOR,
     Rejected,
+    scan_body,
     stuff,
     unstuff,
 )
-from protocols.sciencemode_framing import ESCAPED as _ESCAPED
 from protocols.sciencemode_framing import INCOMPLETE as _INCOMPLETE
 from protocols.sciencemode_framing import StreamDecoder as _FramingDecoder
 
@@ -127,25 +127,9 @@ def _parse(buf: bytearray, start: int) -> object:
         return _INCOMPLETE
     length = ((buf[start + 2] ^ XOR) << 8) | (buf[start + 4] ^ XOR)
     checksum = ((buf[start + 6] ^ XOR) << 8) | (buf[start + 8] ^ XOR)
-    i = start + HEADER
-    while True:
-        if i >= n:
-            return _INCOMPLETE
-        byte = buf[i]
-        if byte == STOP:
-            break
-        if byte == START:
-            return Rejected("truncated", bytes(buf[start:i]))
-        if byte == ESCAPE:
-            if i + 1 >= n:
-                return _INCOMPLETE
-            if buf[i + 1] not in _ESCAPED:
-                return Rejected("bad_escape", bytes(buf[start : i + 2]))
-            i += 2
-        else:
-            i += 1
-        if i - start + 1 > MAX_PACKET:
-            return Rejected("too_long", bytes(buf[start:i]))
+    i = scan_body(buf, start, start + HEADER, MAX_PACKET - 1 - HEADER)  # stop byte within
+    if not isinstance(i, int):
+        return i  # Rejected or _INCOMPLETE
     body = bytes(buf[start + HEADER : i])
     raw = bytes(buf[start : i + 1])
     plain = unstuff(body)  # cannot fail: every escape was checked above

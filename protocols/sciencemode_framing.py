@@ -56,6 +56,32 @@ def unstuff(data: bytes) -> bytes:
     return bytes(out)
 
 
+def scan_body(buf: bytearray, start: int, body_start: int, max_body: int) -> object:
+    """The index of the stop byte ending the stuffed body that begins at `body_start` (the
+    candidate began at `start`), a Rejected (F0 inside, bad escape, longer than `max_body`
+    stuffed bytes) or INCOMPLETE."""
+    n = len(buf)
+    i = body_start
+    while True:
+        if i >= n:
+            return INCOMPLETE
+        byte = buf[i]
+        if byte == STOP:
+            return i
+        if byte == START:
+            return Rejected("truncated", bytes(buf[start:i]))
+        if byte == ESCAPE:
+            if i + 1 >= n:
+                return INCOMPLETE
+            if buf[i + 1] not in ESCAPED:
+                return Rejected("bad_escape", bytes(buf[start : i + 2]))
+            i += 2
+        else:
+            i += 1
+        if i - body_start > max_body:
+            return Rejected("too_long", bytes(buf[start:i]))
+
+
 @dataclass(frozen=True)
 class Rejected:
     """A dropped candidate frame. packet_number/command are best-effort (unverified) and only
