@@ -31,12 +31,9 @@ from drivers.base import (
     ChannelStimulation,
     Clock,
     FaultCallback,
-    ManualClock,
-    MonotonicClock,
-    Stimulator,
 )
+from drivers.p24_answers import P24Answers
 from drivers.p24_faults import (
-    FaultReporter,
     P24Fault,
     StimulationErrorFault,
     StimulatorLinkLost,
@@ -47,28 +44,25 @@ from drivers.p24_faults import (
     StimulatorUsageError,
 )
 from drivers.p24_link import SERIAL_SETTINGS, Link
+from drivers.serial_stimulator import SerialStimulator
 from protocols import sciencemode4 as sm4
 
 log = logging.getLogger(__name__)
 
 KEEPALIVE_LIMIT_S = 2.0  # smpt_ml_client.h: Ml_Get_Current_Data at least every 2 s
 SERVICE_PERIOD_S = 0.01
-_CHANNEL_FAULTS = (
-    sm4.ChannelState.ELECTRODE_ERROR,
-    sm4.ChannelState.TIMEOUT_ERROR,
-    sm4.ChannelState.LOW_CURRENT_ERROR,
-)
-_RESULT_STATE = {
-    sm4.Result.ELECTRODE_ERROR: sm4.ChannelState.ELECTRODE_ERROR,
-    sm4.Result.PULSE_LOW_CURRENT_ERROR: sm4.ChannelState.LOW_CURRENT_ERROR,
-    sm4.Result.PULSE_TIMEOUT_ERROR: sm4.ChannelState.TIMEOUT_ERROR,
-}
 __all__ = ["P24", "SERIAL_SETTINGS", "StimulationErrorFault", "StimulatorLinkLost",
            "StimulatorNack", "StimulatorProtocolError", "StimulatorReset", "StimulatorTimeout",
            "StimulatorUsageError"]  # fmt: skip
 
 
-class P24(Stimulator):
+class P24(P24Answers, SerialStimulator):
+    DEVICE = "P24"
+    FAULT = P24Fault
+    PROTOCOL_ERROR = StimulatorProtocolError
+    USAGE_ERROR = StimulatorUsageError
+    SERVICE_PERIOD_S = SERVICE_PERIOD_S
+
     def __init__(
         self,
         url: str,
@@ -83,19 +77,11 @@ class P24(Stimulator):
             raise ValueError(f"poll_interval must be in (0, 0.5] s, got {poll_interval}")
         if not 0 < answer_timeout <= 1.0:
             raise ValueError(f"answer_timeout must be in (0, 1] s, got {answer_timeout}")
-        self.url, self.on_fault = url, on_fault
-        self.clock: Clock = clock if clock is not None else MonotonicClock()
+        self._init_serial(url, clock, on_fault, background, log)
         self.answer_timeout, self.poll_interval = answer_timeout, poll_interval
-        self.background = (
-            not isinstance(self.clock, ManualClock) if background is None else background
-        )
-        self._reporter = FaultReporter(self.clock, lambda: self.on_fault)
         self._link = Link(url, self.clock, self._reporter)
         self._link.on_answer, self._link.on_other = self._on_answer, self._on_other
         self._state = threading.RLock()
-        self._connected = self._closed = False
-        self._thread: threading.Thread | None = None
-        self._thread_stop = threading.Event()
         self.device_id: str | None = None
         self.firmware: str | None = None
         self.sciencemode_version: str | None = None
@@ -111,8 +97,6 @@ class P24(Stimulator):
         self._pending_stim: tuple[ChannelStimulation, ...] | None = None
         self._stim_by_pkt: dict[int, tuple[ChannelStimulation, ...]] = {}
         self._acked: tuple[ChannelStimulation, ...] | None = None
-        # "stopped?" + the write, atomically: an emergency stop is never followed by an update
-        self._send_lock = threading.RLock()
         self._last_poll = -1e9
         self._reported: dict[int, int] = {}  # channel -> state already reported
         self._epoch = 0  # bumped by every command that changes what the device does
@@ -138,9 +122,7 @@ class P24(Stimulator):
         self.device_id, self.firmware = ident.device_id, version.firmware_text
         self.sciencemode_version = ".".join(str(v) for v in version.sciencemode)
         self._connected = True
-        if self.background:
-            self._thread = threading.Thread(target=self._run, name="p24-keepalive", daemon=True)
-            self._thread.start()
+        self._start_keepalive("p24-keepalive")
 
     def configure(self, channels: Sequence[int], frequency_hz: float) -> None:
         """Ml_Init for `channels` (1-8) at `frequency_hz` (the period on the 0.5 ms grid)."""
@@ -186,23 +168,12 @@ class P24(Stimulator):
         self._link.raise_if_dead()
         if not self._connected or self._closed:
             return -1
-        with self._send_lock:
+        with self._sending():
             with self._state:
                 self._pending, self._running, self.initialised = None, False, False
                 self._sent, self._estopped, self._acked = None, True, None
                 self._epoch += 1
             return self._link.send(sm4.MlStop(), sync=False)
-
-    def update_unless(
-        self, stimulation: Sequence[ChannelStimulation], stopped: Any
-    ) -> bool:
-        """`update` unless `stopped()`, checked under the send lock that `emergency_stop`
-        holds while it writes Ml_Stop: no update can follow a stop requested before it."""
-        with self._send_lock:
-            if stopped():
-                return False
-            self.update(stimulation)
-        return True
 
     def delivered(self) -> list[ChannelStimulation] | None:
         """The stimulation the device acknowledged (an Ml_Update answered OK), in force from its
@@ -229,45 +200,12 @@ class P24(Stimulator):
             self._sent = message if isinstance(message, sm4.MlUpdate) else None
             self._sent_at = self.clock.now()
 
-    def service(self, now: float | None = None) -> None:
-        """Read answers, send a due update and the keep-alive poll; raise a pending fault.
-        Call every control period when background=False (simulated time)."""
-        if not self._connected:
-            raise StimulatorUsageError("service() before connect()")
-        self._link.raise_if_dead()
-        self._service(self.clock.now() if now is None else now)
-        self._reporter.raise_pending()
-
-    def close(self) -> None:
-        """Stop stimulation if the link allows (Ml_Stop), end the thread, close the port."""
-        if self._closed:
-            return
-        self._thread_stop.set()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=1.0)
-        if self._connected and self._link.dead is None:
-            try:
-                self._transact(sm4.MlStop(), self.answer_timeout)
-            except P24Fault as exc:
-                log.warning("Ml_Stop during close failed: %s", exc)
-        self._closed = True
-        self._link.close()
-
-    @property
-    def faults(self) -> list[P24Fault]:
-        return self._reporter.history
-
-    @property
-    def is_connected(self) -> bool:
-        return self._connected and not self._closed and self._link.dead is None
+    def _stop_for_close(self) -> None:
+        self._transact(sm4.MlStop(), self.answer_timeout)  # high voltage off
 
     @property
     def frequency_hz(self) -> float | None:
         return None if self.period_ms is None else 1000.0 / self.period_ms
-
-    @property
-    def dropped_frames(self) -> dict[str, int]:
-        return dict(self._link.decoder.dropped)
 
     # ---- messages -------------------------------------------------------------------------
     def _message(self, stimulation: Sequence[ChannelStimulation]) -> sm4.MlUpdate:
@@ -293,7 +231,7 @@ class P24(Stimulator):
         return sm4.MlUpdate(chans)
 
     def _send_due(self, now: float) -> None:
-        with self._send_lock:
+        with self._sending():
             with self._state:
                 message, stim = self._pending, self._pending_stim
                 if message is None or not self.initialised:
@@ -329,25 +267,7 @@ class P24(Stimulator):
             with self._state:
                 self._poll_epoch[pkt] = epoch
 
-    def _run(self) -> None:
-        while not self._thread_stop.wait(SERVICE_PERIOD_S):
-            try:
-                self._service(self.clock.now())
-            except P24Fault:
-                pass  # reported through on_fault and raised on the caller's next call
-            except Exception as exc:  # never lose an error in this thread
-                self._report(StimulatorProtocolError(f"keep-alive thread failed: {exc!r}"))
-            if self._link.dead is not None:
-                return
-
     # ---- commands and answers ----------------------------------------------------------
-    def _check_usable(self) -> None:
-        if self._closed:
-            raise StimulatorUsageError("this P24 is closed")
-        self._link.raise_if_dead()
-        if not self._connected:
-            raise StimulatorUsageError("not connected: call connect() first")
-
     def _transact(self, message: Any, timeout: float, connecting: bool = False) -> object:
         """Send and wait for the answer; typed faults for a refusal or an unknown command."""
         if not connecting:
@@ -362,70 +282,3 @@ class P24(Stimulator):
             return reply
         self._report(fault, pending=False)
         raise fault
-
-    def _on_other(self, message: object) -> None:
-        """Unsolicited packets and late answers (of a packet already timed out)."""
-        if isinstance(message, sm4.GeneralError):
-            meaning = sm4.result_meaning(message.result)
-            self._report(
-                StimulatorProtocolError(f"device general error {message.result}: {meaning}")
-            )
-
-    def _on_answer(self, pkt: int, command: int, message: Any) -> None:
-        """The answer to an update, poll or emergency stop that nobody waited for."""
-        if isinstance(message, sm4.UnknownCmd):
-            self._report(StimulatorProtocolError(f"device does not know command {command}"))
-        elif not message.ok:
-            with self._state:
-                # "not initialised" is news only while the driver thinks it is initialised
-                fresh = not (
-                    message.result == sm4.Result.NOT_INITIALIZED_ERROR and not self.initialised
-                )
-            if fresh:
-                self._report(self._refusal(command, pkt, message.result))
-        elif isinstance(message, sm4.MlGetCurrentDataAck):
-            with self._state:
-                current = self._poll_epoch.pop(pkt, None) == self._epoch
-            self._on_status(message, current)
-        elif command == sm4.Command.ML_UPDATE:
-            with self._state:
-                stim = self._stim_by_pkt.pop(pkt, None)
-                if stim is not None and not self._estopped and self.initialised:
-                    self._acked = stim
-
-    def _on_status(self, status: sm4.MlGetCurrentDataAck, current: bool) -> None:
-        """`current`: no update or stop was sent since the poll, so the running flags
-        describe what the driver asked for (channel errors count whenever they come)."""
-        self.last_status = status
-        faults = []
-        with self._state:
-            for ch, state in status.faults().items():
-                if state in _CHANNEL_FAULTS and self._reported.get(ch) != state:
-                    self._reported[ch] = state
-                    faults.append(StimulationErrorFault(ch, state))
-            stopped = current and self._running and not status.stimulating and not faults
-            if faults or stopped:
-                self._running, self.initialised, self._sent = False, False, None
-                self._acked = None
-        for fault in faults:
-            self._report(fault)
-        if stopped:
-            self._report(StimulatorReset("the device stopped stimulating by itself"))
-
-    def _refusal(self, command: int, pkt: int, result: int) -> P24Fault:
-        if result == sm4.Result.NOT_INITIALIZED_ERROR:
-            with self._state:
-                self.initialised, self._running, self._sent = False, False, None
-                self._acked = None
-            return StimulatorReset(
-                f"{sm4.Command(command).name} refused: the device is not initialised "
-                "(it restarted, or stopped because it was not polled)"
-            )
-        if result in _RESULT_STATE:
-            with self._state:
-                self.initialised, self._running, self._acked = False, False, None
-            return StimulationErrorFault(0, _RESULT_STATE[result])
-        return StimulatorNack(command, pkt, result)
-
-    def _report(self, fault: P24Fault, pending: bool = True) -> None:
-        self._reporter.report(fault, pending)

@@ -15,8 +15,9 @@ Follows the vendor's "ScienceMode2 - Description and Protocol" v1.24 (../shared/
 - Latency (2.3: answers within 100 ms, on average < 20 ms): `update()` never waits. Commands
   are pipelined, answers matched by packet number, at most `max_in_flight` unanswered, and each
   must be answered within `answer_timeout` (0.15 s: the 100 ms maximum plus margin) or it is a
-  StimulatorTimeout. `delivered()` is the stimulation the device has acknowledged (in force from
-  its next pulse), which is what the learning and a virtual arm must use.
+  StimulatorTimeout. `delivered()` is the stimulation the device has acknowledged (used from
+  its next t1 tick unless overwritten within that window, which the driver cannot see; see
+  its docstring), which is what the learning and a virtual arm must use.
 - Defence in depth: after `stop()` / `emergency_stop()` the driver refuses `update()`
   (StimulatorDisarmed) until `configure()` or `arm()`; the check and the stop frame's write are
   under one lock, so no update can follow a stop frame on the wire.
@@ -37,20 +38,15 @@ from __future__ import annotations
 import logging
 import threading
 from collections import deque
-from collections.abc import Callable, Sequence
-from typing import Any
+from collections.abc import Sequence
 
 from drivers.base import (
     ChannelStimulation,
     Clock,
     FaultCallback,
-    ManualClock,
-    MonotonicClock,
-    Stimulator,
 )
 from drivers.rehastim2_answers import WAITED, AnswerChecks
 from drivers.rehastim2_faults import (
-    FaultReporter,
     RehaStim2Fault,
     StimulationErrorFault,
     StimulatorDisarmed,
@@ -62,12 +58,12 @@ from drivers.rehastim2_faults import (
     StimulatorUsageError,
 )
 from drivers.rehastim2_link import SERIAL_SETTINGS, Link
+from drivers.rehastim2_sending import Sending
+from drivers.serial_stimulator import SerialStimulator
 from protocols import sciencemode2 as sm2
 
 log = logging.getLogger(__name__)
 
-SERVICE_PERIOD_S = 0.02  # background keep-alive thread
-MANUAL_WAIT_STEP_S = 0.001  # simulated time let pass per step of a blocking wait
 MODE = sm2.StimulationMode
 CMD = sm2.Command
 __all__ = [  # the faults are re-exported so callers need one import
@@ -85,7 +81,13 @@ __all__ = [  # the faults are re-exported so callers need one import
 ]
 
 
-class RehaStim2(AnswerChecks, Stimulator):
+class RehaStim2(Sending, AnswerChecks, SerialStimulator):
+    DEVICE = "RehaStim2"
+    FAULT = RehaStim2Fault
+    PROTOCOL_ERROR = StimulatorProtocolError
+    USAGE_ERROR = StimulatorUsageError
+    SERVICE_PERIOD_S = 0.02  # background keep-alive thread
+
     def __init__(
         self,
         url: str,
@@ -104,28 +106,17 @@ class RehaStim2(AnswerChecks, Stimulator):
             raise ValueError(f"answer_timeout must be in (0, 1] s, got {answer_timeout}")
         if not 1 <= max_in_flight <= 16:
             raise ValueError(f"max_in_flight must be in 1..16, got {max_in_flight}")
-        self.url = url
-        self.clock: Clock = clock if clock is not None else MonotonicClock()
-        self.on_fault = on_fault
+        self._init_serial(url, clock, on_fault, background, log)
         self.answer_timeout = answer_timeout
         self.keepalive_interval = keepalive_interval
         self.max_in_flight = max_in_flight
-        self.background = (
-            not isinstance(self.clock, ManualClock) if background is None else background
-        )
         self.supported_versions = tuple(supported_versions)
         self._state = threading.RLock()  # modes, values, counters
-        self._send_lock = threading.RLock()  # "armed?" + the write, atomically (e-stop race)
         self._service_lock = threading.RLock()
-        self._reporter = FaultReporter(self.clock, lambda: self.on_fault)
         self._link = Link(url, self.clock, self._reporter)
         self._link.on_frame = self._on_frame
         self._link.on_answer = self._on_answer
         self._handshaking = False
-        self._connected = False
-        self._closed = False
-        self._thread: threading.Thread | None = None
-        self._thread_stop = threading.Event()
         self._mode: int | None = None  # the device's mode as of the last answer (Figure 4)
         self._planned: int | None = None  # its mode once everything in flight is accepted
         self._armed = False
@@ -174,11 +165,7 @@ class RehaStim2(AnswerChecks, Stimulator):
             self._handshaking = False
         self._connected = True
         self._mode = self._planned = MODE.START
-        if self.background:
-            self._thread = threading.Thread(
-                target=self._run, name="rehastim2-keepalive", daemon=True
-            )
-            self._thread.start()
+        self._start_keepalive("rehastim2-keepalive")
 
     def configure(
         self,
@@ -217,7 +204,7 @@ class RehaStim2(AnswerChecks, Stimulator):
         self._reporter.raise_pending()
         if self._init is None:
             raise StimulatorUsageError("arm() before configure()")
-        with self._send_lock:
+        with self._sending():
             if self._planned not in (MODE.INITIALISED, MODE.STARTED):
                 if self._planned != MODE.START:  # unknown after a fault: stop first
                     self._send(sm2.StopChannelListMode())
@@ -245,7 +232,7 @@ class RehaStim2(AnswerChecks, Stimulator):
         now = self.clock.now()
         self._io(now)
         self._reporter.raise_pending()
-        with self._send_lock:
+        with self._sending():
             if not self._armed:
                 raise StimulatorDisarmed(
                     "update refused: stimulation was stopped; re-arm (configure, or arm at the "
@@ -259,21 +246,22 @@ class RehaStim2(AnswerChecks, Stimulator):
         self._io(now)  # an answer already there (no waiting) is checked now
         self._reporter.raise_pending()
 
-    def update_unless(
-        self, stimulation: Sequence[ChannelStimulation], stopped: Callable[[], bool]
-    ) -> bool:
-        """`update` unless `stopped()`, checked under the send lock, the lock under which
-        `emergency_stop` writes its frame and disarms: no update can follow a stop written after
-        a stop request (issue 12.1). False if refused (nothing sent)."""
-        with self._send_lock:
-            if stopped():
-                return False
-            self.update(stimulation)
-        return True
-
     def delivered(self) -> list[ChannelStimulation] | None:
-        """The stimulation the device has acknowledged, in force from its next pulse: zeros
-        before the first update and after a stop. None before configure()."""
+        """The parameters of the newest StartChannelListMode the device acknowledged: zeros
+        before the first update and after a stop; None before configure().
+
+        What that means, and what it cannot mean (vendor 1.3, 4.2): the ack's result 0 says
+        the device "sent new parameters to stimulation units"; every t1 tick from then on
+        uses them until the next update is acknowledged. It does not say a pulse used them.
+        The ack carries no tick or pulse count and no command reports the t1 phase, so the
+        driver cannot tell whether an update was overwritten: two updates sent t1 apart can
+        still execute less than t1 apart (10-24 ms execution latency, up to 100 ms), and
+        then the first may fall in the same t1 window as the second and never be delivered.
+        For the samples between its ack and the next one, delivered() then reports a value
+        no pulse had (the last pulse had the update before it). The error is confined to one
+        t1 window and to values the loop asked for in that window; an update that is not
+        replaced within t1 of its execution is delivered at the next tick. The emulator's
+        `overwritten_updates` shows how often it happens (tests/drivers/test_delivered.py)."""
         with self._state:
             if not self.channels:
                 return None
@@ -292,7 +280,7 @@ class RehaStim2(AnswerChecks, Stimulator):
         self._link.raise_if_dead()
         if not self._connected or self._closed:
             return -1
-        with self._send_lock:
+        with self._sending():
             self._disarm()
             pending = self._stop_in_flight()
             return pending if pending is not None else self._send(sm2.StopChannelListMode())
@@ -304,7 +292,7 @@ class RehaStim2(AnswerChecks, Stimulator):
         if not self._connected or self._closed:
             return
         self._link.raise_if_dead()
-        with self._send_lock:
+        with self._sending():
             self._disarm()
             pkt = self._stop_in_flight()
             if pkt is None:
@@ -312,52 +300,18 @@ class RehaStim2(AnswerChecks, Stimulator):
         try:
             self._await(pkt, CMD.STOP_CHANNEL_LIST_MODE)
         except StimulatorTimeout:
-            with self._send_lock:
+            with self._sending():
                 pkt = self._send(sm2.StopChannelListMode(), WAITED)  # the retry
             self._await(pkt, CMD.STOP_CHANNEL_LIST_MODE)
 
-    def service(self, now: float | None = None) -> None:
-        """Keep-alive step: read answers, check timeouts, send a paced update that waited, send
-        a keep-alive when due. Raises a pending fault. Call every control period when
-        background=False."""
-        if not self._connected:
-            raise StimulatorUsageError("service() before connect()")
-        self._link.raise_if_dead()
-        self._service(self.clock.now() if now is None else now)
-        self._reporter.raise_pending()
-
-    def close(self) -> None:
-        """Stop stimulation if the link allows, end the keep-alive thread, close the port."""
-        if self._closed:
-            return
-        self._thread_stop.set()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=1.0)
-        if self._connected and self._link.dead is None:
-            try:
-                self.stop()
-            except RehaStim2Fault as exc:  # already reported through on_fault
-                log.warning("stop during close failed: %s", exc)
-        self._closed = True
-        self._link.close()
-
-    def __enter__(self) -> RehaStim2:
-        self.connect()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def _stop_for_close(self) -> None:
+        self.stop()
 
     @property
     def frequency_hz(self) -> float | None:
         return (
             sm2.frequency_for_main_time_code(self.main_time_code) if self.main_time_code else None
         )
-
-    @property
-    def faults(self) -> list[RehaStim2Fault]:
-        """Every fault reported so far, oldest first."""
-        return self._reporter.history
 
     @property
     def expected_mode(self) -> int | None:
@@ -373,132 +327,3 @@ class RehaStim2(AnswerChecks, Stimulator):
     def outstanding(self) -> int:
         """Commands on the wire without an answer yet."""
         return len(self._link.in_flight)
-
-    @property
-    def is_connected(self) -> bool:
-        return self._connected and not self._closed and self._link.dead is None
-
-    @property
-    def dropped_frames(self) -> dict[str, int]:
-        return dict(self._link.decoder.dropped)
-
-    # ---- sending and waiting ---------------------------------------------------------------
-    def _check_usable(self) -> None:
-        if self._closed:
-            raise StimulatorUsageError("this RehaStim2 is closed")
-        self._link.raise_if_dead()
-        if not self._connected:
-            raise StimulatorUsageError("not connected: call connect() first")
-
-    def _send(self, message: Any, info: object = None) -> int:
-        """Write a command (caller holds _send_lock); the planned mode follows Figure 4."""
-        cmd = int(message.COMMAND)
-        with self._state:
-            if cmd != CMD.GET_STIMULATION_MODE:
-                planned = self._planned
-                self._planned = None if planned is None else sm2.next_stimulation_mode(planned, cmd)
-                if cmd == CMD.STOP_CHANNEL_LIST_MODE:
-                    self._planned = MODE.START
-            self._done.pop(self._link.next_packet, None)  # a stale outcome of a wrapped number
-        pkt = self._link.send(message, expect=sm2.ACK_FOR[cmd], info=info)
-        with self._state:
-            self.max_outstanding = max(self.max_outstanding, len(self._link.in_flight))
-        return pkt
-
-    def _flush(self, now: float) -> None:
-        """Send the newest wanted value if it changed, t1 has passed and a slot is free."""
-        with self._send_lock:
-            with self._state:
-                wanted = self._wanted
-                if not self._armed or wanted is None or wanted == self._sent:
-                    return
-                t1 = sm2.main_time_ms(self.main_time_code) / 1000.0
-                last = self._last_update_at
-                if last is not None and now - last < t1 - 1e-9:
-                    return
-                if len(self._link.in_flight) >= self.max_in_flight:
-                    return
-                self._sent, self._last_update_at = wanted, now
-                self.updates_sent += 1
-            self._send(sm2.StartChannelListMode(wanted), info=wanted)
-
-    def _arm_values(self) -> None:
-        with self._state:
-            self._armed = True
-            self._wanted = self._sent = self._last_update_at = None
-
-    def _disarm(self) -> None:
-        with self._state:
-            self._armed = False
-            self._wanted = None
-
-    def _stop_in_flight(self) -> int | None:
-        stops = [f.pkt for f in self._link.in_flight if f.command == CMD.STOP_CHANNEL_LIST_MODE]
-        return stops[-1] if stops else None
-
-    def _command(self, message: Any) -> object:
-        """Send and wait for the ack (configure's commands)."""
-        with self._send_lock:
-            pkt = self._send(message, WAITED)
-        return self._await(pkt, int(message.COMMAND))
-
-    def _await(self, pkt: int, command: int) -> object:
-        """The answer to `pkt` (its checks done by _on_answer); raises its fault otherwise."""
-        ok = self._wait(lambda: pkt in self._done, self.answer_timeout * 1.5)
-        with self._state:
-            answer = self._done.pop(pkt, None)
-        if not ok:
-            fault = StimulatorTimeout(command, pkt, self.answer_timeout)
-            self._reporter.report(fault, pending=False)
-            raise fault
-        if isinstance(answer, RehaStim2Fault):  # reported (not pending) by _on_answer/_on_timeout
-            raise answer.with_traceback(None)
-        return answer
-
-    def _wait(self, done: Callable[[], bool], timeout: float) -> bool:
-        """Pump input until `done()` or `timeout` s of driver clock; a ManualClock is advanced
-        (simulated time passes while the driver waits)."""
-        manual = isinstance(self.clock, ManualClock)
-        deadline = self.clock.now() + timeout
-        while True:
-            self._link.raise_if_dead()
-            now = self.clock.now()
-            self._io(now, wait=not manual)
-            if done():
-                return True
-            if now >= deadline:
-                return False
-            if manual:
-                self.clock.advance(MANUAL_WAIT_STEP_S)  # type: ignore[attr-defined]
-
-    def _io(self, now: float, wait: bool = False) -> None:
-        """Read what arrived (answers are checked as they come), then check timeouts."""
-        self._link.pump(block=wait)
-        while self._link.pump(block=False):
-            pass
-        for flight in self._link.overdue(now, self.answer_timeout):
-            self._on_timeout(flight)
-
-    # ---- keep-alive ---------------------------------------------------------------------------
-    def _service(self, now: float) -> None:
-        with self._service_lock:
-            if self._link.dead is not None or self._closed or self._handshaking:
-                return
-            self._io(now)
-            self._flush(now)
-            due = now - self._link.last_tx >= self.keepalive_interval
-            if due and len(self._link.in_flight) < self.max_in_flight:
-                with self._send_lock:
-                    self._send(sm2.GetStimulationMode())
-
-    def _run(self) -> None:
-        while not self._thread_stop.wait(SERVICE_PERIOD_S):
-            try:
-                self._service(self.clock.now())
-            except RehaStim2Fault:
-                pass  # reported through on_fault and raised on the caller's next call
-            except Exception as exc:  # never lose an error in this thread
-                fault = StimulatorProtocolError(f"keep-alive thread failed: {exc!r}")
-                self._reporter.report(fault, pending=True)
-            if self._link.dead is not None:
-                return
