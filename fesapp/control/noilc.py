@@ -79,14 +79,20 @@ def riccati_gains_many(plants: list[Plant], N: int, Q: float | np.ndarray) -> li
     BBt = B @ Bt
     K = np.zeros((D, N + 1, n, n))
     Phi = np.zeros((D, N, m, n))
-    M = np.zeros((D, N, n, n))
     eye_n, eye_m = np.eye(n), np.eye(m)
-    for t in range(N - 1, -1, -1):
-        Kn = K[:, t + 1]
-        Phi[:, t] = np.linalg.solve(eye_m + Bt @ Kn @ B, Bt @ Kn @ A)
-        Kt = CQC + At @ Kn @ np.linalg.solve(eye_n + BBt @ Kn, A)
-        K[:, t] = 0.5 * (Kt + Kt.transpose(0, 2, 1))
-        M[:, t] = np.linalg.inv(eye_n + K[:, t] @ BBt)
+    if m == 1:
+        _riccati_single_input(A, B, CQC, K, Phi)
+        # M(t) = (I + K b b^T)^-1 = I - K b b^T / (1 + b^T K b) (Sherman-Morrison).
+        KB = K[:, :N] @ B[:, None]
+        M = eye_n - (KB @ Bt[:, None]) / (1.0 + Bt[:, None] @ KB)
+    else:
+        M = np.zeros((D, N, n, n))
+        for t in range(N - 1, -1, -1):
+            Kn = K[:, t + 1]
+            Phi[:, t] = np.linalg.solve(eye_m + Bt @ Kn @ B, Bt @ Kn @ A)
+            Kt = CQC + At @ Kn @ np.linalg.solve(eye_n + BBt @ Kn, A)
+            K[:, t] = 0.5 * (Kt + Kt.transpose(0, 2, 1))
+            M[:, t] = np.linalg.inv(eye_n + K[:, t] @ BBt)
     P = M @ (Ct @ Qm)[:, None]
     R = M @ At[:, None]
     out = []
@@ -98,6 +104,59 @@ def riccati_gains_many(plants: list[Plant], N: int, Q: float | np.ndarray) -> li
         closed = LinearRecurrence((A[d][None] - B[d][None] @ Phi[d])[None])
         out.append(RiccatiGains(plant, Qm, K[d], Phi[d], P[d], R[d], costate, closed))
     return out
+
+
+def _riccati_single_input(
+    A: np.ndarray, B: np.ndarray, CQC: np.ndarray, K: np.ndarray, Phi: np.ndarray
+) -> None:
+    """The backward Riccati sweep for one input (m = 1, the plants of one joint), filling K and
+    Phi in place. With a scalar `s = 1 + b^T K b` the two solves of the general sweep become
+    divisions: `Phi = b^T K A / s` and `(I + b b^T K)^-1 A = A - b Phi` (Sherman-Morrison), the
+    same gains to round-off at a fraction of the cost (no LAPACK call per sample)."""
+    N = Phi.shape[1]
+    if A.shape[1] == 2 and len(A) <= _FLOAT_SWEEP_MAX:
+        for d in range(len(A)):
+            _riccati_joint(A[d], B[d, :, 0], CQC[d], K[d], Phi[d, :, 0])
+        return
+    At = A.transpose(0, 2, 1)
+    for t in range(N - 1, -1, -1):
+        Kn = K[:, t + 1]
+        KB = Kn @ B  # (D, n, 1); K symmetric, so b^T K A = (K b)^T A
+        ph = (KB.transpose(0, 2, 1) @ A) / (1.0 + B.transpose(0, 2, 1) @ KB)
+        Phi[:, t] = ph
+        Kt = CQC + At @ (Kn @ (A - B @ ph))
+        K[:, t] = 0.5 * (Kt + Kt.transpose(0, 2, 1))
+
+
+_FLOAT_SWEEP_MAX = 8  # up to this many plants, a sweep in Python floats beats numpy's overhead
+
+
+def _riccati_joint(
+    A: np.ndarray, b: np.ndarray, CQC: np.ndarray, K: np.ndarray, Phi: np.ndarray
+) -> None:
+    """`_riccati_single_input` for one plant of one joint (n = 2) in Python floats: numpy's call
+    overhead on 2x2 matrices is ~20x the arithmetic, and N is 400 samples per trial."""
+    (a00, a01), (a10, a11) = A.tolist()
+    b0, b1 = b.tolist()
+    (c00, c01), (c10, c11) = CQC.tolist()
+    k00 = k01 = k11 = 0.0
+    Ks, Ph = [], []
+    for _ in range(Phi.shape[0]):
+        p0, p1 = k00 * b0 + k01 * b1, k01 * b0 + k11 * b1  # K b
+        s = 1.0 + (b0 * p0 + b1 * p1)
+        f0, f1 = (p0 * a00 + p1 * a10) / s, (p0 * a01 + p1 * a11) / s  # Phi
+        g00, g01, g10, g11 = a00 - b0 * f0, a01 - b0 * f1, a10 - b1 * f0, a11 - b1 * f1
+        h00, h01 = k00 * g00 + k01 * g10, k00 * g01 + k01 * g11  # K (A - b Phi)
+        h10, h11 = k01 * g00 + k11 * g10, k01 * g01 + k11 * g11
+        t01 = c01 + (a00 * h01 + a10 * h11)
+        t10 = c10 + (a01 * h00 + a11 * h10)
+        k00 = c00 + (a00 * h00 + a10 * h10)
+        k11 = c11 + (a01 * h01 + a11 * h11)
+        k01 = 0.5 * (t01 + t10)
+        Ph.append((f0, f1))
+        Ks.append((k00, k01, k01, k11))
+    Phi[:] = np.array(Ph[::-1])
+    K[:-1] = np.array(Ks[::-1]).reshape(-1, 2, 2)
 
 
 def costate(gains: RiccatiGains, e: np.ndarray) -> np.ndarray:

@@ -47,6 +47,19 @@ def kalman_gains(plants: list[Plant], N: int) -> tuple[np.ndarray, np.ndarray]:
     L = np.empty((D, N, n, o))
     W = np.empty((D, N, o, o))
     eye_o = np.eye(o)
+    if o == 1:
+        # One output: S is a scalar, the solve a division and chol(S)^-1 = 1/sqrt(S) (the same
+        # gains, without three LAPACK calls per sample).
+        At = A.transpose(0, 2, 1)
+        for t in range(N):
+            SigCt = Sigma @ Ct
+            S = C @ SigCt + 1.0
+            L[:, t] = SigCt / S
+            W[:, t] = 1.0 / np.sqrt(S)
+            Sigma = Sigma - L[:, t] @ (C @ Sigma)
+            Sigma = A @ Sigma @ At + BBt
+            Sigma = 0.5 * (Sigma + Sigma.transpose(0, 2, 1))
+        return L, W
     for t in range(N):
         S = C @ Sigma @ Ct + eye_o
         SigCt = Sigma @ Ct
