@@ -135,6 +135,7 @@ class _Prepared:
     xhat_prev: np.ndarray
     ff: np.ndarray
     voluntary: np.ndarray
+    nominal: np.ndarray  # u_prev + L e: the next input if the patient behaves as the model
 
 
 def _clinical(c: EngineConfig) -> bool:
@@ -179,15 +180,16 @@ class EmmilcEngine:
         """The nominal input of the coming trial: zero before the first update (voluntary only)."""
         if self._prepared is None:
             return np.zeros((self.config.N, self.config.channels))
-        p = self._prepared
-        return p.u_prev + nominal_increment(p.gains, p.ff)
+        return self._prepared.nominal.copy()
 
     def stepper(self) -> TrialStepper | None:
         """The sample-by-sample controller of the coming trial; None for trial 1 (u = 0)."""
         p = self._prepared
         if p is None:
             return None
-        return TrialStepper(p.gains, p.u_prev, p.xhat_prev, p.ff, p.voluntary, self._O)
+        return TrialStepper(
+            p.gains, p.u_prev, p.xhat_prev, p.ff, p.voluntary, self._O, planned=p.nominal
+        )
 
     def update(self, u_applied: np.ndarray, y: np.ndarray) -> TrialUpdate:
         """Process trial k = self.trial + 1 from its applied input and measured output."""
@@ -229,7 +231,8 @@ class EmmilcEngine:
             u_prev = u
             xhat_prev = observer.states(voluntary + u, y)
         ff = feedforward(gains, e)
-        self._prepared = _Prepared(gains, observer, u_prev, xhat_prev, ff, voluntary)
+        nominal = u_prev + nominal_increment(gains, ff)
+        self._prepared = _Prepared(gains, observer, u_prev, xhat_prev, ff, voluntary, nominal)
         # Commit the state only once everything above succeeded.
         self.trial, self.residuals, self.selection = k, residuals, selection
         if self.clinical is not None:

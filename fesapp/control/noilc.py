@@ -224,9 +224,11 @@ class TrialStepper:
         ff: np.ndarray,
         voluntary: np.ndarray,
         O: np.ndarray | None = None,
+        planned: np.ndarray | None = None,
     ) -> None:
         p = gains.plant
         self.gains = gains
+        self._planned = planned
         self.u_prev = np.asarray(u_prev, dtype=float).reshape(gains.N, p.m)
         self.xhat_prev = np.asarray(xhat_prev, dtype=float)
         self.ff = np.asarray(ff, dtype=float)
@@ -238,6 +240,17 @@ class TrialStepper:
     @property
     def N(self) -> int:
         return self.gains.N
+
+    def planned_input(self) -> np.ndarray | None:
+        """The whole trial's input (N, m) when it does not depend on the measurements (O = 0)
+        and every requested input is applied: `u_prev + L e`, what `input(t)` gives sample by
+        sample (the model's state then moves as xhat_prev plus the nominal increment). None
+        with an observer gain: the input then reacts to y within the trial."""
+        if self.O is not None:
+            return None
+        if self._planned is None:
+            self._planned = self.u_prev + nominal_increment(self.gains, self.ff)
+        return self._planned.copy()
 
     def input(self, t: int) -> np.ndarray:
         if t != self._t:

@@ -65,6 +65,7 @@ class SimulatedPatient:
         self.noise_std = float(noise_std)
         self._rng = np.random.default_rng(seed)
         self._plants: dict[tuple[float, float, float], Plant] = {}
+        self._responses: dict[tuple[float, float, float], np.ndarray] = {}
         self.begin_trial(1)
 
     @property
@@ -101,6 +102,42 @@ class SimulatedPatient:
         self.plant = self._plants[key]
         self._voluntary = p.k * minimum_jerk(self.kernel, p.T, self.N)
         self.reset()
+
+    def run_trial(self, trial: int, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The whole of trial `trial` under the FES input u (N, channels), from rest: returns
+        the true angles `C x(t)` and the measured ones, t = 0..N-1, as the sample-by-sample
+        loop (`output()` then `step(u(t))`) would give them, measurement noise included, and
+        leaves the patient where that loop would. The plant is LTI within a trial, so the
+        states are convolutions of the input with the impulse response `A^j B`."""
+        self.begin_trial(trial)
+        N, c = self.N, self.channels
+        u = np.asarray(u, dtype=float).reshape(N, c)
+        h = self._state_response()  # (N, n, c)
+        v = self._voluntary + u
+        x = np.zeros((N + 1, self.plant.n))
+        for i in range(self.plant.n):
+            for j in range(c):
+                x[1:, i] += np.convolve(h[:, i, j], v[:, j])[:N]
+        y_true = x[:-1] @ self.plant.C.T
+        y = y_true
+        if self.noise_std:
+            # The loop draws noise twice a sample: for y(t), and for the y(t+1) step() returns.
+            z = self._rng.normal(0.0, self.noise_std, size=(N, 2, c))
+            y = y_true + z[:, 0]
+        self._x, self._t = x[-1], N
+        return y_true, y
+
+    def _state_response(self) -> np.ndarray:
+        """`A^j B` for j = 0..N-1 of the current plant, (N, n, channels), cached per dynamics."""
+        key = self.params(self.trial).dynamics
+        if key not in self._responses:
+            A, B = self.plant.A, self.plant.B
+            h = np.empty((self.N, self.plant.n, B.shape[1]))
+            h[0] = B
+            for j in range(1, self.N):
+                h[j] = A @ h[j - 1]
+            self._responses[key] = h
+        return self._responses[key]
 
     def begin_rest(self, trial: int) -> None:
         """The patient relaxed (no voluntary effort), e.g. during a stimulation ramp."""

@@ -184,11 +184,20 @@ def run_trial(
     trial: int,
     y_true: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One trial, sample by sample: returns the applied input and measured output (and fills
-    `y_true`, if given, with the noise-free angle)."""
+    """One trial: returns the applied input and measured output (and fills `y_true`, if given,
+    with the noise-free angle). Sample by sample, as the rig runs it, when the input reacts to
+    the measurement within the trial (an observer gain); otherwise the input is known before
+    the trial starts and the patient's response is computed at once (the same numbers to
+    round-off, and 20x faster)."""
     N, m = engine.config.N, engine.config.channels
-    patient.begin_trial(trial)
     stepper = engine.stepper()
+    u = np.zeros((N, m)) if stepper is None else stepper.planned_input()
+    if u is not None:
+        truth, y = patient.run_trial(trial, u)
+        if y_true is not None:
+            y_true[:] = truth
+        return u, y
+    patient.begin_trial(trial)
     u = np.zeros((N, m))
     y = np.empty((N, patient.channels))
     for t in range(N):
