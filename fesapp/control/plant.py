@@ -12,7 +12,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 ZETA_RANGE = (1e-3, 100.0)
 OMEGA_RANGE = (1e-2, 1e4)  # rad/s
@@ -95,7 +94,10 @@ def continuous_matrices(
 
 
 def zoh(A_c: np.ndarray, B_c: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretisation through one matrix exponential of the augmented matrix."""
+    """Zero-order-hold discretisation through one matrix exponential of the augmented matrix
+    (any size; the candidates use the closed form `zoh_joint`, so scipy is imported only here)."""
+    from scipy.linalg import expm
+
     n, m = B_c.shape
     M = np.zeros((n + m, n + m))
     M[:n, :n] = A_c

@@ -58,3 +58,15 @@ def test_bench_options_are_the_benchmarks_own(capsys) -> None:
         main(["bench", "nosuch"])
     assert exc.value.code == 2
     assert "invalid choice: 'nosuch'" in capsys.readouterr().err
+
+
+def test_paper_simulation_imports_no_scipy() -> None:
+    # scipy costs a third of a second to import; paper mode needs none of it (issue 13)
+    mods = _modules_after(
+        "import contextlib, io\n"
+        "from fesapp.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        "    assert main(['simulate', '--scenario', 'paper', '--trials', '3']) == 0"
+    )
+    assert "fesapp.control.engine" in mods
+    assert not {m for m in mods if m.split(".")[0] == "scipy"}
