@@ -140,6 +140,8 @@ def candidate_plant(zeta: float, omega: float, k: float, Ts: float, channels: in
         raise ValueError(f"channels must be >= 1, got {channels!r}")
     A1, b1 = zoh_joint(zeta, omega, k, Ts)
     B1, C1 = b1.reshape(2, 1), np.array([[1.0, 0.0]])
+    if channels == 1:  # the usual case; np.kron costs more than the discretisation
+        return Plant(A=A1, B=B1, C=C1)
     eye = np.eye(channels)
     return Plant(A=np.kron(eye, A1), B=np.kron(eye, B1), C=np.kron(eye, C1))
 

@@ -32,62 +32,85 @@ class LinearRecurrence:
         if F.ndim != 4 or F.shape[2] != F.shape[3]:
             raise ValueError(f"F must have shape (batch, N, n, n), got {F.shape}")
         self.batch, self.N, self.n, _ = F.shape
-        N, n, batch = self.N, self.n, self.batch
-        self.b = b = max(1, math.isqrt(N))
-        self.nb = nb = -(-N // b)
-        # F in blocks, padded with the identity past N (x then stays): Fs[i, :, :, (j, d)] is
-        # F(jb + i) of batch member d.
-        Fp = np.empty((batch, nb * b, n, n))
-        Fp[:, :N] = F
-        Fp[:, N:] = np.eye(n)
-        Fs = Fp.reshape(batch, nb, b, n, n).transpose(2, 3, 4, 1, 0).reshape(b, n, n, nb * batch)
-        self._F = np.ascontiguousarray(Fs)[..., None]  # (b, n, n, W, 1)
-        # Psi[i] = F(jb+i-1) ... F(jb) of every block, i = 0..b.
-        # Built column by column as right-hand sides (b+1, n, W, n), then stored as matrices.
-        Psi = np.empty((b + 1, n, nb * batch, n))
+        n = self.n
+        self.b = b = max(1, math.isqrt(self.N))
+        self.nb = -(-self.N // b)
+        W = self.nb * self.batch
+        # F(jb + i) of batch member d at [i, :, :, (j, d)]; past N the identity (x then stays).
+        Fs = self.blocks(F, pad=np.eye(n)).reshape(b, n, n, W)
+        self._F = Fs[..., None]  # (b, n, n, W, 1)
+        # Psi[i] = F(jb+i-1) ... F(jb) of every block, i = 0..b, built column by column as
+        # right-hand sides (b+1, n, W, n), then stored as matrices (b+1, n, n, W, 1).
+        Psi = np.empty((b + 1, n, W, n))
         Psi[0] = np.eye(n)[:, None, :]
         for i in range(b):
             Psi[i + 1] = _apply(self._F[i], Psi[i])
-        self._Psi = np.ascontiguousarray(Psi.transpose(0, 1, 3, 2))[..., None]  # (b+1, n, n, W, 1)
+        self._Psi = np.ascontiguousarray(Psi.transpose(0, 1, 3, 2))[..., None]
+
+    def blocks(self, a: np.ndarray, pad: float | np.ndarray = 0.0) -> np.ndarray:
+        """A per-sample array (batch, N, *k) in the block layout (b, *k, nb, batch), contiguous:
+        sample jb + i of member d at [i, ..., j, d]; samples past N are `pad`. An array
+        (1, N, *k) shared by all members gives (b, *k, nb, 1), which broadcasts."""
+        a = np.asarray(a, dtype=float)
+        batch, N, k = a.shape[0], a.shape[1], a.shape[2:]
+        if N != self.N or batch not in (1, self.batch):
+            raise ValueError(f"expected shape ({self.batch}, {self.N}, ...), got {a.shape}")
+        ap = np.empty((batch, self.nb * self.b, *k))
+        ap[:, :N] = a
+        ap[:, N:] = pad
+        ap = ap.reshape(batch, self.nb, self.b, *k)
+        order = (2, *range(3, 3 + len(k)), 1, 0)
+        return np.ascontiguousarray(ap.transpose(order))
+
+    def unblocks(self, a: np.ndarray) -> np.ndarray:
+        """The inverse of `blocks`: (b, *k, nb, batch) to (batch, N, *k)."""
+        k = a.ndim - 3
+        order = (a.ndim - 1, a.ndim - 2, 0, *range(1, 1 + k))
+        out = a.transpose(order).reshape(a.shape[-1], self.nb * self.b, *a.shape[1 : 1 + k])
+        return out[:, : self.N]
+
+    def solve_blocks(self, gs: np.ndarray) -> np.ndarray:
+        """States x(jb + i), i = 0..b, for inputs g in the block layout (b, n, nb, batch[, r]):
+        shape (b + 1, n, nb, batch[, r]); x(jb + b) is the next block's start."""
+        b, n, nb, batch = self.b, self.n, self.nb, self.batch
+        squeeze = gs.ndim == 4
+        g = gs.reshape(b, n, nb * batch, -1)
+        # Zero-start response of every block, z[i] for i = 0..b (z[0] = 0).
+        z = np.empty((b + 1, *g.shape[1:]))
+        z[0] = 0.0
+        z[1] = g[0]
+        for i in range(1, b):
+            z[i + 1] = _apply(self._F[i], z[i])
+            z[i + 1] += g[i]
+        # Block starts: x(0) = 0, x((j+1) b) = z_j(b) + Psi_j(b) x(jb). The first block's
+        # transitions include F(0), which must not act on x(0) = 0: s_0 = 0 makes it so.
+        s = np.empty(g.shape[1:])
+        s[:, :batch] = 0.0
+        for j in range(nb - 1):
+            cur, nxt = slice(j * batch, (j + 1) * batch), slice((j + 1) * batch, (j + 2) * batch)
+            s[:, nxt] = z[b][:, cur] + _apply(self._Psi[b][:, :, cur], s[:, cur])
+        x = z + _apply(self._Psi, s)
+        return x.reshape(b + 1, n, nb, batch) if squeeze else x.reshape(b + 1, n, nb, batch, -1)
 
     def solve(self, g: np.ndarray) -> np.ndarray:
         """States x(0..N) for inputs g (batch, N, n) or several right-hand sides (batch, N, n, r).
 
         Returns shape (batch, N + 1, n[, r]) with x(0) = 0."""
         g = np.asarray(g, dtype=float)
-        squeeze = g.ndim == 3
-        if squeeze:
-            g = g[..., None]
-        if g.shape[:3] != (self.batch, self.N, self.n):
+        if g.ndim not in (3, 4) or g.shape[:3] != (self.batch, self.N, self.n):
             raise ValueError(
                 f"g must have shape {(self.batch, self.N, self.n)}[+ (r,)], got {g.shape}"
             )
-        batch, N, n, r = g.shape
-        b, nb = self.b, self.nb
-        W = nb * batch
-        gp = np.zeros((batch, nb * b, n, r))
-        gp[:, :N] = g
-        gs = gp.reshape(batch, nb, b, n, r).transpose(2, 3, 1, 0, 4).reshape(b, n, W, r)
-        # Zero-start response of every block, z[i] for i = 0..b (z[0] = 0).
-        z = np.empty((b + 1, n, W, r))
-        z[0] = 0.0
-        z[1] = gs[0]
-        for i in range(1, b):
-            z[i + 1] = _apply(self._F[i], z[i])
-            z[i + 1] += gs[i]
-        # Block starts: x(0) = 0, x((j+1) b) = z_j(b) + Psi_j(b) x(jb). The first block's
-        # transitions include F(0), which must not act on x(0) = 0: s_0 = 0 makes it so.
-        s = np.empty((n, W, r))
-        s[:, :batch] = 0.0
-        for j in range(nb - 1):
-            cur, nxt = slice(j * batch, (j + 1) * batch), slice((j + 1) * batch, (j + 2) * batch)
-            s[:, nxt] = z[b][:, cur] + _apply(self._Psi[b][:, :, cur], s[:, cur])
-        x = z[1:] + _apply(self._Psi[1:], s)  # (b, n, W, r)
-        out = np.empty((batch, N + 1, n, r))
+        gs = self.blocks(g)  # (b, n, [r,] nb, batch)
+        if g.ndim == 4:
+            gs = np.ascontiguousarray(np.moveaxis(gs, 2, -1))  # (b, n, nb, batch, r)
+        x = self.solve_blocks(gs)[1:]  # x(jb + i + 1)
+        if g.ndim == 4:
+            x = np.moveaxis(x, -1, 2)
+        out = np.empty((self.batch, self.N + 1, *g.shape[2:]))
         out[:, 0] = 0.0
-        xs = x.reshape(b, n, nb, batch, r).transpose(3, 2, 0, 1, 4).reshape(batch, nb * b, n, r)
-        out[:, 1:] = xs[:, :N]
-        return out[..., 0] if squeeze else out
+        out[:, 1:] = self.unblocks(x)
+        return out
 
 
 def _apply(M: np.ndarray, v: np.ndarray) -> np.ndarray:

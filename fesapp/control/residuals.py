@@ -71,6 +71,14 @@ def kalman_gains(plants: list[Plant], N: int) -> tuple[np.ndarray, np.ndarray]:
     return L, W
 
 
+def _contract(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """`M v` in block layout: M (b|1, p, q, ...) times v (b, q, ...) -> (b, p, ...) as q
+    broadcast products; a missing leading axis of M means the same matrix at every sample."""
+    if M.ndim == v.ndim:  # M (p, q, 1, D): constant over the samples
+        M = M[None]
+    return sum(M[:, :, j] * v[:, None, j] for j in range(v.shape[1]))
+
+
 class ResidualBank:
     """Precomputed filters for a candidate bank; `increments(u, y)` scores one trial.
 
@@ -113,7 +121,17 @@ class ResidualBank:
             L, W = kalman_gains(part, N)
             AL = A[:, None] @ L  # xhat(t+1) = A (I - L C) xhat + A L y + B v
             filters = LinearRecurrence(A[:, None] - AL @ C[:, None])
-            self._chunks.append((sl, filters, AL, B, C, W))
+            # The filter's coefficients in the recurrence's block layout (see innovations).
+            self._chunks.append(
+                (
+                    sl,
+                    filters,
+                    filters.blocks(AL),  # (b, n, o, nb, D)
+                    B.transpose(1, 2, 0)[:, :, None],  # (n, m, 1, D)
+                    C.transpose(1, 2, 0)[:, :, None],  # (o, n, 1, D)
+                    filters.blocks(W),  # (b, o, o, nb, D)
+                )
+            )
             # c_{d,T}: whitened innovation response of filter d to v = reference of duration T,
             # all of a chunk's pairs at once as extra right-hand sides (padded with zeros).
             sel = np.flatnonzero((self._pair_dyn >= sl.start) & (self._pair_dyn < sl.stop))
@@ -141,10 +159,14 @@ class ResidualBank:
         y = np.asarray(y, dtype=float).reshape(N, -1)
         out = np.empty((len(self.plants), N, y.shape[1]))
         for sl, filters, AL, B, C, W in self._chunks:
-            g = np.einsum("dtno,to->dtn", AL, y) + np.einsum("dnm,tm->dtn", B, u)
-            X = filters.solve(g)[:, :-1]  # xhat(0..N-1)
-            a = y[None] - np.einsum("don,dtn->dto", C, X)
-            out[sl] = np.einsum("dtij,dtj->dti", W, a)
+            # In the recurrence's block layout (sample, component, block, dynamics) every step
+            # below is a few products over contiguous rows of all dynamics, with no reordering
+            # of the data between them (einsum and stacked 2x2 matmuls are several times slower).
+            ys, us = filters.blocks(y[None]), filters.blocks(u[None])  # (b, o|m, nb, 1)
+            g = _contract(AL, ys) + _contract(B, us)  # A L y + B u: (b, n, nb, D)
+            X = filters.solve_blocks(g)[:-1]  # xhat(0..N-1)
+            a = ys - _contract(C, X)
+            out[sl] = filters.unblocks(_contract(W, a))
         return out
 
     def increments(self, u: np.ndarray, y: np.ndarray) -> np.ndarray:
