@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fesapp.control.bank import CandidateBank
-from fesapp.control.clinical import ClinicalState, check_observer
 from fesapp.control.noilc import (
     Observer,
     RiccatiGains,
@@ -162,9 +161,14 @@ class EmmilcEngine:
         self.residuals = np.zeros(len(bank))
         self.selection: Selection | None = None
         self._prepared: _Prepared | None = None
-        self.clinical = ClinicalState(self) if _clinical(config) else None
-        if self._O is not None:
-            check_observer(self.residual_bank.plants, self._O)
+        self.clinical = None
+        if _clinical(config) or self._O is not None:
+            # Imported here: paper mode needs none of the clinical fit (startup time).
+            from fesapp.control.clinical import ClinicalState, check_observer
+
+            self.clinical = ClinicalState(self) if _clinical(config) else None
+            if self._O is not None:
+                check_observer(self.residual_bank.plants, self._O)
 
     def controller(self, d: int) -> tuple[RiccatiGains, Observer]:
         """Riccati gains and observer of distinct dynamics d, computed on first use."""

@@ -76,7 +76,10 @@ def _contract(M: np.ndarray, v: np.ndarray) -> np.ndarray:
     broadcast products; a missing leading axis of M means the same matrix at every sample."""
     if M.ndim == v.ndim:  # M (p, q, 1, D): constant over the samples
         M = M[None]
-    return sum(M[:, :, j] * v[:, None, j] for j in range(v.shape[1]))
+    out = M[:, :, 0] * v[:, None, 0]
+    for j in range(1, v.shape[1]):
+        out += M[:, :, j] * v[:, None, j]
+    return out
 
 
 class ResidualBank:
