@@ -12,7 +12,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 ZETA_RANGE = (1e-3, 100.0)
 OMEGA_RANGE = (1e-2, 1e4)  # rad/s
@@ -95,7 +94,10 @@ def continuous_matrices(
 
 
 def zoh(A_c: np.ndarray, B_c: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretisation through one matrix exponential of the augmented matrix."""
+    """Zero-order-hold discretisation through one matrix exponential of the augmented matrix
+    (any size; the candidates use the closed form `zoh_joint`, so scipy is imported only here)."""
+    from scipy.linalg import expm
+
     n, m = B_c.shape
     M = np.zeros((n + m, n + m))
     M[:n, :n] = A_c
@@ -138,6 +140,8 @@ def candidate_plant(zeta: float, omega: float, k: float, Ts: float, channels: in
         raise ValueError(f"channels must be >= 1, got {channels!r}")
     A1, b1 = zoh_joint(zeta, omega, k, Ts)
     B1, C1 = b1.reshape(2, 1), np.array([[1.0, 0.0]])
+    if channels == 1:  # the usual case; np.kron costs more than the discretisation
+        return Plant(A=A1, B=B1, C=C1)
     eye = np.eye(channels)
     return Plant(A=np.kron(eye, A1), B=np.kron(eye, B1), C=np.kron(eye, C1))
 
