@@ -1,6 +1,12 @@
 """A random hold-out set of scenarios (never tuned on).
 
-python -m fesapp.scenarios.make_holdout DIR SEED COUNT
+python -m fesapp.scenarios.make_holdout DIR SEED COUNT [--v1]
+
+A drift moves the patient linearly from its first plant towards a second one over 8-15 trials:
+of k alone, of the dynamics alone (zeta, omega, T; k constant), or of both, each with or without
+noise. The variant is drawn from a second generator (seeded from SEED and the case number), so
+every other case of a seed is the same as before the variants existed; `--v1` makes every
+drift one of both (the sets hold-out A and B of the README were written that way).
 """
 
 import json
@@ -11,8 +17,11 @@ from pathlib import Path
 if __name__ != "__main__":  # a command that writes files, not a module to import
     raise ImportError(f"run it: python -m {__name__} ...")
 
-out = Path(sys.argv[1])
-rng = random.Random(int(sys.argv[2]))
+args = [a for a in sys.argv[1:] if a != "--v1"]
+V1 = "--v1" in sys.argv[1:]
+out = Path(args[0])
+SEED = int(args[1])
+rng = random.Random(SEED)
 GRID = {
     "zeta": [0.4, 0.7, 1.0, 1.3, 1.6],
     "omega": [2, 5, 8, 11],
@@ -30,7 +39,7 @@ def rp():
     )
 
 
-for n in range(int(sys.argv[3])):
+for n in range(int(args[2])):
     trials = rng.choice([30, 40, 60])
     kind = rng.choice(["const", "step", "step", "two", "drift"])
     ph = [dict(from_trial=1, **rp())]
@@ -38,10 +47,15 @@ for n in range(int(sys.argv[3])):
         ph.append(dict(from_trial=rng.randint(4, trials - 16), **rp()))
     elif kind == "two":
         a = rng.randint(4, trials // 2 - 3)
-        b = rng.randint(a + 4, trials - 16)
+        b = rng.randint(min(a + 4, trials - 16), trials - 16)  # 30 trials: a may be late
         ph += [dict(from_trial=a, **rp()), dict(from_trial=b, **rp())]
     elif kind == "drift":
         end = rp()
+        variant = "both" if V1 else random.Random(SEED * 1000 + n).choice(["k", "dyn", "both"])
+        if variant == "k":  # the effort fades, the arm's mechanics stay
+            end.update({a: ph[0][a] for a in ("zeta", "omega", "T")})
+        elif variant == "dyn":  # the mechanics and the timing change, the effort stays
+            end["k"] = ph[0]["k"]
         s0 = rng.randint(3, 10)
         L = rng.randint(8, 15)
         for i in range(1, L + 1):
@@ -58,7 +72,7 @@ for n in range(int(sys.argv[3])):
             )
         trials = max(trials, s0 + L + 16)
     d = {
-        "name": f"h{n:02d}_{kind}",
+        "name": f"h{n:02d}_{kind}" + ("" if kind != "drift" or V1 else f"_{variant}"),
         "N": 400,
         "Ts": 0.01,
         "kernel": [2.0],
