@@ -28,7 +28,7 @@ import numpy as np
 
 from fesapp.control.noilc import Observer, RiccatiGains, riccati_gains
 from fesapp.control.plant import CandidateParams, Plant, candidate_plant
-from fesapp.control.refine import FitBounds, TrialWindow, cost, fit
+from fesapp.control.refine import FitBounds, TrialWindow, cost, fit, k_standard_errors
 from fesapp.control.switching import Selection, argmin_lowest
 
 if TYPE_CHECKING:
@@ -39,6 +39,9 @@ if TYPE_CHECKING:
 NOISE_FLOOR_RAD = 0.005
 ANCHOR = 5  # trials kept from the start of each segment (see _bounded)
 STARTS = 3  # bank candidates (best distinct dynamics) the fit starts from, besides the estimate
+# The k shown is flagged uncertain when its standard error exceeds this (about +-0.1 at 95%, the
+# suite's tolerance) or when the fit ran to its bound (a bound is not a measurement).
+K_SE_MAX = 0.05
 
 
 def check_observer(plants: list[Plant], O: np.ndarray) -> None:
@@ -59,8 +62,19 @@ class ClinicalStep:
     selection: Selection
     estimate: CandidateParams | None
     change: bool
-    memory: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]
+    memory: tuple[tuple[np.ndarray, np.ndarray, np.ndarray, int], ...]  # u, y, increments, trial
     level: float  # mean squared output error per sample of the segment's best joint fit
+    k_se: float | None = None  # standard error of the fitted k (None without a fit)
+    k_at_bound: bool = False  # the fitted k lies on the fit's bound
+    # the newest trial b such that trials b..k still determine k to K_SE_MAX: how old the
+    # information behind the k shown is (None: not determined by the memory at all)
+    k_measured_trial: int | None = None
+
+    @property
+    def k_uncertain(self) -> bool | None:
+        if self.k_se is None:
+            return None
+        return self.k_at_bound or not self.k_se <= K_SE_MAX
 
 
 class ClinicalState:
@@ -70,7 +84,7 @@ class ClinicalState:
         self.engine = engine
         c = engine.config
         self.window = c.window or 10**9
-        self.memory: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...] = ()
+        self.memory: tuple[tuple[np.ndarray, np.ndarray, np.ndarray, int], ...] = ()
         self.estimate: CandidateParams | None = None
         self.level = float("inf")
         cands = engine.bank.candidates
@@ -122,7 +136,7 @@ class ClinicalState:
     def step(self, k: int, u: np.ndarray, y: np.ndarray, inc: np.ndarray) -> ClinicalStep:
         c = self.engine.config
         previous = self.engine.selection
-        memory = _bounded((*self.memory, (u, y, inc)), self.window)
+        memory = _bounded((*self.memory, (u, y, inc, k)), self.window)
         residuals = np.sum([m[2] for m in memory], axis=0)
         q_prev = argmin_lowest(residuals) if previous is None else previous.q
         result, window = self._fit(memory, residuals, q_prev, keep_estimate=True)
@@ -148,17 +162,25 @@ class ClinicalState:
                 level = min(level, float(np.mean(per_trial)))
         if change:
             level = float("inf")
-            memory = ((u, y, inc),)
+            memory = ((u, y, inc, k),)
             residuals = inc.copy()
             result, window = self._fit(memory, residuals, argmin_lowest(residuals), False)
         selection = self._select(k, residuals, previous, force=change)
-        estimate = None
+        estimate, k_se, at_bound, measured = None, None, False, None
         if result is not None:
             z, w, kk, T = result.params
+            se = k_standard_errors(result.params, window, self.engine.kernel, c.Ts, NOISE_FLOOR_RAD)
+            k_se = float(se[0])
+            ok = np.flatnonzero(se <= K_SE_MAX)
+            measured = int(memory[ok[-1]][3]) if ok.size else None
+            lo, hi = self.bounds.lo[2], self.bounds.hi[2]
+            at_bound = bool(min(kk - lo, hi - kk) <= 0.005 * (hi - lo))
             estimate = CandidateParams(float(z), float(w), float(kk), int(T))
             if not change and _same_model(self.estimate, estimate):
                 estimate = self.estimate  # keep the controller (and the k shown) steady
-        return ClinicalStep(residuals, selection, estimate, change, memory, level)
+        return ClinicalStep(
+            residuals, selection, estimate, change, memory, level, k_se, at_bound, measured
+        )
 
     def _select(self, k: int, r: np.ndarray, previous: Selection | None, force: bool) -> Selection:
         q_f = argmin_lowest(r)

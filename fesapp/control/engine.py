@@ -107,6 +107,11 @@ class TrialUpdate:
     # nearest to it in residual), and whether a change of the patient was detected this trial.
     estimate: CandidateParams | None = None
     change_detected: bool = False
+    # Clinical mode only: the standard error of k_estimate from the fit's Fisher information,
+    # and whether the k shown is uncertain (standard error above 0.05, or k on the fit's bound).
+    k_se: float | None = None
+    k_uncertain: bool | None = None
+    k_measured_trial: int | None = None  # the newest trial whose data (with later ones) fix k
 
     @property
     def k_estimate(self) -> float | None:
@@ -249,6 +254,9 @@ class EmmilcEngine:
             ranking=np.argsort(residuals, kind="stable"),
             estimate=estimate,
             change_detected=change,
+            k_se=None if self.clinical is None else step.k_se,
+            k_uncertain=None if self.clinical is None else step.k_uncertain,
+            k_measured_trial=None if self.clinical is None else step.k_measured_trial,
         )
 
 

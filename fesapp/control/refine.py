@@ -138,3 +138,46 @@ def fit(
     if best is None:
         raise ValueError("the local model fit failed from every start")
     return best
+
+
+
+def k_standard_errors(
+    x: np.ndarray,
+    window: TrialWindow,
+    kernel: np.ndarray,
+    Ts: float,
+    noise_floor: float,
+) -> np.ndarray:
+    """Standard error of the fitted k [-] from the trials b, b+1, ..., last of the window, for
+    every b (entry 0: the whole window), from the fit's Fisher information (Gauss-Newton:
+    `sigma^2 (J^T J)^-1`, J the output's sensitivity to (zeta, omega, k, T) at x). The other
+    three parameters are free (Schur complement), so a k that trades off against the dynamics
+    is not reported as precise. sigma^2 is the window's mean squared output error, floored at
+    `noise_floor`^2: a noise-free fit is no more precise than the sensor. Infinite where the
+    trials do not determine k (e.g. a converged input: y = B r~ for every k)."""
+    x = np.asarray(x, dtype=float)
+    r = window.y - predict(x, window, kernel, Ts)
+    n = r.size
+    sigma2 = max(float(np.einsum("btc,btc->", r, r)) / max(n - len(AXES), 1), noise_floor**2)
+    h = np.array([1e-4 * max(x[0], 0.05), 1e-4 * max(x[1], 0.2), 1e-4, 0.5])
+    cols = []
+    for i in range(len(AXES)):
+        e = np.zeros(len(AXES))
+        e[i] = h[i]
+        d = predict(x + e, window, kernel, Ts) - predict(x - e, window, kernel, Ts)
+        cols.append(d.reshape(len(window), -1) / (2 * h[i]))
+    J = np.stack(cols, axis=-1)  # (trials, samples, parameters)
+    per_trial = np.einsum("bsi,bsj->bij", J, J)
+    suffix = np.cumsum(per_trial[::-1], axis=0)[::-1]
+    out = np.full(len(window), np.inf)
+    for b, F in enumerate(suffix):
+        d = np.sqrt(np.maximum(np.diag(F), 0.0))
+        if not np.all(np.isfinite(F)) or d.min() <= 0:
+            continue
+        Fs = F / np.outer(d, d)  # scaled for conditioning
+        if np.linalg.cond(Fs) > 1e12:
+            continue
+        cov = np.linalg.inv(Fs)[2, 2] / d[2] ** 2
+        if cov > 0:
+            out[b] = np.sqrt(sigma2 * cov)
+    return out

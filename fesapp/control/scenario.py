@@ -175,6 +175,9 @@ class TrialRecord:
             out["k_estimate"] = up.k_estimate
             out["estimate"] = up.estimate.as_dict()
             out["change_detected"] = up.change_detected
+            out["k_se"] = up.k_se
+            out["k_uncertain"] = up.k_uncertain
+            out["k_measured_trial"] = up.k_measured_trial
         return out
 
 
