@@ -257,6 +257,17 @@ def _run_mode(args, scenario, bank, grid, mode: str, echo: bool):
     return config, records
 
 
+def _k_note(last: dict) -> str:
+    """`+- se` of the k shown, whether it is uncertain, and the trial it was last measured on."""
+    se, measured = last.get("k_se"), last.get("k_measured_trial")
+    note = f" +- {se:.3f}" if se is not None and se < 10 else ""
+    if last.get("k_uncertain"):
+        note += " (uncertain: the trials do not determine it)"
+    elif measured is not None and measured < last["trial"]:
+        note += f" (last measured on trial {measured})"
+    return note
+
+
 def run(args: argparse.Namespace) -> int:
     _writable(args.json, "--json")
     _writable(args.plot, "--plot", directory=True)
@@ -278,7 +289,7 @@ def run(args: argparse.Namespace) -> int:
         e = last["estimate"]
         print(
             f"estimated patient: zeta {e['zeta']:.3f}, omega {e['omega']:.2f} rad/s, "
-            f"k {e['k']:.3f}, T {e['T'] * config.Ts:.2f} s"
+            f"k {e['k']:.3f}{_k_note(last)}, T {e['T'] * config.Ts:.2f} s"
         )
     if args.json:
         out = {

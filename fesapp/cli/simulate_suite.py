@@ -41,7 +41,7 @@ def load_suite(directory: str) -> list:
 HEADER = (
     f"{'case':<20} {'trials':>6} {'changes':<9} {'mean after change':>17} {'ratio':>6} "
     f"{'worst':>11} {'vol':>6} {'>vol':>8} {'switches':>9} {'last10':>7} "
-    f"{'final k / true':>17}"
+    f"{'final k / true':>17} {'k se':>6} {'k from':>6}"
 )
 
 
@@ -55,8 +55,23 @@ def _row(r) -> str:
         f"{p['above_voluntary']:>3}/{c['above_voluntary']:<4} "
         f"{p['switches']:>4}/{c['switches']:<4} "
         f"{p['switches_last10']:>3}/{c['switches_last10']:<3} "
-        f"{p['final_k']:>4.2f}/{c['final_k']:<5.3f}/{c['true_k']:<5.2f}" + _missed(r)
+        f"{p['final_k']:>4.2f}/{c['final_k']:<5.3f}/{c['true_k']:<5.2f} "
+        f"{_k_se(c):>6} {_k_from(c):>6}" + _missed(r)
     )
+
+
+def _k_se(c: dict) -> str:
+    """The clinical k's standard error; `?` marks a k flagged uncertain (se > 0.05 or bound)."""
+    se = c.get("final_k_se")
+    if se is None:
+        return "-"
+    mark = "?" if c.get("final_k_uncertain") else ""
+    return f"{se:.3f}{mark}" if se < 10 else f"inf{mark}"
+
+
+def _k_from(c: dict) -> str:
+    t = c.get("final_k_measured_trial")
+    return "-" if t is None else f"t{t}"
 
 
 def _missed(r) -> str:
@@ -78,7 +93,8 @@ def run_suite_command(directory: str, json_path: str | None, quiet: bool) -> int
     s = summary(results)
     print("targets met: " + ", ".join(f"{k} {v}" for k, v in s["targets_met"].items()))
     print(
-        f"final k within 0.1 of the truth in {100 * s['k_share']:.0f}% of the cases; "
+        f"final k within 0.1 of the truth in {100 * s['k_share']:.0f}% of the cases "
+        f"({len(s['k_confident_misses'])} missed without the uncertain flag); "
         f"all targets {'met' if s['all_met'] else 'NOT met'}"
     )
     if json_path:

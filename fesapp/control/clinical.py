@@ -21,14 +21,21 @@ carrying the input over (bumpless); the refined k is shown to the therapist as `
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from fesapp.control.noilc import Observer, RiccatiGains, riccati_gains
 from fesapp.control.plant import CandidateParams, Plant, candidate_plant
-from fesapp.control.refine import FitBounds, TrialWindow, cost, fit, k_standard_errors
+from fesapp.control.refine import (
+    FitBounds,
+    TrialWindow,
+    cost,
+    fit,
+    k_standard_errors,
+    k_without_first,
+)
 from fesapp.control.switching import Selection, argmin_lowest
 
 if TYPE_CHECKING:
@@ -42,6 +49,9 @@ STARTS = 3  # bank candidates (best distinct dynamics) the fit starts from, besi
 # The k shown is flagged uncertain when its standard error exceeds this (about +-0.1 at 95%, the
 # suite's tolerance) or when the fit ran to its bound (a bound is not a measurement).
 K_SE_MAX = 0.05
+# Oldest trials are stale for k (see ClinicalState._stale_start) when dropping them moves k by
+# more than STALE_Z standard errors and by more than STALE_K; at most STALE_PASSES cuts a trial.
+STALE_Z, STALE_K, STALE_PASSES = 3.0, 0.02, 2
 
 
 def check_observer(plants: list[Plant], O: np.ndarray) -> None:
@@ -57,6 +67,24 @@ def check_observer(plants: list[Plant], O: np.ndarray) -> None:
 
 
 @dataclass(frozen=True)
+class KReport:
+    """The patient's k as shown to the therapist, with what the data say about it."""
+
+    k: float | None = None  # the fitted k (None without a fit)
+    se: float | None = None  # its standard error from the fit's Fisher information
+    at_bound: bool = False  # the fit ran to its bound: a bound, not a measurement
+    # the newest trial b such that trials b..k still determine k to K_SE_MAX: how old the
+    # information behind the k shown is (None: the trials do not determine it at all)
+    measured_trial: int | None = None
+
+    @property
+    def uncertain(self) -> bool | None:
+        if self.se is None:
+            return None
+        return self.at_bound or not self.se <= K_SE_MAX
+
+
+@dataclass(frozen=True)
 class ClinicalStep:
     residuals: np.ndarray
     selection: Selection
@@ -64,17 +92,7 @@ class ClinicalStep:
     change: bool
     memory: tuple[tuple[np.ndarray, np.ndarray, np.ndarray, int], ...]  # u, y, increments, trial
     level: float  # mean squared output error per sample of the segment's best joint fit
-    k_se: float | None = None  # standard error of the fitted k (None without a fit)
-    k_at_bound: bool = False  # the fitted k lies on the fit's bound
-    # the newest trial b such that trials b..k still determine k to K_SE_MAX: how old the
-    # information behind the k shown is (None: not determined by the memory at all)
-    k_measured_trial: int | None = None
-
-    @property
-    def k_uncertain(self) -> bool | None:
-        if self.k_se is None:
-            return None
-        return self.k_at_bound or not self.k_se <= K_SE_MAX
+    report: KReport = KReport()
 
 
 class ClinicalState:
@@ -87,6 +105,7 @@ class ClinicalState:
         self.memory: tuple[tuple[np.ndarray, np.ndarray, np.ndarray, int], ...] = ()
         self.estimate: CandidateParams | None = None
         self.level = float("inf")
+        self.report: KReport | None = None
         cands = engine.bank.candidates
         lo = [min(getattr(p, a) for p in cands) for a in ("zeta", "omega", "k", "T")]
         hi = [max(getattr(p, a) for p in cands) for a in ("zeta", "omega", "k", "T")]
@@ -125,13 +144,60 @@ class ClinicalState:
                 break
         return starts
 
-    def _fit(self, memory, residuals, q, keep_estimate):
+    def _fit(self, memory, residuals, q, keep_estimate, extra=None):
         c = self.engine.config
         window = TrialWindow([m[0] for m in memory], [m[1] for m in memory])
         if not c.refine:
             return None, window
         starts = self._starts(residuals, q, keep_estimate)
+        if extra is not None:
+            starts = [extra, *starts]
         return fit(starts, window, self.engine.kernel, c.Ts, self.bounds), window
+
+    def _stale_start(self, memory, result, window):
+        """Where the oldest trials of the memory carry k's information but disagree with the
+        rest about it (a drift: they are from the patient of some trials ago), the segment
+        restarts after them. Returns (trials to drop, the start for the refit) or (0, None).
+        Only where the remaining trials determine k themselves, so the informative first trials
+        after a step are never dropped for converged ones (which cannot contradict them)."""
+        c = self.engine.config
+        kernel = self.engine.kernel
+        shift, se = k_without_first(result.params, window, kernel, c.Ts, NOISE_FLOOR_RAD)
+        ratio = np.abs(shift) / se
+        ok = (ratio > STALE_Z) & (np.abs(shift) > STALE_K) & (se <= K_SE_MAX)
+        if not ok.any():
+            return 0, None
+        j = int(np.argmax(np.where(ok, ratio, -1.0)))
+        x0 = result.params.copy()
+        x0[2] = np.clip(x0[2] + shift[j], self.bounds.lo[2], self.bounds.hi[2])
+        return j, x0
+
+    def _k_report(self, memory, result, window, q, change: bool) -> tuple[KReport, bool]:
+        """k from the trials that agree about it: where the memory's oldest trials are stale
+        for k (a drift), k is refitted without them. Only the number shown: the controller
+        keeps the fit of the whole memory (its tracking does not depend on k being right)."""
+        c = self.engine.config
+        cut = False
+        for _ in range(0 if change else STALE_PASSES):
+            if len(memory) < 3:
+                break
+            drop, x0 = self._stale_start(memory, result, window)
+            if not drop:
+                break
+            memory, cut = memory[drop:], True
+            residuals = np.sum([m[2] for m in memory], axis=0)
+            result, window = self._fit(memory, residuals, q, True, extra=x0)
+        kk = float(result.params[2])
+        se = k_standard_errors(result.params, window, self.engine.kernel, c.Ts, NOISE_FLOOR_RAD)
+        ok = np.flatnonzero(se <= K_SE_MAX)
+        lo, hi = self.bounds.lo[2], self.bounds.hi[2]
+        report = KReport(
+            k=kk,
+            se=float(se[0]),
+            at_bound=bool(min(kk - lo, hi - kk) <= 0.005 * (hi - lo)),
+            measured_trial=int(memory[ok[-1]][3]) if ok.size else None,
+        )
+        return report, cut
 
     def step(self, k: int, u: np.ndarray, y: np.ndarray, inc: np.ndarray) -> ClinicalStep:
         c = self.engine.config
@@ -166,21 +232,19 @@ class ClinicalState:
             residuals = inc.copy()
             result, window = self._fit(memory, residuals, argmin_lowest(residuals), False)
         selection = self._select(k, residuals, previous, force=change)
-        estimate, k_se, at_bound, measured = None, None, False, None
+        estimate, report = None, KReport()
         if result is not None:
             z, w, kk, T = result.params
-            se = k_standard_errors(result.params, window, self.engine.kernel, c.Ts, NOISE_FLOOR_RAD)
-            k_se = float(se[0])
-            ok = np.flatnonzero(se <= K_SE_MAX)
-            measured = int(memory[ok[-1]][3]) if ok.size else None
-            lo, hi = self.bounds.lo[2], self.bounds.hi[2]
-            at_bound = bool(min(kk - lo, hi - kk) <= 0.005 * (hi - lo))
             estimate = CandidateParams(float(z), float(w), float(kk), int(T))
             if not change and _same_model(self.estimate, estimate):
                 estimate = self.estimate  # keep the controller (and the k shown) steady
-        return ClinicalStep(
-            residuals, selection, estimate, change, memory, level, k_se, at_bound, measured
-        )
+            report, cut = self._k_report(memory, result, window, q_prev, change)
+            prev = self.report.k if self.report is not None else None
+            if not cut:
+                report = replace(report, k=float(estimate.k))
+            elif prev is not None and abs(report.k - prev) <= 0.005:
+                report = replace(report, k=prev)  # the number shown stays steady
+        return ClinicalStep(residuals, selection, estimate, change, memory, level, report)
 
     def _select(self, k: int, r: np.ndarray, previous: Selection | None, force: bool) -> Selection:
         q_f = argmin_lowest(r)
@@ -197,6 +261,7 @@ class ClinicalState:
         self.memory = step.memory
         self.estimate = step.estimate
         self.level = step.level
+        self.report = step.report
 
 
 def _bounded(memory: tuple, window: int) -> tuple:

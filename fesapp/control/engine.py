@@ -107,15 +107,20 @@ class TrialUpdate:
     # nearest to it in residual), and whether a change of the patient was detected this trial.
     estimate: CandidateParams | None = None
     change_detected: bool = False
-    # Clinical mode only: the standard error of k_estimate from the fit's Fisher information,
-    # and whether the k shown is uncertain (standard error above 0.05, or k on the fit's bound).
+    # Clinical mode only: the k shown to the therapist (from the trials that agree about it,
+    # fesapp.control.clinical.KReport), its standard error from the fit's Fisher information,
+    # whether it is uncertain (standard error above 0.05, or k on the fit's bound), and the
+    # newest trial whose data (with the later ones) still determine it.
+    k_shown: float | None = None
     k_se: float | None = None
     k_uncertain: bool | None = None
-    k_measured_trial: int | None = None  # the newest trial whose data (with later ones) fix k
+    k_measured_trial: int | None = None
 
     @property
     def k_estimate(self) -> float | None:
         """The patient's voluntary effort k as estimated continuously (None in paper mode)."""
+        if self.k_shown is not None:
+            return self.k_shown
         return None if self.estimate is None else float(self.estimate.k)
 
     @property
@@ -254,10 +259,17 @@ class EmmilcEngine:
             ranking=np.argsort(residuals, kind="stable"),
             estimate=estimate,
             change_detected=change,
-            k_se=None if self.clinical is None else step.k_se,
-            k_uncertain=None if self.clinical is None else step.k_uncertain,
-            k_measured_trial=None if self.clinical is None else step.k_measured_trial,
+            **({} if self.clinical is None else _k_fields(step.report)),
         )
+
+
+def _k_fields(report) -> dict:
+    return {
+        "k_shown": report.k,
+        "k_se": report.se,
+        "k_uncertain": report.uncertain,
+        "k_measured_trial": report.measured_trial,
+    }
 
 
 # The clinical mode (README, control core): carry the input over a switch (no error spike of a

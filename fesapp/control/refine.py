@@ -140,6 +140,47 @@ def fit(
     return best
 
 
+@dataclass(frozen=True)
+class Sensitivity:
+    """Per-trial Gauss-Newton pieces of a fit at x: `F[b] = J_b^T J_b`, `g[b] = J_b^T r_b`
+    (J_b the output's sensitivity to (zeta, omega, k, T) on trial b, r_b = y_b - prediction),
+    and sigma^2, the window's mean squared output error floored at the sensor's noise."""
+
+    F: np.ndarray  # (trials, 4, 4)
+    g: np.ndarray  # (trials, 4)
+    sigma2: float
+
+
+def sensitivity(
+    x: np.ndarray, window: TrialWindow, kernel: np.ndarray, Ts: float, noise_floor: float
+) -> Sensitivity:
+    x = np.asarray(x, dtype=float)
+    r = window.y - predict(x, window, kernel, Ts)
+    n = r.size
+    sigma2 = max(float(np.einsum("btc,btc->", r, r)) / max(n - len(AXES), 1), noise_floor**2)
+    h = np.array([1e-4 * max(x[0], 0.05), 1e-4 * max(x[1], 0.2), 1e-4, 0.5])
+    cols = []
+    for i in range(len(AXES)):
+        e = np.zeros(len(AXES))
+        e[i] = h[i]
+        d = predict(x + e, window, kernel, Ts) - predict(x - e, window, kernel, Ts)
+        cols.append(d.reshape(len(window), -1) / (2 * h[i]))
+    J = np.stack(cols, axis=-1)  # (trials, samples, parameters)
+    F = np.einsum("bsi,bsj->bij", J, J)
+    g = np.einsum("bsi,bs->bi", J, r.reshape(len(window), -1))
+    return Sensitivity(F, g, sigma2)
+
+
+def _k_row(F: np.ndarray) -> np.ndarray | None:
+    """Row k of F^-1 (None where F does not determine the parameters)."""
+    d = np.sqrt(np.maximum(np.diag(F), 0.0))
+    if not np.all(np.isfinite(F)) or d.min() <= 0:
+        return None
+    Fs = F / np.outer(d, d)  # scaled for conditioning
+    if np.linalg.cond(Fs) > 1e12:
+        return None
+    return np.linalg.inv(Fs)[2] / (d[2] * d)
+
 
 def k_standard_errors(
     x: np.ndarray,
@@ -155,29 +196,36 @@ def k_standard_errors(
     is not reported as precise. sigma^2 is the window's mean squared output error, floored at
     `noise_floor`^2: a noise-free fit is no more precise than the sensor. Infinite where the
     trials do not determine k (e.g. a converged input: y = B r~ for every k)."""
-    x = np.asarray(x, dtype=float)
-    r = window.y - predict(x, window, kernel, Ts)
-    n = r.size
-    sigma2 = max(float(np.einsum("btc,btc->", r, r)) / max(n - len(AXES), 1), noise_floor**2)
-    h = np.array([1e-4 * max(x[0], 0.05), 1e-4 * max(x[1], 0.2), 1e-4, 0.5])
-    cols = []
-    for i in range(len(AXES)):
-        e = np.zeros(len(AXES))
-        e[i] = h[i]
-        d = predict(x + e, window, kernel, Ts) - predict(x - e, window, kernel, Ts)
-        cols.append(d.reshape(len(window), -1) / (2 * h[i]))
-    J = np.stack(cols, axis=-1)  # (trials, samples, parameters)
-    per_trial = np.einsum("bsi,bsj->bij", J, J)
-    suffix = np.cumsum(per_trial[::-1], axis=0)[::-1]
+    s = sensitivity(x, window, kernel, Ts, noise_floor)
+    suffix = np.cumsum(s.F[::-1], axis=0)[::-1]
     out = np.full(len(window), np.inf)
     for b, F in enumerate(suffix):
-        d = np.sqrt(np.maximum(np.diag(F), 0.0))
-        if not np.all(np.isfinite(F)) or d.min() <= 0:
-            continue
-        Fs = F / np.outer(d, d)  # scaled for conditioning
-        if np.linalg.cond(Fs) > 1e12:
-            continue
-        cov = np.linalg.inv(Fs)[2, 2] / d[2] ** 2
-        if cov > 0:
-            out[b] = np.sqrt(sigma2 * cov)
+        row = _k_row(F)
+        if row is not None and row[2] > 0:
+            out[b] = np.sqrt(s.sigma2 * row[2])
     return out
+
+
+def k_without_first(
+    x: np.ndarray,
+    window: TrialWindow,
+    kernel: np.ndarray,
+    Ts: float,
+    noise_floor: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """For every j >= 1: the shift of k if the first j trials were dropped (one Gauss-Newton
+    step from x on trials j..last: `F_rest^-1 J_rest^T r_rest`), and the standard error of k
+    from trials j..last alone (inf where they do not determine it). A drift leaves the oldest
+    trials of the memory from another patient; where they carry most of the information about
+    k the joint fit is biased, and this shift is what shows it."""
+    s = sensitivity(x, window, kernel, Ts, noise_floor)
+    F_suf = np.cumsum(s.F[::-1], axis=0)[::-1]
+    g_suf = np.cumsum(s.g[::-1], axis=0)[::-1]
+    shift = np.zeros(len(window))
+    se = np.full(len(window), np.inf)
+    for j in range(1, len(window)):
+        row = _k_row(F_suf[j])
+        if row is not None and row[2] > 0:
+            shift[j] = float(row @ g_suf[j])
+            se[j] = np.sqrt(s.sigma2 * row[2])
+    return shift, se

@@ -7,7 +7,9 @@ the noise-free angle):
 - `mean_after_change`: mean error over the trials from the first change of the patient on
   (over all trials when the patient is constant), and `after_each_change` per change;
 - `worst`, `voluntary` (trial 1, no stimulation) and `above_voluntary` (trials worse than it);
-- `switches` and `switches_last10`; `final_k` (k_estimate, else the selected k) and `true_k`.
+- `switches` and `switches_last10`; `final_k` (k_estimate, else the selected k) and `true_k`;
+  in clinical mode also `final_k_se`, `final_k_uncertain` and `final_k_measured_trial` (the
+  newest trial whose data still determine k: how old the information behind the k shown is).
 """
 
 from __future__ import annotations
@@ -54,6 +56,9 @@ def mode_figures(records: Sequence[TrialRecord]) -> dict[str, Any]:
         "switches_last10": int(sum(switched[-LAST_TRIALS:])),
         "final_k": float(final_k),
         "true_k": float(records[-1].true.k) if records[-1].true else float("nan"),
+        "final_k_se": last.k_se,
+        "final_k_uncertain": last.k_uncertain,
+        "final_k_measured_trial": last.k_measured_trial,
     }
 
 
@@ -130,8 +135,15 @@ def summary(results: Sequence[CaseResult]) -> dict[str, Any]:
             counts[key][0] += int(ok)
             counts[key][1] += 1
     k_share = counts.get("k_within_0.1", [0, 1])
+    # a miss the therapist is warned of (k_uncertain) is less harmful than a confident one
+    confident_misses = [
+        r.name
+        for r in results
+        if not r.targets()["k_within_0.1"] and not r.modes["clinical"].get("final_k_uncertain")
+    ]
     return {
         "cases": total,
+        "k_confident_misses": confident_misses,
         "targets_met": {k: f"{a}/{b}" for k, (a, b) in counts.items()},
         "k_share": k_share[0] / max(k_share[1], 1),
         "all_met": all(a == b for k, (a, b) in counts.items() if k != "k_within_0.1")

@@ -9,7 +9,7 @@ from fesapp.control.patient import PatientPhase
 from fesapp.control.plant import CandidateParams, candidate_plant, lifted
 from fesapp.control.plant import simulate as plant_simulate
 from fesapp.control.reference import minimum_jerk
-from fesapp.control.refine import FitBounds, TrialWindow, fit, k_standard_errors
+from fesapp.control.refine import FitBounds, TrialWindow, fit, k_standard_errors, k_without_first
 from fesapp.control.scenario import Scenario, simulate, with_options
 
 N, TS = 200, 0.01
@@ -100,3 +100,28 @@ def test_a_patient_inside_the_box_gets_a_precise_k_and_when_it_was_measured():
     assert abs(s["k_estimate"] - 0.45) < 0.02
     assert s["k_uncertain"] is False and 0 < s["k_se"] < K_SE_MAX
     assert 1 <= s["k_measured_trial"] <= 6
+
+
+def test_dropping_a_stale_first_trial_shows_the_bias_it_put_on_k():
+    # A drift leaves the memory's oldest trial from the patient of some trials ago; it carries
+    # most of the information about k, so the joint fit's k is pulled towards the old one.
+    old = CandidateParams(1.1, 5.5, 0.25, 130)
+    rng = np.random.default_rng(2)
+    us = [np.zeros((N, 1))] + [rng.normal(0, 0.3, size=(N, 1)) for _ in range(3)]
+    ys = [output(old, us[0])] + [output(TRUTH, u) for u in us[1:]]
+    win = TrialWindow(us, ys)
+    joint = fit([np.array([1.0, 5.0, 0.4, 125.0])], win, KERNEL, TS, BOUNDS)
+    shift, se = k_without_first(joint.params, win, KERNEL, TS, NOISE_FLOOR_RAD)
+    assert abs(joint.params[2] - TRUTH.k) > 0.05  # biased by the stale trial
+    assert abs(joint.params[2] + shift[1] - TRUTH.k) < 0.3 * abs(joint.params[2] - TRUTH.k)
+    assert abs(shift[1]) / se[1] > 3 and se[1] < K_SE_MAX
+
+
+def test_trials_of_one_patient_are_never_stale():
+    rng = np.random.default_rng(4)
+    us = [np.zeros((N, 1))] + [rng.normal(0, 0.3, size=(N, 1)) for _ in range(3)]
+    ys = [output(TRUTH, u) + rng.normal(0, 0.03, (N, 1)) for u in us]
+    win = TrialWindow(us, ys)
+    joint = fit([np.array([1.0, 5.0, 0.4, 125.0])], win, KERNEL, TS, BOUNDS)
+    shift, se = k_without_first(joint.params, win, KERNEL, TS, NOISE_FLOOR_RAD)
+    assert np.all(np.abs(shift[1:]) / se[1:] < 3)
