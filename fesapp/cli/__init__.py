@@ -48,8 +48,26 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Run the command line; never a traceback: usage and store errors are one line (exit 2),
+    Ctrl+C exits 130, and anything unexpected is an internal error (one line naming the log
+    file with the traceback, exit `crash.EXIT_INTERNAL`)."""
+    from fesapp.cli import crash
+
+    command = None
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        command = getattr(args, "command", None)
+        return _dispatch(args)
+    except KeyboardInterrupt:
+        # a running session was already stored as aborted by its own `finally`
+        print("fesapp: interrupted", file=sys.stderr)
+        return crash.EXIT_INTERRUPTED
+    except Exception as exc:
+        return crash.report_internal_error(exc, command)
+
+
+def _dispatch(args: argparse.Namespace) -> int:
     func = getattr(args, "func", None)
     if func is None:  # no subcommand: the therapist's UI
         from fesapp.cli.tui import run as func
@@ -67,9 +85,6 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:
         print(f"fesapp: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("fesapp: interrupted", file=sys.stderr)
-        return 130
     except Exception as exc:
         # A store error carries a message for the user by design (fesapp.store.errors); one a
         # subcommand did not wrap must still not become a traceback. Anything else is a bug.
