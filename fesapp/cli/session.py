@@ -244,7 +244,7 @@ def run(args: argparse.Namespace) -> int:
                         break
                 summary = runner.run_trial()
                 aborted += summary.status == "aborted"
-                _line(summary)
+                _line(summary, runner.engine.config.Ts)
         failed = bool(aborted) or refusal is not None
         # statuses: COMPLETED however many trials aborted, ABORTED only if a fault ended it
         status = statuses.end_status(ended_by is not None)
@@ -275,11 +275,13 @@ def _calibrate(runner, args: argparse.Namespace) -> tuple[int, int, str | None]:
     redone after a logged re-arm when it aborts. Returns (aborted runs, ramp runs, what ended
     the session early or None)."""
     from fesapp.session.state import State
+    from fesapp.units import deg
+    from fesapp.wording import degrees_text
 
     aborted = ramps = 0
     for _ in range(CALIBRATION_ATTEMPTS):
         summary = runner.calibrate()
-        _line(summary)
+        _line(summary, runner.engine.config.Ts)
         if summary.status == "complete":
             break
         aborted += 1
@@ -310,12 +312,13 @@ def _calibrate(runner, args: argparse.Namespace) -> tuple[int, int, str | None]:
             if ramp.target_us is None:
                 print(
                     f"ramp: the target movement was not reached within the limits (reached "
-                    f"{ramp.reached_rad:.2f} rad): the map is not calibrated",
+                    f"{deg(ramp.reached_rad):.1f}°): the map is not calibrated",
                     flush=True,
                 )
             break
         aborted += 1
-        print(f"ramp: ABORTED   {ramp.abort_kind}: {ramp.abort_detail}", flush=True)
+        detail = degrees_text(ramp.abort_detail or "")
+        print(f"ramp: ABORTED   {ramp.abort_kind}: {detail}", flush=True)
         ended_by = _recover(runner, args)
         if ended_by:
             return aborted, ramps, ended_by
@@ -348,10 +351,13 @@ def _summary(runner, aborted: int, ramps: int, status: str) -> None:
     )
     done = [t for t in runner.trials if t.status == "complete" and t.error_intent]
     if done:
+        from fesapp.units import rms_deg
+
         first, last = done[0], done[-1]
         head += (
-            f"; error vs intended movement {first.error_intent:.3f} (trial {first.index}) -> "
-            f"{last.error_intent:.3f} (trial {last.index}) rad"
+            f"; RMS error vs intended movement {rms_deg(first.error_intent, first.samples):.1f}° "
+            f"(trial {first.index}) -> {rms_deg(last.error_intent, last.samples):.1f}° "
+            f"(trial {last.index})"
         )
     print(f"{head}; session {runner.recorder.session_id} stored")
 
@@ -368,20 +374,34 @@ def _identity(stim) -> None:
               flush=True)  # fmt: skip
 
 
-def _line(s) -> None:
+def _line(s, period_s: float) -> None:
+    """One trial as the TUI's trial table shows it: duration in seconds, RMS errors in
+    degrees, the model the controller uses as zeta/omega/k/T (T in seconds)."""
+    from fesapp.units import model_params_text, rms_deg, seconds
+    from fesapp.wording import abort_sentence, degrees_text
+
+    duration = seconds(s.samples, period_s)
     if s.status == "complete":
-        p = s.selected
+        u = s.update
         role = " (voluntary)" if s.voluntary else ""
+        errors = []
+        for what, norm in (("reference", u.error_reference), ("intended movement", s.error_intent)):
+            value = rms_deg(norm, s.samples)
+            if value is not None:
+                errors.append(f"{value:.1f}° vs {what}")
+        p = u.model  # clinical mode: the fitted patient the controller uses
+        fitted = "fitted " if u.estimate is not None else ""
         print(
-            f"trial {s.index:>2}: complete{role}  model zeta={p['zeta']:g} omega={p['omega']:g} "
-            f"k={p['k']:g} T={p['T']}{' (switch)' if s.update.switched else ''}  "
-            f"|B_q r-y|={s.update.error_reference:.3f}  |B* r-y|={s.error_intent:.3f}  "
-            f"max pulse {int(s.result.pulse_us.max())} us",
+            f"trial {s.index:>2}: complete{role}  {duration:.1f} s  RMS error "
+            f"{', '.join(errors) or 'not computed'}  {fitted}model "
+            f"{model_params_text(p.zeta, p.omega, p.k, p.T, period_s)}"
+            f"{' (switch)' if u.switched else ''}  max pulse {int(s.result.pulse_us.max())} us",
             flush=True,
         )
     else:
+        detail = degrees_text(s.abort_detail or "")
         print(
-            f"trial {s.index:>2}: ABORTED   {s.abort_kind}: {s.abort_detail} "
-            f"(after {s.samples} samples)",
+            f"trial {s.index:>2}: ABORTED   {s.abort_kind} after {duration:.2f} s: "
+            f"{abort_sentence(s.abort_kind)} ({detail})",
             flush=True,
         )

@@ -196,9 +196,13 @@ def test_an_unexpected_error_mid_session_never_leaves_the_session_running(
     def broken(self):
         raise RuntimeError("simulated internal error")
 
+    from fesapp.cli.crash import EXIT_INTERNAL, LOG_DIR_ENV
+
     monkeypatch.setattr(SessionRunner, "run_trial", broken)
-    with pytest.raises(RuntimeError, match="simulated internal error"):
-        main(["session", "--mock", "--trials", "1", "--no-ramp"])
+    monkeypatch.setenv(LOG_DIR_ENV, str(demo_env))
+    # main()'s catch-all: one line naming the crash log, not a traceback (fesapp.cli.crash)
+    assert main(["session", "--mock", "--trials", "1", "--no-ramp"]) == EXIT_INTERNAL
+    assert "internal error: RuntimeError: simulated internal error" in capsys.readouterr().err
     from fesapp.demo import open_demo_store
 
     store, actor, patient_id = open_demo_store(f"sqlite:///{demo_env}/demo.db")
