@@ -18,6 +18,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "session",
     "export",
     "report",
+    "patient",
     "bank",
     "db",
     "user",

@@ -63,6 +63,7 @@ def run_check(args: argparse.Namespace) -> int:
     if st.current == st.head:
         _report_sessions(args.db)
         ok = _report_demo_account(args.db) and ok
+        ok = _report_limits(args.db) and ok
     print("status:    ok" if ok else "status:    NOT OK")
     return 0 if ok else 1
 
@@ -97,6 +98,28 @@ def _report_demo_account(url: str | None) -> bool:
             f"(`fesapp user disable {name}`) or set a new one"
         )
     return not public
+
+
+def _report_limits(url: str | None) -> bool:
+    """False if a patient's current safety limits break today's bounds (saved by an older
+    fesapp): such a patient cannot start a session. One line per field, with the fix."""
+    from fesapp.store import StoreError, open_store
+    from fesapp.store.limit_check import current_limit_problems
+
+    try:
+        with (
+            open_store(url, migrate=False, create=False) as store,
+            store.unit_of_work(store_actor()) as repo,
+        ):
+            problems = current_limit_problems(repo.db)
+    except StoreError as exc:
+        print(f"limits:    not checked ({exc})")
+        return True
+    if not problems:
+        print("limits:    every patient's limits are within today's bounds")
+    for problem in problems:
+        print(f"limits:    {problem.sentence()}")
+    return not problems
 
 
 def _report_sessions(url: str | None) -> None:

@@ -151,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
     from fesapp.session.faults import KINDS, FaultPlan, FaultSpec
     from fesapp.session.setup import SessionConfig, build_session
     from fesapp.session.state import State
-    from fesapp.store import StoreError, statuses
+    from fesapp.store import LimitsError, StoreError, statuses
 
     if not 1 <= args.trials <= MAX_TRIALS:
         raise UsageError(f"--trials must be 1 to {MAX_TRIALS}, got {args.trials}")
@@ -210,6 +210,11 @@ def run(args: argparse.Namespace) -> int:
     except DeviceRangeError as exc:  # limits or settings the chosen stimulator cannot deliver
         store.close()
         raise UsageError(str(exc)) from exc
+    except LimitsError as exc:  # stored limits an older fesapp accepted, refused today
+        try:
+            raise UsageError(_limits_refusal(store, actor, patient_id, exc)) from None
+        finally:
+            store.close()
     except DeviceFault as exc:  # the stimulator cannot be opened, or nothing answers
         store.close()
         raise UsageError(_device_problem(args.stimulator, exc)) from None
@@ -265,6 +270,21 @@ def run(args: argparse.Namespace) -> int:
             runner.close()
             store.close()
     return EXIT_ABORTED if failed else 0
+
+
+def _limits_refusal(store, actor, patient_id: int, exc: Exception) -> str:
+    """Why the session cannot start, naming each stored limit that today's bounds refuse, its
+    bound and the command that fixes it (the same lines as `fesapp db check`)."""
+    from fesapp.store.limit_check import current_limit_problems
+
+    with store.unit_of_work(actor) as repo:
+        problems = current_limit_problems(repo.db, patient_id)
+    if not problems:
+        return f"cannot start the session: the patient's limits are not valid: {exc}"
+    return (
+        "cannot start the session: the stored safety limits break today's bounds: "
+        + "; ".join(p.sentence() for p in problems)
+    )
 
 
 CALIBRATION_ATTEMPTS = 3  # per step; each aborted attempt is shown and counted

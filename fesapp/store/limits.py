@@ -101,85 +101,147 @@ def validate_limits(limits: SafetyLimits) -> None:
 def limits_errors(limits: SafetyLimits) -> list[str]:
     """Every problem of a limits set against the device ranges (vendor protocol: current
     0-130 mA, pulse width 0 or 20-500 us, 1-50 Hz) and the clinical bounds above."""
+    return [p.message for p in limit_problems(limits)]
+
+
+@dataclass(frozen=True)
+class LimitProblem:
+    """One problem of a limits set: the `flat()` key of the field to change (None when no single
+    field fixes it, e.g. a duplicated channel), the sentence, and what the field may be."""
+
+    field: str | None
+    message: str
+    allowed: str
+
+
+_ALLOWED = {
+    "max_current_ma": f"0 (off) or {MIN_CURRENT_MA:g}-{DEVICE_MAX_CURRENT_MA:g} mA",
+    "max_pulse_width_us": (
+        f"0 (off) or {DEVICE_MIN_PULSE_WIDTH_US:g}-{DEVICE_MAX_PULSE_WIDTH_US:g} us"
+    ),
+    "max_frequency_hz": f"{DEVICE_MIN_FREQUENCY_HZ:g}-{DEVICE_MAX_FREQUENCY_HZ:g} Hz",
+    "max_pulse_width_step_us": f"{DEVICE_MIN_PULSE_WIDTH_US:g}-{DEVICE_MAX_PULSE_WIDTH_US:g} us",
+    "angle_min_rad": f"-{ANGLE_BOUND_RAD:.4f} to {ANGLE_BOUND_RAD:.4f} rad, below angle_max_rad",
+    "angle_max_rad": f"-{ANGLE_BOUND_RAD:.4f} to {ANGLE_BOUND_RAD:.4f} rad, above angle_min_rad",
+    "max_trial_s": f"above 0 and at most {MAX_TRIAL_S:g} s and max_session_s",
+    "max_session_s": f"max_trial_s to {MAX_SESSION_S:g} s",
+}
+
+
+def allowed_range(field: str) -> str:
+    """What the limits field `field` (a `SafetyLimits.flat()` key) may be, in its unit."""
+    return _ALLOWED.get(field.rpartition(".")[2], "see the limits editor")
+
+
+def limit_problems(limits: SafetyLimits) -> list[LimitProblem]:
+    """`limits_errors`, each with the field that fixes it and its allowed range. Works on an
+    unvalidated object too (see `fesapp.store.limit_check.unchecked_limits`)."""
+    problems: list[LimitProblem] = []
+
+    def check(field: str | None, messages: list[str]) -> None:
+        allowed = allowed_range(field) if field else "one entry per channel 1-8"
+        problems.extend(LimitProblem(field, m, allowed) for m in messages)
+
     errors: list[str] = []
     if not limits.channels:
-        errors.append("limits need at least one channel")
+        check(None, ["limits need at least one channel"])
     seen: set[int] = set()
     for ch in limits.channels:
         if isinstance(ch.channel, bool) or not isinstance(ch.channel, int):
-            errors.append(f"channel must be an integer 1-8, got {ch.channel!r}")
+            check(None, [f"channel must be an integer 1-8, got {ch.channel!r}"])
             continue
         if ch.channel not in DEVICE_CHANNELS:
-            errors.append(f"channel {ch.channel} does not exist; the stimulator has 1-8")
+            check(None, [f"channel {ch.channel} does not exist; the stimulator has 1-8"])
         if ch.channel in seen:
-            errors.append(f"channel {ch.channel} is listed twice")
+            check(None, [f"channel {ch.channel} is listed twice"])
         seen.add(ch.channel)
+        current_field = f"channel[{ch.channel}].max_current_ma"
+        width_field = f"channel[{ch.channel}].max_pulse_width_us"
         current = _number(f"channel {ch.channel} max current", ch.max_current_ma, errors)
+        check(current_field, errors)
+        errors = []
         if current is not None and not 0 <= current <= DEVICE_MAX_CURRENT_MA:
-            errors.append(
+            check(current_field, [
                 f"channel {ch.channel} max current {current:g} mA is outside the device range "
                 f"0-{DEVICE_MAX_CURRENT_MA:g} mA"
-            )
+            ])  # fmt: skip
             current = None
         width = _number(f"channel {ch.channel} max pulse width", ch.max_pulse_width_us, errors)
+        check(width_field, errors)
+        errors = []
         if width is not None and not (
             width == 0 or DEVICE_MIN_PULSE_WIDTH_US <= width <= DEVICE_MAX_PULSE_WIDTH_US
         ):
-            errors.append(
+            check(width_field, [
                 f"channel {ch.channel} max pulse width {width:g} us is outside the device range "
                 f"(0, or {DEVICE_MIN_PULSE_WIDTH_US:g}-{DEVICE_MAX_PULSE_WIDTH_US:g} us)"
-            )
+            ])  # fmt: skip
             width = None
         if current is not None and width is not None and (width > 0) != (current > 0):
-            errors.append(
+            # the zero one is what is missing: a current without a pulse width, or the reverse
+            check(width_field if width == 0 else current_field, [
                 f"channel {ch.channel}: a current of {current:g} mA with a pulse width of "
                 f"{width:g} us cannot stimulate: set both to 0 (channel off) or a current of at "
                 f"least {MIN_CURRENT_MA:g} mA and a pulse width of "
                 f"{DEVICE_MIN_PULSE_WIDTH_US:g}-{DEVICE_MAX_PULSE_WIDTH_US:g} us"
-            )
+            ])  # fmt: skip
         elif current is not None and 0 < current < MIN_CURRENT_MA:
-            errors.append(
+            check(current_field, [
                 f"channel {ch.channel} max current {current:g} mA is below "
                 f"{MIN_CURRENT_MA:g} mA (0 switches the channel off)"
-            )
+            ])  # fmt: skip
     freq = _number("max stimulation frequency", limits.max_frequency_hz, errors)
+    check("max_frequency_hz", errors)
+    errors = []
     if freq is not None and not DEVICE_MIN_FREQUENCY_HZ <= freq <= DEVICE_MAX_FREQUENCY_HZ:
-        errors.append(
+        check("max_frequency_hz", [
             f"max stimulation frequency {freq:g} Hz is outside the device range "
             f"{DEVICE_MIN_FREQUENCY_HZ:g}-{DEVICE_MAX_FREQUENCY_HZ:g} Hz"
-        )
+        ])  # fmt: skip
     step = _number("max pulse-width change per sample", limits.max_pulse_width_step_us, errors)
+    check("max_pulse_width_step_us", errors)
+    errors = []
     # The first step from rest (0 us) is a pulse of `step` us: below 20 us the device refuses it.
     if step is not None and not DEVICE_MIN_PULSE_WIDTH_US <= step <= DEVICE_MAX_PULSE_WIDTH_US:
-        errors.append(
+        check("max_pulse_width_step_us", [
             f"max pulse-width change per sample {step:g} us must be "
             f"{DEVICE_MIN_PULSE_WIDTH_US:g}-{DEVICE_MAX_PULSE_WIDTH_US:g} us (the first step "
             f"from 0 is a pulse of that width; the device cannot deliver less than "
             f"{DEVICE_MIN_PULSE_WIDTH_US:g} us)"
-        )
+        ])  # fmt: skip
     lo = _number("joint-angle window minimum", limits.angle_min_rad, errors)
+    check("angle_min_rad", errors)
+    errors = []
     hi = _number("joint-angle window maximum", limits.angle_max_rad, errors)
+    check("angle_max_rad", errors)
+    errors = []
     if lo is not None and hi is not None and not lo < hi:
-        errors.append(f"joint-angle window minimum {lo:g} rad must be below its maximum {hi:g}")
+        check("angle_max_rad", [
+            f"joint-angle window minimum {lo:g} rad must be below its maximum {hi:g}"
+        ])  # fmt: skip
     for name, value in (("minimum", lo), ("maximum", hi)):
         if value is not None and not -ANGLE_BOUND_RAD <= value <= ANGLE_BOUND_RAD:
-            errors.append(
+            check(f"angle_{name[:3]}_rad", [
                 f"joint-angle window {name} {value:g} rad ({math.degrees(value):.0f} deg) is "
                 f"beyond half a turn (+-{ANGLE_BOUND_RAD:.3f} rad, 180 deg)"
-            )
+            ])  # fmt: skip
     trial = _number("max trial length", limits.max_trial_s, errors)
+    check("max_trial_s", errors)
+    errors = []
     session = _number("max session length", limits.max_session_s, errors)
+    check("max_session_s", errors)
+    errors = []
     if trial is not None and not 0 < trial <= MAX_TRIAL_S:
-        errors.append(
+        check("max_trial_s", [
             f"max trial length must be positive and at most {MAX_TRIAL_S:g} s, got {trial:g} s"
-        )
+        ])  # fmt: skip
     if session is not None and not session <= MAX_SESSION_S:
-        errors.append(
+        check("max_session_s", [
             f"max session length {session:g} s is above {MAX_SESSION_S:g} s "
             f"({MAX_SESSION_S / 3600:g} h)"
-        )
+        ])  # fmt: skip
     if trial is not None and session is not None and not session >= trial:
-        errors.append(
+        check("max_session_s", [
             f"max session length {session:g} s must be at least the max trial length {trial:g} s"
-        )
-    return errors
+        ])  # fmt: skip
+    return problems

@@ -10,6 +10,7 @@ from sqlalchemy import func, or_, select
 
 from fesapp.store.base import RepositoryBase
 from fesapp.store.errors import AlreadyExists, InvalidData, NotFound
+from fesapp.store.limit_check import unchecked_limits
 from fesapp.store.limits import ChannelLimit, LimitsError, SafetyLimits
 from fesapp.store.models import ChannelLimitRow, LimitsVersion, Patient, PatientIdentity
 
@@ -203,7 +204,8 @@ class PatientsMixin(RepositoryBase):
         except LimitsError as exc:  # re-validate: a dataclass can be altered after creation
             raise InvalidData(str(exc)) from exc
         current = self.current_limits(patient_id)
-        before = limits_of(current).flat() if current is not None else {}
+        # an older version may break today's bounds: read it unvalidated (limit_check)
+        before = unchecked_limits(current).flat() if current is not None else {}
         if current is not None and before == limits.flat():
             return current
         version = LimitsVersion(

@@ -1,0 +1,239 @@
+"""`fesapp patient list|archive|restore|comfort-limit|limits`: the patient actions of the TUI's
+patient screen from a shell, with the same rules and audit rows (they call the same repository
+methods): any account archives a patient and sets the comfort limit of a patient it may open;
+only an admin lists or restores archived patients and changes safety limits. Every command
+needs a login (`FESAPP_USER`/`FESAPP_PASSWORD`, else a prompt).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+from typing import Any
+
+from fesapp.cli import UsageError
+from fesapp.cli.db import add_db_option
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "patient", help="list, archive or restore patients; comfort limit; safety limits"
+    )
+    sub = parser.add_subparsers(dest="patient_command", metavar="ACTION", required=True)
+
+    listing = sub.add_parser("list", help="patients with their comfort limit and limits version")
+    listing.add_argument(
+        "--archived", action="store_true", help="the archived patients instead (admin only)"
+    )
+    add_db_option(listing)
+    listing.set_defaults(func=run_list)
+
+    archive = sub.add_parser(
+        "archive", help="hide a patient from the lists; every record is kept (an admin restores)"
+    )
+    archive.add_argument("code", metavar="CODE")
+    add_db_option(archive)
+    archive.set_defaults(func=run_archive)
+
+    restore = sub.add_parser("restore", help="restore an archived patient (admin only)")
+    restore.add_argument("code", metavar="CODE")
+    add_db_option(restore)
+    restore.set_defaults(func=run_restore)
+
+    comfort = sub.add_parser(
+        "comfort-limit",
+        help="show or set the comfort limit (0-10): a rating at or above it after a trial "
+        "asks whether to continue",
+    )
+    comfort.add_argument("code", metavar="CODE")
+    comfort.add_argument("value", metavar="VALUE", nargs="?", help="the new limit, 0-10")
+    add_db_option(comfort)
+    comfort.set_defaults(func=run_comfort_limit)
+
+    limits = sub.add_parser(
+        "limits",
+        help="show the patient's safety limits (and what today's bounds refuse), or store a "
+        "new version with --set (admin only)",
+    )
+    limits.add_argument("code", metavar="CODE")
+    limits.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="change one field, e.g. max_session_s=3600 or 'channel[1].max_current_ma=40' "
+        "(repeatable; fields and units as `fesapp patient limits CODE` lists them)",
+    )
+    add_db_option(limits)
+    limits.set_defaults(func=run_limits)
+
+
+def _with_patient(args: argparse.Namespace, action: Callable[[Any, Any], Any]) -> Any:
+    """`action(repo, patient)` in one unit of work as the logged-in account; store errors
+    (unknown code, not allowed, read-only database) as one line."""
+    from fesapp.cli.login import login
+    from fesapp.store import StoreError, open_store
+
+    try:
+        with open_store(args.db, create=False) as store:
+            actor = login(store, "a login")
+            with store.unit_of_work(actor) as repo:
+                patient = None
+                if getattr(args, "code", None) is not None:
+                    patient = repo.get_patient_by_code(args.code.strip())
+                return action(repo, patient)
+    except (StoreError, ValueError) as exc:
+        raise UsageError(str(exc)) from exc
+
+
+def run_list(args: argparse.Namespace) -> int:
+    def collect(repo, _):
+        patients = repo.archived_patients() if args.archived else repo.list_patients()
+        rows = []
+        for p in patients:
+            current = repo.current_limits(p.id)
+            version = "no limits" if current is None else f"limits v{current.version}"
+            archived = "" if p.archived_at is None else f"  archived {p.archived_at:%Y-%m-%d}"
+            rows.append(f"{p.code}  comfort limit {p.comfort_limit}  {version}{archived}")
+        return rows
+
+    rows = _with_patient(args, collect)
+    print("\n".join(rows) if rows else ("no archived patients" if args.archived else "no patients"))
+    return 0
+
+
+def run_archive(args: argparse.Namespace) -> int:
+    code = _with_patient(args, lambda repo, p: repo.archive_patient(p.id).code)
+    print(f"patient {code} archived (every record kept; `fesapp patient restore {code}` by an "
+          "admin brings it back)")  # fmt: skip
+    return 0
+
+
+def run_restore(args: argparse.Namespace) -> int:
+    code = _with_patient(args, lambda repo, p: repo.restore_patient(p.id).code)
+    print(f"patient {code} restored")
+    return 0
+
+
+def run_comfort_limit(args: argparse.Namespace) -> int:
+    value = None
+    if args.value is not None:
+        try:
+            value = int(args.value.strip())
+        except ValueError:
+            raise UsageError(
+                f"the comfort limit is a whole number 0-10, got {args.value!r}"
+            ) from None
+
+    def act(repo, p):
+        if value is None:
+            return repo.open_patient(p.id).comfort_limit, False
+        before = repo.open_patient(p.id).comfort_limit
+        return repo.set_comfort_limit(p.id, value).comfort_limit, before != value
+
+    limit, changed = _with_patient(args, act)
+    code = args.code.strip()
+    if value is None:
+        print(f"patient {code}: comfort limit {limit} (0-10)")
+    else:
+        print(f"patient {code}: comfort limit {'set to' if changed else 'already'} {limit}")
+    return 0
+
+
+def _parse_set(items: list[str]) -> dict[str, float]:
+    import re
+
+    out: dict[str, float] = {}
+    for item in items:
+        field, sep, text = item.partition("=")
+        field = field.strip()
+        if not sep or not field:
+            raise UsageError(f"--set needs FIELD=VALUE, got {item!r}")
+        if not re.fullmatch(r"channel\[[1-8]\]\.(max_current_ma|max_pulse_width_us)|\w+", field):
+            raise UsageError(f"--set: {field!r} is not a limits field")
+        try:
+            value = float(text)
+        except ValueError:
+            raise UsageError(f"--set {field}: {text.strip()!r} is not a number") from None
+        if not math.isfinite(value):
+            raise UsageError(f"--set {field}: {text.strip()!r} is not a finite number")
+        out[field] = value
+    return out
+
+
+def _limits_from_flat(flat: dict[str, float]):  # -> SafetyLimits (LimitsError, UsageError)
+    import re
+    from dataclasses import fields
+
+    from fesapp.store import ChannelLimit, SafetyLimits
+
+    scalar = [f.name for f in fields(SafetyLimits) if f.name != "channels"]
+    channels: dict[int, dict[str, float]] = {}
+    for key, value in flat.items():
+        m = re.fullmatch(r"channel\[(\d)\]\.(\w+)", key)
+        if m:
+            channels.setdefault(int(m[1]), {})[m[2]] = value
+        elif key not in scalar:
+            known = ", ".join(scalar)
+            raise UsageError(
+                f"--set: {key!r} is not a limits field (fields: {known}, "
+                "channel[N].max_current_ma, channel[N].max_pulse_width_us)"
+            )
+    missing = [name for name in scalar if name not in flat]
+    for ch, values in sorted(channels.items()):
+        missing += [f"channel[{ch}].{n}" for n in ("max_current_ma", "max_pulse_width_us")
+                    if n not in values]  # fmt: skip
+    if missing:
+        raise UsageError(f"the patient has no limits yet: --set every field ({', '.join(missing)})")
+    return SafetyLimits(
+        channels=tuple(
+            ChannelLimit(ch, v["max_current_ma"], v["max_pulse_width_us"])
+            for ch, v in sorted(channels.items())
+        ),
+        **{name: flat[name] for name in scalar},
+    )
+
+
+def _shown(field: str, value: float) -> str:
+    if field.endswith("_rad"):
+        return f"{value:g} ({math.degrees(value):.1f}°)"
+    return f"{value:g}"
+
+
+def run_limits(args: argparse.Namespace) -> int:
+    from fesapp.store import LimitsError
+    from fesapp.store.limit_check import unchecked_limits, version_problems
+
+    changes = _parse_set(args.set)
+
+    def act(repo, p):
+        current = repo.current_limits(p.id)
+        before = {} if current is None else unchecked_limits(current).flat()
+        if not changes:
+            problems = [] if current is None else version_problems(p.code, current)
+            return p.code, current and current.version, before, problems, None
+        try:
+            limits = _limits_from_flat({**before, **changes})
+        except LimitsError as exc:
+            raise UsageError(f"limits not saved: {exc}") from None
+        version = repo.set_limits(p.id, limits)
+        return p.code, version.version, limits.flat(), [], (current and current.version)
+
+    code, version, flat, problems, previous = _with_patient(args, act)
+    if changes:
+        if previous == version:
+            print(f"patient {code}: limits unchanged (v{version})")
+        else:
+            print(f"patient {code}: limits v{version} stored (audited)")
+    elif version is None:
+        print(f"patient {code}: no safety limits set (a session cannot start)")
+        return 0
+    else:
+        print(f"patient {code}: limits v{version}")
+    width = max(len(k) for k in flat)
+    for key, value in flat.items():
+        print(f"  {key:<{width}}  {_shown(key, value)}")
+    for problem in problems:
+        print(f"NOT ALLOWED: {problem.sentence()}")
+    return 1 if problems else 0
