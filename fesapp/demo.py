@@ -52,14 +52,17 @@ def is_demo_database(store: Store) -> bool:
         return repo.is_demo()
 
 
-def open_demo_store(url: str | None = None) -> tuple[Store, Actor, int]:
+def open_demo_store(
+    url: str | None = None, *, read_only: bool | None = False
+) -> tuple[Store, Actor, int]:
     """Open (creating and seeding on first use) the demo database.
 
     Returns the store, the demo admin as actor, and the demo patient's id. Raises
-    NotADemoDatabase (nothing written) for an existing database that is not the demo one."""
+    NotADemoDatabase (nothing written) for an existing database that is not the demo one.
+    `read_only` as in `open_store` (a read-only demo database must be seeded already)."""
     url = demo_url() if url is None else url  # an empty --db is refused, not the default
     fresh = check_database(url, create=True) in ("missing", "empty")
-    store = open_store(url)
+    store = open_store(url, read_only=read_only)
     try:
         return (store, *_seed(store, url, fresh))
     except BaseException:

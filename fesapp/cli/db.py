@@ -77,7 +77,7 @@ def _report_demo_account(url: str | None) -> bool:
     from fesapp.store import StoreError, open_store
 
     try:
-        with open_store(url, migrate=False, create=False) as store:
+        with open_store(url, migrate=False, create=False, read_only=None) as store:
             if is_demo_database(store):
                 print("accounts:  demo database (public demo account; never for patients)")
                 return True
@@ -108,7 +108,7 @@ def _report_limits(url: str | None) -> bool:
 
     try:
         with (
-            open_store(url, migrate=False, create=False) as store,
+            open_store(url, migrate=False, create=False, read_only=None) as store,
             store.unit_of_work(store_actor()) as repo,
         ):
             problems = current_limit_problems(repo.db)
@@ -132,8 +132,9 @@ def _report_sessions(url: str | None) -> None:
     from fesapp.store.statuses import RUNNING
 
     try:
-        with open_store(url, migrate=False, create=False) as store:
+        with open_store(url, migrate=False, create=False, read_only=None) as store:
             marked = store.interrupted
+            read_only = store.read_only
             with store.unit_of_work(store_actor()) as repo:
                 running = list(
                     repo.db.scalars(select(TherapySession).where(TherapySession.status == RUNNING))
@@ -150,6 +151,8 @@ def _report_sessions(url: str | None) -> None:
         )
     for sid, host, pid in live:
         print(f"sessions:  session {sid} is running (process {pid} on {host})")
+    if read_only and live:
+        print("sessions:  the database is read-only: sessions of dead processes were not marked")
     if not marked and not live:
         print("sessions:  none running")
 

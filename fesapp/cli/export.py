@@ -77,7 +77,7 @@ def _hint(mock: bool) -> str:
 def run_export(args: argparse.Namespace) -> int:
     """Nothing is created (no database file, no --out folder) unless the session exists; a
     login first when the database has accounts (exports are audited)."""
-    from fesapp.cli.login import logged_in_store
+    from fesapp.cli.login import logged_in_store, read_only_note
     from fesapp.report import ExportError, export_session
     from fesapp.store import NotFound, StoreError
 
@@ -95,6 +95,7 @@ def run_export(args: argparse.Namespace) -> int:
             raise UsageError(f"{exc} in {store.url}{hint}") from exc
         except (ExportError, StoreError) as exc:
             raise UsageError(str(exc)) from exc
+        read_only_note(store, args.out)
     for path in paths:
         print(path)
     return 0

@@ -61,7 +61,8 @@ def logged_in_store(
 ) -> Iterator[tuple[object, object]]:
     """(store, actor): the demo database as its demo account with `mock`, else a login.
     With `create=False` a missing database is refused and nothing is created; `hint` is added
-    to that message."""
+    to that message. A SQLite file that cannot be written is opened read-only (exports then
+    keep their audit record beside the files, see `read_only_note`)."""
     from fesapp.store import StoreError, open_store
 
     if mock:
@@ -71,13 +72,13 @@ def logged_in_store(
 
         try:
             if not create:  # refuses a missing demo database without creating it
-                open_store(demo_url(), create=False).close()
-            store, actor, _ = open_demo_store()
+                open_store(demo_url(), create=False, read_only=None).close()
+            store, actor, _ = open_demo_store(read_only=None)
         except StoreError as exc:
             raise UsageError(f"{exc}{hint}") from exc
     else:
         try:
-            store = open_store(url, create=create)
+            store = open_store(url, create=create, read_only=None)  # a read-only copy reads
         except StoreError as exc:
             raise UsageError(f"{exc}{hint}") from exc
         try:
@@ -89,3 +90,17 @@ def logged_in_store(
         yield store, actor
     finally:
         store.close()
+
+
+def read_only_note(store, out_dir: str) -> None:
+    """On stderr: where the audit record of an export from a read-only database went."""
+    if getattr(store, "read_only", False):
+        from pathlib import Path
+
+        from fesapp.report.patient_export import READ_ONLY_AUDIT
+
+        print(
+            f"note: {store.url} is read-only: the audit record of this export is in "
+            f"{Path(out_dir) / READ_ONLY_AUDIT}, not in the database",
+            file=sys.stderr,
+        )

@@ -76,7 +76,7 @@ def _with_patient(args: argparse.Namespace, action: Callable[[Any, Any], Any]) -
     from fesapp.store import StoreError, open_store
 
     try:
-        with open_store(args.db, create=False) as store:
+        with open_store(args.db, create=False, read_only=None) as store:  # reads a read-only copy
             actor = login(store, "a login")
             with store.unit_of_work(actor) as repo:
                 patient = None

@@ -43,7 +43,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run_patient(args: argparse.Namespace) -> int:
     from fesapp.cli.export import StderrProgress
-    from fesapp.cli.login import logged_in_store
+    from fesapp.cli.login import logged_in_store, read_only_note
     from fesapp.report import ExportError
     from fesapp.report.patient_export import export_patient
     from fesapp.store import StoreError
@@ -53,6 +53,7 @@ def run_patient(args: argparse.Namespace) -> int:
             paths = export_patient(store, actor, args.code, args.format, args.out, StderrProgress())
         except (ExportError, StoreError) as exc:
             raise UsageError(str(exc)) from exc
+        read_only_note(store, args.out)
     for path in paths:
         print(path)
     return 0

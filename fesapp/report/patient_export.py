@@ -64,8 +64,43 @@ def audit_export(
     out_dir: Path | str,
     files: Sequence[Path],
 ) -> None:
+    """The audit row of an export; a read-only database cannot take it, so its record goes
+    into `READ_ONLY_AUDIT` in the output folder instead (appended, one JSON object a line)."""
+    if getattr(store, "read_only", False):
+        _audit_beside(store, actor, kind, entity_id, fmt, out_dir, files)
+        return
     with store.unit_of_work(actor) as repo:
         repo.record_export(kind, entity_id, fmt, out_dir, files)
+
+
+READ_ONLY_AUDIT = "fesapp-export-audit.jsonl"
+
+
+def _audit_beside(store, actor, kind, entity_id, fmt, out_dir, files) -> None:
+    import json
+    import os
+
+    record = {
+        "at": store.clock().isoformat(),
+        "actor": actor.username,
+        "database": store.url,
+        "database_read_only": True,
+        "export": f"{kind}_report",
+        "entity_id": entity_id,
+        "format": fmt,
+        "out_dir": str(Path(out_dir).resolve()),
+        "files": sorted(Path(f).name for f in files),
+    }
+    path = Path(out_dir) / READ_ONLY_AUDIT
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
+        with os.fdopen(fd, "a", encoding="utf-8") as f:
+            f.write(json.dumps(record, sort_keys=True) + "\n")
+    except OSError as exc:
+        raise ExportError(
+            f"the export was written but its audit record could not be ({path}: "
+            f"{exc.strerror or exc}); the database is read-only"
+        ) from None
 
 
 def load_progress(store: Store, actor: Actor, code: str) -> tuple[int, PatientProgress]:

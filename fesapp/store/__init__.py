@@ -1,8 +1,9 @@
 """The clinical data store: SQLAlchemy models, migrations, repository, accounts, audit.
 
 Public API (import from here):
-- `open_store(url=None, *, migrate=True, clock=..., hasher=None) -> Store`; `upgrade(url)`;
-  `status(url) -> DatabaseStatus`; `resolve_url(url)`.
+- `open_store(url=None, *, migrate=True, create=True, read_only=False, clock=..., hasher=None)
+  -> Store` (read_only None: read-only exactly when the SQLite file cannot be written);
+  `upgrade(url)`; `status(url) -> DatabaseStatus`; `resolve_url(url)`.
 - `Store.unit_of_work(actor)` -> `Repository`; `Store.authenticate(username, password) -> Actor`.
 - The clinical record (`fesapp.store.records`, on the Repository): `rate_trial`,
   `record_comfort_decision`, `list_ratings`, `save_session_record`, `get_session_record`,
@@ -12,7 +13,8 @@ Public API (import from here):
   in `fesapp.store.statuses`.
 - Errors: `StoreError` > `NotFound`, `AlreadyExists`, `PermissionDenied`, `InvalidData`
   (> `PasswordPolicyError`), `AuthError` (> `UnknownUser`, `WrongPassword`, `AccountDisabled`,
-  `AccountLocked`); `LimitsError` and `ArrayError` (ValueErrors) for bad values.
+  `AccountLocked`), `ReadOnlyStore` (a change asked of a read-only store); `LimitsError` and
+  `ArrayError` (ValueErrors) for bad values.
 """
 
 from fesapp.store.accounts import (
@@ -30,7 +32,7 @@ from fesapp.store.errors import AlreadyExists, InvalidData, NotFound, Permission
 from fesapp.store.limits import ChannelLimit, LimitsError, SafetyLimits
 from fesapp.store.migrate import DatabaseStatus, status, upgrade
 from fesapp.store.patients import PATIENT_CODE_RULE, check_patient_code, limits_of
-from fesapp.store.repository import Repository, Store, open_store
+from fesapp.store.repository import ReadOnlyStore, Repository, Store, open_store
 from fesapp.store.sessions import EVENT_KINDS, EventRecord, TrialRecord
 
 __all__ = [
@@ -50,6 +52,7 @@ __all__ = [
     "NotFound",
     "PasswordPolicyError",
     "PermissionDenied",
+    "ReadOnlyStore",
     "Repository",
     "SafetyLimits",
     "Store",

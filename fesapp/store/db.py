@@ -131,6 +131,30 @@ def make_engine(url: str | None = None, **options: Any) -> Engine:
     return engine
 
 
+def sqlite_writable(path: Path) -> bool:
+    """Whether fesapp can write the SQLite file `path` and create its -wal/-shm files beside
+    it (a chmod 444 copy, a read-only share or an immutable file cannot). A missing file is
+    writable if its folder is (it is created)."""
+    if not path.exists():
+        return True
+    folder = path.parent
+    return os.access(path, os.W_OK) and os.access(folder, os.W_OK | os.X_OK)
+
+
+def readonly_uri(path: Path) -> str:
+    """A `file:` URI that reads `path` without writing a byte.
+
+    With no -wal file beside it the database is wholly in the main file (a cleanly closed
+    database; a process that has it open keeps its -wal): it is read as immutable, so SQLite
+    creates no -wal/-shm files, which a read-only share would not allow and which, left
+    behind read-only beside a chmod 444 copy, would break a later writable open. With a -wal
+    file (a writer may be active) SQLite's read-only mode reads it through the -shm file."""
+    uri = f"{path.resolve().as_uri()}?mode=ro"
+    if not path.with_name(f"{path.name}-wal").exists():
+        uri += "&immutable=1"
+    return uri
+
+
 def make_readonly_engine(url: str | None = None) -> Engine:
     """An Engine that cannot write: SQLite through a read-only `file:` URI (no WAL switch, no
     pragma that writes, no file created); other databases as `create_engine` gives them."""
@@ -138,8 +162,15 @@ def make_readonly_engine(url: str | None = None) -> Engine:
     path = sqlite_path(parsed)
     if path is None:
         return create_engine(parsed)
-    uri = f"{path.resolve().as_uri()}?mode=ro"
-    return create_engine("sqlite://", creator=lambda: sqlite3.connect(uri, uri=True))
+    uri = readonly_uri(path)
+    engine = create_engine("sqlite://", creator=lambda: sqlite3.connect(uri, uri=True))
+    event.listen(engine, "connect", _sqlite_readonly_connect)
+    return engine
+
+
+def _sqlite_readonly_connect(dbapi_connection: Any, connection_record: Any) -> None:
+    dbapi_connection.isolation_level = None  # no implicit BEGIN: reads only
+    dbapi_connection.execute("PRAGMA query_only=ON")  # defence in depth; mode=ro already
 
 
 def _sqlite_begin(connection: Any) -> None:

@@ -22,7 +22,7 @@ from sqlalchemy import create_engine, inspect, text
 from sqlalchemy.engine import URL
 from sqlalchemy.exc import DBAPIError
 
-from fesapp.store.db import StoreError, one_line
+from fesapp.store.db import StoreError, one_line, readonly_uri
 
 SQLITE_MAGIC = b"SQLite format 3\x00"
 # Tables of the first migration: a database with a revision but without these is not ours.
@@ -63,7 +63,7 @@ def identify_sqlite(path: Path) -> str:
     if header != SQLITE_MAGIC:
         raise StoreError(f"{path} is not a SQLite database; nothing was changed")
     try:
-        conn = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+        conn = sqlite3.connect(readonly_uri(path), uri=True)
     except sqlite3.Error as exc:
         raise StoreError(f"cannot read {path}: {exc}") from None
     try:

@@ -17,6 +17,8 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+from alembic.script import ScriptDirectory
+from alembic.util.exc import CommandError
 from argon2 import PasswordHasher
 from sqlalchemy import Engine, select
 from sqlalchemy.exc import DBAPIError, IntegrityError
@@ -24,9 +26,23 @@ from sqlalchemy.orm import sessionmaker
 
 from fesapp.store.accounts import AccountsMixin, AuthError
 from fesapp.store.base import Actor, Clock, utc_now
-from fesapp.store.db import StoreError, make_engine, one_line
+from fesapp.store.db import (
+    StoreError,
+    make_engine,
+    make_readonly_engine,
+    one_line,
+    parse_url,
+    resolve_url,
+    sqlite_path,
+    sqlite_writable,
+)
 from fesapp.store.identify import check_database
-from fesapp.store.migrate import current_revision, head_revision, upgrade_engine_checked
+from fesapp.store.migrate import (
+    alembic_config,
+    current_revision,
+    head_revision,
+    upgrade_engine_checked,
+)
 from fesapp.store.models import AuditEntry, StoreMeta, Therapist
 from fesapp.store.patients import PatientsMixin
 from fesapp.store.records import RecordsMixin
@@ -76,17 +92,26 @@ class Store:
     """An open database: an Engine plus the clock and password hasher the repository uses."""
 
     def __init__(
-        self, engine: Engine, *, clock: Clock = utc_now, hasher: PasswordHasher | None = None
+        self,
+        engine: Engine,
+        *,
+        clock: Clock = utc_now,
+        hasher: PasswordHasher | None = None,
+        read_only: bool = False,
+        url: str | None = None,
     ) -> None:
         self.engine = engine
+        self._url = url  # shown instead of the engine's (a read-only engine's is "sqlite://")
         self.clock = clock
         self.hasher = hasher or PasswordHasher()  # argon2-cffi's default type is Argon2id
-        self._sessions = sessionmaker(engine, expire_on_commit=False)
+        # read-only: nothing is flushed, and a unit of work that changed anything is refused
+        self.read_only = read_only
+        self._sessions = sessionmaker(engine, expire_on_commit=False, autoflush=not read_only)
         self.interrupted: list[int] = []  # sessions marked interrupted when this store opened
 
     @property
     def url(self) -> str:
-        return self.engine.url.render_as_string(hide_password=True)
+        return self._url or self.engine.url.render_as_string(hide_password=True)
 
     @contextmanager
     def unit_of_work(self, actor: Actor) -> Iterator[Repository]:
@@ -94,7 +119,14 @@ class Store:
         repo = Repository(session, actor, self.clock, self.hasher)
         try:
             yield repo
-            session.commit()
+            if self.read_only:
+                dirty = any(session.is_modified(o) for o in session.dirty)
+                changed = bool(session.new or session.deleted or dirty)
+                session.rollback()
+                if changed:
+                    raise ReadOnlyStore(self._read_only_message())
+            else:
+                session.commit()
         except IntegrityError:
             session.rollback()
             raise
@@ -102,6 +134,8 @@ class Store:
             # e.g. a read-only file, a full disk, a lost server: the driver's message only;
             # str(exc) would print the statement's parameters (password hashes, signals).
             session.rollback()
+            if self.read_only:  # e.g. an explicit flush: SQLite's "attempt to write a readonly"
+                raise ReadOnlyStore(self._read_only_message()) from None
             raise StoreError(f"the database refused the change: {one_line(exc.orig)}") from None
         except BaseException:
             session.rollback()
@@ -110,11 +144,26 @@ class Store:
             repo._closed = True
             session.close()
 
+    def _read_only_message(self) -> str:
+        return (
+            f"{self.url} is opened read-only (a read-only file or share): this change was "
+            "not saved; use a writable copy"
+        )
+
     def authenticate(self, username: str, password: str) -> Actor:
         """Check a login. The failure count and lockout are committed before an AuthError
         (UnknownUser, WrongPassword, AccountDisabled, AccountLocked) is raised."""
-        with self.unit_of_work(Actor.system("login")) as repo:
-            outcome = repo.check_login(username, password)
+        if self.read_only:  # the password is checked; the failure count cannot be stored
+            session = self._sessions()
+            try:
+                repo = Repository(session, Actor.system("login"), self.clock, self.hasher)
+                outcome = repo.check_login(username, password)
+            finally:
+                session.rollback()
+                session.close()
+        else:
+            with self.unit_of_work(Actor.system("login")) as repo:
+                outcome = repo.check_login(username, password)
         if isinstance(outcome, AuthError):
             raise outcome
         return outcome
@@ -134,11 +183,16 @@ class Store:
         self.close()
 
 
+class ReadOnlyStore(StoreError):
+    """A change asked of a store opened read-only."""
+
+
 def open_store(
     url: str | None = None,
     *,
     migrate: bool = True,
     create: bool = True,
+    read_only: bool | None = False,
     clock: Clock = utc_now,
     hasher: PasswordHasher | None = None,
 ) -> Store:
@@ -148,8 +202,24 @@ def open_store(
     The database is identified first, by reading only (`fesapp.store.identify`): a foreign
     database is refused untouched, and with `create=False` so is one that does not exist yet
     (no file is created). At the head revision, sessions left running by a dead process are
-    marked interrupted; their ids are in `Store.interrupted`."""
+    marked interrupted; their ids are in `Store.interrupted`.
+
+    `read_only`: False (commands that write) refuses a SQLite file fesapp cannot write, with a
+    message saying so; True opens read-only; None (commands that only read: exports, reports,
+    checks) opens read-only exactly when the file cannot be written. A read-only store is
+    never migrated nor marked: it must be at the head revision (else StoreError saying
+    whether it is older or newer than this fesapp), and a unit of work that changes anything
+    raises ReadOnlyStore."""
     check_database(url, create=create)
+    path = sqlite_path(parse_url(resolve_url(url)))
+    writable = path is None or sqlite_writable(path)
+    if read_only or (read_only is None and not writable):
+        return _open_read_only(url, clock, hasher)
+    if not writable:
+        raise StoreError(
+            f"the database file {path} is read-only (file or folder not writable) and this "
+            "command writes to it; exports, reports and `fesapp db check` can read it"
+        )
     engine = make_engine(url)
     try:
         if migrate:
@@ -161,6 +231,42 @@ def open_store(
         engine.dispose()
         raise
     return store
+
+
+def _open_read_only(url: str | None, clock: Clock, hasher: PasswordHasher | None) -> Store:
+    engine = make_readonly_engine(url)
+    try:
+        parsed = parse_url(resolve_url(url))
+        shown = parsed.render_as_string(hide_password=True)
+        path = sqlite_path(parsed)
+        where = str(path) if path is not None else shown
+        try:
+            with engine.connect() as connection:
+                current = current_revision(connection)
+        except DBAPIError as exc:
+            raise StoreError(f"cannot read the database {where}: {one_line(exc.orig)}") from None
+        head = head_revision()
+        if current != head:
+            scripts = ScriptDirectory.from_config(alembic_config())
+            try:
+                known = current is None or scripts.get_revision(current) is not None
+            except CommandError:
+                known = False
+            if known:
+                raise StoreError(
+                    f"the read-only database {where} has schema revision {current}, older than "
+                    f"this fesapp ({head}); it cannot be migrated read-only: upgrade a writable "
+                    "copy with `fesapp db upgrade --db URL`, or read it with the fesapp that "
+                    "wrote it"
+                )
+            raise StoreError(
+                f"the read-only database {where} has schema revision {current}, unknown to "
+                f"this fesapp (head {head}): it was written by a newer fesapp"
+            )
+        return Store(engine, clock=clock, hasher=hasher, read_only=True, url=shown)
+    except BaseException:
+        engine.dispose()
+        raise
 
 
 def _at_head(engine: Engine) -> bool:

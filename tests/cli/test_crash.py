@@ -27,8 +27,8 @@ def _statuses(path):
 def _fail_on_first_stimulated_trial(exc):
     real = session_cli._line
 
-    def line(summary):
-        real(summary)
+    def line(summary, *rest):
+        real(summary, *rest)
         if not summary.voluntary:
             raise exc
 
