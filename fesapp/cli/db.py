@@ -63,6 +63,7 @@ def run_check(args: argparse.Namespace) -> int:
     if st.current == st.head:
         _report_sessions(args.db)
         ok = _report_demo_account(args.db) and ok
+        ok = _report_limits(args.db) and ok
     print("status:    ok" if ok else "status:    NOT OK")
     return 0 if ok else 1
 
@@ -76,7 +77,7 @@ def _report_demo_account(url: str | None) -> bool:
     from fesapp.store import StoreError, open_store
 
     try:
-        with open_store(url, migrate=False, create=False) as store:
+        with open_store(url, migrate=False, create=False, read_only=None) as store:
             if is_demo_database(store):
                 print("accounts:  demo database (public demo account; never for patients)")
                 return True
@@ -99,6 +100,28 @@ def _report_demo_account(url: str | None) -> bool:
     return not public
 
 
+def _report_limits(url: str | None) -> bool:
+    """False if a patient's current safety limits break today's bounds (saved by an older
+    fesapp): such a patient cannot start a session. One line per field, with the fix."""
+    from fesapp.store import StoreError, open_store
+    from fesapp.store.limit_check import current_limit_problems
+
+    try:
+        with (
+            open_store(url, migrate=False, create=False, read_only=None) as store,
+            store.unit_of_work(store_actor()) as repo,
+        ):
+            problems = current_limit_problems(repo.db)
+    except StoreError as exc:
+        print(f"limits:    not checked ({exc})")
+        return True
+    if not problems:
+        print("limits:    every patient's limits are within today's bounds")
+    for problem in problems:
+        print(f"limits:    {problem.sentence()}")
+    return not problems
+
+
 def _report_sessions(url: str | None) -> None:
     """Mark sessions of dead processes interrupted (the only write of `db check`, and only on
     a database identified as fesapp's at the head revision) and list what is still running."""
@@ -109,8 +132,9 @@ def _report_sessions(url: str | None) -> None:
     from fesapp.store.statuses import RUNNING
 
     try:
-        with open_store(url, migrate=False, create=False) as store:
+        with open_store(url, migrate=False, create=False, read_only=None) as store:
             marked = store.interrupted
+            read_only = store.read_only
             with store.unit_of_work(store_actor()) as repo:
                 running = list(
                     repo.db.scalars(select(TherapySession).where(TherapySession.status == RUNNING))
@@ -127,6 +151,8 @@ def _report_sessions(url: str | None) -> None:
         )
     for sid, host, pid in live:
         print(f"sessions:  session {sid} is running (process {pid} on {host})")
+    if read_only and live:
+        print("sessions:  the database is read-only: sessions of dead processes were not marked")
     if not marked and not live:
         print("sessions:  none running")
 

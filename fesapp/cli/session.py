@@ -163,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
     from fesapp.session.faults import KINDS, FaultPlan, FaultSpec
     from fesapp.session.setup import SessionConfig, build_session
     from fesapp.session.state import State
-    from fesapp.store import StoreError, statuses
+    from fesapp.store import LimitsError, StoreError, statuses
 
     if not 1 <= args.trials <= MAX_TRIALS:
         raise UsageError(f"--trials must be 1 to {MAX_TRIALS}, got {args.trials}")
@@ -234,6 +234,11 @@ def run(args: argparse.Namespace) -> int:
     except DeviceRangeError as exc:  # limits or settings the chosen stimulator cannot deliver
         store.close()
         raise UsageError(str(exc)) from exc
+    except LimitsError as exc:  # stored limits an older fesapp accepted, refused today
+        try:
+            raise UsageError(_limits_refusal(store, actor, patient_id, exc)) from None
+        finally:
+            store.close()
     except DeviceFault as exc:  # the stimulator cannot be opened, or nothing answers
         store.close()
         raise UsageError(_device_problem(args.stimulator, exc)) from None
@@ -273,7 +278,7 @@ def run(args: argparse.Namespace) -> int:
                         break
                 summary = runner.run_trial()
                 aborted += summary.status == "aborted"
-                _line(summary)
+                _line(summary, runner.engine.config.Ts)
         failed = bool(aborted) or refusal is not None
         # statuses: COMPLETED however many trials aborted, ABORTED only if a fault ended it
         status = statuses.end_status(ended_by is not None)
@@ -296,6 +301,21 @@ def run(args: argparse.Namespace) -> int:
     return EXIT_ABORTED if failed else 0
 
 
+def _limits_refusal(store, actor, patient_id: int, exc: Exception) -> str:
+    """Why the session cannot start, naming each stored limit that today's bounds refuse, its
+    bound and the command that fixes it (the same lines as `fesapp db check`)."""
+    from fesapp.store.limit_check import current_limit_problems
+
+    with store.unit_of_work(actor) as repo:
+        problems = current_limit_problems(repo.db, patient_id)
+    if not problems:
+        return f"cannot start the session: the patient's limits are not valid: {exc}"
+    return (
+        "cannot start the session: the stored safety limits break today's bounds: "
+        + "; ".join(p.sentence() for p in problems)
+    )
+
+
 CALIBRATION_ATTEMPTS = 3  # per step; each aborted attempt is shown and counted
 
 
@@ -304,11 +324,13 @@ def _calibrate(runner, args: argparse.Namespace) -> tuple[int, int, str | None]:
     redone after a logged re-arm when it aborts. Returns (aborted runs, ramp runs, what ended
     the session early or None)."""
     from fesapp.session.state import State
+    from fesapp.units import deg
+    from fesapp.wording import degrees_text
 
     aborted = ramps = 0
     for _ in range(CALIBRATION_ATTEMPTS):
         summary = runner.calibrate()
-        _line(summary)
+        _line(summary, runner.engine.config.Ts)
         if summary.status == "complete":
             break
         aborted += 1
@@ -339,12 +361,13 @@ def _calibrate(runner, args: argparse.Namespace) -> tuple[int, int, str | None]:
             if ramp.target_us is None:
                 print(
                     f"ramp: the target movement was not reached within the limits (reached "
-                    f"{ramp.reached_rad:.2f} rad): the map is not calibrated",
+                    f"{deg(ramp.reached_rad):.1f}°): the map is not calibrated",
                     flush=True,
                 )
             break
         aborted += 1
-        print(f"ramp: ABORTED   {ramp.abort_kind}: {ramp.abort_detail}", flush=True)
+        detail = degrees_text(ramp.abort_detail or "")
+        print(f"ramp: ABORTED   {ramp.abort_kind}: {detail}", flush=True)
         ended_by = _recover(runner, args)
         if ended_by:
             return aborted, ramps, ended_by
@@ -377,10 +400,13 @@ def _summary(runner, aborted: int, ramps: int, status: str) -> None:
     )
     done = [t for t in runner.trials if t.status == "complete" and t.error_intent]
     if done:
+        from fesapp.units import rms_deg
+
         first, last = done[0], done[-1]
         head += (
-            f"; error vs intended movement {first.error_intent:.3f} (trial {first.index}) -> "
-            f"{last.error_intent:.3f} (trial {last.index}) rad"
+            f"; RMS error vs intended movement {rms_deg(first.error_intent, first.samples):.1f}° "
+            f"(trial {first.index}) -> {rms_deg(last.error_intent, last.samples):.1f}° "
+            f"(trial {last.index})"
         )
     print(f"{head}; session {runner.recorder.session_id} stored")
 
@@ -397,22 +423,34 @@ def _identity(stim) -> None:
               flush=True)  # fmt: skip
 
 
-def _line(s) -> None:
+def _line(s, period_s: float) -> None:
+    """One trial as the TUI's trial table shows it: duration in seconds, RMS errors in
+    degrees, the model the controller uses as zeta/omega/k/T (T in seconds)."""
+    from fesapp.units import model_params_text, rms_deg, seconds
+    from fesapp.wording import abort_sentence, degrees_text
+
+    duration = seconds(s.samples, period_s)
     if s.status == "complete":
-        p = s.selected
+        u = s.update
         role = " (voluntary)" if s.voluntary else ""
-        # against the intended movement: known only when the patient is simulated here
-        intent = "n/a" if s.error_intent is None else f"{s.error_intent:.3f}"
+        errors = []
+        for what, norm in (("reference", u.error_reference), ("intended movement", s.error_intent)):
+            value = rms_deg(norm, s.samples)
+            if value is not None:
+                errors.append(f"{value:.1f}° vs {what}")
+        p = u.model  # clinical mode: the fitted patient the controller uses
+        fitted = "fitted " if u.estimate is not None else ""
         print(
-            f"trial {s.index:>2}: complete{role}  model zeta={p['zeta']:g} omega={p['omega']:g} "
-            f"k={p['k']:g} T={p['T']}{' (switch)' if s.update.switched else ''}  "
-            f"|B_q r-y|={s.update.error_reference:.3f}  |B* r-y|={intent}  "
-            f"max pulse {int(s.result.pulse_us.max())} us",
+            f"trial {s.index:>2}: complete{role}  {duration:.1f} s  RMS error "
+            f"{', '.join(errors) or 'not computed'}  {fitted}model "
+            f"{model_params_text(p.zeta, p.omega, p.k, p.T, period_s)}"
+            f"{' (switch)' if u.switched else ''}  max pulse {int(s.result.pulse_us.max())} us",
             flush=True,
         )
     else:
+        detail = degrees_text(s.abort_detail or "")
         print(
-            f"trial {s.index:>2}: ABORTED   {s.abort_kind}: {s.abort_detail} "
-            f"(after {s.samples} samples)",
+            f"trial {s.index:>2}: ABORTED   {s.abort_kind} after {duration:.2f} s: "
+            f"{abort_sentence(s.abort_kind)} ({detail})",
             flush=True,
         )
