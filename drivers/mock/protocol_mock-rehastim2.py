@@ -1,5 +1,5 @@
 """pyserial URL handler for mock-rehastim2:// (module name = "protocol_" + scheme, see
-drivers.mock.rehastim2_serial for why the file name carries a hyphen)."""
+drivers.mock.serial_url for why the file name carries a hyphen)."""
 
 from drivers.mock.rehastim2_serial import Serial
 
