@@ -76,12 +76,14 @@ class KReport:
     # the newest trial b such that trials b..k still determine k to K_SE_MAX: how old the
     # information behind the k shown is (None: the trials do not determine it at all)
     measured_trial: int | None = None
+    # the memory's oldest trials disagree with the rest about k and no refit settles it
+    disputed: bool = False
 
     @property
     def uncertain(self) -> bool | None:
         if self.se is None:
             return None
-        return self.at_bound or not self.se <= K_SE_MAX
+        return self.at_bound or self.disputed or not self.se <= K_SE_MAX
 
 
 @dataclass(frozen=True)
@@ -157,7 +159,8 @@ class ClinicalState:
     def _stale_start(self, memory, result, window):
         """Where the oldest trials of the memory carry k's information but disagree with the
         rest about it (a drift: they are from the patient of some trials ago), the segment
-        restarts after them. Returns (trials to drop, the start for the refit) or (0, None).
+        restarts after them. Returns (trials to drop, the start for the refit, the standard
+        error of k from the rest) or (0, None, inf).
         Only where the remaining trials determine k themselves, so the informative first trials
         after a step are never dropped for converged ones (which cannot contradict them)."""
         c = self.engine.config
@@ -166,27 +169,33 @@ class ClinicalState:
         ratio = np.abs(shift) / se
         ok = (ratio > STALE_Z) & (np.abs(shift) > STALE_K) & (se <= K_SE_MAX)
         if not ok.any():
-            return 0, None
+            return 0, None, np.inf
         j = int(np.argmax(np.where(ok, ratio, -1.0)))
         x0 = result.params.copy()
         x0[2] = np.clip(x0[2] + shift[j], self.bounds.lo[2], self.bounds.hi[2])
-        return j, x0
+        return j, x0, float(se[j])
 
     def _k_report(self, memory, result, window, q, change: bool) -> tuple[KReport, bool]:
         """k from the trials that agree about it: where the memory's oldest trials are stale
         for k (a drift), k is refitted without them. Only the number shown: the controller
         keeps the fit of the whole memory (its tracking does not depend on k being right)."""
         c = self.engine.config
-        cut = False
+        cut = disputed = False
         for _ in range(0 if change else STALE_PASSES):
             if len(memory) < 3:
                 break
-            drop, x0 = self._stale_start(memory, result, window)
+            drop, x0, se_rest = self._stale_start(memory, result, window)
             if not drop:
                 break
-            memory, cut = memory[drop:], True
-            residuals = np.sum([m[2] for m in memory], axis=0)
-            result, window = self._fit(memory, residuals, q, True, extra=x0)
+            rest = memory[drop:]
+            residuals = np.sum([m[2] for m in rest], axis=0)
+            refit, rest_window = self._fit(rest, residuals, q, True, extra=x0)
+            if abs(refit.params[2] - x0[2]) > max(STALE_Z * se_rest, STALE_K):
+                # the refit does not land where the linearisation said: the fit is not in the
+                # region where its own error estimate means anything; the k is in dispute
+                disputed = True
+                break
+            memory, result, window, cut = rest, refit, rest_window, True
         kk = float(result.params[2])
         se = k_standard_errors(result.params, window, self.engine.kernel, c.Ts, NOISE_FLOOR_RAD)
         ok = np.flatnonzero(se <= K_SE_MAX)
@@ -196,6 +205,7 @@ class ClinicalState:
             se=float(se[0]),
             at_bound=bool(min(kk - lo, hi - kk) <= 0.005 * (hi - lo)),
             measured_trial=int(memory[ok[-1]][3]) if ok.size else None,
+            disputed=disputed,
         )
         return report, cut
 
