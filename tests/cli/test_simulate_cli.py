@@ -234,11 +234,14 @@ def test_scenario_json_reports_truth_noise_free_error_and_k_estimate(tmp_path, c
     path.write_text(json.dumps(sc))
     argv = ["simulate", "--scenario", str(path), "--mode", "clinical", "--json", str(out)]
     assert main(argv) == 0
-    assert "estimated patient" in capsys.readouterr().out
+    final = [ln for ln in capsys.readouterr().out.splitlines() if "estimated patient" in ln]
+    assert len(final) == 1 and " +- " in final[0]  # the k shown with its standard error
     trials = json.loads(out.read_text())["trials"]
     assert [t["true"]["T"] for t in trials] == [101, 102, 103, 103, 103, 103]
     for t in trials:
         assert {"k_estimate", "error_intent_measured", "selected", "switched"} <= set(t)
+        assert {"k_se", "k_uncertain", "k_measured_trial"} <= set(t)
+        assert isinstance(t["k_uncertain"], bool) and t["k_se"] > 0
         assert t["error_intent"] != t["error_intent_measured"]
 
 
@@ -272,10 +275,14 @@ def test_suite_runs_a_directory_and_writes_the_table_as_json(tmp_path, capsys):
     for c in cases.values():
         for mode in ("paper", "clinical"):
             assert {"mean_after_change", "worst", "switches_last10", "final_k"} <= set(c[mode])
+        assert {"final_k_se", "final_k_uncertain", "final_k_measured_trial"} <= set(c["clinical"])
+        assert c["paper"]["final_k_se"] is None  # the paper mode has no continuous k
         assert c["ratio_clinical_paper"] == pytest.approx(
             c["clinical"]["mean_after_change"] / c["paper"]["mean_after_change"]
         )
     assert data["summary"]["cases"] == 2
+    assert isinstance(data["summary"]["k_confident_misses"], list)
+    assert "k se" in text and "missed without the uncertain flag" in text
 
 
 def test_suite_of_a_missing_or_empty_directory_is_refused(tmp_path, capsys):
