@@ -1,4 +1,4 @@
-"""CSV export: three files, UTF-8, comma-separated, '\\n' line ends, a header row each.
+"""CSV export: four files, UTF-8, comma-separated, '\\n' line ends, a header row each.
 
 Every header names its unit (`_deg`, `_s`, `_us`, `_ma`, `_uc`, `_rad_per_s`); angles are in
 degrees, as a therapist reads them (the JSON export keeps the stored radians exactly).
@@ -8,12 +8,18 @@ degrees, as a therapist reads them (the JSON export keeps the stored radians exa
   T_samples, switched (0/1), rms_error_reference_deg, rms_error_intent_deg, the paper's error
   2-norms error_reference_norm_rad and error_intent_norm_rad, started_at, ended_at,
   duration_s, n_samples, max_pulse_width_us, max_current_ma, total_charge_uc,
-  stimulated_samples, n_events.
+  stimulated_samples, n_events, delivered_charge_uc (the dose's definition; empty when the
+  stimulation frequency is not stored), comfort_rating_nrs (0-10 numeric rating scale) and
+  comfort_note (empty: not rated).
 - `session-<id>-signals.csv`: per-sample signals in WIDE format, one row per (trial, sample):
   trial_index, sample, then one column per signal, named with its unit (angles as
   `angle_deg`, `reference_deg`, ...; the model input as `applied_input_model_units`); a signal
   with several columns (e.g. pulse width per stimulation channel) gives `name[j]` columns,
   j = 0.. in the session's channel order. A value a trial does not have is empty.
+- `session-<id>-record.csv`: the dose and the therapist's record, one row per item: session_id,
+  patient_code, item, value, unit (stimulated repetitions and time, max pulse width and current,
+  delivered charge per channel and in total, comfort limit, the session chart's fields, comfort
+  decisions).
 - `session-<id>-events.csv`: one row per safety event: session_id, patient_code, event_id, at,
   trial_index, trial_time_s, kind, description (a sentence), detail (JSON text).
 
@@ -40,6 +46,7 @@ from fesapp.report.model import SessionReport
 from fesapp.report.output import Steps, write_text
 from fesapp.report.render import exact_text, iso
 from fesapp.store.models import SIGNAL_NAMES
+from fesapp.store.records import RECORD_FIELDS
 from fesapp.units import deg_array, seconds, uc
 from fesapp.wording import event_sentence
 
@@ -49,7 +56,9 @@ TRIAL_HEADER = (
     "rms_error_reference_deg", "rms_error_intent_deg", "error_reference_norm_rad",
     "error_intent_norm_rad", "started_at", "ended_at", "duration_s", "n_samples",
     "max_pulse_width_us", "max_current_ma", "total_charge_uc", "stimulated_samples", "n_events",
+    "delivered_charge_uc", "comfort_rating_nrs", "comfort_note",
 )  # fmt: skip
+RECORD_HEADER = ("session_id", "patient_code", "item", "value", "unit")
 EVENT_HEADER = (
     "session_id", "patient_code", "event_id", "at", "trial_index", "trial_time_s", "kind",
     "description", "detail",
@@ -91,6 +100,7 @@ def trials_csv(r: SessionReport) -> str:
     rows = []
     for t in r.trials:
         c, s = t.selected, t.stimulation
+        rating = r.record.rating_of(t.index)
         rows.append(
             (
                 str(r.session_id),
@@ -118,9 +128,45 @@ def trials_csv(r: SessionReport) -> str:
                 _opt(uc(s.total_charge_nc)),
                 str(s.stimulated_samples),
                 str(t.n_events),
+                "" if t.dose is None else _opt(t.dose.total_charge_uc),
+                "" if rating is None else _opt(rating.rating),
+                "" if rating is None else text_cell(rating.note or ""),
             )
         )
     return _csv(TRIAL_HEADER, rows)
+
+
+def record_csv(r: SessionReport) -> str:
+    """The dose and the therapist's record, one (item, value, unit) row each."""
+    items: list[tuple[str, object, str]] = []
+    d = r.dose
+    if d is not None:
+        items += [
+            ("stimulated_repetitions", d.stimulated_repetitions, "trials"),
+            ("stimulated_time", d.stimulated_time_s, "s"),
+            ("max_pulse_width", d.max_pulse_width_us, "us"),
+            ("max_current", d.max_current_ma, "mA"),
+            ("stimulation_frequency", d.frequency_hz, "Hz"),
+            ("total_delivered_charge", d.total_charge_uc, "uC"),
+        ]
+        items += [(f"channel[{c.channel}].delivered_charge", c.charge_uc, "uC") for c in d.channels]
+    rec = r.record
+    items.append(("comfort_limit", rec.comfort_limit, "0-10"))
+    if rec.chart is not None:
+        items += [(f"chart.{name}", getattr(rec.chart, name), "") for name in RECORD_FIELDS]
+    for x in rec.decisions:
+        items.append((f"comfort_decision.trial[{x.trial_index}]", x.decision, ""))
+    rows = [
+        (
+            str(r.session_id),
+            text_cell(r.patient_code),
+            item,
+            text_cell(value) if isinstance(value, str) else _opt(value),
+            unit,
+        )
+        for item, value, unit in items
+    ]
+    return _csv(RECORD_HEADER, rows)
 
 
 def _signal_columns(r: SessionReport) -> list[tuple[str, int | None]]:
@@ -179,12 +225,17 @@ def events_csv(r: SessionReport) -> str:
 
 
 def steps(report: SessionReport) -> int:
-    return 3
+    return 4
 
 
 def write(report: SessionReport, out_dir: Path, tracker: Steps) -> list[Path]:
     paths = []
-    for suffix, make in (("trials", trials_csv), ("signals", signals_csv), ("events", events_csv)):
+    for suffix, make in (
+        ("trials", trials_csv),
+        ("signals", signals_csv),
+        ("events", events_csv),
+        ("record", record_csv),
+    ):
         path = write_text(out_dir / f"session-{report.session_id}-{suffix}.csv", make(report))
         tracker.advance(path.name)
         paths.append(path)

@@ -47,6 +47,12 @@ class Dose:
         return float(sum(charges))  # type: ignore[arg-type]
 
 
+def _section(config: Mapping[str, Any], key: str) -> Mapping[str, Any]:
+    """A mapping of the stored configuration, or {} (a hand-edited or old one may differ)."""
+    value = config.get(key) if isinstance(config, Mapping) else None
+    return value if isinstance(value, Mapping) else {}
+
+
 def _positive(value: Any) -> float | None:
     if isinstance(value, bool) or not isinstance(value, int | float):
         return None
@@ -54,8 +60,8 @@ def _positive(value: Any) -> float | None:
 
 
 def _channel_numbers(config: Mapping[str, Any], n: int) -> list[int]:
-    stim = config.get("stimulation") or {}
-    listed = stim.get("channels") or (config.get("hardware") or {}).get("channels")
+    stim = _section(config, "stimulation")
+    listed = stim.get("channels") or _section(config, "hardware").get("channels")
     if isinstance(listed, list) and len(listed) == n and all(isinstance(c, int) for c in listed):
         return list(listed)
     if n == 1 and isinstance(stim.get("channel"), int):
@@ -64,7 +70,7 @@ def _channel_numbers(config: Mapping[str, Any], n: int) -> list[int]:
 
 
 def _period(config: Mapping[str, Any], trials: Sequence[Mapping[str, np.ndarray]]) -> float | None:
-    ts = _positive((config.get("task") or {}).get("Ts"))
+    ts = _positive(_section(config, "task").get("Ts"))
     if ts is not None:
         return ts
     steps = [np.diff(np.asarray(s["time_s"], float)) for s in trials if "time_s" in s]
@@ -75,7 +81,7 @@ def _period(config: Mapping[str, Any], trials: Sequence[Mapping[str, np.ndarray]
 def session_dose(config: Mapping[str, Any], trials: Sequence[Mapping[str, np.ndarray]]) -> Dose:
     """The dose of a session whose trials' stored signals are `trials` (name -> samples)."""
     ts = _period(config, trials)
-    freq = _positive((config.get("stimulation") or {}).get("frequency_hz"))
+    freq = _positive(_section(config, "stimulation").get("frequency_hz"))
     width = max(
         (np.asarray(s["pulse_width_us"]).reshape(len(s["pulse_width_us"]), -1).shape[1]
          for s in trials if "pulse_width_us" in s),

@@ -13,6 +13,7 @@ from types import ModuleType
 from fesapp.report import csvfile, htmlfile, jsonfile, pdffile
 from fesapp.report.model import SessionReport, build_report
 from fesapp.report.output import ExportError, Progress, Steps, prepare_directory
+from fesapp.report.record import clinical_record
 from fesapp.report.render import ReproducibilityError, generated_at
 from fesapp.store import Actor, NotFound, Store
 
@@ -49,7 +50,13 @@ def load_report(store: Store, actor: Actor, session_id: int) -> SessionReport:
             session = repo.load_session(session_id)
         except NotFound as exc:
             raise UnknownSession(f"session {session_id} does not exist in {store.url}") from exc
-        return build_report(session)
+        record = clinical_record(
+            session.events,
+            repo.list_ratings(session_id),
+            repo.get_session_record(session_id),
+            session.patient.comfort_limit,
+        )
+        return build_report(session, record)
 
 
 def write_report(

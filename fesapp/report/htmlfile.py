@@ -13,6 +13,7 @@ from pathlib import Path
 from fesapp.report.model import CHARGE_NOTE, INTENTION_NOTE, SessionReport
 from fesapp.report.output import Steps, write_text
 from fesapp.report.plots import figure_specs
+from fesapp.report.record import DOSE_NOTE
 from fesapp.report.render import GENERATOR, generated_at, png_bytes, when
 from fesapp.report.tables import Table, all_tables
 
@@ -70,6 +71,7 @@ def render(report: SessionReport, tracker: Steps) -> str:
     if not r.intention_recorded:
         parts.append(f'<p class="note">{escape(INTENTION_NOTE)}</p>')
     parts.append(f'<p class="note">{escape(CHARGE_NOTE)}</p>')
+    parts.append(f'<p class="note">{escape(DOSE_NOTE)}</p>')
     parts.append("<h2>Figures</h2>")
     for spec in figure_specs(r):
         data = base64.b64encode(png_bytes(spec.make())).decode("ascii")

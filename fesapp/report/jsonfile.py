@@ -2,7 +2,10 @@
 
 Keys are sorted, one value per line (indent 1), UTF-8, a final newline. Times are ISO 8601 UTC.
 Values are the stored SI values (angles in rad, errors as the paper's 2-norm in rad, charge in
-nC), with the RMS errors in degrees added per trial for reading.
+nC), with the RMS errors in degrees added per trial for reading. The clinical record (comfort
+ratings and notes, the session chart) and the dose (`fesapp.report.dose`, charge in uC) are in
+`clinical_record` and `dose`, and per trial in `comfort_rating`, `comfort_note` and
+`delivered_charge_uc`.
 Signals keep their stored dtype and shape: `{"dtype": "<f8", "shape": [n, m], "values": [...]}`
 with nested lists; float32 values are written as the shortest decimal that reads back to the same
 float32, non-finite values as null. The configuration is the stored JSON, unchanged.
@@ -17,8 +20,10 @@ from typing import Any
 
 import numpy as np
 
+from fesapp.report.dose import Dose
 from fesapp.report.model import CHARGE_NOTE, INTENTION_NOTE, SessionReport, TrialReport
 from fesapp.report.output import Steps, write_text
+from fesapp.report.record import DOSE_NOTE, ClinicalRecord
 from fesapp.report.render import GENERATOR, exact, exact_list, generated_at, iso
 
 FORMAT_NAME = "fesapp-session-export"
@@ -44,8 +49,18 @@ def _signal(values: np.ndarray) -> dict[str, Any]:
     return {"dtype": values.dtype.str, "shape": list(values.shape), "values": exact_list(values)}
 
 
-def _trial(t: TrialReport) -> dict[str, Any]:
+def _dose(dose: Dose | None) -> dict[str, Any] | None:
+    if dose is None:
+        return None
+    return {**_plain(dose), "total_charge_uc": exact(dose.total_charge_uc)}
+
+
+def _trial(t: TrialReport, record: ClinicalRecord) -> dict[str, Any]:
+    rating = record.rating_of(t.index)
     return {
+        "comfort_rating": None if rating is None else rating.rating,
+        "comfort_note": None if rating is None else rating.note,
+        "delivered_charge_uc": None if t.dose is None else exact(t.dose.total_charge_uc),
         "trial_index": t.index,
         "voluntary": t.voluntary,
         "status": t.status,
@@ -90,13 +105,16 @@ def document(report: SessionReport) -> dict[str, Any]:
         },
         "limits": _plain(r.limits),
         "candidates": _plain(r.candidates),
-        "trials": [_trial(t) for t in r.trials],
+        "trials": [_trial(t, r.record) for t in r.trials],
+        "dose": _dose(r.dose),
+        "clinical_record": _plain(r.record),
         "events": _plain(r.events),
         "summary": _plain(r.summary),
         "notes": {
             "intention_recorded": r.intention_recorded,
             "intention": None if r.intention_recorded else INTENTION_NOTE,
             "charge": CHARGE_NOTE,
+            "dose": DOSE_NOTE,
         },
     }
 

@@ -20,6 +20,7 @@ Definitions used in every format:
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 import math
 from collections import Counter
@@ -29,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from fesapp.report.dose import Dose
+from fesapp.report.record import EMPTY_RECORD, ClinicalRecord, trial_doses
 from fesapp.store.models import TherapySession, Trial
 from fesapp.units import period_of, rms_deg
 
@@ -116,6 +119,7 @@ class TrialReport:
     residual: np.ndarray | None
     n_events: int
     is_voluntary: bool | None = None  # from the trial's role event; None: older sessions
+    dose: Dose | None = None  # this trial's share of the session dose (delivered charge)
 
     @property
     def voluntary(self) -> bool:
@@ -183,6 +187,8 @@ class SessionReport:
     summary: Summary
     intention_recorded: bool
     period_s: float = 0.01  # the control sample period (config task Ts)
+    dose: Dose | None = None  # fesapp.report.dose: stimulated trials and time, charge in uC
+    record: ClinicalRecord = EMPTY_RECORD  # ratings, notes, chart (fesapp.report.record)
 
     @property
     def title(self) -> str:
@@ -330,8 +336,11 @@ def _summary(trials: tuple[TrialReport, ...], events: tuple[EventInfo, ...]) -> 
     )
 
 
-def build_report(session: TherapySession) -> SessionReport:
-    """The report of a session loaded with `Repository.load_session` (identity never read)."""
+def build_report(
+    session: TherapySession, record: ClinicalRecord = EMPTY_RECORD
+) -> SessionReport:
+    """The report of a session loaded with `Repository.load_session` (identity never read),
+    with its clinical record (`fesapp.report.record.clinical_record`)."""
     candidates = tuple(
         CandidateInfo(c.candidate_index, c.zeta, c.omega, c.k, c.T) for c in session.candidates
     )
@@ -345,6 +354,9 @@ def build_report(session: TherapySession) -> SessionReport:
         e.trial_index for e in events if e.kind == "note" and e.detail.get("role") == "voluntary"
     }
     trials = tuple(_trial_report(t, bank, per_trial, marked or None) for t in session.trials)
+    config = dict(session.config or {})
+    dose, doses = trial_doses(config, [t.signals for t in trials])
+    trials = tuple(dataclasses.replace(t, dose=d) for t, d in zip(trials, doses, strict=True))
     lim = session.limits
     limits = LimitsInfo(
         version=lim.version,
@@ -360,7 +372,6 @@ def build_report(session: TherapySession) -> SessionReport:
             for c in lim.channels
         ),
     )
-    config = dict(session.config or {})
     return SessionReport(
         session_id=session.id,
         patient_code=session.patient.code,
@@ -378,4 +389,6 @@ def build_report(session: TherapySession) -> SessionReport:
         summary=_summary(trials, events),
         intention_recorded=any(INTENTION_SIGNAL in t.signals for t in trials),
         period_s=period_of(config),
+        dose=dose,
+        record=record,
     )

@@ -20,12 +20,15 @@ from matplotlib.figure import Figure
 from fesapp.report.model import CHARGE_NOTE, INTENTION_NOTE, SessionReport
 from fesapp.report.output import Steps, write_bytes
 from fesapp.report.plots import figure_specs
+from fesapp.report.record import DOSE_NOTE
 from fesapp.report.render import GENERATOR, generated_at, pdf_metadata, when
 from fesapp.report.tables import (
     Table,
     config_table,
+    dose_table,
     events_table,
     limits_table,
+    record_table,
     session_table,
     summary_table,
     trials_table,
@@ -48,14 +51,16 @@ def _text_lines(r: SessionReport) -> list[Line]:
         ("note", f"Generated {when(generated_at())} by {GENERATOR} from stored data; "
                  "patient by pseudonym code only.", ""),
     ]  # fmt: skip
-    for table in (session_table(r), summary_table(r), config_table(r), limits_table(r)):
+    tables = (session_table(r), summary_table(r), dose_table(r), record_table(r),
+              config_table(r), limits_table(r))  # fmt: skip
+    for table in tables:
         lines.append(("heading", table.title, ""))
         for key, value in table.rows:
             wrapped = textwrap.wrap(value, WRAP) or [""]
             lines.append(("row", key, wrapped[0]))
             lines.extend(("row", "", more) for more in wrapped[1:])
     lines.append(("heading", "Notes", ""))
-    notes = ([] if r.intention_recorded else [INTENTION_NOTE]) + [CHARGE_NOTE]
+    notes = ([] if r.intention_recorded else [INTENTION_NOTE]) + [CHARGE_NOTE, DOSE_NOTE]
     for note in notes:
         lines.extend(("note", part, "") for part in textwrap.wrap(note, WRAP + 24))
     return lines

@@ -125,17 +125,55 @@ def figure_specs(report: SessionReport) -> list[FigureSpec]:
             )
         )
         stim = [t.stimulation for t in report.trials]
+        delivered = [None if t.dose is None else t.dose.total_charge_uc for t in report.trials]
+        known = report.dose is not None and report.dose.total_charge_uc is not None
+        # the dose's delivered charge where the frequency is stored, else the per-sample sum
+        charge = delivered if known else [uc(s.total_charge_nc) for s in stim]
+        what = "delivered charge" if known else "charge at one pulse per control sample"
         specs.append(
             FigureSpec(
                 "stimulation",
-                "Stimulation per trial: max pulse width, max current, total charge",
+                f"Stimulation per trial: max pulse width, max current, {what}",
                 lambda: figures.stimulation_figure(
                     index,
                     _values([s.max_pulse_width_us for s in stim]),
                     _values([s.max_current_ma for s in stim]),
-                    _values([uc(s.total_charge_nc) for s in stim]),
+                    _values(charge),
                     charge_unit="uC",
                 ),
             )
         )
+        if report.record.ratings:
+            specs.append(
+                FigureSpec(
+                    "comfort",
+                    "Comfort rating per trial (0-10 numeric rating scale) and the comfort limit",
+                    lambda: comfort_figure(report),
+                )
+            )
     return specs
+
+
+def comfort_figure(report: SessionReport) -> Figure:
+    """The therapist's comfort rating after each rated trial, with the patient's limit;
+    skipped ratings are left empty at their trial number."""
+    rec = report.record
+    trials = np.array([r.trial_index for r in rec.ratings])
+    values = _values([r.rating for r in rec.ratings])
+    fig = Figure(figsize=(7, 3), layout="constrained")
+    ax = fig.add_subplot()
+    at_limit = np.isin(trials, rec.warnings)
+    ax.bar(trials[~at_limit], values[~at_limit], color="C0", width=0.7, label="rating")
+    if at_limit.any():
+        ax.bar(trials[at_limit], values[at_limit], color="C3", width=0.7, label="at the limit")
+    if rec.comfort_limit is not None:
+        ax.axhline(rec.comfort_limit, color="C3", ls="--", lw=1,
+                   label=f"comfort limit {rec.comfort_limit}")  # fmt: skip
+    ax.set_ylim(0, 10.5)
+    ax.set_xlabel("trial")
+    ax.set_ylabel("comfort (0-10)")
+    if 0 < len(trials) <= 30:
+        ax.set_xticks(trials)
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8)
+    return fig

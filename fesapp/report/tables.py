@@ -9,9 +9,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from fesapp.report.dose import Dose
 from fesapp.report.model import CandidateInfo, SessionReport, StimulationTotals
 from fesapp.report.render import number, when
-from fesapp.units import deg, fmt_uc, seconds, uc
+from fesapp.units import deg, seconds
 from fesapp.wording import abort_reason_sentence, event_sentence
 
 
@@ -26,7 +27,8 @@ class Table:
 TRIAL_COLUMNS = (
     "trial", "status", "why it stopped", "zeta", "omega [rad/s]", "k", "T [s]", "switched",
     "RMS error vs reference [°]", "RMS error vs intended [°]", "duration [s]",
-    "max pulse width [us]", "max current [mA]", "charge [uC]", "events",
+    "max pulse width [us]", "max current [mA]", "delivered charge [uC]", "comfort [0-10 NRS]",
+    "events",
 )  # fmt: skip
 
 
@@ -43,8 +45,8 @@ def _stim_text(s: StimulationTotals) -> str:
         return "not recorded"
     return (
         f"max pulse width {number(s.max_pulse_width_us)} us, max current "
-        f"{number(s.max_current_ma)} mA, total charge {fmt_uc(s.total_charge_nc)}, "
-        f"{s.stimulated_samples} stimulated samples"
+        f"{number(s.max_current_ma)} mA, {s.stimulated_samples} stimulated samples "
+        "(delivered charge: see the stimulation dose)"
     )
 
 
@@ -124,11 +126,86 @@ def trials_table(r: SessionReport) -> Table:
                 number(t.duration_s),
                 number(s.max_pulse_width_us),
                 number(s.max_current_ma),
-                number(uc(s.total_charge_nc)),
+                _charge(t.dose),
+                _rating(r, t.index),
                 str(t.n_events),
             )
         )
     return Table("Trials", TRIAL_COLUMNS, tuple(rows), wide=True)
+
+
+def _charge(dose: Dose | None) -> str:
+    value = None if dose is None else dose.total_charge_uc
+    return "not known" if value is None else number(value)
+
+
+def _rating(r: SessionReport, index: int) -> str:
+    rating = r.record.rating_of(index)
+    if rating is None:
+        return "-"
+    text = "skipped" if rating.rating is None else str(rating.rating)
+    return text + (" (limit)" if index in r.record.warnings else "")
+
+
+def dose_table(r: SessionReport) -> Table:
+    """The session's stimulation dose (`fesapp.report.dose`), per channel where it differs."""
+    d = r.dose
+    if d is None:
+        return Table("Stimulation dose", ("item", "value"), (("dose", "not recorded"),))
+    total = d.total_charge_uc
+    stimulated = [t for t in r.trials if t.dose is not None and t.dose.stimulated_repetitions]
+    rows = [
+        ("stimulated trials", f"{d.stimulated_repetitions}"
+         + (f" ({', '.join(str(t.index) for t in stimulated)})" if stimulated else "")),
+        ("total stimulation time", f"{number(d.stimulated_time_s)} s"),
+        ("highest pulse width used", "-" if d.max_pulse_width_us is None
+         else f"{number(d.max_pulse_width_us)} us"),
+        ("highest current used", "-" if d.max_current_ma is None
+         else f"{number(d.max_current_ma)} mA"),
+        ("total delivered charge", "not known (no stimulation frequency stored)" if total is None
+         else f"{number(total)} uC"),
+    ]  # fmt: skip
+    if len(d.channels) > 1:
+        rows += [
+            (f"channel {c.channel}", f"charge {'-' if c.charge_uc is None else number(c.charge_uc)}"
+             f" uC, max {number(c.max_pulse_width_us)} us, max {number(c.max_current_ma)} mA")
+            for c in d.channels
+        ]  # fmt: skip
+    return Table("Stimulation dose", ("item", "value"), tuple(rows))
+
+
+def record_table(r: SessionReport) -> Table:
+    """The therapist's record: comfort ratings and notes, decisions, the session chart."""
+    rec = r.record
+    rows: list[tuple[str, str]] = []
+    limit = "-" if rec.comfort_limit is None else str(rec.comfort_limit)
+    rated = [x.rating for x in rec.ratings if x.rating is not None]
+    summary = "none" if not rated else (
+        f"{len(rated)} rated, highest {max(rated)}, mean {sum(rated) / len(rated):.1f}"
+    )  # fmt: skip
+    rows.append(("comfort ratings (0-10)", f"{summary}; comfort limit {limit}"))
+    for x in rec.ratings:
+        value = "skipped" if x.rating is None else str(x.rating)
+        rows.append((f"trial {x.trial_index}", value + (f": {x.note}" if x.note else "")))
+    for d in rec.decisions:
+        who = f" ({d.by})" if d.by else ""
+        rows.append((f"comfort limit, trial {d.trial_index}", f"{d.decision}{who}"))
+    c = rec.chart
+    if c is None:
+        rows.append(("session chart", "no electrode placement or notes recorded"))
+    else:
+        where = ", ".join(v for v in (c.muscle, c.side) if v) or "-"
+        channel = "" if c.channel is None else f" (channel {c.channel})"
+        rows += [
+            ("electrodes", f"{where}{channel}; size {c.electrode_size or '-'}"),
+            ("positions", c.positions or "-"),
+            ("skin before", (c.skin_before or "not checked")
+             + (f" - {c.skin_before_note}" if c.skin_before_note else "")),
+            ("skin after", (c.skin_after or "not checked")
+             + (f" - {c.skin_after_note}" if c.skin_after_note else "")),
+            ("therapist's notes", c.notes or "-"),
+        ]  # fmt: skip
+    return Table("Clinical record", ("item", "value"), tuple(rows))
 
 
 def events_table(r: SessionReport) -> Table:
@@ -150,6 +227,8 @@ def all_tables(r: SessionReport) -> list[Table]:
     return [
         session_table(r),
         summary_table(r),
+        dose_table(r),
+        record_table(r),
         config_table(r),
         limits_table(r),
         trials_table(r),

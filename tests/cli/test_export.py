@@ -47,7 +47,7 @@ def test_export_command_is_registered() -> None:
     ("fmt", "names"),
     [
         ("json", ["session-1.json"]),
-        ("csv", ["session-1-events.csv", "session-1-signals.csv", "session-1-trials.csv"]),
+        ("csv", [f"session-1-{n}.csv" for n in ("events", "record", "signals", "trials")]),
         ("html", ["session-1.html"]),
         ("pdf", ["session-1.pdf"]),
     ],

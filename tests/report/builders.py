@@ -28,7 +28,16 @@ CONFIG = {
     "dwell": 1,
     "modes": {"residual": "cumulative", "on_switch": "reset"},
     "hardware": {"stimulator": "mock:rehastim2", "encoder": "mock:can", "channels": [1, 2]},
+    "stimulation": {"frequency_hz": 40.0},  # the dose's delivered charge needs it
 }
+# the therapist's record: (trial, rating or None = skipped, note); 8 reaches the limit of 7
+RATINGS = [(1, 2, None), (2, None, "patient talking"), (3, 8, "=tingling"), (5, 4, None)]
+CHART = {
+    "channel": 1, "muscle": "triceps", "side": "left", "electrode_size": "5x5 cm",
+    "positions": "motor point, 3 cm above the olecranon", "skin_before": "intact",
+    "skin_after": "redness", "skin_after_note": "faded within 10 min",
+    "notes": "good effort; tired after trial 5",
+}  # fmt: skip
 # (zeta, omega, k, T): a small bank; trials select 0, then switch to 3.
 BANK = [(0.7, 5.0, 0.3, 40), (1.0, 5.0, 0.5, 50), (0.7, 8.0, 0.3, 40), (1.0, 8.0, 0.5, 50)]
 
@@ -130,6 +139,11 @@ def build(path: Path) -> FixedSession:
         with store.unit_of_work(actor) as repo:
             repo.add_trial(session_id, record)
     clock.value = start + dt.timedelta(seconds=200)
+    with store.unit_of_work(actor) as repo:
+        for index, rating, note in RATINGS:
+            if repo.rate_trial(session_id, index, rating, note).at_limit:
+                repo.record_comfort_decision(session_id, index, go_on=True)
+        repo.save_session_record(session_id, **CHART)
     with store.unit_of_work(actor) as repo:
         repo.add_event(session_id, EventRecord("note", {"text": "patient tired after trial 5"}))
         repo.end_session(session_id, "completed")

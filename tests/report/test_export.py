@@ -57,6 +57,7 @@ def _normalised(data: bytes) -> bytes:
 def test_file_names(exports) -> None:
     assert sorted(exports["a"]) == [
         "session-1-events.csv",
+        "session-1-record.csv",
         "session-1-signals.csv",
         "session-1-trials.csv",
         "session-1.html",
@@ -72,7 +73,13 @@ def test_two_exports_are_byte_identical(exports) -> None:
 
 @pytest.mark.parametrize(
     "name",
-    ["session-1.json", "session-1-trials.csv", "session-1-signals.csv", "session-1-events.csv"],
+    [
+        "session-1.json",
+        "session-1-trials.csv",
+        "session-1-signals.csv",
+        "session-1-events.csv",
+        "session-1-record.csv",
+    ],
 )
 def test_golden_files(exports, name: str) -> None:
     golden = GOLDEN / name
@@ -163,7 +170,8 @@ def test_json_holds_everything(exports) -> None:
     doc = json.loads(exports["a"]["session-1.json"])
     assert doc["export"]["generated_at"] == "2026-01-01T00:00:00+00:00"
     assert doc["session"]["config"]["modes"] == {"residual": "cumulative", "on_switch": "reset"}
-    assert len(doc["candidates"]) == 4 and len(doc["events"]) == 3
+    # 3 safety events and notes, plus the comfort warning at trial 3 and its decision
+    assert len(doc["candidates"]) == 4 and len(doc["events"]) == 5
     trial = doc["trials"][1]
     assert trial["signals"]["pulse_width_us"]["dtype"] == "<i2"
     assert trial["signals"]["pulse_width_us"]["shape"] == [60, 2]
@@ -175,8 +183,8 @@ def test_json_holds_everything(exports) -> None:
 def test_progress_reports_every_step(fixed, tmp_path) -> None:
     calls: list[tuple[int, int, str]] = []
     _export(fixed, "csv", tmp_path, lambda done, total, what: calls.append((done, total, what)))
-    assert [c[0] for c in calls] == [1, 2, 3] and {c[1] for c in calls} == {3}
-    assert calls[-1][2] == "session-1-events.csv"
+    assert [c[0] for c in calls] == [1, 2, 3, 4] and {c[1] for c in calls} == {4}
+    assert calls[-1][2] == "session-1-record.csv"
 
 
 def test_errors(fixed, tmp_path, monkeypatch) -> None:
@@ -240,7 +248,7 @@ def test_clinical_report_text_has_units_and_no_paper_references(exports) -> None
     trials_header = exports["a"]["session-1-trials.csv"].decode().splitlines()[0].split(",")
     unitless = {"session_id", "patient_code", "trial_index", "status", "abort_reason",
                 "selected_candidate", "zeta", "k", "switched", "started_at", "ended_at",
-                "n_samples", "stimulated_samples", "n_events"}  # fmt: skip
+                "n_samples", "stimulated_samples", "n_events", "comfort_note"}  # fmt: skip
     assert all(h in unitless or _unit(h) for h in trials_header), trials_header
     signals_header = exports["a"]["session-1-signals.csv"].decode().splitlines()[0].split(",")
     assert all(_unit(h) for h in signals_header[2:]), signals_header
@@ -248,5 +256,6 @@ def test_clinical_report_text_has_units_and_no_paper_references(exports) -> None
 
 def _unit(header: str) -> bool:
     name = header.split("[")[0]
-    units = ("_deg", "_s", "_us", "_ma", "_uc", "_rad", "_rad_per_s", "_model_units", "_samples")
+    units = ("_deg", "_s", "_us", "_ma", "_uc", "_rad", "_rad_per_s", "_model_units", "_samples",
+             "_nrs")  # fmt: skip
     return name.endswith(units)

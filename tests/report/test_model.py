@@ -42,7 +42,8 @@ def test_trials_carry_selected_model_and_abort(report) -> None:
     assert (aborted.status, aborted.abort_reason) == ("aborted", ABORT_REASON)
     assert aborted.n_samples == 25 and "applied_input" not in aborted.signals
     assert aborted.duration_s == pytest.approx(0.25)
-    assert by_index[3].n_events == 1 and by_index[4].n_events == 1
+    # trial 3: the clipping event, the comfort warning (rating 8 >= 7) and its decision
+    assert by_index[3].n_events == 3 and by_index[4].n_events == 1
     assert by_index[1].residual is not None and by_index[1].residual.shape == (4,)
 
 
@@ -66,7 +67,7 @@ def test_summary(report) -> None:
     assert s.final_error_intent == pytest.approx(0.625 / 6)
     assert s.selected is not None and s.selected.index == 3
     assert s.n_switches == 1
-    assert dict(s.events_by_kind) == {"clipped": 1, "note": 1, "violation": 1}
+    assert dict(s.events_by_kind) == {"clipped": 1, "note": 2, "violation": 1, "warning": 1}
     charges = [t.stimulation.total_charge_nc for t in report.trials]
     assert s.stimulation.total_charge_nc == pytest.approx(sum(charges))
     assert s.stimulation.max_pulse_width_us == max(
@@ -131,11 +132,13 @@ def test_tables_speak_degrees_seconds_and_sentences(report) -> None:
     # 2-norm 0.25 rad over 60 samples -> RMS 0.0323 rad = 1.85°
     assert row["RMS error vs reference [°]"] == "1.8"
     assert row["T [s]"] == "0.4" and row["omega [rad/s]"] == "5"
-    assert row["charge [uC]"] == "70.96"
+    # 70.96 uC at one pulse per control sample; delivered: x 40 Hz x 0.01 s
+    assert row["delivered charge [uC]"] == "28.38"
+    assert row["comfort [0-10 NRS]"] == "2"
     summary = dict(summary_table(report).rows)
     assert summary["final RMS errors"].endswith("°") and "rad" not in summary["final RMS errors"]
     assert "#" not in summary["selected model"] and summary["selected model"].endswith(" s")
-    assert "uC" in summary["stimulation totals"] and "nC" not in summary["stimulation totals"]
+    assert "nC" not in summary["stimulation totals"]
     assert "°" in dict(limits_table(report).rows)["angle window"]
     descriptions = [r[-1] for r in events_table(report).rows]
     assert descriptions[-1] == "Patient tired after trial 5."

@@ -170,7 +170,7 @@ def test_session_export_is_audited_too(fx, tmp_path) -> None:
     with fx.store.unit_of_work(SYSTEM) as repo:
         row = repo.audit_entries("export", fx.session_ids[0])[-1]
     assert (row.actor, row.field) == ("tess", "session_report")
-    assert len(json.loads(row.new_value)["files"]) == 3
+    assert len(json.loads(row.new_value)["files"]) == 4
 
 
 def test_unknown_patient_and_format(fx, tmp_path) -> None:
