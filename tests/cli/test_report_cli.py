@@ -157,4 +157,4 @@ def test_cli_session_export_is_audited(as_demo, tmp_path, capsys) -> None:
         fesapp.cli.main(["export", "2", "--mock", "--format", "csv", "--out", str(tmp_path)]) == 0
     )
     actor, field, value = _exports(as_demo)[before]
-    assert (actor, field, len(value["files"])) == (DEMO_USERNAME, "session_report", 3)
+    assert (actor, field, len(value["files"])) == (DEMO_USERNAME, "session_report", 4)
