@@ -80,7 +80,7 @@ class LinearRecurrence:
         z[0] = 0.0
         z[1] = g[0]
         for i in range(1, b):
-            z[i + 1] = _apply(self._F[i], z[i])
+            _apply(self._F[i], z[i], out=z[i + 1])
             z[i + 1] += g[i]
         # Block starts: x(0) = 0, x((j+1) b) = z_j(b) + Psi_j(b) x(jb). The first block's
         # transitions include F(0), which must not act on x(0) = 0: s_0 = 0 makes it so.
@@ -89,7 +89,8 @@ class LinearRecurrence:
         for j in range(nb - 1):
             cur, nxt = slice(j * batch, (j + 1) * batch), slice((j + 1) * batch, (j + 2) * batch)
             s[:, nxt] = z[b][:, cur] + _apply(self._Psi[b][:, :, cur], s[:, cur])
-        x = z + _apply(self._Psi, s)
+        x = _apply(self._Psi, s)
+        x += z
         return x.reshape(b + 1, n, nb, batch) if squeeze else x.reshape(b + 1, n, nb, batch, -1)
 
     def solve(self, g: np.ndarray) -> np.ndarray:
@@ -113,11 +114,11 @@ class LinearRecurrence:
         return out
 
 
-def _apply(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+def _apply(M: np.ndarray, v: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """`M v` for M (..., n, n, W, 1) and v (..., n, W, r): n broadcast multiply-adds over the
-    contiguous W axis."""
+    contiguous W axis (into `out` if given)."""
     n = M.shape[-3]
-    out = M[..., :, 0, :, :] * v[..., None, 0, :, :]
+    out = np.multiply(M[..., :, 0, :, :], v[..., None, 0, :, :], out=out)
     for j in range(1, n):
         out += M[..., :, j, :, :] * v[..., None, j, :, :]
     return out
