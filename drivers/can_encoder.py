@@ -73,8 +73,8 @@ _NOTIFIER_CYCLE = 0.1
 SLCAN_DEFAULTS: dict[str, object] = {"bitrate": 500_000, "sleep_after_open": 0.0}
 # Polled mode drains the bus each sample; python-can's slcan ends every drain with one read of
 # its serial timeout (default 1 ms). 0 would make its reader spin while canopen waits for an
-# SDO answer (a busy thread at the loop's priority); half a millisecond does neither.
-SLCAN_POLLED_READ_TIMEOUT_S = 0.0005
+# SDO answer (a busy thread at the loop's priority); 0.2 ms does neither.
+SLCAN_POLLED_READ_TIMEOUT_S = 0.0002
 __all__ = [
     "CanEncoder",
     "CanLinkError",

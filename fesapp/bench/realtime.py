@@ -10,6 +10,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -32,10 +33,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--in-process", action="store_true", help="the old path: loop thread in this process"
     )
     p.add_argument(
+        "--mock-in-process",
+        action="store_true",
+        help="the old mock: emulated devices and arm as threads of the real-time process "
+        "(default: in a mock-world process of their own)",
+    )
+    p.add_argument(
         "--serial-pty",
         action="store_true",
-        help="the stimulator emulated in its own process (`fesapp mock-devices --pty`), "
-        "reached through the real serial driver on a pseudo-terminal",
+        help="the devices of `fesapp mock-devices --pty` (started for the run): stimulator "
+        "and slcan encoder reached as hardware through the real drivers",
     )
     p.add_argument(
         "--no-priority",
@@ -68,8 +75,9 @@ def start_load(n: int) -> list[subprocess.Popen]:
     ]
 
 
-def start_pty_stimulator() -> tuple[subprocess.Popen, str]:
-    """`fesapp mock-devices --pty` in its own process; its pseudo-terminal's path."""
+def start_pty_devices() -> tuple[subprocess.Popen, str, str]:
+    """`fesapp mock-devices --pty` in its own process; the stimulator's and the encoder's
+    pseudo-terminals."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "fesapp", "mock-devices", "--pty"],
         stdin=subprocess.DEVNULL,
@@ -78,10 +86,11 @@ def start_pty_stimulator() -> tuple[subprocess.Popen, str]:
         text=True,
     )
     line = proc.stdout.readline().strip() if proc.stdout else ""
-    if not line.startswith("rehastim2: "):
+    encoder = proc.stdout.readline().strip() if proc.stdout else ""
+    if not line.startswith("rehastim2: ") or not encoder.startswith("encoder: "):
         proc.kill()
-        raise RuntimeError(f"fesapp mock-devices --pty did not start: {line!r}")
-    return proc, line.split(": ", 1)[1]
+        raise RuntimeError(f"fesapp mock-devices --pty did not start: {line!r} {encoder!r}")
+    return proc, line.split(": ", 1)[1], encoder.split(": ", 1)[1].split(" ")[0]
 
 
 def stop_load(procs: list[subprocess.Popen]) -> None:
@@ -184,6 +193,9 @@ def stimulator_figures(stim: Any, emu: Any, seconds: float) -> dict[str, Any]:
         "overwritten_updates": emu_figures["overwritten_updates"],
         "wrong_mode_answers": emu_figures["wrong_mode_answers"],
         "watchdog_expiries": emu_figures["watchdog_expiries"],
+        # the mock world's own timing: how late its arm ticked (a stalled device model)
+        "mock_world_tick_late_max_ms": emu_figures.get("world_tick_late_max_ms"),
+        "mock_world_ticks_late": emu_figures.get("world_ticks_late"),
     }
 
 
@@ -193,11 +205,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from fesapp.session.setup import SessionConfig, build_session
 
     _check(args)
-    if args.serial_pty and args.in_process:
-        from fesapp.cli import UsageError
+    from fesapp.cli import UsageError
 
+    if args.serial_pty and args.in_process:
         raise UsageError("--serial-pty runs through the real-time process: drop --in-process")
-    devices = start_pty_stimulator() if args.serial_pty else None
+    if args.mock_in_process and (args.in_process or args.serial_pty):
+        raise UsageError("--mock-in-process is the real-time process's own mock: drop "
+                         "--in-process and --serial-pty")  # fmt: skip
+    devices = start_pty_devices() if args.serial_pty else None
     load = start_load(args.load)
     try:
         with tempfile.TemporaryDirectory() as tmp:
@@ -206,8 +221,16 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 realtime=True,
                 rt_process=not args.in_process,
                 rt_priority=not args.no_priority,
-                mock_stimulator_url=None if devices is None else devices[1],
+                mock_world=not args.mock_in_process,
             )
+            if devices is not None:  # as a clinic's rig: nothing here knows they are emulated
+                config = replace(
+                    config,
+                    hardware="serial",
+                    serial_url=devices[1],
+                    can_interface="slcan",
+                    can_channel=devices[2],
+                )
             runner = build_session(store, actor, patient_id, config)
             try:
                 period = runner.settings.period_s
@@ -250,9 +273,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     return {
         "clock": "real (CLOCK_MONOTONIC), mock devices over the real drivers",
         "path": "in-process loop thread" if args.in_process else "real-time process",
-        "stimulator": "real serial driver to `fesapp mock-devices --pty` (own process)"
-        if args.serial_pty
-        else "real serial driver to the emulator in the real-time process (mock-rehastim2://)",
+        "mock_devices": _where_devices(args, runner.rig.description),
         "load_processes": args.load,
         "priority": getattr(runner.rig, "notice", "in-process: the application's priority"),
         "priority_grant": runner.rig.description.get("realtime_process", {}).get("grant"),
@@ -288,4 +309,27 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             "overruns": {"target": 0, "met": overruns == 0},
             "estop_p99_ms": {"target": 5, "met": estop.get("p99_ms", 0) <= 5},
         },
+    }
+
+
+def _where_devices(args: argparse.Namespace, description: dict[str, Any]) -> dict[str, Any]:
+    """Where the emulated devices ran and how the drivers reached them."""
+    if args.serial_pty:
+        return {
+            "process": "`fesapp mock-devices --pty` (own process, its own priority request)",
+            "stimulator": f"real serial driver, pty {description.get('stimulator')}",
+            "encoder": f"real CanEncoder over python-can slcan, {description.get('can')}",
+        }
+    world = description.get("mock_world")
+    if world is not None:
+        return {
+            "process": f"mock world (own process, pid {world['pid']}, {world['scheduling']})",
+            "stimulator": f"real serial driver, pty {description.get('stimulator')}",
+            "encoder": f"real CanEncoder over python-can slcan, {description.get('can')}",
+        }
+    where = "the application process" if args.in_process else "the real-time process"
+    return {
+        "process": f"threads of {where} (in-process mock)",
+        "stimulator": f"real serial driver, {description.get('stimulator')}",
+        "encoder": f"real CanEncoder, python-can {description.get('can')}",
     }

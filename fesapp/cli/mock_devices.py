@@ -64,11 +64,16 @@ def run(args: argparse.Namespace) -> int:
 
         emulator = RehaStim2Emulator("pty", protocol_version=args.protocol_version)
         line = "serial 460800 8E1"
+    # Like hardware, the devices' timing must not follow the machine's load: the same
+    # scheduling the real-time process asks for, where permitted (never a failure).
+    from fesapp.session.rt_priority import grant_priority, notice
+
+    granted = notice(grant_priority()).replace("real-time process", "mock devices")
     world = _world(emulator, args.device)
     try:
         print(f"{args.device}: {world.stimulator_path}", flush=True)
         print(f"encoder: {world.encoder_path} (slcan)", flush=True)
-        print(f"{line}; Ctrl-C to stop", file=sys.stderr, flush=True)
+        print(f"{line}; {granted}; Ctrl-C to stop", file=sys.stderr, flush=True)
         deadline = None if args.seconds is None else time.monotonic() + args.seconds
         try:
             while deadline is None or time.monotonic() < deadline:

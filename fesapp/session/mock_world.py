@@ -87,6 +87,8 @@ class World:
         self._stop = threading.Event()
         self._ticker: threading.Thread | None = None
         self.unplugged = False
+        self.tick_late_max_s = 0.0  # how late the arm's ticks came: the world's own stalls
+        self.ticks_late = 0  # ticks more than a period late
         self._gc_at = 0.0
         # A device answers on time: no full collection of the growing records (measured: 26
         # and 62 ms stalls, answers late past the driver's 150 ms). What exists now is never
@@ -127,7 +129,10 @@ class World:
                 delay = nxt - self.clock.now()
                 if delay > 0:
                     self._stop.wait(delay)
-                elif delay < -period_s:  # stalled (machine load): no burst of catch-up ticks
+                late = self.clock.now() - nxt
+                self.tick_late_max_s = max(self.tick_late_max_s, late)
+                self.ticks_late += late > period_s
+                if late > period_s:  # stalled (machine load): no burst of catch-up ticks
                     nxt = self.clock.now()
                 with self._lock:
                     self.parts.arm.tick()
@@ -172,6 +177,8 @@ class World:
             "overwritten_updates": len(getattr(emu, "overwritten_updates", ())),
             "wrong_mode_answers": len(emu.answers(-3)) if hasattr(emu, "answers") else None,
             "watchdog_expiries": getattr(emu, "watchdog_expiries", None),
+            "world_tick_late_max_ms": self.tick_late_max_s * 1e3,
+            "world_ticks_late": self.ticks_late,
         }
 
     def close(self) -> None:

@@ -6,7 +6,9 @@ RehaStim2 emulator behind `mock-rehastim2://NAME` or the P24 emulator behind `mo
 python-can virtual bus, and a virtual arm that turns the delivered stimulation into muscle input
 for a simulated patient (the same plant simulation as `fesapp simulate`) and the arm's angle into
 encoder counts. With a simulated clock the whole world advances only when the control loop's
-schedule does, so a session is deterministic and runs as fast as the computation allows.
+schedule does, so a session is deterministic and runs as fast as the computation allows. On the
+real clock the same devices (`mock_devices`) run in a process of their own instead
+(`fesapp.session.mock_world`), reached over ptys.
 """
 
 from __future__ import annotations

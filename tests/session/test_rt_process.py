@@ -1,9 +1,11 @@
 """The real-time process (issue 11): heartbeat, e-stop across the boundary, a hung application,
 and every fault kind end to end on the real clock through the process.
 
-The emulated RehaStim2 lives in the real-time process; its record of received frames is the
-wire. On the RehaStim2 each stimulation update is a StartChannelListMode frame and
-StopChannelListMode ends stimulation (vendor protocol v1.24, "Channel List Mode").
+The emulated RehaStim2 lives in the mock world, the devices' own process, reached by the real
+serial driver of the real-time process over a pty (the encoder over slcan); its record of
+received frames is the wire, so every fault kind below crosses both process boundaries. On the
+RehaStim2 each stimulation update is a StartChannelListMode frame and StopChannelListMode ends
+stimulation (vendor protocol v1.24, "Channel List Mode").
 """
 
 from __future__ import annotations
