@@ -72,9 +72,13 @@ _NOTIFIER_CYCLE = 0.1
 # when the port opens, so python-can's 2 s wait after opening is not needed.
 SLCAN_DEFAULTS: dict[str, object] = {"bitrate": 500_000, "sleep_after_open": 0.0}
 # Polled mode drains the bus each sample; python-can's slcan ends every drain with one read of
-# its serial timeout (default 1 ms). 0 would make its reader spin while canopen waits for an
-# SDO answer (a busy thread at the loop's priority); 0.2 ms does neither.
-SLCAN_POLLED_READ_TIMEOUT_S = 0.0002
+# its serial timeout (default 1 ms): a sleep inside the loop's sample, where a SCHED_FIFO loop
+# can lose its CPU to another task of its priority until that one yields (measured: samples
+# 90-115 ms long on a machine with other real-time processes). So the drain does not wait
+# (timeout 0), and only while canopen waits for an SDO answer does the short-lived reader wait
+# 1 ms per read (else it would spin at the loop's priority).
+SLCAN_POLLED_READ_TIMEOUT_S = 0.0
+SLCAN_SDO_READ_TIMEOUT_S = 0.001
 __all__ = [
     "CanEncoder",
     "CanLinkError",
@@ -122,8 +126,8 @@ class CanEncoder(AngleSensor):
     zero_offset_rad: calibrated offset subtracted from the encoder angle (see protocols.cia406).
     expected_units_per_rev: if given, the node's 0x6001 must equal it.
     bus_options: more keyword arguments for python-can's bus (e.g. tty_baudrate for slcan);
-      interface "slcan" gets SLCAN_DEFAULTS unless given, and in polled mode the serial read
-      timeout SLCAN_POLLED_READ_TIMEOUT_S.
+      interface "slcan" gets SLCAN_DEFAULTS unless given, and in polled mode reads that never
+      wait (SLCAN_POLLED_READ_TIMEOUT_S), except during SDO exchanges.
     """
 
     def __init__(
@@ -360,11 +364,17 @@ class CanEncoder(AngleSensor):
         if self.threaded:
             yield
             return
+        port = getattr(self._bus, "serialPortOrig", None)  # slcan: its serial port
+        polled_timeout = getattr(port, "timeout", None)
+        if port is not None:
+            port.timeout = SLCAN_SDO_READ_TIMEOUT_S
         notifier = can.Notifier(self._bus, self._network.listeners, _TEMP_NOTIFIER_CYCLE)
         try:
             yield
         finally:
             notifier.stop(1.0)
+            if port is not None:
+                port.timeout = polled_timeout
             if notifier.exception is not None:
                 self._link_failed(notifier.exception)
 

@@ -222,9 +222,29 @@ COMMANDS = frozenset(
 )
 
 
+def _above_the_loop() -> None:
+    """Real devices have their own processors: nothing on the PC delays them. Where the OS
+    granted the real-time process a real-time class (inherited here), the world's threads go
+    one above its loop: their short bursts may delay the loop a little, but another task at the
+    loop's priority (measured: other programs' real-time processes starting up) can no longer
+    starve the devices past the stimulator's 150 ms answer limit. Normal scheduling stays."""
+    from fesapp.session.rt_priority import LOOP_BOOST, RT_PRIORITY
+
+    try:
+        policy = os.sched_getscheduler(0)
+    except (AttributeError, OSError):
+        return
+    if policy not in (getattr(os, "SCHED_FIFO", -1), getattr(os, "SCHED_RR", -1)):
+        return
+    prio = min(RT_PRIORITY + LOOP_BOOST + 1, os.sched_get_priority_max(policy))
+    for tid in os.listdir("/proc/self/task") if os.path.isdir("/proc/self/task") else ["0"]:
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(int(tid), policy, os.sched_param(prio))
+
+
 def _scheduling() -> str:
-    """This process's scheduling class (inherited from the real-time process that started it:
-    a device model that load cannot delay, below the loop's boosted thread)."""
+    """This process's scheduling class (a real-time class is inherited from the real-time
+    process that started it, then raised above its loop: `_above_the_loop`)."""
     try:
         policy = os.sched_getscheduler(0)
         prio = os.sched_getparam(0).sched_priority
@@ -239,6 +259,7 @@ def serve(conn: Connection) -> None:
     spec: WorldSpec = conn.recv()
     try:
         world = World(spec)
+        _above_the_loop()  # every thread the world started, and this one
     except Exception as exc:
         conn.send(WorldReply(0, error=f"{type(exc).__name__}: {exc}"))
         return
