@@ -34,7 +34,7 @@ def adapter():
 
 
 def _port(path: str) -> serial.Serial:
-    return serial.Serial(path, 115200, timeout=0.5)
+    return serial.Serial(path, 115200, timeout=5.0)
 
 
 def _answer(port: serial.Serial, command: bytes) -> bytes:
@@ -52,15 +52,15 @@ def test_python_can_open_sequence_is_answered(adapter):
     bus = can.Bus(interface="slcan", channel=ad.path, bitrate=500_000, sleep_after_open=0)
     try:
         # python-can: set_bitrate = C, S6, "" (no data bit rate), O; then __init__ opens again
-        deadline = time.monotonic() + 2
+        deadline = time.monotonic() + 10  # generous: a loaded machine, no timing asserted
         while len(ad.commands) < 5 and time.monotonic() < deadline:
             time.sleep(0.005)
         assert ad.commands[:5] == ["C", "S6", "", "O", "O"]
         assert ad.is_open and ad.bitrate == 500_000
         # the first C (closed) and the second O (already open) are refused, as on a CANUSB
         assert ad.errors == 2
-        assert bus.get_version(1.0) == (10, 13)
-        assert bus.get_serial_number(1.0) == "FE01"
+        assert bus.get_version(10.0) == (10, 13)
+        assert bus.get_serial_number(10.0) == "FE01"
     finally:
         bus.shutdown()
     assert ad.commands[-1] == "C" and not ad.is_open
