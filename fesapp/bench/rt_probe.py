@@ -17,6 +17,8 @@ did meanwhile:
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import os
 import threading
 import time
@@ -39,22 +41,37 @@ def enabled() -> bool:
     return os.environ.get(PROBE_ENV) == "1"
 
 
-def _schedstat(fd: int) -> tuple[float, float]:
-    """(CPU time, run-queue wait) of one thread [s] from its schedstat."""
-    fields = os.pread(fd, 96, 0).split()
-    return int(fields[0]) * 1e-9, int(fields[1]) * 1e-9
+def _libc_pread() -> Any:
+    """pread through ctypes.PyDLL, which keeps the GIL: os.pread releases it, and the loop
+    would then wait for whichever thread took it, the very delay the probe looks for."""
+    lib = ctypes.PyDLL(ctypes.util.find_library("c"))
+    fn = lib.pread
+    fn.argtypes = (ctypes.c_int, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_long)
+    fn.restype = ctypes.c_ssize_t
+    return fn
 
 
-def _runs(fd: int) -> int:
-    """How many times the thread has been put on a CPU: a sleep woken once adds one; a wait
-    for the GIL (a futex) after the wake-up adds another."""
-    return int(os.pread(fd, 96, 0).split()[2])
+_pread = _libc_pread()
+_buf = ctypes.create_string_buffer(256)
+
+
+def _read(fd: int) -> bytes:
+    n = _pread(fd, _buf, 256, 0)
+    return _buf.raw[: max(n, 0)]
+
+
+def _schedstat(fd: int) -> tuple[float, float, int]:
+    """(CPU time [s], run-queue wait [s], times put on a CPU) of one thread, from its
+    schedstat. A sleep woken once adds one run; a wait for the GIL (a futex) after the
+    wake-up adds another."""
+    fields = _read(fd).split()
+    return int(fields[0]) * 1e-9, int(fields[1]) * 1e-9, int(fields[2])
 
 
 def _steal(fd: int) -> float:
     """The machine's stolen time so far [s] (the host running something else than this
     virtual machine's CPUs), in /proc/stat's 10 ms ticks."""
-    return int(os.pread(fd, 128, 0).split(b"\n", 1)[0].split()[8]) / USER_HZ
+    return int(_read(fd).split(b"\n", 1)[0].split()[8]) / USER_HZ
 
 
 def thread_census() -> list[dict[str, Any]]:
@@ -143,13 +160,13 @@ class LoopProbe:
         def timed_wait() -> float:
             row = self.row
             row[WAIT0] = time.monotonic()
-            row[CPU_WAIT], row[RQ_WAIT] = _schedstat(self._fd)
-            row[RUNS_WAIT], row[STEAL_WAIT] = _runs(self._fd), _steal(self._stat)
+            self._snapshot_threads()  # before the sleep: costs the loop nothing after it
+            row[CPU_WAIT], row[RQ_WAIT], row[RUNS_WAIT] = _schedstat(self._fd)
+            row[STEAL_WAIT] = _steal(self._stat)
             woke = wait_next()
             row[WOKE], row[TARGET] = woke, schedule.deadline()
-            row[CPU_WOKE], row[RQ_WOKE] = _schedstat(self._fd)
-            row[RUNS_WOKE], row[STEAL_WOKE] = _runs(self._fd), _steal(self._stat)
-            self._snapshot_threads()
+            row[CPU_WOKE], row[RQ_WOKE], row[RUNS_WOKE] = _schedstat(self._fd)
+            row[STEAL_WOKE] = _steal(self._stat)
             return woke
 
         schedule.wait_next = timed_wait
@@ -160,7 +177,7 @@ class LoopProbe:
             self.t = len(self.table) - 1
         self.row = row = self.table[self.t]
         row[READ0] = time.monotonic()
-        row[CPU_START], row[RQ_START] = _schedstat(self._fd)
+        row[CPU_START], row[RQ_START], _ = _schedstat(self._fd)
 
     def _snapshot_threads(self) -> None:
         cpu = self.threads_cpu[self.t]
@@ -190,7 +207,9 @@ class LoopProbe:
         out = []
         period = tab[1:, READ0] - tab[:-1, READ0]
         work = tab[:, WAIT0] - tab[:, READ0]
+        after = tab[1:, READ0] - tab[:-1, WOKE]
         typical_work = float(np.median(work[:-1]))
+        typical_after = float(np.median(after))
         for t in np.flatnonzero(period > limit_s):
             a, b = tab[t], tab[t + 1]
             send = a[SEND1] - a[SEND0] if a[SEND0] else 0.0
@@ -201,24 +220,36 @@ class LoopProbe:
                 "sleep": a[WOKE] - a[WAIT0],
                 "after_wake": b[READ0] - a[WOKE],
             }
-            overran = a[WAIT0] > a[TARGET]
-            if overran:  # the sample's own work ran past the next deadline
+            # three places a period can grow: the sample's own work past the deadline, a
+            # late wake-up, or the stretch after the wake-up before the next sensor read
+            excess = {
+                "work": work[t] - typical_work if a[WAIT0] > a[TARGET] else 0.0,
+                "wake-up": a[WOKE] - max(a[TARGET], a[WAIT0]),
+                "after wake-up (stop check, before the sensor read)": after[t] - typical_after,
+            }
+            where = max(excess, key=excess.__getitem__)
+            steal, runs, typical = 0.0, 2, 0.0
+            if where == "work":
                 late_phase = max(
                     ("sensor_read", "control_step", "stimulator_send"), key=phases.__getitem__
                 )
-                span = a[WAIT0] - a[READ0]
+                span, typical = work[t], typical_work
                 rq = a[RQ_WAIT] - a[RQ_START]
                 cpu = a[CPU_WAIT] - a[CPU_START]
-                excess = span - typical_work
-            else:  # it waited, and woke late
-                late_phase = "wake-up"
+                blocked = span - rq - cpu
+            elif where == "wake-up":
+                late_phase = where
                 span = a[WOKE] - a[WAIT0]
                 rq = a[RQ_WOKE] - a[RQ_WAIT]
                 cpu = a[CPU_WOKE] - a[CPU_WAIT]
-                excess = a[WOKE] - a[TARGET]
-            blocked = span - rq - cpu - (0.0 if overran else max(a[TARGET] - a[WAIT0], 0.0))
-            steal = a[STEAL_WOKE] - a[STEAL_WAIT]
-            runs = int(a[RUNS_WOKE] - a[RUNS_WAIT])
+                blocked = span - rq - cpu - max(a[TARGET] - a[WAIT0], 0.0)
+                steal = a[STEAL_WOKE] - a[STEAL_WAIT]
+                runs = int(a[RUNS_WOKE] - a[RUNS_WAIT])
+            else:
+                late_phase, span = where, after[t]
+                rq = b[RQ_START] - a[RQ_WOKE]
+                cpu = b[CPU_START] - a[CPU_WOKE]
+                blocked = span - rq - cpu
             out.append(
                 {
                     "trial": trial,
@@ -226,26 +257,26 @@ class LoopProbe:
                     "period_ms": round(period[t] * 1e3, 3),
                     "phases_ms": {k: round(v * 1e3, 3) for k, v in phases.items()},
                     "late_phase": late_phase,
-                    "late_by_ms": round(excess * 1e3, 3),
+                    "late_by_ms": round(excess[where] * 1e3, 3),
                     "loop_thread_ms": {
                         "runqueue_wait": round(rq * 1e3, 3),
                         "cpu": round(cpu * 1e3, 3),
                         "blocked_beyond_plan": round(blocked * 1e3, 3),
-                        "times_scheduled_in_wait": runs,
+                        "times_scheduled_in_wait": runs if where == "wake-up" else None,
                     },
-                    "machine_steal_ms": round(steal * 1e3, 1),
-                    "cause": _cause(rq, cpu, blocked, overran, typical_work, runs, steal),
+                    "machine_steal_ms": round(steal * 1e3, 1) if where == "wake-up" else None,
+                    "cause": _cause(rq, cpu - typical, blocked, where == "wake-up", runs, steal),
                     "busiest_other_thread": self._busiest(t, names),
                 }
             )
         return out
 
     def _busiest(self, t: int, names: dict[int, str]) -> dict[str, Any] | None:
-        """The thread of this process other than the loop that used the most CPU between the
-        wake-ups before and after the long period."""
-        if t < 1:
+        """The thread of this process other than the loop that used the most CPU from the
+        long period's wait to the next one."""
+        if t + 1 > self.t:
             return None
-        used = self.threads_cpu[t] - self.threads_cpu[t - 1]
+        used = self.threads_cpu[t + 1] - self.threads_cpu[t]
         loop_tid = threading.get_native_id()
         best, best_tid = -1.0, None
         for i, (tid, _) in enumerate(self._tasks):
@@ -257,22 +288,17 @@ class LoopProbe:
 
 
 def _cause(
-    rq: float,
-    cpu: float,
-    blocked: float,
-    overran: bool,
-    typical: float,
-    runs: int = 2,
-    steal: float = 0.0,
+    rq: float, cpu: float, blocked: float, slept: bool, runs: int = 2, steal: float = 0.0
 ) -> str:
-    """The plain sentence for the largest share of the late interval. A thread blocked beyond
-    its planned sleep that was put on a CPU only once in the wait was woken late by its timer
-    (not by the GIL: a GIL wait after the wake-up needs a second wake-up)."""
-    share = {"runqueue": rq, "cpu": cpu - (typical if overran else 0.0), "blocked": blocked}
+    """The plain sentence for the largest share of the late interval (`cpu`: beyond the
+    stretch's typical cost). A thread blocked beyond its planned sleep that was put on a CPU
+    only once in the wait was woken late by its timer (a GIL wait after the wake-up needs a
+    second wake-up)."""
+    share = {"runqueue": rq, "cpu": cpu, "blocked": blocked}
     kind = max(share, key=share.__getitem__)
     if steal > 0 and steal >= 0.5 * max(share.values()):
         return "the host took the virtual CPU (steal time during the period)"
-    if kind == "blocked" and not overran and runs <= 1:
+    if kind == "blocked" and slept and runs <= 1:
         return (
             "timer woke the thread late (the kernel or the virtual machine delivered the "
             "wake-up late; no GIL wait)"

@@ -235,32 +235,13 @@ class SessionRunner:
     ) -> TrialResult:
         """One run of the real-time loop after the reset interval, the patient starting from
         rest: a trial (`trial_index` set, where faults may be injected) or a calibration ramp."""
-        if getattr(self.rig, "remote", False):
-            return self._run_remote(
-                stepper, stim_map, supervisor, N, reference, stimulate, rest, trial_index
-            )
-        return run_local(
-            self, stepper, stim_map, supervisor, N, reference, stimulate, rest, trial_index
-        )
+        args = (stepper, stim_map, supervisor, N, reference, stimulate, rest, trial_index)
+        if getattr(self.rig, "remote", False):  # in the real-time process: see rt_trial
+            from fesapp.session.rt_trial import run_remote
 
-    def _run_remote(
-        self,
-        stepper,
-        stim_map: StimulationMap,
-        supervisor: SafetySupervisor,
-        N: int,
-        reference: np.ndarray,
-        stimulate: bool,
-        rest: bool,
-        trial_index: int | None,
-    ) -> TrialResult:
-        """The same run in the real-time process (RemoteRig): see rt_trial."""
-        from fesapp.session.rt_trial import run_remote
-
-        rest_before_trial(self)
-        return run_remote(
-            self, stepper, stim_map, supervisor, N, reference, stimulate, rest, trial_index
-        )
+            rest_before_trial(self)
+            return run_remote(self, *args)
+        return run_local(self, *args)
 
     def run_trial(self) -> TrialSummary:
         """One stimulated trial, blocking until it ends (the loop runs on its own thread)."""

@@ -135,3 +135,25 @@ def test_the_thread_census_names_this_thread_and_its_policy():
     me = [c for c in census if c["name"] == "MainThread"]
     assert me and me[0]["policy"] in rt_probe.POLICIES.values()
     assert np.isfinite(me[0]["cpu_s"])
+
+
+def test_a_stall_after_an_on_time_wake_up_is_not_blamed_on_the_wake_up():
+    rows = [
+        _sample(0.0, 0.0005, 0.01),
+        _sample(0.01, 0.0105, 0.02, target=0.02),  # on time, then 8 ms before the next read
+        _sample(0.028, 0.0285, 0.03, target=0.03),
+        _sample(0.03, 0.0305, 0.04, target=0.04),
+    ]
+    (found,) = _probe_with(rows).explain(trial=1)
+    assert found["late_phase"].startswith("after wake-up")
+    assert found["late_by_ms"] == pytest.approx(8.0, abs=0.01)
+
+
+def test_steal_during_the_wait_is_named_as_the_host():
+    rows = [
+        _sample(0.0, 0.0005, 0.01),
+        _sample(0.01, 0.0105, 0.027, target=0.02, RUNS_WOKE=1, STEAL_WOKE=0.01),
+        _sample(0.027, 0.0275, 0.03),
+    ]
+    (found,) = _probe_with(rows).explain(trial=1)
+    assert found["cause"].startswith("the host took the virtual CPU")
