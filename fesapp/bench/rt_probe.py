@@ -282,7 +282,7 @@ class LoopProbe:
         for i, (tid, _) in enumerate(self._tasks):
             if tid != loop_tid and np.isfinite(used[i]) and used[i] > best:
                 best, best_tid = float(used[i]), tid
-        if best_tid is None:
+        if best_tid is None or best <= 0:
             return None
         return {"tid": best_tid, "name": names.get(best_tid, "?"), "cpu_ms": round(best * 1e3, 3)}
 

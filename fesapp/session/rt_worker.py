@@ -49,6 +49,7 @@ from fesapp.session.rt_messages import (
 
 SWITCH_INTERVAL_S = 0.0005  # GIL hand-over between the loop and the driver threads
 HEADER = 3  # live table header: trial seq, samples written, channels
+PROBE_LIST_MAX = 100  # long periods listed one by one in the bench's JSON
 
 
 def main(conn: Any, live_raw: Any, spec: RigSpec) -> None:
@@ -267,7 +268,8 @@ class Worker:
         from fesapp.bench.rt_probe import summarize, thread_census
 
         return {
-            "long_periods": self._long_periods,
+            "long_periods_total": len(self._long_periods),
+            "long_periods": self._long_periods[:PROBE_LIST_MAX],  # the summary counts all
             "summary": summarize(self._long_periods),
             "threads": self._census or {"now": thread_census()},
         }
@@ -295,7 +297,7 @@ class Worker:
     def _listen(self) -> None:
         while True:
             try:
-                if self.conn.poll(LISTEN_POLL_S):
+                if self.conn.poll(self._listen_timeout()):
                     msg = self.conn.recv()
                     self._last_heard = time.monotonic()
                     self._silence_reported = False
@@ -319,6 +321,15 @@ class Worker:
                 self._estop("application-lost", "the application ended", remember=False)
                 self._queue.put(None)
                 return
+
+    def _listen_timeout(self) -> float:
+        """Wait for a message until the heartbeat would be overdue, not a fixed poll: every
+        wake-up of this top-level thread takes the GIL, and a 2 ms poll took it 5 times per
+        control period for nothing (a message, an e-stop, wakes the poll at once)."""
+        if self._silence_reported:
+            return HEARTBEAT_TIMEOUT_S
+        overdue = HEARTBEAT_TIMEOUT_S - (time.monotonic() - self._last_heard)
+        return max(overdue, LISTEN_POLL_S)
 
     def _estop(self, kind: str, detail: str, remember: bool = True) -> None:
         """Stop now: the running loop writes the stop frame from this thread; between trials

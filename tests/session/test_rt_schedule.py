@@ -157,3 +157,17 @@ def test_steal_during_the_wait_is_named_as_the_host():
     ]
     (found,) = _probe_with(rows).explain(trial=1)
     assert found["cause"].startswith("the host took the virtual CPU")
+
+
+def test_the_listener_sleeps_until_the_heartbeat_is_due_not_on_a_short_poll(monkeypatch):
+    from fesapp.session import rt_worker
+    from fesapp.session.rt_messages import HEARTBEAT_TIMEOUT_S, LISTEN_POLL_S
+
+    worker = rt_worker.Worker(None, bytearray(8 * 64), None)
+    monkeypatch.setattr(rt_worker.time, "monotonic", lambda: 100.0)
+    worker._last_heard = 100.0 - 0.1  # heard 0.1 s ago: wake when silence would be overdue
+    assert worker._listen_timeout() == pytest.approx(HEARTBEAT_TIMEOUT_S - 0.1)
+    worker._last_heard = 100.0 - 2 * HEARTBEAT_TIMEOUT_S  # overdue: look again soon
+    assert worker._listen_timeout() == LISTEN_POLL_S
+    worker._silence_reported = True  # reported once: nothing more to time
+    assert worker._listen_timeout() == HEARTBEAT_TIMEOUT_S
