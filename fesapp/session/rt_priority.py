@@ -59,6 +59,7 @@ def boost_this_thread(grant: dict[str, Any]) -> None:
     except OSError:
         return
     grant["loop_priority"] = prio
+    grant["helper_priority"] = max(grant["priority"], prio - HELPER_BELOW)  # place_threads
 
 
 def place_threads(
@@ -123,6 +124,8 @@ def notice(grant: dict[str, Any]) -> str:
         sched = f"normal scheduling (nice {grant['nice']}; real-time priority not permitted)"
     else:
         sched = f"{grant['policy']} priority {grant.get('loop_priority', grant['priority'])}"
+        if "helper_priority" in grant:
+            sched += f" (its other threads {grant['helper_priority']})"
     memory = (
         "memory locked" if grant["memory_locked"] else f"memory not locked ({grant['memory_note']})"
     )

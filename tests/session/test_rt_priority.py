@@ -34,3 +34,18 @@ def test_a_granted_real_time_class_names_the_loop_priority():
 
 def test_not_asked_is_reported_as_such():
     assert "not asked" in rt_priority.notice(rt_priority.not_asked())
+
+
+def test_the_notice_names_the_level_of_the_other_threads():
+    grant = {
+        "policy": "SCHED_FIFO",
+        "priority": 50,
+        "loop_priority": 60,
+        "helper_priority": 59,
+        "nice": 0,
+        "memory_locked": True,
+        "memory_note": "current and future pages",
+    }
+    assert rt_priority.notice(grant) == (
+        "real-time process: SCHED_FIFO priority 60 (its other threads 59), memory locked"
+    )
