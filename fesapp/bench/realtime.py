@@ -10,6 +10,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -184,7 +185,7 @@ def stimulator_figures(stim: Any, emu: Any, seconds: float) -> dict[str, Any]:
     }
 
 
-def _probe_env(on: bool):
+def _probe_env(on: bool) -> Callable[[], None]:
     """Ask the real-time process (started after this) to probe its loop; returns the undo."""
     from fesapp.bench.rt_probe import PROBE_ENV
 

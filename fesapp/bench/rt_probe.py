@@ -318,6 +318,8 @@ def summarize(long_periods: list[dict[str, Any]]) -> dict[str, Any]:
     by_phase: dict[str, int] = {}
     by_cause: dict[str, int] = {}
     for p in long_periods:
+        if "late_phase" not in p:  # a probe error, listed as such
+            continue
         by_phase[p["late_phase"]] = by_phase.get(p["late_phase"], 0) + 1
         by_cause[p["cause"]] = by_cause.get(p["cause"], 0) + 1
     return {"by_late_phase": by_phase, "by_cause": by_cause}

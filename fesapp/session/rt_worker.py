@@ -245,9 +245,7 @@ class Worker:
         if result.stop_written_at is not None:
             self.stops.append((result.abort_kind or "stop", result.stop_written_at))
         if probe is not None:
-            probe.close()
-            self._long_periods += probe.explain(cmd.seq)
-            self._census = {"before_trial": probe.census_before, "after_trial": probe.threads()}
+            self._probe_done(probe, cmd.seq)
         return TrialDone(cmd.seq, result, cmd.stepper)
 
     # --- bench probe (off unless `fesapp bench realtime` asked for it) -------------------------
@@ -259,6 +257,14 @@ class Worker:
         probe = LoopProbe(N)
         probe.install(loop)
         return probe
+
+    def _probe_done(self, probe: Any, seq: int) -> None:
+        try:
+            probe.close()
+            self._long_periods += probe.explain(seq)
+            self._census = {"before_trial": probe.census_before, "after_trial": probe.threads()}
+        except Exception as exc:  # a broken benchmark probe never breaks the trial
+            self._long_periods.append({"trial": seq, "probe_error": repr(exc)})
 
     def probe_report(self) -> dict[str, Any] | None:
         """`fesapp bench realtime`: every period over 15 ms explained, and this process's
