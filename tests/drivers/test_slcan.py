@@ -63,6 +63,10 @@ def test_python_can_open_sequence_is_answered(adapter):
         assert bus.get_serial_number(10.0) == "FE01"
     finally:
         bus.shutdown()
+    # shutdown writes C and returns: the adapter's thread reads it a moment later
+    deadline = time.monotonic() + 10
+    while ad.commands[-1] != "C" and time.monotonic() < deadline:
+        time.sleep(0.005)
     assert ad.commands[-1] == "C" and not ad.is_open
 
 
