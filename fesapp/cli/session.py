@@ -423,6 +423,18 @@ def _identity(stim) -> None:
               flush=True)  # fmt: skip
 
 
+def _k_shown(u) -> str:
+    """Clinical mode: the patient's effort k as the therapist should read it (the controller's
+    model above may sit elsewhere, e.g. on the fit's bound), flagged when the data do not pin it."""
+    k = getattr(u, "k_shown", None)
+    if k is None:
+        return ""
+    if getattr(u, "k_uncertain", False):
+        return f"; patient's k {k:.2f} (uncertain)"
+    se = getattr(u, "k_se", None)
+    return f"; patient's k {k:.2f}" + ("" if se is None else f" ± {se:.2f}")
+
+
 def _line(s, period_s: float) -> None:
     """One trial as the TUI's trial table shows it: duration in seconds, RMS errors in
     degrees, the model the controller uses as zeta/omega/k/T (T in seconds)."""
@@ -444,7 +456,8 @@ def _line(s, period_s: float) -> None:
             f"trial {s.index:>2}: complete{role}  {duration:.1f} s  RMS error "
             f"{', '.join(errors) or 'not computed'}  {fitted}model "
             f"{model_params_text(p.zeta, p.omega, p.k, p.T, period_s)}"
-            f"{' (switch)' if u.switched else ''}  max pulse {int(s.result.pulse_us.max())} us",
+            f"{' (switch)' if u.switched else ''}{_k_shown(u)}  "
+            f"max pulse {int(s.result.pulse_us.max())} us",
             flush=True,
         )
     else:

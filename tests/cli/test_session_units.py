@@ -28,3 +28,16 @@ def test_trial_lines_are_in_degrees_seconds_and_rms(tmp_path, capsys, monkeypatc
     assert "°" in aborted and "after 1.0" in aborted and "joint-angle window" in aborted
     summary = r"RMS error vs intended movement [\d.]+° \(trial 0\) -> [\d.]+° \(trial 1\)"
     assert re.search(summary, out)
+
+
+def test_trial_line_shows_the_patients_k_and_flags_it_when_the_data_do_not_pin_it():
+    from types import SimpleNamespace
+
+    from fesapp.cli.session import _k_shown
+
+    assert _k_shown(SimpleNamespace(k_shown=None)) == ""  # paper mode: the grid's k only
+    sure = SimpleNamespace(k_shown=0.3, k_uncertain=False, k_se=0.012)
+    assert _k_shown(sure) == "; patient's k 0.30 ± 0.01"
+    # e.g. the fit on its bound (1.15): never shown as if it were measured
+    bound = SimpleNamespace(k_shown=1.15, k_uncertain=True, k_se=0.2)
+    assert _k_shown(bound) == "; patient's k 1.15 (uncertain)"
