@@ -142,7 +142,12 @@ def limit_problems(limits: SafetyLimits) -> list[LimitProblem]:
         allowed = allowed_range(field) if field else "one entry per channel 1-8"
         problems.extend(LimitProblem(field, m, allowed) for m in messages)
 
-    errors: list[str] = []
+    def number(field: str, name: str, value: object) -> float | None:
+        errors: list[str] = []
+        value = _number(name, value, errors)
+        check(field, errors)
+        return value
+
     if not limits.channels:
         check(None, ["limits need at least one channel"])
     seen: set[int] = set()
@@ -157,18 +162,14 @@ def limit_problems(limits: SafetyLimits) -> list[LimitProblem]:
         seen.add(ch.channel)
         current_field = f"channel[{ch.channel}].max_current_ma"
         width_field = f"channel[{ch.channel}].max_pulse_width_us"
-        current = _number(f"channel {ch.channel} max current", ch.max_current_ma, errors)
-        check(current_field, errors)
-        errors = []
+        current = number(current_field, f"channel {ch.channel} max current", ch.max_current_ma)
         if current is not None and not 0 <= current <= DEVICE_MAX_CURRENT_MA:
             check(current_field, [
                 f"channel {ch.channel} max current {current:g} mA is outside the device range "
                 f"0-{DEVICE_MAX_CURRENT_MA:g} mA"
             ])  # fmt: skip
             current = None
-        width = _number(f"channel {ch.channel} max pulse width", ch.max_pulse_width_us, errors)
-        check(width_field, errors)
-        errors = []
+        width = number(width_field, f"channel {ch.channel} max pulse width", ch.max_pulse_width_us)
         if width is not None and not (
             width == 0 or DEVICE_MIN_PULSE_WIDTH_US <= width <= DEVICE_MAX_PULSE_WIDTH_US
         ):
@@ -190,17 +191,17 @@ def limit_problems(limits: SafetyLimits) -> list[LimitProblem]:
                 f"channel {ch.channel} max current {current:g} mA is below "
                 f"{MIN_CURRENT_MA:g} mA (0 switches the channel off)"
             ])  # fmt: skip
-    freq = _number("max stimulation frequency", limits.max_frequency_hz, errors)
-    check("max_frequency_hz", errors)
-    errors = []
+    freq = number("max_frequency_hz", "max stimulation frequency", limits.max_frequency_hz)
     if freq is not None and not DEVICE_MIN_FREQUENCY_HZ <= freq <= DEVICE_MAX_FREQUENCY_HZ:
         check("max_frequency_hz", [
             f"max stimulation frequency {freq:g} Hz is outside the device range "
             f"{DEVICE_MIN_FREQUENCY_HZ:g}-{DEVICE_MAX_FREQUENCY_HZ:g} Hz"
         ])  # fmt: skip
-    step = _number("max pulse-width change per sample", limits.max_pulse_width_step_us, errors)
-    check("max_pulse_width_step_us", errors)
-    errors = []
+    step = number(
+        "max_pulse_width_step_us",
+        "max pulse-width change per sample",
+        limits.max_pulse_width_step_us,
+    )
     # The first step from rest (0 us) is a pulse of `step` us: below 20 us the device refuses it.
     if step is not None and not DEVICE_MIN_PULSE_WIDTH_US <= step <= DEVICE_MAX_PULSE_WIDTH_US:
         check("max_pulse_width_step_us", [
@@ -209,12 +210,8 @@ def limit_problems(limits: SafetyLimits) -> list[LimitProblem]:
             f"from 0 is a pulse of that width; the device cannot deliver less than "
             f"{DEVICE_MIN_PULSE_WIDTH_US:g} us)"
         ])  # fmt: skip
-    lo = _number("joint-angle window minimum", limits.angle_min_rad, errors)
-    check("angle_min_rad", errors)
-    errors = []
-    hi = _number("joint-angle window maximum", limits.angle_max_rad, errors)
-    check("angle_max_rad", errors)
-    errors = []
+    lo = number("angle_min_rad", "joint-angle window minimum", limits.angle_min_rad)
+    hi = number("angle_max_rad", "joint-angle window maximum", limits.angle_max_rad)
     if lo is not None and hi is not None and not lo < hi:
         check("angle_max_rad", [
             f"joint-angle window minimum {lo:g} rad must be below its maximum {hi:g}"
@@ -225,12 +222,8 @@ def limit_problems(limits: SafetyLimits) -> list[LimitProblem]:
                 f"joint-angle window {name} {value:g} rad ({math.degrees(value):.0f} deg) is "
                 f"beyond half a turn (+-{ANGLE_BOUND_RAD:.3f} rad, 180 deg)"
             ])  # fmt: skip
-    trial = _number("max trial length", limits.max_trial_s, errors)
-    check("max_trial_s", errors)
-    errors = []
-    session = _number("max session length", limits.max_session_s, errors)
-    check("max_session_s", errors)
-    errors = []
+    trial = number("max_trial_s", "max trial length", limits.max_trial_s)
+    session = number("max_session_s", "max session length", limits.max_session_s)
     if trial is not None and not 0 < trial <= MAX_TRIAL_S:
         check("max_trial_s", [
             f"max trial length must be positive and at most {MAX_TRIAL_S:g} s, got {trial:g} s"
