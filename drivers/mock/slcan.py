@@ -26,19 +26,22 @@ Received bus frames are sent to the host only while the channel is open, as `tii
 (`T...` for extended ids, `r`/`R` for remote frames). Output is whole lines: when the host does
 not read and the pty buffer is full, the adapter's FIFO (FIFO_FRAMES) holds frames, then new
 frames are dropped whole and flags bits 0 and 3 set (a real adapter overflows the same way);
-never half a line, which the host would parse into a wrong frame. POSIX only.
+never half a line, which the host would parse into a wrong frame. A host may close the port and
+another open it again (`drivers.mock.pty_port`); the adapter stays powered meanwhile, so its
+state (bit rate, an open channel, lines the last host did not read) stays as it was, as a USB
+adapter's does while plugged in; python-can sends `C` (close) first. POSIX only.
 """
 
 from __future__ import annotations
 
 import collections
-import contextlib
 import os
 import select
 import threading
-import tty
 
 import can
+
+from drivers.mock.pty_port import PtyPort
 
 POLL_S = 0.005
 FIFO_FRAMES = 64  # adapter-side receive FIFO towards the host
@@ -96,8 +99,8 @@ class SlcanAdapter:
 
     def __init__(self, channel: str, *, interface: str = "virtual") -> None:
         self._bus = can.Bus(interface=interface, channel=channel)
+        self.port: PtyPort | None = None
         self._master: int | None = None
-        self._slave: int | None = None
         self._path: str | None = None
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -123,10 +126,8 @@ class SlcanAdapter:
     def start(self) -> str:
         if self._threads:
             raise RuntimeError("the adapter is already started")
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        os.set_blocking(self._master, False)
-        self._path = os.ttyname(self._slave)
+        self.port = PtyPort()
+        self._master, self._path = self.port.fd, self.port.path
         for target, name in ((self._host_side, "slcan-host"), (self._bus_side, "slcan-bus")):
             thread = threading.Thread(target=target, name=name, daemon=True)
             thread.start()
@@ -136,11 +137,9 @@ class SlcanAdapter:
     def unplug(self) -> None:
         """The adapter vanishes (USB pulled): the host's port hangs up."""
         self._stop.set()
-        for fd in (self._master, self._slave):
-            if fd is not None:
-                with contextlib.suppress(OSError):
-                    os.close(fd)
-        self._master = self._slave = None
+        self._master = None
+        if self.port is not None:
+            self.port.close()
 
     def stop(self) -> None:
         self._stop.set()
@@ -214,8 +213,9 @@ class SlcanAdapter:
         line = bytearray()
         while not self._stop.is_set():
             master = self._master
-            if master is None:
+            if master is None or self.port is None:
                 return
+            self.port.keep_reopenable()  # the next host's open must succeed
             try:
                 readable, _, _ = select.select([master], [], [], POLL_S)
             except (OSError, ValueError):
