@@ -9,6 +9,7 @@ and implements `poll(now)` (the time-based behaviour) and `_handle(frame)` (one 
 
 from __future__ import annotations
 
+import bisect
 import random
 import threading
 from collections import deque
@@ -300,11 +301,19 @@ class SerialEmulator:
         with self._cond:
             return list(self._record)
 
-    def received(self, command: int | None = None) -> list[RecordEntry]:
-        """Frames received with a good CRC (optionally only those of one command)."""
+    def received(
+        self, command: int | None = None, since: float = float("-inf")
+    ) -> list[RecordEntry]:
+        """Frames received with a good CRC (optionally only those of one command), at or after
+        `since`. The record is in time order (the emulator's time never goes back), so only
+        its tail from `since` is copied: a query for the last trial stays short in a long
+        session, and only that part crosses a process boundary."""
+        with self._cond:
+            start = bisect.bisect_left(self._record, since, key=lambda e: e.time)
+            tail = self._record[start:]
         return [
             e
-            for e in self.record
+            for e in tail
             if e.direction == "rx" and e.note not in self.DROP_REASONS
             if command is None or e.command == command
         ]

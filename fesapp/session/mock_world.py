@@ -164,8 +164,9 @@ class World:
             self.parts.plant.offset_rad = 0.0
 
     def received(self, command: int | None = None, since: float = float("-inf")) -> list:
-        """The frames the emulated stimulator received (its record entries)."""
-        return [e for e in self.parts.emulator.received(command) if e.time >= since]
+        """The frames the emulated stimulator received (its record entries) since `since`:
+        only those are pickled to the real-time process."""
+        return self.parts.emulator.received(command, since)
 
     def stimulating(self) -> bool:
         return bool(self.parts.emulator.stimulating)

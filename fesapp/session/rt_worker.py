@@ -159,7 +159,8 @@ class Worker:
     def wire(self, since: float = 0.0) -> list[tuple[float, int, tuple[int, ...]]] | None:
         """Mock rigs: the frames the emulated device received since `since` (time, command,
         pulse widths), for tests and benchmarks in the application process; None when the
-        device is not emulated here."""
+        device is not emulated here. `since` goes to the emulator (or the mock world's), so
+        only the new part of its record is copied or crosses the world's process boundary."""
         emulator = self.rig.emulator
         if emulator is None:
             return None
@@ -169,8 +170,7 @@ class Worker:
                 int(e.command),
                 tuple(p.pulse_width_us for p in getattr(e.message, "pulses", ())),
             )
-            for e in emulator.received()
-            if e.time >= since
+            for e in emulator.received(None, since)
         ]
 
     def stimulator_figures(self, seconds: float) -> dict[str, Any]:
