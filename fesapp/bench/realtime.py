@@ -165,17 +165,39 @@ def step_baseline(samples: int = 400, period: float = 0.01) -> dict[str, Any]:
     return out
 
 
-def _stimulator_figures_of(rig: Any, results: list) -> dict[str, Any] | None:
-    """`stimulator_figures` where the devices are: in the real-time process, or here."""
-    seconds = sum(float(r.ended_at - r.started_at) for r in results) or float("nan")
+def trial_seconds(trials: list) -> float:
+    """The time the trials really ran [s] (each from its start to its end or abort)."""
+    return sum(float(r.ended_at - r.started_at) for r in trials)
+
+
+def update_rate(updates: int, trials: list) -> float:
+    """Updates per second: the updates the driver sent during `trials` over the time those
+    trials ran (not the requested --seconds, and no updates of other trials, e.g. the
+    e-stop trials that follow); NaN when no trial time was measured."""
+    seconds = trial_seconds(trials)
+    return updates / seconds if seconds > 0 else float("nan")
+
+
+def updates_sent(rig: Any) -> int:
+    """The stimulator driver's count of updates sent so far, where the devices are."""
     if getattr(rig, "remote", False):
-        return rig.rt.call("worker", "stimulator_figures", seconds)
-    return stimulator_figures(rig.stimulator, rig.emulator, seconds)
+        return int(rig.rt.call("worker", "updates_sent"))
+    return int(getattr(rig.stimulator, "updates_sent", 0))
 
 
-def stimulator_figures(stim: Any, emu: Any, seconds: float) -> dict[str, Any]:
+def _stimulator_figures_of(rig: Any, trials: list, updates: int) -> dict[str, Any] | None:
+    """`stimulator_figures` where the devices are: in the real-time process, or here;
+    `updates`: those sent during `trials`."""
+    rate = update_rate(updates, trials)
+    if getattr(rig, "remote", False):
+        return rig.rt.call("worker", "stimulator_figures", rate)
+    return stimulator_figures(rig.stimulator, rig.emulator, rate)
+
+
+def stimulator_figures(stim: Any, emu: Any, updates_per_s: float) -> dict[str, Any]:
     """What the RehaStim2 driver saw with the emulator's vendor latency on (2.3: answers
-    within 100 ms, on average < 20 ms): update rate, pipeline depth, answer latency."""
+    within 100 ms, on average < 20 ms): pipeline depth, answer latency; `updates_per_s` as
+    measured by `update_rate`."""
     lat = np.array(getattr(stim, "answer_latencies", ()), dtype=float) * 1e3
     if hasattr(emu, "figures"):  # the emulator runs in the mock-world process
         emu_figures = emu.figures()
@@ -188,7 +210,7 @@ def stimulator_figures(stim: Any, emu: Any, seconds: float) -> dict[str, Any]:
         }
     return {
         "emulator_latency": emu_figures["latency"],
-        "updates_sent_per_s": getattr(stim, "updates_sent", 0) / seconds,
+        "updates_sent_per_s": updates_per_s,
         "updates_held_by_pacing": getattr(stim, "updates_skipped", 0),
         "answers_outstanding_max": getattr(stim, "max_outstanding", None),
         "answer_latency_ms": {
@@ -276,16 +298,18 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                     results.append(calibration.result)
                     runner.rearm()
                 runner.confirm_map("the benchmark", "the configured map, no ramp")
+                timed_from, sent_before = len(results), updates_sent(runner.rig)
                 t_end = time.monotonic() + args.seconds
                 while time.monotonic() < t_end:
                     summary = runner.run_trial()
                     results.append(summary.result)
                     if summary.status != "complete":
                         runner.rearm()
+                timed, sent = results[timed_from:], updates_sent(runner.rig) - sent_before
                 probe = _probe_report(runner.rig)
                 estops, estop_problems = estop_latencies(runner, args.estops)
                 runner.end()
-                stimulator = _stimulator_figures_of(runner.rig, results)
+                stimulator = _stimulator_figures_of(runner.rig, timed, sent)
             finally:
                 runner.close()
                 store.close()
@@ -314,6 +338,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "machine": {"cpus": os.cpu_count(), "loadavg_at_end": list(os.getloadavg())},
         "period_ms": period * 1e3,
         "seconds": args.seconds,
+        "trial_seconds": trial_seconds(timed),  # what the timed trials really ran
         "trials": len(results),
         "aborted": aborted,
         "abort_reasons": [f"{r.abort_kind}: {r.abort_detail}" for r in results if not r.complete],

@@ -173,11 +173,15 @@ class Worker:
             for e in emulator.received(None, since)
         ]
 
-    def stimulator_figures(self, seconds: float) -> dict[str, Any]:
+    def stimulator_figures(self, updates_per_s: float) -> dict[str, Any]:
         """`fesapp bench realtime`: what the stimulator driver and its emulator saw."""
         from fesapp.bench.realtime import stimulator_figures
 
-        return stimulator_figures(self.rig.stimulator, self.rig.emulator, seconds)
+        return stimulator_figures(self.rig.stimulator, self.rig.emulator, updates_per_s)
+
+    def updates_sent(self) -> int:
+        """`fesapp bench realtime`: the stimulator driver's count of updates sent so far."""
+        return int(getattr(self.rig.stimulator, "updates_sent", 0))
 
     def stimulating(self) -> bool | None:
         """Mock rigs: whether the emulated device is delivering pulses (None: real device)."""
