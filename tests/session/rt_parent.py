@@ -1,5 +1,5 @@
 """A stand-in application for test_rt_process: starts a real-time session and a trial, says
-STIMULATING once the patient is being stimulated, then waits to be killed.
+STIMULATING INDEX once the patient is being stimulated, then waits to be killed.
 
 usage: python rt_parent.py DB_URL WIRE_LOG
 """
@@ -13,21 +13,15 @@ def main() -> None:
     db_url, wire_log = sys.argv[1], sys.argv[2]
     import fesapp.session.setup as setup
     from fesapp.demo import open_demo_store
+    from tests.session.rt_retry import calibrated, stimulating
 
     setup.RigSpec = functools.partial(setup.RigSpec, wire_log=wire_log)
     store, actor, patient_id = open_demo_store(db_url)
     runner = setup.build_session(store, actor, patient_id, setup.SessionConfig(realtime=True))
     print(f"SESSION {runner.recorder.session_id} {runner.rig.rt.process.pid}", flush=True)
-    runner.calibrate()
-    runner.confirm_map("the test", "the configured map, no ramp")
-    runner.start_trial()
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline:
-        live = runner.live()
-        if live is not None and len(live["time"]) > 100 and live["pulse_us"].max() > 0:
-            print("STIMULATING", flush=True)
-            break
-        time.sleep(0.01)
+    calibrated(runner)  # a trial aborted for a timing reason is retried (rt_retry)
+    stimulating(runner)
+    print(f"STIMULATING {runner.next_trial_index}", flush=True)  # the running trial's index
     time.sleep(60)
 
 

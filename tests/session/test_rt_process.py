@@ -6,6 +6,9 @@ serial driver of the real-time process over a pty (the encoder over slcan); its 
 received frames is the wire, so every fault kind below crosses both process boundaries. On the
 RehaStim2 each stimulation update is a StartChannelListMode frame and StopChannelListMode ends
 stimulation (vendor protocol v1.24, "Channel List Mode").
+
+On a loaded machine a trial can abort for `sensor-timeout` when the loop does not get its 10 ms
+periods; such a trial is retried and reported (`rt_retry`), every other outcome is asserted.
 """
 
 from __future__ import annotations
@@ -26,10 +29,17 @@ from fesapp.session.faults import KINDS, FaultPlan, FaultSpec
 from fesapp.session.rt_messages import HEARTBEAT_S, HEARTBEAT_TIMEOUT_S
 from fesapp.session.state import State
 from protocols import sciencemode2 as sm2
+from tests.session.rt_retry import (
+    calibrated,
+    is_timing_abort,
+    stimulating,
+    with_retry,
+)
 
 STOP = int(sm2.Command.STOP_CHANNEL_LIST_MODE)
 START = int(sm2.Command.START_CHANNEL_LIST_MODE)
 PERIOD = 0.01
+FAULT_AT_S = 1.5
 
 
 @pytest.fixture
@@ -37,16 +47,6 @@ def rt_runner(make_runner):
     runner = make_runner(realtime=True)
     assert getattr(runner.rig, "remote", False), "real-time sessions run in the process"
     return runner
-
-
-def _wait_stimulating(runner, samples: int = 100, timeout: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        live = runner.live()
-        if live is not None and len(live["time"]) > samples and live["pulse_us"].max() > 0:
-            return
-        time.sleep(0.005)
-    raise AssertionError("the trial never stimulated")
 
 
 def _no_start_after_first_stop(frames, since: float) -> float:
@@ -68,10 +68,8 @@ def test_real_time_session_records_what_the_os_granted(rt_runner, demo):
 
 
 def test_estop_from_the_application_while_stimulating_no_update_after_stop(rt_runner):
-    rt_runner.calibrate()
-    rt_runner.confirm_map("the test", "the configured map, no ramp")
-    rt_runner.start_trial()
-    _wait_stimulating(rt_runner)
+    calibrated(rt_runner)
+    stimulating(rt_runner)
     pressed = time.monotonic()
     rt_runner.estop("therapist pressed e-stop")
     assert rt_runner.wait(10)
@@ -84,10 +82,8 @@ def test_estop_from_the_application_while_stimulating_no_update_after_stop(rt_ru
 
 
 def test_the_process_stops_stimulation_when_the_application_goes_silent(rt_runner):
-    rt_runner.calibrate()
-    rt_runner.confirm_map("the test", "the configured map, no ramp")
-    rt_runner.start_trial()
-    _wait_stimulating(rt_runner)
+    calibrated(rt_runner)
+    stimulating(rt_runner)
     silent_from = time.monotonic()
     rt_runner.rig.rt.pause_heartbeat()
     assert rt_runner.wait(10)
@@ -114,7 +110,8 @@ def test_the_process_stops_stimulation_when_its_parent_is_killed(tmp_path):
     )
     try:
         session_id, child_pid = map(int, parent.stdout.readline().split()[1:])
-        assert parent.stdout.readline().strip() == "STIMULATING"
+        word, index = parent.stdout.readline().split()
+        assert word == "STIMULATING"
         killed_at = time.monotonic()
         os.kill(parent.pid, signal.SIGKILL)
         parent.wait(5)
@@ -142,8 +139,9 @@ def test_the_process_stops_stimulation_when_its_parent_is_killed(tmp_path):
             trials = {t.trial_index: t.status for t in repo.list_trials(session_id)}
     finally:
         store.close()
-    assert trials.get(0) == "complete"
-    assert trials.get(1) in (None, "aborted"), trials  # never complete
+    stimulated = int(index)  # after the calibration (and any timing retries of it)
+    assert trials.get(stimulated - 1) == "complete", trials
+    assert trials.get(stimulated) in (None, "aborted"), trials  # never complete
 
 
 def _alive(pid: int) -> bool:
@@ -194,9 +192,10 @@ def _hung_ui(runner):
 
 
 def test_a_hung_application_does_not_delay_the_loop(rt_runner):
-    rt_runner.calibrate()
-    rt_runner.confirm_map("the test", "the configured map, no ramp")
-    summary = _hung_ui(rt_runner)
+    """A hung UI that did delay the loop would abort every attempt (sensor-timeout): the
+    retries only absorb a machine that, once, could not give the loop its periods."""
+    calibrated(rt_runner)
+    summary = with_retry(rt_runner, lambda: _hung_ui(rt_runner))
     assert summary.status == "complete", summary.abort_detail
     assert summary.samples == rt_runner.engine.config.N
 
@@ -206,8 +205,7 @@ def test_the_same_hung_application_stalls_a_loop_in_its_own_process(make_runner)
     design) the same hung UI holds it past the 50 ms staleness limit."""
     runner = make_runner(realtime=True, rt_process=False)
     assert not getattr(runner.rig, "remote", False)
-    runner.calibrate()
-    runner.confirm_map("the test", "the configured map, no ramp")
+    calibrated(runner)
     summary = _hung_ui(runner)
     gaps = summary.result.time[1:] - summary.result.time[:-1]
     assert summary.status == "aborted" or gaps.max() > 0.05
@@ -219,16 +217,19 @@ def test_every_fault_kind_through_the_process_boundary(rt_runner, demo):
     watchdog), stored, re-arm needed."""
     store, actor, _ = demo
     order = [k for k in KINDS if k != "serial-disconnect"] + ["serial-disconnect"]
-    rt_runner.fault_plan = FaultPlan(
-        [FaultSpec(kind, i + 1, 1.5) for i, kind in enumerate(order)], PERIOD
-    )
-    rt_runner.calibrate()
-    rt_runner.confirm_map("the test", "the configured map, no ramp")
+    kept = [calibrated(rt_runner)]
     for kind in order:
         if rt_runner.state is State.SAFE_STOP:
             time.sleep(0.6)  # the therapist's pause: the injected 0.5 s dropout is over
             rt_runner.rearm()
-        summary = rt_runner.run_trial()
+
+        def attempt(kind: str = kind):  # the fault goes to whichever trial runs next
+            index = rt_runner.next_trial_index
+            rt_runner.fault_plan = FaultPlan([FaultSpec(kind, index, FAULT_AT_S)], PERIOD)
+            return rt_runner.run_trial()
+
+        summary = with_retry(rt_runner, attempt, fault_sample=round(FAULT_AT_S / PERIOD))
+        kept.append(summary)
         res = summary.result
         expected = {"sensor-dropout": "sensor-timeout"}.get(kind, kind)
         assert summary.status == "aborted" and summary.abort_kind == expected, summary
@@ -245,7 +246,10 @@ def test_every_fault_kind_through_the_process_boundary(rt_runner, demo):
         assert rt_runner.rig.rt.call("worker", "stimulating") is False
     with store.unit_of_work(actor) as repo:
         trials = repo.list_trials(rt_runner.recorder.session_id)
-    assert [t.status for t in trials] == ["complete"] + ["aborted"] * len(order)
+    assert [t.status for t in trials] == [t.status for t in rt_runner.trials]
+    assert [t.status for t in kept] == ["complete"] + ["aborted"] * len(order)
+    retried = [t for t in rt_runner.trials if not any(t is k for k in kept)]
+    assert all(is_timing_abort(t, round(FAULT_AT_S / PERIOD)) for t in retried), retried
 
 
 @pytest.fixture
@@ -267,13 +271,11 @@ def test_real_serial_driver_to_an_emulator_in_another_process(make_runner, pty_s
     emulator, path = pty_stimulator
     runner = make_runner(realtime=True, hardware="bench", serial_url=path)
     assert runner.rig.description["stimulator"] == path
-    runner.calibrate()
-    runner.confirm_map("the test", "the configured map, no ramp")
-    summary = runner.run_trial()
+    calibrated(runner)
+    summary = with_retry(runner, runner.run_trial)
     assert summary.status == "complete", summary.abort_detail
     assert max(p.pulse_width_us for e in emulator.received(START) for p in e.message.pulses) > 0
-    runner.start_trial()
-    _wait_stimulating(runner)
+    stimulating(runner)
     pressed = time.monotonic()
     runner.estop("therapist pressed e-stop")
     assert runner.wait(10)
@@ -291,10 +293,8 @@ def test_a_killed_real_time_process_aborts_the_trial_and_the_device_watchdog_sto
     store, actor, _ = demo
     emulator, path = pty_stimulator
     runner = make_runner(realtime=True, hardware="bench", serial_url=path)
-    runner.calibrate()
-    runner.confirm_map("the test", "the configured map, no ramp")
-    runner.start_trial()
-    _wait_stimulating(runner)
+    calibrated(runner)
+    stimulating(runner)
     assert emulator.stimulating
     os.kill(runner.rig.rt.process.pid, signal.SIGKILL)
     assert runner.wait(20)

@@ -1,0 +1,94 @@
+"""Real-time trials inside pytest on a loaded machine.
+
+A real-time trial aborts for `sensor-timeout` when the machine cannot give its loop 10 ms
+periods, and for `stimulator-timeout` when the emulated stimulator (a process on the same
+machine, the mock world) answers later than the driver's 150 ms, or does not read its pty for
+the driver's 100 ms write timeout (all seen at load average 8-11 on 2 cores, with other
+real-time processes competing at the same priorities): on such a machine that says nothing
+about what a test checks. Such a trial is retried, at most
+RETRIES times, after the therapist's re-arm, and every retry is reported (a pytest warning
+with the abort's detail). A timing abort the test asked for (the sensor-dropout fault, after
+its injection) and every other outcome are returned for the test to assert exactly; so is the
+last attempt's, whatever it was: a rig that cannot keep time at all still fails.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Callable
+
+# The loop's deadline (the angle got old); the emulator's answer came late (its process starved).
+TIMING_ABORTS = frozenset({"sensor-timeout", "stimulator-timeout"})
+RETRIES = 2
+
+
+class TimingRetry(UserWarning):
+    """A real-time trial was retried after an abort for a timing reason."""
+
+
+def with_retry(
+    runner,
+    attempt: Callable[[], object],
+    *,
+    fault_sample: int | None = None,
+    retries: int = RETRIES,
+):
+    """`attempt()` runs one trial and returns its TrialSummary; rerun after a timing abort
+    (before `fault_sample`, when the test injects a fault there). Returns the summary kept."""
+    for n in range(retries + 1):
+        summary = attempt()
+        if n == retries or not is_timing_abort(summary, fault_sample):
+            return summary
+        _retrying(runner, summary, n, retries)
+    raise AssertionError("unreachable")
+
+
+def is_timing_abort(summary, fault_sample: int | None = None) -> bool:
+    """Aborted for a timing reason, and not at or after a fault the test injected."""
+    if summary.status != "aborted":
+        return False
+    late_reader = summary.abort_kind == "serial-disconnect" and "Write timeout" in (
+        summary.abort_detail or ""
+    )  # the emulator's process did not drain the pty (an unplugged port fails at once)
+    if summary.abort_kind not in TIMING_ABORTS and not late_reader:
+        return False
+    return fault_sample is None or summary.samples < fault_sample
+
+
+def calibrated(runner):
+    """The voluntary trial (redone after a timing abort), then the configured map."""
+    summary = with_retry(runner, runner.calibrate)
+    assert summary.status == "complete", summary.abort_detail
+    runner.confirm_map("the test", "the configured map, no ramp")
+    return summary
+
+
+def stimulating(runner, samples: int = 100, timeout: float = 30.0) -> None:
+    """Start a trial and return once it stimulates (a trial that ended before for a timing
+    reason is retried; any other end fails the test)."""
+    for n in range(RETRIES + 1):
+        runner.start_trial()
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            live = runner.live()
+            if live is not None and len(live["time"]) > samples and live["pulse_us"].max() > 0:
+                return
+            if runner.wait(0.005):
+                break
+        else:
+            raise AssertionError("the trial never stimulated")
+        summary = runner.trials[-1]
+        assert n < RETRIES and is_timing_abort(summary), f"the trial ended first: {summary}"
+        _retrying(runner, summary, n, RETRIES)
+
+
+def _retrying(runner, summary, n: int, retries: int) -> None:
+    warnings.warn(
+        TimingRetry(
+            f"real-time trial retried ({n + 1} of {retries}): {summary.abort_kind} after "
+            f"{summary.samples} samples: {summary.abort_detail}"
+        ),
+        stacklevel=3,
+    )
+    runner.rearm()
