@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import contextlib
 import gc
-import json
 import os
 import pickle
 import queue
@@ -46,10 +45,10 @@ from fesapp.session.rt_messages import (
     Shutdown,
     TrialDone,
 )
+from fesapp.session.rt_queries import WorkerQueries, probe_enabled, write_wire_log
 
 SWITCH_INTERVAL_S = 0.0005  # GIL hand-over between the loop and the driver threads
 HEADER = 3  # live table header: trial seq, samples written, channels
-PROBE_LIST_MAX = 100  # long periods listed one by one in the bench's JSON
 
 
 def main(conn: Any, live_raw: Any, spec: RigSpec) -> None:
@@ -74,7 +73,7 @@ def _keep_off_the_terminal() -> None:
     os.environ["FESAPP_RT_LOG"] = path
 
 
-class Worker:
+class Worker(WorkerQueries):
     def __init__(self, conn: Any, live_raw: Any, spec: RigSpec) -> None:
         self.conn, self.spec = conn, spec
         self.live = np.frombuffer(live_raw, dtype=np.float64)
@@ -87,7 +86,7 @@ class Worker:
         self._last_heard = time.monotonic()
         self._silence_reported = False
         self.stops: list[tuple[str, float]] = []  # (why, when) of every stop this process made
-        self._probe_on = _probe_enabled()  # `fesapp bench realtime` only: see bench.rt_probe
+        self._probe_on = probe_enabled()  # `fesapp bench realtime` only: see bench.rt_probe
         self._long_periods: list[dict[str, Any]] = []
         self._census: dict[str, Any] = {}
         self._grant: dict[str, Any] = {"policy": "SCHED_OTHER"}
@@ -156,38 +155,6 @@ class Worker:
         with self._loop_lock:
             self._estop_pending = None
 
-    def wire(self, since: float = 0.0) -> list[tuple[float, int, tuple[int, ...]]] | None:
-        """Mock rigs: the frames the emulated device received since `since` (time, command,
-        pulse widths), for tests and benchmarks in the application process; None when the
-        device is not emulated here. `since` goes to the emulator (or the mock world's), so
-        only the new part of its record is copied or crosses the world's process boundary."""
-        emulator = self.rig.emulator
-        if emulator is None:
-            return None
-        return [
-            (
-                e.time,
-                int(e.command),
-                tuple(p.pulse_width_us for p in getattr(e.message, "pulses", ())),
-            )
-            for e in emulator.received(None, since)
-        ]
-
-    def stimulator_figures(self, updates_per_s: float) -> dict[str, Any]:
-        """`fesapp bench realtime`: what the stimulator driver and its emulator saw."""
-        from fesapp.bench.realtime import stimulator_figures
-
-        return stimulator_figures(self.rig.stimulator, self.rig.emulator, updates_per_s)
-
-    def updates_sent(self) -> int:
-        """`fesapp bench realtime`: the stimulator driver's count of updates sent so far."""
-        return int(getattr(self.rig.stimulator, "updates_sent", 0))
-
-    def stimulating(self) -> bool | None:
-        """Mock rigs: whether the emulated device is delivering pulses (None: real device)."""
-        emulator = self.rig.emulator
-        return None if emulator is None else bool(emulator.stimulating)
-
     def _run_trial(self, cmd: RunTrial) -> TrialDone:
         from fesapp.session.faults import FaultPlan
         from fesapp.session.local_trial import wait_for_fresh_angle
@@ -251,38 +218,6 @@ class Worker:
         if probe is not None:
             self._probe_done(probe, cmd.seq)
         return TrialDone(cmd.seq, result, cmd.stepper)
-
-    # --- bench probe (off unless `fesapp bench realtime` asked for it) -------------------------
-    def _install_probe(self, loop: Any, N: int) -> Any:
-        if not self._probe_on:
-            return None
-        from fesapp.bench.rt_probe import LoopProbe
-
-        probe = LoopProbe(N)
-        probe.install(loop)
-        return probe
-
-    def _probe_done(self, probe: Any, seq: int) -> None:
-        try:
-            probe.close()
-            self._long_periods += probe.explain(seq)
-            self._census = {"before_trial": probe.census_before, "after_trial": probe.threads()}
-        except Exception as exc:  # a broken benchmark probe never breaks the trial
-            self._long_periods.append({"trial": seq, "probe_error": repr(exc)})
-
-    def probe_report(self) -> dict[str, Any] | None:
-        """`fesapp bench realtime`: every period over 15 ms explained, and this process's
-        threads with their scheduling (None when the probe is off)."""
-        if not self._probe_on:
-            return None
-        from fesapp.bench.rt_probe import summarize, thread_census
-
-        return {
-            "long_periods_total": len(self._long_periods),
-            "long_periods": self._long_periods[:PROBE_LIST_MAX],  # the summary counts all
-            "summary": summarize(self._long_periods),
-            "threads": self._census or {"now": thread_census()},
-        }
 
     # --- live table (shared memory; written here, read by the application, never waited on) -
     def _live_begin(self, seq: int, m: int) -> None:
@@ -383,13 +318,7 @@ class Worker:
         except Exception:  # closing anyway: the device's watchdog stops it
             pass
         finally:
-            _write_wire_log(self.spec.wire_log, rig, self.stops)
-
-
-def _probe_enabled() -> bool:
-    from fesapp.bench.rt_probe import PROBE_ENV
-
-    return os.environ.get(PROBE_ENV) == "1"
+            write_wire_log(self.spec.wire_log, rig, self.stops)
 
 
 def _open_rig(spec: RigSpec) -> Any:
@@ -424,20 +353,3 @@ def _portable(exc: BaseException) -> BaseException:
             getattr(exc, "kind", "device"),
             {"device_fault": isinstance(exc, DeviceFault)},
         )
-
-
-def _write_wire_log(path: str | None, rig: Any, stops: list[tuple[str, float]]) -> None:
-    """Tests: what the emulated device received, for a test process that cannot see it."""
-    if not path or rig.emulator is None:
-        return
-    frames = [
-        {
-            "time": e.time,
-            "command": int(e.command),
-            "pulses": [p.pulse_width_us for p in getattr(e.message, "pulses", ())],
-        }
-        for e in rig.emulator.received()
-    ]
-    with open(path + ".tmp", "w") as f:
-        json.dump({"frames": frames, "stops": stops}, f)
-    os.replace(path + ".tmp", path)
