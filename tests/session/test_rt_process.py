@@ -139,8 +139,9 @@ def test_the_process_stops_stimulation_when_its_parent_is_killed(tmp_path):
             trials = {t.trial_index: t.status for t in repo.list_trials(session_id)}
     finally:
         store.close()
-    stimulated = int(index)  # after the calibration (and any timing retries of it)
-    assert trials.get(stimulated - 1) == "complete", trials
+    stimulated = int(index)  # after the calibration, and any trial retried for timing (rt_retry)
+    before = [trials.get(i) for i in range(stimulated)]
+    assert before.count("complete") == 1 and set(before) <= {"complete", "aborted"}, trials
     assert trials.get(stimulated) in (None, "aborted"), trials  # never complete
 
 
@@ -173,14 +174,16 @@ def _gil_holding_work(hold_s: float = 0.1) -> list[float]:
 
 def _hung_ui(runner):
     """A hung UI during one trial: its thread holds the interpreter ~0.1 s at a time, with
-    short gaps (the heartbeat gets through), and never reads the live samples."""
+    short gaps (the heartbeat gets through, also when other processes compete for the CPU:
+    seen missing its 0.5 s timeout with 5 ms gaps at load average 10), and never reads the
+    live samples."""
     data = _gil_holding_work()
     done = threading.Event()
 
     def hog() -> None:
         while not done.is_set():
             sorted(data)
-            time.sleep(0.005)
+            time.sleep(0.02)
 
     thread = threading.Thread(target=hog)
     thread.start()
