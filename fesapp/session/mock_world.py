@@ -228,7 +228,11 @@ def _above_the_loop() -> None:
     granted the real-time process a real-time class (inherited here), the world's threads go
     one above its loop: their short bursts may delay the loop a little, but another task at the
     loop's priority (measured: other programs' real-time processes starting up) can no longer
-    starve the devices past the stimulator's 150 ms answer limit. Normal scheduling stays."""
+    starve the devices past the stimulator's 150 ms answer limit. Normal scheduling stays.
+    Checked against the world one BELOW the loop (59), `fesapp bench realtime --seconds 20
+    --load 2`, one run each at load average 7-8: above (61) lateness p50 0 / p99 99 us, longest
+    period 19 ms, 0 overruns, answer latency p50 25 / p99 76 ms; below (59) p50 0 / p99 823 us,
+    58 ms, 21 overruns, 25 / 74 ms. Nothing for moving it below: it stays above."""
     from fesapp.session.rt_priority import LOOP_BOOST, RT_PRIORITY
 
     try:
