@@ -114,6 +114,10 @@ class TrialUpdate:
     k_se: float | None = None
     k_uncertain: bool | None = None
     k_measured_trial: int | None = None
+    was_check: bool = False        # trial k (just processed) was a check trial
+    assistance: float = 1.0        # fraction of the learned input applied on trial k
+    next_check: bool = False       # trial k+1 will be a check trial
+    next_assistance: float = 1.0   # fraction for trial k+1
 
     @property
     def k_estimate(self) -> float | None:

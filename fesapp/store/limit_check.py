@@ -49,10 +49,7 @@ class StoredLimitProblem:
         field = self.problem.field
         if field is None:
             return f"set new limits for {self.patient_code} in the limits screen (`fesapp`, L)"
-        return (
-            f"fesapp patient limits {self.patient_code} --set "
-            f"'{field}=<{self.problem.allowed}>'"
-        )
+        return f"fesapp patient limits {self.patient_code} --set '{field}=<{self.problem.allowed}>'"
 
     def sentence(self) -> str:
         return (

@@ -257,6 +257,9 @@ class Trial(Base):
             name="abort_reason",
         ),
         CheckConstraint("trial_index >= 0 AND n_samples >= 0", name="counts"),
+        CheckConstraint(
+            "assistance IS NULL OR (assistance >= 0 AND assistance <= 1)", name="assistance"
+        ),
         ForeignKeyConstraint(
             ["session_id", "selected_candidate"],
             ["candidates.session_id", "candidates.candidate_index"],
@@ -276,6 +279,17 @@ class Trial(Base):
     n_samples: Mapped[int] = mapped_column(Integer)
     started_at: Mapped[dt.datetime] = mapped_column(UTCDateTime)
     ended_at: Mapped[dt.datetime] = mapped_column(UTCDateTime)
+    # Clinical mode (migration 0005; None before it and in paper mode): the patient's own effort
+    # k as shown to the therapist after this trial, its standard error, whether the data leave it
+    # uncertain, and the session trial index whose data (with the later ones) still determine it.
+    k_shown: Mapped[float | None] = mapped_column(Float)
+    k_se: Mapped[float | None] = mapped_column(Float)
+    k_uncertain: Mapped[bool | None] = mapped_column(Boolean)
+    k_measured_trial: Mapped[int | None] = mapped_column(Integer)
+    # A check trial runs a fraction `assistance` of the learned input so k stays measurable;
+    # None = not recorded (the full learned input).
+    check_trial: Mapped[bool | None] = mapped_column(Boolean)
+    assistance: Mapped[float | None] = mapped_column(Float)
 
     signals: Mapped[list[TrialSignal]] = relationship(order_by="TrialSignal.name")
     residual: Mapped[TrialResidual | None] = relationship()

@@ -10,12 +10,12 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-import numpy as np
 from sqlalchemy import func, select
 from sqlalchemy.orm import selectinload
 
 from fesapp.store.arrays import ArrayError, encode_array
 from fesapp.store.base import RepositoryBase
+from fesapp.store.effort import effort_columns, optional_float
 from fesapp.store.errors import AlreadyExists, InvalidData, NotFound, PermissionDenied
 from fesapp.store.models import (
     OPTIONAL_SIGNAL_NAMES,
@@ -86,14 +86,14 @@ class TrialRecord:
     error_intent: float | None = None
     abort_reason: str | None = None
     events: Sequence[EventRecord] = ()
-
-
-def _optional_float(name: str, value: float | None) -> float | None:
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
-        raise InvalidData(f"{name} must be a number or None, got {value!r}")
-    return float(value)
+    # Clinical mode: the patient's own effort k after this trial (None in paper mode), see
+    # fesapp.store.models.Trial; `k_measured_trial` is a session trial index.
+    k_shown: float | None = None
+    k_se: float | None = None
+    k_uncertain: bool | None = None
+    k_measured_trial: int | None = None
+    check_trial: bool | None = None
+    assistance: float | None = None  # fraction of the learned input applied, in [0, 1]
 
 
 def _json_object(name: str, value: Mapping[str, Any]) -> dict[str, Any]:
@@ -297,12 +297,13 @@ class SessionsMixin(RepositoryBase):
             abort_reason=record.abort_reason or None,
             selected_candidate=record.selected_candidate,
             switched=bool(record.switched),
-            error_reference=_optional_float("error_reference", record.error_reference),
-            error_intent=_optional_float("error_intent", record.error_intent),
+            error_reference=optional_float("error_reference", record.error_reference),
+            error_intent=optional_float("error_intent", record.error_intent),
             n_samples=n_samples,
             started_at=record.started_at,
             ended_at=record.ended_at,
             signals=signals,
+            **effort_columns(record),
         )
         if record.residual is not None:
             trial.residual = self._encode_residual(record.residual, bank)
@@ -375,7 +376,7 @@ class SessionsMixin(RepositoryBase):
             session_id=session_id,
             trial_index=event.trial_index,
             at=event.at or self.now(),
-            trial_time_s=_optional_float("trial_time_s", event.trial_time_s),
+            trial_time_s=optional_float("trial_time_s", event.trial_time_s),
             kind=event.kind,
             detail=_json_object("event detail", event.detail),
         )
