@@ -10,7 +10,10 @@ degrees, as a therapist reads them (the JSON export keeps the stored radians exa
   duration_s, n_samples, max_pulse_width_us, max_current_ma, total_charge_uc,
   stimulated_samples, n_events, delivered_charge_uc (the dose's definition; empty when the
   stimulation frequency is not stored), comfort_rating_nrs (0-10 numeric rating scale) and
-  comfort_note (empty: not rated).
+  comfort_note (empty: not rated), then the patient's own effort k after the trial (clinical
+  mode; empty in paper mode and before fesapp recorded it): k_shown, k_standard_error,
+  k_uncertain (0/1), k_measured_on_trial, check_trial (0/1), assistance_fraction (of the
+  learned input applied; a check trial applies less than 1).
 - `session-<id>-signals.csv`: per-sample signals in WIDE format, one row per (trial, sample):
   trial_index, sample, then one column per signal, named with its unit (angles as
   `angle_deg`, `reference_deg`, ...; the model input as `applied_input_model_units`); a signal
@@ -42,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fesapp.report.effort import TrialEffort
 from fesapp.report.model import SessionReport
 from fesapp.report.output import Steps, write_text
 from fesapp.report.render import exact_text, iso
@@ -57,6 +61,8 @@ TRIAL_HEADER = (
     "error_intent_norm_rad", "started_at", "ended_at", "duration_s", "n_samples",
     "max_pulse_width_us", "max_current_ma", "total_charge_uc", "stimulated_samples", "n_events",
     "delivered_charge_uc", "comfort_rating_nrs", "comfort_note",
+    "k_shown", "k_standard_error", "k_uncertain", "k_measured_on_trial", "check_trial",
+    "assistance_fraction",
 )  # fmt: skip
 RECORD_HEADER = ("session_id", "patient_code", "item", "value", "unit")
 EVENT_HEADER = (
@@ -96,6 +102,22 @@ def _opt(value: object) -> str:
     return "" if value is None else exact_text(value)
 
 
+def _flag(value: bool | None) -> str:
+    return "" if value is None else ("1" if value else "0")
+
+
+def _effort_cells(e: TrialEffort) -> tuple[str, ...]:
+    """Blank where not recorded (paper mode, sessions stored before migration 0005)."""
+    return (
+        _opt(e.k_shown),
+        _opt(e.k_se),
+        _flag(e.k_uncertain),
+        _opt(e.k_measured_trial),
+        _flag(e.check_trial),
+        _opt(e.assistance),
+    )
+
+
 def trials_csv(r: SessionReport) -> str:
     rows = []
     for t in r.trials:
@@ -131,6 +153,7 @@ def trials_csv(r: SessionReport) -> str:
                 "" if t.dose is None else _opt(t.dose.total_charge_uc),
                 "" if rating is None else _opt(rating.rating),
                 "" if rating is None else text_cell(rating.note or ""),
+                *_effort_cells(t.effort),
             )
         )
     return _csv(TRIAL_HEADER, rows)

@@ -80,6 +80,7 @@ def _trial(t: TrialReport, record: ClinicalRecord) -> dict[str, Any]:
         "stimulation": _plain(t.stimulation),
         "residual": None if t.residual is None else _signal(t.residual),
         "signals": {name: _signal(values) for name, values in t.signals.items()},
+        "patient_effort": _plain(t.effort),  # clinical mode; all None where not recorded
     }
 
 
@@ -115,6 +116,7 @@ def document(report: SessionReport) -> dict[str, Any]:
             "intention": None if r.intention_recorded else INTENTION_NOTE,
             "charge": CHARGE_NOTE,
             "dose": DOSE_NOTE,
+            "patient_effort": r.effort_sentence,
         },
     }
 

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from fesapp.report.dose import Dose
+from fesapp.report.effort import NO_EFFORT, TrialEffort, session_effort_sentence, trial_effort
 from fesapp.report.record import EMPTY_RECORD, ClinicalRecord, trial_doses
 from fesapp.store.models import TherapySession, Trial
 from fesapp.units import period_of, rms_deg
@@ -120,6 +121,7 @@ class TrialReport:
     n_events: int
     is_voluntary: bool | None = None  # from the trial's role event; None: older sessions
     dose: Dose | None = None  # this trial's share of the session dose (delivered charge)
+    effort: TrialEffort = NO_EFFORT  # the patient's own effort k after it, its assistance
 
     @property
     def voluntary(self) -> bool:
@@ -189,6 +191,11 @@ class SessionReport:
     period_s: float = 0.01  # the control sample period (config task Ts)
     dose: Dose | None = None  # fesapp.report.dose: stimulated trials and time, charge in uC
     record: ClinicalRecord = EMPTY_RECORD  # ratings, notes, chart (fesapp.report.record)
+
+    @property
+    def effort_sentence(self) -> str:
+        """The patient's own effort k at the end of the session, as a plain sentence."""
+        return session_effort_sentence([(t.index, t.effort) for t in self.trials])
 
     @property
     def title(self) -> str:
@@ -305,6 +312,7 @@ def _trial_report(
         residual=None if trial.residual is None else trial.residual.array(),
         n_events=events[trial.trial_index],
         is_voluntary=None if voluntary is None else trial.trial_index in voluntary,
+        effort=trial_effort(trial),
     )
 
 

@@ -26,6 +26,7 @@ class Table:
 
 TRIAL_COLUMNS = (
     "trial", "status", "why it stopped", "zeta", "omega [rad/s]", "k", "T [s]", "switched",
+    "patient's own effort k", "assistance [% of the learned input]",
     "RMS error vs reference [°]", "RMS error vs intended [°]", "duration [s]",
     "max pulse width [us]", "max current [mA]", "delivered charge [uC]", "comfort [0-10 NRS]",
     "events",
@@ -81,6 +82,7 @@ def summary_table(r: SessionReport) -> Table:
                              f"vs intended movement {_deg_text(s.final_rms_intent_deg)}"),
         ("selected model", model_text(s.selected, r.period_s)),
         ("model switches", str(s.n_switches)),
+        ("patient's own effort k", r.effort_sentence),
         ("stimulation totals", _stim_text(s.stimulation)),
         ("safety events", events),
     ]  # fmt: skip
@@ -121,6 +123,8 @@ def trials_table(r: SessionReport) -> Table:
                 "-" if c is None else number(c.k),
                 "-" if c is None else number(seconds(c.T, r.period_s)),
                 "yes" if t.switched else "no",
+                t.effort.cell,
+                t.effort.assistance_cell,
                 "-" if t.rms_error_reference_deg is None else f"{t.rms_error_reference_deg:.1f}",
                 "-" if t.rms_error_intent_deg is None else f"{t.rms_error_intent_deg:.1f}",
                 number(t.duration_s),

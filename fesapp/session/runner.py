@@ -36,7 +36,7 @@ from fesapp.session.settings import (
 from fesapp.session.state import State, StateMachine, TransitionError
 from fesapp.session.stimmap import StimulationMap
 from fesapp.session.supervisor import SafetySupervisor, SupervisorPolicy
-from fesapp.session.trial_record import TrialSummary, trial_record
+from fesapp.session.trial_record import TrialSummary, effort_fields, trial_record
 from fesapp.store.limits import SafetyLimits
 from fesapp.store.statuses import COMPLETED
 
@@ -89,6 +89,7 @@ class SessionRunner:
         self._lock = threading.RLock()
         self._session_start = rig.clock.now()
         self.last_update: TrialUpdate | None = None
+        self.engine_trials: dict[int, int] = {}  # engine trial number -> session trial index
         self._switch_interval: float | None = None
         # How the stimulation map was established: "ramp" (calibrated in this session),
         # "confirmed" (a stored/configured map the therapist confirmed), None: not yet, and no
@@ -318,12 +319,15 @@ class SessionRunner:
             if self.intention is None
             else self.intention(self.engine.trial + 1)[: result.samples]
         )
+        planned = self.last_update  # what the update before said this trial would be
         if result.complete:
             if intention is not None:
                 error_intent = float(np.linalg.norm(intention - result.angle))
             update = self.engine.update(result.u_applied, result.angle)
             self.last_update = update
-        record = trial_record(index, result, update, intention, error_intent, voluntary)
+            self.engine_trials[update.trial] = index
+        effort = effort_fields(update, planned, voluntary, self.engine_trials)
+        record = trial_record(index, result, update, intention, error_intent, voluntary, effort)
         self.recorder.trial(record)
         summary = TrialSummary(
             index,
@@ -335,6 +339,9 @@ class SessionRunner:
             error_intent,
             result,
             voluntary,
+            effort["k_measured_trial"],
+            effort["assistance"],
+            bool(effort["check_trial"]),
         )
         self.trials.append(summary)
         if not result.complete:

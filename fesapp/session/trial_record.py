@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -28,6 +29,10 @@ class TrialSummary:
     error_intent: float | None
     result: TrialResult = field(repr=False)
     voluntary: bool = False  # a voluntary-only calibration trial (the first, or its redo)
+    # the session trial index the patient's k shown after this trial was measured on (clinical)
+    k_measured_on: int | None = None
+    assistance: float | None = None  # fraction of the learned input applied (None: voluntary)
+    check_trial: bool = False  # a check trial: reduced assistance so the patient's k is measurable
 
     @property
     def selected(self) -> dict[str, Any] | None:
@@ -73,6 +78,44 @@ def trial_events(result: TrialResult, voluntary: bool) -> list[EventRecord]:
     return events
 
 
+def effort_fields(
+    update: TrialUpdate | None,
+    planned: TrialUpdate | None,
+    voluntary: bool,
+    engine_trials: Mapping[int, int],
+) -> dict[str, Any]:
+    """The patient's own effort k after the trial and the trial's assistance, as stored.
+
+    `planned` is the update before this trial (what it said the trial would be: an aborted trial
+    has no update of its own); `engine_trials` maps the engine's trial numbers to session trial
+    indices, so 'measured on trial n' names the trial the therapist saw."""
+    fields: dict[str, Any] = {"check_trial": None, "assistance": None}
+    if not voluntary:
+        if update is not None:
+            fields |= {"check_trial": bool(update.was_check), "assistance": update.assistance}
+        elif planned is not None:
+            fields |= {
+                "check_trial": bool(planned.next_check),
+                "assistance": planned.next_assistance,
+            }
+        else:
+            fields |= {"check_trial": False, "assistance": 1.0}
+    if update is None or update.k_shown is None:
+        return fields | {
+            "k_shown": None,
+            "k_se": None,
+            "k_uncertain": None,
+            "k_measured_trial": None,
+        }
+    measured = update.k_measured_trial
+    return fields | {
+        "k_shown": float(update.k_shown),
+        "k_se": None if update.k_se is None else float(update.k_se),
+        "k_uncertain": None if update.k_uncertain is None else bool(update.k_uncertain),
+        "k_measured_trial": None if measured is None else engine_trials.get(measured),
+    }
+
+
 def trial_record(
     index: int,
     result: TrialResult,
@@ -80,8 +123,10 @@ def trial_record(
     intention: np.ndarray | None,
     error_intent: float | None,
     voluntary: bool,
+    effort: Mapping[str, Any] | None = None,
 ) -> TrialRecord:
-    """The stored trial: its signals, the learning step's outcome (complete trials), events."""
+    """The stored trial: its signals, the learning step's outcome (complete trials), events,
+    and `effort` (from `effort_fields`: the patient's k and the trial's assistance)."""
     voluntary_effort = (
         np.zeros_like(result.angle) if update is None else update.voluntary_output[: result.samples]
     )
@@ -107,6 +152,7 @@ def trial_record(
         error_intent=error_intent,
         abort_reason=None if result.complete else f"{result.abort_kind}: {result.abort_detail}",
         events=trial_events(result, voluntary),
+        **(effort or {}),
     )
 
 

@@ -59,6 +59,13 @@ class TrialRow:
     selected_candidate: int | None
     abort_reason: str
     selected: tuple[float, float, float, int] | None = None  # zeta, omega, k, T [samples]
+    # clinical mode: the patient's own effort k after the trial (None before migration 0005)
+    k_shown: float | None = None
+    k_se: float | None = None
+    k_uncertain: bool | None = None
+    k_measured_trial: int | None = None
+    check_trial: bool | None = None
+    assistance: float | None = None
 
 
 @dataclass(frozen=True)
@@ -186,6 +193,12 @@ def session_trials(store: Store, actor: Actor, session_id: int) -> list[TrialRow
                     t.selected_candidate,
                     t.abort_reason or "",
                     selected,
+                    t.k_shown,
+                    t.k_se,
+                    t.k_uncertain,
+                    t.k_measured_trial,
+                    t.check_trial,
+                    t.assistance,
                 )
             )
         return rows

@@ -82,6 +82,20 @@ def signals(trial: int, T: int, stimulate: bool, n: int = N) -> dict[str, np.nda
     }
 
 
+# The patient's own effort k after each trial (clinical mode), binary fractions so the exports
+# are exact: trial 0's k is still uncertain, trials 4 (aborted) and 5 are check trials.
+EFFORT: dict[int, dict[str, object]] = {
+    0: {"k_shown": 1.125, "k_se": 0.5, "k_uncertain": True},
+    1: {"k_shown": 0.5, "k_se": 0.125, "k_uncertain": False, "k_measured_trial": 0},
+    2: {"k_shown": 0.375, "k_se": 0.0625, "k_uncertain": False, "k_measured_trial": 1},
+    3: {"k_shown": 0.25, "k_se": 0.03125, "k_uncertain": False, "k_measured_trial": 2},
+    4: {"check_trial": True, "assistance": 0.75},
+    5: {"k_shown": 0.3125, "k_se": 0.015625, "k_uncertain": False, "k_measured_trial": 5,
+        "check_trial": True, "assistance": 0.75},
+}  # fmt: skip
+NORMAL = {"check_trial": False, "assistance": 1.0}  # a stimulated trial with the full input
+
+
 def build(path: Path) -> FixedSession:
     url = f"sqlite:///{path}"
     clock = ManualUTC()
@@ -135,6 +149,7 @@ def build(path: Path) -> FixedSession:
             error_intent=None if status == "aborted" else 0.625 / (index + 1),
             abort_reason=ABORT_REASON if status == "aborted" else None,
             events=events,
+            **((NORMAL if index > 0 else {}) | EFFORT[index]),  # type: ignore[arg-type]
         )
         with store.unit_of_work(actor) as repo:
             repo.add_trial(session_id, record)

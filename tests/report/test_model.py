@@ -126,8 +126,12 @@ def test_tables_speak_degrees_seconds_and_sentences(report) -> None:
     assert all(
         "[" in h
         for h in trials.header
-        if h not in ("trial", "status", "why it stopped", "zeta", "k", "switched", "events")
-    )
+        if h
+        not in (
+            "trial", "status", "why it stopped", "zeta", "k", "switched", "events",
+            "patient's own effort k",  # dimensionless, like k
+        )
+    )  # fmt: skip
     row = dict(zip(trials.header, trials.rows[1], strict=True))
     # 2-norm 0.25 rad over 60 samples -> RMS 0.0323 rad = 1.85°
     assert row["RMS error vs reference [°]"] == "1.8"
@@ -149,3 +153,42 @@ def test_figure_titles_are_clinical() -> None:
     from fesapp.report.plots import _trials_title
 
     assert _trials_title(9, 9) == "Trial 9" and _trials_title(1, 8) == "Trials 1 to 8"
+
+
+def test_the_patients_own_effort_k_reads_as_a_therapist_reads_it(report) -> None:
+    """Clinical mode stores the k shown after each trial (migration 0005): the trials table
+    gives it with its standard error, or flags it uncertain; check trials say their assistance;
+    the summary says the k at the end of the session in one sentence."""
+    from fesapp.report.tables import summary_table, trials_table
+
+    trials = trials_table(report)
+    k = trials.header.index("patient's own effort k")
+    assistance = trials.header.index("assistance [% of the learned input]")
+    cells = [(row[k], row[assistance]) for row in trials.rows]
+    assert cells == [
+        ("1.12 uncertain", "-"),  # voluntary trial 0: no stimulation, k not determined yet
+        ("0.50 ± 0.12", "100 %"),
+        ("0.38 ± 0.06", "100 %"),
+        ("0.25 ± 0.03", "100 %"),
+        ("-", "check trial (assistance 75 %)"),  # aborted: no learning step, no k
+        ("0.31 ± 0.02", "check trial (assistance 75 %)"),
+    ]
+    summary = dict(summary_table(report).rows)["patient's own effort k"]
+    assert summary == (
+        "after trial 5: Patient's own effort k 0.31 ± 0.02 (measured on trial 5); "
+        "2 check trials with reduced assistance"
+    )
+    assert report.trials[0].effort.sentence == (
+        "Patient's own effort k 1.12 — uncertain: the data do not determine it yet"
+    )
+
+
+def test_a_session_without_k_says_why_instead_of_a_number(report) -> None:
+    import dataclasses
+
+    from fesapp.report.effort import NO_EFFORT, NO_K
+
+    old = dataclasses.replace(
+        report, trials=tuple(dataclasses.replace(t, effort=NO_EFFORT) for t in report.trials)
+    )
+    assert old.effort_sentence == NO_K

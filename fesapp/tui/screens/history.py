@@ -16,6 +16,7 @@ from textual.containers import Horizontal, Vertical
 from textual.screen import Screen
 from textual.widgets import DataTable, Footer, Static
 
+from fesapp.effort_wording import assistance_note, k_cell, k_sentence
 from fesapp.tui import data
 from fesapp.tui.charts import bar_chart
 from fesapp.tui.widgets.plot import LinePlot
@@ -31,6 +32,7 @@ TRIAL_COLUMNS = (
     "RMS vs intended [°]",
     "Switch",
     "Selected model (ω in rad/s)",
+    "Patient's k",
     "Note",
 )
 
@@ -42,6 +44,8 @@ def trial_cells(t: data.TrialRow, period_s: float) -> tuple[str, ...]:
 
     model = "" if t.selected is None else model_params_short(*t.selected, period_s)
     note = abort_reason_sentence(t.abort_reason) or ("voluntary only" if t.index == 0 else "")
+    check = assistance_note(t.check_trial, t.assistance)
+    note = f"{check}; {note}" if check and note else check or note
     return (
         str(t.index),
         t.status,
@@ -50,8 +54,17 @@ def trial_cells(t: data.TrialRow, period_s: float) -> tuple[str, ...]:
         rms(t.error_intent),
         "yes" if t.switched else "",
         model,
+        k_cell(t.k_shown, t.k_se, t.k_uncertain),
         note,
     )
+
+
+def session_k_sentence(trials: list[data.TrialRow]) -> str:
+    """The patient's own effort k at the end of the session (its last trial that has one)."""
+    for t in reversed(trials):
+        if t.k_shown is not None:
+            return k_sentence(t.k_shown, t.k_se, t.k_uncertain, t.k_measured_trial)
+    return ""
 
 
 def error_chart(trials: list[data.TrialRow], width: int) -> str:
@@ -166,8 +179,9 @@ class HistoryScreen(Screen[None]):
         self.session_id = session_id
         trials = data.session_trials(self.app.store, self.app.actor, session_id)
         self.figures = data.session_figures(self.app.store, self.app.actor, session_id)
+        k = session_k_sentence(trials)
         self.query_one("#trials-title", Static).update(
-            f"[b]Session {session_id}[/b]: {len(trials)} trials"
+            f"[b]Session {session_id}[/b]: {len(trials)} trials" + (f" · {k}" if k else "")
         )
         width = max(self.size.width - 4, 40)
         self.query_one("#errors", Static).update(error_chart(trials, width))

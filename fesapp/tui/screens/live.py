@@ -36,6 +36,7 @@ from fesapp.tui.screens.live_text import (
     Progress,
     guidance,
     model_text,
+    next_trial_text,
     ramp_stop_text,
     ramp_text,
     refusal,
@@ -368,7 +369,7 @@ class LiveSessionScreen(Screen[None]):
             stops = [why for _, to, why in runner.machine.history if to is State.SAFE_STOP]
             return ramp_stop_text(stops[-1] if stops else "stopped")
         if state is State.READY and runner.last_update is not None and self.ramp_done:
-            return f"next: trial {runner.next_trial_index}"
+            return next_trial_text(runner.next_trial_index, runner.last_update)
         return ""
 
     def _plot_live(self, runner: SessionRunner, live: dict[str, np.ndarray]) -> None:

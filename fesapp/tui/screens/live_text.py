@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from fesapp.control.engine import TrialUpdate
+from fesapp.effort_wording import assistance_note, k_cell, k_sentence, next_check_sentence
 from fesapp.session.calibration import RampResult
 from fesapp.session.runner import TrialSummary
 from fesapp.session.state import State
@@ -104,10 +106,20 @@ def model_text(summary: TrialSummary | None, period_s: float) -> str:
     p = summary.update.model  # clinical mode: the fitted patient the controller uses
     switched = "  [b yellow]switched[/]" if summary.update.switched else ""
     fitted = " (fitted)" if summary.update.estimate is not None else ""
+    u = summary.update
+    k = k_sentence(u.k_shown, u.k_se, u.k_uncertain, summary.k_measured_on)
     return (
         f"Selected model{fitted} (after trial {summary.index}){switched}\n"
-        f"{model_params_text(p.zeta, p.omega, p.k, p.T, period_s)}"
+        f"{model_params_text(p.zeta, p.omega, p.k, p.T, period_s)}" + (f"\n{k}" if k else "")
     )
+
+
+def next_trial_text(index: int, last: TrialUpdate | None) -> str:
+    """'next: trial 4', and before a check trial what it will do, in one sentence (`last`: the
+    newest learning step, which planned the coming trial)."""
+    u = last
+    check = "" if u is None else next_check_sentence(u.next_check, u.next_assistance)
+    return f"next: trial {index}" + (f". {check}" if check else "")
 
 
 def ramp_text(ramp: RampResult | None, aborted: bool = False) -> str:
@@ -151,6 +163,9 @@ def trial_cells(s: TrialSummary, period_s: float) -> tuple[str, ...]:
     note = "voluntary only" if s.voluntary else ""
     if s.abort_kind:
         note = abort_sentence(s.abort_kind)
+    check = assistance_note(s.check_trial, s.assistance)
+    note = f"{check}; {note}" if check and note else check or note
+    k = "" if u is None else k_cell(u.k_shown, u.k_se, u.k_uncertain)
     return (
         str(s.index),
         s.status,
@@ -159,6 +174,7 @@ def trial_cells(s: TrialSummary, period_s: float) -> tuple[str, ...]:
         "" if s.error_intent is None else _rms(s.error_intent, s.samples),
         "yes" if u is not None and u.switched else "",
         model,
+        k,
         note,
     )
 
@@ -171,5 +187,6 @@ TRIAL_COLUMNS = (
     "RMS vs intended [°]",
     "Switch",
     "Selected model (ω in rad/s)",
+    "Patient's k",
     "Note",
 )

@@ -1,0 +1,64 @@
+"""The patient's own effort k and the check trials, in the words a therapist reads.
+
+k is the patient's voluntary contribution to the movement in the controller's model (0: none,
+1: the whole intended movement); the clinical mode measures it continuously and says when the
+data do not determine it (fesapp.control.clinical.KReport). A check trial applies only a
+fraction of the learned stimulation so that the patient's own share stays measurable. Screens,
+the headless session line and the reports use these sentences. No Textual or matplotlib.
+"""
+
+from __future__ import annotations
+
+K_LABEL = "Patient's own effort k"
+
+
+def percent(fraction: float) -> str:
+    """0.7 -> '70 %'."""
+    return f"{round(100 * fraction):d} %"
+
+
+def k_sentence(
+    k: float | None,
+    se: float | None = None,
+    uncertain: bool | None = None,
+    measured_on: int | None = None,
+) -> str:
+    """'Patient's own effort k 0.30 ± 0.01 (measured on trial 16)', or the k flagged as
+    uncertain; '' when there is no k (paper mode, or no complete trial yet)."""
+    if k is None:
+        return ""
+    if uncertain:
+        return f"{K_LABEL} {k:.2f} — uncertain: the data do not determine it yet"
+    text = f"{K_LABEL} {k:.2f}" + ("" if se is None else f" ± {se:.2f}")
+    return text + ("" if measured_on is None else f" (measured on trial {measured_on})")
+
+
+def k_cell(k: float | None, se: float | None = None, uncertain: bool | None = None) -> str:
+    """A table cell: '0.30 ± 0.01', '1.15 uncertain', or ''."""
+    if k is None:
+        return ""
+    if uncertain:
+        return f"{k:.2f} uncertain"
+    return f"{k:.2f}" + ("" if se is None else f" ± {se:.2f}")
+
+
+def is_check(check_trial: bool | None, assistance: float | None) -> bool:
+    """A trial with reduced assistance (a check trial, or any trial below the full input)."""
+    return bool(check_trial) or (assistance is not None and assistance < 1.0)
+
+
+def assistance_note(check_trial: bool | None, assistance: float | None) -> str:
+    """'check trial (assistance 70 %)' for a trial with reduced assistance, else ''."""
+    if not is_check(check_trial, assistance):
+        return ""
+    return "check trial" + ("" if assistance is None else f" (assistance {percent(assistance)})")
+
+
+def next_check_sentence(next_check: bool, next_assistance: float) -> str:
+    """Before a check trial, what will happen, in one sentence ('' before a normal trial)."""
+    if not next_check:
+        return ""
+    return (
+        f"Next trial is a check trial: assistance is reduced to {percent(next_assistance)} "
+        "so the patient's own effort can be measured."
+    )
