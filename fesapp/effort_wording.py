@@ -17,6 +17,13 @@ def percent(fraction: float) -> str:
     return f"{round(100 * fraction):d} %"
 
 
+def _pm(se: float | None) -> str:
+    """' ± 0.02'; an error below the shown digits as ' ± <0.01' (not a false '± 0.00')."""
+    if se is None:
+        return ""
+    return f" ± {se:.2f}" if se >= 0.005 else " ± <0.01"
+
+
 def k_sentence(
     k: float | None,
     se: float | None = None,
@@ -29,7 +36,7 @@ def k_sentence(
         return ""
     if uncertain:
         return f"{K_LABEL} {k:.2f} — uncertain: the data do not determine it yet"
-    text = f"{K_LABEL} {k:.2f}" + ("" if se is None else f" ± {se:.2f}")
+    text = f"{K_LABEL} {k:.2f}{_pm(se)}"
     return text + ("" if measured_on is None else f" (measured on trial {measured_on})")
 
 
@@ -39,7 +46,7 @@ def k_cell(k: float | None, se: float | None = None, uncertain: bool | None = No
         return ""
     if uncertain:
         return f"{k:.2f} uncertain"
-    return f"{k:.2f}" + ("" if se is None else f" ± {se:.2f}")
+    return f"{k:.2f}{_pm(se)}"
 
 
 def is_check(check_trial: bool | None, assistance: float | None) -> bool:

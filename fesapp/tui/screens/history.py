@@ -30,10 +30,10 @@ TRIAL_COLUMNS = (
     "Length [s]",
     "RMS vs ref [°]",
     "RMS vs intended [°]",
+    "Patient's k",
+    "Note",  # before the engineering columns: why a trial stopped must not scroll out of view
     "Switch",
     "Selected model (ω in rad/s)",
-    "Patient's k",
-    "Note",
 )
 
 
@@ -52,10 +52,10 @@ def trial_cells(t: data.TrialRow, period_s: float) -> tuple[str, ...]:
         f"{seconds(t.samples, period_s):.1f}",
         rms(t.error_reference),
         rms(t.error_intent),
-        "yes" if t.switched else "",
-        model,
         k_cell(t.k_shown, t.k_se, t.k_uncertain),
         note,
+        "yes" if t.switched else "",
+        model,
     )
 
 

@@ -34,6 +34,7 @@ from fesapp.tui.screens.confirm import ConfirmScreen
 from fesapp.tui.screens.live_text import (
     TRIAL_COLUMNS,
     Progress,
+    effort_text,
     guidance,
     model_text,
     next_trial_text,
@@ -128,6 +129,7 @@ class LiveSessionScreen(Screen[None]):
                     id="stim-plot",
                 )
             with Vertical(id="model-panel"):
+                yield Static(self._effort(None), id="effort")
                 yield Static(model_text(None, self.period_s), id="model")
                 yield Static(ramp_text(None), id="ramp")
                 yield Static("[b]Five best-fitting models[/b] (lowest residual)")
@@ -404,10 +406,14 @@ class LiveSessionScreen(Screen[None]):
         r = last.result
         self._plot(r.reference, r.angle, r.pulse_us, self.config.N)
         if last.update is not None:
+            self.query_one("#effort", Static).update(self._effort(last))
             self.query_one("#model", Static).update(model_text(last, self.period_s))
             self._show_residuals(last)
         if last.abort_kind:
             self.notify(stop_text(last), title="Trial stopped", severity="error", timeout=15)
+
+    def _effort(self, summary: TrialSummary | None) -> str:
+        return effort_text(summary, self.runner.engine.clinical is not None)
 
     def _show_residuals(self, summary: TrialSummary) -> None:
         table = self.query_one("#residuals", DataTable)

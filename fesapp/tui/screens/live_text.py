@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from fesapp.control.engine import TrialUpdate
-from fesapp.effort_wording import assistance_note, k_cell, k_sentence, next_check_sentence
+from fesapp.effort_wording import K_LABEL, assistance_note, k_cell, k_sentence, next_check_sentence
 from fesapp.session.calibration import RampResult
 from fesapp.session.runner import TrialSummary
 from fesapp.session.state import State
@@ -106,12 +106,19 @@ def model_text(summary: TrialSummary | None, period_s: float) -> str:
     p = summary.update.model  # clinical mode: the fitted patient the controller uses
     switched = "  [b yellow]switched[/]" if summary.update.switched else ""
     fitted = " (fitted)" if summary.update.estimate is not None else ""
-    u = summary.update
-    k = k_sentence(u.k_shown, u.k_se, u.k_uncertain, summary.k_measured_on)
     return (
-        f"Selected model{fitted} (after trial {summary.index}){switched}\n"
-        f"{model_params_text(p.zeta, p.omega, p.k, p.T, period_s)}" + (f"\n{k}" if k else "")
+        f"Selected model after trial {summary.index}{fitted}{switched}\n"
+        f"{model_params_text(p.zeta, p.omega, p.k, p.T, period_s)}"
     )
+
+
+def effort_text(summary: TrialSummary | None, clinical: bool) -> str:
+    """The patient's own effort k as the therapist reads it (clinical mode; '' in paper mode,
+    which does not estimate it)."""
+    u = None if summary is None else summary.update
+    if u is None or u.k_shown is None:
+        return f"{K_LABEL}: measured after the first complete trial." if clinical else ""
+    return k_sentence(u.k_shown, u.k_se, u.k_uncertain, summary.k_measured_on)
 
 
 def next_trial_text(index: int, last: TrialUpdate | None) -> str:
@@ -166,16 +173,17 @@ def trial_cells(s: TrialSummary, period_s: float) -> tuple[str, ...]:
     check = assistance_note(s.check_trial, s.assistance)
     note = f"{check}; {note}" if check and note else check or note
     k = "" if u is None else k_cell(u.k_shown, u.k_se, u.k_uncertain)
+    switched = "yes" if u is not None and u.switched else ""
     return (
         str(s.index),
         s.status,
         f"{seconds(s.samples, period_s):.1f}",
         "" if u is None else _rms(u.error_reference, s.samples),
         "" if s.error_intent is None else _rms(s.error_intent, s.samples),
-        "yes" if u is not None and u.switched else "",
-        model,
         k,
         note,
+        switched,
+        model,
     )
 
 
@@ -185,8 +193,8 @@ TRIAL_COLUMNS = (
     "Length [s]",
     "RMS vs ref [°]",
     "RMS vs intended [°]",
+    "Patient's k",
+    "Note",  # before the engineering columns: why a trial stopped must not scroll out of view
     "Switch",
     "Selected model (ω in rad/s)",
-    "Patient's k",
-    "Note",
 )
