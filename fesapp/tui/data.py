@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from fesapp.store import Actor, SafetyLimits, Store, limits_of
+from fesapp.store.limit_check import current_limit_problems, unchecked_limits
+from fesapp.store.limits import LimitsError
 from fesapp.units import deg, period_of
 
 
@@ -76,6 +78,36 @@ class PatientOverview:
     limits_version: int | None
     history: tuple[LimitsVersionRow, ...]
     sessions: tuple[SessionRow, ...]
+    # the current limits' problems against today's bounds, each with its fix (`fesapp db check`)
+    limit_problems: tuple[str, ...] = ()
+
+
+def stored_limits(version) -> SafetyLimits:
+    """A stored limits version for display: validated, or, when today's bounds refuse it (saved
+    by an older fesapp), its stored values unvalidated, so a screen can show what is stored
+    next to the problem. Never used to stimulate: a session validates its limits itself."""
+    try:
+        return limits_of(version)
+    except LimitsError:
+        return unchecked_limits(version)
+
+
+def _problem_lines(repo, patient_id: int) -> tuple[str, ...]:
+    return tuple(p.sentence() for p in current_limit_problems(repo.db, patient_id))
+
+
+def limit_problems(store: Store, actor: Actor, patient_id: int) -> tuple[str, ...]:
+    """What is wrong with the patient's current limits, with the fix; empty when valid."""
+    with store.unit_of_work(actor) as repo:
+        return _problem_lines(repo, patient_id)
+
+
+def session_refusal(problems: tuple[str, ...]) -> str:
+    """Why no session can start for a patient whose stored limits break today's bounds."""
+    return (
+        "Cannot start a session: the stored safety limits break today's bounds (an admin must "
+        "fix them first): " + "; ".join(problems)
+    )
 
 
 def has_accounts(store: Store) -> bool:
@@ -142,26 +174,28 @@ def patient_overview(store: Store, actor: Actor, patient_id: int) -> PatientOver
         }
         history = tuple(
             LimitsVersionRow(
-                v.version, when(v.created_at), authors.get(v.version, "?"), limits_of(v)
+                v.version, when(v.created_at), authors.get(v.version, "?"), stored_limits(v)
             )
             for v in reversed(repo.limits_history(patient_id))
         )
         return PatientOverview(
             patient.id,
             patient.code,
-            None if current is None else limits_of(current),
+            None if current is None else stored_limits(current),
             None if current is None else current.version,
             history,
             _session_rows(repo, patient_id),
+            _problem_lines(repo, patient_id),
         )
 
 
 def current_limits(store: Store, actor: Actor, patient_id: int) -> tuple[str, SafetyLimits | None]:
-    """The patient's code and current limits (None when none were set yet)."""
+    """The patient's code and current limits (None when none were set yet; unvalidated when
+    today's bounds refuse them, see `stored_limits` and `limit_problems`)."""
     with store.unit_of_work(actor) as repo:
         current = repo.current_limits(patient_id)
         code = repo.get_patient(patient_id).code
-        return code, None if current is None else limits_of(current)
+        return code, None if current is None else stored_limits(current)
 
 
 def save_limits(store: Store, actor: Actor, patient_id: int, limits: SafetyLimits) -> int:
@@ -242,7 +276,7 @@ class SessionFigures:
 def session_figures(store: Store, actor: Actor, session_id: int) -> SessionFigures:
     with store.unit_of_work(actor) as repo:
         session = repo.load_session(session_id)
-        limits = limits_of(session.limits)
+        limits = stored_limits(session.limits)  # only the plots' ranges
         signals = {
             t.trial_index: {sig.name: sig.array() for sig in t.signals} for t in session.trials
         }

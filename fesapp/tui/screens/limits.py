@@ -34,6 +34,7 @@ from fesapp.tui.forms import (
     limits_problems,
 )
 from fesapp.tui.screens.confirm import ConfirmScreen
+from fesapp.tui.screens.patient import limits_problems_text
 from fesapp.tui.widgets.topbar import TopBar
 
 BOUNDS_TEXT = (
@@ -63,6 +64,7 @@ class LimitsScreen(Screen[None]):
         self.code, self.limits = data.current_limits(
             self.app.store, self.app.actor, self.patient_id
         )
+        self.stored_problems = data.limit_problems(self.app.store, self.app.actor, self.patient_id)
         yield TopBar("Safety limits")
         values = limits_form_values(self.limits)
         self.saved_values = values
@@ -85,7 +87,7 @@ class LimitsScreen(Screen[None]):
                     yield Static(label, classes="label", markup=False)
                     yield Input(values[name], id=_input_id(name), disabled=not editable)
             yield Static(BOUNDS_TEXT, id="limits-bounds", classes="hint")
-            yield Static("", id="limits-message")
+            yield Static(limits_problems_text(self.stored_problems), id="limits-message")
             if editable:
                 with Horizontal(classes="buttons"):
                     yield Button("Save new version (Ctrl+S)", id="save", variant="primary")
@@ -108,7 +110,10 @@ class LimitsScreen(Screen[None]):
     def action_save(self) -> None:
         message = self.query_one("#limits-message", Static)
         values = self.values()
-        problems = limits_problems(values, self.channels, self.limits or DEMO_LIMITS)
+        # each field is checked alone against a valid set: stored limits that today's bounds
+        # refuse would make every single field look wrong
+        valid = self.limits if self.limits is not None and not self.stored_problems else None
+        problems = limits_problems(values, self.channels, valid or DEMO_LIMITS)
         for inp in self.query(Input):
             inp.remove_class("-invalid")
         if problems:
@@ -132,7 +137,7 @@ class LimitsScreen(Screen[None]):
         except StoreError as exc:
             message.update(f"[b red]Not saved:[/] {exc}")
             return
-        self.limits = limits
+        self.limits, self.stored_problems = limits, ()
         self.saved_values = values
         message.update(f"Saved as version {version}.")
         self.notify(f"Limits saved as version {version}.")

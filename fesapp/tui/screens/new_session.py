@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import fields
 from typing import ClassVar
 
+from rich.text import Text
 from textual import work
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
@@ -73,6 +74,7 @@ class NewSessionScreen(Screen[None]):
         self.code, self.limits = data.current_limits(
             self.app.store, self.app.actor, self.patient_id
         )
+        self.limit_problems = data.limit_problems(self.app.store, self.app.actor, self.patient_id)
         defaults = SessionForm(hardware="mock" if self.app.mock else "serial")
         yield TopBar("New session")
         with VerticalScroll(classes="page"):
@@ -103,7 +105,10 @@ class NewSessionScreen(Screen[None]):
                         disabled=defaults.hardware == "mock",
                     )
             yield Static("", id="connection-report")
-            yield Static("", id="session-message")
+            yield Static(
+                Text(data.session_refusal(self.limit_problems)) if self.limit_problems else "",
+                id="session-message",
+            )
             yield LoadingIndicator(id="building")
             with Horizontal(classes="buttons"):
                 yield Button("Test connection (Ctrl+T)", id="test")
@@ -186,6 +191,9 @@ class NewSessionScreen(Screen[None]):
     def action_start(self) -> None:
         if self.building or self.app.session_live:
             self.notify("A session is already being prepared or running.", severity="warning")
+            return
+        if self.limit_problems:  # the store refuses them too; say why before connecting
+            self.notify(data.session_refusal(self.limit_problems), severity="error", timeout=20)
             return
         config = self.config()
         if config is None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import ClassVar
 
+from rich.text import Text
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Horizontal, Vertical
@@ -12,6 +13,18 @@ from textual.widgets import DataTable, Footer, Static
 
 from fesapp.tui import data
 from fesapp.tui.widgets.topbar import TopBar
+
+
+def limits_problems_text(problems: tuple[str, ...]) -> Text:
+    """The current limits' problems, one line each with its fix (plain text: a fix names
+    '<...>' and must not be read as markup)."""
+    if not problems:
+        return Text("")
+    text = Text("These safety limits break today's bounds; no session can start until an admin "
+                "fixes them:", style="bold red")  # fmt: skip
+    for p in problems:
+        text.append(f"\n • {p}", style="")
+    return text
 
 
 class PatientScreen(Screen[None]):
@@ -34,6 +47,7 @@ class PatientScreen(Screen[None]):
         yield TopBar("Patient")
         with Vertical(classes="page"):
             yield Static("", id="patient-code", classes="heading")
+            yield Static("", id="limits-problems", classes="warning")
             with Horizontal(id="patient-panels"):
                 with Vertical(classes="panel"):
                     yield Static("[b]Current safety limits[/b]", id="limits-title")
@@ -62,6 +76,9 @@ class PatientScreen(Screen[None]):
         self.query_one("#patient-code", Static).update(f"Patient [b]{ov.code}[/b]")
         version = "none" if ov.limits_version is None else f"version {ov.limits_version}"
         self.query_one("#limits-title", Static).update(f"[b]Current safety limits[/b] ({version})")
+        problems = self.query_one("#limits-problems", Static)
+        problems.display = bool(ov.limit_problems)
+        problems.update(limits_problems_text(ov.limit_problems))
         limits = self.query_one("#limits", DataTable)
         limits.clear()
         for label, value in data.limits_lines(ov.limits):
@@ -90,6 +107,11 @@ class PatientScreen(Screen[None]):
             self.notify(
                 "This patient has no safety limits: an admin must set them first.",
                 severity="error",
+            )
+            return
+        if self.overview is not None and self.overview.limit_problems:
+            self.notify(
+                data.session_refusal(self.overview.limit_problems), severity="error", timeout=20
             )
             return
         self.app.push_screen(NewSessionScreen(self.patient_id))
