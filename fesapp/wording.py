@@ -67,7 +67,29 @@ ABORTS: dict[str, tuple[str, str]] = {
         "The stimulator restarted during the trial.",
         "Press R to re-arm (the stimulator is set up again).",
     ),
+    # Faults without a kind of their own (fesapp.session.loop._fault_kind: '<kind>-fault'), and
+    # the real-time process lost (fesapp.session.rt_client): never the bare machine name.
+    "stimulator-fault": (
+        "The stimulator reported a fault, so stimulation was stopped.",
+        "Check the stimulator and its cable, then press R to re-arm (the stimulator is set up "
+        "again).",
+    ),
+    "sensor-fault": (
+        "The elbow-angle sensor reported a fault, so stimulation was stopped at once.",
+        "Check the encoder cable and its CAN connection, then press R to re-arm.",
+    ),
+    "device-fault": (
+        "A device of the rig reported a fault, so stimulation was stopped.",
+        "Check the stimulator, the encoder and their cables, then press R to re-arm.",
+    ),
+    "realtime-process": (
+        "The part of fesapp that runs the trial in real time stopped answering; the "
+        "stimulator's watchdog stops stimulation.",
+        "Check the patient; press R to re-arm (the devices are checked again), or end the "
+        "session if it happens again.",
+    ),
 }
+ABORTS["realtime-process-fault"] = ABORTS["realtime-process"]
 
 
 def abort_sentence(kind: str | None, detail: str | None = None) -> str:

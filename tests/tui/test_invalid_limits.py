@@ -49,7 +49,8 @@ async def test_the_patient_screen_opens_and_says_what_to_fix(make_app, seeded):
         await pilot.pause()
         assert app.screen is screen
         notes = [n.message for n in app._notifications]
-        assert any(m.startswith("Cannot start a session: the stored safety limits") for m in notes), notes
+        refusal = "Cannot start a session: the stored safety limits"
+        assert any(m.startswith(refusal) for m in notes), notes
 
 
 @sync
