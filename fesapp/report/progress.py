@@ -7,8 +7,10 @@ Per session (definitions shared by every format and the TUI's Progress screen):
   unassisted and the assisted movement are measured against the same movement.
 - final error: RMS of (reference - angle) of the last complete stimulated trial, in degrees.
 - where the intended movement is stored (simulated patients), both also against it (`_intent`).
-- k (voluntary effort) and T (movement duration, in seconds) of the model the controller
-  selected in its last trial that had one.
+- k (voluntary effort): in clinical mode the patient's own effort k shown after the session's
+  last trial that has one (stored since migration 0005; `k_uncertain` when the data did not
+  determine it), else the k of the model the controller selected in its last trial that had one;
+  T (movement duration, in seconds) of that selected model.
 - the dose of `fesapp.report.dose`; the comfort ratings (0-10 NRS) and the session chart.
 The patient appears by pseudonym code only: nothing here reads the identity table.
 """
@@ -84,6 +86,7 @@ class SessionProgress:
     ratings: tuple[RatingInfo, ...]
     comfort_warnings: int  # ratings at or above the comfort limit
     chart: ChartInfo | None
+    k_uncertain: bool | None = None  # clinical mode: the data did not determine k (None: paper)
 
     @property
     def rated(self) -> tuple[int, ...]:
@@ -150,6 +153,9 @@ def session_progress(
         if t.selected_candidate is not None:
             selected = t.selected_candidate
     model = next((c for c in session.candidates if c.candidate_index == selected), None)
+    shown = [t for t in session.trials if getattr(t, "k_shown", None) is not None]
+    k = float(shown[-1].k_shown) if shown else (None if model is None else float(model.k))
+    k_uncertain = None if not shown or shown[-1].k_uncertain is None else shown[-1].k_uncertain
     ts = _ts(config)
     chart = None
     if record is not None:
@@ -171,10 +177,11 @@ def session_progress(
         final_trial=None if final is None else final.trial_index,
         final_error_deg=error(final_sig, final_sig, "reference"),
         final_error_intent_deg=error(final_sig, final_sig, INTENTION),
-        k=None if model is None else float(model.k),
+        k=k,
         T_s=None if model is None or ts is None else model.T * ts,
         dose=session_dose(config, [signals[t.trial_index] for t in session.trials]),
         ratings=tuple(RatingInfo(r.trial_index, r.rating, r.note) for r in ratings),
         comfort_warnings=int(warnings),
         chart=chart,
+        k_uncertain=k_uncertain,
     )

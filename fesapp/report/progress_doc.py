@@ -25,7 +25,8 @@ DEFINITIONS = (
     "Voluntary-only error: RMS difference between the patient's unassisted movement (trial 0, "
     "no stimulation) and the movement the controller selected in the session's last trial. "
     "Final error: RMS difference in the last complete stimulated trial. k: the patient's "
-    "voluntary effort and T: the movement duration, as estimated by the controller. "
+    "own (voluntary) effort, measured from the trials ('uncertain' when the data do not "
+    "determine it yet), and T: the movement duration, as estimated by the controller. "
     "Stimulated time, repetitions and charge (uC) are computed from the stored stimulation. "
     "Comfort: the patient's 0-10 rating after trials (10 = worst)."
 )
@@ -44,6 +45,10 @@ def _num(value: float | int | None, digits: int = 3) -> str:
     return number(value, digits)
 
 
+def _k(s: SessionProgress) -> str:
+    return _num(s.k) + (" uncertain" if s.k_uncertain else "")
+
+
 def rows(p: PatientProgress) -> list[tuple[str, ...]]:
     out = []
     for s in p.sessions:
@@ -51,7 +56,7 @@ def rows(p: PatientProgress) -> list[tuple[str, ...]]:
         out.append(
             (
                 str(s.session_id), s.date, s.status, str(s.n_trials),
-                _num(s.voluntary_error_deg), _num(s.final_error_deg), _num(s.k), _num(s.T_s),
+                _num(s.voluntary_error_deg), _num(s.final_error_deg), _k(s), _num(s.T_s),
                 _num(s.dose.stimulated_time_s), str(s.dose.stimulated_repetitions),
                 _num(s.dose.total_charge_uc), _num(s.dose.max_pulse_width_us),
                 _num(s.dose.max_current_ma), comfort,

@@ -201,3 +201,22 @@ def test_archived_patient_is_refused_to_a_therapist(tmp_path) -> None:
         assert [p.name for p in export_patient(f.store, admin, CODE, "json", out)] == NAMES["json"]
     finally:
         f.store.close()
+
+
+def test_progress_follows_the_patients_own_effort_k_not_the_grid_candidates(fixed) -> None:
+    """Clinical mode stores the k shown after each trial (migration 0005): across sessions the
+    progress follows that k (issue 13: the selected candidate's k can be far from it), flagged
+    when the data did not determine it."""
+    import dataclasses
+
+    from fesapp.report.progress import PatientProgress, session_progress
+    from fesapp.report.progress_doc import rows
+
+    with fixed.store.unit_of_work(fixed.actor) as repo:
+        session = repo.load_session(fixed.session_id)
+        p = session_progress(session, [], None)
+        assert session.candidates[3].k == 0.5  # the selected candidate's k differs
+    assert (p.k, p.k_uncertain) == (0.3125, False)  # builders.EFFORT: trial 5
+    unsure = dataclasses.replace(p, k=1.15, k_uncertain=True)
+    (row,) = rows(PatientProgress("P-042", 7, False, (unsure,)))
+    assert "1.15 uncertain" in row
