@@ -34,8 +34,10 @@ from fesapp.tui.screens.confirm import ConfirmScreen
 from fesapp.tui.screens.live_text import (
     TRIAL_COLUMNS,
     Progress,
+    effort_text,
     guidance,
     model_text,
+    next_trial_text,
     ramp_stop_text,
     ramp_text,
     refusal,
@@ -127,6 +129,7 @@ class LiveSessionScreen(Screen[None]):
                     id="stim-plot",
                 )
             with Vertical(id="model-panel"):
+                yield Static(self._effort(None), id="effort")
                 yield Static(model_text(None, self.period_s), id="model")
                 yield Static(ramp_text(None), id="ramp")
                 yield Static("[b]Five best-fitting models[/b] (lowest residual)")
@@ -368,7 +371,7 @@ class LiveSessionScreen(Screen[None]):
             stops = [why for _, to, why in runner.machine.history if to is State.SAFE_STOP]
             return ramp_stop_text(stops[-1] if stops else "stopped")
         if state is State.READY and runner.last_update is not None and self.ramp_done:
-            return f"next: trial {runner.next_trial_index}"
+            return next_trial_text(runner.next_trial_index, runner.last_update)
         return ""
 
     def _plot_live(self, runner: SessionRunner, live: dict[str, np.ndarray]) -> None:
@@ -403,10 +406,14 @@ class LiveSessionScreen(Screen[None]):
         r = last.result
         self._plot(r.reference, r.angle, r.pulse_us, self.config.N)
         if last.update is not None:
+            self.query_one("#effort", Static).update(self._effort(last))
             self.query_one("#model", Static).update(model_text(last, self.period_s))
             self._show_residuals(last)
         if last.abort_kind:
             self.notify(stop_text(last), title="Trial stopped", severity="error", timeout=15)
+
+    def _effort(self, summary: TrialSummary | None) -> str:
+        return effort_text(summary, self.runner.engine.clinical is not None)
 
     def _show_residuals(self, summary: TrialSummary) -> None:
         table = self.query_one("#residuals", DataTable)
