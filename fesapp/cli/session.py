@@ -445,6 +445,8 @@ def _line(s, period_s: float) -> None:
     if s.status == "complete":
         u = s.update
         role = " (voluntary)" if s.voluntary else ""
+        if getattr(u, "was_check", False):
+            role = f" (check trial, assistance {u.assistance:.0%})"
         errors = []
         for what, norm in (("reference", u.error_reference), ("intended movement", s.error_intent)):
             value = rms_deg(norm, s.samples)
@@ -460,6 +462,12 @@ def _line(s, period_s: float) -> None:
             f"max pulse {int(s.result.pulse_us.max())} us",
             flush=True,
         )
+        if getattr(u, "next_check", False):
+            print(
+                f"next trial is a check trial: assistance reduced to {u.next_assistance:.0%} "
+                "so that the patient's own effort can be measured",
+                flush=True,
+            )
     else:
         detail = degrees_text(s.abort_detail or "")
         print(

@@ -47,6 +47,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="paper",
         help="defaults for forget/on-switch/dwell (options above override)",
     )
+    p.add_argument(
+        "--checks",
+        metavar="N|off",
+        help="clinical mode: a check trial (reduced assistance, measures the patient's k) once "
+        "k has not been measured for N trials (default 10); 'off' for none",
+    )
+    p.add_argument(
+        "--check-assistance",
+        type=float,
+        metavar="F",
+        help="the lowest fraction of the learned input a check trial may apply (default 0.7)",
+    )
     p.add_argument("--grid", metavar="FILE", help='candidate grid JSON {"zeta": [...], ...}')
     p.add_argument("--plot", metavar="DIR", help="write PNG figures (paper Figs. 4-6) to DIR")
     p.add_argument("--json", metavar="FILE", help="write the per-trial results as JSON")
@@ -113,6 +125,7 @@ def _config(args: argparse.Namespace, scenario, bank, mode: str):
         options["forgetting"] = args.forget
     if args.on_switch is not None:
         options["on_switch"] = args.on_switch
+    _check_options(args, options, mode)
     if args.Q is not None and not (math.isfinite(args.Q) and 0 < args.Q <= 1e9):
         raise UsageError(f"--Q must be a number in (0, 1e9], got {args.Q!r}")
     if args.forget is not None and not (math.isfinite(args.forget) and 0 < args.forget <= 1):
@@ -150,6 +163,31 @@ def _config(args: argparse.Namespace, scenario, bank, mode: str):
         return config
     except ValueError as exc:
         raise UsageError(f"--observer: {exc}" if "observer" in str(exc) else str(exc)) from exc
+
+
+def _check_options(args: argparse.Namespace, options: dict[str, Any], mode: str) -> None:
+    checks = getattr(args, "checks", None)
+    lowest = getattr(args, "check_assistance", None)
+    if (checks is not None or lowest is not None) and mode != "clinical":
+        raise UsageError("--checks and --check-assistance need --mode clinical")
+    if checks is not None:
+        if checks == "off":
+            options["check_after"] = None
+        else:
+            try:
+                options["check_after"] = int(checks)
+            except ValueError as exc:
+                raise UsageError(
+                    f"--checks must be a whole number of trials or 'off', got {checks!r}"
+                ) from exc
+            if options["check_after"] < 2:
+                raise UsageError(f"--checks must be at least 2 trials, got {checks!r}")
+    if lowest is not None:
+        if not (math.isfinite(lowest) and 0 <= lowest < 0.98):
+            raise UsageError(
+                f"--check-assistance must be a fraction in [0, 0.98), got {lowest!r}"
+            )
+        options["check_assistance"] = lowest
 
 
 def _auto_dwell(bank, scenario, Q: float) -> int:
@@ -197,6 +235,8 @@ def _config_dict(scenario, config, bank, grid) -> dict[str, Any]:
         "window": config.window,
         "change_ratio": config.change_ratio,
         "refine": config.refine,
+        "check_after": config.check_after,
+        "check_assistance": config.check_assistance,
         "noise": {"std": scenario.noise.std, "seed": scenario.noise.seed},
         "candidates": len(bank),
         "distinct_dynamics": len(bank.dynamics),
@@ -228,9 +268,11 @@ def _estimate_text(s: dict) -> str:
     if e is None:
         return ""
     change = "  change detected" if s.get("change_detected") else ""
+    check = f"  check trial (assistance {s['assistance']:.0%})" if s.get("check") else ""
     return (
         f"  estimate zeta {e['zeta']:.2f} omega {e['omega']:.1f} k {e['k']:.2f} T {e['T']}"
         + change
+        + check
     )
 
 
@@ -289,8 +331,12 @@ def run(args: argparse.Namespace) -> int:
         e = last["estimate"]
         print(
             f"estimated patient: zeta {e['zeta']:.3f}, omega {e['omega']:.2f} rad/s, "
-            f"k {e['k']:.3f}{_k_note(last)}, T {e['T'] * config.Ts:.2f} s"
+            f"k {last['k_estimate']:.3f}{_k_note(last)}, T {e['T'] * config.Ts:.2f} s"
         )
+        checks = [r.summary() for r in records if r.update.was_check]
+        if checks:
+            shares = ", ".join(f"{c['trial']} ({c['assistance']:.0%})" for c in checks)
+            print(f"check trials (assistance reduced to measure k): {shares}")
     if args.json:
         out = {
             "config": _config_dict(scenario, config, bank, grid),

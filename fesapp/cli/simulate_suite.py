@@ -41,7 +41,7 @@ def load_suite(directory: str) -> list:
 HEADER = (
     f"{'case':<20} {'trials':>6} {'changes':<9} {'mean after change':>17} {'ratio':>6} "
     f"{'worst':>11} {'vol':>6} {'>vol':>8} {'switches':>9} {'last10':>7} "
-    f"{'final k / true':>17} {'k se':>6} {'k from':>6}"
+    f"{'final k / true':>17} {'k se':>6} {'k from':>6} {'checks':>6}"
 )
 
 
@@ -56,7 +56,7 @@ def _row(r) -> str:
         f"{p['switches']:>4}/{c['switches']:<4} "
         f"{p['switches_last10']:>3}/{c['switches_last10']:<3} "
         f"{p['final_k']:>4.2f}/{c['final_k']:<5.3f}/{c['true_k']:<5.2f} "
-        f"{_k_se(c):>6} {_k_from(c):>6}" + _missed(r)
+        f"{_k_se(c):>6} {_k_from(c):>6} {len(c.get('checks', [])):>6}" + _missed(r)
     )
 
 

@@ -31,6 +31,7 @@ from fesapp.control.plant import CandidateParams, Plant, candidate_plant
 from fesapp.control.refine import (
     FitBounds,
     TrialWindow,
+    change_point_scores,
     cost,
     fit,
     k_standard_errors,
@@ -52,6 +53,8 @@ K_SE_MAX = 0.05
 # Oldest trials are stale for k (see ClinicalState._stale_start) when dropping them moves k by
 # more than STALE_Z standard errors and by more than STALE_K; at most STALE_PASSES cuts a trial.
 STALE_Z, STALE_K, STALE_PASSES = 3.0, 0.02, 2
+# Drift test (ClinicalState._drift_cut): at least DRIFT_KEEP trials stay after a cut.
+DRIFT_KEEP = 3
 
 
 def check_observer(plants: list[Plant], O: np.ndarray) -> None:
@@ -78,6 +81,7 @@ class KReport:
     measured_trial: int | None = None
     # the memory's oldest trials disagree with the rest about k and no refit settles it
     disputed: bool = False
+    check_trial: int | None = None  # the check trial this k was measured on (if one)
 
     @property
     def uncertain(self) -> bool | None:
@@ -95,6 +99,7 @@ class ClinicalStep:
     memory: tuple[tuple[np.ndarray, np.ndarray, np.ndarray, int], ...]  # u, y, increments, trial
     level: float  # mean squared output error per sample of the segment's best joint fit
     report: KReport = KReport()
+    checked: KReport | None = None  # k as the segment's last check trial measured it
 
 
 class ClinicalState:
@@ -108,6 +113,7 @@ class ClinicalState:
         self.estimate: CandidateParams | None = None
         self.level = float("inf")
         self.report: KReport | None = None
+        self.checked: KReport | None = None
         cands = engine.bank.candidates
         lo = [min(getattr(p, a) for p in cands) for a in ("zeta", "omega", "k", "T")]
         hi = [max(getattr(p, a) for p in cands) for a in ("zeta", "omega", "k", "T")]
@@ -209,7 +215,13 @@ class ClinicalState:
         )
         return report, cut
 
-    def step(self, k: int, u: np.ndarray, y: np.ndarray, inc: np.ndarray) -> ClinicalStep:
+    def step(
+        self, k: int, u: np.ndarray, y: np.ndarray, inc: np.ndarray, check: bool = False
+    ) -> ClinicalStep:
+        if check and self.estimate is not None:
+            from fesapp.control.checks import measure
+
+            return measure(self, k, u, y)
         c = self.engine.config
         previous = self.engine.selection
         memory = _bounded((*self.memory, (u, y, inc, k)), self.window)
@@ -233,6 +245,16 @@ class ClinicalState:
                 x = result.params if result is not None else x
                 per_trial = _per_trial_cost(x, window, self.engine.kernel, c.Ts) / y.size
                 level = float("inf") if len(memory) < 2 else level
+            drift = c.drift_score is not None and result is not None
+            if not change and drift and len(memory) >= 2 * DRIFT_KEEP:
+                cut = self._drift_cut(result, window)
+                if cut:
+                    # a drift: the trials before the split are of an earlier patient
+                    memory = memory[cut:]
+                    residuals = np.sum([m[2] for m in memory], axis=0)
+                    result, window = self._fit(memory, residuals, q_prev, keep_estimate=True)
+                    per_trial = _per_trial_cost(result.params, window, self.engine.kernel, c.Ts)
+                    per_trial = per_trial / y.size
             if not change and len(memory) > 1:
                 # the segment's noise level: the best mean squared error a joint fit reached
                 level = min(level, float(np.mean(per_trial)))
@@ -254,7 +276,30 @@ class ClinicalState:
                 report = replace(report, k=float(estimate.k))
             elif prev is not None and abs(report.k - prev) <= 0.005:
                 report = replace(report, k=prev)  # the number shown stays steady
-        return ClinicalStep(residuals, selection, estimate, change, memory, level, report)
+        checked = self.checked
+        if change:
+            checked = None
+        elif checked is not None and (
+            report.measured_trial is None or report.measured_trial < checked.check_trial
+        ):
+            report = checked  # the newest measurement of k is the last check trial's
+        return ClinicalStep(
+            residuals, selection, estimate, change, memory, level, report, checked
+        )
+
+    def _drift_cut(self, result, window) -> int:
+        """Where the memory holds a slow drift (each trial only a little off the joint fit, so
+        the change test does not fire, but together they pull the fit towards the patient of
+        some trials ago): the split j at which refitting trials j..last alone would lower their
+        error by more than `drift_score` noise variances (refine.change_point_scores), else 0.
+        At least DRIFT_KEEP trials stay."""
+        c = self.engine.config
+        scores = change_point_scores(
+            result.params, window, self.engine.kernel, c.Ts, NOISE_FLOOR_RAD
+        )
+        scores[len(scores) - DRIFT_KEEP + 1 :] = 0.0
+        j = int(np.argmax(scores))
+        return j if scores[j] > c.drift_score else 0
 
     def _select(self, k: int, r: np.ndarray, previous: Selection | None, force: bool) -> Selection:
         q_f = argmin_lowest(r)
@@ -267,11 +312,17 @@ class ClinicalState:
             return Selection(k, q_f, q_f, switched=True, last_switch=k)
         return Selection(k, q_f, q, switched=False, last_switch=previous.last_switch)
 
+    def k_se_of_check(self, step: ClinicalStep, u_last, y_last, nominal) -> float:
+        from fesapp.control.checks import predicted_se
+
+        return predicted_se(self, step, u_last, y_last, nominal)
+
     def commit(self, step: ClinicalStep) -> None:
         self.memory = step.memory
         self.estimate = step.estimate
         self.level = step.level
         self.report = step.report
+        self.checked = step.checked
 
 
 def _bounded(memory: tuple, window: int) -> tuple:

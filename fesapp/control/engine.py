@@ -14,6 +14,7 @@ import numpy as np
 
 from fesapp.control.bank import CandidateBank
 from fesapp.control.noilc import (
+    CheckStepper,
     Observer,
     RiccatiGains,
     TrialStepper,
@@ -46,6 +47,13 @@ class EngineConfig:
     window: int | None = None  # memory: the last `window` trials since the last change (+ first 5)
     change_ratio: float | None = None  # change detector: new trial's error / its usual level
     refine: bool = False  # fit (zeta, omega, k, T) continuously around the selected candidate
+    # Check trials (fesapp.control.checks): with the k shown unmeasured for `check_after` trials,
+    # one trial applies `check_assistance` times the learned input so that k is measured again.
+    check_after: int | None = None
+    check_assistance: float = 0.7  # the lowest fraction a check trial may apply
+    # Drift test (fesapp.control.clinical): cut the memory where refitting its newer trials
+    # alone would lower their error by more than this many noise variances (a score test).
+    drift_score: float | None = None
 
     def __post_init__(self) -> None:
         if int(self.N) != self.N or self.N < 2:
@@ -75,6 +83,23 @@ class EngineConfig:
             np.isfinite(self.change_ratio) and self.change_ratio > 1
         ):
             raise ValueError(f"change_ratio must be a number > 1, got {self.change_ratio!r}")
+        if self.check_after is not None:
+            if not self.refine:
+                raise ValueError("check trials (check_after) need the continuous fit (refine)")
+            self.check_policy()  # validates check_after and check_assistance
+        if self.drift_score is not None:
+            if not self.refine:
+                raise ValueError("the drift test (drift_score) needs the continuous fit (refine)")
+            if not (np.isfinite(self.drift_score) and self.drift_score > 0):
+                raise ValueError(f"drift_score must be a positive number, got {self.drift_score!r}")
+
+    def check_policy(self):
+        """The check-trial policy, or None when check trials are off."""
+        if self.check_after is None:
+            return None
+        from fesapp.control.checks import CheckPolicy
+
+        return CheckPolicy(self.check_after, self.check_assistance)
 
     @property
     def channels(self) -> int:
@@ -114,10 +139,12 @@ class TrialUpdate:
     k_se: float | None = None
     k_uncertain: bool | None = None
     k_measured_trial: int | None = None
-    was_check: bool = False        # trial k (just processed) was a check trial
-    assistance: float = 1.0        # fraction of the learned input applied on trial k
-    next_check: bool = False       # trial k+1 will be a check trial
-    next_assistance: float = 1.0   # fraction for trial k+1
+    # Check trials (clinical mode, fesapp.control.checks): whether trial k was one and the
+    # fraction of the learned input it applied; the same for the coming trial k+1.
+    was_check: bool = False
+    assistance: float = 1.0
+    next_check: bool = False
+    next_assistance: float = 1.0
 
     @property
     def k_estimate(self) -> float | None:
@@ -149,6 +176,7 @@ class _Prepared:
     ff: np.ndarray
     voluntary: np.ndarray
     nominal: np.ndarray  # u_prev + L e: the next input if the patient behaves as the model
+    assistance: float = 1.0  # below 1: the coming trial is a check trial (applies this x nominal)
 
 
 def _clinical(c: EngineConfig) -> bool:
@@ -175,6 +203,11 @@ class EmmilcEngine:
         self.residuals = np.zeros(len(bank))
         self.selection: Selection | None = None
         self._prepared: _Prepared | None = None
+        self._checks = config.check_policy()
+        self._learning: tuple[np.ndarray, np.ndarray] | None = None  # last ordinary trial's u, y
+        self._last_change, self._last_check = 1, None
+        self._check_wait = config.check_after or 0
+        self._k_before_check: float | None = None
         self.clinical = None
         if _clinical(config) or self._O is not None:
             # Imported here: paper mode needs none of the clinical fit (startup time).
@@ -198,13 +231,20 @@ class EmmilcEngine:
         """The nominal input of the coming trial: zero before the first update (voluntary only)."""
         if self._prepared is None:
             return np.zeros((self.config.N, self.config.channels))
-        return self._prepared.nominal.copy()
+        return self._prepared.assistance * self._prepared.nominal
+
+    @property
+    def next_is_check(self) -> bool:
+        """The coming trial is a check trial (a fraction of the learned input, open loop)."""
+        return self._prepared is not None and self._prepared.assistance < 1.0
 
     def stepper(self) -> TrialStepper | None:
         """The sample-by-sample controller of the coming trial; None for trial 1 (u = 0)."""
         p = self._prepared
         if p is None:
             return None
+        if p.assistance < 1.0:
+            return CheckStepper(p.nominal, p.assistance)
         return TrialStepper(
             p.gains, p.u_prev, p.xhat_prev, p.ff, p.voluntary, self._O, planned=p.nominal
         )
@@ -217,13 +257,18 @@ class EmmilcEngine:
         if not (np.isfinite(u).all() and np.isfinite(y).all()):
             raise ValueError("the trial's input or output contains NaN or infinity")
         k = self.trial + 1
+        was_check = self._prepared is not None and self._prepared.assistance < 1.0
+        assistance = 1.0 if self._prepared is None else self._prepared.assistance
+        # A check trial teaches the estimator, not the learning: the input of the next trial
+        # builds on the last ordinary trial's input and error, as if the check had not run.
+        u_learn, y_learn = self._learning if was_check and self._learning else (u, y)
         inc = self.residual_bank.increments(u, y)
         estimate, change = None, False
         if self.clinical is None:
             residuals = c.forgetting * self.residuals + inc
             selection = select(k, residuals, self.selection, c.dwell)
         else:
-            step = self.clinical.step(k, u, y, inc)
+            step = self.clinical.step(k, u, y, inc, check=was_check)
             residuals, selection, estimate, change = (
                 step.residuals,
                 step.selection,
@@ -239,20 +284,48 @@ class EmmilcEngine:
             gains, observer = self.clinical.controller(estimate)
         reference = minimum_jerk(self.kernel, model.T, c.N)
         voluntary = model.k * reference  # H_q r~
-        e = reference - y
+        e = reference - y_learn
         reset = self.selection is None or (selection.switched and c.on_switch == "reset")
         x_voluntary = observer.states(voluntary)  # the model's motion from voluntary effort only
         if reset:
             u_prev = np.zeros_like(u)
             xhat_prev = x_voluntary  # a virtual trial with u = 0: no measurement to observe
         else:
-            u_prev = u
-            xhat_prev = observer.states(voluntary + u, y)
+            u_prev = u_learn
+            xhat_prev = observer.states(voluntary + u_learn, y_learn)
         ff = feedforward(gains, e)
         nominal = u_prev + nominal_increment(gains, ff)
-        self._prepared = _Prepared(gains, observer, u_prev, xhat_prev, ff, voluntary, nominal)
+        last_change = k if change else self._last_change
+        wait = self._check_wait
+        if was_check:
+            wait = self._checks.next_wait(
+                wait, self._k_before_check, step.report.k, step.report.se
+            )
+        if change and not was_check:
+            wait = c.check_after or 0
+        check = self._checks is not None and self._checks.due(
+            k,
+            step.report.measured_trial,
+            last_change,
+            self._last_check,
+            wait,
+            bool(step.report.uncertain),
+        )
+        next_assistance = 1.0
+        if check:
+            se = self.clinical.k_se_of_check(step, u_learn, y_learn, nominal)
+            next_assistance = self._checks.assistance(se)
+        self._prepared = _Prepared(
+            gains, observer, u_prev, xhat_prev, ff, voluntary, nominal, next_assistance
+        )
         # Commit the state only once everything above succeeded.
         self.trial, self.residuals, self.selection = k, residuals, selection
+        self._last_change, self._check_wait = last_change, wait
+        if check:
+            self._last_check = k + 1
+            self._k_before_check = step.report.k
+        if not was_check:
+            self._learning = (u, y)
         if self.clinical is not None:
             self.clinical.commit(step)
         C = gains.plant.C
@@ -264,13 +337,17 @@ class EmmilcEngine:
             params=params,
             reference=reference,
             voluntary_output=x_voluntary @ C.T,
-            error_reference=float(np.linalg.norm(e)),
+            error_reference=float(np.linalg.norm(reference - y)),
             next_input=self.next_input(),
             memory_reset=reset,
             ranking=np.argsort(residuals, kind="stable"),
             estimate=estimate,
             change_detected=change,
             **({} if self.clinical is None else _k_fields(step.report)),
+            was_check=was_check,
+            assistance=assistance,
+            next_check=check,
+            next_assistance=next_assistance,
         )
 
 
@@ -296,5 +373,8 @@ CLINICAL_MODE: dict[str, object] = {
     "window": 20,
     "change_ratio": 2.0,
     "refine": True,
+    "check_after": 10,
+    "check_assistance": 0.7,
+    "drift_score": 25.0,
 }
 PAPER_MODE: dict[str, object] = {"forgetting": 1.0, "on_switch": "reset", "dwell": 1}

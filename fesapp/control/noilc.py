@@ -270,3 +270,35 @@ class TrialStepper:
             nxt = nxt + self.O @ (p.C @ x - np.asarray(y, dtype=float).reshape(p.o))
         self.xhat = nxt
         self._t += 1
+
+
+class CheckStepper:
+    """A check trial's input (clinical mode, fesapp.control.checks): a fixed fraction of the
+    learned input, open loop. With the learned input the arm follows the intended movement
+    whatever the patient's k is (`y = F (u + k (B r~ - y))`: k only multiplies the tracking
+    error), so k can only be measured on a trial that leaves some error for the patient's own
+    effort to act on. No feedback within the trial: it would take the reduction back."""
+
+    def __init__(self, planned: np.ndarray, assistance: float) -> None:
+        if not 0.0 <= assistance < 1.0:
+            raise ValueError(f"a check trial's assistance must be in [0, 1), got {assistance!r}")
+        self.assistance = float(assistance)
+        self._planned = assistance * np.asarray(planned, dtype=float)
+        self._t = 0
+
+    @property
+    def N(self) -> int:
+        return len(self._planned)
+
+    def planned_input(self) -> np.ndarray:
+        return self._planned.copy()
+
+    def input(self, t: int) -> np.ndarray:
+        if t != self._t:
+            raise ValueError(f"samples must be stepped in order: expected t={self._t}, got {t}")
+        return self._planned[t].copy()
+
+    def update(self, t: int, u_applied: np.ndarray, y: np.ndarray | None = None) -> None:
+        if t != self._t:
+            raise ValueError(f"samples must be stepped in order: expected t={self._t}, got {t}")
+        self._t += 1

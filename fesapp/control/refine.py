@@ -152,12 +152,21 @@ class Sensitivity:
 
 
 def sensitivity(
-    x: np.ndarray, window: TrialWindow, kernel: np.ndarray, Ts: float, noise_floor: float
+    x: np.ndarray,
+    window: TrialWindow,
+    kernel: np.ndarray,
+    Ts: float,
+    noise_floor: float,
+    sigma: float | None = None,
 ) -> Sensitivity:
+    """At x; sigma, if given, is the noise level to use instead of the window's residual (a
+    planned trial has no residual yet)."""
     x = np.asarray(x, dtype=float)
     r = window.y - predict(x, window, kernel, Ts)
     n = r.size
     sigma2 = max(float(np.einsum("btc,btc->", r, r)) / max(n - len(AXES), 1), noise_floor**2)
+    if sigma is not None:
+        sigma2 = max(float(sigma) ** 2, noise_floor**2)
     h = np.array([1e-4 * max(x[0], 0.05), 1e-4 * max(x[1], 0.2), 1e-4, 0.5])
     cols = []
     for i in range(len(AXES)):
@@ -188,6 +197,7 @@ def k_standard_errors(
     kernel: np.ndarray,
     Ts: float,
     noise_floor: float,
+    sigma: float | None = None,
 ) -> np.ndarray:
     """Standard error of the fitted k [-] from the trials b, b+1, ..., last of the window, for
     every b (entry 0: the whole window), from the fit's Fisher information (Gauss-Newton:
@@ -195,8 +205,9 @@ def k_standard_errors(
     three parameters are free (Schur complement), so a k that trades off against the dynamics
     is not reported as precise. sigma^2 is the window's mean squared output error, floored at
     `noise_floor`^2: a noise-free fit is no more precise than the sensor. Infinite where the
-    trials do not determine k (e.g. a converged input: y = B r~ for every k)."""
-    s = sensitivity(x, window, kernel, Ts, noise_floor)
+    trials do not determine k (e.g. a converged input: y = B r~ for every k). `sigma`: as in
+    `sensitivity`."""
+    s = sensitivity(x, window, kernel, Ts, noise_floor, sigma)
     suffix = np.cumsum(s.F[::-1], axis=0)[::-1]
     out = np.full(len(window), np.inf)
     for b, F in enumerate(suffix):
@@ -229,3 +240,33 @@ def k_without_first(
             shift[j] = float(row @ g_suf[j])
             se[j] = np.sqrt(s.sigma2 * row[2])
     return shift, se
+
+
+def change_point_scores(
+    x: np.ndarray,
+    window: TrialWindow,
+    kernel: np.ndarray,
+    Ts: float,
+    noise_floor: float,
+) -> np.ndarray:
+    """For every j >= 1: how much refitting trials j..last alone would lower their squared
+    error, in units of the noise variance (a score test: one Gauss-Newton step from the joint
+    fit x, `g_j^T F_j^-1 g_j / sigma^2` with g_j, F_j summed over trials j..last). Without a
+    change of the patient inside the window it is chi-squared with 4 degrees of freedom; a slow
+    drift that no single trial shows (each trial a little off the joint fit) makes it large for
+    the split nearest the drift's start. Entry 0 is 0."""
+    s = sensitivity(x, window, kernel, Ts, noise_floor)
+    F_suf = np.cumsum(s.F[::-1], axis=0)[::-1]
+    g_suf = np.cumsum(s.g[::-1], axis=0)[::-1]
+    out = np.zeros(len(window))
+    for j in range(1, len(window)):
+        F, g = F_suf[j], g_suf[j]
+        d = np.sqrt(np.maximum(np.diag(F), 0.0))
+        if d.min() <= 0 or not np.all(np.isfinite(F)):
+            continue
+        Fs = F / np.outer(d, d)
+        if np.linalg.cond(Fs) > 1e12:
+            continue
+        gs = g / d
+        out[j] = float(gs @ np.linalg.solve(Fs, gs)) / s.sigma2
+    return out

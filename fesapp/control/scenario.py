@@ -178,6 +178,8 @@ class TrialRecord:
             out["k_se"] = up.k_se
             out["k_uncertain"] = up.k_uncertain
             out["k_measured_trial"] = up.k_measured_trial
+            out["check"] = up.was_check
+            out["assistance"] = up.assistance
         return out
 
 

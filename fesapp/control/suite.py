@@ -59,6 +59,8 @@ def mode_figures(records: Sequence[TrialRecord]) -> dict[str, Any]:
         "final_k_se": last.k_se,
         "final_k_uncertain": last.k_uncertain,
         "final_k_measured_trial": last.k_measured_trial,
+        # check trials (reduced assistance to measure k; their error counts in the means above)
+        "checks": [r.trial for r in records if r.update.was_check],
     }
 
 

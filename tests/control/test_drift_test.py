@@ -1,0 +1,82 @@
+"""The clinical mode's drift test (refine.change_point_scores, ClinicalState._drift_cut): a slow
+drift of the arm's mechanics shows on no single trial, so the change test does not fire; the
+memory's old trials then pull the fit towards the patient of some trials ago (issue 13)."""
+
+import numpy as np
+
+from fesapp.control.clinical import NOISE_FLOOR_RAD
+from fesapp.control.engine import CLINICAL_MODE, EngineConfig
+from fesapp.control.patient import PatientPhase
+from fesapp.control.plant import CandidateParams, candidate_plant
+from fesapp.control.plant import simulate as plant_simulate
+from fesapp.control.reference import minimum_jerk
+from fesapp.control.refine import FitBounds, TrialWindow, change_point_scores, fit
+from fesapp.control.scenario import Noise, Scenario, simulate, with_options
+
+N, TS = 200, 0.01
+KERNEL = np.array([2.0])
+BOUNDS = FitBounds.around([0.6, 4, 0.2, 100], [1.2, 8, 0.6, 140], N)
+GRID = {"zeta": [0.6, 0.9, 1.2], "omega": [4, 6, 8], "k": [0.2, 0.4, 0.6], "T": [100, 120, 140]}
+
+
+def output(p: CandidateParams, u: np.ndarray) -> np.ndarray:
+    plant = candidate_plant(p.zeta, p.omega, p.k, TS)
+    return plant_simulate(plant, p.k * minimum_jerk(2.0, p.T, N) + u)
+
+
+def _window(patients, rng, noise):
+    us = [np.zeros((N, 1))] + [rng.normal(0, 0.3, size=(N, 1)) for _ in patients[1:]]
+    ys = [output(p, u) + rng.normal(0, noise, (N, 1)) for p, u in zip(patients, us, strict=True)]
+    return TrialWindow(us, ys)
+
+
+def test_one_patient_scores_like_chi_squared_with_four_degrees_of_freedom():
+    rng = np.random.default_rng(11)
+    p = CandidateParams(0.9, 6.0, 0.4, 120)
+    highest = []
+    for _ in range(5):
+        win = _window([p] * 8, rng, 0.03)
+        x = fit([np.array([1.0, 5.5, 0.35, 118.0])], win, KERNEL, TS, BOUNDS).params
+        scores = change_point_scores(x, win, KERNEL, TS, NOISE_FLOOR_RAD)
+        assert scores[0] == 0.0
+        highest.append(scores.max())
+    # chi-squared(4): mean 4; the largest of 7 splits stays well below the test's 25
+    assert max(highest) < 25 and np.median(highest) > 1
+
+
+def test_a_drift_inside_the_window_scores_high_past_its_start():
+    rng = np.random.default_rng(12)
+    old = [CandidateParams(0.9, 6.0, 0.4, 120)] * 4
+    new = [CandidateParams(0.9 - 0.02 * i, 6.0 - 0.15 * i, 0.4, 120 + 2 * i) for i in range(1, 7)]
+    win = _window(old + new, rng, 0.03)
+    x = fit([np.array([0.9, 6.0, 0.4, 120.0])], win, KERNEL, TS, BOUNDS).params
+    scores = change_point_scores(x, win, KERNEL, TS, NOISE_FLOOR_RAD)
+    assert scores.max() > 25
+    # the best split lies inside the drift: a cut there drops every trial of the old patient
+    # (a gradual drift has no single change point; the most different tail scores highest)
+    assert int(np.argmax(scores)) >= 4
+
+
+def _run(phases, trials, noise, seed, **options):
+    config = EngineConfig(N=N, Ts=TS, kernel=(2.0,), Q=10.0)
+    sched = tuple(PatientPhase(t, CandidateParams(*p)) for t, p in phases)
+    sc = Scenario("t", config, GRID, sched, trials, Noise(noise, seed))
+    return simulate(sc, with_options(config, **{**CLINICAL_MODE, **options}))
+
+
+def test_the_drift_test_keeps_the_fit_on_a_slowly_drifting_arm():
+    # zeta, omega and T drift over trials 8-19, in steps that no single trial's change test
+    # sees through 0.03-0.04 rad of sensor noise; three noise realisations.
+    start, end = (1.1, 7.0, 0.4, 110), (0.7, 4.5, 0.4, 135)
+    phases = [(1, start)] + [
+        (7 + i, tuple(a + (b - a) * i / 12 for a, b in zip(start, end, strict=True)))
+        for i in range(1, 13)
+    ]
+    phases = [(t, (z, w, k, round(T))) for t, (z, w, k, T) in phases]
+    e_with, e_without = [], []
+    for noise, seed in ((0.03, 1), (0.04, 2), (0.04, 3)):
+        with_test = _run(phases, 35, noise, seed)
+        without = _run(phases, 35, noise, seed, drift_score=None)
+        e_with.append(np.mean([r.error_intent for r in with_test[7:]]))
+        e_without.append(np.mean([r.error_intent for r in without[7:]]))
+    assert np.mean(e_with) < 0.9 * np.mean(e_without)  # measured: 0.77 against 0.88 rad
