@@ -438,6 +438,7 @@ def _k_shown(u) -> str:
 def _line(s, period_s: float) -> None:
     """One trial as the TUI's trial table shows it: duration in seconds, RMS errors in
     degrees, the model the controller uses as zeta/omega/k/T (T in seconds)."""
+    from fesapp.effort_wording import next_check_sentence, percent
     from fesapp.units import model_params_text, rms_deg, seconds
     from fesapp.wording import abort_sentence, degrees_text
 
@@ -446,7 +447,7 @@ def _line(s, period_s: float) -> None:
         u = s.update
         role = " (voluntary)" if s.voluntary else ""
         if getattr(u, "was_check", False):
-            role = f" (check trial, assistance {u.assistance:.0%})"
+            role = f" (check trial, assistance {percent(u.assistance)})"
         errors = []
         for what, norm in (("reference", u.error_reference), ("intended movement", s.error_intent)):
             value = rms_deg(norm, s.samples)
@@ -463,11 +464,7 @@ def _line(s, period_s: float) -> None:
             flush=True,
         )
         if getattr(u, "next_check", False):
-            print(
-                f"next trial is a check trial: assistance reduced to {u.next_assistance:.0%} "
-                "so that the patient's own effort can be measured",
-                flush=True,
-            )
+            print(next_check_sentence(True, u.next_assistance), flush=True)
     else:
         detail = degrees_text(s.abort_detail or "")
         print(
