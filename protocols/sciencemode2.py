@@ -20,7 +20,8 @@ The three examples in hardware.md agree with these rules (verified in the tests)
 chk 0xD1, len 2. None of them contains a stuffed byte.
 
 Decoder resynchronisation: a candidate frame starts at every raw F0. When a candidate fails
-(bad header, bad escape, F0 inside the body, too long, bad length, bad CRC) it is dropped and
+(bad header, bad escape, F0 inside the body, too long, bad length, bad CRC, or more than
+60 payload bytes behind a good CRC: vendor Table 5 allows < 61) it is dropped and
 counted by reason, and scanning restarts at the byte *after its F0*, so a valid frame hidden in
 the rejected bytes (e.g. after a truncated frame) is still found. Candidates are bounded in
 length, so the work per input byte is bounded.
@@ -130,6 +131,8 @@ class StreamDecoder(_FramingDecoder):
             return Rejected("bad_length", raw, pkt, cmd)
         if crc8(body) != checksum:
             return Rejected("bad_crc", raw, pkt, cmd)
+        if len(plain) - 2 > MAX_PAYLOAD:  # Table 5: command data < 61 bytes, even with a good CRC
+            return Rejected("too_long", raw, pkt, cmd)
         return Frame(plain[0], plain[1], plain[2:]), i + 1
 
 

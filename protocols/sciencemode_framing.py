@@ -58,8 +58,9 @@ def unstuff(data: bytes) -> bytes:
 
 def scan_body(buf: bytearray, start: int, body_start: int, max_body: int) -> object:
     """The index of the stop byte ending the stuffed body that begins at `body_start` (the
-    candidate began at `start`), a Rejected (F0 inside, bad escape, longer than `max_body`
-    stuffed bytes) or INCOMPLETE."""
+    candidate began at `start`), a Rejected (F0 inside, even right after an escape: truncated;
+    bad escape; longer than `max_body` stuffed bytes) or INCOMPLETE. ScienceMode2 v1.24 5.2:
+    a start byte inside a frame is a packet frame error, bytes are dropped up to it."""
     n = len(buf)
     i = body_start
     while True:
@@ -73,6 +74,8 @@ def scan_body(buf: bytearray, start: int, body_start: int, max_body: int) -> obj
         if byte == ESCAPE:
             if i + 1 >= n:
                 return INCOMPLETE
+            if buf[i + 1] == START:  # cut after an escape: the next frame began (5.2)
+                return Rejected("truncated", bytes(buf[start : i + 1]))
             if buf[i + 1] not in ESCAPED:
                 return Rejected("bad_escape", bytes(buf[start : i + 2]))
             i += 2
