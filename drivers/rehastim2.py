@@ -45,7 +45,7 @@ from drivers.base import (
     Clock,
     FaultCallback,
 )
-from drivers.rehastim2_answers import WAITED, AnswerChecks
+from drivers.rehastim2_answers import RETRY, WAITED, AnswerChecks
 from drivers.rehastim2_faults import (
     RehaStim2Fault,
     StimulationErrorFault,
@@ -134,6 +134,9 @@ class RehaStim2(Sending, AnswerChecks, SerialStimulator):
         self.updates_sent = 0
         self.updates_skipped = 0  # values superseded before pacing allowed sending them
         self.busy_answers = 0
+        self.transfer_errors = 0  # -1 answers to updates and stops, each sent again
+        self.transfer_errors_in_row = 0
+        self._stop_again = False  # an e-stop answered -1: the keep-alive sends it again
         self.max_outstanding = 0
         self.answer_latencies: deque[float] = deque(maxlen=20_000)  # seconds, driver clock
 
@@ -297,12 +300,20 @@ class RehaStim2(Sending, AnswerChecks, SerialStimulator):
             pkt = self._stop_in_flight()
             if pkt is None:
                 pkt = self._send(sm2.StopChannelListMode(), WAITED)
-        try:
-            self._await(pkt, CMD.STOP_CHANNEL_LIST_MODE)
-        except StimulatorTimeout:
+        timed_out = False
+        while True:
+            try:
+                answer = self._await(pkt, CMD.STOP_CHANNEL_LIST_MODE)
+            except StimulatorTimeout:
+                if timed_out:
+                    raise
+                timed_out = True  # 5.3: no answer -> sent once more
+            else:
+                if answer is not RETRY:  # RETRY: answered -1 (5.2), sent again, bounded
+                    self._stop_again = False
+                    return
             with self._sending():
-                pkt = self._send(sm2.StopChannelListMode(), WAITED)  # the retry
-            self._await(pkt, CMD.STOP_CHANNEL_LIST_MODE)
+                pkt = self._send(sm2.StopChannelListMode(), WAITED)
 
     def _stop_for_close(self) -> None:
         self.stop()

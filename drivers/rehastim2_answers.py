@@ -22,6 +22,8 @@ from protocols import sciencemode2 as sm2
 MODE = sm2.StimulationMode
 CMD = sm2.Command
 WAITED = object()  # InFlight.info of a command a blocking call waits for
+RETRY = object()  # the outcome of a command answered -1 (transfer error) that is sent again
+MAX_TRANSFER_RETRIES = 3  # -1 answers in a row that are retried before it is a fault
 
 
 class AnswerChecks:
@@ -47,11 +49,14 @@ class AnswerChecks:
                 self.busy_answers += 1  # 5.1 -8: not executed; the newest value goes again
                 if self._sent == flight.info:
                     self._sent = None
+            elif self._retry_transfer_error(flight, result):
+                message = RETRY  # 5.2/5.3: damaged on the line, not executed: sent again
             elif result != sm2.Result.OK:
                 fault = StimulatorNack(cmd, flight.pkt, result)
                 self._mode = self._planned = None
                 self._armed = False
             elif cmd == CMD.GET_STIMULATION_MODE:
+                self.transfer_errors_in_row = 0
                 mode = message.mode  # type: ignore[attr-defined]
                 if self._mode is not None and mode != self._mode:
                     fault = StimulatorProtocolError(
@@ -60,6 +65,7 @@ class AnswerChecks:
                     self._armed = False
                 self._mode = mode
             else:
+                self.transfer_errors_in_row = 0
                 after = None if self._mode is None else sm2.next_stimulation_mode(self._mode, cmd)
                 if self._mode is not None and after is None:
                     fault = StimulatorProtocolError(
@@ -77,6 +83,29 @@ class AnswerChecks:
             self._keep(flight, fault if fault is not None else message)
         if fault is not None:
             self._reporter.report(fault, pending=not blocking)
+
+    def _retry_transfer_error(self, flight: InFlight, result: int) -> bool:
+        """A -1 (transfer error) answer to an update or a stop: the device got a damaged frame
+        and executed nothing (5.2), so the PC sends the command again (5.3), at most
+        MAX_TRANSFER_RETRIES times in a row; after that it is a StimulatorNack. An update's
+        newest value goes again at the next flush; a stop goes again from stop() (blocking)
+        or the next keep-alive step (emergency_stop). Called under the state lock."""
+        cmd = flight.command
+        if result != sm2.Result.TRANSFER_ERROR or cmd not in (
+            CMD.START_CHANNEL_LIST_MODE,
+            CMD.STOP_CHANNEL_LIST_MODE,
+        ):
+            return False
+        if self.transfer_errors_in_row >= MAX_TRANSFER_RETRIES:
+            return False
+        self.transfer_errors_in_row += 1
+        self.transfer_errors += 1
+        if cmd == CMD.START_CHANNEL_LIST_MODE:
+            if self._sent == flight.info:
+                self._sent = None
+        elif flight.info is not WAITED:
+            self._stop_again = True
+        return True
 
     def _on_timeout(self, flight: InFlight) -> None:
         fault = StimulatorTimeout(flight.command, flight.pkt, self.answer_timeout)

@@ -12,7 +12,7 @@ from collections.abc import Callable
 from typing import Any
 
 from drivers.base import ManualClock
-from drivers.rehastim2_answers import WAITED
+from drivers.rehastim2_answers import RETRY, WAITED
 from drivers.rehastim2_faults import (
     RehaStim2Fault,
     StimulatorTimeout,
@@ -32,6 +32,7 @@ class Sending:
     _service_lock: Any
     _reporter: Any
     _link: Any
+    _stop_again: bool
     _sending: Callable[[], Any]  # drivers.serial_stimulator.SerialStimulator
     clock: Any
 
@@ -83,10 +84,14 @@ class Sending:
         return stops[-1] if stops else None
 
     def _command(self, message: Any) -> object:
-        """Send and wait for the ack (configure's commands)."""
-        with self._sending():
-            pkt = self._send(message, WAITED)
-        return self._await(pkt, int(message.COMMAND))
+        """Send and wait for the ack (configure's commands); a stop answered -1 (transfer
+        error) is sent again (bounded: rehastim2_answers.MAX_TRANSFER_RETRIES)."""
+        while True:
+            with self._sending():
+                pkt = self._send(message, WAITED)
+            answer = self._await(pkt, int(message.COMMAND))
+            if answer is not RETRY:
+                return answer
 
     def _await(self, pkt: int, command: int) -> object:
         """The answer to `pkt` (its checks done by _on_answer); raises its fault otherwise."""
@@ -131,6 +136,10 @@ class Sending:
             if self._link.dead is not None or self._closed or self._handshaking:
                 return
             self._io(now)
+            if self._stop_again and self._stop_in_flight() is None:
+                with self._sending():  # an e-stop answered -1 (transfer error): again (5.3)
+                    self._stop_again = False
+                    self._send(sm2.StopChannelListMode())
             self._flush(now)
             due = now - self._link.last_tx >= self.keepalive_interval
             if due and len(self._link.in_flight) < self.max_in_flight:

@@ -11,9 +11,10 @@ Stimulation modes (3.6, Figure 4): start mode --InitChannelListMode--> initialis
 to *start mode*; SinglePulse only in start mode. Everything else is answered -3 (wrong mode):
 Start in start mode, Init in initialised or started, SinglePulse outside start mode. A refused
 GetStimulationModeAck carries only its result (4.2). Doublets/triplets need t1 >= nPgr * t2 and
-channel execution 1 is "not yet implemented" (Table 2): both -2. Project choices: stimulation
-commands before the Init handshake are refused (-3); pulse widths 1-19 us are refused (-2) like
-everything `protocols.sciencemode2` refuses to encode (the firmware would raise them to 20).
+channel execution 1 is "not yet implemented" (Table 2): both -2. Pulse widths 1-19 us are raised
+to 20 us (4.3, "if (pw < 20) then pw = 20"; the driver never sends them). Main time code 0 is
+the one-shot channel list mode (1.3, OSCLM): the list is processed once per start/update.
+Project choice: stimulation commands before the Init handshake are refused (-3).
 
 Timing (1.3, 2.3; `drivers.mock.rehastim2_output`): a command is checked against the mode when
 it arrives (so the mode a later command sees is the one the earlier ones left), its answer goes
@@ -168,8 +169,10 @@ class RehaStim2Emulator(EmulatorObservation, SerialEmulator):
 
     # ---- protocol -----------------------------------------------------------------------
     def _handle(self, frame: sm2.Frame) -> None:
-        try:
-            message: object | None = sm2.decode_message(frame)
+        try:  # the firmware raises pulse widths 1-19 us to 20 (4.3)
+            payload = sm2.as_device_reads(frame.command, frame.payload)
+            message: object | None = sm2.decode_message(sm2.Frame(frame.packet_number,
+                                                                  frame.command, payload))
             problem = ""
         except sm2.ProtocolError as exc:
             message, problem = None, str(exc)
@@ -246,7 +249,8 @@ class RehaStim2Emulator(EmulatorObservation, SerialEmulator):
             except sm2.ParameterError:
                 return sm2.Result.PARAMETER_ERROR, None
             self.mode = mode.STARTED
-            t1_s = sm2.main_time_ms(self.main_time_code) / 1000.0
+            code = self.main_time_code  # 0: one-shot (1.3), no t1
+            t1_s = sm2.main_time_ms(code) / 1000.0 if code else 0.0
             return sm2.Result.OK, ("start", self.channels, t1_s, message.pulses)
         if isinstance(message, sm2.SinglePulse):
             if self.mode != mode.START:

@@ -54,10 +54,11 @@ class PulseGenerator:
 
     def apply(self, now: float, pkt: int, channels: tuple[int, ...], t1_s: float,
               pulses: tuple[sm2.ChannelPulse, ...]) -> None:  # fmt: skip
-        """An executed StartChannelListMode: start the list (first pulse now) or update it."""
+        """An executed StartChannelListMode: start the list (first pulse now) or update it.
+        t1_s 0 is the one-shot mode (1.3, OSCLM): each start/update processes the list once."""
         self._replace(now, f"update {pkt}")
         self._params, self._used = (pkt, dict(zip(channels, pulses, strict=True))), False
-        if not self.running:
+        if not self.running or t1_s <= 0:
             self.running, self.channels, self.t1_s = True, channels, t1_s
             self.next_tick = now
 
@@ -82,3 +83,5 @@ class PulseGenerator:
             self.delivered.append(pulse)
         self.in_force, self._used = dict(pulses), True
         self.next_tick = now + self.t1_s
+        if self.t1_s <= 0:  # one-shot: nothing more until the next start/update
+            self.running, self.next_tick, self.in_force = False, None, {}

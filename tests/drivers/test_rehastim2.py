@@ -20,6 +20,7 @@ from drivers.mock.rehastim2 import (
 )
 from drivers.mock.rehastim2_output import Latency
 from drivers.rehastim2 import RehaStim2
+from drivers.rehastim2_answers import MAX_TRANSFER_RETRIES
 from drivers.rehastim2_faults import (
     StimulationErrorFault,
     StimulatorDisarmed,
@@ -369,7 +370,7 @@ def _forged_pulse(pulse_width_us: int, current_mA: int) -> sm2.ChannelPulse:
     return pulse
 
 
-@pytest.mark.parametrize(("pw", "cur"), [(501, 10), (10, 10), (100, 131)])
+@pytest.mark.parametrize(("pw", "cur"), [(501, 10), (100, 131)])  # 1-19 us: raised (4.3)
 def test_parameter_nack_for_values_forced_past_validation(
     driver: RehaStim2, emulator: RehaStim2Emulator, faults: list, pw: int, cur: int
 ) -> None:
@@ -381,7 +382,10 @@ def test_parameter_nack_for_values_forced_past_validation(
 
 
 def test_transfer_error_nack(
-    driver: RehaStim2, emulator: RehaStim2Emulator, monkeypatch: pytest.MonkeyPatch
+    driver: RehaStim2,
+    emulator: RehaStim2Emulator,
+    clock: ManualClock,
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     driver.configure([1], 25)
     real = sm2.encode_message
@@ -393,10 +397,14 @@ def test_transfer_error_nack(
         return bytes(raw)
 
     monkeypatch.setattr(sm2, "encode_message", corrupting)
+    # vendor 5.2/5.3: each -1 answer means "not executed", the update goes again; only
+    # MAX_TRANSFER_RETRIES in a row are retried, the next one is a fault
     with pytest.raises(StimulatorNack) as info:
         driver.update(stim((1, 100, 10)))
+        run(clock, emulator, driver, 1.0)
     assert info.value.result == sm2.Result.TRANSFER_ERROR
-    assert emulator.record[-2].note == "bad_crc"
+    damaged = [e for e in emulator.record if e.note == "bad_crc"]
+    assert len(damaged) == MAX_TRANSFER_RETRIES + 1 and driver.transfer_errors == 3
 
 
 def test_stimulation_error_reaches_the_caller(

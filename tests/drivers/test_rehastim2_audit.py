@@ -1,0 +1,158 @@
+"""RehaStim2 emulator and driver on points where an audit against HASOMED's ScienceMode2 v1.24
+(../shared/vendor/) found them differing from the text; each test names its section."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+
+from drivers.base import ChannelStimulation, ManualClock
+from drivers.mock.rehastim2 import RehaStim2Emulator
+from drivers.mock.rehastim2_output import Latency
+from drivers.rehastim2 import StimulatorNack
+from protocols import sciencemode2 as sm2
+from tests.drivers.test_rehastim2_vendor import _driver, _emulator, _handshake, _send
+
+C, M, R = sm2.Command, sm2.StimulationMode, sm2.Result
+
+
+@pytest.fixture
+def clock() -> ManualClock:
+    return ManualClock(20.0)
+
+
+@pytest.fixture
+def emulator(clock: ManualClock) -> Iterator[RehaStim2Emulator]:
+    from drivers.mock.rehastim2 import remove_emulator
+
+    emu = _emulator(clock, Latency.none())
+    yield emu
+    remove_emulator(emu.name)
+
+
+def _raw_start(pulse_width_us: int, current_mA: int) -> bytes:
+    return bytes((0, pulse_width_us >> 8, pulse_width_us & 0xFF, current_mA))
+
+
+def test_pulse_widths_below_20_us_are_raised_to_20_by_the_device(
+    emulator: RehaStim2Emulator, clock: ManualClock
+) -> None:
+    """4.3 StartChannelListMode / SinglePulse: "in current version [20, 500] us, if (pw < 20)
+    then pw = 20": accepted, delivered as 20 us (the driver itself never sends 1-19)."""
+    _handshake(emulator)
+    assert _send(emulator, 1, sm2.InitChannelListMode((1,), 78))[0][1].ok  # type: ignore[union-attr]
+    emulator.host_reset_input()
+    emulator.host_write(sm2.encode(2, C.START_CHANNEL_LIST_MODE, _raw_start(5, 12)))
+    (frame,) = sm2.StreamDecoder().feed(emulator.host_read(100))
+    assert sm2.decode_message(frame) == sm2.StartChannelListModeAck(R.OK)
+    pulse = emulator.delivered_pulses[-1]
+    assert (pulse.pulse_width_us, pulse.current_mA) == (20, 12)
+    assert _send(emulator, 3, sm2.StopChannelListMode())[0][1].ok  # type: ignore[union-attr]
+    emulator.host_reset_input()
+    emulator.host_write(sm2.encode(4, C.SINGLE_PULSE, bytes((0, 0, 19, 10))))
+    (frame,) = sm2.StreamDecoder().feed(emulator.host_read(100))
+    assert sm2.decode_message(frame) == sm2.SinglePulseAck(R.OK)
+    assert sm2.as_device_reads(C.SINGLE_PULSE, bytes((0, 0, 0, 10))) == bytes((0, 0, 0, 10))
+
+
+def test_one_shot_channel_list_is_processed_once_per_start_or_update(
+    emulator: RehaStim2Emulator, clock: ManualClock
+) -> None:
+    """1.3 OSCLM: main time code 0; "processing of the channel list is not automatically
+    repeated ... processed once ... only if the start/update command is issued"."""
+    _handshake(emulator)
+    assert _send(emulator, 1, sm2.InitChannelListMode((1,), 0))[0][1].ok  # type: ignore[union-attr]
+    start = sm2.StartChannelListMode((sm2.ChannelPulse(200, 20),))
+    assert _send(emulator, 2, start)[0][1].ok  # type: ignore[union-attr]
+    clock.advance(0.5)
+    emulator.poll()
+    assert len(emulator.delivered_pulses) == 1
+    update = sm2.StartChannelListMode((sm2.ChannelPulse(300, 30),))
+    assert _send(emulator, 3, update)[0][1].ok  # type: ignore[union-attr]
+    clock.advance(0.5)
+    emulator.poll()
+    assert [(p.pulse_width_us, p.current_mA) for p in emulator.delivered_pulses] == [
+        (200, 20),
+        (300, 30),
+    ]
+    assert emulator.mode == M.STARTED and not emulator.pulsing
+
+
+def _corrupt_first(monkeypatch: pytest.MonkeyPatch, command: int, times: int) -> None:
+    real = sm2.encode_message
+    left = [times]
+
+    def corrupting(pkt: int, message: object) -> bytes:
+        raw = bytearray(real(pkt, message))  # type: ignore[arg-type]
+        if command == message.COMMAND and left[0] > 0:  # type: ignore[attr-defined]
+            left[0] -= 1
+            raw[2] ^= 0x01  # checksum: the device answers -1 (5.2)
+        return bytes(raw)
+
+    monkeypatch.setattr(sm2, "encode_message", corrupting)
+
+
+def test_an_update_damaged_on_the_line_is_sent_again(
+    emulator: RehaStim2Emulator, clock: ManualClock, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """5.2: a checksum error is answered with the transfer error code and not executed; 5.3:
+    the PC sends the command again. The trial goes on, nothing is raised."""
+    drv = _driver(emulator, clock)
+    drv.configure([1], 25)
+    _corrupt_first(monkeypatch, C.START_CHANNEL_LIST_MODE, 1)
+    drv.update([ChannelStimulation(1, 200, 20)])
+    for _ in range(10):
+        clock.advance(0.01)
+        drv.service()
+        emulator.poll()
+    assert emulator.stimulating and emulator.output()[1].current_mA == 20
+    assert drv.transfer_errors == 1 and drv.faults == []
+    drv.close()
+
+
+def test_a_stop_damaged_on_the_line_is_sent_again(
+    emulator: RehaStim2Emulator, clock: ManualClock, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """StopChannelListModeAck lists only 0 and -1: a -1 stop did not stop (5.2), so stop()
+    sends it again (5.3) and returns once the device has stopped."""
+    drv = _driver(emulator, clock)
+    drv.configure([1], 25)
+    drv.update([ChannelStimulation(1, 200, 20)])
+    _corrupt_first(monkeypatch, C.STOP_CHANNEL_LIST_MODE, 2)
+    drv.stop()
+    assert not emulator.stimulating and drv.faults == []
+    assert [e.note for e in emulator.record if e.direction == "rx"][-3:] == [
+        "bad_crc",
+        "bad_crc",
+        "",
+    ]
+    drv.close()
+
+
+def test_an_emergency_stop_damaged_on_the_line_goes_again_with_the_keepalive(
+    emulator: RehaStim2Emulator, clock: ManualClock, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    drv = _driver(emulator, clock)
+    drv.configure([1], 25)
+    drv.update([ChannelStimulation(1, 200, 20)])
+    _corrupt_first(monkeypatch, C.STOP_CHANNEL_LIST_MODE, 1)
+    drv.emergency_stop()
+    assert emulator.stimulating  # the damaged stop was not executed
+    clock.advance(0.02)
+    drv.service()
+    assert not emulator.stimulating and drv.faults == []
+    drv.close()
+
+
+def test_a_line_that_keeps_damaging_stops_is_a_fault(
+    emulator: RehaStim2Emulator, clock: ManualClock, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    drv = _driver(emulator, clock)
+    drv.configure([1], 25)
+    _corrupt_first(monkeypatch, C.STOP_CHANNEL_LIST_MODE, 100)
+    with pytest.raises(StimulatorNack) as info:
+        drv.stop()
+    assert info.value.result == R.TRANSFER_ERROR
+    monkeypatch.undo()
+    drv.close()
