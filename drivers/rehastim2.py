@@ -116,6 +116,7 @@ class RehaStim2(Sending, AnswerChecks, SerialStimulator):
         self._link = Link(url, self.clock, self._reporter)
         self._link.on_frame = self._on_frame
         self._link.on_answer = self._on_answer
+        self._link.on_damaged = self._on_damaged
         self._handshaking = False
         self._mode: int | None = None  # the device's mode as of the last answer (Figure 4)
         self._planned: int | None = None  # its mode once everything in flight is accepted

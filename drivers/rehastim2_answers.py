@@ -24,6 +24,8 @@ CMD = sm2.Command
 WAITED = object()  # InFlight.info of a command a blocking call waits for
 RETRY = object()  # the outcome of a command answered -1 (transfer error) that is sent again
 MAX_TRANSFER_RETRIES = 3  # -1 answers in a row that are retried before it is a fault
+# Commands a line error does not end: sent again (update, stop) or asked again (keep-alive).
+RETRIED = (CMD.START_CHANNEL_LIST_MODE, CMD.STOP_CHANNEL_LIST_MODE, CMD.GET_STIMULATION_MODE)
 
 
 class AnswerChecks:
@@ -45,9 +47,12 @@ class AnswerChecks:
             if isinstance(message, sm2.UnknownCommand):
                 fault = StimulatorProtocolError(f"device does not know {message} (packet "
                                                 f"{flight.pkt})")  # fmt: skip
-            elif result == sm2.Result.BUSY and cmd == CMD.START_CHANNEL_LIST_MODE:
-                self.busy_answers += 1  # 5.1 -8: not executed; the newest value goes again
-                if self._sent == flight.info:
+            elif result == sm2.Result.BUSY and cmd in (
+                CMD.START_CHANNEL_LIST_MODE,
+                CMD.GET_STIMULATION_MODE,
+            ):
+                self.busy_answers += 1  # 5.1 -8: not executed; the newest value goes again,
+                if self._sent == flight.info:  # the keep-alive asks again
                     self._sent = None
             elif self._retry_transfer_error(flight, result):
                 message = RETRY  # 5.2/5.3: damaged on the line, not executed: sent again
@@ -91,10 +96,7 @@ class AnswerChecks:
         newest value goes again at the next flush; a stop goes again from stop() (blocking)
         or the next keep-alive step (emergency_stop). Called under the state lock."""
         cmd = flight.command
-        if result != sm2.Result.TRANSFER_ERROR or cmd not in (
-            CMD.START_CHANNEL_LIST_MODE,
-            CMD.STOP_CHANNEL_LIST_MODE,
-        ):
+        if result != sm2.Result.TRANSFER_ERROR or cmd not in RETRIED:
             return False
         if self.transfer_errors_in_row >= MAX_TRANSFER_RETRIES:
             return False
@@ -103,8 +105,20 @@ class AnswerChecks:
         if cmd == CMD.START_CHANNEL_LIST_MODE:
             if self._sent == flight.info:
                 self._sent = None
-        elif flight.info is not WAITED:
+        elif cmd == CMD.STOP_CHANNEL_LIST_MODE and flight.info is not WAITED:
             self._stop_again = True
+        return True  # GetStimulationMode: the next keep-alive asks again
+
+    def _on_damaged(self, flight: InFlight) -> bool:
+        """The answer to `flight` came damaged (bad CRC or length, 5.2): whether the command
+        was executed is unknown (5.3: "PC checks the current mode and if necessary sends the
+        command again"). An update or a stop is valid in every mode it can have left the
+        device in (Figure 4), so it is sent again; a keep-alive asks again. Same budget as a
+        -1 answer; beyond it the command times out (a fault)."""
+        with self._state:
+            if not self._retry_transfer_error(flight, sm2.Result.TRANSFER_ERROR):
+                return False
+            self._keep(flight, RETRY)
         return True
 
     def _on_timeout(self, flight: InFlight) -> None:

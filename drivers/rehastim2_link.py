@@ -4,7 +4,8 @@ Read-on-demand: bytes are read only when someone needs them (`pump`, from the dr
 its keep-alive step). Commands are pipelined: `send` registers the packet number with the ack it
 expects (an `InFlight`) *before* writing, and each decoded frame that answers a registered packet
 (with the expected ack command, or UnknownCommand) goes to `on_answer` with its registration;
-every other frame goes to `on_frame` (Init, StimulationError, strays). `overdue` hands back the
+every other frame goes to `on_frame` (Init, StimulationError, strays); an answer damaged on the
+line (its packet number and command still readable) to `on_damaged`. `overdue` hands back the
 registrations older than the answer timeout (vendor 2.3: MaxResponseTime 100 ms).
 
 Locks: read -> write -> state, never in another order; callbacks run outside the state lock. The
@@ -79,7 +80,8 @@ class Link:
         self.on_frame: FrameHandler | None = None
         self.on_answer: AnswerHandler | None = None
         self.port: serial.SerialBase | None = None
-        self.decoder = sm2.StreamDecoder()
+        self.on_damaged: Callable[[InFlight], bool] | None = None
+        self.decoder = sm2.StreamDecoder(on_reject=self._on_reject)
         self.dead: StimulatorLinkLost | None = None
         self.closed = False
         self.last_tx = 0.0
@@ -218,6 +220,22 @@ class Link:
             self.on_answer(flight, message)
         elif self.on_frame is not None:
             self.on_frame(frame, message)
+
+    def _on_reject(self, rejected: sm2.Rejected) -> None:
+        """A frame damaged on the line (bad CRC or length) whose unverified packet number and
+        command are those of the answer a command in flight waits for: `on_damaged` decides
+        (True: handled, the registration is dropped; False: it stays and may time out)."""
+        pkt, handler = rejected.packet_number, self.on_damaged
+        if rejected.reason not in ("bad_crc", "bad_length") or pkt is None or handler is None:
+            return
+        with self._state:
+            flight = self._waiting.get(pkt)
+            if flight is None or rejected.command != flight.expect:
+                return
+            del self._waiting[pkt]
+        if not handler(flight):
+            with self._state:
+                self._waiting.setdefault(pkt, flight)
 
     def _lost(self, exc: BaseException) -> None:
         with self._state:

@@ -171,8 +171,9 @@ class RehaStim2Emulator(EmulatorObservation, SerialEmulator):
     def _handle(self, frame: sm2.Frame) -> None:
         try:  # the firmware raises pulse widths 1-19 us to 20 (4.3)
             payload = sm2.as_device_reads(frame.command, frame.payload)
-            message: object | None = sm2.decode_message(sm2.Frame(frame.packet_number,
-                                                                  frame.command, payload))
+            message: object | None = sm2.decode_message(
+                sm2.Frame(frame.packet_number, frame.command, payload)
+            )
             problem = ""
         except sm2.ProtocolError as exc:
             message, problem = None, str(exc)

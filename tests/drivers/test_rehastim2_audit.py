@@ -156,3 +156,82 @@ def test_a_line_that_keeps_damaging_stops_is_a_fault(
     assert info.value.result == R.TRANSFER_ERROR
     monkeypatch.undo()
     drv.close()
+
+
+def _damage_answers(
+    emu: RehaStim2Emulator, monkeypatch: pytest.MonkeyPatch, ack: int, times: int
+) -> None:
+    """The device's answers `ack` reach the PC with a bad checksum `times` times."""
+    real = emu._emit
+    left = [times]
+
+    def emit(pkt: int, message: object) -> None:
+        if ack != message.COMMAND or left[0] == 0:  # type: ignore[attr-defined]
+            real(pkt, message)
+            return
+        left[0] -= 1
+        raw = bytearray(sm2.encode_message(pkt, message))  # type: ignore[arg-type]
+        raw[2] ^= 0x01
+        emu._tx += raw
+        emu._log("tx", pkt, ack, message, bytes(raw), "damaged on the line")
+
+    monkeypatch.setattr(emu, "_emit", emit)
+
+
+@pytest.mark.parametrize("times", [1, 3])
+def test_a_damaged_answer_to_an_update_sends_it_again(
+    emulator: RehaStim2Emulator,
+    clock: ManualClock,
+    monkeypatch: pytest.MonkeyPatch,
+    times: int,
+) -> None:
+    """5.3 "Response is not received by PC or has transfer error": the PC checks and, if
+    necessary, sends the command again. A StartChannelListMode is valid in both modes it can
+    have left the device in (Figure 4), so the driver sends the newest value again."""
+    drv = _driver(emulator, clock)
+    drv.configure([1], 25)
+    _damage_answers(emulator, monkeypatch, C.START_CHANNEL_LIST_MODE_ACK, times)
+    drv.update([ChannelStimulation(1, 200, 20)])
+    for _ in range(30):
+        clock.advance(0.01)
+        drv.service()
+        emulator.poll()
+    assert len(emulator.received(C.START_CHANNEL_LIST_MODE)) == times + 1
+    assert (
+        drv.faults == [] and drv.transfer_errors == times and drv.dropped_frames["bad_crc"] == times
+    )
+    assert drv.delivered() == [ChannelStimulation(1, 200, 20)]
+    drv.close()
+
+
+def test_a_damaged_answer_to_a_stop_and_to_the_keepalive_are_not_faults(
+    emulator: RehaStim2Emulator, clock: ManualClock, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    drv = _driver(emulator, clock)
+    drv.configure([1], 25)
+    drv.update([ChannelStimulation(1, 200, 20)])
+    _damage_answers(emulator, monkeypatch, C.GET_STIMULATION_MODE_ACK, 1)
+    for _ in range(60):  # 0.6 s: keep-alives go out every 0.25 s
+        clock.advance(0.01)
+        drv.service()
+        emulator.poll()
+    monkeypatch.undo()
+    _damage_answers(emulator, monkeypatch, C.STOP_CHANNEL_LIST_MODE_ACK, 1)
+    drv.stop()
+    assert len(emulator.received(C.STOP_CHANNEL_LIST_MODE)) == 2
+    assert drv.faults == [] and drv.transfer_errors == 2 and not emulator.stimulating
+    drv.close()
+
+
+def test_answers_damaged_beyond_the_budget_end_in_a_timeout(
+    emulator: RehaStim2Emulator, clock: ManualClock, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from drivers.rehastim2 import StimulatorTimeout
+
+    drv = _driver(emulator, clock)
+    drv.configure([1], 25)
+    _damage_answers(emulator, monkeypatch, C.STOP_CHANNEL_LIST_MODE_ACK, 100)
+    with pytest.raises(StimulatorTimeout):
+        drv.stop()
+    monkeypatch.undo()
+    drv.close()
