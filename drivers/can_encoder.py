@@ -39,17 +39,22 @@ import contextlib
 import logging
 import math
 import threading
-import time
-from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import can
 import canopen
-from canopen.emcy import EmcyError
 
 from drivers.base import AngleSample, AngleSensor, Clock, FaultCallback, MonotonicClock, SensorFault
-from drivers.can_encoder_setup import (
+from drivers.can_encoder_rx import (
+    EncoderStats,
+    Reception,
+    _FrameListener,
+    install_cia301_listener,
+)
+from drivers.can_encoder_setup import (  # noqa: F401  (SLCAN_* re-exported)
+    SLCAN_DEFAULTS,
+    SLCAN_POLLED_READ_TIMEOUT_S,
+    SLCAN_SDO_READ_TIMEOUT_S,
     TIMER_CHOICES,
     CanLinkError,
     EncoderConfigError,
@@ -59,26 +64,13 @@ from drivers.can_encoder_setup import (
     EncoderRestarted,
     TimerChoice,
     configure_node,
+    sdo_pump,
 )
 from protocols import cia406
 
 log = logging.getLogger(__name__)
 
-_TEMP_NOTIFIER_CYCLE = 0.005  # its stop() waits up to one cycle
 _NOTIFIER_CYCLE = 0.1
-# A USB-CAN adapter speaking SLCAN (CANable, CANUSB; python-can's interface "slcan", channel =
-# its serial port): the adapter needs a bit rate before "O" opens it (Lawicel CANUSB manual),
-# 500 kbit/s is the encoder's (its EDS lists 50-1000 kbit/s); a USB CDC adapter does not reset
-# when the port opens, so python-can's 2 s wait after opening is not needed.
-SLCAN_DEFAULTS: dict[str, object] = {"bitrate": 500_000, "sleep_after_open": 0.0}
-# Polled mode drains the bus each sample; python-can's slcan ends every drain with one read of
-# its serial timeout (default 1 ms): a sleep inside the loop's sample, where a SCHED_FIFO loop
-# can lose its CPU to another task of its priority until that one yields (measured: samples
-# 90-115 ms long on a machine with other real-time processes). So the drain does not wait
-# (timeout 0), and only while canopen waits for an SDO answer does the short-lived reader wait
-# 1 ms per read (else it would spin at the loop's priority).
-SLCAN_POLLED_READ_TIMEOUT_S = 0.0
-SLCAN_SDO_READ_TIMEOUT_S = 0.001
 __all__ = [
     "CanEncoder",
     "CanLinkError",
@@ -91,34 +83,7 @@ __all__ = [
 ]
 
 
-@dataclass
-class EncoderStats:
-    frames: int = 0  # every frame seen
-    samples: int = 0  # TPDOs turned into samples
-    malformed: int = 0  # our TPDO or heartbeat COB-ID with a bad length or content
-    error_frames: int = 0
-    remote_frames: int = 0
-    other: int = 0  # frames of other nodes or services (SDO answers included)
-    restarts: int = 0
-    emergencies: int = 0  # EMCY frames (including "error reset")
-
-    @property
-    def ignored(self) -> int:
-        return self.malformed + self.error_frames + self.remote_frames
-
-
-class _FrameListener(can.Listener):
-    """Sees every frame before canopen does; has no on_error, so a bus error ends the Notifier
-    thread with the exception kept in `notifier.exception` (checked by the driver)."""
-
-    def __init__(self, owner: CanEncoder) -> None:
-        self._owner = owner
-
-    def on_message_received(self, msg: can.Message) -> None:
-        self._owner._on_frame(msg)
-
-
-class CanEncoder(AngleSensor):
+class CanEncoder(Reception, AngleSensor):
     """A CiA 406 encoder node as an AngleSensor. See the module doc for modes and faults.
 
     bus: an open python-can bus to use (not shut down by close), else one is opened from
@@ -204,6 +169,8 @@ class CanEncoder(AngleSensor):
         self._network = canopen.Network(bus)
         self._network.NOTIFIER_CYCLE = _NOTIFIER_CYCLE
         self._network.listeners.insert(0, _FrameListener(self))
+        # canopen sees only CiA 301 frames: 11-bit, <= 8 bytes, SDO answers of 8 bytes
+        install_cia301_listener(self._network, sdo_ids=(0x580 + node_id,))
         try:
             self._node = self._network.add_node(node_id, str(eds or cia406.EDS_PATH))
         except Exception:
@@ -358,103 +325,11 @@ class CanEncoder(AngleSensor):
             self._layout = setup.layout
             self._tpdo_cob_id = setup.tpdo_cob_id
 
-    @contextlib.contextmanager
-    def _sdo_pump(self) -> Iterator[None]:
+    def _sdo_pump(self) -> contextlib.AbstractContextManager[None]:
         """In polled mode, deliver SDO answers while canopen's client blocks for them."""
         if self.threaded:
-            yield
-            return
-        port = getattr(self._bus, "serialPortOrig", None)  # slcan: its serial port
-        polled_timeout = getattr(port, "timeout", None)
-        if port is not None:
-            port.timeout = SLCAN_SDO_READ_TIMEOUT_S
-        notifier = can.Notifier(self._bus, self._network.listeners, _TEMP_NOTIFIER_CYCLE)
-        try:
-            yield
-        finally:
-            notifier.stop(1.0)
-            if port is not None:
-                port.timeout = polled_timeout
-            if notifier.exception is not None:
-                self._link_failed(notifier.exception)
-
-    # ----- reception (receive thread, or the caller's thread in poll) -----
-    def _on_frame(self, msg: can.Message) -> None:
-        try:
-            self._classify(msg)
-        except Exception as exc:  # a bug must reach the session, not die in the Notifier
-            log.exception("encoder frame handling failed")
-            self._report(EncoderInternalError(f"frame handling failed: {exc!r}"))
-
-    def _classify(self, msg: can.Message) -> None:
-        fault: SensorFault | None = None
-        with self._lock:
-            self.stats.frames += 1
-            if msg.is_error_frame:
-                self.stats.error_frames += 1
-            elif msg.is_remote_frame:
-                self.stats.remote_frames += 1
-            elif msg.arbitration_id == self._tpdo_cob_id:
-                self._on_tpdo(bytes(msg.data), msg.timestamp)
-            elif msg.arbitration_id == 0x700 + self.node_id:
-                self._on_error_control(bytes(msg.data))
-            elif msg.arbitration_id == 0x80 + self.node_id:
-                fault = self._on_emcy(bytes(msg.data), msg.timestamp)
-            else:
-                self.stats.other += 1
-        if fault is not None:  # reported outside the lock: on_fault may call back into us
-            self._report(fault)
-
-    def _received_at(self, bus_time: float) -> float:
-        """The frame's receive time on the driver's clock (see the module doc)."""
-        now = self.clock.now()
-        if not self.bus_timestamps or not bus_time > 0:
-            return now
-        waited = time.time() - bus_time
-        # A timestamp in the future (another time base, a wall clock stepped back) cannot say
-        # how long the frame waited: the time of processing then. One in the past is kept
-        # whatever its size: a wrong one makes samples look stale (trials stop), never fresh.
-        return now - waited if waited > 0.0 else now
-
-    def _on_tpdo(self, data: bytes, bus_time: float = 0.0) -> None:
-        conversion = self._conversion
-        if conversion is None:
-            self.stats.other += 1  # not configured yet: not ours to judge
-            return
-        try:
-            position = cia406.decode_position(data, self._layout)
-            angle = conversion.angle(position)
-        except cia406.Cia406Error:
-            self.stats.malformed += 1
-            return
-        self._latest = AngleSample(angle, self._received_at(bus_time))
-        self._latest_position = position
-        self.stats.samples += 1
-
-    def _on_error_control(self, data: bytes) -> None:
-        if len(data) != 1 or (data[0] & 0x7F) not in (0, 4, 5, 127):
-            self.stats.malformed += 1
-            return
-        # A boot-up during a re-configuration means another restart: recover again after it.
-        if data[0] == 0 and self._running:
-            self.stats.restarts += 1
-            self._restart_pending = True
-            self._wake.set()
-
-    def _on_emcy(self, data: bytes, timestamp: float) -> SensorFault | None:
-        if len(data) != 8:
-            self.stats.malformed += 1
-            return None
-        error = EmcyError(int.from_bytes(data[0:2], "little"), data[2], data[3:8], timestamp)
-        self.stats.emergencies += 1
-        if error.code == 0:  # "error reset / no error": the node cleared its errors
-            return None
-        return EncoderEmergency(
-            f"encoder node {self.node_id} emergency 0x{error.code:04X} ({error.get_desc()}), "
-            f"error register 0x{error.register:02X}",
-            code=error.code,
-            register=error.register,
-        )
+            return contextlib.nullcontext()
+        return sdo_pump(self._bus, self._network.listeners, self._link_failed)
 
     # ----- recovery and faults -----
     def _recover(self) -> None:

@@ -1,4 +1,5 @@
-"""Fault types of the CANopen encoder driver and its SDO start sequence (see drivers.can_encoder).
+"""Fault types of the CANopen encoder driver, its SDO start sequence and the SDO answer pump of
+polled mode (see drivers.can_encoder).
 
 `configure_node` runs on a canopen RemoteNode whose SDO answers are being delivered (by a Notifier
 thread): NMT pre-operational; 0x1000 must be a CiA 406 device; 0x6001 and 0x6002 give the
@@ -7,11 +8,15 @@ PDO support (event driven, 0x6004 as byte-aligned UNSIGNED32); the period goes t
 timer or 0x1800 sub 5 TPDO1 event timer ("auto": 0x6200 unless the node answers that it has no
 such object); NMT start; one SDO read of 0x6004. That last read is a barrier: the node handles
 frames in order, so its answer proves the start command was processed before this returns.
+An SDO answer canopen cannot parse (CiA 301: always 8 bytes) is an EncoderConfigError, never a
+bare struct.error.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import contextlib
+import struct
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Literal, TypeVar
 
@@ -27,6 +32,20 @@ T = TypeVar("T")
 TimerChoice = Literal["auto", "cyclic_timer", "event_timer"]
 TIMER_CHOICES = ("auto", "cyclic_timer", "event_timer")
 ABORT_OBJECT_DOES_NOT_EXIST = 0x06020000
+_TEMP_NOTIFIER_CYCLE = 0.005  # its stop() waits up to one cycle
+# A USB-CAN adapter speaking SLCAN (CANable, CANUSB; python-can's interface "slcan", channel =
+# its serial port): the adapter needs a bit rate before "O" opens it (Lawicel CANUSB manual),
+# 500 kbit/s is the encoder's (its EDS lists 50-1000 kbit/s); a USB CDC adapter does not reset
+# when the port opens, so python-can's 2 s wait after opening is not needed.
+SLCAN_DEFAULTS: dict[str, object] = {"bitrate": 500_000, "sleep_after_open": 0.0}
+# Polled mode drains the bus each sample; python-can's slcan ends every drain with one read of
+# its serial timeout (default 1 ms): a sleep inside the loop's sample, where a SCHED_FIFO loop
+# can lose its CPU to another task of its priority until that one yields (measured: samples
+# 90-115 ms long on a machine with other real-time processes). So the drain does not wait
+# (timeout 0), and only while canopen waits for an SDO answer does the short-lived reader wait
+# 1 ms per read (else it would spin at the loop's priority).
+SLCAN_POLLED_READ_TIMEOUT_S = 0.0
+SLCAN_SDO_READ_TIMEOUT_S = 0.001
 
 
 class EncoderNotResponding(SensorFault):
@@ -151,6 +170,29 @@ def _write_period(node: canopen.RemoteNode, ms: int, timer: TimerChoice) -> str:
     return "0x1800 sub 5"
 
 
+@contextlib.contextmanager
+def sdo_pump(
+    bus: can.BusABC,
+    listeners: list[can.Listener],
+    on_link_error: Callable[[BaseException], None],
+) -> Iterator[None]:
+    """Polled mode: a short-lived Notifier delivers SDO answers while canopen's client blocks
+    for them; an slcan port reads with a 1 ms timeout meanwhile (SLCAN_SDO_READ_TIMEOUT_S)."""
+    port = getattr(bus, "serialPortOrig", None)  # slcan: its serial port
+    polled_timeout = getattr(port, "timeout", None)
+    if port is not None:
+        port.timeout = SLCAN_SDO_READ_TIMEOUT_S
+    notifier = can.Notifier(bus, listeners, _TEMP_NOTIFIER_CYCLE)
+    try:
+        yield
+    finally:
+        notifier.stop(1.0)
+        if port is not None:
+            port.timeout = polled_timeout
+        if notifier.exception is not None:
+            on_link_error(notifier.exception)
+
+
 def _set_raw(variable: SdoVariable, value: int) -> None:
     variable.raw = value
 
@@ -163,3 +205,7 @@ def _sdo(node_id: int, action: Callable[[], T], what: str) -> T:
         raise EncoderNotResponding(f"node {node_id} did not answer SDO {what}: {exc}") from exc
     except SdoAbortedError as exc:
         raise EncoderConfigError(f"node {node_id} refused SDO {what}: {exc}") from exc
+    except (struct.error, ValueError, KeyError) as exc:  # an answer canopen cannot parse
+        raise EncoderConfigError(
+            f"node {node_id} sent a malformed SDO answer to {what}: {exc!r}"
+        ) from exc
