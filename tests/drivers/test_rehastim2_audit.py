@@ -6,6 +6,8 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from drivers.base import ChannelStimulation, ManualClock
 from drivers.mock.rehastim2 import RehaStim2Emulator
@@ -235,3 +237,37 @@ def test_answers_damaged_beyond_the_budget_end_in_a_timeout(
         drv.stop()
     monkeypatch.undo()
     drv.close()
+
+
+_garbage = st.lists(
+    st.sampled_from([0xF0, 0x81, 0x55, 0xA5, 0x5A, 0xD4, 0x00, 0x20, 0x21]) | st.integers(0, 255),
+    max_size=80,
+).map(lambda b: bytes(x for x in b if x != 0x0F))  # no stop byte: no frame of its own
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(_garbage, min_size=1, max_size=12))
+def test_line_garbage_between_answers_never_reaches_the_caller(chunks: list[bytes]) -> None:
+    """5.2 "Packet frame error ... the received bytes are rejected up to the second start
+    byte": noise on the device -> PC line, between and inside the gaps of real answers, is
+    dropped by the driver's reader; every answer after it is still found, no fault."""
+    from drivers.mock.rehastim2 import remove_emulator
+
+    clock = ManualClock(5.0)
+    emu = _emulator(clock, Latency.none())
+    try:
+        drv = _driver(emu, clock)
+        drv.configure([1, 2], 25)
+        for i, chunk in enumerate(chunks):
+            emu.inject_bytes(chunk)
+            drv.update([ChannelStimulation(1, 100 + i, 10), ChannelStimulation(2, 200, 20)])
+            for _ in range(5):
+                clock.advance(0.01)
+                drv.service()
+                emu.poll()
+        assert drv.faults == []
+        assert emu.output()[1].pulse_width_us == 100 + len(chunks) - 1
+        drv.close()
+        assert not emu.stimulating
+    finally:
+        remove_emulator(emu.name)
