@@ -26,10 +26,14 @@ Fault injection: `inject_channel_error(channel, state)` (electrode error, low cu
 `inject_stimulation_error()` (electrode error on the first active channel: the session's
 `stim-error`), `inject_reset()`, `inject_general_error(result)`, `disconnect()`/`reconnect()`,
 `drop_answers()`, `inject_bytes(raw)`. `pulses` records every pulse delivered (the newest
-RECORD_LIMIT); the host side of the wire and the record are `emulator_base.SerialEmulator`'s.
+RECORD_LIMIT, each with the Ml_Update it used), `overwritten_updates` every channel config an
+update, stop, init, timeout or reset replaced before a pulse used it (an update sent faster than
+the period); the host side of the wire and the record are `emulator_base.SerialEmulator`'s.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 from drivers.base import Clock
 from drivers.mock.emulator_base import (  # noqa: F401  (RecordEntry re-exported)
@@ -50,6 +54,18 @@ STOP_EXECUTION_S = 0.04
 LINE_SETTINGS = {"baudrate": 3_000_000, "bytesize": 8, "parity": "N", "stopbits": 2}
 UNINITIALISED, INITIALISED, RUNNING = "uninitialised", "initialised", "running"
 Pulse = DeliveredPulse  # one delivered pulse pattern: when, where, phase width, amplitude
+
+
+@dataclass(frozen=True)
+class OverwrittenConfig:
+    """A channel's Ml_Update parameters replaced (or stopped) before any pulse used them: an
+    update sent faster than the channel's period, whose values were never delivered."""
+
+    time: float  # when it was replaced
+    packet_number: int  # the Ml_Update that brought it
+    channel: int
+    config: sm4.ChannelConfig
+    replaced_by: str  # "update <pkt>" | "Ml_Stop" | "Ml_Init" | "keep-alive timeout" | "reset"
 
 
 class P24Emulator(SerialEmulator):
@@ -88,6 +104,8 @@ class P24Emulator(SerialEmulator):
         self.stop_all_on_error = True
         self._config: dict[int, sm4.ChannelConfig] = {}
         self._next_pulse: dict[int, float] = {}
+        self._unused: dict[int, int] = {}  # channel -> packet of its config not pulsed yet
+        self._config_pkt: int | None = None  # the Ml_Update whose configs are in force
         self.channel_state: dict[int, int] = dict.fromkeys(sm4.CHANNELS, sm4.ChannelState.OK)
         self._keepalive_from: float | None = None
         self.watchdog_expiries = 0
@@ -109,7 +127,7 @@ class P24Emulator(SerialEmulator):
                 self._deliver(self._keepalive_from + KEEPALIVE_TIMEOUT_S)
                 self._event("keep-alive timeout: no Ml_Get_Current_Data for 2 s, stopped")
                 self.watchdog_expiries += 1
-                self._leave_mid_level()
+                self._leave_mid_level("keep-alive timeout")
             self._deliver(t)
             for raw, pkt, cmd, message in self._due.pop_ready(t):
                 self._put(raw, pkt, cmd, message)
@@ -119,7 +137,9 @@ class P24Emulator(SerialEmulator):
             nxt, period = self._next_pulse[ch], cfg.period_ms / 1000
             point = cfg.points[0]
             while nxt <= until + 1e-12:
-                pulse = DeliveredPulse(nxt, ch, point.time_us, abs(point.current_mA))
+                pulse = DeliveredPulse(nxt, ch, point.time_us, abs(point.current_mA),
+                                       packet_number=self._config_pkt)  # fmt: skip
+                self._unused.pop(ch, None)
                 self._pulses.delivered.append(pulse)
                 nxt += period
             self._next_pulse[ch] = nxt
@@ -146,7 +166,7 @@ class P24Emulator(SerialEmulator):
         elif isinstance(message, sm4.GetVersionMain):
             answer = self.version
         elif isinstance(message, sm4.MlInit):
-            self._leave_mid_level()
+            self._leave_mid_level("Ml_Init")
             self.stop_all_on_error = message.stop_all_channels_on_error
             self.channel_state = dict.fromkeys(sm4.CHANNELS, sm4.ChannelState.OK)
             self.state, delay = INITIALISED, INIT_EXECUTION_S
@@ -158,12 +178,12 @@ class P24Emulator(SerialEmulator):
             self._leave_mid_level()
             answer, delay = sm4.MlStopAck(), STOP_EXECUTION_S
         elif isinstance(message, sm4.MlUpdate):
-            answer = sm4.MlUpdateAck(self._update(message))
+            answer = sm4.MlUpdateAck(self._update(message, pkt))
         else:  # MlGetCurrentData
             answer = self._current_data(message)  # type: ignore[arg-type]
         self._answer(pkt, answer, delay)
 
-    def _update(self, message: sm4.MlUpdate) -> int:
+    def _update(self, message: sm4.MlUpdate, pkt: int) -> int:
         if self.state == UNINITIALISED:
             return sm4.Result.NOT_INITIALIZED_ERROR
         latched = [s for s in self.channel_state.values() if s]
@@ -185,8 +205,18 @@ class P24Emulator(SerialEmulator):
                 self._next_pulse[ch] = max(self._now, last + cfg.period_ms / 1000)
         for ch in set(self._config) - set(new):
             self._next_pulse.pop(ch, None)
+        self._overwrite(f"update {pkt}")
         self._config = new
+        self._unused, self._config_pkt = dict.fromkeys(new, pkt), pkt
         return sm4.Result.SUCCESSFUL
+
+    def _overwrite(self, why: str) -> None:
+        """Record the configs no pulse used (call after _deliver up to now)."""
+        for ch, pkt in self._unused.items():
+            cfg = self._config.get(ch)
+            if cfg is not None:
+                self._pulses.overwritten.append(OverwrittenConfig(self._now, pkt, ch, cfg, why))
+        self._unused = {}
 
     def _current_data(self, request: sm4.MlGetCurrentData) -> sm4.MlGetCurrentDataAck:
         if self.state == UNINITIALISED:
@@ -199,8 +229,9 @@ class P24Emulator(SerialEmulator):
             return sm4.MlGetCurrentDataAck(0, 2, (any(running),) * 8, errors + (0,) * 4)
         return sm4.MlGetCurrentDataAck(0, sm4.DataSelection.CHANNELS, running, states)
 
-    def _leave_mid_level(self) -> None:
+    def _leave_mid_level(self, why: str = "Ml_Stop") -> None:
         self._deliver(self._now)
+        self._overwrite(why)
         self._config.clear()
         self._next_pulse.clear()
         self.state, self._keepalive_from = UNINITIALISED, None
@@ -256,7 +287,7 @@ class P24Emulator(SerialEmulator):
         with self._cond:
             self.poll()
             self._event("injected device reset")
-            self._leave_mid_level()
+            self._leave_mid_level("reset")
             self.channel_state = dict.fromkeys(sm4.CHANNELS, sm4.ChannelState.OK)
             self._due.clear()
             self._decoder.reset()
@@ -271,6 +302,13 @@ class P24Emulator(SerialEmulator):
         """Every pulse delivered, oldest first (the newest RECORD_LIMIT)."""
         with self._cond:
             return list(self._pulses.delivered)
+
+    @property
+    def overwritten_updates(self) -> list[OverwrittenConfig]:
+        """Channel configs replaced before any pulse used them (updates faster than the
+        period), oldest first."""
+        with self._cond:
+            return list(self._pulses.overwritten)
 
     @property
     def stimulating(self) -> bool:

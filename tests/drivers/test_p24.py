@@ -324,3 +324,41 @@ def test_update_unless_checks_the_stop_under_the_lock_that_writes_ml_stop(rig) -
     assert seen == [True] and len(emulator.received(UPDATE)) == before
     assert driver.update_unless([ChannelStimulation(1, 150, 30)], lambda: False) is True
     assert len(emulator.received(UPDATE)) == before + 1
+
+
+def _raw(emulator: P24Emulator, pkt: int, message: object) -> None:
+    emulator.host_write(sm4.encode_message(pkt, message))  # type: ignore[arg-type]
+
+
+def _ml_update(pw: int, current: int, period_ms: float = 40.0) -> sm4.MlUpdate:
+    return sm4.MlUpdate(((1, sm4.ChannelConfig(period_ms, sm4.biphasic(pw, current))),))
+
+
+def test_updates_replaced_before_any_pulse_used_them_are_recorded() -> None:
+    """smpt_ml_client.h: Ml_Update sets each channel's pattern, used from its next pulse; an
+    update replaced (or stopped) before that pulse was never delivered. The emulator records
+    it, as the RehaStim2 one does (ScienceMode2 1.3), so tests can see lost updates."""
+    clock = ManualClock()
+    name = f"p24-test-{next(_names)}"
+    emulator = create_emulator(name, clock)
+    try:
+        _raw(emulator, 1, sm4.MlInit())
+        clock.advance(0.1)
+        emulator.poll()
+        _raw(emulator, 2, _ml_update(200, 20))  # first pulse at once (delivered at the poll)
+        clock.advance(0.001)
+        emulator.poll()
+        _raw(emulator, 3, _ml_update(210, 21))  # within the period: pulsed at the next one
+        _raw(emulator, 4, _ml_update(220, 22))  # replaces 3 before any pulse used it
+        clock.advance(0.05)
+        emulator.poll()
+        _raw(emulator, 5, _ml_update(230, 23))
+        _raw(emulator, 6, sm4.MlStop())  # 5 never pulsed either
+        lost = [(o.packet_number, o.replaced_by) for o in emulator.overwritten_updates]
+        assert lost == [(3, "update 4"), (5, "Ml_Stop")]
+        assert [(p.pulse_width_us, p.packet_number) for p in emulator.pulses] == [
+            (200, 2),
+            (220, 4),
+        ]
+    finally:
+        remove_emulator(name)
