@@ -29,43 +29,20 @@ length, so the work per input byte is bounded.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
+from protocols import sciencemode_framing as framing
 from protocols.sciencemode2_messages import *  # noqa: F403  (the typed messages, re-exported)
 from protocols.sciencemode2_messages import __all__ as _message_names
 from protocols.sciencemode2_params import *  # noqa: F403  (limits and validation, re-exported)
 from protocols.sciencemode2_params import __all__ as _param_names
-from protocols.sciencemode_framing import (  # noqa: F401  (the shared framing, re-exported)
-    DROP_REASONS,
-    ESCAPE,
-    START,
-    STOP,
-    STUFFED,
-    XOR,
-    Rejected,
-    scan_body,
-    stuff,
-    unstuff,
-)
-from protocols.sciencemode_framing import INCOMPLETE as _INCOMPLETE
-from protocols.sciencemode_framing import StreamDecoder as _FramingDecoder
+from protocols.sciencemode_framing import *  # noqa: F403  (the shared framing, re-exported)
+from protocols.sciencemode_framing import __all__ as _framing_names
 
 MAX_PAYLOAD = 60  # "data (< 61 bytes)", counted before stuffing
 # pkt# and cmd plus the payload, each possibly stuffed to two bytes.
 MAX_STUFFED_BODY = 2 * (2 + MAX_PAYLOAD)
 
 
-def _crc_table() -> tuple[int, ...]:
-    table = []
-    for value in range(256):
-        crc = value
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x07) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-        table.append(crc)
-    return tuple(table)
-
-
-_CRC_TABLE = _crc_table()
+_CRC_TABLE = framing.crc_table(8, 0x07)
 
 
 def crc8(data: bytes) -> int:
@@ -84,8 +61,8 @@ def encode(packet_number: int, command: int, payload: bytes = b"") -> bytes:
     payload = bytes(payload)
     if len(payload) > MAX_PAYLOAD:
         raise ValueError(f"payload is {len(payload)} bytes, the protocol allows {MAX_PAYLOAD}")
-    body = stuff(bytes((packet_number, command)) + payload)
-    return bytes((START, ESCAPE, crc8(body) ^ XOR, ESCAPE, len(body) ^ XOR)) + body + bytes((STOP,))
+    body = framing.stuff(bytes((packet_number, command)) + payload)
+    return framing.assemble((crc8(body), len(body)), body)
 
 
 def encode_message(packet_number: int, message: Message) -> bytes:  # noqa: F405
@@ -93,64 +70,48 @@ def encode_message(packet_number: int, message: Message) -> bytes:  # noqa: F405
     return encode(packet_number, int(message.COMMAND), message.to_payload())
 
 
-@dataclass(frozen=True)
-class Frame:
-    """A decoded frame: packet number, command and the unstuffed payload."""
+class Frame(framing.Frame):
+    """A decoded ScienceMode2 frame: packet number, command and the unstuffed payload."""
 
-    packet_number: int
-    command: int
-    payload: bytes = b""
-
-    def encode(self) -> bytes:
-        return encode(self.packet_number, self.command, self.payload)
+    ENCODE = staticmethod(encode)
 
 
-class StreamDecoder(_FramingDecoder):
+class StreamDecoder(framing.StreamDecoder):
     """Turns arbitrary chunks of a byte stream into ScienceMode2 frames; never raises on bad
     input (the scan and counters: `protocols.sciencemode_framing.StreamDecoder`)."""
 
     @staticmethod
     def _parse(buf: bytearray, start: int) -> object:
-        """Frame and end index, a Rejected, or _INCOMPLETE for the candidate at buf[start]."""
-        header = buf[start : start + 5]
-        for offset in (1, 3):  # the escapes in front of checksum and length
-            if len(header) > offset and header[offset] != ESCAPE:
-                return Rejected("bad_header", bytes(buf[start : start + offset + 1]))
-        if len(header) < 5:
-            return _INCOMPLETE
-        checksum, length = header[2] ^ XOR, header[4] ^ XOR
-        i = scan_body(buf, start, start + 5, MAX_STUFFED_BODY)
+        """Frame and end index, a Rejected, or INCOMPLETE for the candidate at buf[start]."""
+        header = framing.read_header(buf, start, 2)  # checksum, length
+        if not isinstance(header, list):
+            return header  # Rejected or INCOMPLETE
+        checksum, length = header
+        i = framing.scan_body(buf, start, start + 5, MAX_STUFFED_BODY)
         if not isinstance(i, int):
-            return i  # Rejected or _INCOMPLETE
+            return i  # Rejected or INCOMPLETE
         body = bytes(buf[start + 5 : i])
         raw = bytes(buf[start : i + 1])
-        plain = unstuff(body)  # cannot fail: the loop above checked every escape
+        plain = framing.unstuff(body)  # cannot fail: the loop above checked every escape
         pkt = plain[0] if len(plain) > 0 else None
         cmd = plain[1] if len(plain) > 1 else None
         if length != len(body) or len(plain) < 2:
-            return Rejected("bad_length", raw, pkt, cmd)
+            return framing.Rejected("bad_length", raw, pkt, cmd)
         if crc8(body) != checksum:
-            return Rejected("bad_crc", raw, pkt, cmd)
+            return framing.Rejected("bad_crc", raw, pkt, cmd)
         if len(plain) - 2 > MAX_PAYLOAD:  # Table 5: command data < 61 bytes, even with a good CRC
-            return Rejected("too_long", raw, pkt, cmd)
+            return framing.Rejected("too_long", raw, pkt, cmd)
         return Frame(plain[0], plain[1], plain[2:]), i + 1
 
 
 __all__ = [
-    "DROP_REASONS",
-    "ESCAPE",
     "MAX_PAYLOAD",
-    "START",
-    "STOP",
-    "XOR",
     "Frame",
-    "Rejected",
     "StreamDecoder",
     "crc8",
     "encode",
     "encode_message",
-    "stuff",
-    "unstuff",
+    *_framing_names,
     *_message_names,
     *_param_names,
 ]

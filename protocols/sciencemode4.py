@@ -27,24 +27,11 @@ Size), so the work per input byte is bounded and the decoder never raises on bad
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
+from protocols import sciencemode_framing as framing
 from protocols.sciencemode4_messages import *  # noqa: F403  (typed messages, re-exported)
 from protocols.sciencemode4_messages import __all__ as _message_names
-from protocols.sciencemode_framing import (  # noqa: F401  (the shared framing, re-exported)
-    DROP_REASONS,
-    ESCAPE,
-    START,
-    STOP,
-    STUFFED,
-    XOR,
-    Rejected,
-    scan_body,
-    stuff,
-    unstuff,
-)
-from protocols.sciencemode_framing import INCOMPLETE as _INCOMPLETE
-from protocols.sciencemode_framing import StreamDecoder as _FramingDecoder
+from protocols.sciencemode_framing import *  # noqa: F403  (the shared framing, re-exported)
+from protocols.sciencemode_framing import __all__ as _framing_names
 
 HEADER = 9  # start byte + four escaped header bytes
 MIN_PACKET = 12  # Smpt_Length_Min_Packet_Size: header, two command bytes, stop
@@ -53,17 +40,7 @@ PACKET_MODULO = 64
 MAX_COMMAND = 1023
 
 
-def _crc_table() -> tuple[int, ...]:
-    table = []
-    for value in range(256):
-        crc = value << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
-        table.append(crc)
-    return tuple(table)
-
-
-_CRC_TABLE = _crc_table()
+_CRC_TABLE = framing.crc_table(16, 0x1021)
 
 
 def crc16(data: bytes) -> int:
@@ -86,16 +63,12 @@ def encode(packet_number: int, command: int, payload: bytes = b"") -> bytes:
         raise ValueError(f"packet_number must be an int in 0-63, got {packet_number!r}")
     if not isinstance(command, int) or not 0 <= command <= MAX_COMMAND:
         raise ValueError(f"command must be an int in 0-1023, got {command!r}")
-    body = stuff(command_word(packet_number, command) + bytes(payload))
+    body = framing.stuff(command_word(packet_number, command) + bytes(payload))
     length = HEADER + len(body) + 1
     if length > MAX_PACKET:
         raise ValueError(f"packet is {length} bytes, the protocol allows {MAX_PACKET}")
     crc = crc16(body)
-    header = bytes(
-        (START, ESCAPE, (length >> 8) ^ XOR, ESCAPE, (length & 0xFF) ^ XOR,
-         ESCAPE, (crc >> 8) ^ XOR, ESCAPE, (crc & 0xFF) ^ XOR)
-    )  # fmt: skip
-    return header + body + bytes((STOP,))
+    return framing.assemble((length >> 8, length & 0xFF, crc >> 8, crc & 0xFF), body)
 
 
 def encode_message(packet_number: int, message: Message) -> bytes:  # noqa: F405
@@ -103,46 +76,34 @@ def encode_message(packet_number: int, message: Message) -> bytes:  # noqa: F405
     return encode(packet_number, int(message.COMMAND), message.to_payload())
 
 
-@dataclass(frozen=True)
-class Frame:
+class Frame(framing.Frame):
     """A decoded packet: packet number (0-63), command (0-1023), unstuffed payload."""
 
-    packet_number: int
-    command: int
-    payload: bytes = b""
-
-    def encode(self) -> bytes:
-        return encode(self.packet_number, self.command, self.payload)
+    ENCODE = staticmethod(encode)
 
 
 def _parse(buf: bytearray, start: int) -> object:
-    """(Frame, end index), a Rejected, or _INCOMPLETE for the candidate at buf[start]."""
-    n = len(buf)
-    for offset in (1, 3, 5, 7):  # the escapes in front of the length and CRC bytes
-        if start + offset >= n:
-            return _INCOMPLETE
-        if buf[start + offset] != ESCAPE:
-            return Rejected("bad_header", bytes(buf[start : start + offset + 1]))
-    if start + HEADER > n:
-        return _INCOMPLETE
-    length = ((buf[start + 2] ^ XOR) << 8) | (buf[start + 4] ^ XOR)
-    checksum = ((buf[start + 6] ^ XOR) << 8) | (buf[start + 8] ^ XOR)
-    i = scan_body(buf, start, start + HEADER, MAX_PACKET - 1 - HEADER)  # stop byte within
+    """(Frame, end index), a Rejected, or INCOMPLETE for the candidate at buf[start]."""
+    header = framing.read_header(buf, start, 4)  # length hi, lo, crc hi, lo
+    if not isinstance(header, list):
+        return header  # Rejected or INCOMPLETE
+    length, checksum = header[0] << 8 | header[1], header[2] << 8 | header[3]
+    i = framing.scan_body(buf, start, start + HEADER, MAX_PACKET - 1 - HEADER)  # stop byte within
     if not isinstance(i, int):
-        return i  # Rejected or _INCOMPLETE
+        return i  # Rejected or INCOMPLETE
     body = bytes(buf[start + HEADER : i])
     raw = bytes(buf[start : i + 1])
-    plain = unstuff(body)  # cannot fail: every escape was checked above
+    plain = framing.unstuff(body)  # cannot fail: every escape was checked above
     pkt = plain[0] >> 2 if plain else None
     cmd = ((plain[0] & 0x03) << 8) | plain[1] if len(plain) > 1 else None
     if length != len(raw) or len(plain) < 2:
-        return Rejected("bad_length", raw, pkt, cmd)
+        return framing.Rejected("bad_length", raw, pkt, cmd)
     if crc16(body) != checksum:
-        return Rejected("bad_crc", raw, pkt, cmd)
+        return framing.Rejected("bad_crc", raw, pkt, cmd)
     return Frame(pkt, cmd, plain[2:]), i + 1  # type: ignore[arg-type]
 
 
-class StreamDecoder(_FramingDecoder):
+class StreamDecoder(framing.StreamDecoder):
     """Arbitrary chunks of a byte stream in, ScienceMode4 packets out; never raises on bad
     input (the scan and counters: `protocols.sciencemode_framing.StreamDecoder`)."""
 
@@ -150,17 +111,14 @@ class StreamDecoder(_FramingDecoder):
 
 
 __all__ = [
-    "DROP_REASONS",
     "MAX_PACKET",
     "PACKET_MODULO",
     "Frame",
-    "Rejected",
     "StreamDecoder",
     "command_word",
     "crc16",
     "encode",
     "encode_message",
-    "stuff",
-    "unstuff",
+    *_framing_names,
     *_message_names,
 ]

@@ -24,6 +24,63 @@ ESCAPED = frozenset(b ^ XOR for b in STUFFED)
 # Reasons a candidate frame is dropped (keys of StreamDecoder.dropped).
 DROP_REASONS = ("bad_header", "bad_escape", "truncated", "too_long", "bad_length", "bad_crc")
 INCOMPLETE = object()  # _parse: the candidate may still become a frame; wait for more bytes
+# What each protocol module re-exports (`from protocols.sciencemode_framing import *`); the
+# Frame base and StreamDecoder are subclassed there under the same names instead.
+__all__ = [
+    "DROP_REASONS",
+    "ESCAPE",
+    "ESCAPED",
+    "START",
+    "STOP",
+    "STUFFED",
+    "XOR",
+    "Rejected",
+    "assemble",
+    "crc_table",
+    "read_header",
+    "scan_body",
+    "stuff",
+    "unstuff",
+]
+
+
+def crc_table(width: int, poly: int) -> tuple[int, ...]:
+    """The byte lookup table of an MSB-first (not reflected) CRC of `width` bits: ScienceMode2
+    uses CRC-8 poly 0x07, ScienceMode4 CRC-16 poly 0x1021."""
+    top, mask = 1 << (width - 1), (1 << width) - 1
+    table = []
+    for value in range(256):
+        crc = value << (width - 8)
+        for _ in range(8):
+            crc = ((crc << 1) ^ poly) & mask if crc & top else (crc << 1) & mask
+        table.append(crc)
+    return tuple(table)
+
+
+def assemble(header: tuple[int, ...], body: bytes) -> bytes:
+    """A frame: F0, each header byte always escaped (`81, b^55`, whatever its value), the
+    stuffed body, 0F."""
+    out = bytearray((START,))
+    for value in header:
+        out += bytes((ESCAPE, value ^ XOR))
+    return bytes(out + body + bytes((STOP,)))
+
+
+def read_header(buf: bytearray, start: int, count: int) -> object:
+    """The `count` always-escaped header bytes after the F0 at buf[start], unescaped (a list),
+    a Rejected("bad_header") at the first missing escape, or INCOMPLETE. Position-aware: the
+    byte after each escape is a value, even when it is F0 or 0F."""
+    values = []
+    for k in range(count):
+        i = start + 1 + 2 * k
+        if i >= len(buf):
+            return INCOMPLETE
+        if buf[i] != ESCAPE:
+            return Rejected("bad_header", bytes(buf[start : i + 1]))
+        if i + 1 >= len(buf):
+            return INCOMPLETE
+        values.append(buf[i + 1] ^ XOR)
+    return values
 
 
 def stuff(data: bytes) -> bytes:
@@ -83,6 +140,20 @@ def scan_body(buf: bytearray, start: int, body_start: int, max_body: int) -> obj
             i += 1
         if i - body_start > max_body:
             return Rejected("too_long", bytes(buf[start:i]))
+
+
+@dataclass(frozen=True)
+class Frame:
+    """A decoded frame: packet number, command and the unstuffed payload. Each protocol's
+    Frame subclasses it and sets ENCODE (its `encode(packet_number, command, payload)`)."""
+
+    ENCODE: ClassVar[Callable[[int, int, bytes], bytes]]
+    packet_number: int
+    command: int
+    payload: bytes = b""
+
+    def encode(self) -> bytes:
+        return type(self).ENCODE(self.packet_number, self.command, self.payload)
 
 
 @dataclass(frozen=True)
