@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from drivers.base import ChannelStimulation, ManualClock
 from drivers.mock.rehastim2 import RehaStim2Emulator
 from drivers.mock.rehastim2_output import Latency
-from drivers.rehastim2 import StimulatorNack
+from drivers.rehastim2 import RehaStim2, StimulatorNack
 from protocols import sciencemode2 as sm2
 from tests.drivers.test_rehastim2_vendor import _driver, _emulator, _handshake, _send
 
@@ -81,6 +81,14 @@ def test_one_shot_channel_list_is_processed_once_per_start_or_update(
     assert emulator.mode == M.STARTED and not emulator.pulsing
 
 
+def _stimulating(emu: RehaStim2Emulator, clock: ManualClock) -> RehaStim2:
+    """A connected driver, configured for channel 1 at 25 Hz, its first update sent."""
+    drv = _driver(emu, clock)
+    drv.configure([1], 25)
+    drv.update([ChannelStimulation(1, 200, 20)])
+    return drv
+
+
 def _corrupt_first(monkeypatch: pytest.MonkeyPatch, command: int, times: int) -> None:
     real = sm2.encode_message
     left = [times]
@@ -118,9 +126,7 @@ def test_a_stop_damaged_on_the_line_is_sent_again(
 ) -> None:
     """StopChannelListModeAck lists only 0 and -1: a -1 stop did not stop (5.2), so stop()
     sends it again (5.3) and returns once the device has stopped."""
-    drv = _driver(emulator, clock)
-    drv.configure([1], 25)
-    drv.update([ChannelStimulation(1, 200, 20)])
+    drv = _stimulating(emulator, clock)
     _corrupt_first(monkeypatch, C.STOP_CHANNEL_LIST_MODE, 2)
     drv.stop()
     assert not emulator.stimulating and drv.faults == []
@@ -135,9 +141,7 @@ def test_a_stop_damaged_on_the_line_is_sent_again(
 def test_an_emergency_stop_damaged_on_the_line_goes_again_with_the_keepalive(
     emulator: RehaStim2Emulator, clock: ManualClock, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    drv = _driver(emulator, clock)
-    drv.configure([1], 25)
-    drv.update([ChannelStimulation(1, 200, 20)])
+    drv = _stimulating(emulator, clock)
     _corrupt_first(monkeypatch, C.STOP_CHANNEL_LIST_MODE, 1)
     drv.emergency_stop()
     assert emulator.stimulating  # the damaged stop was not executed
@@ -209,9 +213,7 @@ def test_a_damaged_answer_to_an_update_sends_it_again(
 def test_a_damaged_answer_to_a_stop_and_to_the_keepalive_are_not_faults(
     emulator: RehaStim2Emulator, clock: ManualClock, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    drv = _driver(emulator, clock)
-    drv.configure([1], 25)
-    drv.update([ChannelStimulation(1, 200, 20)])
+    drv = _stimulating(emulator, clock)
     _damage_answers(emulator, monkeypatch, C.GET_STIMULATION_MODE_ACK, 1)
     for _ in range(60):  # 0.6 s: keep-alives go out every 0.25 s
         clock.advance(0.01)
