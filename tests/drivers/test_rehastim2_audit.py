@@ -151,19 +151,6 @@ def test_an_emergency_stop_damaged_on_the_line_goes_again_with_the_keepalive(
     drv.close()
 
 
-def test_a_line_that_keeps_damaging_stops_is_a_fault(
-    emulator: RehaStim2Emulator, clock: ManualClock, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    drv = _driver(emulator, clock)
-    drv.configure([1], 25)
-    _corrupt_first(monkeypatch, C.STOP_CHANNEL_LIST_MODE, 100)
-    with pytest.raises(StimulatorNack) as info:
-        drv.stop()
-    assert info.value.result == R.TRANSFER_ERROR
-    monkeypatch.undo()
-    drv.close()
-
-
 def _damage_answers(
     emu: RehaStim2Emulator, monkeypatch: pytest.MonkeyPatch, ack: int, times: int
 ) -> None:
@@ -227,16 +214,28 @@ def test_a_damaged_answer_to_a_stop_and_to_the_keepalive_are_not_faults(
     drv.close()
 
 
-def test_answers_damaged_beyond_the_budget_end_in_a_timeout(
-    emulator: RehaStim2Emulator, clock: ManualClock, monkeypatch: pytest.MonkeyPatch
+@pytest.mark.parametrize("direction", ["to the device", "to the PC"])
+def test_stops_damaged_beyond_the_budget_are_a_fault(
+    emulator: RehaStim2Emulator,
+    clock: ManualClock,
+    monkeypatch: pytest.MonkeyPatch,
+    direction: str,
 ) -> None:
+    """After MAX_TRANSFER_RETRIES in a row the line is not trusted: a -1 answer is a
+    StimulatorNack, a damaged answer ends in a StimulatorTimeout (both reach the caller)."""
     from drivers.rehastim2 import StimulatorTimeout
 
     drv = _driver(emulator, clock)
     drv.configure([1], 25)
-    _damage_answers(emulator, monkeypatch, C.STOP_CHANNEL_LIST_MODE_ACK, 100)
-    with pytest.raises(StimulatorTimeout):
+    if direction == "to the device":
+        _corrupt_first(monkeypatch, C.STOP_CHANNEL_LIST_MODE, 100)
+    else:
+        _damage_answers(emulator, monkeypatch, C.STOP_CHANNEL_LIST_MODE_ACK, 100)
+    with pytest.raises((StimulatorNack, StimulatorTimeout)) as info:
         drv.stop()
+    expected = StimulatorNack if direction == "to the device" else StimulatorTimeout
+    assert type(info.value) is expected
+    assert getattr(info.value, "result", R.TRANSFER_ERROR) == R.TRANSFER_ERROR
     monkeypatch.undo()
     drv.close()
 
