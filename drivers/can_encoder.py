@@ -17,19 +17,16 @@ Two receive modes (`threaded`):
   from run to run. SDO exchanges (start, recovery) still need someone to deliver the answers
   while canopen's SDO client blocks; for their duration a short-lived Notifier is run.
 
-Samples are stamped with the time the frame was received, on the driver's Clock: with
-`bus_timestamps` (the default on a real clock) the frame's own receive timestamp (python-can's
-`Message.timestamp`, wall-clock based: kernel time on socketcan, reader thread on slcan, send time
-on the virtual bus) is carried over to the driver's clock, so a frame that waited in the queue
-until the next poll keeps its true age; without it (simulated clocks, interfaces that give no
-timestamp) the time of processing. Malformed frames are counted in `stats` and ignored, never
-turned into a sample. Faults are SensorFault subclasses, passed to `on_fault` and raised once,
-oldest first, on the caller's next call of start/latest/poll/is_stale/check; a lost link is
-raised on every call.
-A node restart (boot-up while running) is re-configured and re-started, then reported as
-`EncoderRestarted` (recovered or not): samples were missed and the session must decide. An EMCY
-with a non-zero error code is reported as `EncoderEmergency` (its readings may be invalid).
-In polled mode `latest()` polls first, so a runner that only knows AngleSensor works unchanged.
+Samples carry the frame's receive time on the driver's Clock: with `bus_timestamps` (default on
+a real clock) python-can's wall-clock `Message.timestamp` carried over, so a frame that waited
+for the next poll keeps its true age; otherwise the time of processing. Frame handling and the
+filter in front of canopen: drivers.can_encoder_rx (malformed frames are counted, never a
+sample). Faults are SensorFault subclasses, passed to `on_fault` and raised once, oldest first,
+on the caller's next start/latest/poll/is_stale/check; a lost link on every call. A node that
+restarts (boot-up) or leaves OPERATIONAL (heartbeat) while running is re-configured and
+re-started, then reported as `EncoderRestarted` (recovered or not): samples were missed and the
+session must decide. An EMCY with a non-zero code is an `EncoderEmergency`. In polled mode
+`latest()` polls first, so a runner that only knows AngleSensor works unchanged.
 """
 
 from __future__ import annotations
@@ -45,12 +42,7 @@ import can
 import canopen
 
 from drivers.base import AngleSample, AngleSensor, Clock, FaultCallback, MonotonicClock, SensorFault
-from drivers.can_encoder_rx import (
-    EncoderStats,
-    Reception,
-    _FrameListener,
-    install_cia301_listener,
-)
+from drivers.can_encoder_rx import EncoderStats, Reception, _FrameListener, install_cia301_listener
 from drivers.can_encoder_setup import (  # noqa: F401  (SLCAN_* re-exported)
     SLCAN_DEFAULTS,
     SLCAN_POLLED_READ_TIMEOUT_S,
@@ -147,6 +139,8 @@ class CanEncoder(Reception, AngleSensor):
         self._period_ms: int | None = None
         self._running = False
         self._restart_pending = False
+        self._configuring = False  # our own NMT pre-operational is not a state change
+        self._recovery_cause = "restarted"
         self._closed = False
         self._wake = threading.Event()
         self._supervisor: threading.Thread | None = None
@@ -308,6 +302,7 @@ class CanEncoder(Reception, AngleSensor):
     def _configure(self) -> None:
         assert self._period_ms is not None
         with self._op_lock, self._sdo_pump():
+            self._configuring = True
             try:
                 setup = configure_node(
                     self._node,
@@ -319,6 +314,8 @@ class CanEncoder(Reception, AngleSensor):
             except CanLinkError as exc:
                 self._link_failed(exc)
                 raise
+            finally:
+                self._configuring = False
         self.timer_object = setup.timer_object
         with self._lock:
             self._conversion = setup.conversion
@@ -334,12 +331,13 @@ class CanEncoder(Reception, AngleSensor):
     # ----- recovery and faults -----
     def _recover(self) -> None:
         self._restart_pending = False
+        cause = self._recovery_cause
         try:
             self._configure()
         except SensorFault as exc:
             self._report(
                 EncoderRestarted(
-                    f"encoder node {self.node_id} restarted; re-configuration failed: {exc}",
+                    f"encoder node {self.node_id} {cause}; re-configuration failed: {exc}",
                     recovered=False,
                 )
             )
@@ -348,7 +346,7 @@ class CanEncoder(Reception, AngleSensor):
             return
         self._report(
             EncoderRestarted(
-                f"encoder node {self.node_id} restarted; re-configured ({self.timer_object} = "
+                f"encoder node {self.node_id} {cause}; re-configured ({self.timer_object} = "
                 f"{self._period_ms} ms) and started again",
                 recovered=True,
             )

@@ -46,6 +46,7 @@ class EncoderStats:
     restarts: int = 0
     emergencies: int = 0  # EMCY frames (including "error reset")
     heartbeats: int = 0  # well-formed heartbeat and boot-up frames of our node
+    left_operational: int = 0  # heartbeats saying STOPPED / PRE-OPERATIONAL while running
 
     @property
     def ignored(self) -> int:
@@ -128,6 +129,8 @@ class Reception:
     _latest_position: int | None
     _running: bool
     _restart_pending: bool
+    _configuring: bool
+    _recovery_cause: str
     _wake: Any
     _report: Callable[[SensorFault], None]
 
@@ -198,6 +201,15 @@ class Reception:
         # A boot-up during a re-configuration means another restart: recover again after it.
         if data[0] == 0 and self._running:
             self.stats.restarts += 1
+            self._recovery_cause = "restarted"
+            self._restart_pending = True
+            self._wake.set()
+        elif data[0] & 0x7F in (4, 127) and self._running and not self._configuring:
+            # CiA 301 heartbeat: the node left OPERATIONAL (someone's NMT stop or
+            # pre-operational, a local fault): no TPDO will come; configure and start it again
+            self.stats.left_operational += 1
+            name = "STOPPED" if data[0] & 0x7F == 4 else "PRE-OPERATIONAL"
+            self._recovery_cause = f"left OPERATIONAL (heartbeat: {name})"
             self._restart_pending = True
             self._wake.set()
 

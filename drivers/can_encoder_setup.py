@@ -57,7 +57,8 @@ class EncoderConfigError(SensorFault):
 
 
 class EncoderRestarted(SensorFault):
-    """The node sent a boot-up message while running (power cycle, reset, brown-out)."""
+    """The node sent a boot-up message while running (power cycle, reset, brown-out), or its
+    heartbeat says it left OPERATIONAL; the driver re-configured and re-started it."""
 
     def __init__(self, message: str, recovered: bool) -> None:
         super().__init__(message)

@@ -164,3 +164,50 @@ def test_the_emulator_ignores_extended_and_short_sdo_requests(rig) -> None:
         assert struct.unpack_from("<I", answers[0], 4)[0] == emulator.units_per_rev
     finally:
         probe.shutdown()
+
+
+@pytest.mark.parametrize(("command", "state"), [(0x02, "STOPPED"), (0x80, "PRE-OPERATIONAL")])
+def test_a_heartbeat_saying_the_node_left_operational_restarts_it(command: int, state: str) -> None:
+    """CiA 301 heartbeat (0x700 + node, one byte: 4 stopped, 5 operational, 127 pre-
+    operational): a node another NMT master stopped sends no TPDO. The driver sees it in the
+    heartbeat, configures and starts the node again and says so (recovered)."""
+    from drivers.can_encoder import EncoderRestarted
+
+    channel = unique_channel("left-operational")
+    clock = ManualClock()
+    emulator = EncoderEmulator(channel, NODE, clock=clock)
+    emulator._node.set_data(cia406.OD_PRODUCER_HEARTBEAT, 0, (50).to_bytes(2, "little"))
+    encoder = CanEncoder(NODE, interface="virtual", channel=channel, clock=clock, threaded=False)
+    other_master = can.Bus(interface="virtual", channel=channel)
+    try:
+        encoder.start(0.01)
+        for _ in range(10):
+            clock.advance(0.01)
+            emulator.poll()
+            encoder.poll()
+        assert encoder.stats.left_operational == 0  # our own pre-operational did not count
+        other_master.send(can.Message(arbitration_id=0, data=bytes((command, NODE)),
+                                      is_extended_id=False))  # fmt: skip
+        assert _until(lambda: emulator.state == state)
+        with pytest.raises(EncoderRestarted, match=f"heartbeat: {state}") as caught:
+            for _ in range(20):
+                clock.advance(0.01)
+                emulator.poll()
+                encoder.poll()
+        assert caught.value.recovered and emulator.state == "OPERATIONAL"
+        assert encoder.stats.left_operational == 1
+    finally:
+        other_master.shutdown()
+        encoder.close()
+        emulator.close()
+
+
+def _until(condition: object, timeout: float = 2.0) -> bool:
+    import time
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():  # type: ignore[operator]
+            return True
+        time.sleep(0.002)
+    return False
