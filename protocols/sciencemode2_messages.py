@@ -25,7 +25,6 @@ from typing import ClassVar, Protocol
 from protocols.sciencemode2_params import (
     CHANNELS,
     GROUP_TIME_CODE_MIN,
-    PULSE_WIDTH_MIN_US,
     Command,
     MalformedPayload,
     ParameterError,
@@ -399,24 +398,6 @@ class _FrameLike(Protocol):
     def payload(self) -> bytes: ...
 
 
-def as_device_reads(command: int, payload: bytes) -> bytes:
-    """The payload as the RehaStim2 firmware takes it (vendor 4.3, StartChannelListMode and
-    SinglePulse: "in current version [20, 500] us, if (pw < 20) then pw = 20"): pulse widths
-    1-19 raised to 20. The PC side never sends them (check_pulse_width refuses them, so the
-    delivered width is the one asked for); an emulator of the device must accept them."""
-    if command == Command.SINGLE_PULSE and len(payload) == 4:
-        offsets: range = range(1, 2)
-    elif command == Command.START_CHANNEL_LIST_MODE and len(payload) % 4 == 0:
-        offsets = range(1, len(payload), 4)
-    else:
-        return payload
-    out = bytearray(payload)
-    for i in offsets:
-        if 0 < (out[i] << 8 | out[i + 1]) < PULSE_WIDTH_MIN_US:
-            out[i : i + 2] = PULSE_WIDTH_MIN_US.to_bytes(2, "big")
-    return bytes(out)
-
-
 def decode_message(frame: _FrameLike) -> object:
     """The typed message of a frame; MalformedPayload if its payload does not fit."""
     cls = MESSAGE_TYPES.get(frame.command)
@@ -449,6 +430,5 @@ __all__ = [
     "StopChannelListModeAck",
     "UnknownCommand",
     "Watchdog",
-    "as_device_reads",
     "decode_message",
 ]

@@ -203,6 +203,24 @@ def frequency_for_main_time_code(code: int) -> float:
     return 1000.0 / main_time_ms(code)
 
 
+def as_device_reads(command: int, payload: bytes) -> bytes:
+    """The payload as the RehaStim2 firmware takes it (vendor 4.3, StartChannelListMode and
+    SinglePulse: "in current version [20, 500] us, if (pw < 20) then pw = 20"): pulse widths
+    1-19 raised to 20. The PC side never sends them (check_pulse_width refuses them, so the
+    delivered width is the one asked for); an emulator of the device must accept them."""
+    if command == Command.SINGLE_PULSE and len(payload) == 4:
+        offsets: range = range(1, 2)
+    elif command == Command.START_CHANNEL_LIST_MODE and len(payload) % 4 == 0:
+        offsets = range(1, len(payload), 4)
+    else:
+        return payload
+    out = bytearray(payload)
+    for i in offsets:
+        if 0 < (out[i] << 8 | out[i + 1]) < PULSE_WIDTH_MIN_US:
+            out[i : i + 2] = PULSE_WIDTH_MIN_US.to_bytes(2, "big")
+    return bytes(out)
+
+
 def result_meaning(result: int) -> str:
     try:
         return Result(result).name.lower().replace("_", " ")
@@ -239,6 +257,7 @@ __all__ = [
     "Result",
     "StimulationMode",
     "UnsupportedCommand",
+    "as_device_reads",
     "check_channels",
     "check_current",
     "check_frequency",
