@@ -3,6 +3,7 @@
 Project choices where hardware.md leaves room (tested):
 - Pulse width: 0 or 20-500 us. 1-19 us is REJECTED, not sent: the firmware would silently
   raise it to 20 us, so the delivered value would differ from the one requested and recorded.
+  The device side (an emulator) reads such payloads as the firmware does: `as_device_reads`.
 - Current: 0-130 mA in 1 mA steps (the protocol text). The vendor README's 0-126 mA in 2 mA
   steps is a property of the output stage that the session's per-patient limits must respect.
 - Main time: code 0-2048, t1 = code * 0.5 + 1 ms; code 0 is one-shot, any other code must give
