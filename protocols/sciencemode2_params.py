@@ -3,6 +3,7 @@
 Project choices where hardware.md leaves room (tested):
 - Pulse width: 0 or 20-500 us. 1-19 us is REJECTED, not sent: the firmware would silently
   raise it to 20 us, so the delivered value would differ from the one requested and recorded.
+  The device side (an emulator) reads such payloads as the firmware does: `as_device_reads`.
 - Current: 0-130 mA in 1 mA steps (the protocol text). The vendor README's 0-126 mA in 2 mA
   steps is a property of the output stage that the session's per-patient limits must respect.
 - Main time: code 0-2048, t1 = code * 0.5 + 1 ms; code 0 is one-shot, any other code must give
@@ -203,6 +204,24 @@ def frequency_for_main_time_code(code: int) -> float:
     return 1000.0 / main_time_ms(code)
 
 
+def as_device_reads(command: int, payload: bytes) -> bytes:
+    """The payload as the RehaStim2 firmware takes it (vendor 4.3, StartChannelListMode and
+    SinglePulse: "in current version [20, 500] us, if (pw < 20) then pw = 20"): pulse widths
+    1-19 raised to 20. The PC side never sends them (check_pulse_width refuses them, so the
+    delivered width is the one asked for); an emulator of the device must accept them."""
+    if command == Command.SINGLE_PULSE and len(payload) == 4:
+        offsets: range = range(1, 2)
+    elif command == Command.START_CHANNEL_LIST_MODE and len(payload) % 4 == 0:
+        offsets = range(1, len(payload), 4)
+    else:
+        return payload
+    out = bytearray(payload)
+    for i in offsets:
+        if 0 < (out[i] << 8 | out[i + 1]) < PULSE_WIDTH_MIN_US:
+            out[i : i + 2] = PULSE_WIDTH_MIN_US.to_bytes(2, "big")
+    return bytes(out)
+
+
 def result_meaning(result: int) -> str:
     try:
         return Result(result).name.lower().replace("_", " ")
@@ -239,6 +258,7 @@ __all__ = [
     "Result",
     "StimulationMode",
     "UnsupportedCommand",
+    "as_device_reads",
     "check_channels",
     "check_current",
     "check_frequency",
