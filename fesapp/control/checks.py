@@ -101,6 +101,46 @@ class CheckPolicy:
         return 2 * wait if abs(k_after - k_before) <= tolerance else self.after
 
 
+@dataclass(frozen=True)
+class Schedule:
+    """Where the check trials stand after a trial: the trial of the last detected change, of
+    the last check, the current wait after a check, and the k shown before that check."""
+
+    last_change: int = 1
+    last_check: int | None = None
+    wait: int = 0
+    k_before: float | None = None
+
+
+def plan(
+    policy: CheckPolicy,
+    schedule: Schedule,
+    state: ClinicalState,
+    step: ClinicalStep,
+    k: int,
+    was_check: bool,
+    u_last: np.ndarray,
+    y_last: np.ndarray,
+    nominal: np.ndarray,
+) -> tuple[float, Schedule]:
+    """After trial k: the share of the learned input trial k+1 applies (1.0: an ordinary
+    trial; below 1: a check trial) and the schedule after it (the caller commits it)."""
+    report = step.report
+    last_change = k if step.change else schedule.last_change
+    wait = schedule.wait
+    if was_check:
+        wait = policy.next_wait(wait, schedule.k_before, report.k, report.se)
+    if step.change and not was_check:
+        wait = policy.after
+    due = policy.due(
+        k, report.measured_trial, last_change, schedule.last_check, wait, bool(report.uncertain)
+    )
+    if not due:
+        return 1.0, replace(schedule, last_change=last_change, wait=wait)
+    assistance = policy.assistance(predicted_se(state, step, u_last, y_last, nominal))
+    return assistance, Schedule(last_change, k + 1, wait, report.k)
+
+
 # The noise level a check trial is sized for when the segment has none yet (about 1 degree).
 SIGMA_UNKNOWN = 0.02
 

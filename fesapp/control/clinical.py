@@ -312,11 +312,6 @@ class ClinicalState:
             return Selection(k, q_f, q_f, switched=True, last_switch=k)
         return Selection(k, q_f, q, switched=False, last_switch=previous.last_switch)
 
-    def k_se_of_check(self, step: ClinicalStep, u_last, y_last, nominal) -> float:
-        from fesapp.control.checks import predicted_se
-
-        return predicted_se(self, step, u_last, y_last, nominal)
-
     def commit(self, step: ClinicalStep) -> None:
         self.memory = step.memory
         self.estimate = step.estimate

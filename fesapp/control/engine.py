@@ -205,9 +205,11 @@ class EmmilcEngine:
         self._prepared: _Prepared | None = None
         self._checks = config.check_policy()
         self._learning: tuple[np.ndarray, np.ndarray] | None = None  # last ordinary trial's u, y
-        self._last_change, self._last_check = 1, None
-        self._check_wait = config.check_after or 0
-        self._k_before_check: float | None = None
+        self._schedule = None  # fesapp.control.checks.Schedule, with check trials on
+        if self._checks is not None:
+            from fesapp.control.checks import Schedule
+
+            self._schedule = Schedule(wait=self._checks.after)
         self.clinical = None
         if _clinical(config) or self._O is not None:
             # Imported here: paper mode needs none of the clinical fit (startup time).
@@ -257,7 +259,7 @@ class EmmilcEngine:
         if not (np.isfinite(u).all() and np.isfinite(y).all()):
             raise ValueError("the trial's input or output contains NaN or infinity")
         k = self.trial + 1
-        was_check = self._prepared is not None and self._prepared.assistance < 1.0
+        was_check = self.next_is_check
         assistance = 1.0 if self._prepared is None else self._prepared.assistance
         # A check trial teaches the estimator, not the learning: the input of the next trial
         # builds on the last ordinary trial's input and error, as if the check had not run.
@@ -295,35 +297,19 @@ class EmmilcEngine:
             xhat_prev = observer.states(voluntary + u_learn, y_learn)
         ff = feedforward(gains, e)
         nominal = u_prev + nominal_increment(gains, ff)
-        last_change = k if change else self._last_change
-        wait = self._check_wait
-        if was_check:
-            wait = self._checks.next_wait(
-                wait, self._k_before_check, step.report.k, step.report.se
+        next_assistance, schedule = 1.0, self._schedule
+        if self._checks is not None:
+            from fesapp.control.checks import plan
+
+            next_assistance, schedule = plan(
+                self._checks, schedule, self.clinical, step, k, was_check, u_learn, y_learn, nominal
             )
-        if change and not was_check:
-            wait = c.check_after or 0
-        check = self._checks is not None and self._checks.due(
-            k,
-            step.report.measured_trial,
-            last_change,
-            self._last_check,
-            wait,
-            bool(step.report.uncertain),
-        )
-        next_assistance = 1.0
-        if check:
-            se = self.clinical.k_se_of_check(step, u_learn, y_learn, nominal)
-            next_assistance = self._checks.assistance(se)
         self._prepared = _Prepared(
             gains, observer, u_prev, xhat_prev, ff, voluntary, nominal, next_assistance
         )
         # Commit the state only once everything above succeeded.
         self.trial, self.residuals, self.selection = k, residuals, selection
-        self._last_change, self._check_wait = last_change, wait
-        if check:
-            self._last_check = k + 1
-            self._k_before_check = step.report.k
+        self._schedule = schedule
         if not was_check:
             self._learning = (u, y)
         if self.clinical is not None:
@@ -346,7 +332,7 @@ class EmmilcEngine:
             **({} if self.clinical is None else _k_fields(step.report)),
             was_check=was_check,
             assistance=assistance,
-            next_check=check,
+            next_check=next_assistance < 1.0,
             next_assistance=next_assistance,
         )
 
