@@ -180,14 +180,29 @@ def sensitivity(
     return Sensitivity(F, g, sigma2)
 
 
-def _k_row(F: np.ndarray) -> np.ndarray | None:
-    """Row k of F^-1 (None where F does not determine the parameters)."""
+def _suffix(a: np.ndarray) -> np.ndarray:
+    """Per-trial sums over trials b..last for every b (axis 0)."""
+    return np.cumsum(a[::-1], axis=0)[::-1]
+
+
+def _scaled(F: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """F scaled to unit diagonal for conditioning, and the scale d (F = d Fs d); None where F
+    does not determine the parameters."""
     d = np.sqrt(np.maximum(np.diag(F), 0.0))
     if not np.all(np.isfinite(F)) or d.min() <= 0:
         return None
-    Fs = F / np.outer(d, d)  # scaled for conditioning
+    Fs = F / np.outer(d, d)
     if np.linalg.cond(Fs) > 1e12:
         return None
+    return Fs, d
+
+
+def _k_row(F: np.ndarray) -> np.ndarray | None:
+    """Row k of F^-1 (None where F does not determine the parameters)."""
+    scaled = _scaled(F)
+    if scaled is None:
+        return None
+    Fs, d = scaled
     return np.linalg.inv(Fs)[2] / (d[2] * d)
 
 
@@ -208,7 +223,7 @@ def k_standard_errors(
     trials do not determine k (e.g. a converged input: y = B r~ for every k). `sigma`: as in
     `sensitivity`."""
     s = sensitivity(x, window, kernel, Ts, noise_floor, sigma)
-    suffix = np.cumsum(s.F[::-1], axis=0)[::-1]
+    suffix = _suffix(s.F)
     out = np.full(len(window), np.inf)
     for b, F in enumerate(suffix):
         row = _k_row(F)
@@ -230,8 +245,7 @@ def k_without_first(
     trials of the memory from another patient; where they carry most of the information about
     k the joint fit is biased, and this shift is what shows it."""
     s = sensitivity(x, window, kernel, Ts, noise_floor)
-    F_suf = np.cumsum(s.F[::-1], axis=0)[::-1]
-    g_suf = np.cumsum(s.g[::-1], axis=0)[::-1]
+    F_suf, g_suf = _suffix(s.F), _suffix(s.g)
     shift = np.zeros(len(window))
     se = np.full(len(window), np.inf)
     for j in range(1, len(window)):
@@ -256,17 +270,13 @@ def change_point_scores(
     drift that no single trial shows (each trial a little off the joint fit) makes it large for
     the split nearest the drift's start. Entry 0 is 0."""
     s = sensitivity(x, window, kernel, Ts, noise_floor)
-    F_suf = np.cumsum(s.F[::-1], axis=0)[::-1]
-    g_suf = np.cumsum(s.g[::-1], axis=0)[::-1]
+    F_suf, g_suf = _suffix(s.F), _suffix(s.g)
     out = np.zeros(len(window))
     for j in range(1, len(window)):
-        F, g = F_suf[j], g_suf[j]
-        d = np.sqrt(np.maximum(np.diag(F), 0.0))
-        if d.min() <= 0 or not np.all(np.isfinite(F)):
+        scaled = _scaled(F_suf[j])
+        if scaled is None:
             continue
-        Fs = F / np.outer(d, d)
-        if np.linalg.cond(Fs) > 1e12:
-            continue
-        gs = g / d
+        Fs, d = scaled
+        gs = g_suf[j] / d
         out[j] = float(gs @ np.linalg.solve(Fs, gs)) / s.sigma2
     return out
