@@ -143,14 +143,7 @@ def _config(args: argparse.Namespace, scenario, bank, mode: str):
         if args.dwell == "auto":
             options["dwell"] = _auto_dwell(bank, scenario, options.get("Q", scenario.config.Q))
         else:
-            try:
-                options["dwell"] = int(args.dwell)
-            except ValueError as exc:
-                raise UsageError(
-                    f"--dwell must be a whole number or 'auto', got {args.dwell!r}"
-                ) from exc
-            if options["dwell"] < 1:
-                raise UsageError(f"--dwell must be at least 1 trial, got {args.dwell!r}")
+            options["dwell"] = _trials(args.dwell, "--dwell", "auto", 1)
     try:
         config = with_options(scenario.config, **options)
         O = config.observer_matrix()
@@ -165,23 +158,27 @@ def _config(args: argparse.Namespace, scenario, bank, mode: str):
         raise UsageError(f"--observer: {exc}" if "observer" in str(exc) else str(exc)) from exc
 
 
+def _trials(value: str, flag: str, word: str, least: int) -> int | None:
+    """An option given as a whole number of trials (at least `least`) or as `word` (None)."""
+    if value == word:
+        return None
+    try:
+        n = int(value)
+    except ValueError as exc:
+        raise UsageError(f"{flag} must be a whole number or '{word}', got {value!r}") from exc
+    if n < least:
+        unit = "trial" if least == 1 else "trials"
+        raise UsageError(f"{flag} must be at least {least} {unit}, got {value!r}")
+    return n
+
+
 def _check_options(args: argparse.Namespace, options: dict[str, Any], mode: str) -> None:
     checks = getattr(args, "checks", None)
     lowest = getattr(args, "check_assistance", None)
     if (checks is not None or lowest is not None) and mode != "clinical":
         raise UsageError("--checks and --check-assistance need --mode clinical")
     if checks is not None:
-        if checks == "off":
-            options["check_after"] = None
-        else:
-            try:
-                options["check_after"] = int(checks)
-            except ValueError as exc:
-                raise UsageError(
-                    f"--checks must be a whole number of trials or 'off', got {checks!r}"
-                ) from exc
-            if options["check_after"] < 2:
-                raise UsageError(f"--checks must be at least 2 trials, got {checks!r}")
+        options["check_after"] = _trials(checks, "--checks", "off", 2)
     if lowest is not None:
         if not (math.isfinite(lowest) and 0 <= lowest < 0.98):
             raise UsageError(
