@@ -15,8 +15,13 @@ SIZE = (120, 45)
 
 
 async def no_cursor(pilot) -> None:
+    # A screen focuses its first field on mount through a deferred call (and an Input's cursor
+    # blinks, so a focused field makes the picture depend on timing): let pending calls run
+    # first, then clear the focus, and check that it stayed cleared.
+    await pilot.pause()
     pilot.app.screen.set_focus(None)
     await pilot.pause()
+    assert pilot.app.screen.focused is None, pilot.app.screen.focused
 
 
 def test_login_screen_in_demo_mode(snap_compare, make_app):
