@@ -69,3 +69,12 @@ def next_check_sentence(next_check: bool, next_assistance: float) -> str:
         f"Next trial is a check trial: assistance is reduced to {percent(next_assistance)} "
         "so the patient's own effort can be measured."
     )
+
+
+def stimulation_effect(gain: float | None) -> str:
+    """The stimulation's effectiveness g as the therapist reads it: how much the muscle moves
+    per unit of stimulation against what the ramp's map predicted (100 %: as calibrated; it
+    falls with FES fatigue, or when an electrode loosens). Empty without a fit."""
+    if gain is None:
+        return ""
+    return f"stimulation effect {percent(gain)} of the calibrated map"

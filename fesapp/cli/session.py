@@ -426,13 +426,17 @@ def _identity(stim) -> None:
 def _k_shown(u) -> str:
     """Clinical mode: the patient's effort k as the therapist should read it (the controller's
     model above may sit elsewhere, e.g. on the fit's bound), flagged when the data do not pin it."""
+    from fesapp.effort_wording import stimulation_effect
+
     k = getattr(u, "k_shown", None)
     if k is None:
         return ""
+    effect = stimulation_effect(getattr(u, "gain", None))
+    effect = f"; {effect}" if effect else ""
     if getattr(u, "k_uncertain", False):
-        return f"; patient's k {k:.2f} (uncertain)"
+        return f"; patient's k {k:.2f} (uncertain){effect}"
     se = getattr(u, "k_se", None)
-    return f"; patient's k {k:.2f}" + ("" if se is None else f" ± {se:.2f}")
+    return f"; patient's k {k:.2f}" + ("" if se is None else f" ± {se:.2f}") + effect
 
 
 def _line(s, period_s: float) -> None:

@@ -234,11 +234,17 @@ def _config_dict(scenario, config, bank, grid) -> dict[str, Any]:
         "refine": config.refine,
         "check_after": config.check_after,
         "check_assistance": config.check_assistance,
+        "fit_gain": config.fit_gain,
+        "noise_floor": config.noise_floor,
+        "q_filter_hz": config.q_filter_hz,
         "noise": {"std": scenario.noise.std, "seed": scenario.noise.seed},
         "candidates": len(bank),
         "distinct_dynamics": len(bank.dynamics),
         "grid": {k: list(v) for k, v in grid.items()},
-        "patient": [{"from_trial": p.from_trial, **p.params.as_dict()} for p in scenario.patient],
+        "patient": [
+            {"from_trial": p.from_trial, **p.params.as_dict(), "g": p.gain}
+            for p in scenario.patient
+        ],
     }
 
 
@@ -307,6 +313,11 @@ def _k_note(last: dict) -> str:
     return note
 
 
+def _g_note(last: dict[str, Any]) -> str:
+    g = last.get("g_estimate")
+    return "" if g is None else f", stimulation effectiveness g {g:.3f}"
+
+
 def run(args: argparse.Namespace) -> int:
     _writable(args.json, "--json")
     _writable(args.plot, "--plot", directory=True)
@@ -329,6 +340,7 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"estimated patient: zeta {e['zeta']:.3f}, omega {e['omega']:.2f} rad/s, "
             f"k {last['k_estimate']:.3f}{_k_note(last)}, T {e['T'] * config.Ts:.2f} s"
+            + _g_note(last)
         )
         checks = [r.summary() for r in records if r.update.was_check]
         if checks:

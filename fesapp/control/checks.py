@@ -31,7 +31,6 @@ import numpy as np
 
 from fesapp.control.clinical import (
     K_SE_MAX,
-    NOISE_FLOOR_RAD,
     STALE_Z,
     ClinicalStep,
     KReport,
@@ -151,7 +150,7 @@ def _pair_se(state: ClinicalState, x: np.ndarray, last: tuple, check: tuple, lev
     c = state.engine.config
     sigma = float(np.sqrt(level)) if np.isfinite(level) else SIGMA_UNKNOWN
     window = TrialWindow([last[0], check[0]], [last[1], check[1]])
-    se = k_standard_errors(x, window, state.engine.kernel, c.Ts, NOISE_FLOOR_RAD, sigma=sigma)
+    se = k_standard_errors(x, window, state.engine.kernel, c.Ts, c.noise_floor, sigma=sigma)
     return float(se[0])
 
 
@@ -162,7 +161,9 @@ def predicted_se(
     predicted from the fitted model at the k shown (k's sensitivity falls as k grows)."""
     if step.estimate is None:
         return float("inf")
-    x = np.array([*step.estimate.dynamics, float(step.estimate.T)])
+    x = state.vec(step.estimate)
+    if len(x) > 4:
+        x[4] = step.gain
     if step.report.k is not None:
         x[2] = step.report.k
     u_check = (1.0 - PROBE) * np.asarray(nominal, dtype=float)
@@ -173,14 +174,15 @@ def predicted_se(
 
 def measure(state: ClinicalState, k: int, u: np.ndarray, y: np.ndarray) -> ClinicalStep:
     """What a check trial teaches: k and nothing else. k alone is fitted to it with the
-    segment's dynamics and T; the trial stays out of the memory and the bank's residuals (there
+    segment's dynamics, T and g; the trial stays out of the memory and the bank's residuals (there
     its k would contradict the segment's first trials, the old k, and the joint fit would trade
     that against T and the dynamics, which the tracking needs right). The k shown is the
     check's until a newer trial measures k (ClinicalState.step)."""
     est = state.estimate
-    x = np.array([*est.dynamics, float(est.T)])
+    x = state.vec(est)
     lo, hi = state.bounds.lo[2], state.bounds.hi[2]
-    pinned = FitBounds(np.array([x[0], x[1], lo, x[3]]), np.array([x[0], x[1], hi, x[3]]))
+    pinned = FitBounds(x.copy(), x.copy())
+    pinned.lo[2], pinned.hi[2] = lo, hi
     kernel, Ts = state.engine.kernel, state.engine.config.Ts
     x[2] = fit([x], TrialWindow([u], [y]), kernel, Ts, pinned).params[2]
     last = state.memory[-1]
@@ -204,6 +206,7 @@ def measure(state: ClinicalState, k: int, u: np.ndarray, y: np.ndarray) -> Clini
         state.level,
         report,
         checked,
+        state.gain,
     )
 
 

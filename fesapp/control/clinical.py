@@ -4,12 +4,13 @@ the patient's parameters around the selected candidate (`fesapp.control.refine`)
 
 After trial k, with the trials since the last detected change (at most `window`) as memory:
 1. Bank residuals `r_i = sum of inc_i over the memory` (paper increments, finite memory).
-2. Refinement: least-squares fit of (zeta, omega, k, T) to memory + trial k, started from the
-   previous estimate and the bank's best candidates.
+2. Refinement: least-squares fit of (zeta, omega, k, T), and with `fit_gain` the stimulation's
+   effectiveness g (fesapp.control.refine), to memory + trial k, started from the previous
+   estimate and the bank's best candidates.
 3. Change test (a generalised likelihood ratio in spirit): if the joint fit cannot explain trial
    k, i.e. its mean squared output error on trial k exceeds `change_ratio` times the segment's
    noise level (the lowest mean squared error a joint fit of the segment reached, floored at
-   (0.02 rad)^2, about 1 degree of goniometer noise), the patient changed: the memory restarts
+   `noise_floor`^2), the patient changed: the memory restarts
    at trial k, the residuals restart from trial k's increments, and the selection is taken
    again without dwell or hysteresis.
 4. Selection: the bank's argmin replaces the selected candidate only if it beats it by the
@@ -30,6 +31,7 @@ from fesapp.control.noilc import Observer, RiccatiGains, riccati_gains
 from fesapp.control.plant import CandidateParams, Plant, candidate_plant
 from fesapp.control.refine import (
     FitBounds,
+    Prior,
     TrialWindow,
     change_point_scores,
     cost,
@@ -42,8 +44,8 @@ from fesapp.control.switching import Selection, argmin_lowest
 if TYPE_CHECKING:
     from fesapp.control.engine import EmmilcEngine
 
-# Below this RMS output error per sample the change test does not fire: differences smaller than
-# typical goniometer noise (0.02 rad, about 1 degree) are not a change of the patient.
+# EngineConfig.noise_floor's default: below this RMS output error per sample (0.3 degrees) the
+# change test does not fire and no standard error shrinks (the simulated arm; rigs set more).
 NOISE_FLOOR_RAD = 0.005
 ANCHOR = 5  # trials kept from the start of each segment (see _bounded)
 STARTS = 3  # bank candidates (best distinct dynamics) the fit starts from, besides the estimate
@@ -55,6 +57,13 @@ K_SE_MAX = 0.05
 STALE_Z, STALE_K, STALE_PASSES = 3.0, 0.02, 2
 # Drift test (ClinicalState._drift_cut): at least DRIFT_KEEP trials stay after a cut.
 DRIFT_KEEP = 3
+# The range of the stimulation's effectiveness g the fit allows (fit_gain): the ramp calibrates
+# the map to g = 1, and neither its error nor a session's fatigue is a factor of 3.
+GAIN_BOUNDS = (0.3, 3.0)
+# The prior on g at each trial's fit: centred on the last estimate with this spread, i.e. g
+# walks by about this much per trial unless the data say more. Without it g also absorbs
+# a little of everything else the fit gets wrong (0.5 % of g for a few samples of T).
+GAIN_STEP_SD = 0.02
 
 
 def check_observer(plants: list[Plant], O: np.ndarray) -> None:
@@ -100,6 +109,7 @@ class ClinicalStep:
     level: float  # mean squared output error per sample of the segment's best joint fit
     report: KReport = KReport()
     checked: KReport | None = None  # k as the segment's last check trial measured it
+    gain: float = 1.0  # the stimulation's effectiveness g (1: not fitted, the map as calibrated)
 
 
 class ClinicalState:
@@ -118,6 +128,9 @@ class ClinicalState:
         lo = [min(getattr(p, a) for p in cands) for a in ("zeta", "omega", "k", "T")]
         hi = [max(getattr(p, a) for p in cands) for a in ("zeta", "omega", "k", "T")]
         self.bounds = FitBounds.around(lo, hi, c.N)
+        self.gain = 1.0
+        if c.fit_gain:
+            self.bounds = self.bounds.with_gain(*GAIN_BOUNDS)
         self._controllers: dict[tuple, tuple[RiccatiGains, Observer]] = {}
 
     def controller(self, params: CandidateParams) -> tuple[RiccatiGains, Observer]:
@@ -140,14 +153,14 @@ class ClinicalState:
         if keep_estimate and self.estimate is not None:
             # Warm start, plus the selected candidate as a second opinion against a local
             # minimum (the bank's argmin moves to the right region when the estimate is stuck).
-            return [_vec(self.estimate), _vec(bank[q])]
+            return [self.vec(self.estimate), self.vec(bank[q])]
         seen: set[int] = set()
         for i in [q, *np.argsort(residuals, kind="stable")[: 4 * STARTS]]:
             d = int(bank.dyn_index[i])
             if d in seen:
                 continue
             seen.add(d)
-            starts.append(_vec(bank[int(i)]))
+            starts.append(self.vec(bank[int(i)]))
             if len(seen) >= STARTS:
                 break
         return starts
@@ -160,7 +173,12 @@ class ClinicalState:
         starts = self._starts(residuals, q, keep_estimate)
         if extra is not None:
             starts = [extra, *starts]
-        return fit(starts, window, self.engine.kernel, c.Ts, self.bounds), window
+        prior = None
+        if len(self.bounds.lo) > 4:
+            level = self.level if np.isfinite(self.level) else 0.0
+            sigma = np.sqrt(max(level, c.noise_floor**2))  # the segment's noise level
+            prior = Prior(4, self.gain, sigma / GAIN_STEP_SD)
+        return fit(starts, window, self.engine.kernel, c.Ts, self.bounds, prior=prior), window
 
     def _stale_start(self, memory, result, window):
         """Where the oldest trials of the memory carry k's information but disagree with the
@@ -171,7 +189,7 @@ class ClinicalState:
         after a step are never dropped for converged ones (which cannot contradict them)."""
         c = self.engine.config
         kernel = self.engine.kernel
-        shift, se = k_without_first(result.params, window, kernel, c.Ts, NOISE_FLOOR_RAD)
+        shift, se = k_without_first(result.params, window, kernel, c.Ts, c.noise_floor)
         ratio = np.abs(shift) / se
         ok = (ratio > STALE_Z) & (np.abs(shift) > STALE_K) & (se <= K_SE_MAX)
         if not ok.any():
@@ -203,7 +221,7 @@ class ClinicalState:
                 break
             memory, result, window, cut = rest, refit, rest_window, True
         kk = float(result.params[2])
-        se = k_standard_errors(result.params, window, self.engine.kernel, c.Ts, NOISE_FLOOR_RAD)
+        se = k_standard_errors(result.params, window, self.engine.kernel, c.Ts, c.noise_floor)
         ok = np.flatnonzero(se <= K_SE_MAX)
         lo, hi = self.bounds.lo[2], self.bounds.hi[2]
         report = KReport(
@@ -230,9 +248,9 @@ class ClinicalState:
         result, window = self._fit(memory, residuals, q_prev, keep_estimate=True)
         change, level = False, self.level
         if c.change_ratio is not None and len(memory) > 1:
-            x = _vec(self.engine.bank[q_prev]) if result is None else result.params
+            x = self.vec(self.engine.bank[q_prev]) if result is None else result.params
             per_trial = _per_trial_cost(x, window, self.engine.kernel, c.Ts) / y.size
-            floor = NOISE_FLOOR_RAD**2
+            floor = c.noise_floor**2
             bad = per_trial > c.change_ratio * max(level, floor)
             change = bool(bad[-1])
             if not change and bad.any():
@@ -264,12 +282,15 @@ class ClinicalState:
             residuals = inc.copy()
             result, window = self._fit(memory, residuals, argmin_lowest(residuals), False)
         selection = self._select(k, residuals, previous, force=change)
-        estimate, report = None, KReport()
+        estimate, report, gain = None, KReport(), self.gain
         if result is not None:
-            z, w, kk, T = result.params
+            z, w, kk, T = result.params[:4]
             estimate = CandidateParams(float(z), float(w), float(kk), int(T))
+            if len(result.params) > 4:
+                gain = float(result.params[4])
             if not change and _same_model(self.estimate, estimate):
                 estimate = self.estimate  # keep the controller (and the k shown) steady
+                gain = self.gain if abs(gain - self.gain) <= 0.005 * self.gain else gain
             report, cut = self._k_report(memory, result, window, q_prev, change)
             prev = self.report.k if self.report is not None else None
             if not cut:
@@ -284,7 +305,7 @@ class ClinicalState:
         ):
             report = checked  # the newest measurement of k is the last check trial's
         return ClinicalStep(
-            residuals, selection, estimate, change, memory, level, report, checked
+            residuals, selection, estimate, change, memory, level, report, checked, gain
         )
 
     def _drift_cut(self, result, window) -> int:
@@ -292,12 +313,22 @@ class ClinicalState:
         the change test does not fire, but together they pull the fit towards the patient of
         some trials ago): the split j at which refitting trials j..last alone would lower their
         error by more than `drift_score` noise variances (refine.change_point_scores), else 0.
-        At least DRIFT_KEEP trials stay."""
+        At least DRIFT_KEEP trials stay. With `drift_guard` (a rig) they must also determine k
+        themselves (standard error within K_SE_MAX): the score test assumes white noise, and a
+        rig's mismatch with the model is not (it repeats from trial to trial), so converged
+        trials can score high; a cut there leaves trials that every k explains (y = B r~) and
+        the refit wanders (on the mock rig: k 0.04 and T 4 s for a patient of 0.5 and 3.2 s,
+        and a 10-degree error on the next trial). In simulation the premise holds, and there
+        the cuts that help most leave trials with a standard error of k of 0.1-0.5."""
         c = self.engine.config
-        scores = change_point_scores(
-            result.params, window, self.engine.kernel, c.Ts, NOISE_FLOOR_RAD
-        )
+        kernel = self.engine.kernel
+        scores = change_point_scores(result.params, window, kernel, c.Ts, c.noise_floor)
         scores[len(scores) - DRIFT_KEEP + 1 :] = 0.0
+        if not scores.any():
+            return 0
+        if c.drift_guard:
+            se = k_standard_errors(result.params, window, kernel, c.Ts, c.noise_floor)
+            scores[~(se <= K_SE_MAX)] = 0.0
         j = int(np.argmax(scores))
         return j if scores[j] > c.drift_score else 0
 
@@ -318,6 +349,13 @@ class ClinicalState:
         self.level = step.level
         self.report = step.report
         self.checked = step.checked
+        self.gain = step.gain
+
+    def vec(self, p: CandidateParams) -> np.ndarray:
+        """The fit's parameter vector of a candidate: (zeta, omega, k, T), and the current g
+        where g is fitted."""
+        x = [p.zeta, p.omega, p.k, float(p.T)]
+        return np.array([*x, self.gain] if len(self.bounds.lo) > 4 else x)
 
 
 def _bounded(memory: tuple, window: int) -> tuple:
@@ -339,10 +377,6 @@ def _same_model(a: CandidateParams | None, b: CandidateParams) -> bool:
         and abs(a.k - b.k) <= 0.005
         and a.T == b.T
     )
-
-
-def _vec(p: CandidateParams) -> np.ndarray:
-    return np.array([p.zeta, p.omega, p.k, float(p.T)])
 
 
 def _per_trial_cost(x: np.ndarray, window: TrialWindow, kernel: np.ndarray, Ts: float):

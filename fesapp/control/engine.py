@@ -54,6 +54,20 @@ class EngineConfig:
     # Drift test (fesapp.control.clinical): cut the memory where refitting its newer trials
     # alone would lower their error by more than this many noise variances (a score test).
     drift_score: float | None = None
+    # Fit the stimulation's effectiveness g with the patient (fesapp.control.refine): how much
+    # muscle input one unit of the calibrated stimulation map delivers (ramp error, fatigue).
+    fit_gain: bool = False
+    # The clinical estimator's floor on the output error it treats as noise [rad]: no change
+    # test fires and no standard error shrinks below it. 0.005 rad (0.3 degrees) suits the
+    # simulated arm; a rig's own mismatch with the model (pulses at the stimulation frequency,
+    # encoder steps, a real arm's nonlinearity) is larger, and a session sets its own.
+    noise_floor: float = 0.005
+    # Robust ILC (fesapp.control.qfilter): the next input is low-passed at this frequency [Hz]
+    # so that what the model gets wrong in phase (pulsed stimulation, delays) is not learned.
+    q_filter_hz: float | None = None
+    # Drift test on a rig: a cut must leave trials that determine k by themselves (see
+    # ClinicalState._drift_cut: a rig's mismatch repeats from trial to trial, not white noise).
+    drift_guard: bool = False
 
     def __post_init__(self) -> None:
         if int(self.N) != self.N or self.N < 2:
@@ -92,6 +106,19 @@ class EngineConfig:
                 raise ValueError("the drift test (drift_score) needs the continuous fit (refine)")
             if not (np.isfinite(self.drift_score) and self.drift_score > 0):
                 raise ValueError(f"drift_score must be a positive number, got {self.drift_score!r}")
+        if not (np.isfinite(self.noise_floor) and 0 < self.noise_floor < 0.5):
+            raise ValueError(
+                f"noise_floor must be a positive angle below 0.5 rad, got {self.noise_floor!r}"
+            )
+        if self.q_filter_hz is not None and not (
+            np.isfinite(self.q_filter_hz) and 0 < self.q_filter_hz < 0.5 / self.Ts
+        ):
+            raise ValueError(
+                f"q_filter_hz must be a frequency in (0, {0.5 / self.Ts:g}) Hz (below half the "
+                f"sample rate), got {self.q_filter_hz!r}"
+            )
+        if self.fit_gain and not self.refine:
+            raise ValueError("fitting the stimulation's effectiveness (fit_gain) needs refine")
 
     def check_policy(self):
         """The check-trial policy, or None when check trials are off."""
@@ -145,6 +172,9 @@ class TrialUpdate:
     assistance: float = 1.0
     next_check: bool = False
     next_assistance: float = 1.0
+    # Clinical mode with fit_gain: the stimulation's effectiveness g the fit found (1: the
+    # stimulation map as calibrated; below 1, e.g. fatigue: less movement per unit of input).
+    gain: float | None = None
 
     @property
     def k_estimate(self) -> float | None:
@@ -297,6 +327,15 @@ class EmmilcEngine:
             xhat_prev = observer.states(voluntary + u_learn, y_learn)
         ff = feedforward(gains, e)
         nominal = u_prev + nominal_increment(gains, ff)
+        if c.q_filter_hz is not None:
+            from fesapp.control.qfilter import lowpass
+
+            # Robust ILC: the next input is Q (u_k + L e_k). The trial then runs the plan as if
+            # it were a previous trial with no error: u_prev = plan, the model's states under
+            # it, no feedforward; the NOILC feedback still acts on what the rig clamps.
+            nominal = lowpass(nominal, c.q_filter_hz, c.Ts)
+            u_prev, ff = nominal, np.zeros_like(ff)
+            xhat_prev = observer.states(voluntary + nominal)
         next_assistance, schedule = 1.0, self._schedule
         if self._checks is not None:
             from fesapp.control.checks import plan
@@ -330,6 +369,7 @@ class EmmilcEngine:
             estimate=estimate,
             change_detected=change,
             **({} if self.clinical is None else _k_fields(step.report)),
+            gain=step.gain if self.clinical is not None and c.fit_gain else None,
             was_check=was_check,
             assistance=assistance,
             next_check=next_assistance < 1.0,
@@ -362,5 +402,6 @@ CLINICAL_MODE: dict[str, object] = {
     "check_after": 10,
     "check_assistance": 0.7,
     "drift_score": 25.0,
+    "fit_gain": True,
 }
 PAPER_MODE: dict[str, object] = {"forgetting": 1.0, "on_switch": "reset", "dwell": 1}

@@ -19,14 +19,24 @@ from fesapp.control.reference import minimum_jerk
 
 @dataclass(frozen=True)
 class PatientPhase:
-    """From trial `from_trial` on, the patient behaves as candidate-like parameters `params`."""
+    """From trial `from_trial` on, the patient behaves as candidate-like parameters `params`,
+    and one unit of FES input moves the muscle as `gain` units would (the stimulation's
+    effectiveness g: 1 where the stimulation map is exact; FES fatigue lowers it)."""
 
     from_trial: int
     params: CandidateParams
+    gain: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.gain) and 0.05 <= self.gain <= 20.0):
+            raise ValueError(
+                f"g (stimulation effectiveness) must be in [0.05, 20], got {self.gain!r}"
+            )
 
 
 def parse_schedule(items: Sequence[dict]) -> tuple[PatientPhase, ...]:
-    """Phases from `[{"from_trial": 1, "zeta": .., "omega": .., "k": .., "T": ..}, ...]`."""
+    """Phases from `[{"from_trial": 1, "zeta": .., "omega": .., "k": .., "T": .., "g": ..}, ...]`
+    ("g", the stimulation's effectiveness, is optional: 1)."""
     phases = []
     for n, item in enumerate(items):
         try:
@@ -36,9 +46,10 @@ def parse_schedule(items: Sequence[dict]) -> tuple[PatientPhase, ...]:
                     CandidateParams(
                         float(item["zeta"]), float(item["omega"]), float(item["k"]), int(item["T"])
                     ),
+                    float(item.get("g", 1.0)),
                 )
             )
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise ValueError(f"patient phase {n + 1} is invalid: {exc}") from exc
     if not phases or phases[0].from_trial != 1:
         raise ValueError("the patient schedule must start with a phase from trial 1")
@@ -48,7 +59,8 @@ def parse_schedule(items: Sequence[dict]) -> tuple[PatientPhase, ...]:
 
 
 class SimulatedPatient:
-    """True plant `y = G* (H* r~ + u)`, `H* r~ = k* B* r~`, reset at the start of each trial."""
+    """True plant `y = G* (H* r~ + g* u)`, `H* r~ = k* B* r~`, reset at the start of each trial
+    (g* the stimulation's effectiveness, 1 unless the schedule gives it)."""
 
     def __init__(
         self,
@@ -72,12 +84,19 @@ class SimulatedPatient:
     def channels(self) -> int:
         return len(self.kernel)
 
-    def params(self, trial: int) -> CandidateParams:
-        current = self.schedule[0].params
+    def phase(self, trial: int) -> PatientPhase:
+        current = self.schedule[0]
         for phase in self.schedule:
             if trial >= phase.from_trial:
-                current = phase.params
+                current = phase
         return current
+
+    def params(self, trial: int) -> CandidateParams:
+        return self.phase(trial).params
+
+    def gain(self, trial: int) -> float:
+        """g* on this trial: muscle input per unit of FES input."""
+        return self.phase(trial).gain
 
     def intention(self, trial: int) -> np.ndarray:
         """`B* r~`: the movement the patient intends on this trial, (N, channels)."""
@@ -101,6 +120,7 @@ class SimulatedPatient:
         self.trial = trial
         self.plant = self._plants[key]
         self._voluntary = p.k * minimum_jerk(self.kernel, p.T, self.N)
+        self._gain = self.gain(trial)
         self.reset()
 
     def run_trial(self, trial: int, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -113,7 +133,7 @@ class SimulatedPatient:
         N, c = self.N, self.channels
         u = np.asarray(u, dtype=float).reshape(N, c)
         h = self._state_response()  # (N, n, c)
-        v = self._voluntary + u
+        v = self._voluntary + self._gain * u
         x = np.zeros((N + 1, self.plant.n))
         for i in range(self.plant.n):
             for j in range(c):
@@ -163,7 +183,7 @@ class SimulatedPatient:
     def step(self, u: np.ndarray) -> np.ndarray:
         """Apply FES input u(t) for one sample; returns y(t+1). Voluntary effort is added here."""
         t = min(self._t, self.N - 1)  # past the trial's end the intention is held
-        v = self._voluntary[t] + np.asarray(u, dtype=float).reshape(self.channels)
+        v = self._voluntary[t] + self._gain * np.asarray(u, dtype=float).reshape(self.channels)
         self._x = self.plant.A @ self._x + self.plant.B @ v
         self._t += 1
         return self.output()

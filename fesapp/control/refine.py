@@ -7,9 +7,14 @@ and the reference keeps a T mismatch that no learning removes. The bank still do
 part (which region of the parameter box explains the data); this module does the local part,
 an output-error fit started from the bank's best candidates and from the previous estimate.
 
-Model of trial b: `y_b = G_{zeta,omega,k} (k B_T r~ + u_b)` with the applied input u_b, i.e. the
-candidate structure of emmilc.md section 2 with continuous parameters. G is the zero-order-hold
-discretisation of a second-order system, so its transfer function is
+Model of trial b: `y_b = G_{zeta,omega,k} (k B_T r~ + g u_b)` with the applied input u_b, i.e. the
+candidate structure of emmilc.md section 2 with continuous parameters, and g the stimulation's
+effectiveness: how much muscle input one unit of the calibrated stimulation map delivers. The
+paper's model has g = 1; on a rig no map is exact (the ramp's fit) and FES fatigue lowers g
+during a session, and at steady state only k -> infinity can absorb a g != 1 in a model without
+it (DC gain of G_k is 1 / (1 + k)), so the k shown would run to the fit's bound. A parameter
+vector of 4 entries has g = 1 fixed; one of 5 fits g too (`FitBounds.with_gain`).
+G is the zero-order-hold discretisation of a second-order system, so its transfer function is
 `z^-1 (b1 + b0 z^-1) / (1 - tr(A) z^-1 + det(A) z^-2)` (Cayley-Hamilton on the 2x2 A), and a
 whole window of trials is one `lfilter` call.
 """
@@ -23,7 +28,7 @@ import numpy as np
 
 from fesapp.control.plant import zoh_joint as zoh2
 
-AXES = ("zeta", "omega", "k", "T")
+AXES = ("zeta", "omega", "k", "T", "g")  # a 4-vector stops before g (g = 1)
 
 
 @dataclass(frozen=True)
@@ -44,6 +49,10 @@ class FitBounds:
         hi2[3] = min(hi2[3], float(N))
         lo2[3] = min(lo2[3], hi2[3] - 1.0)
         return cls(lo2, hi2)
+
+    def with_gain(self, lo: float, hi: float) -> FitBounds:
+        """The same box with the stimulation's effectiveness g fitted in [lo, hi]."""
+        return FitBounds(np.append(self.lo[:4], lo), np.append(self.hi[:4], hi))
 
 
 def transfer(zeta: float, omega: float, k: float, Ts: float) -> tuple[np.ndarray, np.ndarray]:
@@ -74,13 +83,15 @@ class TrialWindow:
 
 
 def predict(x: np.ndarray, window: TrialWindow, kernel: np.ndarray, Ts: float) -> np.ndarray:
-    """The model's outputs for the window's inputs, (trials, N, channels)."""
+    """The model's outputs for the window's inputs, (trials, N, channels); x is (zeta, omega,
+    k, T) or (zeta, omega, k, T, g)."""
     from scipy.signal import lfilter
 
-    zeta, omega, k, T = (float(v) for v in x)
+    zeta, omega, k, T = (float(v) for v in x[:4])
+    g = float(x[4]) if len(x) > 4 else 1.0
     num, den = transfer(zeta, omega, k, Ts)
     N = window.u.shape[1]
-    v = window.u + k * min_jerk_continuous(kernel, T, N)[None]
+    v = g * window.u + k * min_jerk_continuous(kernel, T, N)[None]
     return lfilter(num, den, v, axis=1)
 
 
@@ -91,8 +102,18 @@ def cost(x: np.ndarray, window: TrialWindow, kernel: np.ndarray, Ts: float) -> f
 
 
 @dataclass(frozen=True)
+class Prior:
+    """`x[index] ~ N(mean, (sigma / weight)^2)` for output noise sigma: the residual
+    `weight * (x[index] - mean)` joins the output's, whose squares are in rad^2."""
+
+    index: int
+    mean: float
+    weight: float
+
+
+@dataclass(frozen=True)
 class Fit:
-    params: np.ndarray  # (zeta, omega, k, T) with T rounded to a whole sample
+    params: np.ndarray  # (zeta, omega, k, T[, g]) with T rounded to a whole sample
     cost: float  # sum of squared output errors over the window [rad^2]
     samples: int  # number of output samples the cost sums over
 
@@ -104,17 +125,23 @@ def fit(
     Ts: float,
     bounds: FitBounds,
     max_nfev: int = 60,
+    prior: Prior | None = None,
 ) -> Fit:
-    """Least-squares output-error fit from each start; the best one, T rounded."""
+    """Least-squares output-error fit from each start; the best one, T rounded. `prior`: a
+    Gaussian prior on one parameter (its residual is added to the output's)."""
     from scipy.optimize import least_squares
 
     scale = np.maximum(bounds.hi - bounds.lo, 1e-6)
 
     def residual(z: np.ndarray) -> np.ndarray:
         x = bounds.lo + z * scale
-        return (window.y - predict(x, window, kernel, Ts)).ravel()
+        r = (window.y - predict(x, window, kernel, Ts)).ravel()
+        if prior is None:
+            return r
+        return np.append(r, prior.weight * (x[prior.index] - prior.mean))
 
     best: Fit | None = None
+    best_total = np.inf
     for x0 in starts:
         z0 = np.clip((np.asarray(x0, dtype=float) - bounds.lo) / scale, 1e-9, 1 - 1e-9)
         try:
@@ -133,7 +160,9 @@ def fit(
         x = bounds.lo + sol.x * scale
         x[3] = float(np.clip(np.round(x[3]), max(bounds.lo[3], 1.0), bounds.hi[3]))
         c = cost(x, window, kernel, Ts)
-        if np.isfinite(c) and (best is None or c < best.cost):
+        total = c if prior is None else c + (prior.weight * (x[prior.index] - prior.mean)) ** 2
+        if np.isfinite(total) and (best is None or total < best_total):
+            best_total = total
             best = Fit(x, c, int(window.y.size))
     if best is None:
         raise ValueError("the local model fit failed from every start")
@@ -143,11 +172,11 @@ def fit(
 @dataclass(frozen=True)
 class Sensitivity:
     """Per-trial Gauss-Newton pieces of a fit at x: `F[b] = J_b^T J_b`, `g[b] = J_b^T r_b`
-    (J_b the output's sensitivity to (zeta, omega, k, T) on trial b, r_b = y_b - prediction),
+    (J_b the output's sensitivity to the parameters of x on trial b, r_b = y_b - prediction),
     and sigma^2, the window's mean squared output error floored at the sensor's noise."""
 
-    F: np.ndarray  # (trials, 4, 4)
-    g: np.ndarray  # (trials, 4)
+    F: np.ndarray  # (trials, p, p), p = len(x)
+    g: np.ndarray  # (trials, p)
     sigma2: float
 
 
@@ -164,13 +193,14 @@ def sensitivity(
     x = np.asarray(x, dtype=float)
     r = window.y - predict(x, window, kernel, Ts)
     n = r.size
-    sigma2 = max(float(np.einsum("btc,btc->", r, r)) / max(n - len(AXES), 1), noise_floor**2)
+    p = len(x)
+    sigma2 = max(float(np.einsum("btc,btc->", r, r)) / max(n - p, 1), noise_floor**2)
     if sigma is not None:
         sigma2 = max(float(sigma) ** 2, noise_floor**2)
-    h = np.array([1e-4 * max(x[0], 0.05), 1e-4 * max(x[1], 0.2), 1e-4, 0.5])
+    h = np.array([1e-4 * max(x[0], 0.05), 1e-4 * max(x[1], 0.2), 1e-4, 0.5, 1e-4][:p])
     cols = []
-    for i in range(len(AXES)):
-        e = np.zeros(len(AXES))
+    for i in range(p):
+        e = np.zeros(p)
         e[i] = h[i]
         d = predict(x + e, window, kernel, Ts) - predict(x - e, window, kernel, Ts)
         cols.append(d.reshape(len(window), -1) / (2 * h[i]))
@@ -185,25 +215,35 @@ def _suffix(a: np.ndarray) -> np.ndarray:
     return np.cumsum(a[::-1], axis=0)[::-1]
 
 
-def _scaled(F: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """F scaled to unit diagonal for conditioning, and the scale d (F = d Fs d); None where F
-    does not determine the parameters."""
+def _scaled(F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """F scaled to unit diagonal for conditioning, restricted to the parameters the data depend
+    on at all, with the scale d and that mask (F[m][:, m] = d Fs d); None where those do not
+    determine themselves. A parameter with no information (g on trials without stimulation:
+    its sensitivity is exactly zero) trades off with nothing, so leaving it out is exact."""
     d = np.sqrt(np.maximum(np.diag(F), 0.0))
-    if not np.all(np.isfinite(F)) or d.min() <= 0:
+    if not np.all(np.isfinite(F)):
         return None
-    Fs = F / np.outer(d, d)
+    m = d > 1e-12 * max(float(d.max()), 1e-300)
+    m[:4] |= d[:4] > 0  # only g may be left out; the others are what the fit is about
+    d = d[m]
+    if d.size == 0 or d.min() <= 0:
+        return None
+    Fs = F[np.ix_(m, m)] / np.outer(d, d)
     if np.linalg.cond(Fs) > 1e12:
         return None
-    return Fs, d
+    return Fs, d, m
 
 
 def _k_row(F: np.ndarray) -> np.ndarray | None:
-    """Row k of F^-1 (None where F does not determine the parameters)."""
+    """Row k of F^-1, zero for a parameter left out (None where F does not determine the
+    parameters)."""
     scaled = _scaled(F)
     if scaled is None:
         return None
-    Fs, d = scaled
-    return np.linalg.inv(Fs)[2] / (d[2] * d)
+    Fs, d, m = scaled
+    row = np.zeros(len(m))
+    row[m] = np.linalg.inv(Fs)[2] / (d[2] * d)
+    return row
 
 
 def k_standard_errors(
@@ -216,8 +256,8 @@ def k_standard_errors(
 ) -> np.ndarray:
     """Standard error of the fitted k [-] from the trials b, b+1, ..., last of the window, for
     every b (entry 0: the whole window), from the fit's Fisher information (Gauss-Newton:
-    `sigma^2 (J^T J)^-1`, J the output's sensitivity to (zeta, omega, k, T) at x). The other
-    three parameters are free (Schur complement), so a k that trades off against the dynamics
+    `sigma^2 (J^T J)^-1`, J the output's sensitivity to the parameters of x at x). The other
+    parameters are free (Schur complement), so a k that trades off against the dynamics
     is not reported as precise. sigma^2 is the window's mean squared output error, floored at
     `noise_floor`^2: a noise-free fit is no more precise than the sensor. Infinite where the
     trials do not determine k (e.g. a converged input: y = B r~ for every k). `sigma`: as in
@@ -266,7 +306,7 @@ def change_point_scores(
     """For every j >= 1: how much refitting trials j..last alone would lower their squared
     error, in units of the noise variance (a score test: one Gauss-Newton step from the joint
     fit x, `g_j^T F_j^-1 g_j / sigma^2` with g_j, F_j summed over trials j..last). Without a
-    change of the patient inside the window it is chi-squared with 4 degrees of freedom; a slow
+    change of the patient inside the window it is chi-squared with len(x) degrees of freedom; a slow
     drift that no single trial shows (each trial a little off the joint fit) makes it large for
     the split nearest the drift's start. Entry 0 is 0."""
     s = sensitivity(x, window, kernel, Ts, noise_floor)
@@ -276,7 +316,7 @@ def change_point_scores(
         scaled = _scaled(F_suf[j])
         if scaled is None:
             continue
-        Fs, d = scaled
-        gs = g_suf[j] / d
+        Fs, d, m = scaled
+        gs = g_suf[j][m] / d
         out[j] = float(gs @ np.linalg.solve(Fs, gs)) / s.sigma2
     return out

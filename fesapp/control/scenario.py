@@ -153,6 +153,7 @@ class TrialRecord:
     error_intent: float  # ||B* r~ - y_true||: the movement the arm really made
     true: CandidateParams | None = None  # the simulated patient on this trial
     error_intent_measured: float | None = None  # ||B* r~ - y|| on the measured output
+    true_gain: float = 1.0  # the simulated patient's stimulation effectiveness g* on this trial
 
     def summary(self) -> dict[str, Any]:
         up = self.update
@@ -171,6 +172,7 @@ class TrialRecord:
         }
         if self.true is not None:
             out["true"] = self.true.as_dict()
+            out["true_g"] = self.true_gain  # the stimulation's effectiveness g* (1: exact map)
         if up.estimate is not None:
             out["k_estimate"] = up.k_estimate
             out["estimate"] = up.estimate.as_dict()
@@ -180,6 +182,8 @@ class TrialRecord:
             out["k_measured_trial"] = up.k_measured_trial
             out["check"] = up.was_check
             out["assistance"] = up.assistance
+            if up.gain is not None:
+                out["g_estimate"] = up.gain
         return out
 
 
@@ -248,6 +252,7 @@ def simulate(
             float(np.linalg.norm(intention - y_true)),
             patient.params(k),
             float(np.linalg.norm(intention - y)),
+            patient.gain(k),
         )
         records.append(rec)
         if on_trial:

@@ -33,7 +33,11 @@ STEADY_TRIALS, LAST_TRIALS = 15, 10
 
 def change_trials(records: Sequence[TrialRecord]) -> list[int]:
     """Trials on which the simulated patient differs from the trial before."""
-    return [b.trial for a, b in itertools.pairwise(records) if a.true != b.true]
+    return [
+        b.trial
+        for a, b in itertools.pairwise(records)
+        if (a.true, a.true_gain) != (b.true, b.true_gain)
+    ]
 
 
 def mode_figures(records: Sequence[TrialRecord]) -> dict[str, Any]:

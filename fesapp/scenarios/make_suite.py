@@ -19,8 +19,10 @@ GRID = {
 }
 
 
-def ph(t, z, w, k, T):
-    return {"from_trial": t, "zeta": z, "omega": w, "k": k, "T": T}
+def ph(t, z, w, k, T, g=None):
+    """A patient phase; g, the stimulation's effectiveness, only where it is not 1."""
+    phase = {"from_trial": t, "zeta": z, "omega": w, "k": k, "T": T}
+    return phase if g is None else {**phase, "g": g}
 
 
 def sc(name, desc, patient, trials=40, noise=None):
@@ -117,4 +119,28 @@ sc(
     [ph(1, *A), ph(51, *B)],
     trials=100,
     noise={"std": 0.02, "seed": 7},
+)
+# The stimulation's effectiveness g (a map calibrated by the ramp is never exact; FES fatigue
+# lowers it): the clinical mode fits it; without it the k shown runs to the fit's bound.
+sc("gain_low", "Constant patient; the stimulation moves the muscle 15% less than the map says.",
+   [ph(1, *A, g=0.85)])  # fmt: skip
+sc("gain_high", "Constant patient; the stimulation moves the muscle 25% more than the map says.",
+   [ph(1, *A, g=1.25)])  # fmt: skip
+sc(
+    "gain_fatigue",
+    "FES fatigue: g falls from 1.0 to 0.7 over trials 10-29; the patient's k and arm stay.",
+    [ph(1, 0.7, 5, 0.4, 300)]
+    + [ph(10 + i, 0.7, 5, 0.4, 300, g=round(1.0 - 0.3 * (i + 1) / 20, 3)) for i in range(20)],
+    trials=45,
+)
+sc(
+    "gain_noise",
+    "Paper schedule with g 0.9 throughout, noise 0.02 rad.",
+    [ph(1, *A, g=0.9), ph(15, *B, g=0.9)],
+    noise={"std": 0.02, "seed": 3},
+)
+sc(
+    "gain_step_k",
+    "g 1.1; the patient's effort k halves at trial 20, the arm stays.",
+    [ph(1, 0.9, 6, 0.6, 280, g=1.1), ph(20, 0.9, 6, 0.3, 280, g=1.1)],
 )

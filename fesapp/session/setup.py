@@ -62,6 +62,11 @@ class SessionConfig:
     can_interface: str = "socketcan"
     can_channel: str = "can0"
     realtime: bool = False  # mock only: real clock instead of simulated time
+    # The output error [rad] the clinical estimator treats as noise on a rig (EngineConfig.
+    # noise_floor): stimulation arrives as pulses at frequency_hz, not as the model's 100 Hz
+    # input, and a real arm is not exactly second order; below about 1 degree of RMS mismatch
+    # no change of the patient is declared and no k is reported as more precise than that.
+    model_floor_rad: float = 0.02
     sensor_stale_s: float = SENSOR_STALE_DEFAULT_S  # the rig's sensor-staleness limit
     # The trial loop and the devices in their own process (rt_worker): None = on the real
     # clock (real-time mock, hardware); simulated sessions stay in one process.
@@ -122,6 +127,13 @@ class SessionConfig:
             options["dwell"] = auto_dwell(bank, self.N, self.Ts, self.Q, (self.target_rad,))
         elif self.dwell is not None:
             options["dwell"] = int(self.dwell)
+        if options.get("refine"):
+            options["noise_floor"] = self.model_floor_rad
+            # The muscle gets pulses at frequency_hz, held in between, not the model's 100 Hz
+            # input: the learning must not chase what the model gets wrong in phase there
+            # (fesapp.control.qfilter). A sixth of the pulse rate: 4.2 Hz at 25 Hz.
+            options["q_filter_hz"] = self.frequency_hz / 6.0
+            options["drift_guard"] = True
         return EngineConfig(N=self.N, Ts=self.Ts, kernel=(self.target_rad,), Q=self.Q, **options)
 
     def as_dict(self) -> dict[str, Any]:
@@ -145,6 +157,10 @@ class SessionConfig:
                 "window": engine.window,
                 "change_ratio": engine.change_ratio,
                 "refine": engine.refine,
+                "fit_gain": engine.fit_gain,
+                "noise_floor_rad": engine.noise_floor,
+                "q_filter_hz": engine.q_filter_hz,
+                "drift_guard": engine.drift_guard,
             },
             "stimulation": {
                 "channel": self.channel,

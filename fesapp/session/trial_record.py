@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -110,7 +111,8 @@ def effort_fields(
     measured = update.k_measured_trial
     return fields | {
         "k_shown": float(update.k_shown),
-        "k_se": None if update.k_se is None else float(update.k_se),
+        # an infinite standard error (the trials do not determine k) is stored as none
+        "k_se": float(update.k_se) if _finite(update.k_se) else None,
         "k_uncertain": None if update.k_uncertain is None else bool(update.k_uncertain),
         "k_measured_trial": None if measured is None else engine_trials.get(measured),
     }
@@ -158,3 +160,7 @@ def trial_record(
 
 def _rel(t: float | None, t0: float) -> float | None:
     return None if t is None else float(t - t0)
+
+
+def _finite(x: float | None) -> bool:
+    return x is not None and math.isfinite(x)

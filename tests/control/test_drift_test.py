@@ -10,7 +10,7 @@ from fesapp.control.patient import PatientPhase
 from fesapp.control.plant import CandidateParams, candidate_plant
 from fesapp.control.plant import simulate as plant_simulate
 from fesapp.control.reference import minimum_jerk
-from fesapp.control.refine import FitBounds, TrialWindow, change_point_scores, fit
+from fesapp.control.refine import FitBounds, TrialWindow, change_point_scores, fit, predict
 from fesapp.control.scenario import Noise, Scenario, simulate, with_options
 
 N, TS = 200, 0.01
@@ -66,7 +66,8 @@ def _run(phases, trials, noise, seed, **options):
 
 def test_the_drift_test_keeps_the_fit_on_a_slowly_drifting_arm():
     # zeta, omega and T drift over trials 8-19, in steps that no single trial's change test
-    # sees through 0.03-0.04 rad of sensor noise; three noise realisations.
+    # sees through 0.03-0.04 rad of sensor noise; six noise realisations (with three, one
+    # realisation whose fit lands in another local minimum decided the test).
     start, end = (1.1, 7.0, 0.4, 110), (0.7, 4.5, 0.4, 135)
     phases = [(1, start)] + [
         (7 + i, tuple(a + (b - a) * i / 12 for a, b in zip(start, end, strict=True)))
@@ -74,9 +75,58 @@ def test_the_drift_test_keeps_the_fit_on_a_slowly_drifting_arm():
     ]
     phases = [(t, (z, w, k, round(T))) for t, (z, w, k, T) in phases]
     e_with, e_without = [], []
-    for noise, seed in ((0.03, 1), (0.04, 2), (0.04, 3)):
+    for noise, seed in ((0.03, 1), (0.04, 2), (0.04, 3), (0.03, 4), (0.04, 5), (0.03, 6)):
         with_test = _run(phases, 35, noise, seed)
         without = _run(phases, 35, noise, seed, drift_score=None)
         e_with.append(np.mean([r.error_intent for r in with_test[7:]]))
         e_without.append(np.mean([r.error_intent for r in without[7:]]))
-    assert np.mean(e_with) < 0.9 * np.mean(e_without)  # measured: 0.77 against 0.88 rad
+    # measured: 0.92 against 1.05 rad (0.77 against 0.88 before g was fitted: see README)
+    assert np.mean(e_with) < 0.9 * np.mean(e_without)
+
+
+def _converged_window(rng, bump: float, spread: float):
+    """Eight trials of one patient around the input that tracks B r~ (u* = F^-1 B r~, what the
+    learning converges to), perturbed by `spread`; the last four carry the same smooth extra
+    motion of `bump` rad that the model cannot explain (a rig's mismatch repeats)."""
+    from scipy.signal import lfilter
+
+    from fesapp.control.refine import transfer
+
+    p = np.array([0.9, 6.0, 0.4, 120.0])
+    num, den = transfer(*p[:3], TS)
+    r = minimum_jerk(2.0, 120, N)
+    # u* solves G (k B r~ + u) = B r~: least squares on the lifted response of G
+    G = np.array([lfilter(num, den, np.eye(N)[i]) for i in range(N)]).T
+    target = (r - lfilter(num, den, 0.4 * r[:, 0])[:, None])[:, 0]
+    u_star = np.linalg.lstsq(G, target, rcond=None)[0]
+    us, ys = [], []
+    pattern = bump * np.sin(np.pi * np.arange(N) / N)[:, None] ** 2
+    for b in range(8):
+        u = u_star[:, None] + spread * rng.normal(size=(N, 1))
+        y = predict(p, TrialWindow([u], [u]), KERNEL, TS)[0]
+        ys.append(y + (pattern if b >= 4 else 0.0) + 0.002 * rng.normal(size=(N, 1)))
+        us.append(u)
+    return p, TrialWindow(us, ys)
+
+
+def test_on_a_rig_no_drift_cut_leaves_trials_which_do_not_determine_k():
+    from dataclasses import replace
+
+    from fesapp.control.bank import CandidateBank
+    from fesapp.control.engine import EmmilcEngine
+    from fesapp.control.refine import Fit
+
+    config = EngineConfig(N=N, Ts=TS, kernel=(2.0,), **{**CLINICAL_MODE, "drift_guard": True})
+    state = EmmilcEngine(CandidateBank.from_grid(GRID), config).clinical
+    rng = np.random.default_rng(5)
+    x, win = _converged_window(rng, bump=0.01, spread=0.002)
+    x = np.append(x, 1.0) if len(state.bounds.lo) > 4 else x
+    scores = change_point_scores(x, win, KERNEL, TS, NOISE_FLOOR_RAD)
+    assert scores.max() > 25  # the score test alone would cut
+    assert state._drift_cut(Fit(x, 0.0, win.y.size), win) == 0
+    unguarded = EmmilcEngine(CandidateBank.from_grid(GRID), replace(config, drift_guard=False))
+    assert unguarded.clinical._drift_cut(Fit(x, 0.0, win.y.size), win) >= 1  # simulation's
+    # the same mismatch where the trials after the split do determine k: the cut is made
+    x, win = _converged_window(rng, bump=0.01, spread=0.3)
+    x = np.append(x, 1.0) if len(state.bounds.lo) > 4 else x
+    assert state._drift_cut(Fit(x, 0.0, win.y.size), win) >= 1

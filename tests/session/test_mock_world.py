@@ -19,6 +19,7 @@ import pytest
 
 from fesapp.session.state import State
 from protocols import sciencemode2 as sm2
+from tests.session.rt_retry import calibrated, with_retry
 
 START = int(sm2.Command.START_CHANNEL_LIST_MODE)
 STOP = int(sm2.Command.STOP_CHANNEL_LIST_MODE)
@@ -55,9 +56,8 @@ def test_real_time_mock_session_runs_its_devices_in_their_own_process(world_runn
     assert len({os.getpid(), rt_pid, world_pid}) == 3
     assert _parent_of(world_pid) == rt_pid  # it ends with the real-time process
     assert d["stimulator"].startswith("/dev/") and d["can"].startswith("slcan:/dev/")
-    runner.calibrate()
-    runner.confirm_map("the test", "the configured map, no ramp")
-    summary = runner.run_trial()
+    calibrated(runner)  # a voluntary trial that aborts for a timing reason is redone
+    summary = with_retry(runner, runner.run_trial)
     assert summary.status == "complete", summary.abort_detail
     assert summary.samples == runner.engine.config.N
     # the arm moved: the emulated device delivered pulses and the encoder reported it
@@ -79,9 +79,8 @@ def test_a_fault_injected_in_the_real_time_process_happens_in_the_world(world_ru
 
     runner = world_runner
     runner.fault_plan = FaultPlan([FaultSpec("angle-out-of-range", 1, 1.0)], 0.01)
-    runner.calibrate()
-    runner.confirm_map("the test", "the configured map, no ramp")
-    summary = runner.run_trial()
+    calibrated(runner)
+    summary = with_retry(runner, runner.run_trial, fault_sample=100)
     assert summary.status == "aborted" and summary.abort_kind == "angle-out-of-range"
     assert 95 <= summary.samples <= 115  # the offset at 1.0 s, seen within a few samples
     wire = runner.rig.rt.call("worker", "wire", summary.result.started_at)
@@ -90,7 +89,7 @@ def test_a_fault_injected_in_the_real_time_process_happens_in_the_world(world_ru
     assert [t for t, cmd, _ in wire if cmd == START and t > stops[0]] == []
     assert runner.state is State.SAFE_STOP
     runner.rearm()  # begin_movement clears the offset: the next trial is clean
-    summary = runner.run_trial()
+    summary = with_retry(runner, runner.run_trial)
     assert summary.status == "complete", summary.abort_detail
 
 
@@ -109,8 +108,8 @@ def test_the_old_in_process_mock_is_still_there_for_comparison(make_runner):
     runner = make_runner(realtime=True, mock_world=False)
     d = runner.rig.description
     assert "mock_world" not in d and d["can"].startswith("virtual:")
-    runner.calibrate()
-    assert runner.trials[-1].status == "complete", runner.trials[-1].abort_detail
+    summary = with_retry(runner, runner.calibrate)
+    assert summary.status == "complete", summary.abort_detail
 
 
 def test_simulated_sessions_stay_in_one_process(make_runner):

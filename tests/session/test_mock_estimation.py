@@ -1,0 +1,77 @@
+"""What a therapist reads on a (mock) rig: the patient's k and steady stimulation over a
+session, through the real drivers, wire protocols and the virtual arm.
+
+The rig differs from the model in ways a real one does too: the ramp's map is not exact (the
+virtual muscle moves gain_us / 80 units per unit of input, about 1.035), pulses reach the muscle
+at 25 Hz, not at the model's 100 Hz, and FES cannot pull. Before the clinical estimator fitted
+the stimulation's effectiveness g, the k shown ran to the fit's bound (1.15, uncertain) from the
+second stimulated trial on; without the Q-filter the learned input grew until the pulse-width
+limit."""
+
+import numpy as np
+import pytest
+
+from fesapp.session.state import State
+
+ARM_US_PER_UNIT = 80.0  # MockArmSettings: 2400 nC per unit at 30 mA
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    from fesapp.demo import open_demo_store
+    from fesapp.session.setup import SessionConfig, build_session
+
+    db = tmp_path_factory.mktemp("est") / "est.db"
+    store, actor, patient_id = open_demo_store(f"sqlite:///{db}")
+    runner = build_session(store, actor, patient_id, SessionConfig())
+    runner.calibrate()
+    ramp = runner.calibrate_ramp()
+    assert runner.state is State.READY and ramp.target_us is not None
+    for _ in range(24):
+        assert runner.run_trial().status == "complete"
+    yield runner, ramp
+    runner.close()
+    store.close()
+
+
+def test_the_k_shown_is_the_virtual_patients_and_certain(session):
+    runner, _ = session
+    by_index = {t.index: t for t in runner.trials}
+    # the paper's patient: k 0.5 until the engine's trial 15 (session trial 14), then 0.3
+    before = [by_index[i].update for i in range(2, 14) if not by_index[i].check_trial]
+    after = [by_index[i].update for i in range(17, 25) if not by_index[i].check_trial]
+    assert all(u.k_shown == pytest.approx(0.5, abs=0.05) and not u.k_uncertain for u in before)
+    assert all(u.k_shown == pytest.approx(0.3, abs=0.07) and not u.k_uncertain for u in after)
+
+
+def test_the_fit_finds_the_maps_gain_error(session):
+    runner, ramp = session
+    g = ramp.gain_us / ARM_US_PER_UNIT
+    assert abs(g - 1.0) > 0.01  # the ramp's map is not exact: there is something to find
+    for t in runner.trials[3:]:
+        assert t.update.gain == pytest.approx(g, rel=0.02)
+
+
+def test_the_learned_stimulation_does_not_grow_on_a_constant_patient(session):
+    runner, _ = session
+    peak = {t.index: float(np.max(t.result.pulse_us)) for t in runner.trials}
+    settled = max(peak[i] for i in range(17, 20))
+    assert max(peak[i] for i in range(20, 25)) <= 1.05 * settled
+    assert max(peak.values()) < 300  # far from the pulse-width limit of 400 us
+
+
+def test_a_k_the_trials_do_not_determine_is_stored_as_uncertain_without_an_error():
+    # k_se is infinite where the trials do not determine k (a converged input); the store
+    # takes finite numbers only, so the session stored it as an error and stopped
+    from types import SimpleNamespace
+
+    from fesapp.session.trial_record import effort_fields
+    from fesapp.store.effort import effort_columns
+
+    update = SimpleNamespace(
+        was_check=False, assistance=1.0, k_shown=0.42, k_se=float("inf"), k_uncertain=True,
+        k_measured_trial=None,
+    )  # fmt: skip
+    fields = effort_fields(update, None, False, {})
+    assert fields["k_se"] is None and fields["k_uncertain"] is True
+    effort_columns(SimpleNamespace(**fields))  # accepted
