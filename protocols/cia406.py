@@ -36,6 +36,7 @@ DEVICE_TYPE = (ENCODER_TYPE_SINGLE_TURN << 16) | PROFILE_NUMBER  # 0x00010196, a
 
 # Object indices (CiA 301 communication area and CiA 406 profile area).
 OD_DEVICE_TYPE = 0x1000
+OD_ERROR_REGISTER = 0x1001  # CiA 301, mandatory; bit 0 "generic error" while any error is present
 OD_PRODUCER_HEARTBEAT = 0x1017
 OD_TPDO1_COMM = 0x1800
 OD_TPDO1_MAPPING = 0x1A00

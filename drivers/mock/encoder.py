@@ -2,7 +2,8 @@
 
 It serves the shipped EDS (protocols/eds/cia406_encoder.eds) like the real device: boot-up
 message, NMT state machine, SDO server, TPDO1 with the position at the configured period (only
-when operational), optional producer heartbeat; plus fault injection (noise, dropout, garbage
+when operational), EMCY (pre-operational and operational only), optional producer heartbeat;
+plus fault injection (noise, dropout, garbage
 frames, emergency messages, power cycle).
 
 What comes from `canopen` and what is added here. canopen's `LocalNode` gives the object
@@ -65,6 +66,9 @@ GARBAGE_KINDS = (
     "remote_frame",
 )
 TimerVariant = Literal["cyclic_timer", "event_timer"]
+# CiA 301 services by NMT state: EMCY and SDO in PRE-OPERATIONAL and OPERATIONAL, PDO in
+# OPERATIONAL only, NMT and heartbeat in every state after the boot-up.
+EMCY_STATES = (STATE_PRE_OPERATIONAL, STATE_OPERATIONAL)
 
 
 @dataclass(frozen=True)
@@ -132,6 +136,7 @@ class EncoderEmulator(NodeServer):
         self._boot_at: float | None = None
         self.tpdo_count = 0
         self.tpdo_skipped = 0
+        self.emcy_suppressed = 0  # errors whose EMCY the NMT state (or a dropout) withheld
         self.error: Exception | None = None  # what stopped the background thread, if anything
 
         self._network = canopen.Network(can.Bus(interface=interface, channel=channel))
@@ -223,16 +228,24 @@ class EncoderEmulator(NodeServer):
             else:
                 self._boot_at = self.clock.now() + down_s
 
-    def emergency(self, code: int, register: int = 0x01, vendor: bytes = b"") -> None:
-        """Send an EMCY (0x80 + node): error code, error register (also set in 0x1001), up to
-        5 vendor bytes. Code 0 is "error reset" and clears the error register."""
+    def emergency(self, code: int, register: int = 0x01, vendor: bytes = b"") -> bool:
+        """An error occurs (code 0: "error reset", the errors are gone): the error register
+        0x1001 is set (cleared), and an EMCY (0x80 + node: code, register, up to 5 vendor
+        bytes) is sent if the NMT state allows it. CiA 301: the EMCY service exists in
+        PRE-OPERATIONAL and OPERATIONAL only; a STOPPED node sends nothing but its heartbeat,
+        an initialising one only its boot-up, a silent one (dropout) nothing. The error then
+        stays in 0x1001 only (not sent later). Returns whether the EMCY was sent."""
         if not 0 <= code <= 0xFFFF or not 0 <= register <= 0xFF or len(vendor) > 5:
             raise ValueError(f"bad EMCY: code 0x{code:X}, register 0x{register:X}, {vendor!r}")
         register = 0 if code == 0 else register
         with self._lock:
-            self._node.data_store.setdefault(0x1001, {})[0] = bytes([register])
+            self._node.data_store.setdefault(cia406.OD_ERROR_REGISTER, {})[0] = bytes([register])
+            if self._silent() or self._state not in EMCY_STATES:
+                self.emcy_suppressed += 1
+                return False
             data = code.to_bytes(2, "little") + bytes([register]) + vendor.ljust(5, b"\0")
             self._send(0x80 + self.node_id, data, "emcy")
+            return True
 
     def inject_garbage(self, kinds: tuple[str, ...] = GARBAGE_KINDS) -> list[can.Message]:
         """Send one malformed frame of each kind in `kinds` (GARBAGE_KINDS); returns them."""

@@ -184,3 +184,37 @@ def test_position_and_noise_validation(wire: Wire) -> None:
         wire.emu.dropout(0.0)
     with pytest.raises(ValueError, match="variant"):
         EncoderEmulator(unique_channel(), NODE, clock=ManualClock(), variant="x")  # type: ignore[arg-type]
+
+
+def test_emcy_only_in_pre_operational_and_operational(wire: Wire) -> None:
+    """CiA 301 (hardware.md's NMT states): the EMCY service exists in PRE-OPERATIONAL and
+    OPERATIONAL; a STOPPED node sends only its heartbeat and takes NMT commands. An error
+    raised while stopped is only in the error register 0x1001, read by SDO once the node is
+    pre-operational again."""
+    wire.recv(0x700 + NODE)  # boot-up
+    assert wire.emu.emergency(0x5000, register=0x81)  # pre-operational: sent
+    emcy = wire.recv(0x80 + NODE)
+    assert emcy is not None and bytes(emcy.data) == bytes.fromhex("0050810000000000")
+    wire.nmt(0x01)
+    assert wait_state(wire.emu, "OPERATIONAL")
+    assert wire.emu.emergency(0)  # operational: "error reset" sent
+    assert wire.recv(0x80 + NODE) is not None
+
+    wire.nmt(0x02)
+    assert wait_state(wire.emu, "STOPPED")
+    wire.drain()
+    assert not wire.emu.emergency(0x4210, register=0x09)  # temperature error while stopped
+    assert wire.recv(0x80 + NODE, timeout=0.05) is None
+    assert wire.emu.emcy_suppressed == 1
+    assert wire.sdo("4001100000000000", timeout=0.05) is None  # and no SDO answer either
+    wire.nmt(0x80)
+    assert wait_state(wire.emu, "PRE-OPERATIONAL")
+    assert wire.recv(0x80 + NODE, timeout=0.05) is None  # not sent late either
+    assert wire.sdo("4001100000000000") == bytes.fromhex("4F01100009000000")  # 0x1001 = 0x09
+
+
+def test_no_emcy_during_a_dropout(wire: Wire) -> None:
+    wire.recv(0x700 + NODE)
+    wire.emu.dropout(1.0)
+    assert not wire.emu.emergency(0x5000)
+    assert wire.recv(0x80 + NODE, timeout=0.05) is None
