@@ -25,8 +25,9 @@ sample). Faults are SensorFault subclasses, passed to `on_fault` and raised once
 on the caller's next start/latest/poll/is_stale/check; a lost link on every call. A node that
 restarts (boot-up) or leaves OPERATIONAL (heartbeat) while running is re-configured and
 re-started, then reported as `EncoderRestarted` (recovered or not): samples were missed and the
-session must decide. An EMCY with a non-zero code is an `EncoderEmergency`. In polled mode
-`latest()` polls first, so a runner that only knows AngleSensor works unchanged.
+session must decide. An EMCY with a non-zero code is an `EncoderEmergency`; so is an error
+register (0x1001, read at every start) that no EMCY announced: a STOPPED node sends none. In
+polled mode `latest()` polls first, so a runner that only knows AngleSensor works unchanged.
 """
 
 from __future__ import annotations
@@ -141,6 +142,7 @@ class CanEncoder(Reception, AngleSensor):
         self._restart_pending = False
         self._configuring = False  # our own NMT pre-operational is not a state change
         self._recovery_cause = "restarted"
+        self._error_register = 0  # 0x1001 as last told by the node (EMCY or start)
         self._closed = False
         self._wake = threading.Event()
         self._supervisor: threading.Thread | None = None
@@ -187,8 +189,9 @@ class CanEncoder(Reception, AngleSensor):
         if self._closed:
             raise RuntimeError("the encoder driver is closed")
         self._period_ms = ms
-        self._configure()
+        error_register = self._configure()
         self._running = True
+        self._check_error_register(error_register, "when started")
         if self.threaded and self._supervisor is None:
             self._supervisor = threading.Thread(
                 target=self._supervise, name=f"can-encoder-{self.node_id}", daemon=True
@@ -299,7 +302,8 @@ class CanEncoder(Reception, AngleSensor):
         self.close()
 
     # ----- configuration over SDO -----
-    def _configure(self) -> None:
+    def _configure(self) -> int | None:
+        """Run the start sequence; returns the node's error register 0x1001 (None: refused)."""
         assert self._period_ms is not None
         with self._op_lock, self._sdo_pump():
             self._configuring = True
@@ -321,6 +325,25 @@ class CanEncoder(Reception, AngleSensor):
             self._conversion = setup.conversion
             self._layout = setup.layout
             self._tpdo_cob_id = setup.tpdo_cob_id
+        return setup.error_register
+
+    def _check_error_register(self, register: int | None, when: str) -> None:
+        """An error register no EMCY explained is an EncoderEmergency: a STOPPED node raises
+        its errors in 0x1001 but sends no EMCY (CiA 301). One already reported by EMCY is not
+        reported again."""
+        with self._lock:
+            if register is None or register == self._error_register:
+                return
+            self._error_register = register
+        if register:
+            self._report(
+                EncoderEmergency(
+                    f"encoder node {self.node_id} error register 0x{register:02X} {when} "
+                    "(an error it raised without an EMCY, e.g. while stopped)",
+                    code=None,
+                    register=register,
+                )
+            )
 
     def _sdo_pump(self) -> contextlib.AbstractContextManager[None]:
         """In polled mode, deliver SDO answers while canopen's client blocks for them."""
@@ -333,7 +356,7 @@ class CanEncoder(Reception, AngleSensor):
         self._restart_pending = False
         cause = self._recovery_cause
         try:
-            self._configure()
+            error_register = self._configure()
         except SensorFault as exc:
             self._report(
                 EncoderRestarted(
@@ -351,6 +374,7 @@ class CanEncoder(Reception, AngleSensor):
                 recovered=True,
             )
         )
+        self._check_error_register(error_register, f"after it {cause.split(' (')[0]}")
 
     def _supervise(self) -> None:
         while not self._closed:

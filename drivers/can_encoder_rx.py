@@ -131,6 +131,7 @@ class Reception:
     _restart_pending: bool
     _configuring: bool
     _recovery_cause: str
+    _error_register: int
     _wake: Any
     _report: Callable[[SensorFault], None]
 
@@ -219,6 +220,7 @@ class Reception:
             return None
         error = EmcyError(int.from_bytes(data[0:2], "little"), data[2], data[3:8], timestamp)
         self.stats.emergencies += 1
+        self._error_register = error.register
         if error.code == 0:  # "error reset / no error": the node cleared its errors
             return None
         return EncoderEmergency(

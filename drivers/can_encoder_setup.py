@@ -2,12 +2,14 @@
 polled mode (see drivers.can_encoder).
 
 `configure_node` runs on a canopen RemoteNode whose SDO answers are being delivered (by a Notifier
-thread): NMT pre-operational; 0x1000 must be a CiA 406 device; 0x6001 and 0x6002 give the
-conversion (the device's own scaling); TPDO1 communication and mapping are read with canopen's
-PDO support (event driven, 0x6004 as byte-aligned UNSIGNED32); the period goes to 0x6200 cyclic
-timer or 0x1800 sub 5 TPDO1 event timer ("auto": 0x6200 unless the node answers that it has no
-such object); NMT start; one SDO read of 0x6004. That last read is a barrier: the node handles
-frames in order, so its answer proves the start command was processed before this returns.
+thread): NMT pre-operational first (a STOPPED node answers no SDO, CiA 301); 0x1000 must be a CiA
+406 device; 0x1001 error register (an error raised while the node was STOPPED, which sends no EMCY,
+shows only there); 0x6001 and 0x6002 give the conversion (the device's own scaling); TPDO1
+communication and mapping are read with canopen's PDO support (event driven, 0x6004 as
+byte-aligned UNSIGNED32); the period goes to 0x6200 cyclic timer or 0x1800 sub 5 TPDO1 event timer
+("auto": 0x6200 unless the node answers that it has no such object); NMT start; one SDO read of
+0x6004. That last read is a barrier: the node handles frames in order, so its answer proves the
+start command was processed before this returns.
 An SDO answer canopen cannot parse (CiA 301: always 8 bytes) is an EncoderConfigError, never a
 bare struct.error.
 """
@@ -66,9 +68,11 @@ class EncoderRestarted(SensorFault):
 
 
 class EncoderEmergency(SensorFault):
-    """The node sent an EMCY with an error code (CiA 301): its readings may be invalid."""
+    """The node sent an EMCY with an error code (CiA 301): its readings may be invalid. Or its
+    error register 0x1001, read at (re)start, shows an error no EMCY announced (a STOPPED node
+    sends none): then `code` is None."""
 
-    def __init__(self, message: str, code: int, register: int) -> None:
+    def __init__(self, message: str, code: int | None, register: int) -> None:
         super().__init__(message)
         self.code = code
         self.register = register
@@ -90,6 +94,7 @@ class EncoderSetup:
     layout: cia406.PositionLayout
     tpdo_cob_id: int
     timer_object: str  # "0x6200" or "0x1800 sub 5"
+    error_register: int | None = None  # 0x1001 when configured; None if the node refused it
 
 
 def configure_node(
@@ -122,6 +127,7 @@ def _configure(
         cia406.encoder_type(device_type)
     except cia406.Cia406Error as exc:
         raise EncoderConfigError(f"node {nid}: {exc}") from exc
+    error_register = _error_register(node)
     units = _sdo(nid, lambda: sdo[cia406.OD_UNITS_PER_REV].raw, "0x6001")
     total = _sdo(nid, lambda: sdo[cia406.OD_TOTAL_RANGE].raw, "0x6002")
     if expected_units is not None and units != expected_units:
@@ -150,7 +156,17 @@ def _configure(
     timer_object = _write_period(node, period_ms, timer)
     node.nmt.state = "OPERATIONAL"
     _sdo(nid, lambda: sdo[cia406.OD_POSITION].raw, "0x6004 (start barrier)")
-    return EncoderSetup(conversion, layout, tpdo.cob_id, timer_object)
+    return EncoderSetup(conversion, layout, tpdo.cob_id, timer_object, error_register)
+
+
+def _error_register(node: canopen.RemoteNode) -> int | None:
+    """0x1001 (CiA 301, mandatory; read by index, so an EDS without it does not matter). An
+    error raised while the node was STOPPED is only here: no EMCY is sent in that state."""
+    try:
+        data = _sdo(node.id, lambda: node.sdo.upload(cia406.OD_ERROR_REGISTER, 0), "0x1001")
+    except EncoderConfigError:  # refused (a node short of CiA 301): no error is known
+        return None
+    return data[0] if data else None
 
 
 def _write_period(node: canopen.RemoteNode, ms: int, timer: TimerChoice) -> str:

@@ -6,6 +6,7 @@ TPDO1, every other frame counted once by kind."""
 
 from __future__ import annotations
 
+import contextlib
 import struct
 from collections.abc import Iterator
 
@@ -196,6 +197,80 @@ def test_a_heartbeat_saying_the_node_left_operational_restarts_it(command: int, 
                 encoder.poll()
         assert caught.value.recovered and emulator.state == "OPERATIONAL"
         assert encoder.stats.left_operational == 1
+    finally:
+        other_master.shutdown()
+        encoder.close()
+        emulator.close()
+
+
+def test_an_error_of_a_stopped_node_is_found_in_its_error_register() -> None:
+    """CiA 301: a STOPPED node sends its heartbeat and takes NMT, nothing else (no PDO, SDO
+    answer or EMCY). An error it raises while stopped reaches no one by EMCY; the driver,
+    which puts the node in PRE-OPERATIONAL before any SDO, reads it from 0x1001 when it starts
+    the node again and reports it once (an EncoderEmergency without a code)."""
+    from drivers.can_encoder import EncoderEmergency, EncoderRestarted
+
+    channel = unique_channel("stopped-emcy")
+    clock = ManualClock()
+    emulator = EncoderEmulator(channel, NODE, clock=clock)
+    emulator._node.set_data(cia406.OD_PRODUCER_HEARTBEAT, 0, (50).to_bytes(2, "little"))
+    faults: list[SensorFault] = []
+    encoder = CanEncoder(
+        NODE, interface="virtual", channel=channel, clock=clock, threaded=False,
+        on_fault=faults.append,
+    )  # fmt: skip
+    other_master = can.Bus(interface="virtual", channel=channel)
+    try:
+        encoder.start(0.01)
+        other_master.send(can.Message(arbitration_id=0, data=bytes((0x02, NODE)),
+                                      is_extended_id=False))  # fmt: skip
+        assert _until(lambda: emulator.state == "STOPPED")
+        assert not emulator.emergency(0x4210, register=0x09)  # over-temperature, not sent
+        for _ in range(20):
+            clock.advance(0.01)
+            emulator.poll()
+            with contextlib.suppress(SensorFault):
+                encoder.poll()
+        assert emulator.state == "OPERATIONAL"
+        assert [type(f) for f in faults] == [EncoderRestarted, EncoderEmergency]
+        assert faults[0].recovered and encoder.stats.emergencies == 0
+        assert (faults[1].code, faults[1].register) == (None, 0x09)
+        assert "error register 0x09 after it left OPERATIONAL" in str(faults[1])
+        encoder.check()  # both were raised in the loop above: nothing left
+    finally:
+        other_master.shutdown()
+        encoder.close()
+        emulator.close()
+
+
+def test_an_error_already_sent_by_emcy_is_not_reported_again_on_restart() -> None:
+    """The error register of an error the node did announce by EMCY (pre-operational or
+    operational) says nothing new when the driver restarts the node: one fault, not two."""
+    from drivers.can_encoder import EncoderEmergency, EncoderRestarted
+
+    channel = unique_channel("emcy-then-restart")
+    clock = ManualClock()
+    emulator = EncoderEmulator(channel, NODE, clock=clock)
+    emulator._node.set_data(cia406.OD_PRODUCER_HEARTBEAT, 0, (50).to_bytes(2, "little"))
+    faults: list[SensorFault] = []
+    encoder = CanEncoder(
+        NODE, interface="virtual", channel=channel, clock=clock, threaded=False,
+        on_fault=faults.append,
+    )  # fmt: skip
+    other_master = can.Bus(interface="virtual", channel=channel)
+    try:
+        encoder.start(0.01)
+        assert emulator.emergency(0x5000, register=0x81)  # operational: sent
+        other_master.send(can.Message(arbitration_id=0, data=bytes((0x80, NODE)),
+                                      is_extended_id=False))  # fmt: skip
+        assert _until(lambda: emulator.state == "PRE-OPERATIONAL")
+        for _ in range(20):
+            clock.advance(0.01)
+            emulator.poll()
+            with contextlib.suppress(SensorFault):
+                encoder.poll()
+        assert [type(f) for f in faults] == [EncoderEmergency, EncoderRestarted]
+        assert faults[0].code == 0x5000 and faults[1].recovered
     finally:
         other_master.shutdown()
         encoder.close()
