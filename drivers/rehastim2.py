@@ -7,7 +7,11 @@ Follows the vendor's "ScienceMode2 - Description and Protocol" v1.24 (../shared/
   back to *start mode*, so the trial cycle is: `configure()` (InitChannelListMode) at connect,
   `arm()` at each trial start (InitChannelListMode again if the device is in start mode), updates
   (StartChannelListMode), `stop()` at the trial's end (start mode again).
-- InitAck echoes the packet number of the device's Init (4.1).
+- InitAck echoes the packet number of the device's Init (4.1). Nothing confirms an InitAck;
+  a lost one shows only as the device's Init again after InitRepetitionTime (2.3, 5.3). An
+  Init within INIT_CONFIRM_S of the last one answered, before the device has executed any
+  command, is that handshake repeated, answered again; any other Init after connect is a
+  reset (StimulatorReset). connect() and configure() wait for the handshake to stand.
 - Pacing (1.3): an update sent faster than the main interval t1 would be overwritten before it
   is executed, so `update()` sends at most one StartChannelListMode per t1, only when the value
   changed (the newest value is kept and sent when t1 has passed); the keep-alive
@@ -45,7 +49,7 @@ from drivers.base import (
     Clock,
     FaultCallback,
 )
-from drivers.rehastim2_answers import RETRY, WAITED, AnswerChecks
+from drivers.rehastim2_answers import INIT_CONFIRM_S, RETRY, WAITED, AnswerChecks
 from drivers.rehastim2_faults import (
     RehaStim2Fault,
     StimulationErrorFault,
@@ -67,6 +71,7 @@ log = logging.getLogger(__name__)
 MODE = sm2.StimulationMode
 CMD = sm2.Command
 __all__ = [  # the faults are re-exported so callers need one import
+    "INIT_CONFIRM_S",
     "SERIAL_SETTINGS",
     "RehaStim2",
     "RehaStim2Fault",
@@ -131,6 +136,9 @@ class RehaStim2(Sending, AnswerChecks, SerialStimulator):
         self.group_time_code = sm2.GROUP_TIME_CODE_MIN
         self._init: sm2.InitChannelListMode | None = None
         self.device_version: int | None = None
+        self._init_answered_at: float | None = None  # see rehastim2_answers.INIT_CONFIRM_S
+        self.init_repeats = 0  # Inits the device repeated because our InitAck was lost (5.3)
+        self.init_acks_lost_in_row = 0
         self.unexpected_answers = 0
         self.updates_sent = 0
         self.updates_skipped = 0  # values superseded before pacing allowed sending them
@@ -144,7 +152,10 @@ class RehaStim2(Sending, AnswerChecks, SerialStimulator):
     # ---- public API -----------------------------------------------------------------------
     def connect(self, timeout: float = 2.0) -> None:
         """Open the port and answer the device's Init (it repeats every 0.5 s; a device still
-        acknowledged by a previous connection sends it after its 1.2 s watchdog)."""
+        acknowledged by a previous connection sends it after its 1.2 s watchdog). Returns once
+        the handshake stands: INIT_CONFIRM_S (InitRepetitionTime + MaxResponseTime, 2.3)
+        without a repeated Init, which is how a lost InitAck shows (5.3); so about 0.6 s after
+        the Init, `timeout` being the wait for the Init itself."""
         if self._closed:
             raise StimulatorUsageError("this RehaStim2 was closed; make a new one")
         if self._link.port is not None:
@@ -160,7 +171,7 @@ class RehaStim2(Sending, AnswerChecks, SerialStimulator):
             self._reporter.raise_pending()
             while self._link.pump(block=False):  # answer Init frames already queued, quietly
                 pass
-            self._reporter.raise_pending()
+            self._await_handshake()  # a lost InitAck shows only as a repeated Init (5.3)
         except BaseException:
             self._link.close()
             self._link.closed = False  # a failed connect may be retried
@@ -191,6 +202,7 @@ class RehaStim2(Sending, AnswerChecks, SerialStimulator):
             group_time_code,
         )
         self._check_usable()
+        self._await_handshake()  # just after a reset's Init: its InitAck may have been lost
         if self._planned != MODE.START:
             self._command(sm2.StopChannelListMode())
         with self._state:

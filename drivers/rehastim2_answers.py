@@ -26,6 +26,14 @@ RETRY = object()  # the outcome of a command answered -1 (transfer error) that i
 MAX_TRANSFER_RETRIES = 3  # -1 answers in a row that are retried before it is a fault
 # Commands a line error does not end: sent again (update, stop) or asked again (keep-alive).
 RETRIED = (CMD.START_CHANNEL_LIST_MODE, CMD.STOP_CHANNEL_LIST_MODE, CMD.GET_STIMULATION_MODE)
+# The handshake (2.3, 5.3). Nothing confirms an InitAck: a lost one shows only as the device's
+# Init again after InitRepetitionTime. So an Init read within INIT_CONFIRM_S of the one last
+# answered, before the device has executed any command, is that handshake repeated, not a
+# reset; after it the handshake stands. (A reset sends Init after the 1.2 s watchdog, 5.2.)
+INIT_REPETITION_S = 0.5  # 2.3 InitRepetitionTime
+MAX_RESPONSE_S = 0.1  # 2.3 MaxResponseTime: the slack allowed on the device's timing
+INIT_CONFIRM_S = INIT_REPETITION_S + MAX_RESPONSE_S
+MAX_INIT_REPEATS = 3  # InitAcks lost in a row before the link is called broken
 
 
 class AnswerChecks:
@@ -34,6 +42,7 @@ class AnswerChecks:
     _state: Any
     _reporter: Any
     _link: Any
+    _init_answered_at: float | None  # when the Init last answered was read; None: it stands
 
     # ---- answers and incoming frames -------------------------------------------------------
     def _on_answer(self, flight: InFlight, message: object) -> None:
@@ -71,6 +80,7 @@ class AnswerChecks:
                 self._mode = mode
             else:
                 self.transfer_errors_in_row = 0
+                self._init_answered_at = None  # the device executes commands: it has our InitAck
                 after = None if self._mode is None else sm2.next_stimulation_mode(self._mode, cmd)
                 if self._mode is not None and after is None:
                     fault = StimulatorProtocolError(
@@ -168,6 +178,12 @@ class AnswerChecks:
         if not self._handshaking:
             self._link.forget_all()
 
+    def _init_unconfirmed(self, now: float) -> bool:
+        """An Init was answered less than INIT_CONFIRM_S ago and the device has executed no
+        command since: its InitAck may have been lost (5.3), a repeat may still come."""
+        answered = self._init_answered_at
+        return answered is not None and now - answered < INIT_CONFIRM_S
+
     def _on_init(self, pkt: int, init: sm2.Init) -> None:
         ok = init.version in self.supported_versions
         result = sm2.Result.OK if ok else sm2.Result.INCOMPATIBLE_VERSION
@@ -178,10 +194,34 @@ class AnswerChecks:
             )
             self._reporter.report(fault, pending=True)
             return
+        now = self.clock.now()
+        with self._state:
+            previous = self._init_answered_at
+            repeat = self._init_unconfirmed(now)
+            self._init_answered_at = now
+            # Inits read closer together than half the repetition time were queued before our
+            # answer could arrive: they say nothing about it. One later says it was lost (5.3).
+            lost = repeat and previous is not None and now - previous >= INIT_REPETITION_S / 2
+            if lost:
+                self.init_repeats += 1
+                self.init_acks_lost_in_row += 1
+            elif not repeat:
+                self.init_acks_lost_in_row = 0
+            in_row = self.init_acks_lost_in_row
         first = self.device_version is None or self._handshaking
         self.device_version = init.version
-        if first or not self._connected:
-            return  # the handshake Init, or a repeat of it queued before we answered
+        if in_row > MAX_INIT_REPEATS:
+            self._reporter.report(
+                StimulatorProtocolError(
+                    f"device repeated Init {in_row} times after our InitAck: it does not "
+                    "receive what the PC sends (ScienceMode2 5.3; check the cable and the "
+                    "line settings)"
+                ),
+                pending=True,
+            )
+            return
+        if first or repeat or not self._connected:
+            return  # the handshake Init, a queued copy, or a repeat after a lost InitAck
         self._device_reset()
         self._reporter.report(
             StimulatorReset(
@@ -190,3 +230,15 @@ class AnswerChecks:
             pending=True,
         )
 
+    def _await_handshake(self) -> None:
+        """Block until the last Init's handshake stands (INIT_CONFIRM_S without a repeat),
+        answering repeats meanwhile; raises a fault found while waiting (connect, configure)."""
+        standing = lambda: (  # noqa: E731
+            not self._init_unconfirmed(self.clock.now()) or self._reporter.has_pending
+        )
+        if not self._wait(standing, INIT_CONFIRM_S * (MAX_INIT_REPEATS + 2)):
+            self._reporter.report(
+                StimulatorProtocolError("the Init handshake did not settle (ScienceMode2 5.3)"),
+                pending=True,
+            )
+        self._reporter.raise_pending()

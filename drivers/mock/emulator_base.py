@@ -22,6 +22,7 @@ import serial
 from drivers.base import Clock, ManualClock, MonotonicClock
 
 RECORD_LIMIT = 200_000  # delivered pulses kept, the newest (about 2 h of one channel at 25 Hz)
+LOST_NOTE = "lost on the line (injected)"  # a host frame the device never saw: not received
 T = TypeVar("T")
 E = TypeVar("E", bound="SerialEmulator")
 
@@ -314,7 +315,7 @@ class SerialEmulator:
         return [
             e
             for e in tail
-            if e.direction == "rx" and e.note not in self.DROP_REASONS
+            if e.direction == "rx" and e.note not in self.DROP_REASONS and e.note != LOST_NOTE
             if command is None or e.command == command
         ]
 

@@ -32,7 +32,8 @@ due answer and t1 tick (and every 10 ms), and host reads may block.
 
 Fault injection: `inject_stimulation_error(code)`, `disconnect()`/`reconnect()` (the port raises
 SerialException like a pulled USB adapter), `drop_answers(True)` (everything the device sends is
-lost), `inject_busy(n)` (-8 busy), `inject_bytes(raw)` (line garbage).
+lost), `inject_busy(n)` (-8 busy), `inject_bytes(raw)` (line garbage), `lose_received(cmd, n)`
+(the host's next n frames of a command never arrive, e.g. an InitAck: Init is repeated, 5.3).
 `record` holds every frame received and sent.
 """
 
@@ -42,6 +43,7 @@ from dataclasses import dataclass
 
 from drivers.base import Clock
 from drivers.mock.emulator_base import (  # noqa: F401  (ChannelOutput, RecordEntry re-exported)
+    LOST_NOTE,
     AnswerQueue,
     ChannelOutput,
     Latency,
@@ -102,6 +104,7 @@ class RehaStim2Emulator(EmulatorObservation, SerialEmulator):
         self._next_init = self._now
         self._device_pkt = 0
         self._busy = 0
+        self._lose: dict[int, int] = {}  # frames of a command from the host lost on the line
         self.watchdog_expiries = 0
         self.poll(self._now)  # powered on: the first Init goes out at once
         self._start_thread(self._run, f"rehastim2-emulator-{name}")
@@ -169,6 +172,10 @@ class RehaStim2Emulator(EmulatorObservation, SerialEmulator):
 
     # ---- protocol -----------------------------------------------------------------------
     def _handle(self, frame: sm2.Frame) -> None:
+        if self._lose.get(frame.command, 0) > 0:  # lost on the line (lose_received)
+            self._lose[frame.command] -= 1
+            self._log("rx", frame.packet_number, frame.command, None, frame.encode(), LOST_NOTE)
+            return
         try:  # the firmware raises pulse widths 1-19 us to 20 (4.3)
             payload = sm2.as_device_reads(frame.command, frame.payload)
             message: object | None = sm2.decode_message(

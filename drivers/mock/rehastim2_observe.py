@@ -19,6 +19,7 @@ class EmulatorObservation:
     _output: Any
     _record: list
     _tx: bytearray
+    _lose: dict[int, int]
 
     # ---- fault injection ------------------------------------------------------------------
     def inject_stimulation_error(self, code: int = sm2.ErrorCode.ELECTRODE) -> None:
@@ -35,6 +36,16 @@ class EmulatorObservation:
         with self._cond:
             self._busy = int(count)
             self._event(f"injected busy for {count} command(s)")
+
+    def lose_received(self, command: int = sm2.Command.INIT_ACK, count: int = 1) -> None:
+        """The next `count` frames of `command` from the host are lost on the line: the device
+        never sees them (no watchdog feed, no answer). For an InitAck this is 5.3's "InitAck
+        is not received by RehaStim2": the device repeats Init after InitRepetitionTime."""
+        if count < 0:
+            raise ValueError(f"count must be >= 0, got {count}")
+        with self._cond:
+            self._lose[int(command)] = int(count)
+            self._event(f"injected: the next {count} {sm2.Command(command).name} frame(s) lost")
 
     # ---- observation ------------------------------------------------------------------------
     @property

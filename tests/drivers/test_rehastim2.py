@@ -20,7 +20,7 @@ from drivers.mock.rehastim2 import (
 )
 from drivers.mock.rehastim2_output import Latency
 from drivers.rehastim2 import RehaStim2
-from drivers.rehastim2_answers import MAX_TRANSFER_RETRIES
+from drivers.rehastim2_answers import INIT_CONFIRM_S, MAX_TRANSFER_RETRIES
 from drivers.rehastim2_faults import (
     StimulationErrorFault,
     StimulatorDisarmed,
@@ -259,7 +259,10 @@ def test_keepalive_keeps_the_watchdog_quiet(
     run(clock, emulator, driver, 10.0)
     assert emulator.watchdog_expiries == 0 and emulator.stimulating
     times = [e.time for e in emulator.received()]
-    gaps = [b - a for a, b in itertools.pairwise(times)]
+    # the InitAck, then 0.6 s without a repeated Init before the handshake stands (5.3)
+    assert emulator.received()[0].command == C.INIT_ACK
+    assert times[1] - times[0] == pytest.approx(INIT_CONFIRM_S, abs=0.002)  # < 1.2 s watchdog
+    gaps = [b - a for a, b in itertools.pairwise(times[1:])]
     assert max(gaps) <= 0.26  # 250 ms keep-alive: far inside the 500 ms requirement
     assert times[-1] >= clock.now() - 0.26
     assert emulator.received(C.GET_STIMULATION_MODE)
