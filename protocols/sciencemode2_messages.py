@@ -15,6 +15,12 @@ Limits and the project's choices on them: `protocols.sciencemode2_params`. Here:
   other answer carries only its result, so a refusal always decodes as a NACK, never a bad frame.
 - InitChannelListMode: channel execution 1 ("as fast as possible") is refused, the vendor marks
   it "not yet implemented" (Table 2).
+
+Defined here: the connection messages (4.1), GetStimulationMode and its ack, StimulationError,
+the command tables and `decode_message`. The stimulation commands (4.3) are in
+`protocols.sciencemode2_stimulation`, the shared payload shapes in
+`protocols.sciencemode2_payload`; all are importable from here and from
+`protocols.sciencemode2`.
 """
 
 from __future__ import annotations
@@ -23,82 +29,32 @@ from dataclasses import dataclass
 from typing import ClassVar, Protocol
 
 from protocols.sciencemode2_params import (
-    CHANNELS,
-    GROUP_TIME_CODE_MIN,
     Command,
     MalformedPayload,
     ParameterError,
     Result,
     StimulationMode,
     UnsupportedCommand,
-    check_channels,
-    check_current,
     check_int,
-    check_main_time_code,
-    check_pulse_width,
-    frequency_for_main_time_code,
-    main_time_code_for_frequency,
 )
-
-
-def _mask(channels: tuple[int, ...]) -> int:
-    return sum(1 << (ch - 1) for ch in channels)
-
-
-def _unmask(mask: int) -> tuple[int, ...]:
-    return tuple(ch for ch in CHANNELS if mask & (1 << (ch - 1)))
-
-
-def _int8(value: int) -> int:
-    return value - 256 if value > 127 else value
-
-
-class Message(Protocol):
-    COMMAND: ClassVar[int]
-
-    def to_payload(self) -> bytes: ...
-
-
-def _expect_len(cls: type, payload: bytes, *lengths: int) -> None:
-    if len(payload) not in lengths:
-        want = " or ".join(str(n) for n in lengths)
-        raise MalformedPayload(cls.COMMAND, payload, f"{len(payload)} bytes, expected {want}")  # type: ignore[attr-defined]
-
-
-@dataclass(frozen=True)
-class _Empty:
-    COMMAND: ClassVar[int] = -1
-
-    def to_payload(self) -> bytes:
-        return b""
-
-    @classmethod
-    def from_payload(cls, payload: bytes) -> _Empty:
-        _expect_len(cls, payload, 0)
-        return cls()
-
-
-@dataclass(frozen=True)
-class _ResultAck:
-    """An ack carrying one signed result byte (0 ok, negative = error, see Result)."""
-
-    COMMAND: ClassVar[int] = -1
-    result: int = 0
-
-    def __post_init__(self) -> None:
-        check_int("result", self.result, -128, 127)
-
-    @property
-    def ok(self) -> bool:
-        return self.result == Result.OK
-
-    def to_payload(self) -> bytes:
-        return bytes((self.result & 0xFF,))
-
-    @classmethod
-    def from_payload(cls, payload: bytes) -> _ResultAck:
-        _expect_len(cls, payload, 1)
-        return cls(_int8(payload[0]))
+from protocols.sciencemode2_payload import (
+    EmptyMessage,
+    Message,
+    ResultAck,
+    expect_len,
+    int8,
+)
+from protocols.sciencemode2_stimulation import (
+    ChannelPulse,
+    InitChannelListMode,
+    InitChannelListModeAck,
+    SinglePulse,
+    SinglePulseAck,
+    StartChannelListMode,
+    StartChannelListModeAck,
+    StopChannelListMode,
+    StopChannelListModeAck,
+)
 
 
 @dataclass(frozen=True)
@@ -116,12 +72,12 @@ class Init:
 
     @classmethod
     def from_payload(cls, payload: bytes) -> Init:
-        _expect_len(cls, payload, 1)
+        expect_len(cls, payload, 1)
         return cls(payload[0])
 
 
 @dataclass(frozen=True)
-class InitAck(_ResultAck):
+class InitAck(ResultAck):
     """PC -> device: 0 ok, -5 incompatible version."""
 
     COMMAND: ClassVar[int] = Command.INIT_ACK
@@ -142,17 +98,17 @@ class UnknownCommand:
 
     @classmethod
     def from_payload(cls, payload: bytes) -> UnknownCommand:
-        _expect_len(cls, payload, 1)
+        expect_len(cls, payload, 1)
         return cls(payload[0])
 
 
 @dataclass(frozen=True)
-class Watchdog(_Empty):
+class Watchdog(EmptyMessage):
     COMMAND: ClassVar[int] = Command.WATCHDOG
 
 
 @dataclass(frozen=True)
-class GetStimulationMode(_Empty):
+class GetStimulationMode(EmptyMessage):
     COMMAND: ClassVar[int] = Command.GET_STIMULATION_MODE
 
 
@@ -184,160 +140,10 @@ class GetStimulationModeAck:
     @classmethod
     def from_payload(cls, payload: bytes) -> GetStimulationModeAck:
         if payload and payload[0] != Result.OK:
-            _expect_len(cls, payload, 1)  # a refusal carries nothing after the result
-            return cls(_int8(payload[0]), None)
-        _expect_len(cls, payload, 2)
-        return cls(_int8(payload[0]), payload[1])
-
-
-@dataclass(frozen=True)
-class InitChannelListMode:
-    """Prepare channel list mode. `channels` are 1-based; t1 from main_time_code."""
-
-    COMMAND: ClassVar[int] = Command.INIT_CHANNEL_LIST_MODE
-    channels: tuple[int, ...]
-    main_time_code: int
-    low_frequency_factor: int = 0
-    low_frequency_channels: tuple[int, ...] = ()
-    group_time_code: int = GROUP_TIME_CODE_MIN
-    channel_execution: int = 0
-
-    def __post_init__(self) -> None:
-        channels = check_channels(self.channels)
-        if not channels:
-            raise ParameterError("channels", self.channels, "at least one channel")
-        low = check_channels(self.low_frequency_channels, "low_frequency_channels")
-        if not set(low) <= set(channels):
-            raise ParameterError("low_frequency_channels", low, f"a subset of {channels}")
-        object.__setattr__(self, "channels", channels)
-        object.__setattr__(self, "low_frequency_channels", low)
-        check_main_time_code(self.main_time_code)
-        check_int("low_frequency_factor", self.low_frequency_factor, 0, 7)
-        check_int("group_time_code", self.group_time_code, GROUP_TIME_CODE_MIN, 255)
-        if self.channel_execution != 0:
-            raise ParameterError(
-                "channel_execution",
-                self.channel_execution,
-                "0 (fixed 1.5 ms slots); 1 is 'not yet implemented' in the firmware (Table 2)",
-            )
-
-    @classmethod
-    def for_frequency(cls, channels: tuple[int, ...], frequency_hz: float) -> InitChannelListMode:
-        return cls(tuple(channels), main_time_code_for_frequency(frequency_hz))
-
-    @property
-    def frequency_hz(self) -> float:
-        return frequency_for_main_time_code(self.main_time_code)
-
-    def to_payload(self) -> bytes:
-        code = self.main_time_code
-        return bytes(
-            (
-                self.low_frequency_factor,
-                _mask(self.channels),
-                _mask(self.low_frequency_channels),
-                self.group_time_code,
-                code >> 8,
-                code & 0xFF,
-                self.channel_execution,
-            )
-        )
-
-    @classmethod
-    def from_payload(cls, payload: bytes) -> InitChannelListMode:
-        _expect_len(cls, payload, 7)
-        lf, mask, lf_mask, group, hi, lo, execution = payload
-        return cls(_unmask(mask), hi << 8 | lo, lf, _unmask(lf_mask), group, execution)
-
-
-@dataclass(frozen=True)
-class InitChannelListModeAck(_ResultAck):
-    COMMAND: ClassVar[int] = Command.INIT_CHANNEL_LIST_MODE_ACK
-
-
-@dataclass(frozen=True)
-class ChannelPulse:
-    """One active channel's entry in StartChannelListMode (channel implied by its position)."""
-
-    pulse_width_us: int
-    current_mA: int
-    mode: int = 0
-
-    def __post_init__(self) -> None:
-        check_pulse_width(self.pulse_width_us)
-        check_current(self.current_mA)
-        check_int("mode", self.mode, 0, 2)
-
-
-@dataclass(frozen=True)
-class StartChannelListMode:
-    """Start or update: one entry per active channel, in ascending channel order."""
-
-    COMMAND: ClassVar[int] = Command.START_CHANNEL_LIST_MODE
-    pulses: tuple[ChannelPulse, ...]
-
-    def __post_init__(self) -> None:
-        pulses = tuple(self.pulses)
-        if not 1 <= len(pulses) <= 8 or not all(isinstance(p, ChannelPulse) for p in pulses):
-            raise ParameterError("pulses", self.pulses, "1..8 ChannelPulse entries")
-        object.__setattr__(self, "pulses", pulses)
-
-    def to_payload(self) -> bytes:
-        out = bytearray()
-        for p in self.pulses:
-            out += bytes((p.mode, p.pulse_width_us >> 8, p.pulse_width_us & 0xFF, p.current_mA))
-        return bytes(out)
-
-    @classmethod
-    def from_payload(cls, payload: bytes) -> StartChannelListMode:
-        if not payload or len(payload) % 4 or len(payload) > 32:
-            raise MalformedPayload(cls.COMMAND, payload, "expected 4 bytes per channel, 1..8")
-        entries = [payload[i : i + 4] for i in range(0, len(payload), 4)]
-        return cls(tuple(ChannelPulse(e[1] << 8 | e[2], e[3], e[0]) for e in entries))
-
-
-@dataclass(frozen=True)
-class StartChannelListModeAck(_ResultAck):
-    COMMAND: ClassVar[int] = Command.START_CHANNEL_LIST_MODE_ACK
-
-
-@dataclass(frozen=True)
-class StopChannelListMode(_Empty):
-    COMMAND: ClassVar[int] = Command.STOP_CHANNEL_LIST_MODE
-
-
-@dataclass(frozen=True)
-class StopChannelListModeAck(_ResultAck):
-    COMMAND: ClassVar[int] = Command.STOP_CHANNEL_LIST_MODE_ACK
-
-
-@dataclass(frozen=True)
-class SinglePulse:
-    """One pulse on `channel` (1-8; sent as 0-7)."""
-
-    COMMAND: ClassVar[int] = Command.SINGLE_PULSE
-    channel: int
-    pulse_width_us: int
-    current_mA: int
-
-    def __post_init__(self) -> None:
-        check_int("channel", self.channel, 1, 8)
-        check_pulse_width(self.pulse_width_us)
-        check_current(self.current_mA)
-
-    def to_payload(self) -> bytes:
-        pw = self.pulse_width_us
-        return bytes((self.channel - 1, pw >> 8, pw & 0xFF, self.current_mA))
-
-    @classmethod
-    def from_payload(cls, payload: bytes) -> SinglePulse:
-        _expect_len(cls, payload, 4)
-        return cls(payload[0] + 1, payload[1] << 8 | payload[2], payload[3])
-
-
-@dataclass(frozen=True)
-class SinglePulseAck(_ResultAck):
-    COMMAND: ClassVar[int] = Command.SINGLE_PULSE_ACK
+            expect_len(cls, payload, 1)  # a refusal carries nothing after the result
+            return cls(int8(payload[0]), None)
+        expect_len(cls, payload, 2)
+        return cls(int8(payload[0]), payload[1])
 
 
 @dataclass(frozen=True)
@@ -355,8 +161,8 @@ class StimulationError:
 
     @classmethod
     def from_payload(cls, payload: bytes) -> StimulationError:
-        _expect_len(cls, payload, 1)
-        return cls(_int8(payload[0]))
+        expect_len(cls, payload, 1)
+        return cls(int8(payload[0]))
 
 
 MESSAGE_TYPES: dict[int, type] = {
