@@ -23,11 +23,12 @@ for the next poll keeps its true age; otherwise the time of processing. Frame ha
 filter in front of canopen: drivers.can_encoder_rx (malformed frames are counted, never a
 sample). Faults are SensorFault subclasses, passed to `on_fault` and raised once, oldest first,
 on the caller's next start/latest/poll/is_stale/check; a lost link on every call. A node that
-restarts (boot-up) or leaves OPERATIONAL (heartbeat) while running is re-configured and
-re-started, then reported as `EncoderRestarted` (recovered or not): samples were missed and the
-session must decide. An EMCY with a non-zero code is an `EncoderEmergency`; so is an error
-register (0x1001, read at every start) that no EMCY announced: a STOPPED node sends none. In
-polled mode `latest()` polls first, so a runner that only knows AngleSensor works unchanged.
+restarts (boot-up) or leaves OPERATIONAL (heartbeat; one of HEARTBEAT_MS is set on a node that
+has none) while running is re-configured and re-started, then reported as `EncoderRestarted`
+(recovered or not): samples were missed and the session must decide. An EMCY with a non-zero
+code is an `EncoderEmergency`; so is an error register (0x1001, read at every start) that no EMCY
+announced: a STOPPED node sends none. In polled mode `latest()` polls first, so a runner that
+only knows AngleSensor works unchanged.
 """
 
 from __future__ import annotations
@@ -126,6 +127,7 @@ class CanEncoder(Reception, AngleSensor):
         self.stats = EncoderStats()
         self.faults: list[SensorFault] = []  # every fault reported, for the session record
         self.timer_object: str | None = None  # which object the period went to
+        self.heartbeat_ms: int | None = None  # the node's producer heartbeat (None: none)
         self._zero_offset = float(zero_offset_rad)
         self._expected_units = expected_units_per_rev
         self._lock = threading.RLock()  # sample, stats and fault queue
@@ -321,6 +323,7 @@ class CanEncoder(Reception, AngleSensor):
             finally:
                 self._configuring = False
         self.timer_object = setup.timer_object
+        self.heartbeat_ms = setup.heartbeat_ms
         with self._lock:
             self._conversion = setup.conversion
             self._layout = setup.layout

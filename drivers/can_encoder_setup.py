@@ -4,12 +4,13 @@ polled mode (see drivers.can_encoder).
 `configure_node` runs on a canopen RemoteNode whose SDO answers are being delivered (by a Notifier
 thread): NMT pre-operational first (a STOPPED node answers no SDO, CiA 301); 0x1000 must be a CiA
 406 device; 0x1001 error register (an error raised while the node was STOPPED, which sends no EMCY,
-shows only there); 0x6001 and 0x6002 give the conversion (the device's own scaling); TPDO1
-communication and mapping are read with canopen's PDO support (event driven, 0x6004 as
-byte-aligned UNSIGNED32); the period goes to 0x6200 cyclic timer or 0x1800 sub 5 TPDO1 event timer
-("auto": 0x6200 unless the node answers that it has no such object); NMT start; one SDO read of
-0x6004. That last read is a barrier: the node handles frames in order, so its answer proves the
-start command was processed before this returns.
+shows only there); 0x1017 producer heartbeat, set to HEARTBEAT_MS when off (the heartbeat is how
+a node that left OPERATIONAL is seen); 0x6001 and 0x6002 give the conversion (the device's own
+scaling); TPDO1 communication and mapping are read with canopen's PDO support (event driven,
+0x6004 as byte-aligned UNSIGNED32); the period goes to 0x6200 cyclic timer or 0x1800 sub 5 TPDO1
+event timer ("auto": 0x6200 unless the node answers that it has no such object); NMT start; one
+SDO read of 0x6004. That last read is a barrier: the node handles frames in order, so its answer
+proves the start command was processed before this returns.
 An SDO answer canopen cannot parse (CiA 301: always 8 bytes) is an EncoderConfigError, never a
 bare struct.error.
 """
@@ -34,6 +35,11 @@ T = TypeVar("T")
 TimerChoice = Literal["auto", "cyclic_timer", "event_timer"]
 TIMER_CHOICES = ("auto", "cyclic_timer", "event_timer")
 ABORT_OBJECT_DOES_NOT_EXIST = 0x06020000
+# Producer heartbeat set on a node that has none (0x1017 = 0, the EDS default): without it a
+# node another master stops (or that leaves OPERATIONAL on its own) only goes quiet, and a
+# STOPPED node answers no SDO (CiA 301), so nothing else would tell. 100 ms: a few frames a
+# second, and the driver knows within a tenth of a second why the samples stopped.
+HEARTBEAT_MS = 100
 _TEMP_NOTIFIER_CYCLE = 0.005  # its stop() waits up to one cycle
 # A USB-CAN adapter speaking SLCAN (CANable, CANUSB; python-can's interface "slcan", channel =
 # its serial port): the adapter needs a bit rate before "O" opens it (Lawicel CANUSB manual),
@@ -95,6 +101,7 @@ class EncoderSetup:
     tpdo_cob_id: int
     timer_object: str  # "0x6200" or "0x1800 sub 5"
     error_register: int | None = None  # 0x1001 when configured; None if the node refused it
+    heartbeat_ms: int | None = None  # the node's producer heartbeat; None: it has none
 
 
 def configure_node(
@@ -128,6 +135,7 @@ def _configure(
     except cia406.Cia406Error as exc:
         raise EncoderConfigError(f"node {nid}: {exc}") from exc
     error_register = _error_register(node)
+    heartbeat_ms = _ensure_heartbeat(node)
     units = _sdo(nid, lambda: sdo[cia406.OD_UNITS_PER_REV].raw, "0x6001")
     total = _sdo(nid, lambda: sdo[cia406.OD_TOTAL_RANGE].raw, "0x6002")
     if expected_units is not None and units != expected_units:
@@ -156,7 +164,9 @@ def _configure(
     timer_object = _write_period(node, period_ms, timer)
     node.nmt.state = "OPERATIONAL"
     _sdo(nid, lambda: sdo[cia406.OD_POSITION].raw, "0x6004 (start barrier)")
-    return EncoderSetup(conversion, layout, tpdo.cob_id, timer_object, error_register)
+    return EncoderSetup(
+        conversion, layout, tpdo.cob_id, timer_object, error_register, heartbeat_ms
+    )
 
 
 def _error_register(node: canopen.RemoteNode) -> int | None:
@@ -167,6 +177,22 @@ def _error_register(node: canopen.RemoteNode) -> int | None:
     except EncoderConfigError:  # refused (a node short of CiA 301): no error is known
         return None
     return data[0] if data else None
+
+
+def _ensure_heartbeat(node: canopen.RemoteNode) -> int | None:
+    """The node's producer heartbeat 0x1017 [ms] (by index: an EDS without it does not
+    matter); HEARTBEAT_MS written when it is 0. None when the node has none and refuses one:
+    then stale samples are the only sign of a node that left OPERATIONAL."""
+    index = cia406.OD_PRODUCER_HEARTBEAT
+    try:
+        ms = int.from_bytes(_sdo(node.id, lambda: node.sdo.upload(index, 0), "0x1017"), "little")
+        if ms:
+            return ms
+        payload = HEARTBEAT_MS.to_bytes(2, "little")
+        _sdo(node.id, lambda: node.sdo.download(index, 0, payload), "write 0x1017")
+    except EncoderConfigError:  # refused or no such object: a node without heartbeat
+        return None
+    return HEARTBEAT_MS
 
 
 def _write_period(node: canopen.RemoteNode, ms: int, timer: TimerChoice) -> str:

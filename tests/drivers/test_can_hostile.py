@@ -286,3 +286,50 @@ def _until(condition: object, timeout: float = 2.0) -> bool:
             return True
         time.sleep(0.002)
     return False
+
+
+def test_a_node_without_heartbeat_gets_one_so_a_stop_is_seen() -> None:
+    """CiA 301: a STOPPED node answers no SDO and sends no PDO; its heartbeat (0x1017, off by
+    default in the EDS) is the only thing it still says. The driver sets one on a node that
+    has none, so another master's NMT stop is seen and the node started again."""
+    from drivers.can_encoder import EncoderRestarted
+    from drivers.can_encoder_setup import HEARTBEAT_MS
+
+    channel = unique_channel("no-heartbeat")
+    clock = ManualClock()
+    emulator = EncoderEmulator(channel, NODE, clock=clock)
+    assert emulator._od_value(cia406.OD_PRODUCER_HEARTBEAT) == 0
+    encoder = CanEncoder(NODE, interface="virtual", channel=channel, clock=clock, threaded=False)
+    other_master = can.Bus(interface="virtual", channel=channel)
+    try:
+        encoder.start(0.01)
+        assert emulator._od_value(cia406.OD_PRODUCER_HEARTBEAT) == HEARTBEAT_MS
+        assert encoder.heartbeat_ms == HEARTBEAT_MS
+        other_master.send(can.Message(arbitration_id=0, data=bytes((0x02, NODE)),
+                                      is_extended_id=False))  # fmt: skip
+        assert _until(lambda: emulator.state == "STOPPED")
+        with pytest.raises(EncoderRestarted, match="heartbeat: STOPPED") as caught:
+            for _ in range(round(2 * HEARTBEAT_MS / 10)):
+                clock.advance(0.01)
+                emulator.poll()
+                encoder.poll()
+        assert caught.value.recovered and emulator.state == "OPERATIONAL"
+    finally:
+        other_master.shutdown()
+        encoder.close()
+        emulator.close()
+
+
+def test_a_heartbeat_already_set_is_left_alone() -> None:
+    channel = unique_channel("own-heartbeat")
+    clock = ManualClock()
+    emulator = EncoderEmulator(channel, NODE, clock=clock)
+    emulator._node.set_data(cia406.OD_PRODUCER_HEARTBEAT, 0, (750).to_bytes(2, "little"))
+    encoder = CanEncoder(NODE, interface="virtual", channel=channel, clock=clock, threaded=False)
+    try:
+        encoder.start(0.01)
+        assert emulator._od_value(cia406.OD_PRODUCER_HEARTBEAT) == 750
+        assert encoder.heartbeat_ms == 750
+    finally:
+        encoder.close()
+        emulator.close()
