@@ -330,24 +330,6 @@ class CanEncoder(Reception, AngleSensor):
             self._tpdo_cob_id = setup.tpdo_cob_id
         return setup.error_register
 
-    def _check_error_register(self, register: int | None, when: str) -> None:
-        """An error register no EMCY explained is an EncoderEmergency: a STOPPED node raises
-        its errors in 0x1001 but sends no EMCY (CiA 301). One already reported by EMCY is not
-        reported again."""
-        with self._lock:
-            if register is None or register == self._error_register:
-                return
-            self._error_register = register
-        if register:
-            self._report(
-                EncoderEmergency(
-                    f"encoder node {self.node_id} error register 0x{register:02X} {when} "
-                    "(an error it raised without an EMCY, e.g. while stopped)",
-                    code=None,
-                    register=register,
-                )
-            )
-
     def _sdo_pump(self) -> contextlib.AbstractContextManager[None]:
         """In polled mode, deliver SDO answers while canopen's client blocks for them."""
         if self.threaded:

@@ -214,6 +214,24 @@ class Reception:
             self._restart_pending = True
             self._wake.set()
 
+    def _check_error_register(self, register: int | None, when: str) -> None:
+        """An error register no EMCY explained is an EncoderEmergency: a STOPPED node raises
+        its errors in 0x1001 but sends no EMCY (CiA 301). One already reported by EMCY is not
+        reported again."""
+        with self._lock:
+            if register is None or register == self._error_register:
+                return
+            self._error_register = register
+        if register:
+            self._report(
+                EncoderEmergency(
+                    f"encoder node {self.node_id} error register 0x{register:02X} {when} "
+                    "(an error it raised without an EMCY, e.g. while stopped)",
+                    code=None,
+                    register=register,
+                )
+            )
+
     def _on_emcy(self, data: bytes, timestamp: float) -> SensorFault | None:
         if len(data) != 8:
             self.stats.malformed += 1
