@@ -172,6 +172,7 @@ class RehaStim2(Sending, AnswerChecks, SerialStimulator):
             while self._link.pump(block=False):  # answer Init frames already queued, quietly
                 pass
             self._await_handshake()  # a lost InitAck shows only as a repeated Init (5.3)
+            self._reporter.raise_pending()
         except BaseException:
             self._link.close()
             self._link.closed = False  # a failed connect may be retried
@@ -202,7 +203,8 @@ class RehaStim2(Sending, AnswerChecks, SerialStimulator):
             group_time_code,
         )
         self._check_usable()
-        self._await_handshake()  # just after a reset's Init: its InitAck may have been lost
+        if not self._await_handshake():  # just after a reset's Init its InitAck may be lost
+            self._reporter.raise_pending()
         if self._planned != MODE.START:
             self._command(sm2.StopChannelListMode())
         with self._state:

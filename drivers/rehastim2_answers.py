@@ -211,6 +211,8 @@ class AnswerChecks:
         first = self.device_version is None or self._handshaking
         self.device_version = init.version
         if in_row > MAX_INIT_REPEATS:
+            if in_row > MAX_INIT_REPEATS + 1:
+                return  # said once; each later repeat is still answered
             self._reporter.report(
                 StimulatorProtocolError(
                     f"device repeated Init {in_row} times after our InitAck: it does not "
@@ -230,15 +232,18 @@ class AnswerChecks:
             pending=True,
         )
 
-    def _await_handshake(self) -> None:
-        """Block until the last Init's handshake stands (INIT_CONFIRM_S without a repeat),
-        answering repeats meanwhile; raises a fault found while waiting (connect, configure)."""
-        standing = lambda: (  # noqa: E731
-            not self._init_unconfirmed(self.clock.now()) or self._reporter.has_pending
-        )
+    def _await_handshake(self) -> bool:
+        """Wait (pumping input, answering repeats) until the last Init's handshake stands:
+        INIT_CONFIRM_S without a repeat. False if it cannot (Init repeated more than
+        MAX_INIT_REPEATS times, a fault then pending). Returns at once when it stands."""
+        if not self._init_unconfirmed(self.clock.now()):
+            return True
+        failed = lambda: self.init_acks_lost_in_row > MAX_INIT_REPEATS  # noqa: E731
+        standing = lambda: not self._init_unconfirmed(self.clock.now()) or failed()  # noqa: E731
         if not self._wait(standing, INIT_CONFIRM_S * (MAX_INIT_REPEATS + 2)):
             self._reporter.report(
                 StimulatorProtocolError("the Init handshake did not settle (ScienceMode2 5.3)"),
                 pending=True,
             )
-        self._reporter.raise_pending()
+            return False
+        return not failed()

@@ -9,6 +9,7 @@ Manual clock, no emulator latency unless stated."""
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 from collections.abc import Iterator
 
@@ -185,3 +186,29 @@ def test_init_repeated_without_end_is_a_clear_fault(
     with pytest.raises(StimulatorProtocolError, match="repeated Init"):
         drv.connect(timeout=5.0)
     drv.close()
+
+
+def test_init_repeated_without_end_mid_session_is_said_once(
+    emulator: RehaStim2Emulator, clock: ManualClock
+) -> None:
+    """After a reset, every InitAck lost: one StimulatorReset, then one fault saying the device
+    does not hear the PC (not one per repeat); each repeat is still answered."""
+    faults: list[StimulatorFault] = []
+    drv = RehaStim2(f"mock-rehastim2://{emulator.name}", clock, on_fault=faults.append)
+    try:
+        drv.connect()
+        drv.configure([1], 25)
+        _run(clock, emulator, None, 1.25)
+        emulator.lose_received(C.INIT_ACK, 100)
+        for _ in range(400):  # 4 s: eight Inits
+            clock.advance(0.01)
+            emulator.poll()
+            with contextlib.suppress(StimulatorFault):
+                drv.service()
+        assert [type(f) for f in faults] == [StimulatorReset, StimulatorProtocolError]
+        assert "repeated Init 4 times" in str(faults[1])
+        inits = len(emulator.sent(C.INIT))
+        assert len(emulator.received(C.INIT_ACK)) == 1  # the one before the losses
+        assert drv.init_repeats == inits - 2 and not emulator.acknowledged  # connect, reset
+    finally:
+        drv.close()
