@@ -207,7 +207,7 @@ class EncoderEmulator(NodeServer):
 
     # ----- fault injection -----
     def dropout(self, duration_s: float) -> None:
-        """Go silent (no TPDO, heartbeat or SDO answer; commands ignored) for `duration_s`."""
+        """Go silent (no TPDO, heartbeat, EMCY or SDO answer; commands ignored) for `duration_s`."""
         if not duration_s > 0:
             raise ValueError(f"dropout duration must be positive, got {duration_s}")
         with self._lock:
