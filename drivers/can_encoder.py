@@ -23,10 +23,12 @@ for the next poll keeps its true age; otherwise the time of processing. Frame ha
 filter in front of canopen: drivers.can_encoder_rx (malformed frames are counted, never a
 sample). Faults are SensorFault subclasses, passed to `on_fault` and raised once, oldest first,
 on the caller's next start/latest/poll/is_stale/check; a lost link on every call. A node that
-restarts (boot-up) or leaves OPERATIONAL (heartbeat) while running is re-configured and
-re-started, then reported as `EncoderRestarted` (recovered or not): samples were missed and the
-session must decide. An EMCY with a non-zero code is an `EncoderEmergency`. In polled mode
-`latest()` polls first, so a runner that only knows AngleSensor works unchanged.
+restarts (boot-up) or leaves OPERATIONAL (heartbeat; one of HEARTBEAT_MS is set on a node that
+has none) while running is re-configured and re-started, then reported as `EncoderRestarted`
+(recovered or not): samples were missed and the session must decide. An EMCY with a non-zero
+code is an `EncoderEmergency`; so is an error register (0x1001, read at every start) that no EMCY
+announced: a STOPPED node sends none. In polled mode `latest()` polls first, so a runner that
+only knows AngleSensor works unchanged.
 """
 
 from __future__ import annotations
@@ -125,6 +127,7 @@ class CanEncoder(Reception, AngleSensor):
         self.stats = EncoderStats()
         self.faults: list[SensorFault] = []  # every fault reported, for the session record
         self.timer_object: str | None = None  # which object the period went to
+        self.heartbeat_ms: int | None = None  # the node's producer heartbeat (None: none)
         self._zero_offset = float(zero_offset_rad)
         self._expected_units = expected_units_per_rev
         self._lock = threading.RLock()  # sample, stats and fault queue
@@ -141,6 +144,7 @@ class CanEncoder(Reception, AngleSensor):
         self._restart_pending = False
         self._configuring = False  # our own NMT pre-operational is not a state change
         self._recovery_cause = "restarted"
+        self._error_register = 0  # 0x1001 as last told by the node (EMCY or start)
         self._closed = False
         self._wake = threading.Event()
         self._supervisor: threading.Thread | None = None
@@ -187,8 +191,9 @@ class CanEncoder(Reception, AngleSensor):
         if self._closed:
             raise RuntimeError("the encoder driver is closed")
         self._period_ms = ms
-        self._configure()
+        error_register = self._configure()
         self._running = True
+        self._check_error_register(error_register, "when started")
         if self.threaded and self._supervisor is None:
             self._supervisor = threading.Thread(
                 target=self._supervise, name=f"can-encoder-{self.node_id}", daemon=True
@@ -299,7 +304,8 @@ class CanEncoder(Reception, AngleSensor):
         self.close()
 
     # ----- configuration over SDO -----
-    def _configure(self) -> None:
+    def _configure(self) -> int | None:
+        """Run the start sequence; returns the node's error register 0x1001 (None: refused)."""
         assert self._period_ms is not None
         with self._op_lock, self._sdo_pump():
             self._configuring = True
@@ -317,10 +323,12 @@ class CanEncoder(Reception, AngleSensor):
             finally:
                 self._configuring = False
         self.timer_object = setup.timer_object
+        self.heartbeat_ms = setup.heartbeat_ms
         with self._lock:
             self._conversion = setup.conversion
             self._layout = setup.layout
             self._tpdo_cob_id = setup.tpdo_cob_id
+        return setup.error_register
 
     def _sdo_pump(self) -> contextlib.AbstractContextManager[None]:
         """In polled mode, deliver SDO answers while canopen's client blocks for them."""
@@ -333,7 +341,7 @@ class CanEncoder(Reception, AngleSensor):
         self._restart_pending = False
         cause = self._recovery_cause
         try:
-            self._configure()
+            error_register = self._configure()
         except SensorFault as exc:
             self._report(
                 EncoderRestarted(
@@ -351,6 +359,7 @@ class CanEncoder(Reception, AngleSensor):
                 recovered=True,
             )
         )
+        self._check_error_register(error_register, f"after it {cause.split(' (')[0]}")
 
     def _supervise(self) -> None:
         while not self._closed:
