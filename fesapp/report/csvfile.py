@@ -4,8 +4,10 @@ Every header names its unit (`_deg`, `_s`, `_us`, `_ma`, `_uc`, `_rad_per_s`); a
 degrees, as a therapist reads them (the JSON export keeps the stored radians exactly).
 
 - `session-<id>-trials.csv`: one row per trial (metrics): session_id, patient_code,
-  trial_index, status, abort_reason, selected_candidate, zeta, omega_rad_per_s, k, T_s,
-  T_samples, switched (0/1), rms_error_reference_deg, rms_error_intent_deg, the paper's error
+  trial_index, status, abort_reason, selected_candidate, then that bank candidate's parameters,
+  the controller's model (its k is a grid value, not the patient's effort, which is k_shown):
+  model_zeta, model_omega_rad_per_s, model_k, model_T_s, model_T_samples; switched (0/1),
+  rms_error_reference_deg, rms_error_intent_deg, the paper's error
   2-norms error_reference_norm_rad and error_intent_norm_rad, started_at, ended_at,
   duration_s, n_samples, max_pulse_width_us, max_current_ma, total_charge_uc,
   stimulated_samples, n_events, delivered_charge_uc (the dose's definition; empty when the
@@ -56,7 +58,8 @@ from fesapp.wording import event_sentence
 
 TRIAL_HEADER = (
     "session_id", "patient_code", "trial_index", "status", "abort_reason",
-    "selected_candidate", "zeta", "omega_rad_per_s", "k", "T_s", "T_samples", "switched",
+    "selected_candidate", "model_zeta", "model_omega_rad_per_s", "model_k", "model_T_s",
+    "model_T_samples", "switched",
     "rms_error_reference_deg", "rms_error_intent_deg", "error_reference_norm_rad",
     "error_intent_norm_rad", "started_at", "ended_at", "duration_s", "n_samples",
     "max_pulse_width_us", "max_current_ma", "total_charge_uc", "stimulated_samples", "n_events",

@@ -42,8 +42,9 @@ def _table(table: Table) -> str:
         rows.append(f"<tr{cls}>{cells}</tr>")
     body = "\n".join(rows) or f'<tr><td colspan="{len(table.header)}">none</td></tr>'
     cls = ' class="wide"' if table.wide else ""
+    note = f'\n<p class="note">{escape(table.note)}</p>' if table.note else ""
     return (
-        f"<h2>{escape(table.title)}</h2>\n<table{cls}>\n<thead><tr>{head}</tr></thead>\n"
+        f"<h2>{escape(table.title)}</h2>{note}\n<table{cls}>\n<thead><tr>{head}</tr></thead>\n"
         f"<tbody>\n{body}\n</tbody>\n</table>"
     )
 

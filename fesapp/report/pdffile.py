@@ -2,9 +2,9 @@
 
 Every page is A4 landscape (one page size for printing and filing) and numbered "page k of n"
 with n the true total. Pages: the session, summary, configuration and limits as text (as many
-pages as needed); the trial table and the event table (30 rows a page); then one page per
-figure of `plots`. Info dictionary: Title (session and pseudonym code), Creator, and
-CreationDate = ModDate = the export time (SOURCE_DATE_EPOCH when set).
+pages as needed); the trial table, the event table and the controller's model table (30 rows a
+page); then one page per figure of `plots`. Info dictionary: Title (session and pseudonym
+code), Creator, and CreationDate = ModDate = the export time (SOURCE_DATE_EPOCH when set).
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from fesapp.report.render import GENERATOR, generated_at, pdf_metadata, when
 from fesapp.report.tables import (
     Table,
     config_table,
+    controller_table,
     dose_table,
     events_table,
     limits_table,
@@ -102,6 +103,8 @@ def _cut(text: str, limit: int) -> str:
 def _table_page(table: Table, rows: list[tuple[str, ...]], part: str) -> Figure:
     fig = Figure(figsize=PAGE_SIZE)
     fig.text(0.04, 0.96, table.title + part, fontsize=12, weight="bold", va="top")
+    if table.note:
+        fig.text(0.04, 0.925, table.note, fontsize=8, color="#444", va="top")
     ax = fig.add_axes((0.03, 0.05, 0.94, 0.86))
     ax.set_axis_off()
     limit = CELL.get(table.title, CELL_DEFAULT)
@@ -141,6 +144,7 @@ def _pages(r: SessionReport) -> list[tuple[str, Callable[[], Figure]]]:
     ]
     pages += [("trial table", make) for make in _table_pages(trials_table(r))]
     pages += [("event table", make) for make in _table_pages(events_table(r))]
+    pages += [("controller table", make) for make in _table_pages(controller_table(r))]
     for spec in figure_specs(r):
 
         def make(spec=spec) -> Figure:

@@ -65,6 +65,15 @@ def _values(values: list[float | None]) -> np.ndarray:
     return np.array([np.nan if v is None else v for v in values], dtype=float)
 
 
+SWITCHING_TITLE = "Controller's selected model per trial (its k is not the patient's effort)"
+
+
+def _switching(index: np.ndarray, selected: dict[str, np.ndarray]) -> Figure:
+    fig = figures.switching_figure(index, selected, T_unit="s")
+    fig.suptitle(SWITCHING_TITLE, fontsize=10)  # a bank value, not the patient's measured k
+    return fig
+
+
 def figure_specs(report: SessionReport) -> list[FigureSpec]:
     """The figures of `report`, in reading order."""
     specs: list[FigureSpec] = []
@@ -107,8 +116,8 @@ def figure_specs(report: SessionReport) -> list[FigureSpec]:
         specs.append(
             FigureSpec(
                 "switching",
-                "Selected model per trial: zeta, omega, k, T",
-                lambda: figures.switching_figure(index, selected, T_unit="s"),
+                SWITCHING_TITLE + ": zeta, omega, k, T",
+                lambda: _switching(index, selected),
             )
         )
         series = {

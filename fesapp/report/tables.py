@@ -1,8 +1,10 @@
 """The report's tables as plain text rows, shared by the HTML and PDF writers.
 
-What a clinician reads: angles in degrees, errors as RMS degrees, durations in seconds, the
-model as zeta/omega/k/T (T in seconds), charge in uC, events and aborts as sentences; every
-column header names its unit.
+What a clinician reads: angles in degrees, errors as RMS degrees, durations in seconds, charge
+in uC, events and aborts as sentences; every column header names its unit. The only k of the
+trials table is the patient's own effort; the controller's model shows there as its movement
+duration and whether it switched. The model's full parameters (the bank candidate's zeta,
+omega, k, T) are in a technical table of their own, labelled as the controller's model.
 """
 
 from __future__ import annotations
@@ -22,10 +24,11 @@ class Table:
     header: tuple[str, ...]
     rows: tuple[tuple[str, ...], ...]
     wide: bool = False  # many columns: writers use a smaller font
+    note: str = ""  # a sentence the writers print with the table
 
 
 TRIAL_COLUMNS = (
-    "trial", "status", "why it stopped", "zeta", "omega [rad/s]", "k", "T [s]", "switched",
+    "trial", "status", "why it stopped", "movement duration [s]", "new model",
     "patient's own effort k", "assistance [% of the learned input]",
     "RMS error vs reference [°]", "RMS error vs intended [°]", "duration [s]",
     "max pulse width [us]", "max current [mA]", "delivered charge [uC]", "comfort [0-10 NRS]",
@@ -33,12 +36,22 @@ TRIAL_COLUMNS = (
 )  # fmt: skip
 
 
+CONTROLLER_TITLE = "Controller's model per trial (for engineers)"
+CONTROLLER_NOTE = (
+    "The bank candidate the controller selected after each trial. Its k is a grid value of the "
+    "controller's model, not the patient's own effort (that is in the trials table)."
+)
+CONTROLLER_COLUMNS = (
+    "trial", "bank candidate", "zeta", "omega [rad/s]", "model k (not the patient's)", "T [s]",
+    "switched",
+)  # fmt: skip
+
+
 def model_text(c: CandidateInfo | None, period_s: float = 0.01) -> str:
+    """The summary's line: the movement duration the controller's last model asks for."""
     if c is None:
         return "none"
-    return (
-        f"zeta {c.zeta:g}, omega {c.omega:g} rad/s, k {c.k:g}, T {number(seconds(c.T, period_s))} s"
-    )
+    return f"movement duration {number(seconds(c.T, period_s))} s"
 
 
 def _stim_text(s: StimulationTotals) -> str:
@@ -81,7 +94,7 @@ def summary_table(r: SessionReport) -> Table:
         ("final RMS errors", f"{final}: vs reference {_deg_text(s.final_rms_reference_deg)}, "
                              f"vs intended movement {_deg_text(s.final_rms_intent_deg)}"),
         ("selected model", model_text(s.selected, r.period_s)),
-        ("model switches", str(s.n_switches)),
+        ("new models (switches)", str(s.n_switches)),
         ("patient's own effort k", r.effort_sentence),
         ("stimulation totals", _stim_text(s.stimulation)),
         ("safety events", events),
@@ -118,9 +131,6 @@ def trials_table(r: SessionReport) -> Table:
                 str(t.index) + (" (voluntary)" if t.voluntary else ""),
                 t.status,
                 abort_reason_sentence(t.abort_reason),
-                "-" if c is None else number(c.zeta),
-                "-" if c is None else number(c.omega),
-                "-" if c is None else number(c.k),
                 "-" if c is None else number(seconds(c.T, r.period_s)),
                 "yes" if t.switched else "no",
                 t.effort.cell,
@@ -136,6 +146,24 @@ def trials_table(r: SessionReport) -> Table:
             )
         )
     return Table("Trials", TRIAL_COLUMNS, tuple(rows), wide=True)
+
+
+def controller_table(r: SessionReport) -> Table:
+    """The technical table: the controller's selected bank candidate after each trial."""
+    rows = tuple(
+        (
+            str(t.index),
+            "-" if c is None else str(c.index),
+            "-" if c is None else number(c.zeta),
+            "-" if c is None else number(c.omega),
+            "-" if c is None else number(c.k),
+            "-" if c is None else number(seconds(c.T, r.period_s)),
+            "yes" if t.switched else "no",
+        )
+        for t in r.trials
+        for c in (t.selected,)
+    )
+    return Table(CONTROLLER_TITLE, CONTROLLER_COLUMNS, rows, note=CONTROLLER_NOTE)
 
 
 def _charge(dose: Dose | None) -> str:
@@ -237,4 +265,5 @@ def all_tables(r: SessionReport) -> list[Table]:
         limits_table(r),
         trials_table(r),
         events_table(r),
+        controller_table(r),
     ]

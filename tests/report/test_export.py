@@ -247,7 +247,7 @@ def test_clinical_report_text_has_units_and_no_paper_references(exports) -> None
     assert " nC," not in html and "FES u" not in html
     trials_header = exports["a"]["session-1-trials.csv"].decode().splitlines()[0].split(",")
     unitless = {"session_id", "patient_code", "trial_index", "status", "abort_reason",
-                "selected_candidate", "zeta", "k", "switched", "started_at", "ended_at",
+                "selected_candidate", "model_zeta", "model_k", "switched", "started_at", "ended_at",
                 "n_samples", "stimulated_samples", "n_events", "comfort_note",
                 # dimensionless like k: the patient's own effort and the assistance fraction
                 "k_shown", "k_standard_error", "k_uncertain", "k_measured_on_trial",

@@ -128,25 +128,43 @@ def test_tables_speak_degrees_seconds_and_sentences(report) -> None:
         for h in trials.header
         if h
         not in (
-            "trial", "status", "why it stopped", "zeta", "k", "switched", "events",
+            "trial", "status", "why it stopped", "new model", "events",
             "patient's own effort k",  # dimensionless, like k
         )
     )  # fmt: skip
     row = dict(zip(trials.header, trials.rows[1], strict=True))
     # 2-norm 0.25 rad over 60 samples -> RMS 0.0323 rad = 1.85°
     assert row["RMS error vs reference [°]"] == "1.8"
-    assert row["T [s]"] == "0.4" and row["omega [rad/s]"] == "5"
+    assert row["movement duration [s]"] == "0.4" and row["new model"] == "no"
     # 70.96 uC at one pulse per control sample; delivered: x 40 Hz x 0.01 s
     assert row["delivered charge [uC]"] == "28.38"
     assert row["comfort [0-10 NRS]"] == "2"
     summary = dict(summary_table(report).rows)
     assert summary["final RMS errors"].endswith("°") and "rad" not in summary["final RMS errors"]
-    assert "#" not in summary["selected model"] and summary["selected model"].endswith(" s")
+    assert summary["selected model"] == "movement duration 0.5 s"  # trial 5's candidate
     assert "nC" not in summary["stimulation totals"]
     assert "°" in dict(limits_table(report).rows)["angle window"]
     descriptions = [r[-1] for r in events_table(report).rows]
     assert descriptions[-1] == "Patient tired after trial 5."
     assert not any(d.startswith("{") for d in descriptions)
+
+
+def test_one_k_per_trial_the_patients_and_the_controllers_model_apart(report) -> None:
+    """The trials table shows one k, the patient's own effort; the bank candidate's zeta,
+    omega, k and T are in the controller's technical table, labelled as the controller's."""
+    from fesapp.report.tables import all_tables, controller_table, trials_table
+
+    trials = trials_table(report)
+    assert [h for h in trials.header if "k" in h.split()] == ["patient's own effort k"]
+    assert not {"zeta", "omega [rad/s]", "k", "T [s]"} & set(trials.header)
+    table = controller_table(report)
+    assert table in all_tables(report) and "not the patient's" in table.note
+    rows = {row[0]: dict(zip(table.header, row, strict=True)) for row in table.rows}
+    assert rows["0"]["bank candidate"] == "-"  # the voluntary trial selects no model
+    # trial 2 switched to candidate 3 (omega 8 rad/s, T 50 samples of 10 ms)
+    assert (rows["2"]["bank candidate"], rows["2"]["omega [rad/s]"]) == ("3", "8")
+    assert (rows["2"]["T [s]"], rows["2"]["switched"]) == ("0.5", "yes")
+    assert "model k (not the patient's)" in table.header
 
 
 def test_figure_titles_are_clinical() -> None:

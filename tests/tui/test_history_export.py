@@ -67,7 +67,8 @@ async def test_history_lists_sessions_with_their_trials_and_error_curve(make_app
         row = trials.get_row_at(2)
         assert row[2] == "4.0"  # length in seconds
         assert 0 < float(row[3]) < 90  # RMS error in degrees, not a 2-norm in radians
-        assert row[-1].startswith("ζ ") and ", ω " in row[-1] and row[-1].endswith(" s")
+        # the selected model as its movement duration in seconds (its k is not the patient's)
+        assert 0 < float(row[6].split()[0]) < 10 and "k" not in row[6]
 
 
 @sync
@@ -93,7 +94,7 @@ async def test_history_shows_an_aborted_trial_in_place(make_app, seeded):
         bottom = lines[-3]  # the lowest row of bars: trial 1 is marked aborted in its column
         columns = bottom[bottom.index("┤") + 1 :]
         assert columns[4:8].strip() == "✗" and "✗" not in columns[:4] + columns[8:]
-        note = app.screen.query_one("#trials").get_row_at(1)[6]
+        note = app.screen.query_one("#trials").get_row_at(1)[-1]
         assert "sensor stopped sending" in note
 
 

@@ -1,7 +1,8 @@
 """History: a patient's past sessions, each with its trials and error chart; export from here.
 
-Errors are the RMS error per trial in degrees; the selected model is shown as ζ/ω/k/T; the
-chart has an axis, the trial numbers, and aborted trials in their place (✗).
+Errors are the RMS error per trial in degrees; the only k is the patient's own effort (the
+controller's model shows as its movement duration, `fesapp.tui.widgets.trial_table`); the chart
+has an axis, the trial numbers, and aborted trials in their place (✗).
 """
 
 from __future__ import annotations
@@ -9,7 +10,6 @@ from __future__ import annotations
 from typing import ClassVar
 
 import numpy as np
-from rich.text import Text
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Horizontal, Vertical
@@ -21,28 +21,19 @@ from fesapp.tui import data
 from fesapp.tui.charts import bar_chart
 from fesapp.tui.widgets.plot import LinePlot
 from fesapp.tui.widgets.topbar import TopBar
-from fesapp.units import deg, deg_array, model_params_short, rms_deg, seconds
+from fesapp.tui.widgets.trial_table import add_trial_columns, add_trial_row, movement_cell
+from fesapp.units import deg, deg_array, rms_deg, seconds
 from fesapp.wording import abort_reason_sentence
-
-TRIAL_COLUMNS = (
-    "Trial",
-    "Status",
-    "Length [s]",
-    "RMS vs ref [°]",
-    "RMS vs intended [°]",
-    "Patient's k",
-    "Note",  # before the engineering columns: why a trial stopped must not scroll out of view
-    "Switch",
-    "Selected model (ω in rad/s)",
-)
 
 
 def trial_cells(t: data.TrialRow, period_s: float) -> tuple[str, ...]:
+    """The history's trial row (columns: `fesapp.tui.widgets.trial_table.TRIAL_COLUMNS`)."""
+
     def rms(norm: float | None) -> str:
         value = rms_deg(norm, t.samples)
         return "" if value is None else f"{value:.1f}"
 
-    model = "" if t.selected is None else model_params_short(*t.selected, period_s)
+    T = None if t.selected is None else t.selected[3]
     note = abort_reason_sentence(t.abort_reason) or ("voluntary only" if t.index == 0 else "")
     check = assistance_note(t.check_trial, t.assistance)
     note = f"{check}; {note}" if check and note else check or note
@@ -53,9 +44,8 @@ def trial_cells(t: data.TrialRow, period_s: float) -> tuple[str, ...]:
         rms(t.error_reference),
         rms(t.error_intent),
         k_cell(t.k_shown, t.k_se, t.k_uncertain),
+        movement_cell(T, period_s, t.switched),
         note,
-        "yes" if t.switched else "",
-        model,
     )
 
 
@@ -132,8 +122,7 @@ class HistoryScreen(Screen[None]):
         self.query_one("#history-title", Static).update(f"Sessions of patient [b]{code}[/b]")
         sessions = self.query_one("#sessions", DataTable)
         sessions.add_columns("Session", "Started (UTC)", "Ended", "Status", "Trials", "Therapist")
-        # Text labels: "[s]" would be read as markup (strike-through) and vanish.
-        self.query_one("#trials", DataTable).add_columns(*(Text(h) for h in TRIAL_COLUMNS))
+        add_trial_columns(self.query_one("#trials", DataTable))
         rows = data.session_rows(self.app.store, self.app.actor, self.patient_id)
         for s in rows:
             sessions.add_row(
@@ -188,7 +177,7 @@ class HistoryScreen(Screen[None]):
         table = self.query_one("#trials", DataTable)
         table.clear()
         for t in trials:
-            table.add_row(*trial_cells(t, self.figures.period_s), key=str(t.index))
+            add_trial_row(table, trial_cells(t, self.figures.period_s), key=str(t.index))
         if trials:
             table.move_cursor(row=len(trials) - 1)  # the last trial's figure
             self.show_trial(trials[-1].index)

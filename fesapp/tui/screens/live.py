@@ -32,7 +32,6 @@ from fesapp.session.state import State, TransitionError
 from fesapp.store.statuses import COMPLETED
 from fesapp.tui.screens.confirm import ConfirmScreen
 from fesapp.tui.screens.live_text import (
-    TRIAL_COLUMNS,
     Progress,
     effort_text,
     guidance,
@@ -49,6 +48,7 @@ from fesapp.tui.screens.rating import RatingBar
 from fesapp.tui.widgets.banner import StateBanner
 from fesapp.tui.widgets.plot import LinePlot
 from fesapp.tui.widgets.topbar import TopBar
+from fesapp.tui.widgets.trial_table import add_trial_columns, add_trial_row
 from fesapp.units import deg, deg_array
 
 POLL_S = 0.1  # live plots at 10 Hz: plenty for a 4 s movement, cheap for the UI
@@ -132,7 +132,10 @@ class LiveSessionScreen(Screen[None]):
                 yield Static(self._effort(None), id="effort")
                 yield Static(model_text(None, self.period_s), id="model")
                 yield Static(ramp_text(None), id="ramp")
-                yield Static("[b]Five best-fitting models[/b] (lowest residual)")
+                # the controller's ranking: grid values (bank k), not the patient's effort
+                yield Static(
+                    "[b]Controller's best-fitting bank models[/b] (lowest residual, ω in rad/s)"
+                )
                 yield DataTable(id="residuals", cursor_type="none")
         yield RatingBar(self._comfort_limit_reached, id="rating")
         yield DataTable(id="trials", cursor_type="none", zebra_stripes=True)
@@ -141,9 +144,9 @@ class LiveSessionScreen(Screen[None]):
     def on_mount(self) -> None:
         # Text labels: "[s]" would be read as markup (strike-through) and vanish.
         self.query_one("#residuals", DataTable).add_columns(
-            *(Text(h) for h in ("residual", "ζ", "ω [rad/s]", "k", "T [s]"))
+            *(Text(h) for h in ("residual", "ζ", "ω", "bank k", "T [s]"))
         )
-        self.query_one("#trials", DataTable).add_columns(*(Text(h) for h in TRIAL_COLUMNS))
+        add_trial_columns(self.query_one("#trials", DataTable))
         self.runner.listeners.append(self._listener)
         self.set_interval(POLL_S, self.poll)
         self.poll()
@@ -397,7 +400,7 @@ class LiveSessionScreen(Screen[None]):
     def _show_trials(self, summaries: list[TrialSummary]) -> None:
         table = self.query_one("#trials", DataTable)
         for s in summaries:
-            table.add_row(*trial_cells(s, self.period_s))
+            add_trial_row(table, trial_cells(s, self.period_s))
             table.move_cursor(row=table.row_count - 1)
         last = summaries[-1]
         session_id = self.runner.recorder.session_id

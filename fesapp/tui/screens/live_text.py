@@ -1,7 +1,8 @@
 """What the live screen says, as plain functions of the runner's values (no widgets here).
 
-Angles in degrees, errors as RMS degrees, durations in seconds, the model as ζ/ω/k/T; key
-guidance that names only keys that work in the current state.
+Angles in degrees, errors as RMS degrees, durations in seconds, the model as its movement
+duration and ζ/ω (the only k is the patient's own effort); key guidance that names only keys
+that work in the current state.
 """
 
 from __future__ import annotations
@@ -13,7 +14,8 @@ from fesapp.effort_wording import K_LABEL, assistance_note, k_cell, k_sentence, 
 from fesapp.session.calibration import RampResult
 from fesapp.session.runner import TrialSummary
 from fesapp.session.state import State
-from fesapp.units import model_params_short, model_params_text, rms_deg, seconds
+from fesapp.tui.widgets.trial_table import movement_cell
+from fesapp.units import rms_deg, seconds
 from fesapp.wording import ABORTS, abort_sentence, degrees_text, next_step
 
 
@@ -101,6 +103,9 @@ def ramp_stop_text(reason: str) -> str:
 
 
 def model_text(summary: TrialSummary | None, period_s: float) -> str:
+    """The model the controller uses next, without its k: the panel above it shows the
+    patient's own effort k, the only k a therapist reads (in clinical mode this model is fitted
+    to the patient; in paper mode its k is a bank value, not a measurement)."""
     if summary is None or summary.update is None:
         return "Selected model: none yet (after the first complete trial)"
     p = summary.update.model  # clinical mode: the fitted patient the controller uses
@@ -108,7 +113,7 @@ def model_text(summary: TrialSummary | None, period_s: float) -> str:
     fitted = " (fitted)" if summary.update.estimate is not None else ""
     return (
         f"Selected model after trial {summary.index}{fitted}{switched}\n"
-        f"{model_params_text(p.zeta, p.omega, p.k, p.T, period_s)}"
+        f"movement {seconds(p.T, period_s):.2f} s · ζ {p.zeta:.3g} · ω {p.omega:.3g} rad/s"
     )
 
 
@@ -161,19 +166,16 @@ def _rms(norm: float | None, samples: int) -> str:
 
 
 def trial_cells(s: TrialSummary, period_s: float) -> tuple[str, ...]:
+    """The live trial table's row (columns: `fesapp.tui.widgets.trial_table.TRIAL_COLUMNS`)."""
     u = s.update
-    model = (
-        ""
-        if u is None
-        else model_params_short(u.params.zeta, u.params.omega, u.params.k, u.params.T, period_s)
-    )
     note = "voluntary only" if s.voluntary else ""
     if s.abort_kind:
         note = abort_sentence(s.abort_kind)
     check = assistance_note(s.check_trial, s.assistance)
     note = f"{check}; {note}" if check and note else check or note
     k = "" if u is None else k_cell(u.k_shown, u.k_se, u.k_uncertain)
-    switched = "yes" if u is not None and u.switched else ""
+    # the bank's model, as stored for the history: the live and history tables agree
+    movement = "" if u is None else movement_cell(u.params.T, period_s, u.switched)
     return (
         str(s.index),
         s.status,
@@ -181,20 +183,6 @@ def trial_cells(s: TrialSummary, period_s: float) -> tuple[str, ...]:
         "" if u is None else _rms(u.error_reference, s.samples),
         "" if s.error_intent is None else _rms(s.error_intent, s.samples),
         k,
+        movement,
         note,
-        switched,
-        model,
     )
-
-
-TRIAL_COLUMNS = (
-    "Trial",
-    "Status",
-    "Length [s]",
-    "RMS vs ref [°]",
-    "RMS vs intended [°]",
-    "Patient's k",
-    "Note",  # before the engineering columns: why a trial stopped must not scroll out of view
-    "Switch",
-    "Selected model (ω in rad/s)",
-)
