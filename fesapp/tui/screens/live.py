@@ -16,11 +16,10 @@ import time
 from typing import Any, ClassVar
 
 import numpy as np
-from rich.text import Text
 from textual import events, work
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
-from textual.containers import Horizontal, Vertical
+from textual.containers import Horizontal
 from textual.message import Message
 from textual.screen import Screen
 from textual.widgets import DataTable, Footer, Static
@@ -33,23 +32,20 @@ from fesapp.store.statuses import COMPLETED
 from fesapp.tui.screens.confirm import ConfirmScreen
 from fesapp.tui.screens.live_text import (
     Progress,
-    effort_text,
+    detail_text,
     guidance,
-    model_text,
-    next_trial_text,
-    ramp_stop_text,
     ramp_text,
     refusal,
     stop_text,
     trial_cells,
-    trial_progress,
 )
 from fesapp.tui.screens.rating import RatingBar
 from fesapp.tui.widgets.banner import StateBanner
-from fesapp.tui.widgets.plot import LinePlot
+from fesapp.tui.widgets.live_plots import LivePlots
+from fesapp.tui.widgets.model_panel import ModelPanel
 from fesapp.tui.widgets.topbar import TopBar
 from fesapp.tui.widgets.trial_table import add_trial_columns, add_trial_row
-from fesapp.units import deg, deg_array
+from fesapp.units import deg
 
 POLL_S = 0.1  # live plots at 10 Hz: plenty for a 4 s movement, cheap for the UI
 
@@ -112,40 +108,14 @@ class LiveSessionScreen(Screen[None]):
         )
         yield StateBanner(id="banner")
         with Horizontal(id="live-panels"):
-            with Vertical(id="plots"):
-                yield LinePlot(
-                    "Elbow angle",
-                    ("reference", "angle"),
-                    (round(deg(limits.angle_min_rad)), round(deg(limits.angle_max_rad))),
-                    unit="°",
-                    id="angle-plot",
-                )
-                yield LinePlot(
-                    "Stimulation",
-                    ("pulse width",),
-                    (0.0, ch.max_pulse_width_us),
-                    unit="us",
-                    colours=("orange1",),
-                    id="stim-plot",
-                )
-            with Vertical(id="model-panel"):
-                yield Static(self._effort(None), id="effort")
-                yield Static(model_text(None, self.period_s), id="model")
-                yield Static(ramp_text(None), id="ramp")
-                # the controller's ranking: grid values (bank k), not the patient's effort
-                yield Static(
-                    "[b]Controller's best-fitting bank models[/b] (lowest residual, ω in rad/s)"
-                )
-                yield DataTable(id="residuals", cursor_type="none")
+            angles = (round(deg(limits.angle_min_rad)), round(deg(limits.angle_max_rad)))
+            yield LivePlots(angles, ch.max_pulse_width_us, id="plots")
+            yield ModelPanel(self.period_s, runner.engine.clinical is not None, id="model-panel")
         yield RatingBar(self._comfort_limit_reached, id="rating")
         yield DataTable(id="trials", cursor_type="none", zebra_stripes=True)
         yield Footer()
 
     def on_mount(self) -> None:
-        # Text labels: "[s]" would be read as markup (strike-through) and vanish.
-        self.query_one("#residuals", DataTable).add_columns(
-            *(Text(h) for h in ("residual", "ζ", "ω", "bank k", "T [s]"))
-        )
         add_trial_columns(self.query_one("#trials", DataTable))
         self.runner.listeners.append(self._listener)
         self.set_interval(POLL_S, self.poll)
@@ -216,7 +186,7 @@ class LiveSessionScreen(Screen[None]):
 
     def _ramp_finished(self, ramp: RampResult, aborted: bool) -> None:
         self.ramp, self.ramp_done, self.ramp_aborted = ramp, not aborted, aborted
-        self.query_one("#ramp", Static).update(ramp_text(ramp, aborted))
+        self.query_one(ModelPanel).show_ramp(ramp, aborted)
         if not aborted and ramp.target_us is None:
             self.notify(ramp_text(ramp), severity="warning", timeout=10)
 
@@ -346,36 +316,15 @@ class LiveSessionScreen(Screen[None]):
         assert progress is not None
         banner.hint = guidance(progress)
         live = runner.live()
-        banner.detail = self._detail(runner, live)
+        banner.detail = detail_text(
+            runner, live, self.config.N, self.period_s, self.ramp_done, self.ramp_aborted
+        )
         if live is not None:
             self._plot_live(runner, live)
         if len(runner.trials) != self.shown_trials:
             new = runner.trials[self.shown_trials :]
             self.shown_trials = len(runner.trials)
             self._show_trials(new)
-
-    def _detail(self, runner: SessionRunner, live: dict[str, np.ndarray] | None) -> str:
-        state = runner.state
-        if live is not None and state in (State.TRIAL, State.CALIBRATION):
-            n = len(live["time"])
-            if state is State.TRIAL:
-                what = f"trial {runner.next_trial_index}"
-                return trial_progress(what, n, self.config.N, self.period_s)
-            if runner.last_update is None:
-                return trial_progress("voluntary trial 0", n, self.config.N, self.period_s)
-            pulse = int(live["pulse_us"][-1, 0]) if n else 0
-            ramp = trial_progress("stimulation ramp", n, None, self.period_s)
-            return f"{ramp}, pulse width {pulse} us (ends at the target movement)"
-        if state is State.SAFE_STOP and runner.trials:
-            last = runner.trials[-1]
-            if last.abort_kind:
-                return stop_text(last)
-        if state is State.SAFE_STOP and self.ramp_aborted:
-            stops = [why for _, to, why in runner.machine.history if to is State.SAFE_STOP]
-            return ramp_stop_text(stops[-1] if stops else "stopped")
-        if state is State.READY and runner.last_update is not None and self.ramp_done:
-            return next_trial_text(runner.next_trial_index, runner.last_update)
-        return ""
 
     def _plot_live(self, runner: SessionRunner, live: dict[str, np.ndarray]) -> None:
         """The running trial: its whole reference from the start, the angle so far."""
@@ -387,15 +336,7 @@ class LiveSessionScreen(Screen[None]):
         n = len(live["time"])
         if runner.state is State.CALIBRATION and runner.last_update is not None:
             N = max(n, int(runner.limits.max_trial_s / self.period_s) - 1)  # the ramp
-        self._plot(reference, live["angle"], live["pulse_us"], N)
-
-    def _plot(self, reference, angle, pulse, length: int) -> None:
-        ref = np.asarray(reference)
-        ref = ref[:, 0] if ref.ndim == 2 else ref
-        angle = np.asarray(angle)
-        angle = angle[:, 0] if angle.ndim == 2 else angle
-        self.query_one("#angle-plot", LinePlot).set_data([deg_array(ref), deg_array(angle)], length)
-        self.query_one("#stim-plot", LinePlot).set_data([np.asarray(pulse)[:, 0]], length)
+        self.query_one(LivePlots).show(reference, live["angle"], live["pulse_us"], N)
 
     def _show_trials(self, summaries: list[TrialSummary]) -> None:
         table = self.query_one("#trials", DataTable)
@@ -407,28 +348,8 @@ class LiveSessionScreen(Screen[None]):
         if last.index > 0 and session_id is not None:  # stimulated trials: ask for comfort
             self.query_one(RatingBar).ask(session_id, last.index)
         r = last.result
-        self._plot(r.reference, r.angle, r.pulse_us, self.config.N)
+        self.query_one(LivePlots).show(r.reference, r.angle, r.pulse_us, self.config.N)
         if last.update is not None:
-            self.query_one("#effort", Static).update(self._effort(last))
-            self.query_one("#model", Static).update(model_text(last, self.period_s))
-            self._show_residuals(last)
+            self.query_one(ModelPanel).show_trial(last, self.runner.engine.bank)
         if last.abort_kind:
             self.notify(stop_text(last), title="Trial stopped", severity="error", timeout=15)
-
-    def _effort(self, summary: TrialSummary | None) -> str:
-        return effort_text(summary, self.runner.engine.clinical is not None)
-
-    def _show_residuals(self, summary: TrialSummary) -> None:
-        table = self.query_one("#residuals", DataTable)
-        table.clear()
-        update, bank = summary.update, self.runner.engine.bank
-        assert update is not None
-        for i in update.ranking[:5]:
-            p = bank[int(i)]
-            table.add_row(
-                f"{update.residuals[int(i)]:.4g}",
-                f"{p.zeta:g}",
-                f"{p.omega:g}",
-                f"{p.k:g}",
-                f"{p.T * self.period_s:.2f}",
-            )

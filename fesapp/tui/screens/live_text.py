@@ -9,10 +9,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from fesapp.control.engine import TrialUpdate
 from fesapp.effort_wording import K_LABEL, assistance_note, k_cell, k_sentence, next_check_sentence
 from fesapp.session.calibration import RampResult
-from fesapp.session.runner import TrialSummary
+from fesapp.session.runner import SessionRunner, TrialSummary
 from fesapp.session.state import State
 from fesapp.tui.widgets.trial_table import movement_cell
 from fesapp.units import rms_deg, seconds
@@ -132,6 +134,38 @@ def next_trial_text(index: int, last: TrialUpdate | None) -> str:
     u = last
     check = "" if u is None else next_check_sentence(u.next_check, u.next_assistance)
     return f"next: trial {index}" + (f". {check}" if check else "")
+
+
+def detail_text(
+    runner: SessionRunner,
+    live: dict[str, np.ndarray] | None,
+    N: int,
+    period_s: float,
+    ramp_done: bool,
+    ramp_aborted: bool,
+) -> str:
+    """The banner's detail line: the running trial's time, why the session stopped, or what
+    the next trial will be (`live`: the runner's samples so far, None between trials)."""
+    state = runner.state
+    if live is not None and state in (State.TRIAL, State.CALIBRATION):
+        n = len(live["time"])
+        if state is State.TRIAL:
+            return trial_progress(f"trial {runner.next_trial_index}", n, N, period_s)
+        if runner.last_update is None:
+            return trial_progress("voluntary trial 0", n, N, period_s)
+        pulse = int(live["pulse_us"][-1, 0]) if n else 0
+        ramp = trial_progress("stimulation ramp", n, None, period_s)
+        return f"{ramp}, pulse width {pulse} us (ends at the target movement)"
+    if state is State.SAFE_STOP and runner.trials:
+        last = runner.trials[-1]
+        if last.abort_kind:
+            return stop_text(last)
+    if state is State.SAFE_STOP and ramp_aborted:
+        stops = [why for _, to, why in runner.machine.history if to is State.SAFE_STOP]
+        return ramp_stop_text(stops[-1] if stops else "stopped")
+    if state is State.READY and runner.last_update is not None and ramp_done:
+        return next_trial_text(runner.next_trial_index, runner.last_update)
+    return ""
 
 
 def ramp_text(ramp: RampResult | None, aborted: bool = False) -> str:

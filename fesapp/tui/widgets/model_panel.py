@@ -1,0 +1,60 @@
+"""The live screen's model panel: the patient's own effort k, the selected model, the ramp,
+and the controller's ranking of its bank.
+
+Only display: every text comes from `fesapp.tui.screens.live_text` or the engine's update (the
+TUI does no control math). The effort line is the k a therapist reads; the bank's k in the
+ranking is labelled as the controller's.
+"""
+
+from __future__ import annotations
+
+from rich.text import Text
+from textual.app import ComposeResult
+from textual.containers import Vertical
+from textual.widgets import DataTable, Static
+
+from fesapp.control.bank import CandidateBank
+from fesapp.session.calibration import RampResult
+from fesapp.session.runner import TrialSummary
+from fesapp.tui.screens.live_text import effort_text, model_text, ramp_text
+
+RESIDUAL_COLUMNS = ("residual", "ζ", "ω", "bank k", "T [s]")
+
+
+class ModelPanel(Vertical):
+    def __init__(self, period_s: float, clinical: bool, *, id: str | None = None) -> None:
+        super().__init__(id=id)
+        self.period_s, self.clinical = period_s, clinical
+
+    def compose(self) -> ComposeResult:
+        yield Static(effort_text(None, self.clinical), id="effort")
+        yield Static(model_text(None, self.period_s), id="model")
+        yield Static(ramp_text(None), id="ramp")
+        # the controller's ranking: grid values (bank k), not the patient's effort
+        yield Static("[b]Controller's best-fitting bank models[/b] (lowest residual, ω in rad/s)")
+        yield DataTable(id="residuals", cursor_type="none")
+
+    def on_mount(self) -> None:
+        # Text labels: "[s]" would be read as markup (strike-through) and vanish.
+        self.query_one("#residuals", DataTable).add_columns(*(Text(h) for h in RESIDUAL_COLUMNS))
+
+    def show_ramp(self, ramp: RampResult, aborted: bool) -> None:
+        self.query_one("#ramp", Static).update(ramp_text(ramp, aborted))
+
+    def show_trial(self, summary: TrialSummary, bank: CandidateBank) -> None:
+        """After a learning step: the k, the model the next trial uses, the five best fits."""
+        update = summary.update
+        assert update is not None
+        self.query_one("#effort", Static).update(effort_text(summary, self.clinical))
+        self.query_one("#model", Static).update(model_text(summary, self.period_s))
+        table = self.query_one("#residuals", DataTable)
+        table.clear()
+        for i in update.ranking[:5]:
+            p = bank[int(i)]
+            table.add_row(
+                f"{update.residuals[int(i)]:.4g}",
+                f"{p.zeta:g}",
+                f"{p.omega:g}",
+                f"{p.k:g}",
+                f"{p.T * self.period_s:.2f}",
+            )
