@@ -9,11 +9,13 @@ Public API:
 - Every export checks that the actor may open the patient and writes an audit row.
 - `FORMATS`; errors `ExportError` > `UnknownSession`, `UnknownFormat`, `OutputNotWritable`,
   `UnknownPatient`, `ExportRefused`.
-- The report model (`SessionReport`, `TrialReport`, `Summary`, ...) in `fesapp.report.model`.
+- The report model (`SessionReport`, `TrialReport`, `Summary`, ...) in `fesapp.report.model`,
+  built by `fesapp.report.build`.
 
 Set SOURCE_DATE_EPOCH for byte-identical exports of the same stored session.
 """
 
+from fesapp.report.build import build_report
 from fesapp.report.export import (
     FORMATS,
     UnknownFormat,
@@ -22,7 +24,7 @@ from fesapp.report.export import (
     load_report,
     write_report,
 )
-from fesapp.report.model import SessionReport, TrialReport, build_report
+from fesapp.report.model import SessionReport, TrialReport
 from fesapp.report.output import ExportError, OutputNotWritable, Progress
 from fesapp.report.patient_export import (
     ExportRefused,

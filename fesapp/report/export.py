@@ -11,7 +11,8 @@ from pathlib import Path
 from types import ModuleType
 
 from fesapp.report import csvfile, htmlfile, jsonfile, pdffile
-from fesapp.report.model import SessionReport, build_report
+from fesapp.report.build import build_report
+from fesapp.report.model import SessionReport
 from fesapp.report.output import ExportError, Progress, Steps, prepare_directory
 from fesapp.report.record import clinical_record
 from fesapp.report.render import ReproducibilityError, generated_at

@@ -7,7 +7,8 @@ import pytest
 from sqlalchemy import event
 
 from fesapp.report import UnknownSession, load_report
-from fesapp.report.model import INTENTION_NOTE, stimulation_totals, summarize_value
+from fesapp.report.build import stimulation_totals, summarize_value
+from fesapp.report.model import INTENTION_NOTE
 from tests.report.builders import ABORT_REASON, BANK, CODE, THERAPIST, signals
 
 
