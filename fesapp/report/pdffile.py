@@ -38,10 +38,13 @@ from fesapp.report.tables import (
 A4_LANDSCAPE = (11.69, 8.27)
 PAGE_SIZE = A4_LANDSCAPE  # every page
 LINES_PER_PAGE = 44
-ROWS_PER_PAGE = 30
+ROWS_PER_PAGE = 30  # lines of table rows a page (a wrapped row counts its lines)
 WRAP = 120  # characters of a value column on a text page
 CELL = {"Trials": 60}  # longest cell text in a landscape table before it is cut
 CELL_DEFAULT = 120
+# a wide table (the trials: 15 columns) wraps its headers and cells to fit the page's width
+WRAP_HEADER = 12
+WRAP_CELL = 30  # "check trial (assistance 75 %)" on one line; why a trial stopped wraps
 
 Line = tuple[str, str, str]  # (style, key, value); style is title | heading | row | note
 
@@ -100,6 +103,32 @@ def _cut(text: str, limit: int) -> str:
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
+def _wrap(text: str, width: int) -> str:
+    """Lines of at most `width` characters (a word longer than that stays whole)."""
+    return "\n".join(textwrap.wrap(text, width, break_long_words=False)) or text
+
+
+def _row_text(table: Table, row: tuple[str, ...]) -> tuple[str, ...]:
+    """A row's cells as drawn: cut at the table's limit, wrapped in a wide table."""
+    limit = CELL.get(table.title, CELL_DEFAULT)
+    cut = tuple(_cut(v, limit) for v in row)
+    return tuple(_wrap(v, WRAP_CELL) for v in cut) if table.wide else cut
+
+
+def _lines(cells: tuple[str, ...]) -> int:
+    return max((v.count("\n") + 1 for v in cells), default=1)
+
+
+def _fit_wrapped_lines(drawn, rows: list[list[str]]) -> None:
+    """Each row of the drawn table as tall as its most-wrapped cell."""
+    cells = drawn.get_celld()
+    for r, row in enumerate(rows):
+        lines = _lines(tuple(row))
+        for c in range(len(row)):
+            cell = cells[(r, c)]
+            cell.set_height(cell.get_height() * lines)
+
+
 def _table_page(table: Table, rows: list[tuple[str, ...]], part: str) -> Figure:
     fig = Figure(figsize=PAGE_SIZE)
     fig.text(0.04, 0.96, table.title + part, fontsize=12, weight="bold", va="top")
@@ -108,16 +137,17 @@ def _table_page(table: Table, rows: list[tuple[str, ...]], part: str) -> Figure:
     ax = fig.add_axes((0.03, 0.05, 0.94, 0.86))
     ax.set_axis_off()
     limit = CELL.get(table.title, CELL_DEFAULT)
-    cells = [[_cut(v, limit) for v in row] for row in rows]
+    cells = [list(_row_text(table, row)) for row in rows]
     cells = cells or [["none"] + [""] * (len(table.header) - 1)]
     if any(len(v) > limit for row in rows for v in row):
         fig.text(0.04, 0.02, "… = text cut here; the summary page and the HTML, CSV and JSON "
                  "exports hold it in full.", fontsize=7, color="#444")  # fmt: skip
-    drawn = ax.table(cellText=cells, colLabels=list(table.header), loc="upper left",
-                     cellLoc="left")  # fmt: skip
+    header = [_wrap(h, WRAP_HEADER) if table.wide else h for h in table.header]
+    drawn = ax.table(cellText=cells, colLabels=header, loc="upper left", cellLoc="left")
     drawn.auto_set_font_size(False)
     drawn.set_fontsize(6 if table.wide else 7)
     drawn.auto_set_column_width(list(range(len(table.header))))
+    _fit_wrapped_lines(drawn, [header, *cells])
     for (row, _col), cell in drawn.get_celld().items():
         if row == 0:
             cell.set_facecolor("#eeeeee")
@@ -127,8 +157,15 @@ def _table_page(table: Table, rows: list[tuple[str, ...]], part: str) -> Figure:
 
 
 def _table_pages(table: Table) -> list[Callable[[], Figure]]:
-    rows = list(table.rows)
-    chunks = [rows[i : i + ROWS_PER_PAGE] for i in range(0, len(rows), ROWS_PER_PAGE)] or [[]]
+    chunks: list[list[tuple[str, ...]]] = [[]]
+    used = 0
+    for row in table.rows:
+        lines = _lines(_row_text(table, row))
+        if chunks[-1] and used + lines > ROWS_PER_PAGE:
+            chunks.append([])
+            used = 0
+        chunks[-1].append(row)
+        used += lines
     makers = []
     for n, chunk in enumerate(chunks, start=1):
         part = f" ({n} of {len(chunks)})" if len(chunks) > 1 else ""
