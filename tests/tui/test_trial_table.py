@@ -75,6 +75,11 @@ async def test_live_trial_table_fits_120_columns_with_one_k(make_app):
         assert re.fullmatch(r"\d+\.\d\d( new model)?", row[6]), row[6]  # movement [s]
         # the model panel names no k either: the effort line above it is the only k
         assert not A_K.search(str(screen.query_one("#model").render()))
+        # the controller's ranking says its k is the bank's, and fits its panel
+        ranking = screen.query_one("#residuals", DataTable)
+        header = screen_lines(ranking)[0]
+        assert "bank k" in header and "T [s]" in header, header
+        assert ranking.virtual_size.width <= ranking.scrollable_content_region.width
 
 
 @sync
