@@ -182,7 +182,9 @@ def event_sentence(kind: str, detail: Mapping[str, Any]) -> str:
         text = d.get("detail") or d["text"]
         return text[:1].upper() + text[1:] + ("" if text.endswith(".") else ".")
     parts = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in sorted(d.items()))
-    return f"{kind.replace('_', ' ').capitalize()}" + (f": {parts}." if parts else ".")
+    # e.g. a violation's reason 'angle 2.31 rad above the limit 2.2 rad': degrees, as elsewhere
+    text = f"{kind.replace('_', ' ').capitalize()}" + (f": {parts}." if parts else ".")
+    return degrees_text(text)
 
 
 def _deg(rad: Any) -> float | None:

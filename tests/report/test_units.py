@@ -48,6 +48,11 @@ def test_aborts_and_events_read_as_sentences():
     assert event_sentence("estop", estop) == (
         "Stopped with the e-stop. Detail: e-stop key. Stop command sent 2 ms after the fault."
     )
+    # any other event's detail: angles in degrees too, never radians (rad/s stays)
+    violation = {"reason": "angle-window: angle 2.31 rad above the limit 2.2 rad", "w": "5 rad/s"}
+    assert event_sentence("violation", violation) == (
+        "Violation: reason angle-window: angle 132.4° above the limit 126.1°, w 5 rad/s."
+    )
 
 
 def test_simulation_stimulation_axis_never_goes_below_zero():
