@@ -423,6 +423,14 @@ def _identity(stim) -> None:
               flush=True)  # fmt: skip
 
 
+def _model_text(p, period_s: float, k_shown: bool) -> str:
+    from fesapp.units import model_params_text, seconds
+
+    if not k_shown:
+        return model_params_text(p.zeta, p.omega, p.k, p.T, period_s)
+    return f"ζ {p.zeta:.3g} · ω {p.omega:.3g} rad/s · T {seconds(p.T, period_s):.2f} s"
+
+
 def _k_shown(u) -> str:
     """Clinical mode: the patient's effort k as the therapist should read it (the controller's
     model above may sit elsewhere, e.g. on the fit's bound), flagged when the data do not pin it."""
@@ -443,7 +451,7 @@ def _line(s, period_s: float) -> None:
     """One trial as the TUI's trial table shows it: duration in seconds, RMS errors in
     degrees, the model the controller uses as zeta/omega/k/T (T in seconds)."""
     from fesapp.effort_wording import next_check_sentence, percent
-    from fesapp.units import model_params_text, rms_deg, seconds
+    from fesapp.units import rms_deg, seconds
     from fesapp.wording import abort_sentence, degrees_text
 
     duration = seconds(s.samples, period_s)
@@ -459,10 +467,12 @@ def _line(s, period_s: float) -> None:
                 errors.append(f"{value:.1f}° vs {what}")
         p = u.model  # clinical mode: the fitted patient the controller uses
         fitted = "fitted " if u.estimate is not None else ""
+        # one k per line: in clinical mode the patient's k follows (_k_shown); the model's own
+        # k may sit elsewhere (e.g. the fit's bound) and is not the number a therapist reads
         print(
             f"trial {s.index:>2}: complete{role}  {duration:.1f} s  RMS error "
             f"{', '.join(errors) or 'not computed'}  {fitted}model "
-            f"{model_params_text(p.zeta, p.omega, p.k, p.T, period_s)}"
+            f"{_model_text(p, period_s, k_shown=getattr(u, 'k_shown', None) is not None)}"
             f"{' (switch)' if u.switched else ''}{_k_shown(u)}  "
             f"max pulse {int(s.result.pulse_us.max())} us",
             flush=True,

@@ -173,7 +173,8 @@ class TrialUpdate:
     next_check: bool = False
     next_assistance: float = 1.0
     # Clinical mode with fit_gain: the stimulation's effectiveness g the fit found (1: the
-    # stimulation map as calibrated; below 1, e.g. fatigue: less movement per unit of input).
+    # stimulation map as calibrated; below 1, e.g. fatigue: less movement per unit of input);
+    # None until a trial with stimulation has measured it.
     gain: float | None = None
 
     @property
@@ -235,6 +236,7 @@ class EmmilcEngine:
         self._prepared: _Prepared | None = None
         self._checks = config.check_policy()
         self._learning: tuple[np.ndarray, np.ndarray] | None = None  # last ordinary trial's u, y
+        self._stimulated = False  # any trial so far had stimulation (g has been measured)
         self._schedule = None  # fesapp.control.checks.Schedule, with check trials on
         if self._checks is not None:
             from fesapp.control.checks import Schedule
@@ -351,6 +353,7 @@ class EmmilcEngine:
         self._schedule = schedule
         if not was_check:
             self._learning = (u, y)
+        self._stimulated = self._stimulated or bool(np.any(u))
         if self.clinical is not None:
             self.clinical.commit(step)
         C = gains.plant.C
@@ -369,7 +372,7 @@ class EmmilcEngine:
             estimate=estimate,
             change_detected=change,
             **({} if self.clinical is None else _k_fields(step.report)),
-            gain=step.gain if self.clinical is not None and c.fit_gain else None,
+            gain=step.gain if c.fit_gain and self.clinical and self._stimulated else None,
             was_check=was_check,
             assistance=assistance,
             next_check=next_assistance < 1.0,

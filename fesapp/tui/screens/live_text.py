@@ -12,7 +12,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from fesapp.control.engine import TrialUpdate
-from fesapp.effort_wording import K_LABEL, assistance_note, k_cell, k_sentence, next_check_sentence
+from fesapp.effort_wording import (
+    K_LABEL,
+    assistance_note,
+    k_cell,
+    k_sentence,
+    next_check_sentence,
+    percent,
+)
 from fesapp.session.calibration import RampResult
 from fesapp.session.runner import SessionRunner, TrialSummary
 from fesapp.session.state import State
@@ -125,7 +132,9 @@ def effort_text(summary: TrialSummary | None, clinical: bool) -> str:
     u = None if summary is None else summary.update
     if u is None or u.k_shown is None:
         return f"{K_LABEL}: measured after the first complete trial." if clinical else ""
-    return k_sentence(u.k_shown, u.k_se, u.k_uncertain, summary.k_measured_on)
+    text = k_sentence(u.k_shown, u.k_se, u.k_uncertain, summary.k_measured_on)
+    gain = getattr(u, "gain", None)  # the stimulation's effectiveness (fesapp.effort_wording)
+    return text if gain is None else f"{text}\nStimulation effect {percent(gain)}"
 
 
 def next_trial_text(index: int, last: TrialUpdate | None) -> str:
