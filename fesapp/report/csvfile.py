@@ -15,7 +15,9 @@ degrees, as a therapist reads them (the JSON export keeps the stored radians exa
   comfort_note (empty: not rated), then the patient's own effort k after the trial (clinical
   mode; empty in paper mode and before fesapp recorded it): k_shown, k_standard_error,
   k_uncertain (0/1), k_measured_on_trial, check_trial (0/1), assistance_fraction (of the
-  learned input applied; a check trial applies less than 1).
+  learned input applied; a check trial applies less than 1), stimulation_effect (the fitted
+  muscle input per unit of the calibrated stimulation map, 1 = as calibrated; empty before a
+  stimulated trial measured it).
 - `session-<id>-signals.csv`: per-sample signals in WIDE format, one row per (trial, sample):
   trial_index, sample, then one column per signal, named with its unit (angles as
   `angle_deg`, `reference_deg`, ...; the model input as `applied_input_model_units`); a signal
@@ -65,7 +67,7 @@ TRIAL_HEADER = (
     "max_pulse_width_us", "max_current_ma", "total_charge_uc", "stimulated_samples", "n_events",
     "delivered_charge_uc", "comfort_rating_nrs", "comfort_note",
     "k_shown", "k_standard_error", "k_uncertain", "k_measured_on_trial", "check_trial",
-    "assistance_fraction",
+    "assistance_fraction", "stimulation_effect",
 )  # fmt: skip
 RECORD_HEADER = ("session_id", "patient_code", "item", "value", "unit")
 EVENT_HEADER = (
@@ -118,6 +120,7 @@ def _effort_cells(e: TrialEffort) -> tuple[str, ...]:
         _opt(e.k_measured_trial),
         _flag(e.check_trial),
         _opt(e.assistance),
+        _opt(e.stim_effect),
     )
 
 

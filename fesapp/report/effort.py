@@ -24,6 +24,7 @@ class TrialEffort:
     k_measured_trial: int | None = None  # session trial index
     check_trial: bool | None = None
     assistance: float | None = None  # fraction of the learned input applied
+    stim_effect: float | None = None  # the stimulation's effectiveness g after the trial
 
     @property
     def sentence(self) -> str:
@@ -43,6 +44,12 @@ class TrialEffort:
         if self.is_check:
             return assistance_note(self.check_trial, self.assistance)
         return "-" if self.assistance is None else percent(self.assistance)
+
+    @property
+    def stim_effect_cell(self) -> str:
+        """'103 %' of the calibrated map, '-' where not measured (paper mode, older sessions,
+        before the first stimulated trial)."""
+        return "-" if self.stim_effect is None else percent(self.stim_effect)
 
 
 NO_EFFORT = TrialEffort()

@@ -30,6 +30,7 @@ class Table:
 TRIAL_COLUMNS = (
     "trial", "status", "why it stopped", "movement duration [s]", "new model",
     "patient's own effort k", "assistance [% of the learned input]",
+    "stimulation effect [% of the calibrated map]",
     "RMS error vs reference [°]", "RMS error vs intended [°]", "duration [s]",
     "max pulse width [us]", "max current [mA]", "delivered charge [uC]", "comfort [0-10 NRS]",
     "events",
@@ -135,6 +136,7 @@ def trials_table(r: SessionReport) -> Table:
                 "yes" if t.switched else "no",
                 t.effort.cell,
                 t.effort.assistance_cell,
+                t.effort.stim_effect_cell,
                 "-" if t.rms_error_reference_deg is None else f"{t.rms_error_reference_deg:.1f}",
                 "-" if t.rms_error_intent_deg is None else f"{t.rms_error_intent_deg:.1f}",
                 number(t.duration_s),

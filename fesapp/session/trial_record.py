@@ -101,6 +101,8 @@ def effort_fields(
             }
         else:
             fields |= {"check_trial": False, "assistance": 1.0}
+    gain = None if update is None else getattr(update, "gain", None)
+    fields["stim_effect"] = float(gain) if _finite(gain) and gain > 0 else None
     if update is None or update.k_shown is None:
         return fields | {
             "k_shown": None,

@@ -45,12 +45,15 @@ def effort_columns(record: Any) -> dict[str, Any]:
         "k_measured_trial": _optional_index("k_measured_trial", record.k_measured_trial),
         "check_trial": _optional_bool("check_trial", record.check_trial),
         "assistance": optional_float("assistance", record.assistance),
+        "stim_effect": optional_float("stim_effect", getattr(record, "stim_effect", None)),
     }
-    for name in ("k_shown", "k_se", "assistance"):
+    for name in ("k_shown", "k_se", "assistance", "stim_effect"):
         if cols[name] is not None and not math.isfinite(cols[name]):
             raise InvalidData(f"{name} must be finite, got {cols[name]!r}")
     if cols["k_se"] is not None and cols["k_se"] < 0:
         raise InvalidData(f"k_se is a standard error and cannot be negative, got {cols['k_se']}")
     if cols["assistance"] is not None and not 0 <= cols["assistance"] <= 1:
         raise InvalidData(f"assistance must be a fraction in [0, 1], got {cols['assistance']}")
+    if cols["stim_effect"] is not None and not cols["stim_effect"] > 0:
+        raise InvalidData(f"stim_effect must be positive, got {cols['stim_effect']}")
     return cols

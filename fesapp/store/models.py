@@ -260,6 +260,7 @@ class Trial(Base):
         CheckConstraint(
             "assistance IS NULL OR (assistance >= 0 AND assistance <= 1)", name="assistance"
         ),
+        CheckConstraint("stim_effect IS NULL OR stim_effect > 0", name="stim_effect"),
         ForeignKeyConstraint(
             ["session_id", "selected_candidate"],
             ["candidates.session_id", "candidates.candidate_index"],
@@ -290,6 +291,9 @@ class Trial(Base):
     # None = not recorded (the full learned input).
     check_trial: Mapped[bool | None] = mapped_column(Boolean)
     assistance: Mapped[float | None] = mapped_column(Float)
+    # Migration 0006: the stimulation's effectiveness g the clinical fit found after this trial
+    # (1: the calibrated map; lower: e.g. FES fatigue). None before a stimulated trial measured it.
+    stim_effect: Mapped[float | None] = mapped_column(Float)
 
     signals: Mapped[list[TrialSignal]] = relationship(order_by="TrialSignal.name")
     residual: Mapped[TrialResidual | None] = relationship()

@@ -94,6 +94,7 @@ class TrialRecord:
     k_measured_trial: int | None = None
     check_trial: bool | None = None
     assistance: float | None = None  # fraction of the learned input applied, in [0, 1]
+    stim_effect: float | None = None  # the stimulation's effectiveness g (> 0), clinical mode
 
 
 def _json_object(name: str, value: Mapping[str, Any]) -> dict[str, Any]:

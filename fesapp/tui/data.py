@@ -68,6 +68,7 @@ class TrialRow:
     k_measured_trial: int | None = None
     check_trial: bool | None = None
     assistance: float | None = None
+    stim_effect: float | None = None  # the stimulation's effectiveness g (migration 0006)
 
 
 @dataclass(frozen=True)
@@ -233,6 +234,7 @@ def session_trials(store: Store, actor: Actor, session_id: int) -> list[TrialRow
                     t.k_measured_trial,
                     t.check_trial,
                     t.assistance,
+                    t.stim_effect,
                 )
             )
         return rows

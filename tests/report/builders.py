@@ -86,9 +86,12 @@ def signals(trial: int, T: int, stimulate: bool, n: int = N) -> dict[str, np.nda
 # are exact: trial 0's k is still uncertain, trials 4 (aborted) and 5 are check trials.
 EFFORT: dict[int, dict[str, object]] = {
     0: {"k_shown": 1.125, "k_se": 0.5, "k_uncertain": True},
-    1: {"k_shown": 0.5, "k_se": 0.125, "k_uncertain": False, "k_measured_trial": 0},
-    2: {"k_shown": 0.375, "k_se": 0.0625, "k_uncertain": False, "k_measured_trial": 1},
-    3: {"k_shown": 0.25, "k_se": 0.03125, "k_uncertain": False, "k_measured_trial": 2},
+    1: {"k_shown": 0.5, "k_se": 0.125, "k_uncertain": False, "k_measured_trial": 0,
+        "stim_effect": 1.0625},
+    2: {"k_shown": 0.375, "k_se": 0.0625, "k_uncertain": False, "k_measured_trial": 1,
+        "stim_effect": 1.03125},
+    3: {"k_shown": 0.25, "k_se": 0.03125, "k_uncertain": False, "k_measured_trial": 2,
+        "stim_effect": 0.96875},
     4: {"check_trial": True, "assistance": 0.75},
     5: {"k_shown": 0.3125, "k_se": 0.015625, "k_uncertain": False, "k_measured_trial": 5,
         "check_trial": True, "assistance": 0.75},

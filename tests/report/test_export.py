@@ -249,9 +249,10 @@ def test_clinical_report_text_has_units_and_no_paper_references(exports) -> None
     unitless = {"session_id", "patient_code", "trial_index", "status", "abort_reason",
                 "selected_candidate", "model_zeta", "model_k", "switched", "started_at", "ended_at",
                 "n_samples", "stimulated_samples", "n_events", "comfort_note",
-                # dimensionless like k: the patient's own effort and the assistance fraction
+                # dimensionless like k: the patient's own effort, the assistance fraction and
+                # the stimulation's effectiveness (per unit of the calibrated map)
                 "k_shown", "k_standard_error", "k_uncertain", "k_measured_on_trial",
-                "check_trial", "assistance_fraction"}  # fmt: skip
+                "check_trial", "assistance_fraction", "stimulation_effect"}  # fmt: skip
     assert all(h in unitless or _unit(h) for h in trials_header), trials_header
     signals_header = exports["a"]["session-1-signals.csv"].decode().splitlines()[0].split(",")
     assert all(_unit(h) for h in signals_header[2:]), signals_header

@@ -29,13 +29,13 @@ def session(tmp_path_factory):
     assert runner.state is State.READY and ramp.target_us is not None
     for _ in range(24):
         assert runner.run_trial().status == "complete"
-    yield runner, ramp
+    yield runner, ramp, store, actor
     runner.close()
     store.close()
 
 
 def test_the_k_shown_is_the_virtual_patients_and_certain(session):
-    runner, _ = session
+    runner = session[0]
     by_index = {t.index: t for t in runner.trials}
     # the paper's patient: k 0.5 until the engine's trial 15 (session trial 14), then 0.3
     before = [by_index[i].update for i in range(2, 14) if not by_index[i].check_trial]
@@ -45,15 +45,25 @@ def test_the_k_shown_is_the_virtual_patients_and_certain(session):
 
 
 def test_the_fit_finds_the_maps_gain_error(session):
-    runner, ramp = session
+    runner, ramp = session[:2]
     g = ramp.gain_us / ARM_US_PER_UNIT
     assert abs(g - 1.0) > 0.01  # the ramp's map is not exact: there is something to find
     for t in runner.trials[3:]:
         assert t.update.gain == pytest.approx(g, rel=0.02)
 
 
+def test_the_stimulation_effect_is_stored_per_trial_from_the_first_stimulated_one(session):
+    runner, ramp, store, actor = session
+    with store.unit_of_work(actor) as repo:
+        trials = repo.list_trials(runner.recorder.session_id)
+        stored = {t.trial_index: t.stim_effect for t in trials}
+    assert stored[0] is None  # the voluntary trial says nothing about the stimulation
+    g = ramp.gain_us / ARM_US_PER_UNIT
+    assert all(stored[i] == pytest.approx(g, rel=0.02) for i in range(3, 25))
+
+
 def test_the_learned_stimulation_does_not_grow_on_a_constant_patient(session):
-    runner, _ = session
+    runner = session[0]
     peak = {t.index: float(np.max(t.result.pulse_us)) for t in runner.trials}
     settled = max(peak[i] for i in range(17, 20))
     assert max(peak[i] for i in range(20, 25)) <= 1.05 * settled

@@ -64,6 +64,9 @@ async def test_history_lists_sessions_with_their_trials_and_error_curve(make_app
         chart = str(screen.query_one("#errors").render())
         assert chart.splitlines()[-1].split() == ["trial", "0", "1", "2"]  # trial numbers
         assert "┤" in chart and "°" in str(screen.query_one("#chart-label").render())
+        # the configured map is the virtual muscle's own: the fitted stimulation effect is 100 %
+        title = str(screen.query_one("#trials-title").render())
+        assert "stimulation effect 100 % (trial 1) -> 100 % (trial 2)" in title, title
         row = trials.get_row_at(2)
         assert row[2] == "4.0"  # length in seconds
         assert 0 < float(row[3]) < 90  # RMS error in degrees, not a 2-norm in radians

@@ -59,6 +59,7 @@ def test_an_aborted_check_trial_keeps_the_assistance_it_was_planned_with(seeded)
         "k_se": None,
         "k_uncertain": None,
         "k_measured_trial": None,
+        "stim_effect": None,  # an aborted trial has no fit of its own
     }
     measured = dataclasses.replace(last, k_shown=0.3, k_se=0.01, k_uncertain=False,
                                    k_measured_trial=2, was_check=True, assistance=0.7)  # fmt: skip

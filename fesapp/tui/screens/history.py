@@ -16,7 +16,7 @@ from textual.containers import Horizontal, Vertical
 from textual.screen import Screen
 from textual.widgets import DataTable, Footer, Static
 
-from fesapp.effort_wording import assistance_note, k_cell, k_sentence
+from fesapp.effort_wording import assistance_note, k_cell, k_sentence, percent
 from fesapp.tui import data
 from fesapp.tui.charts import bar_chart
 from fesapp.tui.widgets.plot import LinePlot
@@ -53,8 +53,22 @@ def session_k_sentence(trials: list[data.TrialRow]) -> str:
     """The patient's own effort k at the end of the session (its last trial that has one)."""
     for t in reversed(trials):
         if t.k_shown is not None:
-            return k_sentence(t.k_shown, t.k_se, t.k_uncertain, t.k_measured_trial)
+            text = k_sentence(t.k_shown, t.k_se, t.k_uncertain, t.k_measured_trial)
+            return text + _stim_effect_change(trials)
     return ""
+
+
+def _stim_effect_change(trials: list[data.TrialRow]) -> str:
+    """'; stimulation effect 103 % (trial 1) -> 96 % (trial 40)': how much the muscle moved
+    per unit of the calibrated stimulation, first and last measured (FES fatigue lowers it)."""
+    measured = [t for t in trials if t.stim_effect is not None]
+    if not measured:
+        return ""
+    first, last = measured[0], measured[-1]
+    text = f"; stimulation effect {percent(first.stim_effect)} (trial {first.index})"
+    if last is not first:
+        text += f" -> {percent(last.stim_effect)} (trial {last.index})"
+    return text
 
 
 def error_chart(trials: list[data.TrialRow], width: int) -> str:
