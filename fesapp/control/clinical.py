@@ -33,11 +33,13 @@ from fesapp.control.refine import (
     FitBounds,
     Prior,
     TrialWindow,
-    change_point_scores,
+    change_point_scores_of,
     cost,
     fit,
     k_standard_errors,
+    k_standard_errors_of,
     k_without_first,
+    sensitivity,
 )
 from fesapp.control.switching import Selection, argmin_lowest
 
@@ -321,14 +323,11 @@ class ClinicalState:
         and a 10-degree error on the next trial). In simulation the premise holds, and there
         the cuts that help most leave trials with a standard error of k of 0.1-0.5."""
         c = self.engine.config
-        kernel = self.engine.kernel
-        scores = change_point_scores(result.params, window, kernel, c.Ts, c.noise_floor)
+        s = sensitivity(result.params, window, self.engine.kernel, c.Ts, c.noise_floor)
+        scores = change_point_scores_of(s)
         scores[len(scores) - DRIFT_KEEP + 1 :] = 0.0
-        if not scores.any():
-            return 0
-        if c.drift_guard:
-            se = k_standard_errors(result.params, window, kernel, c.Ts, c.noise_floor)
-            scores[~(se <= K_SE_MAX)] = 0.0
+        if c.drift_guard:  # the same sensitivity: the same fit and window
+            scores[~(k_standard_errors_of(s) <= K_SE_MAX)] = 0.0
         j = int(np.argmax(scores))
         return j if scores[j] > c.drift_score else 0
 

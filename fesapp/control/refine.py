@@ -262,9 +262,13 @@ def k_standard_errors(
     `noise_floor`^2: a noise-free fit is no more precise than the sensor. Infinite where the
     trials do not determine k (e.g. a converged input: y = B r~ for every k). `sigma`: as in
     `sensitivity`."""
-    s = sensitivity(x, window, kernel, Ts, noise_floor, sigma)
+    return k_standard_errors_of(sensitivity(x, window, kernel, Ts, noise_floor, sigma))
+
+
+def k_standard_errors_of(s: Sensitivity) -> np.ndarray:
+    """`k_standard_errors` from a sensitivity already computed (one per fit and window)."""
     suffix = _suffix(s.F)
-    out = np.full(len(window), np.inf)
+    out = np.full(len(suffix), np.inf)
     for b, F in enumerate(suffix):
         row = _k_row(F)
         if row is not None and row[2] > 0:
@@ -309,10 +313,14 @@ def change_point_scores(
     change of the patient inside the window it is chi-squared with len(x) degrees of freedom; a slow
     drift that no single trial shows (each trial a little off the joint fit) makes it large for
     the split nearest the drift's start. Entry 0 is 0."""
-    s = sensitivity(x, window, kernel, Ts, noise_floor)
+    return change_point_scores_of(sensitivity(x, window, kernel, Ts, noise_floor))
+
+
+def change_point_scores_of(s: Sensitivity) -> np.ndarray:
+    """`change_point_scores` from a sensitivity already computed (one per fit and window)."""
     F_suf, g_suf = _suffix(s.F), _suffix(s.g)
-    out = np.zeros(len(window))
-    for j in range(1, len(window)):
+    out = np.zeros(len(F_suf))
+    for j in range(1, len(F_suf)):
         scaled = _scaled(F_suf[j])
         if scaled is None:
             continue
