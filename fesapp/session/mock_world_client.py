@@ -22,6 +22,7 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 from drivers.base import MonotonicClock
+from fesapp.session.child_start import usable_std_streams
 from fesapp.session.mock_world import WorldCall, WorldReady, WorldReply, WorldSpec
 from fesapp.session.rig import MockArmSettings, Rig
 
@@ -39,12 +40,13 @@ class MockWorld:
     def __init__(self, patient: Any, settings: MockArmSettings, device: str = "rehastim2") -> None:
         ours, theirs = socket.socketpair()
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
-        self.process = subprocess.Popen(
-            [sys.executable, "-m", "fesapp.session.mock_world", str(theirs.fileno())],
-            pass_fds=(theirs.fileno(),),
-            stdin=subprocess.DEVNULL,
-            env=env,
-        )
+        with usable_std_streams():  # as for the real-time process: the start uses no UI stream
+            self.process = subprocess.Popen(
+                [sys.executable, "-m", "fesapp.session.mock_world", str(theirs.fileno())],
+                pass_fds=(theirs.fileno(),),
+                stdin=subprocess.DEVNULL,
+                env=env,
+            )
         theirs.close()  # only the world holds its end: our death ends its reads
         self._conn = Connection(ours.detach())
         self._lock = threading.Lock()

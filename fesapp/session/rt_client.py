@@ -29,6 +29,7 @@ from drivers.base import (
     StimulatorFault,
 )
 from fesapp.session import rt_worker
+from fesapp.session.child_start import usable_std_streams
 from fesapp.session.rt_messages import (
     CAPACITY,
     HEARTBEAT_S,
@@ -86,7 +87,8 @@ class RtProcess:
         self.process = ctx.Process(
             target=rt_worker.main, args=(child, self._live_raw, spec), name="fesapp-rt", daemon=True
         )
-        self.process.start()
+        with usable_std_streams():  # a UI's print capture has no descriptor to pass on
+            self.process.start()
         child.close()  # only the process holds its end: its death ends our reads
         self._send_lock = threading.Lock()
         self._waiters: dict[int, _Waiter] = {}
