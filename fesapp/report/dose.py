@@ -78,15 +78,22 @@ def _period(config: Mapping[str, Any], trials: Sequence[Mapping[str, np.ndarray]
     return float(np.median(np.concatenate(steps))) if steps else None
 
 
+def _per_channel(samples: Any) -> np.ndarray:
+    """(samples, channels): a 1-D signal is one channel; an empty one keeps its shape."""
+    a = np.asarray(samples, float)
+    if a.ndim == 1:
+        return a.reshape(-1, 1)
+    return a.reshape(a.shape[0], int(np.prod(a.shape[1:])))  # -1 is refused for 0 samples
+
+
 def session_dose(config: Mapping[str, Any], trials: Sequence[Mapping[str, np.ndarray]]) -> Dose:
     """The dose of a session whose trials' stored signals are `trials` (name -> samples)."""
     ts = _period(config, trials)
     freq = _positive(_section(config, "stimulation").get("frequency_hz"))
     width = max(
-        (np.asarray(s["pulse_width_us"]).reshape(len(s["pulse_width_us"]), -1).shape[1]
-         for s in trials if "pulse_width_us" in s),
+        (_per_channel(s["pulse_width_us"]).shape[1] for s in trials if "pulse_width_us" in s),
         default=0,
-    )  # fmt: skip
+    )
     charge_nc = np.zeros(width)
     top_pw = np.full(width, np.nan)
     top_i = np.full(width, np.nan)
@@ -94,8 +101,9 @@ def session_dose(config: Mapping[str, Any], trials: Sequence[Mapping[str, np.nda
     for s in trials:
         if "pulse_width_us" not in s or "current_ma" not in s:
             continue
-        pw = np.asarray(s["pulse_width_us"], float).reshape(len(s["pulse_width_us"]), -1)
-        cur = np.asarray(s["current_ma"], float).reshape(len(s["current_ma"]), -1)
+        pw, cur = _per_channel(s["pulse_width_us"]), _per_channel(s["current_ma"])
+        if not len(pw) and not len(cur):
+            continue  # a trial stopped before its first sample delivered nothing
         if pw.shape != cur.shape or pw.shape[1] != width:
             raise ValueError(f"pulse width {pw.shape} and current {cur.shape} do not match")
         on = pw > 0
