@@ -107,6 +107,19 @@ class SerialStimulator(Stimulator):
         """Every fault reported so far, oldest first."""
         return self._reporter.history
 
+    def line_fd(self) -> int | None:
+        """The OS descriptor of the open serial port; None before connect, after close, or
+        for a URL port without one. For a second stop path in another process (a duplicate
+        passed over a Unix socket): this driver stays the port's only writer."""
+        port = self._link.port
+        if port is None or self._closed:
+            return None
+        try:
+            fd = port.fileno()
+        except Exception:  # a URL port (loop://, mock-...://) has none
+            return None
+        return fd if isinstance(fd, int) and fd >= 0 else None
+
     @property
     def is_connected(self) -> bool:
         return self._connected and not self._closed and self._link.dead is None

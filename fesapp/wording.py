@@ -83,8 +83,8 @@ ABORTS: dict[str, tuple[str, str]] = {
         "Check the stimulator, the encoder and their cables, then press R to re-arm.",
     ),
     "realtime-process": (
-        "The part of fesapp that runs the trial in real time stopped answering; the "
-        "stimulator's watchdog stops stimulation.",
+        "The part of fesapp that runs the trial in real time stopped; stimulation was "
+        "stopped (the trial's record says by whom and when).",
         "Check the patient; press R to re-arm (the devices are checked again), or end the "
         "session if it happens again.",
     ),

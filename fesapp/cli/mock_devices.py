@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from typing import Any
@@ -41,6 +42,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=int,
         default=1,
         help="version the RehaStim2 emulator's Init carries",
+    )
+    parser.add_argument(
+        "--record",
+        metavar="PATH",
+        default=None,
+        help=(
+            "at exit, write the emulated stimulator's record to PATH (JSON): every pulse it "
+            "delivered and every frame it received, with times on CLOCK_MONOTONIC (the "
+            "host's time.monotonic(), comparable across processes)"
+        ),
     )
     parser.set_defaults(func=run)
 
@@ -83,6 +94,8 @@ def run(args: argparse.Namespace) -> int:
             pass
     finally:
         world.close()
+        if args.record:
+            write_record(args.record, emulator, args.device)
     extra = f", pulses delivered {len(emulator.pulses)}" if args.device == "p24" else ""
     print(
         f"{args.device}: received {len(emulator.received())} frames, sent "
@@ -90,6 +103,27 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     return 0
+
+
+def write_record(path: str, emulator: Any, device: str) -> None:
+    """The emulator's own record: what the device delivered and received, when."""
+    import json
+
+    pulses = emulator.pulses if device == "p24" else emulator.delivered_pulses
+    record = {
+        "device": device,
+        "clock": "CLOCK_MONOTONIC",
+        "pulses": [[p.time, p.channel, p.pulse_width_us, p.current_mA] for p in pulses],
+        "received": [
+            [e.time, e.command, type(e.message).__name__, e.packet_number]
+            for e in emulator.received()
+        ],
+        "watchdog_expiries": emulator.watchdog_expiries,
+    }
+    tmp = f"{path}.tmp"
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(record, f)
+    os.replace(tmp, path)  # a reader never sees half a record
 
 
 def _world(emulator: Any, device: str) -> Any:

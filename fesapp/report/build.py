@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from fesapp.report.dose import by_sample
 from fesapp.report.effort import trial_effort
 from fesapp.report.model import (
     INTENTION_SIGNAL,
@@ -44,7 +45,7 @@ def stimulation_totals(
         raise ValueError(f"pulse width {pw.shape} and current {cur.shape} differ in shape")
     if pw.size == 0:
         return StimulationTotals(0, 0, 0.0, 0)
-    on = pw.reshape(len(pw), -1) > 0
+    on = by_sample(pw) > 0
     return StimulationTotals(
         max_pulse_width_us=pw_raw.max().item(),  # stays an int for integer signals
         max_current_ma=cur_raw.max().item(),

@@ -49,6 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fesapp.report.dose import by_sample
 from fesapp.report.effort import TrialEffort
 from fesapp.report.model import SessionReport
 from fesapp.report.output import Steps, write_text
@@ -222,7 +223,7 @@ def signals_csv(r: SessionReport) -> str:
     rows = []
     for t in r.trials:
         flat = {
-            n: (deg_array(a) if SIGNAL_COLUMNS.get(n, ("", False))[1] else a).reshape(len(a), -1)
+            n: by_sample(deg_array(a) if SIGNAL_COLUMNS.get(n, ("", False))[1] else a)
             for n, a in t.signals.items()
         }
         for i in range(t.n_samples):

@@ -47,6 +47,16 @@ class Dose:
         return float(sum(charges))  # type: ignore[arg-type]
 
 
+def by_sample(signal: Any) -> np.ndarray:
+    """A stored signal as (samples, columns): a 1-D signal is one column; one without samples
+    keeps its width ((0, m); numpy cannot reshape an empty array to (0, -1)). A trial cut
+    short may have stored 0 or 1 samples (issue 22)."""
+    a = np.asarray(signal)
+    if a.ndim == 0:
+        a = a.reshape(1)
+    return a.reshape(a.shape[0], int(np.prod(a.shape[1:], dtype=int)))
+
+
 def _section(config: Mapping[str, Any], key: str) -> Mapping[str, Any]:
     """A mapping of the stored configuration, or {} (a hand-edited or old one may differ)."""
     value = config.get(key) if isinstance(config, Mapping) else None
@@ -83,19 +93,22 @@ def session_dose(config: Mapping[str, Any], trials: Sequence[Mapping[str, np.nda
     ts = _period(config, trials)
     freq = _positive(_section(config, "stimulation").get("frequency_hz"))
     width = max(
-        (np.asarray(s["pulse_width_us"]).reshape(len(s["pulse_width_us"]), -1).shape[1]
-         for s in trials if "pulse_width_us" in s),
+        (
+            by_sample(s["pulse_width_us"]).shape[1]
+            for s in trials
+            if "pulse_width_us" in s and len(s["pulse_width_us"])
+        ),
         default=0,
-    )  # fmt: skip
+    )  # fmt: skip  (a trial without samples delivered nothing on record)
     charge_nc = np.zeros(width)
     top_pw = np.full(width, np.nan)
     top_i = np.full(width, np.nan)
     samples, reps = 0, 0
     for s in trials:
-        if "pulse_width_us" not in s or "current_ma" not in s:
+        if "pulse_width_us" not in s or "current_ma" not in s or not len(s["pulse_width_us"]):
             continue
-        pw = np.asarray(s["pulse_width_us"], float).reshape(len(s["pulse_width_us"]), -1)
-        cur = np.asarray(s["current_ma"], float).reshape(len(s["current_ma"]), -1)
+        pw = by_sample(s["pulse_width_us"]).astype(float)
+        cur = by_sample(s["current_ma"]).astype(float)
         if pw.shape != cur.shape or pw.shape[1] != width:
             raise ValueError(f"pulse width {pw.shape} and current {cur.shape} do not match")
         on = pw > 0

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from fesapp.report.dose import Dose, session_dose
+from fesapp.report.dose import Dose, by_sample, session_dose
 from fesapp.store.models import SessionRecord, TherapySession, Trial, TrialRating
 from fesapp.store.records import COMFORT_EVENT, RECORD_FIELDS
 
@@ -34,11 +34,11 @@ INTENTION = "intention"
 
 def rms_deg(target: np.ndarray, angle: np.ndarray) -> float | None:
     """RMS of (target - angle) over the common samples of the first joint, in degrees."""
-    a = np.asarray(target, float).reshape(len(target), -1)[:, 0]
-    b = np.asarray(angle, float).reshape(len(angle), -1)[:, 0]
-    n = min(len(a), len(b))
-    if n == 0:
+    a2, b2 = by_sample(np.asarray(target, float)), by_sample(np.asarray(angle, float))
+    n = min(len(a2), len(b2))
+    if n == 0 or not a2.shape[1] or not b2.shape[1]:
         return None
+    a, b = a2[:, 0], b2[:, 0]
     value = math.degrees(float(np.sqrt(np.mean((a[:n] - b[:n]) ** 2))))
     return value if math.isfinite(value) else None
 

@@ -78,8 +78,9 @@ class TrialLoop:
         self._stop_reason: tuple[str, str] | None = None
         self._stop_written_at: float | None = None
         self.fault_injector = None  # tests: callable(sample) run before each sample
-        # callable(t, time, angle, reference, applied, pulse) after each sample: must not block
-        # (the real-time process writes the row into shared memory for live views)
+        # callable(t, time, angle, reference, applied, pulse, requested, current) after each
+        # sample: must not block (the real-time process writes the row into shared memory for
+        # live views and for the record of a trial it cannot finish)
         self.on_sample = None
         self._live: tuple | None = None  # (samples so far, arrays) for live views
 
@@ -188,7 +189,7 @@ class TrialLoop:
                 n = t + 1
                 self._live = (n, *self._live[1:])  # type: ignore[index]
                 if self.on_sample is not None:
-                    self.on_sample(t, t_arr[t], y, self._live[3][t], applied, pw)
+                    self.on_sample(t, t_arr[t], y, self._live[3][t], applied, pw, u, cur_arr[t])
                 if self.schedule.simulated:
                     self.stim.service(now)
                 if getattr(stepper, "done", False):

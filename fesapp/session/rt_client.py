@@ -30,9 +30,14 @@ from drivers.base import (
 )
 from fesapp.session import rt_worker
 from fesapp.session.child_start import usable_std_streams
+from fesapp.session.rt_guard import StopGuard
 from fesapp.session.rt_messages import (
     CAPACITY,
+    HEADER,
     HEARTBEAT_S,
+    LIVE_M,
+    LIVE_N,
+    LIVE_SEQ,
     MAX_CHANNELS,
     ROW,
     Call,
@@ -50,6 +55,7 @@ from fesapp.session.rt_messages import (
 log = logging.getLogger("fesapp.session.rt")
 START_TIMEOUT_S = 60.0  # spawn + imports + opening the devices, on a loaded machine
 CALL_TIMEOUT_S = 10.0
+LOSS_WAIT_S = 1.0  # for the guard's account of a lost process
 
 
 class RealtimeProcessLost(StimulatorFault):
@@ -82,14 +88,21 @@ class RtProcess:
     def __init__(self, spec: RigSpec) -> None:
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe(duplex=True)
-        self._live_raw = ctx.RawArray("d", rt_worker.HEADER + CAPACITY * ROW)
+        line_conn, line_child = ctx.Pipe(duplex=True)  # a Unix socket: the port's descriptor
+        self._live_raw = ctx.RawArray("d", HEADER + CAPACITY * ROW)
         self.live_table = np.frombuffer(self._live_raw, dtype=np.float64)
         self.process = ctx.Process(
-            target=rt_worker.main, args=(child, self._live_raw, spec), name="fesapp-rt", daemon=True
+            target=rt_worker.main,
+            args=(child, self._live_raw, spec, line_child),
+            name="fesapp-rt",
+            daemon=True,
         )
         with usable_std_streams():  # a UI's print capture has no descriptor to pass on
             self.process.start()
         child.close()  # only the process holds its end: its death ends our reads
+        line_child.close()
+        self.guard = StopGuard(self.process, self.live_table, line_conn)
+        self.device = spec.device
         self._send_lock = threading.Lock()
         self._waiters: dict[int, _Waiter] = {}
         self._waiters_lock = threading.Lock()
@@ -106,6 +119,8 @@ class RtProcess:
             raise _as_exception(first.error)
         assert isinstance(first, Ready)
         self.ready: Ready = first
+        self.guard.on_loss = self._on_loss
+        self.guard.start()  # the port's descriptor (if any) was sent before Ready
         threading.Thread(target=self._read, name="fesapp-rt-reader", daemon=True).start()
         threading.Thread(target=self._beat, name="fesapp-rt-heartbeat", daemon=True).start()
 
@@ -176,6 +191,11 @@ class RtProcess:
             except RealtimeProcessLost:
                 return
 
+    def _on_loss(self, loss: Any) -> None:
+        """The guard found the process ended or frozen (and ended it): nothing more goes to it."""
+        if self._lost is None:
+            self._lost = loss.sentence()
+
     def pause_heartbeat(self) -> None:
         """Tests: the application stops talking (as if hung)."""
         self._closed.set()
@@ -183,10 +203,10 @@ class RtProcess:
     # --- live table -------------------------------------------------------------------------
     def live(self, seq: int) -> dict[str, np.ndarray] | None:
         table = self.live_table
-        if int(table[0]) != seq:
+        if int(table[LIVE_SEQ]) != seq:
             return None
-        n, m = int(table[1]), int(table[2])
-        rows = table[rt_worker.HEADER : rt_worker.HEADER + n * ROW].reshape(n, ROW).copy()
+        n, m = int(table[LIVE_N]), int(table[LIVE_M])
+        rows = table[HEADER : HEADER + n * ROW].reshape(n, ROW).copy()
         k = MAX_CHANNELS
 
         def cols(i: int) -> np.ndarray:
@@ -198,6 +218,8 @@ class RtProcess:
             "reference": cols(1),
             "applied_input": cols(2),
             "pulse_us": cols(3).astype(np.int64),
+            "requested_input": cols(4),
+            "current_mA": cols(5).astype(np.int64),
         }
 
     # --- end --------------------------------------------------------------------------------
@@ -205,6 +227,7 @@ class RtProcess:
         if self.process.pid is None:
             return
         self._closing = True
+        self.guard.quit()  # an orderly end: the process stops the device itself
         if self._lost is None and self.process.is_alive():
             seq = next(self._seq)
             waiter = self._expect(seq)
@@ -222,6 +245,7 @@ class RtProcess:
             self.process.kill()
             self.process.join(1.0)
         self._conn.close()
+        self.guard.close()
 
 
 class TrialHandle:
@@ -327,29 +351,42 @@ class RemoteSensor(AngleSensor):
         """Closed by the process at shutdown (RemoteRig.close)."""
 
 
-def lost_trial(started_at: float, channels: int, detail: str) -> Any:
+def lost_trial(rt: RtProcess, seq: int | None, started_at: float, channels: int,
+               detail: str) -> Any:  # fmt: skip
     """The trial as the application knows it when the real-time process is gone: aborted,
-    without samples (the process kept them); the device's watchdog stops stimulation."""
+    with the samples the process wrote into the live table (shared memory, which outlives it)
+    and the guard's account of who stopped stimulation when (issue 22)."""
     from fesapp.session.loop import TrialResult
 
+    rt.guard.done.wait(LOSS_WAIT_S)  # it acts within FREEZE_TRIAL_S + the stop's answer
+    loss = rt.guard.loss
+    live = rt.live(seq) if seq is not None else None
     now = time.monotonic()
-    empty = np.zeros((0, channels))
+    if live is None:
+        empty = np.zeros((0, channels))
+        live = {"time": np.zeros(0), "angle": empty, "reference": empty,
+                "applied_input": empty, "requested_input": empty,
+                "pulse_us": np.zeros((0, channels), dtype=np.int64),
+                "current_mA": np.zeros((0, channels), dtype=np.int64)}  # fmt: skip
+    stop_at = None if loss is None or loss.stop is None else loss.stop.written_at
+    if loss is not None:
+        detail = loss.sentence()
     return TrialResult(
         "aborted",
         "realtime-process",
         detail,
-        np.zeros(0),
-        empty,
-        empty,
-        empty,
-        empty,
-        np.zeros((0, channels), dtype=np.int64),
-        np.zeros((0, channels), dtype=np.int64),
+        live["time"],
+        live["angle"],
+        live["reference"],
+        live["requested_input"],
+        live["applied_input"],
+        live["pulse_us"],
+        live["current_mA"],
         [],
         started_at,
         now,
-        None,
-        now,
+        stop_at,
+        None if loss is None else loss.detected_at,
     )
 
 

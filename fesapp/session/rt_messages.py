@@ -22,9 +22,17 @@ HEARTBEAT_S = 0.05
 HEARTBEAT_TIMEOUT_S = 0.5
 LISTEN_POLL_S = 0.002  # how often the listener looks at the clock while nothing arrives
 
-# Live table: one row per sample, [t, angle(8), reference(8), applied input(8), pulse(8)].
+# Live table: a header, then one row per sample: [t, angle(8), reference(8), applied input(8),
+# pulse(8), requested input(8), current(8)]. It outlives the process (shared memory), so the
+# application can store what a lost trial recorded (issue 22).
 MAX_CHANNELS = 8
-ROW = 1 + 4 * MAX_CHANNELS
+ROW = 1 + 6 * MAX_CHANNELS
+# Header: the trial's seq, samples written, channels; the process's signs of life for the
+# application's StopGuard (time.monotonic(), the same clock in both processes): the listener's
+# at each wake-up, the loop's at each sample; 1.0 while a trial's loop runs.
+LIVE_SEQ, LIVE_N, LIVE_M, LIVE_BEAT, LIVE_LOOP_BEAT, LIVE_RUNNING = range(6)
+HEADER = 6
+BEAT_POLL_S = 0.1  # the listener wakes at least this often (its sign of life)
 CAPACITY = 12_000  # samples: two minutes at 100 Hz, longer than any trial limit allows
 
 

@@ -4,8 +4,9 @@ The input plan (the controller's stepper, the map, the supervisor, the faults to
 over as one RunTrial; the finished trial comes back as one TrialDone, and the plan's own state
 after the trial (a ramp's findings) is copied back into the caller's stepper. While it runs, the
 runner's `_loop` is the trial's handle, so `estop()` and `live()` reach it from any thread. If
-the process is lost, the trial is returned aborted (never complete): the stimulator's own
-watchdog stops stimulation.
+the process is lost, the trial is returned aborted (never complete) with the samples it wrote
+into the live table; the application's guard (rt_guard) has stopped stimulation, or, without
+a line to the device, its own watchdog.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ def run_remote(
         else tuple(s for s in plan.specs if s.trial == trial_index)
     )
     started = rig.clock.now()
+    seq = None
     try:
         handle = rig.rt.start_trial(  # type: ignore[attr-defined]
             stepper=stepper,
@@ -60,6 +62,7 @@ def run_remote(
             period_s=runner.settings.period_s,
             faults=faults,
         )
+        seq = handle.seq
         with runner._lock:
             runner._loop = handle
         try:
@@ -69,7 +72,7 @@ def run_remote(
                 runner._loop = None
     except RealtimeProcessLost as exc:
         log.error("trial lost with the real-time process: %s", exc)
-        return lost_trial(started, len(stim_map.channels), str(exc))
+        return lost_trial(rig.rt, seq, started, len(stim_map.channels), str(exc))
     if plan is not None:
         plan.fired.extend(s for s in faults if s not in plan.fired)
     if stepper is not None and done.stepper is not None:

@@ -30,8 +30,16 @@ import numpy as np
 
 from drivers.base import DeviceFault
 from fesapp.session.rt_messages import (
+    BEAT_POLL_S,
+    HEADER,
     HEARTBEAT_TIMEOUT_S,
     LISTEN_POLL_S,
+    LIVE_BEAT,
+    LIVE_LOOP_BEAT,
+    LIVE_M,
+    LIVE_N,
+    LIVE_RUNNING,
+    LIVE_SEQ,
     MAX_CHANNELS,
     ROW,
     Call,
@@ -48,14 +56,14 @@ from fesapp.session.rt_messages import (
 from fesapp.session.rt_queries import WorkerQueries, probe_enabled, write_wire_log
 
 SWITCH_INTERVAL_S = 0.0005  # GIL hand-over between the loop and the driver threads
-HEADER = 3  # live table header: trial seq, samples written, channels
 
 
-def main(conn: Any, live_raw: Any, spec: RigSpec) -> None:
-    """The process's entry point (spawned)."""
+def main(conn: Any, live_raw: Any, spec: RigSpec, line_conn: Any = None) -> None:
+    """The process's entry point (spawned). `line_conn`: where the stimulator port's
+    descriptor goes to the application's second stop path (rt_client.StopGuard)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _keep_off_the_terminal()
-    Worker(conn, live_raw, spec).serve()
+    Worker(conn, live_raw, spec, line_conn).serve()
 
 
 def _keep_off_the_terminal() -> None:
@@ -74,9 +82,11 @@ def _keep_off_the_terminal() -> None:
 
 
 class Worker(WorkerQueries):
-    def __init__(self, conn: Any, live_raw: Any, spec: RigSpec) -> None:
-        self.conn, self.spec = conn, spec
+    def __init__(self, conn: Any, live_raw: Any, spec: RigSpec, line_conn: Any = None) -> None:
+        self.conn, self.spec, self.line_conn = conn, spec, line_conn
         self.live = np.frombuffer(live_raw, dtype=np.float64)
+        self.live[LIVE_BEAT] = time.monotonic()
+        self._line_key: tuple | None = None  # the stimulator port last handed over
         self.rig: Any = None
         self._send_lock = threading.Lock()
         self._queue: queue.Queue = queue.Queue()
@@ -114,6 +124,8 @@ class Worker(WorkerQueries):
         description = dict(self.rig.description)
         if os.environ.get("FESAPP_RT_LOG"):
             description["realtime_log"] = os.environ["FESAPP_RT_LOG"]
+        self._publish_line()  # before Ready: the application receives it first
+        self.live[LIVE_BEAT] = time.monotonic()  # the guard starts watching at Ready
         self._send(Ready(notice(grant), grant, description, os.getpid()))
         listener = threading.Thread(target=self._listen, name="fesapp-rt-listener", daemon=True)
         listener.start()
@@ -131,7 +143,9 @@ class Worker(WorkerQueries):
                 if isinstance(msg, RunTrial):
                     self._send(self._run_trial(msg))
                 elif isinstance(msg, Call):
-                    self._send(self._call(msg))
+                    reply = self._call(msg)
+                    self._publish_line()  # a connect or a recovery may have opened the port
+                    self._send(reply)
         finally:
             self._close_rig()
 
@@ -146,6 +160,33 @@ class Worker(WorkerQueries):
             return Reply(msg.seq, getattr(target, msg.method)(*msg.args))
         except BaseException as exc:
             return Reply(msg.seq, error=_portable(exc))
+
+    def _publish_line(self) -> None:
+        """Hand the application a duplicate of the stimulator port's descriptor, each time a
+        port is (re)opened: its way to stop the device when this process cannot (issue 22).
+        Only a port with an OS descriptor (a serial device, a pty) has one; it never writes on
+        it while this process lives."""
+        if self.line_conn is None or self.rig is None:
+            return
+        stim = self.rig.stimulator
+        fd = stim.line_fd() if hasattr(stim, "line_fd") else None
+        if fd is None:
+            return
+        try:
+            st = os.fstat(fd)
+        except OSError:
+            return
+        key = (id(stim), fd, st.st_dev, st.st_ino, st.st_rdev)
+        if key == self._line_key:
+            return
+        from multiprocessing import reduction
+
+        try:
+            self.line_conn.send(self.spec.device)
+            reduction.send_handle(self.line_conn, fd, os.getppid())
+            self._line_key = key
+        except (OSError, EOFError, ValueError):  # the application is gone
+            pass
 
     def recover_devices(self, channels: list[int], frequency_hz: float) -> None:
         """The re-arm's device recovery, here where the devices are; clears a pending e-stop."""
@@ -205,9 +246,12 @@ class Worker(WorkerQueries):
             pending = self._estop_pending
         if pending is not None:  # an e-stop arrived while this trial was on its way
             loop.request_stop(*pending)
+        self.live[LIVE_LOOP_BEAT] = time.monotonic()
+        self.live[LIVE_RUNNING] = 1.0  # the application's guard now expects a beat per sample
         try:
             result = loop.run(stepper, cmd.reference, stimulate=cmd.stimulate)
         finally:
+            self.live[LIVE_RUNNING] = 0.0
             gc.enable()
             gc.unfreeze()
             cmd.supervisor.disarm()
@@ -221,26 +265,34 @@ class Worker(WorkerQueries):
 
     # --- live table (shared memory; written here, read by the application, never waited on) -
     def _live_begin(self, seq: int, m: int) -> None:
-        self.live[1] = 0.0
-        self.live[0] = float(seq)
-        self.live[2] = float(m)
+        self.live[LIVE_N] = 0.0
+        self.live[LIVE_SEQ] = float(seq)
+        self.live[LIVE_M] = float(m)
         self._m = m
 
-    def _live_row(self, t: int, time_s: float, y: float, ref, applied, pw) -> None:
+    def _live_row(self, t: int, time_s: float, y: float, ref, applied, pw, requested=None,
+                  current=None) -> None:  # fmt: skip
         m = self._m
+        self.live[LIVE_LOOP_BEAT] = time.monotonic()
         if t * ROW + HEADER + ROW > self.live.size:
             return
         row = self.live[HEADER + t * ROW : HEADER + (t + 1) * ROW]
+        k = MAX_CHANNELS
         row[0] = time_s
         row[1 : 1 + m] = y
-        row[1 + MAX_CHANNELS : 1 + MAX_CHANNELS + m] = ref
-        row[1 + 2 * MAX_CHANNELS : 1 + 2 * MAX_CHANNELS + m] = applied
-        row[1 + 3 * MAX_CHANNELS : 1 + 3 * MAX_CHANNELS + m] = pw
-        self.live[1] = float(t + 1)  # the count last: a reader never sees a half-written row
+        row[1 + k : 1 + k + m] = ref
+        row[1 + 2 * k : 1 + 2 * k + m] = applied
+        row[1 + 3 * k : 1 + 3 * k + m] = pw
+        if requested is not None:
+            row[1 + 4 * k : 1 + 4 * k + m] = requested
+        if current is not None:
+            row[1 + 5 * k : 1 + 5 * k + m] = current
+        self.live[LIVE_N] = float(t + 1)  # the count last: a reader never sees a half row
 
     # --- listener thread --------------------------------------------------------------------
     def _listen(self) -> None:
         while True:
+            self.live[LIVE_BEAT] = time.monotonic()  # the application's guard watches this
             try:
                 if self.conn.poll(self._listen_timeout()):
                     msg = self.conn.recv()
@@ -270,11 +322,12 @@ class Worker(WorkerQueries):
     def _listen_timeout(self) -> float:
         """Wait for a message until the heartbeat would be overdue, not a fixed poll: every
         wake-up of this top-level thread takes the GIL, and a 2 ms poll took it 5 times per
-        control period for nothing (a message, an e-stop, wakes the poll at once)."""
+        control period for nothing (a message, an e-stop, wakes the poll at once). At most
+        BEAT_POLL_S, so that the application's guard sees this process alive (issue 22)."""
         if self._silence_reported:
-            return HEARTBEAT_TIMEOUT_S
+            return BEAT_POLL_S
         overdue = HEARTBEAT_TIMEOUT_S - (time.monotonic() - self._last_heard)
-        return max(overdue, LISTEN_POLL_S)
+        return min(max(overdue, LISTEN_POLL_S), BEAT_POLL_S)  # a sign of life at least that often
 
     def _estop(self, kind: str, detail: str, remember: bool = True) -> None:
         """Stop now: the running loop writes the stop frame from this thread; between trials

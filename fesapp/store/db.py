@@ -138,7 +138,17 @@ def sqlite_writable(path: Path) -> bool:
     if not path.exists():
         return True
     folder = path.parent
-    return os.access(path, os.W_OK) and os.access(folder, os.W_OK | os.X_OK)
+    return _may_write(path, os.W_OK) and _may_write(folder, os.W_OK | os.X_OK)
+
+
+def _may_write(path: Path, mode: int) -> bool:
+    """os.access, and at least one write permission bit: access() is true for root whatever
+    the bits say, and a file without write bits is meant read-only for every user."""
+    try:
+        bits = path.stat().st_mode & 0o222
+    except OSError:
+        return False
+    return bits != 0 and os.access(path, mode)
 
 
 def readonly_uri(path: Path) -> str:

@@ -135,9 +135,10 @@ class RecordsMixin(RepositoryBase):
     def restore_patient(self, patient_id: int) -> Patient:
         self.require_admin("restore an archived patient")
         patient = self.get_or_raise(Patient, patient_id, "patient")
-        if patient.archived_at is not None:
-            self.audit("patient", patient.id, "archived_at", patient.archived_at, None)
-            patient.archived_at = None
+        if patient.archived_at is None:  # "restored" would claim a change that did not happen
+            raise InvalidData(f"patient {patient.code} is not archived: nothing to restore")
+        self.audit("patient", patient.id, "archived_at", patient.archived_at, None)
+        patient.archived_at = None
         return patient
 
     def archived_patients(self) -> list[Patient]:

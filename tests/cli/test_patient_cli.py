@@ -137,3 +137,11 @@ def test_limits_set_is_admin_only_validated_and_audited(clinic, capsys, monkeypa
         assert repo.current_limits(1).max_trial_s == 10
         rows = [a for a in repo.audit_entries("patient_limits") if a.field == "max_trial_s"]
         assert rows[-1].actor == ADMIN and rows[-1].new_value == "10.0"
+
+
+def test_restore_of_a_patient_never_archived_says_so(clinic, capsys, monkeypatch):
+    """Issue 22: "restored" would claim a change that did not happen."""
+    login(monkeypatch, ADMIN)
+    assert main(["patient", "restore", CODE, "--db", clinic]) == 2
+    assert "not archived" in one_error(capsys)
+    assert _audit(clinic, "archived_at") == []

@@ -142,3 +142,39 @@ def test_a_read_only_copy_with_an_older_schema_is_named_not_migrated(
     assert "revision 0003, older than this fesapp" in err and "fesapp db upgrade" in err
     assert not (tmp_path / "o").exists()
     assert _digest(Path(url.removeprefix("sqlite:///")).parent) == before
+
+
+def test_no_write_bits_means_read_only_even_where_access_says_yes(tmp_path, monkeypatch):
+    """Issue 22: os.access is true for root whatever the bits; the bits decide."""
+    from fesapp.store.db import sqlite_writable
+
+    db = tmp_path / "copy.db"
+    db.write_bytes(b"")
+    monkeypatch.setattr(os, "access", lambda *a, **k: True)  # what root is told
+    db.chmod(0o444)
+    try:
+        assert not sqlite_writable(db)
+        db.chmod(0o644)
+        assert sqlite_writable(db)
+        tmp_path.chmod(0o555)  # a read-only share
+        assert not sqlite_writable(db)
+    finally:
+        tmp_path.chmod(0o700)
+        db.chmod(0o600)
+
+
+def test_a_chmod_444_copy_is_not_written_by_root_either(tmp_path, capsys, monkeypatch):
+    """Issue 22: without chattr, as whoever runs the tests (root on the bench machines): the
+    permission bits alone make the copy read-only; archive is refused, no byte changes."""
+    folder = tmp_path / "copy"
+    folder.mkdir()
+    copy = Path(make_clinic(folder / "clinic.db").removeprefix("sqlite:///"))
+    copy.chmod(0o444)
+    before = _digest(folder)
+    try:
+        login(monkeypatch, THERAPIST)
+        assert main(["patient", "archive", CODE, "--db", f"sqlite:///{copy}"]) == 2
+        assert "read-only" in capsys.readouterr().err
+        assert _digest(folder) == before
+    finally:
+        copy.chmod(0o600)

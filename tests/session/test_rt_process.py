@@ -288,26 +288,31 @@ def test_real_serial_driver_to_an_emulator_in_another_process(make_runner, pty_s
     assert stop_at >= pressed and not emulator.stimulating
 
 
-def test_a_killed_real_time_process_aborts_the_trial_and_the_device_watchdog_stops(
+def test_a_killed_real_time_process_is_stopped_by_the_application_and_recorded(
     make_runner, pty_stimulator, demo
 ):
-    """hardware.md: the RehaStim2 stops stimulation by itself 1.2 s after its last valid
-    packet. The real-time process dies mid-trial; the application stores the trial aborted."""
+    """Issue 22: the real-time process dies mid-trial. The application's guard writes the
+    stop on its own duplicate of the port (StopChannelListMode, ScienceMode2 v1.24 4.3) before
+    the device's 1.2 s watchdog (2.3); the trial is stored aborted with the samples the process
+    wrote into the live table and an honest cause."""
     store, actor, _ = demo
     emulator, path = pty_stimulator
     runner = make_runner(realtime=True, hardware="bench", serial_url=path)
+    assert runner.rig.rt.guard.wait_line(5), "the process handed over no port"
     calibrated(runner)
     stimulating(runner)
     assert emulator.stimulating
+    killed_at = time.monotonic()
     os.kill(runner.rig.rt.process.pid, signal.SIGKILL)
     assert runner.wait(20)
     summary = runner.trials[-1]
     assert summary.status == "aborted" and summary.abort_kind == "realtime-process"
+    assert "stopped by the application" in summary.abort_detail, summary.abort_detail
+    assert summary.samples > 100  # stimulating() waited for 100 samples
     assert runner.state is State.SAFE_STOP
-    deadline = time.monotonic() + 3
-    while emulator.stimulating and time.monotonic() < deadline:
-        time.sleep(0.02)
-    assert not emulator.stimulating and emulator.watchdog_expiries >= 1
+    stops = [e.time for e in emulator.received(sm2.Command.STOP_CHANNEL_LIST_MODE)]
+    assert any(killed_at <= t <= killed_at + 0.1 for t in stops), (killed_at, stops)
+    assert not emulator.stimulating and emulator.watchdog_expiries == 0
     with store.unit_of_work(actor) as repo:
         trials = repo.list_trials(runner.recorder.session_id)
     assert trials[-1].status == "aborted"
