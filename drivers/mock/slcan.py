@@ -68,13 +68,14 @@ def parse_frame(line: str) -> can.Message | None:
     kind = line[:1]
     extended = kind in ("T", "R")
     id_len = 8 if extended else 3
-    try:
-        can_id = int(line[1 : 1 + id_len], 16)
-        dlc = int(line[1 + id_len])
-    except (ValueError, IndexError):
+    id_text, dlc_text = line[1 : 1 + id_len], line[1 + id_len : 2 + id_len]
+    # Exactly id_len ASCII hex digits and one ASCII digit: int() would also take spaces,
+    # "_" and non-ASCII digits, which the adapter's command parser does not.
+    if len(id_text) != id_len or not _is_hex(id_text):
         return None
-    if len(line[1 : 1 + id_len]) != id_len or not 0 <= dlc <= 8:
+    if len(dlc_text) != 1 or dlc_text not in "012345678":
         return None
+    can_id, dlc = int(id_text, 16), int(dlc_text)
     if can_id > (0x1FFFFFFF if extended else 0x7FF):
         return None
     if kind in ("r", "R"):
@@ -84,7 +85,7 @@ def parse_frame(line: str) -> can.Message | None:
             arbitration_id=can_id, is_extended_id=extended, is_remote_frame=True, dlc=dlc
         )
     hexdata = line[2 + id_len :]
-    if len(hexdata) != 2 * dlc:
+    if len(hexdata) != 2 * dlc or not _is_hex(hexdata, empty=True):
         return None
     try:
         data = bytes.fromhex(hexdata)
@@ -271,9 +272,10 @@ class SlcanAdapter:
                 del self._out[:n]
 
 
-def _is_hex(text: str) -> bool:
-    try:
-        int(text, 16)
-    except ValueError:
-        return False
-    return True
+_HEX = frozenset("0123456789abcdefABCDEF")
+
+
+def _is_hex(text: str, empty: bool = False) -> bool:
+    """ASCII hex digits only (no sign, space, "_" or other scripts' digits, which int(x, 16)
+    accepts): what the adapter's parser reads as a number."""
+    return (empty or bool(text)) and all(c in _HEX for c in text)

@@ -32,12 +32,20 @@ class Steps:
 
 
 def prepare_directory(out_dir: Path | str) -> Path:
-    """`out_dir`, created if missing; OutputNotWritable if that fails or it is not writable."""
+    """`out_dir`, created if missing (only the folder itself: a missing parent is a typo more
+    often than a wish, and folders made silently elsewhere hold clinical data unnoticed);
+    OutputNotWritable if its parent is missing, creating fails or it is not writable."""
     path = Path(out_dir)
     if path.exists() and not path.is_dir():
         raise OutputNotWritable(f"output path {path} exists and is not a directory")
+    parent = path.absolute().parent
+    if not path.exists() and not parent.is_dir():
+        raise OutputNotWritable(
+            f"the folder {parent} does not exist (nothing was created): create it first or "
+            "correct --out"
+        )
     try:
-        path.mkdir(parents=True, exist_ok=True)
+        path.mkdir(exist_ok=True)
     except OSError as exc:
         raise OutputNotWritable(f"cannot create output directory {path}: {exc.strerror}") from exc
     if not os.access(path, os.W_OK | os.X_OK):

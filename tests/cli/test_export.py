@@ -54,7 +54,7 @@ def test_export_command_is_registered() -> None:
 )
 def test_export_each_format(url, tmp_path, capsys, monkeypatch, fmt, names) -> None:
     monkeypatch.setenv("SOURCE_DATE_EPOCH", EPOCH)
-    out = tmp_path / "new" / "dir"  # created on demand
+    out = tmp_path / "new"  # created on demand (its parent must exist: see below)
     assert run("1", "--format", fmt, "--out", str(out), "--db", url) == 0
     printed = capsys.readouterr().out.split()
     assert sorted(Path(p).name for p in printed) == names
@@ -122,3 +122,16 @@ def test_mock_export_of_a_missing_session_creates_no_demo_database(tmp_path, mon
     assert run("3", "--mock", "--format", "csv", "--out", str(out)) == 2
     assert "leave out --mock" in capsys.readouterr().err
     assert not demo.exists() and not out.exists()
+
+
+@pytest.mark.parametrize("command", ["export", "report"])
+def test_a_missing_parent_folder_is_named_and_not_created(url, tmp_path, capsys, command):
+    """Issue 22: `--out a/b` with `a` missing is an error naming `a`, for both commands."""
+    out = tmp_path / "missing" / "dir"
+    argv = (["export", "1"] if command == "export" else ["report", "patient", CODE]) + [
+        "--format", "json", "--out", str(out), "--db", url,
+    ]  # fmt: skip
+    assert fesapp.cli.main(argv) != 0
+    err = capsys.readouterr().err
+    assert str(tmp_path / "missing") in err and "does not exist" in err, err
+    assert not (tmp_path / "missing").exists()

@@ -189,3 +189,34 @@ def test_can_encoder_names_an_slcan_port_that_does_not_exist():
 
     with pytest.raises(CanLinkError, match="slcan:/dev/nonexistent-slcan"):
         CanEncoder(1, interface="slcan", channel="/dev/nonexistent-slcan", threaded=False)
+
+
+@pytest.mark.parametrize(
+    "line",
+    [
+        "t 1232AABB",  # a space in the id: int(" 12", 16) takes it
+        "t1_22AABB",  # "_" in the id: int("1_2", 16) takes it
+        "t12\u0663" + "2AABB",  # an Arabic-Indic digit three in the id
+        "t123\u06622AABB",  # a non-ASCII digit as the length
+        "t123 AABB",  # a space as the length
+        "T0000_12312AABB",
+        "t1232AA B",  # data that is not two hex digits per byte
+        "t1232+AAB",
+        "r12 4",
+        "s_1C4",  # BTR0/BTR1
+        "M0000_000",
+    ],
+)
+def test_malformed_lines_are_refused_as_the_adapter_does(adapter, line):
+    """LAWICEL CANUSB ASCII command set: an id is 3 (t/r) or 8 (T/R) hex characters, the
+    length one character 0-8, data two hex characters per byte; anything else is a BEL."""
+    ad, _ = adapter
+    frame = line[0] in "tTrR"
+    if frame:  # an open channel, where a well-formed frame is sent
+        assert ad.handle("S6") == b"\r" and ad.handle("O") == b"\r"
+        assert parse_frame(line) is None
+    errors = ad.errors
+    assert ad.handle(line) == b"\a"
+    assert ad.errors == errors + 1 and ad.frames_from_host == 0
+    if frame:
+        assert ad.handle("t1232AABB") == b"z\r" and ad.frames_from_host == 1
