@@ -123,7 +123,10 @@ def _columns(values: np.ndarray | None) -> np.ndarray | None:
     if values is None:
         return None
     arr = np.asarray(values, dtype=float)
-    return arr.reshape(len(arr), -1)
+    if arr.ndim == 0:
+        arr = arr.reshape(1)
+    # not reshape(n, -1): numpy cannot infer the width of an empty signal (a trial cut short)
+    return arr.reshape(arr.shape[0], int(np.prod(arr.shape[1:], dtype=int)))
 
 
 def _plot(ax, t: np.ndarray, values: np.ndarray | None, style: str, label: str, **kw) -> None:

@@ -6,6 +6,10 @@ command channel all the time, so an e-stop reaches the running loop within a fra
 period and is never queued behind a trial. The listener is also the heartbeat watchdog: when the
 application dies (the channel ends) or says nothing for HEARTBEAT_TIMEOUT_S, the process stops
 stimulation by itself; when the application is gone it then closes the devices and exits.
+The other way round (issue 22): each time the stimulator's port is opened its descriptor is
+handed to the application, and the listener and the loop write their signs of life into the
+live table; the application's guard (rt_guard) stops the device itself when this process dies
+or freezes.
 
 During a trial the garbage collector is frozen and disabled (collected before, in the reset
 interval); the process asks for real-time scheduling and locked memory (rt_priority) and reports

@@ -12,7 +12,7 @@ import pytest
 import fesapp.cli
 from fesapp.report.dose import by_sample, session_dose
 from fesapp.store import TrialRecord
-from tests.report.builders import CODE, CONFIG, THERAPIST, build
+from tests.report.builders import BANK, CODE, CONFIG, THERAPIST, Candidate, build
 from tests.store.factories import PASSWORD
 
 LOST = "realtime-process"
@@ -27,6 +27,7 @@ def _short(n: int) -> dict[str, np.ndarray]:
         "applied_input": np.full((n, 1), 0.5),
         "pulse_width_us": np.full((n, 1), 120, dtype=np.int64),
         "current_ma": np.full((n, 1), 20, dtype=np.int64),
+        "voluntary_effort": np.full((n, 1), 0.02),
     }
 
 
@@ -37,6 +38,7 @@ def url(tmp_path_factory) -> str:
     with store.unit_of_work(actor) as repo:
         patient_id = repo.get_session(session.session_id).patient_id
         sid = repo.start_session(patient_id, CONFIG).id
+        repo.store_bank(sid, [Candidate(*c) for c in BANK])
     began = dt.datetime(2026, 1, 2, 10, 0, tzinfo=dt.UTC)
     for index, n in enumerate((0, 1)):
         record = TrialRecord(
@@ -45,6 +47,7 @@ def url(tmp_path_factory) -> str:
             started_at=began,
             ended_at=began + dt.timedelta(seconds=1),
             signals=_short(n),
+            selected_candidate=0,  # learning trials: drawn in the trial panels
             abort_reason=f"{LOST}: the real-time process stopped (it ended: killed or "
             "crashed); stimulation was stopped by the application at +3 ms",
         )
@@ -89,3 +92,16 @@ def test_every_export_of_a_session_with_short_trials(url, tmp_path, capsys, fmt)
 def test_the_progress_report_with_short_trials(url, tmp_path, capsys, fmt) -> None:
     argv = ["report", "patient", CODE, "--format", fmt, "--out", str(tmp_path), "--db", url]
     assert fesapp.cli.main(argv) == 0, capsys.readouterr().err
+
+
+@pytest.mark.parametrize("n", [0, 1])
+def test_trial_panels_draw_a_trial_cut_short(n) -> None:
+    """The trial panels of the html/pdf export (seen failing on a 0-sample trial of a
+    real-time session, test_rt_stop_path)."""
+    from fesapp.figures import trial_panels_figure
+
+    s = _short(n)
+    panel = {"label": "trial 1", "time": s["time_s"], "angle": s["angle"],
+             "reference": s["reference"], "voluntary": s["voluntary_effort"],
+             "pulse_width_us": s["pulse_width_us"], "note": "aborted"}  # fmt: skip
+    assert trial_panels_figure([panel]) is not None

@@ -148,7 +148,9 @@ def _check_record_and_exports(tmp_path: Path, run: dict, device: str) -> None:
             [sys.executable, "-m", "fesapp", *argv, "--out", str(out), "--mock"],
             env=run["env"], capture_output=True, text=True, timeout=120,
         )  # fmt: skip
-        assert done.returncode == 0, (argv, done.stderr[-2000:])
+        log = Path(run["env"]["FESAPP_LOG_DIR"]) / "internal-errors.log"
+        trace = log.read_text()[-3000:] if log.exists() else ""
+        assert done.returncode == 0, (argv, done.stderr[-2000:], trace)
 
 
 @pytest.mark.parametrize("device", ["rehastim2", "p24"])
