@@ -39,7 +39,7 @@ def prepare_directory(out_dir: Path | str) -> Path:
     if path.exists() and not path.is_dir():
         raise OutputNotWritable(f"output path {path} exists and is not a directory")
     parent = path.absolute().parent
-    if not path.exists() and not parent.is_dir():
+    if not path.exists() and not parent.exists():
         raise OutputNotWritable(
             f"the folder {parent} does not exist (nothing was created): create it first or "
             "correct --out"
