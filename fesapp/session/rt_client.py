@@ -196,6 +196,15 @@ class RtProcess:
         if self._lost is None:
             self._lost = loss.sentence()
 
+    def guard_account(self) -> str:
+        """Who stops (or stopped) the device now that this process cannot."""
+        loss = self.guard.loss
+        if loss is not None:
+            return loss.sentence()
+        if self.guard.has_line:
+            return "the application stops the stimulator on its own line"
+        return "the stimulator's own watchdog stops it (RehaStim2 1.2 s, P24 2 s)"
+
     def pause_heartbeat(self) -> None:
         """Tests: the application stops talking (as if hung)."""
         self._closed.set()
@@ -257,8 +266,8 @@ class TrialHandle:
     def request_stop(self, kind: str = "estop", detail: str = "e-stop pressed") -> None:
         try:
             self.rt.estop(kind, detail)
-        except RealtimeProcessLost as exc:  # nothing left to tell: the device's watchdog
-            log.error("e-stop: %s; the stimulator's own watchdog stops it within 1.2 s", exc)
+        except RealtimeProcessLost as exc:  # nothing left to tell: the guard stops the device
+            log.error("e-stop: %s; %s", exc, self.rt.guard_account())
 
     def live(self) -> dict[str, np.ndarray] | None:
         return self.rt.live(self.seq)
