@@ -23,6 +23,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "db",
     "user",
     "mock_devices",
+    "rig",
     "bench",
 )
 

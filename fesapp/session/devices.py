@@ -117,6 +117,42 @@ def device(key: str) -> StimulatorDevice:
     try:
         return DEVICES[key]
     except KeyError:
-        raise DeviceRangeError(
-            f"unknown stimulator {key!r}; one of {', '.join(DEVICES)}"
-        ) from None
+        raise DeviceRangeError(f"unknown stimulator {key!r}; one of {', '.join(DEVICES)}") from None
+
+
+def identity(stimulator: object, key: str) -> dict[str, object]:
+    """What a connected stimulator driver read at connect, for the session's record: the
+    RehaStim2's Init carries only its protocol version (ScienceMode2 v1.24 has no identity
+    command); the P24 answers Get_Device_Id and Get_Version_Main (device id, firmware,
+    ScienceMode version)."""
+    dev = device(key)
+    out: dict[str, object] = {"kind": dev.label, "protocol": dev.protocol}
+    version = getattr(stimulator, "sciencemode_version", None)
+    if version is None:
+        version = getattr(stimulator, "device_version", None)
+    for name, value in (
+        ("protocol_version", version),
+        ("device_id", getattr(stimulator, "device_id", None)),
+        ("firmware", getattr(stimulator, "firmware", None)),
+    ):
+        if value is not None:
+            out[name] = value
+    return out
+
+
+def identity_text(ident: dict[str, object]) -> str:
+    """One line: 'RehaStim2, ScienceMode2 protocol version 1' or 'RehaStim P24 / RehaMove3,
+    device id X, firmware Y, ScienceMode 4.0.0'."""
+    parts = [str(ident.get("kind", "unknown device"))]
+    if "device_id" in ident:
+        parts.append(f"device id {ident['device_id']}")
+    if "firmware" in ident:
+        parts.append(f"firmware {ident['firmware']}")
+    if "protocol_version" in ident:
+        if str(ident.get("protocol", "")).startswith("ScienceMode4"):
+            parts.append(f"ScienceMode {ident['protocol_version']}")
+        else:
+            parts.append(f"{ident.get('protocol')} protocol version {ident['protocol_version']}")
+    else:
+        parts.append(f"{ident.get('protocol')} (no version read)")
+    return ", ".join(parts)
