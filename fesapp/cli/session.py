@@ -46,6 +46,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     rig = p.add_mutually_exclusive_group(required=True)
     rig.add_argument("--mock", action="store_true", help="use emulated devices")
     rig.add_argument(
+        "--rig",
+        metavar="NAME",
+        help="a saved rig (`fesapp rig add`): its stimulator, device, encoder and "
+        "sensor-staleness limit",
+    )
+    rig.add_argument(
         "--stimulator",
         metavar="PORT",
         help="a real RehaStim2 at PORT (serial device or pyserial URL, e.g. the pty of "
@@ -66,7 +72,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--device",
         choices=("rehastim2", "p24"),
-        default="rehastim2",
+        default=None,
         help="the stimulator: RehaStim2 (ScienceMode2) or RehaStim P24 / RehaMove3 "
         "(ScienceMode4 mid level); default rehastim2",
     )
@@ -97,7 +103,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--sensor-stale-ms",
         type=float,
-        default=50.0,
+        default=None,
         metavar="MS",
         help="oldest elbow angle the loop may act on, in ms (more than one period, at most "
         "100; default 50)",
@@ -158,6 +164,40 @@ def _open(args: argparse.Namespace):  # -> (Store, Actor, patient id)
     return store, actor, patient_id
 
 
+def _apply_saved_rig(args: argparse.Namespace) -> dict | None:
+    """--rig NAME: the saved rig's settings fill the options it holds (given twice is an
+    error, not a silent choice); returns what the session's record keeps of it."""
+    saved_rig = None
+    if args.rig is not None:
+        from fesapp.session.saved_rigs import RigFileError, get_rig
+
+        try:
+            saved = get_rig(args.rig)
+        except RigFileError as exc:
+            raise UsageError(str(exc)) from None
+        given = [
+            opt
+            for opt, value in (
+                ("--device", args.device),
+                ("--can-interface", args.can_interface),
+                ("--can-channel", args.can_channel),
+                ("--sensor-stale-ms", args.sensor_stale_ms),
+            )
+            if value is not None
+        ]
+        if given:
+            raise UsageError(
+                f"{given[0]} comes from the saved rig {saved.name} (`fesapp rig show {saved.name}`)"
+            )
+        args.stimulator, args.device = saved.stimulator, saved.device
+        args.can_interface, args.can_channel = saved.can_interface, saved.can_channel
+        args.sensor_stale_ms = saved.sensor_stale_ms
+        saved_rig = {"name": saved.name, "file": saved.source, "settings": saved.settings()}
+    args.device = args.device or "rehastim2"
+    args.sensor_stale_ms = 50.0 if args.sensor_stale_ms is None else args.sensor_stale_ms
+    return saved_rig
+
+
 def run(args: argparse.Namespace) -> int:
     from drivers.base import DeviceFault
     from fesapp.session.faults import KINDS, FaultPlan, FaultSpec
@@ -165,6 +205,7 @@ def run(args: argparse.Namespace) -> int:
     from fesapp.session.state import State
     from fesapp.store import LimitsError, StoreError, statuses
 
+    saved_rig = _apply_saved_rig(args)
     if not 1 <= args.trials <= MAX_TRIALS:
         raise UsageError(f"--trials must be 1 to {MAX_TRIALS}, got {args.trials}")
     try:
@@ -221,6 +262,8 @@ def run(args: argparse.Namespace) -> int:
         serial_url=args.stimulator,
         can_interface=args.can_interface or "socketcan",
         can_channel=args.can_channel or "can0",
+        node_id=saved_rig["settings"].get("node_id", 1) if saved_rig else 1,
+        saved_rig=saved_rig,
     )
     # Faults that can never happen are refused, not silently ignored. Trial indices run to
     # --trials, plus one redo of the voluntary trial per fault that aborts it.
@@ -258,13 +301,14 @@ def run(args: argparse.Namespace) -> int:
                 f"{args.can_interface}:{args.can_channel}"
             )
         where = where if bench else ""
+        if saved_rig:
+            where += f" (saved rig {saved_rig['name']})"
         print(
             f"session {runner.recorder.session_id}: patient {patient_id}, "
             f"{len(runner.engine.bank)} candidates, {args.mode} mode, "
-            f"{'real' if config.realtime else 'simulated'} time"
-            + where
+            f"{'real' if config.realtime else 'simulated'} time" + where
         )
-        _identity(runner.rig.stimulator)
+        _identity(runner.rig.description.get("devices") or {}, real_encoder)
         aborted, ramps, ended_by = _calibrate(runner, args)
         refusal = runner.stimulation_refusal()
         if refusal is not None:
@@ -310,9 +354,8 @@ def _limits_refusal(store, actor, patient_id: int, exc: Exception) -> str:
         problems = current_limit_problems(repo.db, patient_id)
     if not problems:
         return f"cannot start the session: the patient's limits are not valid: {exc}"
-    return (
-        "cannot start the session: the stored safety limits break today's bounds: "
-        + "; ".join(p.sentence() for p in problems)
+    return "cannot start the session: the stored safety limits break today's bounds: " + "; ".join(
+        p.sentence() for p in problems
     )
 
 
@@ -411,16 +454,16 @@ def _summary(runner, aborted: int, ramps: int, status: str) -> None:
     print(f"{head}; session {runner.recorder.session_id} stored")
 
 
-def _identity(stim) -> None:
-    """What answered on the stimulator's port (the P24 says who it is; the RehaStim2 only
-    its protocol version)."""
-    device_id = getattr(stim, "device_id", None)
-    if device_id is not None:
-        print(f"stimulator: P24 device id {device_id}, firmware {stim.firmware}, "
-              f"ScienceMode {stim.sciencemode_version}", flush=True)  # fmt: skip
-    elif getattr(stim, "device_version", None) is not None:
-        print(f"stimulator: RehaStim2, ScienceMode2 protocol version {stim.device_version}",
-              flush=True)  # fmt: skip
+def _identity(devices: dict, hardware: bool) -> None:
+    """What answered on the rig's ports, as the drivers read it at connect (the P24 says who
+    it is; the RehaStim2 only its protocol version), on either path: read where the drivers
+    run (the real-time process, when there is one)."""
+    from fesapp.session.devices import encoder_text, identity_text
+
+    if "stimulator" in devices:
+        print(f"stimulator: {identity_text(devices['stimulator'])}", flush=True)
+    if hardware and "encoder" in devices:
+        print(f"encoder: {encoder_text(devices['encoder'])}", flush=True)
 
 
 def _model_text(p, period_s: float, k_shown: bool) -> str:

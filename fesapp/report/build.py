@@ -26,6 +26,7 @@ from fesapp.report.model import (
     TrialReport,
 )
 from fesapp.report.record import EMPTY_RECORD, ClinicalRecord, trial_doses
+from fesapp.report.rig_info import rig_lines
 from fesapp.store.models import TherapySession, Trial
 from fesapp.units import period_of
 
@@ -107,6 +108,13 @@ def _config_summary(config: Mapping[str, Any], bank_size: int) -> tuple[tuple[st
         for key in CONFIG_KEYS
     ]
     rows.append(("candidate bank", f"{bank_size} candidates"))
+    # the rig and its devices in words (the raw "rig" entry follows among the other keys)
+    names = {
+        "Rig": "rig in use",
+        "Stimulator": "stimulator identity",
+        "Encoder": "encoder identity",
+    }
+    rows.extend((names[label], text) for label, text in rig_lines(config))
     rows.extend(
         (key, summarize_value(config[key])) for key in sorted(config) if key not in CONFIG_KEYS
     )

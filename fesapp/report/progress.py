@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from fesapp.report.dose import Dose, session_dose
+from fesapp.report.rig_info import rig_lines
 from fesapp.store.models import SessionRecord, TherapySession, Trial, TrialRating
 from fesapp.store.records import COMFORT_EVENT, RECORD_FIELDS
 
@@ -87,6 +88,7 @@ class SessionProgress:
     comfort_warnings: int  # ratings at or above the comfort limit
     chart: ChartInfo | None
     k_uncertain: bool | None = None  # clinical mode: the data did not determine k (None: paper)
+    rig: tuple[tuple[str, str], ...] = ()  # the rig and its devices (fesapp.report.rig_info)
 
     @property
     def rated(self) -> tuple[int, ...]:
@@ -184,4 +186,5 @@ def session_progress(
         comfort_warnings=int(warnings),
         chart=chart,
         k_uncertain=k_uncertain,
+        rig=tuple(rig_lines(config)),
     )

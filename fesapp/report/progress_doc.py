@@ -90,6 +90,7 @@ def chart_lines(s: SessionProgress) -> list[tuple[str, str]]:
     lines.append(("Comfort ratings", "; ".join(rated) or "none"))
     if s.comfort_warnings:
         lines.append(("Comfort limit", f"reached {s.comfort_warnings} time(s)"))
+    lines.extend(s.rig)
     return lines
 
 

@@ -141,11 +141,12 @@ def identity(stimulator: object, key: str) -> dict[str, object]:
 
 
 def identity_text(ident: dict[str, object]) -> str:
-    """One line: 'RehaStim2, ScienceMode2 protocol version 1' or 'RehaStim P24 / RehaMove3,
-    device id X, firmware Y, ScienceMode 4.0.0'."""
+    """One line: 'RehaStim2, ScienceMode2 protocol version 1' or 'P24 device id X, firmware
+    Y, ScienceMode 4.0.0'."""
     parts = [str(ident.get("kind", "unknown device"))]
-    if "device_id" in ident:
-        parts.append(f"device id {ident['device_id']}")
+    if "device_id" in ident:  # the P24's own words since it was first shown
+        kind = "P24" if "P24" in parts[0] else parts[0]
+        parts = [f"{kind} device id {ident['device_id']}"]
     if "firmware" in ident:
         parts.append(f"firmware {ident['firmware']}")
     if "protocol_version" in ident:
@@ -155,4 +156,31 @@ def identity_text(ident: dict[str, object]) -> str:
             parts.append(f"{ident.get('protocol')} protocol version {ident['protocol_version']}")
     else:
         parts.append(f"{ident.get('protocol')} (no version read)")
+    return ", ".join(parts)
+
+
+def rig_identities(rig: object) -> dict[str, dict[str, object]]:
+    """The identities of a connected rig's devices, as its drivers read them at connect: the
+    stimulator's (`identity`) and the encoder's (node id, scaling and heartbeat the driver's
+    start sequence read over SDO)."""
+    out = {"stimulator": identity(rig.stimulator, getattr(rig, "device", "rehastim2"))}  # type: ignore[attr-defined]
+    sensor = rig.sensor  # type: ignore[attr-defined]
+    if hasattr(sensor, "node_id"):
+        enc: dict[str, object] = {"kind": "CiA 406 encoder", "node_id": sensor.node_id}
+        for key, value in (
+            ("units_per_rev", getattr(sensor, "units_per_rev", None)),
+            ("heartbeat_ms", getattr(sensor, "heartbeat_ms", None)),
+        ):
+            if value is not None:
+                enc[key] = value
+        out["encoder"] = enc
+    return out
+
+
+def encoder_text(ident: dict[str, object]) -> str:
+    parts = [f"{ident.get('kind', 'encoder')} node {ident.get('node_id')}"]
+    if "units_per_rev" in ident:
+        parts.append(f"{ident['units_per_rev']} counts per revolution")
+    if "heartbeat_ms" in ident:
+        parts.append(f"heartbeat {ident['heartbeat_ms']} ms")
     return ", ".join(parts)

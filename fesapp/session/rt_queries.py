@@ -51,6 +51,12 @@ class WorkerQueries:
         """`fesapp bench realtime`: the stimulator driver's count of updates sent so far."""
         return int(getattr(self.rig.stimulator, "updates_sent", 0))
 
+    def device_identities(self) -> dict[str, Any]:
+        """What the drivers here read at connect (`fesapp.session.devices.rig_identities`)."""
+        from fesapp.session.devices import rig_identities
+
+        return rig_identities(self.rig)
+
     def stimulating(self) -> bool | None:
         """Mock rigs: whether the emulated device is delivering pulses (None: real device)."""
         emulator = self.rig.emulator

@@ -14,7 +14,7 @@ from fesapp.control.bank import CandidateBank
 from fesapp.control.engine import CLINICAL_MODE, PAPER_MODE, EmmilcEngine, EngineConfig
 from fesapp.control.patient import SimulatedPatient
 from fesapp.scenarios import builtin
-from fesapp.session.devices import device
+from fesapp.session.devices import device, rig_identities
 from fesapp.session.recording import StoreRecorder
 from fesapp.session.rig import (
     MockArmSettings,
@@ -61,6 +61,9 @@ class SessionConfig:
     serial_url: str | None = None
     can_interface: str = "socketcan"
     can_channel: str = "can0"
+    node_id: int = 1  # the encoder's CANopen node (hardware)
+    # a saved rig (fesapp.session.saved_rigs): its name, file and settings, for the record
+    saved_rig: dict[str, Any] | None = None
     realtime: bool = False  # mock only: real clock instead of simulated time
     # The output error [rad] the clinical estimator treats as noise on a rig (EngineConfig.
     # noise_floor): stimulation arrives as pulses at frequency_hz, not as the model's 100 Hz
@@ -186,6 +189,7 @@ class SessionConfig:
                     "serial_url": self.serial_url,
                     "can_interface": self.can_interface,
                     "can_channel": self.can_channel,
+                    "node_id": self.node_id,
                 }
             ),
         }
@@ -263,18 +267,21 @@ def build_session(
                     serial_url=config.serial_url,
                     can_interface=config.can_interface,
                     can_channel=config.can_channel,
+                    node_id=config.node_id,
                     priority=config.rt_priority,
                     device=config.device,
                 )
             )
         else:
             rig = open_hardware_rig(
-                config.serial_url, config.can_interface, config.can_channel, device=config.device
+                config.serial_url,
+                config.can_interface,
+                config.can_channel,
+                config.node_id,
+                device=config.device,
             )
     else:
-        raise ValueError(
-            f"hardware must be 'mock', 'serial' or 'bench', got {config.hardware!r}"
-        )
+        raise ValueError(f"hardware must be 'mock', 'serial' or 'bench', got {config.hardware!r}")
     stim_map = StimulationMap(
         (
             ChannelCalibration(
@@ -293,8 +300,19 @@ def build_session(
     )
     try:
         runner.connect()
+        # what answered, as the drivers read it at connect, and the saved rig it came from
+        rig.description["devices"] = device_identities(rig)
+        if config.saved_rig is not None:
+            rig.description["saved_rig"] = dict(config.saved_rig)
         runner.start(config.as_dict() | {"rig": rig.description})
     except BaseException:
         rig.close()
         raise
     return runner
+
+
+def device_identities(rig: Rig | RemoteRig) -> dict[str, Any]:
+    """The devices' identities, read where the drivers are (the real-time process, if any)."""
+    if isinstance(rig, RemoteRig):
+        return rig.rt.call("worker", "device_identities")
+    return rig_identities(rig)
