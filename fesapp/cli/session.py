@@ -309,6 +309,7 @@ def run(args: argparse.Namespace) -> int:
             f"{'real' if config.realtime else 'simulated'} time" + where
         )
         _identity(runner.rig.description.get("devices") or {}, real_encoder)
+        _priority(runner.rig)
         aborted, ramps, ended_by = _calibrate(runner, args)
         refusal = runner.stimulation_refusal()
         if refusal is not None:
@@ -452,6 +453,19 @@ def _summary(runner, aborted: int, ramps: int, status: str) -> None:
             f"(trial {last.index})"
         )
     print(f"{head}; session {runner.recorder.session_id} stored")
+
+
+def _priority(rig) -> None:
+    """What the OS granted the real-time process (also the session's note), and a warning
+    when it runs without real-time priority."""
+    from fesapp.session.rt_priority import priority_warning
+
+    notice = getattr(rig, "notice", None)
+    if notice:
+        print(notice, flush=True)
+    warning = priority_warning(getattr(rig, "description", {}))
+    if warning:
+        print(f"warning: {warning}", file=sys.stderr, flush=True)
 
 
 def _identity(devices: dict, hardware: bool) -> None:

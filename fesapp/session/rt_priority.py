@@ -132,6 +132,19 @@ def notice(grant: dict[str, Any]) -> str:
     return f"real-time process: {sched}, {memory}"
 
 
+def priority_warning(rig_description: dict[str, Any]) -> str | None:
+    """A sentence for the screen when the real-time process runs without real-time priority
+    (None: granted, or no real-time process)."""
+    rt = rig_description.get("realtime_process") or {}
+    grant = rt.get("grant") or {}
+    if not grant or grant.get("policy") != "SCHED_OTHER":
+        return None
+    return (
+        "Real-time priority was not granted: trials may run late or abort when the computer "
+        "is busy. `fesapp rig check` names the fix (README: real-time priority)."
+    )
+
+
 def _nice() -> int:
     return os.getpriority(os.PRIO_PROCESS, 0)
 

@@ -200,6 +200,35 @@ class SessionForm:
     serial_url: str = ""
     can_interface: str = "socketcan"
     can_channel: str = "can0"
+    saved_rig: str = ""  # a saved rig's name (`fesapp rig add`): its settings replace the above
+
+
+def with_saved_rig(form: SessionForm) -> tuple[SessionForm, dict[str, object]]:
+    """The form with the saved rig's ports and device (FormError if it cannot be read), and
+    the SessionConfig values only a saved rig sets (none without one)."""
+    if not form.saved_rig:
+        return form, {}
+    from dataclasses import replace
+
+    from fesapp.session.saved_rigs import RigFileError, get_rig
+
+    try:
+        rig = get_rig(form.saved_rig)
+    except RigFileError as exc:
+        raise FormError("saved_rig", str(exc)) from None
+    form = replace(
+        form,
+        hardware="serial" if rig.real_encoder else "bench",
+        device=rig.device,
+        serial_url=rig.stimulator,
+        can_interface=rig.can_interface or "",
+        can_channel=rig.can_channel or "",
+    )
+    return form, {
+        "node_id": rig.node_id,
+        "sensor_stale_s": rig.sensor_stale_ms / 1e3,
+        "saved_rig": {"name": rig.name, "file": rig.source, "settings": rig.settings()},
+    }
 
 
 def paper_grid() -> dict[str, list[float]]:
@@ -252,6 +281,7 @@ def session_config_from_form(
     realtime: bool = False,
 ) -> SessionConfig:
     """A SessionConfig the patient's limits allow, or FormError naming the first bad input."""
+    form, from_saved_rig = with_saved_rig(form)
     if limits is None:
         raise FormError("limits", "This patient has no safety limits yet: an admin must set them")
     target_deg = number("target_deg", "Target angle", form.target_deg)
@@ -341,6 +371,7 @@ def session_config_from_form(
         channel=channel,
         device=form.device,
         **hardware,  # type: ignore[arg-type]
+        **from_saved_rig,  # type: ignore[arg-type]
     )
 
 
@@ -357,4 +388,5 @@ __all__ = [
     "number",
     "number_list",
     "session_config_from_form",
+    "with_saved_rig",
 ]

@@ -25,6 +25,7 @@ from textual.widgets import (
     Static,
 )
 
+from fesapp.session.rt_priority import priority_warning
 from fesapp.session.runner import SessionRunner
 from fesapp.session.setup import SessionConfig, build_session
 from fesapp.tui import data
@@ -76,6 +77,7 @@ class NewSessionScreen(Screen[None]):
         )
         self.limit_problems = data.limit_problems(self.app.store, self.app.actor, self.patient_id)
         defaults = SessionForm(hardware="mock" if self.app.mock else "serial")
+        self.saved_rigs = self._saved_rigs()
         yield TopBar("New session")
         with VerticalScroll(classes="page"):
             yield Static(f"New session for patient [b]{self.code}[/b]", classes="heading")
@@ -93,6 +95,13 @@ class NewSessionScreen(Screen[None]):
                 for name, label in GRID_FIELDS:
                     yield Static(label, classes="label", markup=False)
                     yield Input(getattr(defaults, name), id=f"f-{name}", disabled=True)
+                if self.saved_rigs:  # `fesapp rig add`; "none": the choices and fields below
+                    yield Static("Saved rig", classes="label")
+                    yield RadioSet(
+                        RadioButton("none", value=True, id="saved-none"),
+                        *(RadioButton(n, id=f"saved-{n}") for n in self.saved_rigs),
+                        id="f-saved_rig",
+                    )
                 yield Static("Rig", classes="label")
                 yield self._choice("hardware", defaults.hardware)
                 yield Static("Stimulator", classes="label")
@@ -128,6 +137,46 @@ class NewSessionScreen(Screen[None]):
             id=f"f-{name}",
         )
 
+    def _saved_rigs(self) -> dict:
+        """This computer's saved rigs the form may use: a clinical database gets no bench rig
+        (virtual arm), as its rig choice is "serial" only. A file fesapp cannot read is said."""
+        from fesapp.session.saved_rigs import RigFileError, load_rigs
+
+        try:
+            rigs = load_rigs()
+        except RigFileError as exc:
+            self.app.notify(f"Saved rigs not available: {exc}", severity="error", timeout=20)
+            return {}
+        return {n: r for n, r in sorted(rigs.items()) if self.app.mock or r.real_encoder}
+
+    def _chosen_saved_rig(self) -> str:
+        if not self.saved_rigs:
+            return ""
+        pressed = self.query_one("#f-saved_rig", RadioSet).pressed_button
+        name = "" if pressed is None else (pressed.id or "").removeprefix("saved-")
+        return name if name in self.saved_rigs and pressed.id != "saved-none" else ""
+
+    def _show_saved_rig(self) -> None:
+        """A saved rig fills the rig's choices and fields and locks them (what is shown is what
+        runs); "none" unlocks them."""
+        rig = self.saved_rigs.get(self._chosen_saved_rig())
+        if rig is not None:
+            hardware = "serial" if rig.real_encoder else "bench"
+            for choice, value in (("hardware", hardware), ("device", rig.device)):
+                if self.query(f"#{choice}-{value}"):
+                    self.query_one(f"#{choice}-{value}", RadioButton).value = True
+            for name, value in (
+                ("serial_url", rig.stimulator),
+                ("can_interface", rig.can_interface or ""),
+                ("can_channel", rig.can_channel or ""),
+            ):
+                self.query_one(f"#f-{name}", Input).value = value
+        for choice in ("hardware", "device"):
+            self.query_one(f"#f-{choice}", RadioSet).disabled = rig is not None
+        mock = self._chosen("hardware") == "mock"
+        for name, _ in RIG_FIELDS:
+            self.query_one(f"#f-{name}", Input).disabled = rig is not None or mock
+
     def _chosen(self, name: str) -> str:
         pressed = self.query_one(f"#f-{name}", RadioSet).pressed_button
         return "" if pressed is None else str(pressed.label)
@@ -135,7 +184,9 @@ class NewSessionScreen(Screen[None]):
     def form(self) -> SessionForm:
         values: dict[str, str] = {}
         for f in fields(SessionForm):
-            if f.name in CHOICES:
+            if f.name == "saved_rig":
+                values[f.name] = self._chosen_saved_rig()
+            elif f.name in CHOICES:
                 values[f.name] = self._chosen(f.name)
             else:
                 values[f.name] = self.query_one(f"#f-{f.name}", Input).value
@@ -145,9 +196,8 @@ class NewSessionScreen(Screen[None]):
         if event.radio_set.id == "f-bank":
             for name, _ in GRID_FIELDS:
                 self.query_one(f"#f-{name}", Input).disabled = self._chosen("bank") != "custom"
-        elif event.radio_set.id == "f-hardware":
-            for name, _ in RIG_FIELDS:
-                self.query_one(f"#f-{name}", Input).disabled = self._chosen("hardware") == "mock"
+        elif event.radio_set.id in ("f-hardware", "f-saved_rig"):
+            self._show_saved_rig()
 
     def on_button_pressed(self, event: Button.Pressed) -> None:
         if event.button.id == "start":
@@ -227,6 +277,9 @@ class NewSessionScreen(Screen[None]):
         self.building = False
         self.app.attach_runner(runner)
         self.app.switch_screen(LiveSessionScreen(self.patient_id, self.code, config))
+        warning = priority_warning(getattr(runner.rig, "description", {}))
+        if warning:  # also in the session's record (the real-time process's note)
+            self.app.notify(warning, severity="warning", timeout=30)
 
     def action_back(self) -> None:
         if self.building:
