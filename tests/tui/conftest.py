@@ -22,6 +22,14 @@ class Seeded:
         self.store, self.admin, self.patient_id, self.path = store, admin, patient_id, path
 
 
+@pytest.fixture(autouse=True)
+def no_saved_rigs(tmp_path, monkeypatch):
+    """The screens as on a computer without saved rigs (a developer's own rigs.toml would
+    change the new-session form); tests that want rigs save them here."""
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))
+    monkeypatch.setenv("XDG_CONFIG_DIRS", str(tmp_path / "etc"))
+
+
 @pytest.fixture
 def seeded(tmp_path):
     """The demo content (admin `demo`, patient DEMO-001 with limits) plus a therapist, with

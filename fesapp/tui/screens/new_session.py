@@ -158,34 +158,45 @@ class NewSessionScreen(Screen[None]):
 
     def _show_saved_rig(self) -> None:
         """A saved rig fills the rig's choices and fields and locks them (what is shown is what
-        runs); "none" unlocks them."""
+        runs); "none" unlocks them, the choices back as they were."""
         rig = self.saved_rigs.get(self._chosen_saved_rig())
         if rig is not None:
-            hardware = "serial" if rig.real_encoder else "bench"
-            for choice, value in (("hardware", hardware), ("device", rig.device)):
-                if self.query(f"#{choice}-{value}"):
-                    self.query_one(f"#{choice}-{value}", RadioButton).value = True
             for name, value in (
                 ("serial_url", rig.stimulator),
                 ("can_interface", rig.can_interface or ""),
                 ("can_channel", rig.can_channel or ""),
             ):
                 self.query_one(f"#f-{name}", Input).value = value
-        for choice in ("hardware", "device"):
-            self.query_one(f"#f-{choice}", RadioSet).disabled = rig is not None
-        mock = self._chosen("hardware") == "mock"
+        for choice, value in self._saved_choices(rig).items():
+            radios = self.query_one(f"#f-{choice}", RadioSet)
+            # Shown button by button: inside a radio set's Changed handler Textual holds back
+            # the buttons' own Changed messages, so the set keeps its choice for "none".
+            for button in radios.query(RadioButton):
+                button.value = (
+                    button.id == f"{choice}-{value}" if rig else button is radios.pressed_button
+                )
+            radios.disabled = rig is not None
+        mock = rig is None and self._chosen("hardware") == "mock"
         for name, _ in RIG_FIELDS:
             self.query_one(f"#f-{name}", Input).disabled = rig is not None or mock
+
+    def _saved_choices(self, rig) -> dict[str, str]:
+        if rig is None:
+            return {"hardware": "", "device": ""}
+        return {"hardware": "serial" if rig.real_encoder else "bench", "device": rig.device}
 
     def _chosen(self, name: str) -> str:
         pressed = self.query_one(f"#f-{name}", RadioSet).pressed_button
         return "" if pressed is None else str(pressed.label)
 
     def form(self) -> SessionForm:
-        values: dict[str, str] = {}
+        saved = self._chosen_saved_rig()
+        values: dict[str, str] = {"saved_rig": saved}
         for f in fields(SessionForm):
             if f.name == "saved_rig":
-                values[f.name] = self._chosen_saved_rig()
+                continue
+            if f.name in ("hardware", "device") and saved:  # as the saved rig shows them
+                values[f.name] = self._saved_choices(self.saved_rigs[saved])[f.name]
             elif f.name in CHOICES:
                 values[f.name] = self._chosen(f.name)
             else:
