@@ -255,13 +255,9 @@ def _probe_realtime() -> dict[str, Any]:
 
 
 def _capabilities() -> int:
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("CapEff:"):
-                return int(line.split()[1], 16)
-    except (OSError, ValueError):
-        pass
-    return 0
+    from fesapp.session.rt_priority import has_capability
+
+    return sum(1 << bit for bit in (CAP_IPC_LOCK, CAP_SYS_NICE) if has_capability(bit))
 
 
 def _limit_text(value: int) -> str:
@@ -281,7 +277,8 @@ def check_realtime() -> list[Check]:
     nice_cap = bool(caps & (1 << CAP_SYS_NICE))
     have = (
         f"RLIMIT_RTPRIO {_limit_text(rtprio)}, RLIMIT_MEMLOCK {_limit_text(memlock)}, "
-        f"CAP_SYS_NICE {'yes' if nice_cap else 'no'}"
+        f"CAP_SYS_NICE {'yes' if nice_cap else 'no'}, "
+        f"CAP_IPC_LOCK {'yes' if caps & (1 << CAP_IPC_LOCK) else 'no'}"
     )
     grant = _probe_realtime()
     fix = GRANT_FIX.format(prio=loop_prio, user=_user())
@@ -311,7 +308,7 @@ def check_realtime() -> list[Check]:
         out.append(Check(
             WARNING, "locked memory",
             f"mlockall not possible ({note}; RLIMIT_MEMLOCK {_limit_text(memlock)}, needs "
-            "unlimited): a page fault can delay the loop", fix,
+            "unlimited or CAP_IPC_LOCK): a page fault can delay the loop", fix,
         ))  # fmt: skip
     return out
 

@@ -149,9 +149,26 @@ def _nice() -> int:
     return os.getpriority(os.PRIO_PROCESS, 0)
 
 
+CAP_IPC_LOCK = 14  # linux/capability.h: locking memory beyond RLIMIT_MEMLOCK
+
+
+def has_capability(bit: int) -> bool:
+    """Whether this process has capability `bit` in its effective set (Linux)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("CapEff:"):
+                    return bool(int(line.split()[1], 16) & (1 << bit))
+    except (OSError, ValueError):
+        pass
+    return False
+
+
 def _lock_memory() -> tuple[bool, str]:
     soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
-    if soft != resource.RLIM_INFINITY and os.geteuid() != 0:
+    # root and CAP_IPC_LOCK are not bound by the limit (mlock(2)); anyone else locks only
+    # with an unlimited one
+    if soft != resource.RLIM_INFINITY and os.geteuid() != 0 and not has_capability(CAP_IPC_LOCK):
         return False, f"locked-memory limit {soft // 1024} KiB"
     name = ctypes.util.find_library("c")
     if name is None:

@@ -5,9 +5,9 @@ screen), `rig check` names the fix; (b) with one: the loop gets SCHED_FIFO.
 The grant of (b) is what the README recommends for a clinic, a raised RLIMIT_RTPRIO (what a
 limits.d line gives a login), set here by the test as root before it drops privileges; where this
 machine's root cannot raise that limit (a container without CAP_SYS_RESOURCE and a hard limit of
-0) that case is skipped, and the capability grant (CAP_SYS_NICE, as setcap or a unit's
-AmbientCapabilities would give) is tested instead. Root only (CI runs as root): the test creates
-the user and removes it afterwards.
+0) that case is skipped; the capability grant (CAP_SYS_NICE and CAP_IPC_LOCK, as setcap or a
+unit's AmbientCapabilities would give) is tested on every machine. Root only (CI runs as
+root): the test creates the user and removes it afterwards.
 """
 
 from __future__ import annotations
@@ -112,10 +112,10 @@ def _env(home: Path) -> dict[str, str]:
 def _as_user(user, home: Path, *args: str, grant: str = "none", timeout: float = 240):
     """`python -m fesapp ARGS` as the user. grant: "none" (RLIMIT_RTPRIO 0), "rlimit"
     (RLIMIT_RTPRIO raised to the loop's priority by root first, and RLIMIT_MEMLOCK unlimited),
-    "cap" (CAP_SYS_NICE kept as an ambient capability)."""
+    "cap" (CAP_SYS_NICE and CAP_IPC_LOCK kept as ambient capabilities)."""
     drop = ["setpriv", f"--reuid={user.pw_uid}", f"--regid={user.pw_gid}", "--clear-groups"]
     if grant == "cap":
-        drop += ["--inh-caps=-all,+sys_nice", "--ambient-caps=+sys_nice"]
+        drop += ["--inh-caps=-all,+sys_nice,+ipc_lock", "--ambient-caps=+sys_nice,+ipc_lock"]
     else:
         drop += ["--inh-caps=-all"]
 
@@ -217,7 +217,6 @@ def test_with_a_grant_the_loop_gets_sched_fifo(user, home, grant):
     assert f"real-time process: SCHED_FIFO priority {LOOP_PRIORITY}" in run.stdout, run.stdout
     assert "not granted" not in run.stderr
     assert f"SCHED_FIFO priority {LOOP_PRIORITY}" in _note(home, run.stdout)
-    if grant == "rlimit":
-        assert "memory locked" in run.stdout
+    assert "memory locked" in run.stdout
     check = _as_user(user, home, "rig", "check", grant=grant)
     assert f"ok      real-time priority: SCHED_FIFO {LOOP_PRIORITY} granted" in check.stdout
