@@ -45,6 +45,11 @@ def test_add_list_show_remove(env, capsys) -> None:
     assert out[1].startswith("ward: RehaStim P24 / RehaMove3 at /dev/ttyUSB0, encoder node 1")
     assert main(["rig", "show", "ward"]) == 0
     assert "  can_channel = can0" in capsys.readouterr().out
+    assert main(["rig", "add", "desk", "--stimulator", "/dev/ttyS0", "--system"]) == 0
+    capsys.readouterr()
+    assert main(["rig", "list"]) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert "/dev/ttyUSB1" in first and "(replaces the system-wide one)" in first  # said
     assert main(["rig", "remove", "ward"]) == 0
     assert main(["rig", "show", "ward"]) == 2
     assert "no saved rig 'ward'; saved rigs: desk" in capsys.readouterr().err

@@ -151,3 +151,15 @@ def test_slcan_needs_its_adapters_port(tmp_path, interface) -> None:
     rig = SavedRig("r", "/dev/x", can_interface=interface, can_channel=str(tmp_path / "ttyACM9"))
     check = rig_check.check_can_interface(rig)
     assert check.level == PROBLEM and "does not exist" in check.text
+
+
+def test_the_screen_warning_only_when_the_real_time_process_got_normal_scheduling() -> None:
+    from fesapp.session.rt_priority import priority_warning
+
+    def described(policy: str) -> dict:
+        return {"realtime_process": {"grant": {"policy": policy}}}
+
+    assert "Real-time priority was not granted" in priority_warning(described("SCHED_OTHER"))
+    assert "`fesapp rig check` names the fix" in priority_warning(described("SCHED_OTHER"))
+    assert priority_warning(described("SCHED_FIFO")) is None
+    assert priority_warning({"kind": "mock"}) is None  # simulated: no real-time process
