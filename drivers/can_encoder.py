@@ -128,6 +128,7 @@ class CanEncoder(Reception, AngleSensor):
         self.faults: list[SensorFault] = []  # every fault reported, for the session record
         self.timer_object: str | None = None  # which object the period went to
         self.heartbeat_ms: int | None = None  # the node's producer heartbeat (None: none)
+        self.identity: dict[str, int] = {}  # 0x1018 read at start (vendor id, serial, ...)
         self._zero_offset = float(zero_offset_rad)
         self._expected_units = expected_units_per_rev
         self._lock = threading.RLock()  # sample, stats and fault queue
@@ -324,6 +325,7 @@ class CanEncoder(Reception, AngleSensor):
                 self._configuring = False
         self.timer_object = setup.timer_object
         self.heartbeat_ms = setup.heartbeat_ms
+        self.identity = dict(setup.identity)
         with self._lock:
             self._conversion = setup.conversion
             self._layout = setup.layout

@@ -20,7 +20,7 @@ from __future__ import annotations
 import contextlib
 import struct
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal, TypeVar
 
 import can
@@ -102,6 +102,7 @@ class EncoderSetup:
     timer_object: str  # "0x6200" or "0x1800 sub 5"
     error_register: int | None = None  # 0x1001 when configured; None if the node refused it
     heartbeat_ms: int | None = None  # the node's producer heartbeat; None: it has none
+    identity: dict[str, int] = field(default_factory=dict)  # 0x1018 as far as the node has it
 
 
 def configure_node(
@@ -135,6 +136,7 @@ def _configure(
     except cia406.Cia406Error as exc:
         raise EncoderConfigError(f"node {nid}: {exc}") from exc
     error_register = _error_register(node)
+    identity = _identity(node)
     heartbeat_ms = _ensure_heartbeat(node)
     units = _sdo(nid, lambda: sdo[cia406.OD_UNITS_PER_REV].raw, "0x6001")
     total = _sdo(nid, lambda: sdo[cia406.OD_TOTAL_RANGE].raw, "0x6002")
@@ -165,8 +167,26 @@ def _configure(
     node.nmt.state = "OPERATIONAL"
     _sdo(nid, lambda: sdo[cia406.OD_POSITION].raw, "0x6004 (start barrier)")
     return EncoderSetup(
-        conversion, layout, tpdo.cob_id, timer_object, error_register, heartbeat_ms
+        conversion, layout, tpdo.cob_id, timer_object, error_register, heartbeat_ms, identity
     )
+
+
+IDENTITY_SUBS = {1: "vendor_id", 2: "product_code", 3: "revision", 4: "serial_number"}
+
+
+def _identity(node: canopen.RemoteNode) -> dict[str, int]:
+    """The identity object 0x1018 (CiA 301: sub 1 vendor id mandatory, 2-4 optional), for the
+    session's record; what the node refuses is left out, and a node that stops answering here
+    is found by the next mandatory read."""
+    out: dict[str, int] = {}
+    for sub, name in IDENTITY_SUBS.items():
+        try:
+            out[name] = int.from_bytes(node.sdo.upload(0x1018, sub)[:4], "little")
+        except (SdoAbortedError, struct.error, ValueError):  # not there, or not readable
+            continue
+        except SdoCommunicationError:
+            break
+    return out
 
 
 def _error_register(node: canopen.RemoteNode) -> int | None:

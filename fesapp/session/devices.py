@@ -173,14 +173,32 @@ def rig_identities(rig: object) -> dict[str, dict[str, object]]:
         ):
             if value is not None:
                 enc[key] = value
+        enc.update(getattr(sensor, "identity", None) or {})  # CiA 301 0x1018
         out["encoder"] = enc
     return out
 
 
 def encoder_text(ident: dict[str, object]) -> str:
     parts = [f"{ident.get('kind', 'encoder')} node {ident.get('node_id')}"]
+    parts += encoder_identity_parts(ident)
     if "units_per_rev" in ident:
         parts.append(f"{ident['units_per_rev']} counts per revolution")
     if "heartbeat_ms" in ident:
         parts.append(f"heartbeat {ident['heartbeat_ms']} ms")
     return ", ".join(parts)
+
+
+def encoder_identity_parts(ident: dict[str, object]) -> list[str]:
+    """The identity object's entries the node has (0x1018), in words."""
+    parts = []
+    for key, label in (
+        ("vendor_id", "vendor"),
+        ("product_code", "product"),
+        ("revision", "revision"),
+    ):
+        value = ident.get(key)
+        if isinstance(value, int):
+            parts.append(f"{label} 0x{value:08X}")
+    if "serial_number" in ident:
+        parts.append(f"serial {ident['serial_number']}")
+    return parts

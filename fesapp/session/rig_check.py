@@ -219,7 +219,7 @@ def check_encoder(rig: SavedRig, wait_s: float = 1.5) -> Check:
         deadline = started + wait_s
         while time.monotonic() < deadline and not (enc.stats.heartbeats and enc.latest()):
             time.sleep(0.02)
-        sample, position = enc.latest(), enc.latest_position()
+        sample, position, ident = enc.latest(), enc.latest_position(), dict(enc.identity)
         beats, waited = enc.stats.heartbeats, time.monotonic() - started
     except SensorFault as exc:
         return Check(PROBLEM, what, f"did not answer ({exc})", fix)
@@ -231,9 +231,12 @@ def check_encoder(rig: SavedRig, wait_s: float = 1.5) -> Check:
     beat = f"heartbeat every {enc.heartbeat_ms} ms ({beats} in {waited:.1f} s)"
     if not beats:
         return Check(WARNING, what, f"positions arrive but no heartbeat in {wait_s:g} s", fix)
+    from fesapp.session.devices import encoder_identity_parts
+
+    who = ", ".join(encoder_identity_parts(ident)) or "no identity object 0x1018"
     return Check(
         OK, what, f"OPERATIONAL, {beat}, position {position} counts "
-        f"({math.degrees(sample.angle_rad):.1f}°, {enc.units_per_rev} per revolution)",
+        f"({math.degrees(sample.angle_rad):.1f}°, {enc.units_per_rev} per revolution); {who}",
     )  # fmt: skip
 
 

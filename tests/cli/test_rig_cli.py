@@ -135,7 +135,10 @@ def test_rig_check_and_session_on_mock_devices_then_the_port_removed(env, tmp_pa
     assert "(saved rig bench)" in session.stdout
     # the device line on the real-time path (the drivers run in the real-time process)
     assert "stimulator: RehaStim2, ScienceMode2 protocol version 1" in session.stdout
-    assert "encoder: CiA 406 encoder node 1, 4096 counts per revolution" in session.stdout
+    assert (  # the identity object 0x1018 as the emulator's EDS has it
+        "encoder: CiA 406 encoder node 1, vendor 0x00000000, product 0x00000406, revision "
+        "0x00010000, serial 1, 4096 counts per revolution" in session.stdout
+    )
     sid = session.stdout.split()[1].rstrip(":")
     out = tmp_path / "export"
     export = ("export", "--mock", sid, "--out", str(out), "--format")
@@ -147,6 +150,7 @@ def test_rig_check_and_session_on_mock_devices_then_the_port_removed(env, tmp_pa
         "kind": "RehaStim2", "protocol": "ScienceMode2", "protocol_version": 1,
     }  # fmt: skip
     assert rig["devices"]["encoder"]["node_id"] == 1
+    assert rig["devices"]["encoder"]["product_code"] == 0x406
     assert _fesapp(*export, "html", env=env).returncode == 0
     html = (out / f"session-{sid}.html").read_text()
     assert "stimulator identity" in html and "saved rig bench" in html
