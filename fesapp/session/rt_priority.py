@@ -132,13 +132,43 @@ def notice(grant: dict[str, Any]) -> str:
     return f"real-time process: {sched}, {memory}"
 
 
+def priority_warning(rig_description: dict[str, Any]) -> str | None:
+    """A sentence for the screen when the real-time process runs without real-time priority
+    (None: granted, or no real-time process)."""
+    rt = rig_description.get("realtime_process") or {}
+    grant = rt.get("grant") or {}
+    if not grant or grant.get("policy") != "SCHED_OTHER":
+        return None
+    return (
+        "Real-time priority was not granted: trials may run late or abort when the computer "
+        "is busy. `fesapp rig check` names the fix (README: real-time priority)."
+    )
+
+
 def _nice() -> int:
     return os.getpriority(os.PRIO_PROCESS, 0)
 
 
+CAP_IPC_LOCK = 14  # linux/capability.h: locking memory beyond RLIMIT_MEMLOCK
+
+
+def has_capability(bit: int) -> bool:
+    """Whether this process has capability `bit` in its effective set (Linux)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("CapEff:"):
+                    return bool(int(line.split()[1], 16) & (1 << bit))
+    except (OSError, ValueError):
+        pass
+    return False
+
+
 def _lock_memory() -> tuple[bool, str]:
     soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
-    if soft != resource.RLIM_INFINITY and os.geteuid() != 0:
+    # root and CAP_IPC_LOCK are not bound by the limit (mlock(2)); anyone else locks only
+    # with an unlimited one
+    if soft != resource.RLIM_INFINITY and os.geteuid() != 0 and not has_capability(CAP_IPC_LOCK):
         return False, f"locked-memory limit {soft // 1024} KiB"
     name = ctypes.util.find_library("c")
     if name is None:
