@@ -99,9 +99,7 @@ async def test_a_name_is_refused_as_a_patient_code(make_app, seeded):
         await pilot.press("enter")
         await pilot.pause()
         assert isinstance(app.screen, NewPatientScreen)
-        assert "never a name" in str(
-            app.screen.query_one("#new-patient-message").render()
-        )
+        assert "never a name" in str(app.screen.query_one("#new-patient-message").render())
         app.screen.query_one("#code", Input).value = "P-017"
         await pilot.press("enter")
         await pilot.pause()
