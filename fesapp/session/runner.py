@@ -265,7 +265,7 @@ class SessionRunner:
                 summary = self.run_trial()
             except Exception as exc:
                 log.exception("trial failed")
-                self._emit("error", message=str(exc))
+                self._emit("error", message=str(exc), exc=exc)  # a UI words it for the user
                 return
             if done:
                 done(summary)

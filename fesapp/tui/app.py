@@ -141,7 +141,12 @@ class FesApp(App[None]):
             runner.estop("e-stop key")
         except Exception as exc:  # the stop frame was attempted; say what failed
             log.exception("e-stop")
-            self.notify(f"E-stop error: {exc}", title="E-STOP", severity="error")
+            from fesapp.tui.errors import error_message
+
+            message = error_message(
+                "The e-stop reported an error (the stop frame was attempted)", exc, "E-stop: {}"
+            )
+            self.notify(message, title="E-STOP", severity="error", markup=False)
         self.notify("Stimulation stopped.", title="E-STOP", severity="warning")
         self.refresh_bindings()
 

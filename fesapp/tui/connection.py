@@ -23,6 +23,19 @@ class ConnectionReport:
         self.lines.append(("ok    " if ok else "FAIL  ") + text)
 
 
+def _finding(exc: BaseException, what: str) -> str:
+    """The words for a failed probe: a device's or port's own error (the drivers' faults, which
+    carry a bad port URL too; pyserial, python-can, canopen; the OS) is the finding; anything
+    else is a bug, logged."""
+    from drivers.base import DeviceFault
+    from fesapp.tui.errors import unexpected_error
+
+    module = type(exc).__module__.split(".")[0]
+    if isinstance(exc, (DeviceFault, OSError)) or module in ("serial", "can", "canopen"):
+        return " ".join(str(exc).split()) or type(exc).__name__
+    return unexpected_error(f"{what[0].upper()}{what[1:]} failed", exc)
+
+
 def serial_ports() -> list[tuple[str, str]]:
     """(device, description) of every serial port the system reports."""
     from serial.tools import list_ports
@@ -97,8 +110,8 @@ def _probe_stimulator(url: str, device: str = "rehastim2") -> tuple[bool, str]:
             f"stimulator on {url}: RehaStim2 answered the handshake "
             f"(ScienceMode2 protocol version {stim.device_version})"
         )
-    except Exception as exc:  # any failure is the finding to show
-        return False, f"stimulator on {url}: {exc}"
+    except Exception as exc:  # a device failure is the finding to show; a bug is logged
+        return False, f"stimulator on {url}: {_finding(exc, 'the stimulator test')}"
     finally:
         if stim is not None:
             with contextlib.suppress(Exception):
@@ -119,7 +132,7 @@ def _probe_encoder(interface: str, channel: str, node_id: int, wait_s: float) ->
             return False, f"{where}: bus open but no angle received"
         return True, f"{where}: angle {sample.angle_rad:.3f} rad"
     except Exception as exc:
-        return False, f"{where}: {exc}"
+        return False, f"{where}: {_finding(exc, 'the encoder test')}"
     finally:
         if encoder is not None:
             with contextlib.suppress(Exception):

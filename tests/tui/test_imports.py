@@ -11,6 +11,7 @@ PLAIN = (
     "fesapp.tui.data",
     "fesapp.tui.braille",
     "fesapp.tui.connection",
+    "fesapp.tui.errors",
 )
 
 

@@ -6,12 +6,15 @@ import inspect
 from pathlib import Path
 from typing import ClassVar
 
+from rich.markup import escape
 from textual import work
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Horizontal, Vertical
 from textual.screen import ModalScreen
 from textual.widgets import Button, Checkbox, Input, ProgressBar, Static
+
+from fesapp.tui.errors import error_message
 
 FORMATS = ("html", "pdf", "csv", "json")
 REPORTS_MISSING = "Reports are not available in this installation (fesapp.report is missing)."
@@ -103,8 +106,14 @@ class ExportScreen(ModalScreen[list[Path] | None]):
                 written += export_session(
                     app.store, app.actor, self.session_id, fmt, folder, **kwargs
                 )
+        except OSError as exc:  # the folder: the user's to fix, so its own words
+            why = exc.strerror or type(exc).__name__
+            where = exc.filename or folder
+            app.call_from_thread(self.finished, written, f"Export failed: {where}: {why}.")
+            return
         except Exception as exc:
-            app.call_from_thread(self.finished, written, f"Export failed: {exc}")
+            message = error_message("The export failed", exc, "Export failed: {}")
+            app.call_from_thread(self.finished, written, message)
             return
         app.call_from_thread(self.finished, written, None)
 
@@ -114,5 +123,5 @@ class ExportScreen(ModalScreen[list[Path] | None]):
         self.query_one("#export-progress", ProgressBar).update(total=100, progress=100)
         lines = [f"Wrote {p}" for p in written]
         if error:
-            lines.append(f"[b red]{error}[/]")
+            lines.append(f"[b red]{escape(error)}[/]")
         self.query_one("#export-message", Static).update("\n".join(lines) or "Nothing written.")

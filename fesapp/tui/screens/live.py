@@ -29,6 +29,7 @@ from fesapp.session.runner import SessionRunner, TrialSummary
 from fesapp.session.setup import SessionConfig
 from fesapp.session.state import State, TransitionError
 from fesapp.store.statuses import COMPLETED
+from fesapp.tui.errors import error_message
 from fesapp.tui.screens.confirm import ConfirmScreen
 from fesapp.tui.screens.live_text import (
     Progress,
@@ -180,7 +181,8 @@ class LiveSessionScreen(Screen[None]):
                 aborted = runner.state is State.SAFE_STOP
                 self.app.call_from_thread(self._ramp_finished, ramp, aborted)
         except Exception as exc:
-            self.post_message(RunnerEvent("error", {"message": str(exc)}))
+            message = error_message("The calibration failed", exc, "Calibration stopped: {}")
+            self.post_message(RunnerEvent("error", {"message": message}))
         finally:
             self.app.call_from_thread(self._not_busy)
 
@@ -224,7 +226,8 @@ class LiveSessionScreen(Screen[None]):
         try:
             self.runner.rearm(self.app.actor.username if self.app.actor else "therapist")
         except Exception as exc:
-            self.post_message(RunnerEvent("error", {"message": f"re-arm failed: {exc}"}))
+            message = error_message("The re-arm failed", exc, "Re-arm failed: {}")
+            self.post_message(RunnerEvent("error", {"message": message}))
         finally:
             self.app.call_from_thread(self._not_busy)
 
@@ -245,7 +248,8 @@ class LiveSessionScreen(Screen[None]):
         try:
             runner.end(COMPLETED)  # however many trials aborted (see store.statuses)
         except Exception as exc:
-            self.post_message(RunnerEvent("error", {"message": f"ending failed: {exc}"}))
+            message = error_message("The session could not be ended", exc, "Ending failed: {}")
+            self.post_message(RunnerEvent("error", {"message": message}))
             self.app.call_from_thread(self._not_busy)
             return
         self.app.call_from_thread(self._ended, runner.recorder.session_id)
@@ -299,7 +303,13 @@ class LiveSessionScreen(Screen[None]):
     # --- updates ----------------------------------------------------------------------------
     def on_runner_event(self, event: RunnerEvent) -> None:
         if event.kind == "error":
-            self.notify(event.data.get("message", "session error"), severity="error", timeout=10)
+            exc = event.data.get("exc")  # the runner's trial thread sends its exception
+            message = (
+                error_message("The trial failed", exc, "Trial stopped: {}")
+                if isinstance(exc, BaseException)
+                else event.data.get("message", "The session reported an error.")
+            )
+            self.notify(message, severity="error", timeout=10, markup=False)
         self.poll()
 
     def poll(self) -> None:

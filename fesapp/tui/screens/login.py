@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from rich.markup import escape
 from textual import work
 from textual.app import ComposeResult
 from textual.containers import Vertical
@@ -71,7 +72,12 @@ class LoginScreen(Screen[None]):
             self.app.call_from_thread(self.failed, exc.ui_message)
             return
         except Exception as exc:
-            self.app.call_from_thread(self.failed, f"The database could not be read: {exc}")
+            from fesapp.tui.errors import error_message
+
+            message = error_message(
+                "The database could not be read", exc, "The database could not be read: {}"
+            )
+            self.app.call_from_thread(self.failed, escape(message))
             return
         self.app.call_from_thread(self.succeeded, actor)
 

@@ -29,6 +29,7 @@ from fesapp.session.runner import SessionRunner
 from fesapp.session.setup import SessionConfig, build_session
 from fesapp.tui import data
 from fesapp.tui.connection import test_connection
+from fesapp.tui.errors import error_message
 from fesapp.tui.forms import FormError, SessionForm, session_config_from_form
 from fesapp.tui.widgets.topbar import TopBar
 
@@ -210,8 +211,13 @@ class NewSessionScreen(Screen[None]):
     def build(self, config: SessionConfig) -> None:
         try:
             runner = build_session(self.app.store, self.app.actor, self.patient_id, config)
-        except Exception as exc:
-            self.app.call_from_thread(self.build_failed, str(exc))
+        except Exception as exc:  # expected refusals in their words; a bug names the crash log
+            what = (
+                "The real-time process could not start"
+                if config.uses_rt_process
+                else "The session could not be prepared"
+            )
+            self.app.call_from_thread(self.build_failed, error_message(what, exc))
             return
         self.app.call_from_thread(self.built, runner, config)
 
@@ -219,7 +225,9 @@ class NewSessionScreen(Screen[None]):
         self.building = False
         self.query_one("#building", LoadingIndicator).display = False
         self.query_one("#start", Button).disabled = False
-        self.query_one("#session-message", Static).update(f"[b red]Not started:[/] {message}")
+        self.query_one("#session-message", Static).update(
+            Text.assemble(("Not started: ", "bold red"), message)  # plain text: paths may hold [
+        )
 
     def built(self, runner: SessionRunner, config: SessionConfig) -> None:
         from fesapp.tui.screens.live import LiveSessionScreen

@@ -20,6 +20,7 @@ from fesapp.report.patient_export import PATIENT_FORMATS, export_patient, load_p
 from fesapp.report.progress import PatientProgress
 from fesapp.report.progress_doc import HEADER, chart_lines, rows
 from fesapp.store import StoreError
+from fesapp.tui.errors import error_message
 from fesapp.tui.widgets.plot import LinePlot
 from fesapp.tui.widgets.topbar import TopBar
 
@@ -72,7 +73,7 @@ class ProgressScreen(Screen[None]):
         try:
             _, self.progress = load_progress(self.app.store, self.app.actor, self.code)
         except (ExportError, StoreError) as exc:
-            self.query_one("#progress-notes", Static).update(f"[b red]{exc}[/]")
+            self.query_one("#progress-notes", Static).update(f"[b red]{escape(str(exc))}[/]")
             return
         p = self.progress
         for row in rows(p):
@@ -152,13 +153,19 @@ class ProgressExportScreen(ModalScreen[list[Path] | None]):
         try:
             for fmt in formats:
                 written += export_patient(app.store, app.actor, self.code, fmt, folder)
-        except (ExportError, StoreError, OSError) as exc:
-            app.call_from_thread(self.finished, written, f"Export failed: {exc}")
+        except OSError as exc:  # the folder: the user's to fix, so its own words
+            why = exc.strerror or type(exc).__name__
+            where = exc.filename or folder
+            app.call_from_thread(self.finished, written, f"Export failed: {where}: {why}.")
+            return
+        except Exception as exc:
+            message = error_message("The export failed", exc, "Export failed: {}")
+            app.call_from_thread(self.finished, written, message)
             return
         app.call_from_thread(self.finished, written, None)
 
     def finished(self, written: list[Path], error: str | None) -> None:
         self.written += written
         self.query_one("#export", Button).disabled = False
-        lines = [f"Wrote {p}" for p in written] + ([f"[b red]{error}[/]"] if error else [])
+        lines = [f"Wrote {p}" for p in written] + ([f"[b red]{escape(error)}[/]"] if error else [])
         self.query_one("#progress-export-message", Static).update("\n".join(lines))
