@@ -8,6 +8,7 @@ per-user default) with the real rig.
 from __future__ import annotations
 
 import argparse
+import sys
 
 
 def add_options(parser: argparse.ArgumentParser, *, suppress: bool = False) -> None:
@@ -63,7 +64,18 @@ def run(args: argparse.Namespace) -> int:
     from fesapp.tui.app import run_tui
 
     try:
-        run_tui(store, mock=mock, demo_credentials=credentials, realtime=mock)
+        crash = run_tui(store, mock=mock, demo_credentials=credentials, realtime=mock)
     finally:
         store.close()
+    if crash is not None:  # the app stopped on a bug: one line, as for any command's bug
+        from fesapp.cli.crash import EXIT_INTERNAL, log_dir
+
+        error, log = crash
+        where = f"details written to {log}" if log else f"details not written to {log_dir()}"
+        print(
+            f"fesapp: internal error: the terminal UI stopped ({type(error).__name__}); {where}",
+            file=sys.stderr,
+            flush=True,
+        )
+        return EXIT_INTERNAL
     return 0

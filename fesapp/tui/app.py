@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import signal
+from pathlib import Path
 from typing import Any, ClassVar
 
 from textual.app import App
@@ -55,6 +56,7 @@ class FesApp(App[None]):
         self.actor: Actor | None = None
         self.runner: SessionRunner | None = None
         self._safe_done = False
+        self.crash: tuple[BaseException, Path | None] | None = None  # what stopped the app
 
     # --- screens --------------------------------------------------------------------------
     def on_mount(self) -> None:
@@ -175,7 +177,17 @@ class FesApp(App[None]):
     def _handle_exception(self, error: Exception) -> None:
         # A crash anywhere in the UI: the rig goes safe before Textual tears the app down.
         self.safe_state(f"application error: {error!r}")
+        from fesapp.crashlog import write_crash_log
+
+        try:
+            log_path: Path | None = write_crash_log(error, "tui")
+        except (OSError, ValueError):
+            log_path = None
+        self.crash = (error, log_path)
         super()._handle_exception(error)
+        # Textual would print the traceback with its local variables (passwords, patient
+        # codes) on the terminal; it is in the private crash log instead (`run_tui` says where).
+        self._exit_renderables.clear()
 
     def on_unmount(self) -> None:
         self.safe_state("application closed")
@@ -204,8 +216,9 @@ def run_tui(
     demo_credentials: tuple[str, str] | None = None,
     realtime: bool = False,
     **kwargs: Any,
-) -> None:
-    """Run the app in this terminal; whatever happens, the rig ends in the safe state."""
+) -> tuple[BaseException, Path | None] | None:
+    """Run the app in this terminal; whatever happens, the rig ends in the safe state. Returns
+    the unexpected error that stopped the app, if one did, with the crash log holding it."""
     app = FesApp(store, mock=mock, demo_credentials=demo_credentials, realtime=realtime, **kwargs)
 
     def on_signal(signum: int, _frame: object) -> None:
@@ -220,3 +233,4 @@ def run_tui(
         app.safe_state("application exit")
         for s, handler in previous.items():
             signal.signal(s, handler)
+    return app.crash
