@@ -246,3 +246,34 @@ def test_a_connection_probe_shows_a_port_error_and_logs_a_bug(crash_log, monkeyp
     ok, text = connection._probe_stimulator("/dev/ttyUSB9")
     assert not ok
     assert_logged_sentence(text, crash_log, "The stimulator test failed")
+
+
+@sync
+async def test_a_crash_of_the_app_is_logged_not_printed(make_app, crash_log):
+    app = make_app()
+
+    def broken_handler() -> None:
+        raise ValueError(RAW)
+
+    with pytest.raises(ValueError):
+        async with app.run_test(size=SIZE) as pilot:
+            await login(pilot)
+            app.call_later(broken_handler)
+            await pilot.pause(0.2)
+    error, log = app.crash
+    assert isinstance(error, ValueError) and log == crash_log
+    assert f"ValueError: {RAW}" in crash_log.read_text()
+    assert app._exit_renderables == []  # no traceback (with locals) on the terminal
+
+
+def test_a_crashed_ui_exits_70_with_one_line(tmp_path, monkeypatch, capsys):
+    from fesapp.cli import main
+
+    log = tmp_path / "logs" / LOG_NAME
+    monkeypatch.setenv("FESAPP_DB", f"sqlite:///{tmp_path / 'clinic.db'}")
+    monkeypatch.setattr("fesapp.tui.app.run_tui", lambda store, **options: (ValueError(RAW), log))
+    assert main([]) == 70
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        f"fesapp: internal error: the terminal UI stopped (ValueError); details written to {log}"
+    ]
