@@ -320,7 +320,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             devices[0].terminate()  # SIGTERM: the emulator shuts down and prints its counts
             devices[0].wait(10)
     late = np.concatenate([r.lateness_s for r in results])
-    periods = np.concatenate([np.diff(r.time) for r in results if r.samples > 1])
+    # Every trial may have stopped before its second sample (a stale encoder under load):
+    # then there are no periods to report, which is a figure, not a crash.
+    periods = np.concatenate([np.zeros(0)] + [np.diff(r.time) for r in results if r.samples > 1])
     compute = np.concatenate([r.compute_s for r in results])
     io = np.concatenate([r.io_s for r in results])
     cpu = np.concatenate([r.compute_cpu_s for r in results])
@@ -344,7 +346,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "abort_reasons": [f"{r.abort_kind}: {r.abort_detail}" for r in results if not r.complete],
         "samples": int(late.size),
         "wakeup_lateness": lateness,
-        "period_max_ms": float(periods.max() * 1e3),
+        "period_max_ms": float(periods.max() * 1e3) if periods.size else None,
         "periods_over_15ms": over,
         "overruns": overruns,
         "control_step_cpu": {
