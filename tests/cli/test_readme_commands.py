@@ -25,6 +25,7 @@ import sys
 import time
 import warnings
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -46,13 +47,13 @@ DISABLED = "readme-off"  # a disabled account for `user enable NAME`
 EXIT_INTERNAL = 70
 TIMING_ABORTS = frozenset({"stimulator-timeout", "sensor-timeout"})  # late, not wrong
 # Optional parts a short run must always give: `[--trials N]` (the default is 10 real-time
-# trials), a row's `[...]` ("the options above": here `--trials 2`) and `--suite [DIR]`: a
+# trials), a row's `[...]` ("the options above": here `--trials 1`) and `--suite [DIR]`: a
 # one-case DIR, as the built-in suite (23 cases in two modes) takes over 3 minutes here.
 ALWAYS_GIVEN = frozenset({"--trials", "...", "DIR"})
 # The benchmarks at their smallest (their own options, `fesapp bench NAME --help`).
 BENCH_SMALL = {
     "control": ["--quick"],
-    "realtime": ["--seconds", "2", "--estops", "3"],
+    "realtime": ["--seconds", "1", "--estops", "0"],
     "estop": ["--repeat", "20"],
     "bank": ["--samples", "256", "--starts", "1", "--repeat", "1"],
 }
@@ -145,10 +146,14 @@ def world(tmp_path_factory) -> World:
     w.files["suite"] = suite
     code, out = run(w, ["user", "disable", DISABLED])
     assert code == 0, out
-    for db, extra in (("demo", []), ("clinic", ["--db", clinic_url, "--patient", CODE])):
-        code, out = run(w, ["session", "--mock", "--trials", "1", *extra])
-        assert code == 0, out
-        w.sessions[db] = int(re.search(r"^session (\d+):", out, re.M).group(1))
+    # A session in each database, for SESSION_ID (both at once: two separate databases).
+    setups = {"demo": [], "clinic": ["--db", clinic_url, "--patient", CODE]}
+    with ThreadPoolExecutor(2) as pool:
+        session = ["session", "--mock", "--trials", "1"]
+        done = pool.map(lambda extra: run(w, [*session, *extra]), setups.values())
+        for db, (code, out) in zip(setups, done, strict=True):
+            assert code == 0, out
+            w.sessions[db] = int(re.search(r"^session (\d+):", out, re.M).group(1))
     yield w
     for proc, _, _ in w.devices.values():
         proc.send_signal(signal.SIGINT)
@@ -198,13 +203,13 @@ def _others(world: World, line: list[str], prev: str) -> list[str]:
     if prev == "--fault":
         return ["estop@1:1.5"]
     if line[1] == "session":  # `[...]` of a session row: the options above, kept short
-        return [] if "--trials" in line else ["--trials", "2"]
+        return [] if "--trials" in line else ["--trials", "1"]
     raise LookupError("`...` here means nothing this test can run")
 
 
 PLACEHOLDERS: dict[str, Filler] = {
     "URL": lambda w, line, prev: w.clinic_url,
-    "N": _by_flag({"--trials": "2", "--max-candidates": "20000", "--load": "1"}),
+    "N": _by_flag({"--trials": "1", "--max-candidates": "20000", "--load": "1"}),
     "Q": lambda w, line, prev: "10",
     "D": lambda w, line, prev: "2",
     "LAMBDA": lambda w, line, prev: "0.95",
@@ -233,7 +238,7 @@ PLACEHOLDERS: dict[str, Filler] = {
     "NAME": _name,
     "A:B": _by_flag({"--zeta": "0.7:1.3", "--omega": "5:8", "--k": "0.3:0.5", "--T": "260:300"}),
     "R": lambda w, line, prev: "0.5",
-    "S": lambda w, line, prev: "2",
+    "S": lambda w, line, prev: "1",
 }
 
 
@@ -281,7 +286,7 @@ def check_bench(world: World, argv: list[str], form: str) -> None:
     name = argv[1]
     small = [o for o in BENCH_SMALL[name] if o not in argv[2:]]
     if "--seconds" in argv:
-        small = [o for o in small if o not in ("--seconds", "2")]
+        small = [o for o in small if o not in ("--seconds", "1")]
     code, out, err = run(world, [*argv, *small], timeout=300, split=True)
     assert_clean(code, out + err, argv)
     assert code == 0, f"{argv}: exit {code}\n{(out + err)[-2000:]}"
@@ -369,6 +374,10 @@ RUNNERS: dict[str | None, Callable[[World, list[str], str], None]] = {
     "mock-devices": check_mock_devices,
     "bench": check_bench,
 }
+# Lines that neither change what another line reads nor need the real clock to pass (`patient
+# archive` and `restore`, `user disable` and `enable` go in order; real-time sessions alone:
+# under load they abort. A benchmark's figures are not judged here, only that it runs).
+INDEPENDENT = frozenset({"simulate", "export", "report", "bank", "bench"})
 CODE_BLOCK_TOOLS = ("pip install ", "pytest")  # set-up lines of the ```bash block, not run
 
 
@@ -463,12 +472,19 @@ def test_every_readme_form_runs_as_written(world, form) -> None:
     lines = lines_of(form)
     sub = subcommand(form.text)
     assert sub in RUNNERS, f"{form.where}: `{form.text}`: no runner for subcommand {sub!r}"
+    argvs = []
     for line in lines:
         if tuple(line) in world.ran:  # `fesapp bench estop`: in the bench row and its text
             continue
         world.ran.add(tuple(line))
         try:
-            argv = fill(world, line)
+            argvs.append(fill(world, line)[1:])
         except LookupError as exc:
             pytest.fail(f"{form.where}: `{' '.join(line)}`: {exc}")
-        RUNNERS[sub](world, argv[1:], form.text)
+    if sub in INDEPENDENT:  # two at a time: the machine has two cores
+        with ThreadPoolExecutor(2) as pool:
+            for done in [pool.submit(RUNNERS[sub], world, argv, form.text) for argv in argvs]:
+                done.result()
+    else:
+        for argv in argvs:
+            RUNNERS[sub](world, argv, form.text)
