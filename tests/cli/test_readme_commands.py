@@ -76,6 +76,17 @@ class World:
         self.counter += 1
         return self.root / "out" / f"{stem}-{self.counter}"
 
+    def rig(self, name: str = "readme-bench", *, system: bool = False) -> str:
+        """A saved rig of `fesapp mock-devices --pty`'s RehaStim2 (saved once)."""
+        key = ("rig", name, system)
+        if key not in self.ran:
+            port = self.device("rehastim2")[0]
+            argv = ["rig", "add", name, "--stimulator", port, "--replace"]
+            code, out = run(self, argv + (["--system"] if system else []))
+            assert code == 0, out
+            self.ran.add(key)
+        return name
+
     def device(self, kind: str) -> tuple[str, str]:
         """(stimulator pty, encoder pty) of a running `fesapp mock-devices --pty --device`."""
         if kind not in self.devices:
@@ -131,6 +142,9 @@ def world(tmp_path_factory) -> World:
         "FESAPP_USER": ADMIN,
         "FESAPP_PASSWORD": PASSWORD,
         "MPLBACKEND": "Agg",
+        # saved rigs: the user's and the system-wide file (platformdirs reads both variables)
+        "XDG_CONFIG_HOME": str(root / "config"),
+        "XDG_CONFIG_DIRS": str(root / "site-config"),
         "TERM": "xterm-256color",
     }
     w = World(root, env, clinic_url, env["FESAPP_DEMO_DB"])
@@ -189,10 +203,26 @@ def _code(world: World, line: list[str], prev: str) -> str:
 
 
 def _name(world: World, line: list[str], prev: str) -> str:
+    if line[1] == "rig":
+        return _rig_name(world, line, prev)
+    if prev == "--rig":
+        return world.rig()
     if prev == "add":
         world.counter += 1
         return f"readme{world.counter}"
     return {"passwd": THERAPIST, "disable": THERAPIST, "enable": DISABLED}[prev]
+
+
+def _rig_name(world: World, line: list[str], prev: str) -> str:
+    """`rig add NAME`: a new name; `remove NAME`: a rig saved for it; others: the bench rig."""
+    if prev == "--can-interface":
+        return "slcan"
+    if prev == "add":
+        world.counter += 1
+        return f"readme-rig{world.counter}"
+    if prev == "remove":
+        return world.rig(f"readme-gone{world.counter}", system="--system" in line)
+    return world.rig()
 
 
 def _device_of(line: list[str]) -> str:
@@ -209,13 +239,17 @@ def _others(world: World, line: list[str], prev: str) -> list[str]:
 
 PLACEHOLDERS: dict[str, Filler] = {
     "URL": lambda w, line, prev: w.clinic_url,
-    "N": _by_flag({"--trials": "1", "--max-candidates": "20000", "--load": "1"}),
+    "N": _by_flag({"--trials": "1", "--max-candidates": "20000", "--load": "1", "--node-id": "1"}),
     "Q": lambda w, line, prev: "10",
     "D": lambda w, line, prev: "2",
     "LAMBDA": lambda w, line, prev: "0.95",
     "O1,O2": lambda w, line, prev: "0.01,0",
     "FILE": _by_flag(
-        {"--grid": lambda w: str(w.files["grid"]), "--json": lambda w: str(w.fresh("out.json"))}
+        {
+            "--grid": lambda w: str(w.files["grid"]),
+            "--json": lambda w: str(w.fresh("out.json")),
+            "--record": lambda w: str(w.fresh("record.json")),
+        }
     ),
     "DIR": _by_flag(
         {
@@ -231,6 +265,7 @@ PLACEHOLDERS: dict[str, Filler] = {
     "KIND@TRIAL:SECONDS": lambda w, line, prev: "estop@1:1.5",
     "...": _others,
     "MS": lambda w, line, prev: "50",
+    "CH": lambda w, line, prev: w.device(_device_of(line))[1],
     "PORT": lambda w, line, prev: w.device(_device_of(line))[0],
     "PATH": lambda w, line, prev: w.device(_device_of(line))[1],
     "FIELD=VALUE": lambda w, line, prev: "max_session_s=3000",
@@ -274,7 +309,7 @@ def check_session(world: World, argv: list[str], form: str) -> None:
     code, out = run(world, argv)
     assert_clean(code, out, argv)
     expected = 3 if "--fault" in argv else 0
-    realtime = "--realtime" in argv or "--stimulator" in argv
+    realtime = "--realtime" in argv or "--stimulator" in argv or "--rig" in argv
     kinds = set(re.findall(r"ABORTED\s+([a-z-]+)\b", out))
     if code == 3 and expected == 0 and realtime and kinds and kinds <= TIMING_ABORTS:
         warnings.warn(f"{argv}: aborted for timing under load ({sorted(kinds)})", stacklevel=1)
@@ -372,6 +407,7 @@ RUNNERS: dict[str | None, Callable[[World, list[str], str], None]] = {
     "user": check_plain,  # an admin's login; new passwords on stdin
     "patient": check_plain,
     "mock-devices": check_mock_devices,
+    "rig": check_plain,
     "bench": check_bench,
 }
 # Lines that neither change what another line reads nor need the real clock to pass (`patient
