@@ -87,8 +87,10 @@ class AnswerChecks:
                         f"device accepted {sm2.Command(cmd).name} in mode {self._mode}, which "
                         "Figure 4 does not allow"
                     )
-                self._mode = after if after is not None else (
-                    MODE.START if cmd == CMD.STOP_CHANNEL_LIST_MODE else None
+                self._mode = (
+                    after
+                    if after is not None
+                    else (MODE.START if cmd == CMD.STOP_CHANNEL_LIST_MODE else None)
                 )
                 if cmd == CMD.START_CHANNEL_LIST_MODE:
                     self._delivered = flight.info  # type: ignore[assignment]

@@ -34,6 +34,7 @@ from drivers.rehastim2_faults import (
     StimulatorUsageError,
 )
 from protocols import sciencemode2 as sm2
+from protocols import sciencemode_framing as framing
 
 SERIAL_SETTINGS: dict[str, Any] = {
     "baudrate": 460800,
@@ -221,7 +222,7 @@ class Link:
         elif self.on_frame is not None:
             self.on_frame(frame, message)
 
-    def _on_reject(self, rejected: sm2.Rejected) -> None:
+    def _on_reject(self, rejected: framing.Rejected) -> None:
         """A frame damaged on the line (bad CRC or length) whose unverified packet number and
         command are those of the answer a command in flight waits for: `on_damaged` decides
         (True: handled, the registration is dropped; False: it stays and may time out)."""

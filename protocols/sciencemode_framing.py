@@ -24,24 +24,6 @@ ESCAPED = frozenset(b ^ XOR for b in STUFFED)
 # Reasons a candidate frame is dropped (keys of StreamDecoder.dropped).
 DROP_REASONS = ("bad_header", "bad_escape", "truncated", "too_long", "bad_length", "bad_crc")
 INCOMPLETE = object()  # _parse: the candidate may still become a frame; wait for more bytes
-# What each protocol module re-exports (`from protocols.sciencemode_framing import *`); the
-# Frame base and StreamDecoder are subclassed there under the same names instead.
-__all__ = [
-    "DROP_REASONS",
-    "ESCAPE",
-    "ESCAPED",
-    "START",
-    "STOP",
-    "STUFFED",
-    "XOR",
-    "Rejected",
-    "assemble",
-    "crc_table",
-    "read_header",
-    "scan_body",
-    "stuff",
-    "unstuff",
-]
 
 
 def crc_table(width: int, poly: int) -> tuple[int, ...]:

@@ -47,6 +47,7 @@ from drivers.mock.emulator_base import (  # noqa: F401  (RecordEntry re-exported
     SerialEmulator,
 )
 from protocols import sciencemode4 as sm4
+from protocols import sciencemode_framing as framing
 
 KEEPALIVE_TIMEOUT_S = 2.0
 INIT_EXECUTION_S = 0.08
@@ -72,7 +73,7 @@ class P24Emulator(SerialEmulator):
     SCHEME = "mock-p24"
     LINE_SETTINGS = LINE_SETTINGS
     LINE_TEXT = "3000000 8N2"
-    DROP_REASONS = sm4.DROP_REASONS
+    DROP_REASONS = framing.DROP_REASONS
     DEFAULT_LATENCY = Latency.fixed(0.002)
 
     def __init__(
@@ -236,7 +237,7 @@ class P24Emulator(SerialEmulator):
         self._next_pulse.clear()
         self.state, self._keepalive_from = UNINITIALISED, None
 
-    def _on_reject(self, rejected: sm4.Rejected) -> None:
+    def _on_reject(self, rejected: framing.Rejected) -> None:
         complete = rejected.reason in ("bad_crc", "bad_length")
         pkt, cmd = rejected.packet_number, rejected.command
         self._log("rx", pkt if complete else None, cmd if complete else None, None,
@@ -325,6 +326,7 @@ class P24Emulator(SerialEmulator):
                     p = cfg.points[0]
                     out[ch] = ChannelOutput(ch, True, p.time_us, abs(p.current_mA))
             return out
+
 
 registry: Registry[P24Emulator] = Registry(P24Emulator, "a P24 emulator")
 

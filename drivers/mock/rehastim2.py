@@ -54,6 +54,7 @@ from drivers.mock.emulator_base import (  # noqa: F401  (ChannelOutput, RecordEn
 from drivers.mock.rehastim2_observe import EmulatorObservation
 from drivers.mock.rehastim2_output import PulseGenerator
 from protocols import sciencemode2 as sm2
+from protocols import sciencemode_framing as framing
 
 WATCHDOG_TIMEOUT_S = 1.2
 INIT_PERIOD_S = 0.5
@@ -74,7 +75,7 @@ class RehaStim2Emulator(EmulatorObservation, SerialEmulator):
     SCHEME = "mock-rehastim2"
     LINE_SETTINGS = LINE_SETTINGS
     LINE_TEXT = "460800 8E1"
-    DROP_REASONS = sm2.DROP_REASONS
+    DROP_REASONS = framing.DROP_REASONS
     DISCONNECTED = "device disconnected (read/write failed)"
     DEFAULT_LATENCY = Latency()
 
@@ -267,7 +268,7 @@ class RehaStim2Emulator(EmulatorObservation, SerialEmulator):
             return sm2.Result.OK, None
         raise AssertionError(f"unhandled stimulation command {cmd}")  # pragma: no cover
 
-    def _on_reject(self, rejected: sm2.Rejected) -> None:
+    def _on_reject(self, rejected: framing.Rejected) -> None:
         complete = rejected.reason in ("bad_crc", "bad_length")
         pkt, cmd = rejected.packet_number, rejected.command
         self._log("rx", pkt if complete else None, cmd if complete else None, None,
@@ -305,6 +306,7 @@ class RehaStim2Emulator(EmulatorObservation, SerialEmulator):
         self._tx += raw
         self._log("tx", pkt, cmd, message, raw)
         self._cond.notify_all()
+
 
 registry: Registry[RehaStim2Emulator] = Registry(RehaStim2Emulator, "an emulator")
 

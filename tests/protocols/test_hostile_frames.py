@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 from protocols import sciencemode2 as sm2
 from protocols import sciencemode4 as sm4
+from protocols import sciencemode_framing as framing
 from protocols.sciencemode_framing import ESCAPE, ESCAPED, START, STOP, XOR
 
 # header bytes before the body: sm2 F0 81 chk 81 len; sm4 F0 and four escaped header bytes
@@ -79,9 +80,9 @@ def test_sm2_payload_over_60_bytes_with_a_good_crc_is_too_long(extra: int) -> No
     """Vendor Table 5: command data < 61 bytes. A frame carrying more (checksum and length
     right) is dropped as too_long with its packet number, not handed on: re-encoding it (the
     emulator's record does) would fail."""
-    body = sm2.stuff(bytes((7, sm2.Command.START_CHANNEL_LIST_MODE)) + bytes(60 + extra))
+    body = framing.stuff(bytes((7, sm2.Command.START_CHANNEL_LIST_MODE)) + bytes(60 + extra))
     raw = bytes((START, ESCAPE, sm2.crc8(body) ^ XOR, ESCAPE, len(body) ^ XOR)) + body
-    rejected: list[sm2.Rejected] = []
+    rejected: list[framing.Rejected] = []
     decoder = sm2.StreamDecoder(on_reject=rejected.append)
     good = sm2.encode(8, sm2.Command.WATCHDOG)
     assert decoder.feed(raw + bytes((STOP,)) + good) == [sm2.Frame(8, sm2.Command.WATCHDOG)]

@@ -9,6 +9,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from protocols import sciencemode2 as sm2
+from protocols import sciencemode_framing as framing
 
 GOLDEN = [
     # (packet, command, payload, frame) from hardware.md
@@ -41,10 +42,10 @@ def test_golden_vectors_as_typed_messages() -> None:
 
 def test_stuffing_only_the_three_special_bytes() -> None:
     everything = bytes(range(256))
-    stuffed = sm2.stuff(everything)
+    stuffed = framing.stuff(everything)
     assert len(stuffed) == 256 + 3
-    assert sm2.unstuff(stuffed) == everything
-    assert sm2.stuff(b"\xf0\x0f\x81\x55") == b"\x81\xa5\x81\x5a\x81\xd4\x55"
+    assert framing.unstuff(stuffed) == everything
+    assert framing.stuff(b"\xf0\x0f\x81\x55") == b"\x81\xa5\x81\x5a\x81\xd4\x55"
 
 
 def test_crc_and_length_are_over_the_stuffed_body() -> None:
@@ -82,7 +83,7 @@ def test_bad_crc_and_length_are_dropped_and_counted() -> None:
     bad_crc[2] ^= 0x01
     bad_len = bytearray(good)
     bad_len[4] ^= 0x01
-    rejected: list[sm2.Rejected] = []
+    rejected: list[framing.Rejected] = []
     decoder = sm2.StreamDecoder(on_reject=rejected.append)
     frames = decoder.feed(bytes(bad_crc) + bytes(bad_len) + good)
     assert frames == [sm2.Frame(7, 32, b"\x00\x00\x64\x0a")]
@@ -267,7 +268,7 @@ def _contains_valid_frame(data: bytes) -> bool:
                 continue
             candidate = data[i : j + 1]
             try:
-                plain = sm2.unstuff(candidate[5:-1])
+                plain = framing.unstuff(candidate[5:-1])
             except ValueError:
                 continue
             fits = len(plain) >= 2 and len(plain) - 2 <= sm2.MAX_PAYLOAD

@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocols import sciencemode4 as sm4
+from protocols import sciencemode_framing as framing
 
 
 def vendor_checksum(stuffed_body: bytes) -> int:
@@ -169,7 +170,7 @@ def test_header_bytes_that_look_special_do_not_resync() -> None:
 
 
 def test_bad_crc_and_length_are_reported_with_their_packet_number() -> None:
-    rejected: list[sm4.Rejected] = []
+    rejected: list[framing.Rejected] = []
     decoder = sm4.StreamDecoder(on_reject=rejected.append)
     raw = bytearray(sm4.encode_message(9, sm4.MlGetCurrentData()))
     raw[-2] ^= 0x01  # payload changed: checksum mismatch

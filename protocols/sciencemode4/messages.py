@@ -2,7 +2,7 @@
 
 Every message is a frozen dataclass with `COMMAND`, `to_payload()` and `from_payload()`,
 validated when built (ParameterError names the value); the mid-level ones are in
-`protocols.sciencemode4_midlevel`, the numbers and limits in `protocols.sciencemode4_params`.
+`protocols.sciencemode4.midlevel`, the numbers and limits in `protocols.sciencemode4.params`.
 Layouts from the vendor's C library (smpt_packet_client.c, smpt_definitions_data_types.h):
 answers are the request's command + 1, carry its packet number, and begin with an unsigned
 result byte (0 successful). Project choices where the library is silent: General_Error and
@@ -14,16 +14,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from protocols.sciencemode4_midlevel import *  # noqa: F403  (re-exported)
-from protocols.sciencemode4_midlevel import (
+from protocols.sciencemode4.midlevel import (
     MlGetCurrentData,
     MlGetCurrentDataAck,
     MlInit,
     MlUpdate,
 )
-from protocols.sciencemode4_midlevel import __all__ as _midlevel_names
-from protocols.sciencemode4_params import *  # noqa: F403  (re-exported)
-from protocols.sciencemode4_params import (
+from protocols.sciencemode4.params import (
     DEVICE_ID_LENGTH,
     Command,
     Empty,
@@ -34,7 +31,6 @@ from protocols.sciencemode4_params import (
     check_int,
     expect_length,
 )
-from protocols.sciencemode4_params import __all__ as _param_names
 
 
 @dataclass(frozen=True)
@@ -154,22 +150,3 @@ def decode_message(frame: object) -> object:
     if cls is None:
         raise UnsupportedCommand(frame.command)  # type: ignore[attr-defined]
     return cls.from_payload(frame.payload)  # type: ignore[attr-defined]
-
-
-__all__ = [
-    "ACK_FOR",
-    "MESSAGE_TYPES",
-    "GeneralError",
-    "GetDeviceId",
-    "GetDeviceIdAck",
-    "GetVersionMain",
-    "GetVersionMainAck",
-    "MlInitAck",
-    "MlStop",
-    "MlStopAck",
-    "MlUpdateAck",
-    "UnknownCmd",
-    "decode_message",
-    *_midlevel_names,
-    *_param_names,
-]

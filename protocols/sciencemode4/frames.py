@@ -1,7 +1,7 @@
 """ScienceMode4 (HASOMED RehaMove3 / RehaStim P24, "SMPT") framing: CRC-16, stuffing, decoder.
 
 Pure codec: bytes in, frames out; no IO, threads or clocks. Typed messages (general and mid
-level) live in `protocols.sciencemode4_messages` and are re-exported here, so
+level) live in `protocols.sciencemode4.messages` and are re-exported here, so
 `from protocols import sciencemode4 as sm4` gives the whole protocol.
 
 Wire format, from the vendor's C library (ScienceMode4_c_library: smpt_packet_internal.c,
@@ -28,10 +28,7 @@ Size), so the work per input byte is bounded and the decoder never raises on bad
 from __future__ import annotations
 
 from protocols import sciencemode_framing as framing
-from protocols.sciencemode4_messages import *  # noqa: F403  (typed messages, re-exported)
-from protocols.sciencemode4_messages import __all__ as _message_names
-from protocols.sciencemode_framing import *  # noqa: F403  (the shared framing, re-exported)
-from protocols.sciencemode_framing import __all__ as _framing_names
+from protocols.sciencemode4.params import Message
 
 HEADER = 9  # start byte + four escaped header bytes
 MIN_PACKET = 12  # Smpt_Length_Min_Packet_Size: header, two command bytes, stop
@@ -71,7 +68,7 @@ def encode(packet_number: int, command: int, payload: bytes = b"") -> bytes:
     return framing.assemble((length >> 8, length & 0xFF, crc >> 8, crc & 0xFF), body)
 
 
-def encode_message(packet_number: int, message: Message) -> bytes:  # noqa: F405
+def encode_message(packet_number: int, message: Message) -> bytes:
     """One packet carrying a typed message (validated when the message was built)."""
     return encode(packet_number, int(message.COMMAND), message.to_payload())
 
@@ -108,17 +105,3 @@ class StreamDecoder(framing.StreamDecoder):
     input (the scan and counters: `protocols.sciencemode_framing.StreamDecoder`)."""
 
     _parse = staticmethod(_parse)
-
-
-__all__ = [
-    "MAX_PACKET",
-    "PACKET_MODULO",
-    "Frame",
-    "StreamDecoder",
-    "command_word",
-    "crc16",
-    "encode",
-    "encode_message",
-    *_framing_names,
-    *_message_names,
-]

@@ -1,8 +1,8 @@
 """ScienceMode2 (HASOMED RehaStim2) framing: CRC-8, byte stuffing, frame encoder, stream decoder.
 
 Pure codec: bytes in, frames out; no IO, threads or clocks. Typed messages live in
-`protocols.sciencemode2_messages`, limits and parameter validation in
-`protocols.sciencemode2_params`; both are re-exported here, so
+`protocols.sciencemode2.messages`, limits and parameter validation in
+`protocols.sciencemode2.params`; both are re-exported here, so
 `from protocols import sciencemode2 as sm2` gives the whole protocol.
 
 Wire format (hardware.md):
@@ -30,12 +30,7 @@ length, so the work per input byte is bounded.
 from __future__ import annotations
 
 from protocols import sciencemode_framing as framing
-from protocols.sciencemode2_messages import *  # noqa: F403  (the typed messages, re-exported)
-from protocols.sciencemode2_messages import __all__ as _message_names
-from protocols.sciencemode2_params import *  # noqa: F403  (limits and validation, re-exported)
-from protocols.sciencemode2_params import __all__ as _param_names
-from protocols.sciencemode_framing import *  # noqa: F403  (the shared framing, re-exported)
-from protocols.sciencemode_framing import __all__ as _framing_names
+from protocols.sciencemode2.payload import Message
 
 MAX_PAYLOAD = 60  # "data (< 61 bytes)", counted before stuffing
 # pkt# and cmd plus the payload, each possibly stuffed to two bytes.
@@ -65,7 +60,7 @@ def encode(packet_number: int, command: int, payload: bytes = b"") -> bytes:
     return framing.assemble((crc8(body), len(body)), body)
 
 
-def encode_message(packet_number: int, message: Message) -> bytes:  # noqa: F405
+def encode_message(packet_number: int, message: Message) -> bytes:
     """One frame carrying a typed message (validated when the message was built)."""
     return encode(packet_number, int(message.COMMAND), message.to_payload())
 
@@ -102,16 +97,3 @@ class StreamDecoder(framing.StreamDecoder):
         if len(plain) - 2 > MAX_PAYLOAD:  # Table 5: command data < 61 bytes, even with a good CRC
             return framing.Rejected("too_long", raw, pkt, cmd)
         return Frame(plain[0], plain[1], plain[2:]), i + 1
-
-
-__all__ = [
-    "MAX_PAYLOAD",
-    "Frame",
-    "StreamDecoder",
-    "crc8",
-    "encode",
-    "encode_message",
-    *_framing_names,
-    *_message_names,
-    *_param_names,
-]

@@ -1,7 +1,7 @@
 """ScienceMode4 numbers: command and result codes, channel states, limits, codec errors (pure).
 
 From the vendor's C library (smpt_definitions_data_types.h, smpt_ml_definitions_data_types.h).
-Re-exported by `protocols.sciencemode4`.
+Exported by `protocols.sciencemode4`.
 """
 
 from __future__ import annotations
@@ -167,30 +167,3 @@ class ResultAck:
     def from_payload(cls, payload: bytes) -> ResultAck:
         expect_length(cls, payload, 1)
         return cls(payload[0])
-
-
-__all__ = [
-    "CHANNELS",
-    "CURRENT_MAX_MA",
-    "DEVICE_ID_LENGTH",
-    "PERIOD_MAX_MS",
-    "PERIOD_MIN_MS",
-    "POINTS_MAX",
-    "POINT_TIME_MAX_US",
-    "POINT_TIME_MIN_US",
-    "ChannelState",
-    "Command",
-    "DataSelection",
-    "Empty",
-    "MalformedPayload",
-    "Message",
-    "ParameterError",
-    "ProtocolError",
-    "Result",
-    "ResultAck",
-    "UnsupportedCommand",
-    "check_int",
-    "expect_length",
-    "result_meaning",
-    "state_meaning",
-]

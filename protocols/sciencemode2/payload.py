@@ -1,14 +1,14 @@
 """ScienceMode2 payload building blocks shared by the typed messages (pure): channel bit masks,
 the signed result byte, the length check, and the two payload shapes most commands have (none,
-or one result byte). Used by `protocols.sciencemode2_messages` and
-`protocols.sciencemode2_stimulation`."""
+or one result byte). Used by `protocols.sciencemode2.messages` and
+`protocols.sciencemode2.stimulation`."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import ClassVar, Protocol
 
-from protocols.sciencemode2_params import CHANNELS, MalformedPayload, Result, check_int
+from protocols.sciencemode2.params import CHANNELS, MalformedPayload, Result, check_int
 
 
 def mask(channels: tuple[int, ...]) -> int:

@@ -6,7 +6,7 @@ can reach the encoder: a bad value raises `ParameterError` (a ValueError) naming
 `decode_message(frame)` turns a decoded frame into its message and raises `MalformedPayload`
 for a payload that does not fit the command, `UnsupportedCommand` for a command it does not know.
 
-Limits and the project's choices on them: `protocols.sciencemode2_params`. Here:
+Limits and the project's choices on them: `protocols.sciencemode2.params`. Here:
 - Channels are 1-8 in this API; SinglePulse sends channel - 1 (0-7) on the wire.
 - 16-bit fields are MSB first (the tables and all drivers; the text's "little endian" is wrong).
 - Payloads: Init carries one byte (protocol version), UnknownCommand one byte (the command
@@ -18,9 +18,8 @@ Limits and the project's choices on them: `protocols.sciencemode2_params`. Here:
 
 Defined here: the connection messages (4.1), GetStimulationMode and its ack, StimulationError,
 the command tables and `decode_message`. The stimulation commands (4.3) are in
-`protocols.sciencemode2_stimulation`, the shared payload shapes in
-`protocols.sciencemode2_payload`; all are importable from here and from
-`protocols.sciencemode2`.
+`protocols.sciencemode2.stimulation`, the shared payload shapes in
+`protocols.sciencemode2.payload`; all are importable from `protocols.sciencemode2`.
 """
 
 from __future__ import annotations
@@ -28,7 +27,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar, Protocol
 
-from protocols.sciencemode2_params import (
+from protocols.sciencemode2.params import (
     Command,
     MalformedPayload,
     ParameterError,
@@ -37,15 +36,13 @@ from protocols.sciencemode2_params import (
     UnsupportedCommand,
     check_int,
 )
-from protocols.sciencemode2_payload import (
+from protocols.sciencemode2.payload import (
     EmptyMessage,
-    Message,
     ResultAck,
     expect_len,
     int8,
 )
-from protocols.sciencemode2_stimulation import (
-    ChannelPulse,
+from protocols.sciencemode2.stimulation import (
     InitChannelListMode,
     InitChannelListModeAck,
     SinglePulse,
@@ -213,28 +210,3 @@ def decode_message(frame: _FrameLike) -> object:
         return cls.from_payload(bytes(frame.payload))  # type: ignore[attr-defined]
     except ParameterError as exc:
         raise MalformedPayload(frame.command, bytes(frame.payload), str(exc)) from exc
-
-
-__all__ = [
-    "ACK_FOR",
-    "COMMAND_FOR_ACK",
-    "MESSAGE_TYPES",
-    "ChannelPulse",
-    "GetStimulationMode",
-    "GetStimulationModeAck",
-    "Init",
-    "InitAck",
-    "InitChannelListMode",
-    "InitChannelListModeAck",
-    "Message",
-    "SinglePulse",
-    "SinglePulseAck",
-    "StartChannelListMode",
-    "StartChannelListModeAck",
-    "StimulationError",
-    "StopChannelListMode",
-    "StopChannelListModeAck",
-    "UnknownCommand",
-    "Watchdog",
-    "decode_message",
-]

@@ -1,7 +1,7 @@
 """ScienceMode2 stimulation commands (vendor 4.3: channel list mode and single pulse) and their
-acks, as typed messages (pure; see `protocols.sciencemode2_messages` for the conventions:
-channels 1-8 in this API, 16-bit fields MSB first, values validated when built). Re-exported by
-`protocols.sciencemode2_messages` and `protocols.sciencemode2`.
+acks, as typed messages (pure; see `protocols.sciencemode2.messages` for the conventions:
+channels 1-8 in this API, 16-bit fields MSB first, values validated when built). Exported by
+`protocols.sciencemode2`.
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from protocols.sciencemode2_params import (
+from protocols.sciencemode2.params import (
     GROUP_TIME_CODE_MIN,
     Command,
     MalformedPayload,
@@ -22,7 +22,7 @@ from protocols.sciencemode2_params import (
     frequency_for_main_time_code,
     main_time_code_for_frequency,
 )
-from protocols.sciencemode2_payload import EmptyMessage, ResultAck, expect_len, mask, unmask
+from protocols.sciencemode2.payload import EmptyMessage, ResultAck, expect_len, mask, unmask
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar
 
-from protocols.sciencemode4_params import (
+from protocols.sciencemode4.params import (
     CHANNELS,
     CURRENT_MAX_MA,
     PERIOD_MAX_MS,
@@ -285,15 +285,3 @@ class MlGetCurrentDataAck:
             states = tuple(payload[3 + k // 2] >> (4 * (k % 2)) & 0x0F for k in range(8))
             return cls(0, sel, tuple(bool(mask >> i & 1) for i in range(8)), states)
         raise MalformedPayload(cls.COMMAND, payload, f"data selection {sel} not supported")
-
-
-__all__ = [
-    "ChannelConfig",
-    "MlGetCurrentData",
-    "MlGetCurrentDataAck",
-    "MlInit",
-    "MlUpdate",
-    "Point",
-    "biphasic",
-    "period_for_frequency",
-]
