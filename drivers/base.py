@@ -2,8 +2,9 @@
 
 A stimulator and an angle sensor each have one abstract class here; real drivers and mock devices
 sit behind them, opened by URL, so the session does not care which one it has. Faults are typed
-exceptions; a driver that detects one in a background thread also reports it through the
-`on_fault` callback and raises it on the caller's next call, so no fault is lost in a thread.
+exceptions, one tree for every driver (drivers.errors); a driver that detects one in a background
+thread also reports it through the `on_fault` callback and raises it on the caller's next call,
+so no fault is lost in a thread.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
+
+from drivers.errors import DeviceFault
 
 
 class Clock(Protocol):
@@ -45,26 +48,6 @@ class ManualClock:
         with self._lock:
             self._t += dt
             return self._t
-
-
-class DeviceFault(Exception):
-    """A device problem the session must react to (enter the safe state)."""
-
-    kind: str = "device"
-
-
-class StimulatorFault(DeviceFault):
-    kind = "stimulator"
-    time: float | None = None  # the driver clock when it was detected (set by FaultReporter)
-
-
-class SensorFault(DeviceFault):
-    kind = "sensor"
-
-
-class LinkLost(DeviceFault):
-    """Marker: the link to a device is gone for good (port vanished); the session opens it
-    anew instead of re-initialising. Drivers' link-lost faults also derive from it."""
 
 
 FaultCallback = Callable[[DeviceFault], None]

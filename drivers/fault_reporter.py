@@ -22,7 +22,8 @@ import threading
 from collections.abc import Callable, Iterator
 from typing import Generic, TypeVar
 
-from drivers.base import Clock, FaultCallback, StimulatorFault
+from drivers.base import Clock, FaultCallback
+from drivers.errors import StimulatorFault
 
 F = TypeVar("F", bound=StimulatorFault)
 
@@ -72,9 +73,11 @@ class FaultReporter(Generic[F]):
         return bool(self._depth())
 
     def report(self, fault: F, pending: bool) -> None:
-        """Record `fault` (stamped with the driver clock); `pending`: also raise it on the
-        caller's next call. The listener runs now unless this thread is inside `holding`."""
-        fault.time = self._clock.now()  # type: ignore[attr-defined]
+        """Record `fault` (stamped with the driver clock and the driver's name); `pending`:
+        also raise it on the caller's next call. The listener runs now unless this thread is
+        inside `holding`."""
+        fault.time = self._clock.now()
+        fault.device = self._device
         with self._lock:
             self._history.append(fault)
             self._unnotified.append(fault)

@@ -22,16 +22,13 @@ from drivers.base import (
     ManualClock,
     MonotonicClock,
     Stimulator,
-    StimulatorFault,
 )
-from drivers.faults import FaultReporter
+from drivers.errors import StimulatorFault, StimulatorProtocolError, StimulatorUsageError
+from drivers.fault_reporter import FaultReporter
 
 
 class SerialStimulator(Stimulator):
     DEVICE: ClassVar[str]  # "RehaStim2": log lines and messages
-    FAULT: ClassVar[type[StimulatorFault]]  # the base of the driver's faults
-    PROTOCOL_ERROR: ClassVar[type[StimulatorFault]]  # for an error the keep-alive thread hit
-    USAGE_ERROR: ClassVar[type[Exception]]  # a call the driver's state does not allow
     SERVICE_PERIOD_S: ClassVar[float]  # the background keep-alive thread's period
     _link: Any
 
@@ -75,7 +72,7 @@ class SerialStimulator(Stimulator):
         """One keep-alive step (read answers, check timeouts, send what is due); raises a
         pending fault. Call every control period when background=False (simulated time)."""
         if not self._connected:
-            raise self.USAGE_ERROR("service() before connect()")
+            raise StimulatorUsageError("service() before connect()")
         self._link.raise_if_dead()
         self._service(self.clock.now() if now is None else now)
         self._reporter.raise_pending()
@@ -90,7 +87,7 @@ class SerialStimulator(Stimulator):
         if self._connected and self._link.dead is None:
             try:
                 self._stop_for_close()
-            except self.FAULT as exc:  # already reported through on_fault
+            except StimulatorFault as exc:  # already reported through on_fault
                 self._log.warning("stop during close failed: %s", exc)
         self._closed = True
         self._link.close()
@@ -135,10 +132,10 @@ class SerialStimulator(Stimulator):
 
     def _check_usable(self) -> None:
         if self._closed:
-            raise self.USAGE_ERROR(f"this {self.DEVICE} is closed")
+            raise StimulatorUsageError(f"this {self.DEVICE} is closed")
         self._link.raise_if_dead()
         if not self._connected:
-            raise self.USAGE_ERROR("not connected: call connect() first")
+            raise StimulatorUsageError("not connected: call connect() first")
 
     def _start_keepalive(self, name: str) -> None:
         if self.background:
@@ -149,10 +146,10 @@ class SerialStimulator(Stimulator):
         while not self._thread_stop.wait(self.SERVICE_PERIOD_S):
             try:
                 self._service(self.clock.now())
-            except self.FAULT:
+            except StimulatorFault:
                 pass  # reported through on_fault and raised on the caller's next call
             except Exception as exc:  # never lose an error in this thread
-                fault = self.PROTOCOL_ERROR(f"keep-alive thread failed: {exc!r}")
+                fault = StimulatorProtocolError(f"keep-alive thread failed: {exc!r}")
                 self._reporter.report(fault, pending=True)
             if self._link.dead is not None:
                 return

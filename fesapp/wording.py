@@ -67,7 +67,7 @@ ABORTS: dict[str, tuple[str, str]] = {
         "The stimulator restarted during the trial.",
         "Press R to re-arm (the stimulator is set up again).",
     ),
-    # Faults without a kind of their own (fesapp.session.loop._fault_kind: '<kind>-fault'), and
+    # Faults without a kind of their own (drivers.errors: abort_kind '<kind>-fault'), and
     # the real-time process lost (fesapp.session.rt_client): never the bare machine name.
     "stimulator-fault": (
         "The stimulator reported a fault, so stimulation was stopped.",

@@ -3,7 +3,7 @@
 CiA 301 (NMT, SDO, PDO configuration) is done by `canopen`; the encoder profile pieces (EDS,
 TPDO1 layout and decoding, angle conversion) come from protocols.cia406.
 
-`start` runs the SDO start sequence of drivers.can_encoder_setup (profile and mapping checks,
+`start` runs the SDO start sequence of drivers.can_encoder.setup (profile and mapping checks,
 period by SDO to 0x6200 or 0x1800 sub 5, NMT start) and returns once the node is operational.
 
 Two receive modes (`threaded`):
@@ -20,7 +20,7 @@ Two receive modes (`threaded`):
 Samples carry the frame's receive time on the driver's Clock: with `bus_timestamps` (default on
 a real clock) python-can's wall-clock `Message.timestamp` carried over, so a frame that waited
 for the next poll keeps its true age; otherwise the time of processing. Frame handling and the
-filter in front of canopen: drivers.can_encoder_rx (malformed frames are counted, never a
+filter in front of canopen: drivers.can_encoder.reception (malformed frames are counted, never a
 sample). Faults are SensorFault subclasses, passed to `on_fault` and raised once, oldest first,
 on the caller's next start/latest/poll/is_stale/check; a lost link on every call. A node that
 restarts (boot-up) or leaves OPERATIONAL (heartbeat; one of HEARTBEAT_MS is set on a node that
@@ -38,46 +38,44 @@ import contextlib
 import logging
 import math
 import threading
+import time
 from pathlib import Path
 
 import can
 import canopen
+from canopen.emcy import EmcyError
 
-from drivers.base import AngleSample, AngleSensor, Clock, FaultCallback, MonotonicClock, SensorFault
-from drivers.can_encoder_rx import EncoderStats, Reception, _FrameListener, install_cia301_listener
-from drivers.can_encoder_setup import (  # noqa: F401  (SLCAN_* re-exported)
+from drivers.base import AngleSample, AngleSensor, Clock, FaultCallback, MonotonicClock
+from drivers.can_encoder.reception import (
+    SDO_FRAME_LENGTH,
+    EncoderStats,
+    FrameListener,
+    install_cia301_listener,
+    is_cia301_frame,
+)
+from drivers.can_encoder.setup import (
     SLCAN_DEFAULTS,
     SLCAN_POLLED_READ_TIMEOUT_S,
-    SLCAN_SDO_READ_TIMEOUT_S,
     TIMER_CHOICES,
-    CanLinkError,
-    EncoderConfigError,
-    EncoderEmergency,
-    EncoderInternalError,
-    EncoderNotResponding,
-    EncoderRestarted,
     TimerChoice,
     configure_node,
     sdo_pump,
+)
+from drivers.errors import (
+    CanLinkError,
+    EncoderEmergency,
+    EncoderInternalError,
+    EncoderRestarted,
+    SensorFault,
 )
 from protocols import cia406
 
 log = logging.getLogger(__name__)
 
 _NOTIFIER_CYCLE = 0.1
-__all__ = [
-    "CanEncoder",
-    "CanLinkError",
-    "EncoderConfigError",
-    "EncoderEmergency",
-    "EncoderInternalError",
-    "EncoderNotResponding",
-    "EncoderRestarted",
-    "EncoderStats",
-]
 
 
-class CanEncoder(Reception, AngleSensor):
+class CanEncoder(AngleSensor):
     """A CiA 406 encoder node as an AngleSensor. See the module doc for modes and faults.
 
     bus: an open python-can bus to use (not shut down by close), else one is opened from
@@ -167,7 +165,7 @@ class CanEncoder(Reception, AngleSensor):
         self._bus = bus
         self._network = canopen.Network(bus)
         self._network.NOTIFIER_CYCLE = _NOTIFIER_CYCLE
-        self._network.listeners.insert(0, _FrameListener(self))
+        self._network.listeners.insert(0, FrameListener(self._on_frame))
         # canopen sees only CiA 301 frames: 11-bit, <= 8 bytes, SDO answers of 8 bytes
         install_cia301_listener(self._network, sdo_ids=(0x580 + node_id,))
         try:
@@ -407,3 +405,121 @@ class CanEncoder(Reception, AngleSensor):
                 raise self._pending.popleft()
             if self._link_error is not None:
                 raise self._link_error
+
+    # ---- each received frame ------------------------------------------------------------------
+    # Every frame is classified once (`EncoderStats`): our TPDO1 becomes a sample only if its
+    # length is the mapped length; heartbeat/boot-up (0x700 + node) must be one byte with a
+    # CiA 301 state; an EMCY (0x80 + node) must be 8 bytes; error and remote frames are
+    # counted, never decoded.
+    def _on_frame(self, msg: can.Message) -> None:
+        try:
+            self._classify(msg)
+        except Exception as exc:  # a bug must reach the session, not die in the Notifier
+            log.exception("encoder frame handling failed")
+            self._report(EncoderInternalError(f"frame handling failed: {exc!r}"))
+
+    def _classify(self, msg: can.Message) -> None:
+        fault: SensorFault | None = None
+        with self._lock:
+            self.stats.frames += 1
+            cob = msg.arbitration_id
+            ours = (self._tpdo_cob_id, 0x700 + self.node_id, 0x80 + self.node_id)
+            if msg.is_error_frame:
+                self.stats.error_frames += 1
+            elif msg.is_remote_frame:
+                self.stats.remote_frames += 1
+            elif not is_cia301_frame(msg):  # extended id or FD: not a CiA 301 frame
+                self.stats.malformed += cob in (*ours, 0x580 + self.node_id)
+                self.stats.other += cob not in (*ours, 0x580 + self.node_id)
+            elif cob == 0x580 + self.node_id and len(msg.data) != SDO_FRAME_LENGTH:
+                self.stats.malformed += 1  # held back from canopen by Cia301Listener
+            elif cob == self._tpdo_cob_id:
+                self._on_tpdo(bytes(msg.data), msg.timestamp)
+            elif cob == 0x700 + self.node_id:
+                self._on_error_control(bytes(msg.data))
+            elif cob == 0x80 + self.node_id:
+                fault = self._on_emcy(bytes(msg.data), msg.timestamp)
+            else:
+                self.stats.other += 1
+        if fault is not None:  # reported outside the lock: on_fault may call back into us
+            self._report(fault)
+
+    def _received_at(self, bus_time: float) -> float:
+        """The frame's receive time on the driver's clock (see drivers.can_encoder)."""
+        now = self.clock.now()
+        if not self.bus_timestamps or not bus_time > 0:
+            return now
+        waited = time.time() - bus_time
+        # A timestamp in the future (another time base, a wall clock stepped back) cannot say
+        # how long the frame waited: the time of processing then. One in the past is kept
+        # whatever its size: a wrong one makes samples look stale (trials stop), never fresh.
+        return now - waited if waited > 0.0 else now
+
+    def _on_tpdo(self, data: bytes, bus_time: float = 0.0) -> None:
+        conversion = self._conversion
+        if conversion is None:
+            self.stats.other += 1  # not configured yet: not ours to judge
+            return
+        try:
+            position = cia406.decode_position(data, self._layout)
+            angle = conversion.angle(position)
+        except cia406.Cia406Error:
+            self.stats.malformed += 1
+            return
+        self._latest = AngleSample(angle, self._received_at(bus_time))
+        self._latest_position = position
+        self.stats.samples += 1
+
+    def _on_error_control(self, data: bytes) -> None:
+        if len(data) != 1 or (data[0] & 0x7F) not in (0, 4, 5, 127):
+            self.stats.malformed += 1
+            return
+        self.stats.heartbeats += 1
+        # A boot-up during a re-configuration means another restart: recover again after it.
+        if data[0] == 0 and self._running:
+            self.stats.restarts += 1
+            self._recovery_cause = "restarted"
+            self._restart_pending = True
+            self._wake.set()
+        elif data[0] & 0x7F in (4, 127) and self._running and not self._configuring:
+            # CiA 301 heartbeat: the node left OPERATIONAL (someone's NMT stop or
+            # pre-operational, a local fault): no TPDO will come; configure and start it again
+            self.stats.left_operational += 1
+            name = "STOPPED" if data[0] & 0x7F == 4 else "PRE-OPERATIONAL"
+            self._recovery_cause = f"left OPERATIONAL (heartbeat: {name})"
+            self._restart_pending = True
+            self._wake.set()
+
+    def _check_error_register(self, register: int | None, when: str) -> None:
+        """An error register no EMCY explained is an EncoderEmergency: a STOPPED node raises
+        its errors in 0x1001 but sends no EMCY (CiA 301). One already reported by EMCY is not
+        reported again."""
+        with self._lock:
+            if register is None or register == self._error_register:
+                return
+            self._error_register = register
+        if register:
+            self._report(
+                EncoderEmergency(
+                    f"encoder node {self.node_id} error register 0x{register:02X} {when} "
+                    "(an error it raised without an EMCY, e.g. while stopped)",
+                    code=None,
+                    register=register,
+                )
+            )
+
+    def _on_emcy(self, data: bytes, timestamp: float) -> SensorFault | None:
+        if len(data) != 8:
+            self.stats.malformed += 1
+            return None
+        error = EmcyError(int.from_bytes(data[0:2], "little"), data[2], data[3:8], timestamp)
+        self.stats.emergencies += 1
+        self._error_register = error.register
+        if error.code == 0:  # "error reset / no error": the node cleared its errors
+            return None
+        return EncoderEmergency(
+            f"encoder node {self.node_id} emergency 0x{error.code:04X} ({error.get_desc()}), "
+            f"error register 0x{error.register:02X}",
+            code=error.code,
+            register=error.register,
+        )

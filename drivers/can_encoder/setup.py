@@ -1,5 +1,5 @@
-"""Fault types of the CANopen encoder driver, its SDO start sequence and the SDO answer pump of
-polled mode (see drivers.can_encoder).
+"""The CANopen encoder driver's SDO start sequence and the SDO answer pump of polled mode (see
+drivers.can_encoder.driver; its faults are in drivers.errors).
 
 `configure_node` runs on a canopen RemoteNode whose SDO answers are being delivered (by a Notifier
 thread): NMT pre-operational first (a STOPPED node answers no SDO, CiA 301); 0x1000 must be a CiA
@@ -28,7 +28,11 @@ import canopen
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 from canopen.sdo.base import SdoVariable
 
-from drivers.base import SensorFault
+from drivers.errors import (
+    CanLinkError,
+    EncoderConfigError,
+    EncoderNotResponding,
+)
 from protocols import cia406
 
 T = TypeVar("T")
@@ -54,42 +58,6 @@ SLCAN_DEFAULTS: dict[str, object] = {"bitrate": 500_000, "sleep_after_open": 0.0
 # 1 ms per read (else it would spin at the loop's priority).
 SLCAN_POLLED_READ_TIMEOUT_S = 0.0
 SLCAN_SDO_READ_TIMEOUT_S = 0.001
-
-
-class EncoderNotResponding(SensorFault):
-    """The node did not answer an SDO request in time."""
-
-
-class EncoderConfigError(SensorFault):
-    """The node refused a request or is not the encoder we can use (profile, mapping, scaling)."""
-
-
-class EncoderRestarted(SensorFault):
-    """The node sent a boot-up message while running (power cycle, reset, brown-out), or its
-    heartbeat says it left OPERATIONAL; the driver re-configured and re-started it."""
-
-    def __init__(self, message: str, recovered: bool) -> None:
-        super().__init__(message)
-        self.recovered = recovered
-
-
-class EncoderEmergency(SensorFault):
-    """The node sent an EMCY with an error code (CiA 301): its readings may be invalid. Or its
-    error register 0x1001, read at (re)start, shows an error no EMCY announced (a STOPPED node
-    sends none): then `code` is None."""
-
-    def __init__(self, message: str, code: int | None, register: int) -> None:
-        super().__init__(message)
-        self.code = code
-        self.register = register
-
-
-class CanLinkError(SensorFault):
-    """The CAN interface failed (bus off, interface gone, driver error)."""
-
-
-class EncoderInternalError(SensorFault):
-    """A bug in frame handling; reported rather than lost in the receive thread."""
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,7 @@ import canopen
 import numpy as np
 
 from drivers.base import Clock, MonotonicClock
-from drivers.can_encoder_rx import install_cia301_listener
+from drivers.can_encoder.reception import install_cia301_listener
 from drivers.mock.encoder_server import (  # noqa: F401  (state constants re-exported)
     STATE_INITIALISING,
     STATE_NAMES,

@@ -4,7 +4,7 @@ commands and the NMT-state-gated SDO server on canopen's LocalNode, with the val
 and size-less expedited downloads a real node has and canopen's server lacks (see
 drivers.mock.encoder). Called on the canopen Network's receive thread.
 
-The network's listener is `drivers.can_encoder_rx.Cia301Listener`, so only base-format frames
+The network's listener is `drivers.can_encoder.reception.Cia301Listener`, so only base-format frames
 of at most 8 bytes, and SDO requests of exactly 8, reach these handlers (CiA 301).
 """
 

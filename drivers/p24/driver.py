@@ -27,23 +27,14 @@ import threading
 from collections.abc import Sequence
 from typing import Any
 
-from drivers.base import (
-    ChannelStimulation,
-    Clock,
-    FaultCallback,
-)
-from drivers.p24_answers import P24Answers
-from drivers.p24_faults import (
-    P24Fault,
-    StimulationErrorFault,
-    StimulatorLinkLost,
-    StimulatorNack,
+from drivers.base import ChannelStimulation, Clock, FaultCallback
+from drivers.errors import (
+    StimulatorFault,
     StimulatorProtocolError,
     StimulatorReset,
-    StimulatorTimeout,
     StimulatorUsageError,
 )
-from drivers.p24_link import SERIAL_SETTINGS, Link
+from drivers.p24.link import Link, nack_fault, stimulation_error_fault, timeout_fault
 from drivers.serial_stimulator import SerialStimulator
 from protocols import sciencemode4 as sm4
 
@@ -51,16 +42,22 @@ log = logging.getLogger(__name__)
 
 KEEPALIVE_LIMIT_S = 2.0  # smpt_ml_client.h: Ml_Get_Current_Data at least every 2 s
 SERVICE_PERIOD_S = 0.01
-__all__ = ["P24", "SERIAL_SETTINGS", "StimulationErrorFault", "StimulatorLinkLost",
-           "StimulatorNack", "StimulatorProtocolError", "StimulatorReset", "StimulatorTimeout",
-           "StimulatorUsageError"]  # fmt: skip
 
 
-class P24(P24Answers, SerialStimulator):
+_CHANNEL_FAULTS = (
+    sm4.ChannelState.ELECTRODE_ERROR,
+    sm4.ChannelState.TIMEOUT_ERROR,
+    sm4.ChannelState.LOW_CURRENT_ERROR,
+)
+_RESULT_STATE = {
+    sm4.Result.ELECTRODE_ERROR: sm4.ChannelState.ELECTRODE_ERROR,
+    sm4.Result.PULSE_LOW_CURRENT_ERROR: sm4.ChannelState.LOW_CURRENT_ERROR,
+    sm4.Result.PULSE_TIMEOUT_ERROR: sm4.ChannelState.TIMEOUT_ERROR,
+}
+
+
+class P24(SerialStimulator):
     DEVICE = "P24"
-    FAULT = P24Fault
-    PROTOCOL_ERROR = StimulatorProtocolError
-    USAGE_ERROR = StimulatorUsageError
     SERVICE_PERIOD_S = SERVICE_PERIOD_S
 
     def __init__(
@@ -258,7 +255,7 @@ class P24(P24Answers, SerialStimulator):
                 self._poll_epoch.pop(p, None)
                 self._stim_by_pkt.pop(p, None)
         for pkt, cmd in late:
-            self._report(StimulatorTimeout(cmd - 1, pkt, self.answer_timeout))
+            self._report(timeout_fault(cmd - 1, pkt, self.answer_timeout))
         if now - self._last_poll >= self.poll_interval - 1e-6:  # float clock steps
             self._last_poll = now
             with self._state:
@@ -275,10 +272,81 @@ class P24(P24Answers, SerialStimulator):
         pkt = self._link.send(message, sync=True)
         cmd, reply = self._link.wait(pkt, message.COMMAND, timeout)
         if cmd == sm4.Command.UNKNOWN_CMD:
-            fault: P24Fault = StimulatorProtocolError(f"device does not know {message}")
+            fault: StimulatorFault = StimulatorProtocolError(f"device does not know {message}")
         elif getattr(reply, "result", 0) != sm4.Result.SUCCESSFUL:
             fault = self._refusal(message.COMMAND, pkt, reply.result)  # type: ignore[attr-defined]
         else:
             return reply
         self._report(fault, pending=False)
         raise fault
+
+    # ---- answers ----------------------------------------------------------------------------
+    # Answers nobody waited for (updates, polls, the emergency stop), the per-channel status of
+    # Ml_Get_Current_Data, refusals, as typed faults. Channel states from the vendor's
+    # smpt_ml_definitions_data_types.h, results from smpt_definitions_data_types.h.
+    def _on_other(self, message: object) -> None:
+        """Unsolicited packets and late answers (of a packet already timed out)."""
+        if isinstance(message, sm4.GeneralError):
+            meaning = sm4.result_meaning(message.result)
+            self._report(
+                StimulatorProtocolError(f"device general error {message.result}: {meaning}")
+            )
+
+    def _on_answer(self, pkt: int, command: int, message: Any) -> None:
+        """The answer to an update, poll or emergency stop that nobody waited for."""
+        if isinstance(message, sm4.UnknownCmd):
+            self._report(StimulatorProtocolError(f"device does not know command {command}"))
+        elif not message.ok:
+            with self._state:
+                # "not initialised" is news only while the driver thinks it is initialised
+                fresh = not (
+                    message.result == sm4.Result.NOT_INITIALIZED_ERROR and not self.initialised
+                )
+            if fresh:
+                self._report(self._refusal(command, pkt, message.result))
+        elif isinstance(message, sm4.MlGetCurrentDataAck):
+            with self._state:
+                current = self._poll_epoch.pop(pkt, None) == self._epoch
+            self._on_status(message, current)
+        elif command == sm4.Command.ML_UPDATE:
+            with self._state:
+                stim = self._stim_by_pkt.pop(pkt, None)
+                if stim is not None and not self._estopped and self.initialised:
+                    self._acked = stim
+
+    def _on_status(self, status: sm4.MlGetCurrentDataAck, current: bool) -> None:
+        """`current`: no update or stop was sent since the poll, so the running flags
+        describe what the driver asked for (channel errors count whenever they come)."""
+        self.last_status = status
+        faults = []
+        with self._state:
+            for ch, state in status.faults().items():
+                if state in _CHANNEL_FAULTS and self._reported.get(ch) != state:
+                    self._reported[ch] = state
+                    faults.append(stimulation_error_fault(ch, state))
+            stopped = current and self._running and not status.stimulating and not faults
+            if faults or stopped:
+                self._running, self.initialised, self._sent = False, False, None
+                self._acked = None
+        for fault in faults:
+            self._report(fault)
+        if stopped:
+            self._report(StimulatorReset("the device stopped stimulating by itself"))
+
+    def _refusal(self, command: int, pkt: int, result: int) -> StimulatorFault:
+        if result == sm4.Result.NOT_INITIALIZED_ERROR:
+            with self._state:
+                self.initialised, self._running, self._sent = False, False, None
+                self._acked = None
+            return StimulatorReset(
+                f"{sm4.Command(command).name} refused: the device is not initialised "
+                "(it restarted, or stopped because it was not polled)"
+            )
+        if result in _RESULT_STATE:
+            with self._state:
+                self.initialised, self._running, self._acked = False, False, None
+            return stimulation_error_fault(0, _RESULT_STATE[result])
+        return nack_fault(command, pkt, result)
+
+    def _report(self, fault: StimulatorFault, pending: bool = True) -> None:
+        self._reporter.report(fault, pending)

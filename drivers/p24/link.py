@@ -6,7 +6,7 @@ for an answer (`wait`) or the keep-alive step drains them (`pump`). A packet is 
 arrives; `expire` lists those never answered). Unsolicited packets (General_Error) and late
 answers go to `on_other`. The write lock is held for one write only, so Ml_Stop goes out at
 once from any thread; fault callbacks never run while this thread holds the read or write
-lock (`drivers.faults.FaultReporter.holding`). A port error makes the link dead for good
+lock (`drivers.fault_reporter.FaultReporter.holding`). A port error makes the link dead for good
 (StimulatorLinkLost).
 """
 
@@ -21,13 +21,15 @@ from typing import Any
 import serial
 
 from drivers.base import Clock
-from drivers.faults import FaultReporter
-from drivers.p24_faults import (
+from drivers.errors import (
+    StimulationErrorFault,
     StimulatorLinkLost,
+    StimulatorNack,
     StimulatorProtocolError,
     StimulatorTimeout,
     StimulatorUsageError,
 )
+from drivers.fault_reporter import FaultReporter
 from protocols import sciencemode4 as sm4
 
 # hardware.md, "Later: RehaMove3 / P24": 3,000,000 baud, 8N2, RTS/CTS.
@@ -39,6 +41,41 @@ SERIAL_SETTINGS: dict[str, Any] = {
     "rtscts": True,
     "xonxoff": False,
 }
+
+
+def command_name(command: int) -> str:
+    """A command as ScienceMode4 names it ("ML_UPDATE"), or its number if it has no name."""
+    try:
+        return sm4.Command(command).name
+    except ValueError:
+        return f"command {command}"
+
+
+def nack_fault(command: int, packet_number: int, result: int) -> StimulatorNack:
+    """The device answered `command` with a result other than successful."""
+    return StimulatorNack(
+        command,
+        packet_number,
+        result,
+        command_name=command_name(command),
+        meaning=sm4.result_meaning(result),
+    )
+
+
+def timeout_fault(command: int, packet_number: int, timeout_s: float) -> StimulatorTimeout:
+    return StimulatorTimeout(command, packet_number, timeout_s, command_name=command_name(command))
+
+
+def stimulation_error_fault(channel: int, state: int) -> StimulationErrorFault:
+    """A channel reported an error state (electrode error, low current, timeout); with
+    stop_all_channels_on_error the device has stopped every channel. Channel 0: a refused
+    command, no channel."""
+    where = f"channel {channel}: " if channel else ""
+    return StimulationErrorFault(
+        state, f"{where}{sm4.state_meaning(state)}; stimulation stopped", channel=channel
+    )
+
+
 READ_TIMEOUT_S = 0.005
 PORT_ERRORS = (serial.SerialException, OSError)
 
@@ -120,7 +157,7 @@ class Link:
             if time.monotonic() >= deadline:
                 with self._state:
                     self._sync.pop(pkt, None)
-                fault = StimulatorTimeout(command, pkt, timeout)
+                fault = timeout_fault(command, pkt, timeout)
                 self.reporter.report(fault, pending=False)
                 raise fault
             if not self.pump(block=True):

@@ -27,12 +27,15 @@ from typing import Any
 import serial
 
 from drivers.base import Clock
-from drivers.faults import FaultReporter
-from drivers.rehastim2_faults import (
+from drivers.errors import (
+    StimulationErrorFault,
     StimulatorLinkLost,
+    StimulatorNack,
     StimulatorProtocolError,
+    StimulatorTimeout,
     StimulatorUsageError,
 )
+from drivers.fault_reporter import FaultReporter
 from protocols import sciencemode2 as sm2
 from protocols import sciencemode_framing as framing
 
@@ -45,6 +48,38 @@ SERIAL_SETTINGS: dict[str, Any] = {
     "rtscts": False,
     "dsrdtr": False,
 }
+
+
+def command_name(command: int) -> str:
+    """A command as ScienceMode2 names it ("INIT"), or its number if it has no name."""
+    try:
+        return sm2.Command(command).name
+    except ValueError:
+        return f"command {command}"
+
+
+def nack_fault(command: int, packet_number: int, result: int) -> StimulatorNack:
+    """The device refused `command` (a negative result, see protocols Result)."""
+    return StimulatorNack(
+        command,
+        packet_number,
+        result,
+        command_name=command_name(command),
+        meaning=sm2.result_meaning(result),
+    )
+
+
+def timeout_fault(command: int, packet_number: int, timeout_s: float) -> StimulatorTimeout:
+    return StimulatorTimeout(command, packet_number, timeout_s, command_name=command_name(command))
+
+
+def stimulation_error_fault(code: int) -> StimulationErrorFault:
+    """The device reported a StimulationError; it has stopped and is back in start mode."""
+    return StimulationErrorFault(
+        code, f"device stimulation error {code}: {sm2.error_meaning(code)}"
+    )
+
+
 READ_TIMEOUT_S = 0.005  # one blocking read while waiting for an answer
 WRITE_TIMEOUT_S = 0.1
 PORT_ERRORS = (serial.SerialException, OSError, termios.error)

@@ -22,15 +22,15 @@ _DEVICE_NAMES = {"rehastim2": "RehaStim2", "p24": "RehaStim P24 / RehaMove3"}
 
 def _device_problem(port: str | None, exc: Exception) -> str:
     """One line naming the port for a stimulator that cannot be opened or does not answer (the
-    fault may come from the real-time process, under its type's name)."""
-    kind = getattr(exc, "type_name", "") or type(exc).__name__
+    fault matched by its class's abort kind, also one from the real-time process)."""
+    kind = getattr(exc, "abort_kind", None)  # drivers.errors, also across the process boundary
     text = getattr(exc, "message", "") or str(exc)
-    if kind == "StimulatorTimeout":
+    if kind == "stimulator-timeout":
         return (
             f"no stimulator answered on {port} ({text}): is it switched on, in ScienceMode "
             "(RehaStim2: ScienceMode2; P24: ScienceMode4), and on this port?"
         )
-    if kind == "StimulatorLinkLost":
+    if kind == "serial-disconnect":
         return text if str(port) in text else f"{port}: {text}"
     return f"stimulator at {port or 'mock'}: {text}"
 
@@ -199,7 +199,7 @@ def _apply_saved_rig(args: argparse.Namespace) -> dict | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from drivers.base import DeviceFault
+    from drivers.errors import DeviceFault
     from fesapp.session.faults import KINDS, FaultPlan, FaultSpec
     from fesapp.session.setup import SessionConfig, build_session
     from fesapp.session.state import State

@@ -18,7 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drivers.base import AngleSensor, DeviceFault, Stimulator
+from drivers.base import AngleSensor, Stimulator
+from drivers.errors import DeviceFault
 from fesapp.control.noilc import TrialStepper
 from fesapp.session.schedule import PeriodicSchedule
 from fesapp.session.stimmap import StimulationMap
@@ -255,11 +256,6 @@ def _root_cause(stim: Stimulator, fault: DeviceFault, since: float) -> DeviceFau
 
 
 def _fault_kind(fault: DeviceFault) -> str:
-    names = {
-        "StimulationErrorFault": "stim-error",
-        "StimulatorLinkLost": "serial-disconnect",
-        "StimulatorNack": "stimulator-nack",
-        "StimulatorTimeout": "stimulator-timeout",
-        "StimulatorReset": "stimulator-reset",
-    }
-    return names.get(type(fault).__name__, f"{fault.kind}-fault")
+    """How the trial ended, by the fault's class (drivers.errors: each class names its abort
+    kind; a fault of the real-time process crosses with its kind, rt_client)."""
+    return fault.abort_kind

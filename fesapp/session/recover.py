@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 from typing import TYPE_CHECKING
 
-from drivers.base import DeviceFault
+from drivers.errors import DeviceFault
 
 if TYPE_CHECKING:
     from fesapp.session.rig import Rig
@@ -17,15 +17,14 @@ def recover_devices(rig: Rig, channels: list[int], frequency_hz: float) -> None:
     """Before re-arming: collect the device's pending faults; after a device reset
     (StimulationError, watchdog) initialise channel list mode again; after a lost link
     open the port anew (which fails if the device is really gone)."""
-    from drivers.base import LinkLost
-    from drivers.rehastim2 import StimulatorLinkLost
+    from drivers.errors import LinkLost
 
     stim = rig.stimulator
     for _ in range(10):  # each call raises at most one pending fault
         try:
             stim.service()
             break
-        except (StimulatorLinkLost, LinkLost):  # any driver's lost link
+        except LinkLost:  # any driver's lost link (drivers.errors.StimulatorLinkLost)
             stim.close()
             stim = type(stim)(stim.url, rig.clock)  # type: ignore[attr-defined]
             stim.connect()

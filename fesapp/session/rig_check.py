@@ -27,7 +27,7 @@ from typing import Any
 from fesapp.session.saved_rigs import SavedRig
 
 OK, WARNING, PROBLEM = "ok", "warning", "problem"
-ENCODER_BITRATE = 500_000  # the encoder's, as the driver sets it (drivers.can_encoder_setup)
+ENCODER_BITRATE = 500_000  # the encoder's, as the driver sets it (drivers.can_encoder.setup)
 FREE_PROBLEM_BYTES = 100 * 2**20  # a session stores about 1 MB; below this the store may fill
 FREE_WARNING_BYTES = 1 * 2**30
 CAP_IPC_LOCK, CAP_SYS_NICE = 14, 23  # linux/capability.h
@@ -121,7 +121,8 @@ def _members(group: str) -> list[str]:
 
 def check_stimulator(rig: SavedRig, timeout_s: float = 3.0) -> Check:
     """The stimulator's handshake through the session's driver, and what it says it is."""
-    from drivers.base import DeviceFault, MonotonicClock
+    from drivers.base import MonotonicClock
+    from drivers.errors import DeviceFault
     from fesapp.session.devices import device, identity, identity_text
 
     dev = device(rig.device)
@@ -198,8 +199,9 @@ def check_can_interface(rig: SavedRig) -> Check:
 def check_encoder(rig: SavedRig, wait_s: float = 1.5) -> Check:
     """The encoder node answers: the session's start sequence (SDO), then a heartbeat, its
     state and a position within `wait_s`; stopped again afterwards."""
-    from drivers.base import MonotonicClock, SensorFault
+    from drivers.base import MonotonicClock
     from drivers.can_encoder import CanEncoder
+    from drivers.errors import SensorFault
 
     what = f"encoder node {rig.node_id}"
     fix = (

@@ -20,14 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from drivers.base import (
-    AngleSample,
-    AngleSensor,
-    ChannelStimulation,
-    MonotonicClock,
-    Stimulator,
-    StimulatorFault,
-)
+from drivers.base import AngleSample, AngleSensor, ChannelStimulation, MonotonicClock, Stimulator
+from drivers.errors import StimulatorFault
 from fesapp.session import rt_worker
 from fesapp.session.child_start import usable_std_streams
 from fesapp.session.rt_guard import StopGuard
@@ -62,11 +56,13 @@ class RealtimeProcessLost(StimulatorFault):
     """The real-time process ended or stopped answering."""
 
     kind = "realtime-process"
+    abort_kind = "realtime-process-fault"
 
 
 class RemoteDeviceFault(StimulatorFault):
     """A device fault of the real-time process that could not cross as its own type;
-    `type_name` is that type's name and `message` its text."""
+    `type_name` is that type's name and `message` its text; `kind` and `abort_kind` are its
+    class's (drivers.errors), so the session treats it as the fault itself."""
 
     type_name: str = ""
     message: str = ""
@@ -403,5 +399,6 @@ def _as_exception(error: BaseException) -> BaseException:
     if isinstance(error, RemoteError) and error.extra.get("device_fault"):
         fault = RemoteDeviceFault(str(error))
         fault.kind, fault.type_name, fault.message = error.kind, error.type_name, error.message
+        fault.abort_kind = error.extra.get("abort_kind") or f"{error.kind}-fault"
         return fault
     return error

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from drivers.base import DeviceFault
+from drivers.errors import DeviceFault
 from fesapp.session.rt_messages import (
     BEAT_POLL_S,
     HEADER,
@@ -408,5 +408,8 @@ def _portable(exc: BaseException) -> BaseException:
             type(exc).__name__,
             str(exc),
             getattr(exc, "kind", "device"),
-            {"device_fault": isinstance(exc, DeviceFault)},
+            {
+                "device_fault": isinstance(exc, DeviceFault),
+                "abort_kind": getattr(exc, "abort_kind", None),  # drivers.errors: by its class
+            },
         )

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from drivers.base import DeviceFault
+from drivers.errors import DeviceFault
 from fesapp.control.engine import EmmilcEngine, TrialUpdate
 from fesapp.session.local_trial import rest_before_trial, run_local, wait_for_fresh_angle
 from fesapp.session.loop import TrialLoop, TrialResult

@@ -15,14 +15,16 @@ from dataclasses import dataclass
 import can
 import pytest
 
-from drivers.base import DeviceFault, ManualClock, SensorFault
-from drivers.can_encoder import (
-    CanEncoder,
+from drivers.base import ManualClock
+from drivers.can_encoder import CanEncoder
+from drivers.errors import (
     CanLinkError,
+    DeviceFault,
     EncoderConfigError,
     EncoderEmergency,
     EncoderNotResponding,
     EncoderRestarted,
+    SensorFault,
 )
 from drivers.mock.encoder import GARBAGE_KINDS, EncoderEmulator, unique_channel
 

@@ -16,9 +16,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from drivers.base import ManualClock, SensorFault
-from drivers.can_encoder import CanEncoder, EncoderInternalError, EncoderNotResponding
-from drivers.can_encoder_rx import Cia301Listener, is_cia301_frame
+from drivers.base import ManualClock
+from drivers.can_encoder import CanEncoder
+from drivers.can_encoder.reception import Cia301Listener, is_cia301_frame
+from drivers.errors import EncoderInternalError, EncoderNotResponding, SensorFault
 from drivers.mock.encoder import EncoderEmulator, unique_channel
 from protocols import cia406
 
@@ -138,7 +139,8 @@ def test_a_short_sdo_answer_during_start_is_a_sensor_fault_not_struct_error() ->
 
 
 def test_malformed_sdo_answers_canopen_cannot_parse_are_config_errors() -> None:
-    from drivers.can_encoder_setup import EncoderConfigError, _sdo
+    from drivers.can_encoder.setup import _sdo
+    from drivers.errors import EncoderConfigError
 
     def bad() -> int:
         raise struct.error("unpack requires a buffer of 4 bytes")
@@ -172,7 +174,7 @@ def test_a_heartbeat_saying_the_node_left_operational_restarts_it(command: int, 
     """CiA 301 heartbeat (0x700 + node, one byte: 4 stopped, 5 operational, 127 pre-
     operational): a node another NMT master stopped sends no TPDO. The driver sees it in the
     heartbeat, configures and starts the node again and says so (recovered)."""
-    from drivers.can_encoder import EncoderRestarted
+    from drivers.errors import EncoderRestarted
 
     channel = unique_channel("left-operational")
     clock = ManualClock()
@@ -208,7 +210,7 @@ def test_an_error_of_a_stopped_node_is_found_in_its_error_register() -> None:
     answer or EMCY). An error it raises while stopped reaches no one by EMCY; the driver,
     which puts the node in PRE-OPERATIONAL before any SDO, reads it from 0x1001 when it starts
     the node again and reports it once (an EncoderEmergency without a code)."""
-    from drivers.can_encoder import EncoderEmergency, EncoderRestarted
+    from drivers.errors import EncoderEmergency, EncoderRestarted
 
     channel = unique_channel("stopped-emcy")
     clock = ManualClock()
@@ -246,7 +248,7 @@ def test_an_error_of_a_stopped_node_is_found_in_its_error_register() -> None:
 def test_an_error_already_sent_by_emcy_is_not_reported_again_on_restart() -> None:
     """The error register of an error the node did announce by EMCY (pre-operational or
     operational) says nothing new when the driver restarts the node: one fault, not two."""
-    from drivers.can_encoder import EncoderEmergency, EncoderRestarted
+    from drivers.errors import EncoderEmergency, EncoderRestarted
 
     channel = unique_channel("emcy-then-restart")
     clock = ManualClock()
@@ -292,8 +294,8 @@ def test_a_node_without_heartbeat_gets_one_so_a_stop_is_seen() -> None:
     """CiA 301: a STOPPED node answers no SDO and sends no PDO; its heartbeat (0x1017, off by
     default in the EDS) is the only thing it still says. The driver sets one on a node that
     has none, so another master's NMT stop is seen and the node started again."""
-    from drivers.can_encoder import EncoderRestarted
-    from drivers.can_encoder_setup import HEARTBEAT_MS
+    from drivers.can_encoder.setup import HEARTBEAT_MS
+    from drivers.errors import EncoderRestarted
 
     channel = unique_channel("no-heartbeat")
     clock = ManualClock()

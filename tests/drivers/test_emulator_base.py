@@ -12,12 +12,14 @@ import serial
 
 import drivers.mock  # noqa: F401  (registers the URL schemes)
 from drivers.base import ManualClock
+from drivers.errors import StimulatorLinkLost
 from drivers.mock import p24 as p24_mock
 from drivers.mock import rehastim2 as rs2_mock
 from drivers.mock.emulator_base import AnswerQueue, Latency, Registry
 from drivers.mock.serial_url import latency_from_query, parse_url
-from drivers.p24 import P24, SERIAL_SETTINGS
-from drivers.rehastim2 import RehaStim2, StimulatorLinkLost
+from drivers.p24 import P24
+from drivers.p24.link import SERIAL_SETTINGS
+from drivers.rehastim2 import RehaStim2
 from protocols import sciencemode4 as sm4
 
 _names = itertools.count()

@@ -1,4 +1,4 @@
-"""The one FaultReporter both stimulator drivers use (drivers/faults.py).
+"""The one FaultReporter both stimulator drivers use (drivers/fault_reporter.py).
 
 The two disciplines it replaces: the RehaStim2's `holding(lock)` (faults found under the link's
 read or write lock reach on_fault after the outermost release) and the P24's deferral while its
@@ -14,17 +14,16 @@ import threading
 
 import pytest
 
-from drivers.base import ChannelStimulation, ManualClock, StimulatorFault
-from drivers.faults import FaultReporter
+from drivers.base import ChannelStimulation, ManualClock
+from drivers.errors import StimulationErrorFault, StimulatorFault, StimulatorLinkLost
+from drivers.fault_reporter import FaultReporter
 from drivers.mock.p24 import create_emulator as create_p24
 from drivers.mock.p24 import remove_emulator as remove_p24
 from drivers.mock.rehastim2 import create_emulator as create_rs2
 from drivers.mock.rehastim2 import remove_emulator as remove_rs2
 from drivers.mock.rehastim2_output import Latency
-from drivers.p24 import P24, StimulationErrorFault
-from drivers.p24 import StimulatorLinkLost as P24LinkLost
+from drivers.p24 import P24
 from drivers.rehastim2 import RehaStim2
-from drivers.rehastim2 import StimulatorLinkLost as RS2LinkLost
 from protocols import sciencemode4 as sm4
 
 _names = itertools.count()
@@ -146,7 +145,7 @@ def test_rehastim2_on_fault_runs_after_the_send_lock_of_a_failed_stop_write() ->
         drv.connect()
         drv.configure([1], 25)
         emulator.disconnect()  # the e-stop's write is the first to hit the vanished port
-        with pytest.raises(RS2LinkLost):
+        with pytest.raises(StimulatorLinkLost):
             drv.emergency_stop()
         assert free == [True]
     finally:
@@ -165,7 +164,7 @@ def test_p24_on_fault_runs_after_the_send_lock_of_a_failed_update_write() -> Non
         drv.connect()
         drv.configure([1], 25.0)
         emulator.disconnect()
-        with pytest.raises(P24LinkLost):
+        with pytest.raises(StimulatorLinkLost):
             drv.update([ChannelStimulation(1, 200, 30)])
         assert free == [True]
     finally:

@@ -12,10 +12,9 @@ import time
 
 import pytest
 
-from drivers.base import ChannelStimulation, LinkLost, ManualClock
-from drivers.mock.p24 import P24Emulator, create_emulator, remove_emulator
-from drivers.p24 import (
-    P24,
+from drivers.base import ChannelStimulation, ManualClock
+from drivers.errors import (
+    LinkLost,
     StimulationErrorFault,
     StimulatorLinkLost,
     StimulatorNack,
@@ -23,6 +22,8 @@ from drivers.p24 import (
     StimulatorReset,
     StimulatorTimeout,
 )
+from drivers.mock.p24 import P24Emulator, create_emulator, remove_emulator
+from drivers.p24 import P24
 from protocols import sciencemode4 as sm4
 
 UPDATE, POLL = sm4.Command.ML_UPDATE, sm4.Command.ML_GET_CURRENT_DATA

@@ -11,7 +11,18 @@ import pytest
 import serial
 
 import drivers.mock  # registers mock-rehastim2://
-from drivers.base import ChannelStimulation, ManualClock, StimulatorFault
+from drivers.base import ChannelStimulation, ManualClock
+from drivers.errors import (
+    StimulationErrorFault,
+    StimulatorDisarmed,
+    StimulatorFault,
+    StimulatorLinkLost,
+    StimulatorNack,
+    StimulatorProtocolError,
+    StimulatorReset,
+    StimulatorTimeout,
+    StimulatorUsageError,
+)
 from drivers.mock.rehastim2 import (
     RehaStim2Emulator,
     create_emulator,
@@ -20,17 +31,7 @@ from drivers.mock.rehastim2 import (
 )
 from drivers.mock.rehastim2_output import Latency
 from drivers.rehastim2 import RehaStim2
-from drivers.rehastim2_answers import INIT_CONFIRM_S, MAX_TRANSFER_RETRIES
-from drivers.rehastim2_faults import (
-    StimulationErrorFault,
-    StimulatorDisarmed,
-    StimulatorLinkLost,
-    StimulatorNack,
-    StimulatorProtocolError,
-    StimulatorReset,
-    StimulatorTimeout,
-    StimulatorUsageError,
-)
+from drivers.rehastim2.driver import INIT_CONFIRM_S, MAX_TRANSFER_RETRIES
 from protocols import sciencemode2 as sm2
 
 _names = itertools.count()
@@ -188,7 +189,9 @@ def test_handshake(driver: RehaStim2, emulator: RehaStim2Emulator) -> None:
 
 
 def test_configure_update_stop(
-    driver: RehaStim2, emulator: RehaStim2Emulator, faults: list[StimulatorFault],
+    driver: RehaStim2,
+    emulator: RehaStim2Emulator,
+    faults: list[StimulatorFault],
     clock: ManualClock,
 ) -> None:
     driver.configure([2, 1], 40)
@@ -356,9 +359,7 @@ def test_busy_answer_to_an_update_resends_it(
     assert len(emulator.received(C.START_CHANNEL_LIST_MODE)) == 2
 
 
-def test_busy_answer_to_configure_is_a_nack(
-    driver: RehaStim2, emulator: RehaStim2Emulator
-) -> None:
+def test_busy_answer_to_configure_is_a_nack(driver: RehaStim2, emulator: RehaStim2Emulator) -> None:
     emulator.inject_busy(1)
     with pytest.raises(StimulatorNack, match="busy") as info:
         driver.configure([1], 25)

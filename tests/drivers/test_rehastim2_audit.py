@@ -10,9 +10,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from drivers.base import ChannelStimulation, ManualClock
+from drivers.errors import StimulatorNack
 from drivers.mock.rehastim2 import RehaStim2Emulator
 from drivers.mock.rehastim2_output import Latency
-from drivers.rehastim2 import RehaStim2, StimulatorNack
+from drivers.rehastim2 import RehaStim2
 from protocols import sciencemode2 as sm2
 from tests.drivers.test_rehastim2_vendor import _driver, _emulator, _handshake, _send
 
@@ -223,7 +224,7 @@ def test_stops_damaged_beyond_the_budget_are_a_fault(
 ) -> None:
     """After MAX_TRANSFER_RETRIES in a row the line is not trusted: a -1 answer is a
     StimulatorNack, a damaged answer ends in a StimulatorTimeout (both reach the caller)."""
-    from drivers.rehastim2 import StimulatorTimeout
+    from drivers.errors import StimulatorTimeout
 
     drv = _driver(emulator, clock)
     drv.configure([1], 25)

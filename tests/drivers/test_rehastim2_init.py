@@ -16,7 +16,8 @@ from collections.abc import Iterator
 import pytest
 
 import drivers.mock  # noqa: F401  (registers mock-rehastim2://)
-from drivers.base import ChannelStimulation, ManualClock, StimulatorFault
+from drivers.base import ChannelStimulation, ManualClock
+from drivers.errors import StimulatorFault, StimulatorProtocolError, StimulatorReset
 from drivers.mock.rehastim2 import (
     INIT_PERIOD_S,
     RehaStim2Emulator,
@@ -24,12 +25,8 @@ from drivers.mock.rehastim2 import (
     remove_emulator,
 )
 from drivers.mock.rehastim2_output import Latency
-from drivers.rehastim2 import (
-    INIT_CONFIRM_S,
-    RehaStim2,
-    StimulatorProtocolError,
-    StimulatorReset,
-)
+from drivers.rehastim2 import RehaStim2
+from drivers.rehastim2.driver import INIT_CONFIRM_S
 from protocols import sciencemode2 as sm2
 
 C = sm2.Command

@@ -152,7 +152,10 @@ def test_frame_lines_round_trip():
         back = parse_frame(frame_line(msg).decode()[:-1])
         assert back is not None
         assert (back.arbitration_id, back.is_extended_id, back.is_remote_frame, back.dlc) == (
-            msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.dlc
+            msg.arbitration_id,
+            msg.is_extended_id,
+            msg.is_remote_frame,
+            msg.dlc,
         )
         assert bytes(back.data) == bytes(msg.data)
 
@@ -185,7 +188,7 @@ def test_can_encoder_through_slcan_configures_and_reads_the_emulated_encoder():
 
 
 def test_can_encoder_names_an_slcan_port_that_does_not_exist():
-    from drivers.can_encoder import CanLinkError
+    from drivers.errors import CanLinkError
 
     with pytest.raises(CanLinkError, match="slcan:/dev/nonexistent-slcan"):
         CanEncoder(1, interface="slcan", channel="/dev/nonexistent-slcan", threaded=False)

@@ -81,7 +81,7 @@ def test_every_fault_kind_the_trial_loop_can_name_has_a_sentence():
     """The loop names a device fault by its class (fesapp.session.loop._fault_kind) or, for any
     other, '<kind>-fault'; the real-time client names a lost process 'realtime-process'."""
     import drivers
-    from drivers.base import DeviceFault
+    from drivers.errors import DeviceFault
     from fesapp.session import loop
 
     for m in pkgutil.walk_packages(drivers.__path__, "drivers."):
