@@ -41,12 +41,11 @@ import numpy as np
 
 from drivers.base import Clock, MonotonicClock
 from drivers.can_encoder.reception import install_cia301_listener
-from drivers.mock.encoder_server import (  # noqa: F401  (state constants re-exported)
+from drivers.mock.encoder_server import (
     STATE_INITIALISING,
     STATE_NAMES,
     STATE_OPERATIONAL,
     STATE_PRE_OPERATIONAL,
-    STATE_STOPPED,
     NodeServer,
 )
 from protocols import cia406

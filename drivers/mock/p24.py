@@ -36,13 +36,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from drivers.base import Clock
-from drivers.mock.emulator_base import (  # noqa: F401  (RecordEntry re-exported)
+from drivers.mock.emulator_base import (
     AnswerQueue,
     ChannelOutput,
     DeliveredPulse,
     Latency,
     PulseRecord,
-    RecordEntry,
     Registry,
     SerialEmulator,
 )

@@ -42,12 +42,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from drivers.base import Clock
-from drivers.mock.emulator_base import (  # noqa: F401  (ChannelOutput, RecordEntry re-exported)
+from drivers.mock.emulator_base import (
     LOST_NOTE,
     AnswerQueue,
-    ChannelOutput,
     Latency,
-    RecordEntry,
     Registry,
     SerialEmulator,
 )

@@ -18,10 +18,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from drivers.mock.emulator_base import (  # noqa: F401  (Latency, RECORD_LIMIT re-exported)
-    RECORD_LIMIT,
+from drivers.mock.emulator_base import (
     DeliveredPulse,
-    Latency,
     PulseRecord,
 )
 from protocols import sciencemode2 as sm2

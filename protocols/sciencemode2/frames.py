@@ -2,8 +2,8 @@
 
 Pure codec: bytes in, frames out; no IO, threads or clocks. Typed messages live in
 `protocols.sciencemode2.messages`, limits and parameter validation in
-`protocols.sciencemode2.params`; both are re-exported here, so
-`from protocols import sciencemode2 as sm2` gives the whole protocol.
+`protocols.sciencemode2.params`, the shared byte framing in `protocols.sciencemode_framing`;
+`from protocols import sciencemode2 as sm2` gives the whole protocol (the package's API).
 
 Wire format (hardware.md):
 

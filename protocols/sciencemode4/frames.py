@@ -1,8 +1,9 @@
 """ScienceMode4 (HASOMED RehaMove3 / RehaStim P24, "SMPT") framing: CRC-16, stuffing, decoder.
 
 Pure codec: bytes in, frames out; no IO, threads or clocks. Typed messages (general and mid
-level) live in `protocols.sciencemode4.messages` and are re-exported here, so
-`from protocols import sciencemode4 as sm4` gives the whole protocol.
+level) live in `protocols.sciencemode4.messages` and `.midlevel`, the numbers and limits in
+`.params`, the shared byte framing in `protocols.sciencemode_framing`;
+`from protocols import sciencemode4 as sm4` gives the whole protocol (the package's API).
 
 Wire format, from the vendor's C library (ScienceMode4_c_library: smpt_packet_internal.c,
 smpt_definitions_internal.h, smpt_definitions_data_types.h; read, nothing copied):

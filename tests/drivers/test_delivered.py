@@ -15,8 +15,8 @@ import itertools
 
 import drivers.mock  # noqa: F401  (registers mock-rehastim2://)
 from drivers.base import ChannelStimulation, ManualClock
+from drivers.mock.emulator_base import Latency
 from drivers.mock.rehastim2 import create_emulator, remove_emulator
-from drivers.mock.rehastim2_output import Latency
 from drivers.rehastim2 import RehaStim2
 
 _names = itertools.count()

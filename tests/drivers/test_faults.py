@@ -17,11 +17,11 @@ import pytest
 from drivers.base import ChannelStimulation, ManualClock
 from drivers.errors import StimulationErrorFault, StimulatorFault, StimulatorLinkLost
 from drivers.fault_reporter import FaultReporter
+from drivers.mock.emulator_base import Latency
 from drivers.mock.p24 import create_emulator as create_p24
 from drivers.mock.p24 import remove_emulator as remove_p24
 from drivers.mock.rehastim2 import create_emulator as create_rs2
 from drivers.mock.rehastim2 import remove_emulator as remove_rs2
-from drivers.mock.rehastim2_output import Latency
 from drivers.p24 import P24
 from drivers.rehastim2 import RehaStim2
 from protocols import sciencemode4 as sm4

@@ -23,13 +23,13 @@ from drivers.errors import (
     StimulatorTimeout,
     StimulatorUsageError,
 )
+from drivers.mock.emulator_base import Latency
 from drivers.mock.rehastim2 import (
     RehaStim2Emulator,
     create_emulator,
     get_emulator,
     remove_emulator,
 )
-from drivers.mock.rehastim2_output import Latency
 from drivers.rehastim2 import RehaStim2
 from drivers.rehastim2.driver import INIT_CONFIRM_S, MAX_TRANSFER_RETRIES
 from protocols import sciencemode2 as sm2

@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 
 from drivers.base import ChannelStimulation, ManualClock
 from drivers.errors import StimulatorNack
+from drivers.mock.emulator_base import Latency
 from drivers.mock.rehastim2 import RehaStim2Emulator
-from drivers.mock.rehastim2_output import Latency
 from drivers.rehastim2 import RehaStim2
 from protocols import sciencemode2 as sm2
 from tests.drivers.test_rehastim2_vendor import _driver, _emulator, _handshake, _send

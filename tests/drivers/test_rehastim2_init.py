@@ -18,13 +18,13 @@ import pytest
 import drivers.mock  # noqa: F401  (registers mock-rehastim2://)
 from drivers.base import ChannelStimulation, ManualClock
 from drivers.errors import StimulatorFault, StimulatorProtocolError, StimulatorReset
+from drivers.mock.emulator_base import Latency
 from drivers.mock.rehastim2 import (
     INIT_PERIOD_S,
     RehaStim2Emulator,
     create_emulator,
     remove_emulator,
 )
-from drivers.mock.rehastim2_output import Latency
 from drivers.rehastim2 import RehaStim2
 from drivers.rehastim2.driver import INIT_CONFIRM_S
 from protocols import sciencemode2 as sm2
