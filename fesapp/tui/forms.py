@@ -42,10 +42,12 @@ class FormError(ValueError):
 
 def number(field: str, label: str, text: str) -> float:
     """A finite number from `text`, or FormError naming `label`."""
+    if not text.strip():  # a new patient's limits form starts empty
+        raise FormError(field, f"{label}: give a number")
     try:
         value = float(text.strip())
     except ValueError:
-        raise FormError(field, f"{label}: {text.strip() or 'nothing'!r} is not a number") from None
+        raise FormError(field, f"{label}: {text.strip()!r} is not a number") from None
     if not math.isfinite(value):
         raise FormError(field, f"{label} must be a finite number")
     return value

@@ -31,7 +31,7 @@ def test_limits_round_trip_through_the_form():
 @pytest.mark.parametrize(
     ("field", "text", "error", "message"),
     [
-        ("ch1.max_current_ma", "", FormError, "channel 1 max current: 'nothing' is not a number"),
+        ("ch1.max_current_ma", "", FormError, "channel 1 max current: give a number"),
         ("ch1.max_current_ma", "131", LimitsError, "outside the device range 0-130 mA"),
         ("ch1.max_pulse_width_us", "10", LimitsError, "0, or 20-500 us"),
         ("max_frequency_hz", "60", LimitsError, "outside the device range 1-50 Hz"),
