@@ -243,7 +243,7 @@ def session_trials(store: Store, actor: Actor, session_id: int) -> list[TrialRow
 def limits_lines(limits: SafetyLimits | None) -> list[tuple[str, str]]:
     """(label, value) pairs of a patient's limits, for a read-only table."""
     if limits is None:
-        return [("Limits", "none set: an admin must set them before any session")]
+        return [("Limits", "none set: an admin must set them first")]  # fits 120 columns
     lines = [
         (
             f"Channel {c.channel}",

@@ -416,7 +416,7 @@ def test_the_walk_on_a_clinical_database(tmp_path, request):
         term.press("enter")
         term.wait_for("P-101", 30)  # the list shows the new patient
         walk.open_patient("P-101")
-        term.wait_for("Current safety limits (none)")
+        term.wait_for("none set: an admin must set them first")
         term.press("l")  # a new patient has no limits: the admin stores the proposed ones
         term.wait_for("Safety limits of patient P-101", 10)
         term.click("▊", after="Channel 1 max current [mA]")  # its field; then Tab to the next
