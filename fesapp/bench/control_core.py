@@ -180,8 +180,7 @@ def run_control(args: argparse.Namespace) -> dict[str, Any]:
 def clinical_update(scenario, trials: int) -> dict[str, Any]:
     """Between-trial cost of the clinical mode (bank + local fit + change test) on the paper
     scenario, per trial: it runs between trials, never in the 10 ms loop."""
-    from fesapp.control.engine import CLINICAL_MODE
-    from fesapp.control.scenario import with_options
+    from fesapp.control.config import CLINICAL_MODE, with_options
 
     engine = EmmilcEngine(scenario.bank(), with_options(scenario.config, **CLINICAL_MODE))
     patient = scenario.simulated_patient()

@@ -488,19 +488,20 @@ def _model_text(p, period_s: float, k_shown: bool) -> str:
     return f"ζ {p.zeta:.3g} · ω {p.omega:.3g} rad/s · T {seconds(p.T, period_s):.2f} s"
 
 
-def _k_shown(u) -> str:
+def _k_shown(c) -> str:
     """Clinical mode: the patient's effort k as the therapist should read it (the controller's
-    model above may sit elsewhere, e.g. on the fit's bound), flagged when the data do not pin it."""
+    model above may sit elsewhere, e.g. on the fit's bound), flagged when the data do not pin it.
+    `c` is the update's clinical estimate (None in paper mode)."""
     from fesapp.effort_wording import stimulation_effect
 
-    k = getattr(u, "k_shown", None)
+    k = None if c is None else c.k_shown
     if k is None:
         return ""
-    effect = stimulation_effect(getattr(u, "gain", None))
+    effect = stimulation_effect(getattr(c, "gain", None))
     effect = f"; {effect}" if effect else ""
-    if getattr(u, "k_uncertain", False):
+    if getattr(c, "k_uncertain", False):
         return f"; patient's k {k:.2f} (uncertain){effect}"
-    se = getattr(u, "k_se", None)
+    se = getattr(c, "k_se", None)
     return f"; patient's k {k:.2f}" + ("" if se is None else f" ± {se:.2f}") + effect
 
 
@@ -514,9 +515,10 @@ def _line(s, period_s: float) -> None:
     duration = seconds(s.samples, period_s)
     if s.status == "complete":
         u = s.update
+        c = u.clinical  # None in paper mode
         role = " (voluntary)" if s.voluntary else ""
-        if getattr(u, "was_check", False):
-            role = f" (check trial, assistance {percent(u.assistance)})"
+        if c is not None and c.was_check:
+            role = f" (check trial, assistance {percent(c.assistance)})"
         errors = []
         for what, norm in (("reference", u.error_reference), ("intended movement", s.error_intent)):
             value = rms_deg(norm, s.samples)
@@ -529,13 +531,13 @@ def _line(s, period_s: float) -> None:
         print(
             f"trial {s.index:>2}: complete{role}  {duration:.1f} s  RMS error "
             f"{', '.join(errors) or 'not computed'}  {fitted}model "
-            f"{_model_text(p, period_s, k_shown=getattr(u, 'k_shown', None) is not None)}"
-            f"{' (switch)' if u.switched else ''}{_k_shown(u)}  "
+            f"{_model_text(p, period_s, k_shown=c is not None and c.k_shown is not None)}"
+            f"{' (switch)' if u.switched else ''}{_k_shown(c)}  "
             f"max pulse {int(s.result.pulse_us.max())} us",
             flush=True,
         )
-        if getattr(u, "next_check", False):
-            print(next_check_sentence(True, u.next_assistance), flush=True)
+        if c is not None and c.next_check:
+            print(next_check_sentence(True, c.next_assistance), flush=True)
     else:
         detail = degrees_text(s.abort_detail or "")
         print(

@@ -115,8 +115,7 @@ def _scenario(args: argparse.Namespace):
 
 
 def _config(args: argparse.Namespace, scenario, bank, mode: str):
-    from fesapp.control.engine import CLINICAL_MODE, PAPER_MODE
-    from fesapp.control.scenario import with_options
+    from fesapp.control.config import CLINICAL_MODE, PAPER_MODE, with_options
 
     options: dict[str, Any] = dict(CLINICAL_MODE if mode == "clinical" else PAPER_MODE)
     if args.Q is not None:
@@ -141,14 +140,16 @@ def _config(args: argparse.Namespace, scenario, bank, mode: str):
             raise UsageError(f"--observer must be two finite numbers, got {args.observer!r}")
     if args.dwell is not None:
         if args.dwell == "auto":
-            options["dwell"] = _auto_dwell(bank, scenario, options.get("Q", scenario.config.Q))
+            options["dwell"] = _auto_dwell(
+                bank, scenario, options.get("Q", scenario.config.paper.Q)
+            )
         else:
             options["dwell"] = _trials(args.dwell, "--dwell", "auto", 1)
     try:
         config = with_options(scenario.config, **options)
-        O = config.observer_matrix()
+        O = config.paper.observer_matrix()
         if O is not None:
-            from fesapp.control.clinical import check_observer
+            from fesapp.control.noilc import check_observer
             from fesapp.control.plant import candidate_plant
 
             plants = [candidate_plant(*d, config.Ts, config.channels) for d in bank.dynamics]
@@ -181,9 +182,7 @@ def _check_options(args: argparse.Namespace, options: dict[str, Any], mode: str)
         options["check_after"] = _trials(checks, "--checks", "off", 2)
     if lowest is not None:
         if not (math.isfinite(lowest) and 0 <= lowest < 0.98):
-            raise UsageError(
-                f"--check-assistance must be a fraction in [0, 0.98), got {lowest!r}"
-            )
+            raise UsageError(f"--check-assistance must be a fraction in [0, 0.98), got {lowest!r}")
         options["check_assistance"] = lowest
 
 
@@ -218,25 +217,28 @@ def _bank(args: argparse.Namespace, scenario):
 
 
 def _config_dict(scenario, config, bank, grid) -> dict[str, Any]:
+    from fesapp.control.config import record
+
+    c = record(config)
     return {
         "scenario": scenario.name,
-        "N": config.N,
-        "Ts": config.Ts,
-        "kernel": list(config.kernel),
-        "Q": config.Q,
-        "dwell": config.dwell,
-        "on_switch": config.on_switch,
-        "forgetting": config.forgetting,
-        "observer_gain": None if config.observer_gain is None else list(config.observer_gain),
-        "hysteresis": config.hysteresis,
-        "window": config.window,
-        "change_ratio": config.change_ratio,
-        "refine": config.refine,
-        "check_after": config.check_after,
-        "check_assistance": config.check_assistance,
-        "fit_gain": config.fit_gain,
-        "noise_floor": config.noise_floor,
-        "q_filter_hz": config.q_filter_hz,
+        "N": c["N"],
+        "Ts": c["Ts"],
+        "kernel": list(c["kernel"]),
+        "Q": c["Q"],
+        "dwell": c["dwell"],
+        "on_switch": c["on_switch"],
+        "forgetting": c["forgetting"],
+        "observer_gain": None if c["observer_gain"] is None else list(c["observer_gain"]),
+        "hysteresis": c["hysteresis"],
+        "window": c["window"],
+        "change_ratio": c["change_ratio"],
+        "refine": c["refine"],
+        "check_after": c["check_after"],
+        "check_assistance": c["check_assistance"],
+        "fit_gain": c["fit_gain"],
+        "noise_floor": c["noise_floor"],
+        "q_filter_hz": c["q_filter_hz"],
         "noise": {"std": scenario.noise.std, "seed": scenario.noise.seed},
         "candidates": len(bank),
         "distinct_dynamics": len(bank.dynamics),
@@ -261,8 +263,7 @@ def _row(rec, total: int) -> str:
     return (
         f"{s['trial']:>5}  {p['zeta']:>5.2f} {p['omega']:>5.1f} {p['k']:>4.2f} "
         f"{p['T']:>4d}  {mark:>6}  {s['error_reference']:>10.4f} {s['error_intent']:>10.4f}"
-        f"   [{s['trial']}/{total}]"
-        + _estimate_text(s)
+        f"   [{s['trial']}/{total}]" + _estimate_text(s)
     )
 
 
@@ -287,10 +288,11 @@ def _run_mode(args, scenario, bank, grid, mode: str, echo: bool):
     if not 1 <= trials <= 10_000:
         raise UsageError(f"--trials must be between 1 and 10000, got {trials}")
     if echo:
+        pc = config.paper
         print(
             f"{mode} mode: {len(bank)} candidates ({len(bank.dynamics)} distinct dynamics), "
-            f"Q={config.Q:g}, dwell={config.dwell}, on-switch={config.on_switch}, "
-            f"forgetting={config.forgetting:g}, {trials} trials"
+            f"Q={pc.Q:g}, dwell={pc.dwell}, on-switch={pc.on_switch}, "
+            f"forgetting={pc.forgetting:g}, {trials} trials"
         )
         print(HEADER)
 
@@ -342,7 +344,7 @@ def run(args: argparse.Namespace) -> int:
             f"k {last['k_estimate']:.3f}{_k_note(last)}, T {e['T'] * config.Ts:.2f} s"
             + _g_note(last)
         )
-        checks = [r.summary() for r in records if r.update.was_check]
+        checks = [r.summary() for r in records if r.update.clinical and r.update.clinical.was_check]
         if checks:
             shares = ", ".join(f"{c['trial']} ({c['assistance']:.0%})" for c in checks)
             print(f"check trials (assistance reduced to measure k): {shares}")
@@ -389,8 +391,8 @@ def _compare(args, scenario, bank, grid) -> int:
     ratio = means["clinical"] / means["paper"]
     for m, (config, _) in results.items():
         print(
-            f"{m:>8}: forgetting={config.forgetting:g} on-switch={config.on_switch} "
-            f"dwell={config.dwell}: mean ‖B* r-y‖ over trials {COMPARE_FROM}-{trials} = "
+            f"{m:>8}: forgetting={config.paper.forgetting:g} on-switch={config.paper.on_switch} "
+            f"dwell={config.paper.dwell}: mean ‖B* r-y‖ over trials {COMPARE_FROM}-{trials} = "
             f"{means[m]:.4f} rad, {switches[m]} switches"
         )
     print(f"ratio clinical/paper of mean ‖B* r-y‖ over trials {COMPARE_FROM}-{trials}: {ratio:.3f}")

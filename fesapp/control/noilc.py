@@ -273,8 +273,8 @@ class TrialStepper:
 
 
 class CheckStepper:
-    """A check trial's input (clinical mode, fesapp.control.checks): a fixed fraction of the
-    learned input, open loop. With the learned input the arm follows the intended movement
+    """A check trial's input (clinical mode, fesapp.control.clinical.checks): a fixed fraction
+    of the learned input, open loop. With the learned input the arm follows the intended movement
     whatever the patient's k is (`y = F (u + k (B r~ - y))`: k only multiplies the tracking
     error), so k can only be measured on a trial that leaves some error for the patient's own
     effort to act on. No feedback within the trial: it would take the reduction back."""
@@ -302,3 +302,15 @@ class CheckStepper:
         if t != self._t:
             raise ValueError(f"samples must be stepped in order: expected t={self._t}, got {t}")
         self._t += 1
+
+
+def check_observer(plants: list[Plant], O: np.ndarray) -> None:
+    """Refuse an observer gain that makes `A + O C` unstable for some candidate: within a trial
+    the state estimate would diverge (overflow) instead of following the arm."""
+    for p in plants:
+        rho = float(np.max(np.abs(np.linalg.eigvals(p.A + O @ p.C))))
+        if not rho < 1.0:
+            raise ValueError(
+                f"observer gain O = {O.ravel().tolist()} makes the observer unstable "
+                f"(spectral radius {rho:.3g} >= 1) for some candidate; use a smaller gain"
+            )

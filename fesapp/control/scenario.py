@@ -8,13 +8,14 @@ files are read by the caller (`load_scenario` takes the parsed JSON).
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from fesapp.control.bank import CandidateBank, GridError
-from fesapp.control.engine import EmmilcEngine, EngineConfig, TrialUpdate
+from fesapp.control.config import EngineConfig, PaperConfig
+from fesapp.control.engine import EmmilcEngine, TrialUpdate
 from fesapp.control.patient import SimulatedPatient, parse_schedule
 from fesapp.control.plant import CandidateParams
 
@@ -103,10 +104,10 @@ def load_scenario(data: Any) -> Scenario:
     if not 1e-5 <= Ts <= 1.0:
         raise ValueError(f"scenario Ts must be in [1e-5, 1] s, got {Ts!r}")
     config = EngineConfig(
-        N=N, Ts=Ts, kernel=tuple(float(v) for v in kernel), Q=_number(data, "Q", 10.0)
+        PaperConfig(N=N, Ts=Ts, kernel=tuple(float(v) for v in kernel), Q=_number(data, "Q", 10.0))
     )
-    if not 0 < config.Q <= 1e9:
-        raise ValueError(f"scenario Q must be in (0, 1e9], got {config.Q!r}")
+    if not 0 < config.paper.Q <= 1e9:
+        raise ValueError(f"scenario Q must be in (0, 1e9], got {config.paper.Q!r}")
     grid = data.get("grid")
     if not isinstance(grid, Mapping):
         raise ValueError('scenario "grid" must be an object {"zeta": [...], "omega": [...], ...}')
@@ -173,17 +174,18 @@ class TrialRecord:
         if self.true is not None:
             out["true"] = self.true.as_dict()
             out["true_g"] = self.true_gain  # the stimulation's effectiveness g* (1: exact map)
-        if up.estimate is not None:
+        c = up.clinical
+        if c is not None and c.estimate is not None:
             out["k_estimate"] = up.k_estimate
-            out["estimate"] = up.estimate.as_dict()
-            out["change_detected"] = up.change_detected
-            out["k_se"] = up.k_se
-            out["k_uncertain"] = up.k_uncertain
-            out["k_measured_trial"] = up.k_measured_trial
-            out["check"] = up.was_check
-            out["assistance"] = up.assistance
-            if up.gain is not None:
-                out["g_estimate"] = up.gain
+            out["estimate"] = c.estimate.as_dict()
+            out["change_detected"] = c.change_detected
+            out["k_se"] = c.k_se
+            out["k_uncertain"] = c.k_uncertain
+            out["k_measured_trial"] = c.k_measured_trial
+            out["check"] = c.was_check
+            out["assistance"] = c.assistance
+            if c.gain is not None:
+                out["g_estimate"] = c.gain
         return out
 
 
@@ -258,8 +260,3 @@ def simulate(
         if on_trial:
             on_trial(rec)
     return records
-
-
-def with_options(config: EngineConfig, **changes: Any) -> EngineConfig:
-    """The configuration with some options changed (validated again)."""
-    return replace(config, **{k: v for k, v in changes.items() if v is not None})

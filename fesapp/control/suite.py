@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from fesapp.control.engine import CLINICAL_MODE, PAPER_MODE
-from fesapp.control.scenario import Scenario, TrialRecord, simulate, with_options
+from fesapp.control.config import CLINICAL_MODE, PAPER_MODE, with_options
+from fesapp.control.scenario import Scenario, TrialRecord, simulate
 
 MODES: dict[str, dict[str, object]] = {"paper": PAPER_MODE, "clinical": CLINICAL_MODE}
 K_TOLERANCE = 0.1
@@ -47,6 +47,7 @@ def mode_figures(records: Sequence[TrialRecord]) -> dict[str, Any]:
     bounds = [*changes, len(records) + 1]
     each = [float(err[a - 1 : b - 1].mean()) for a, b in itertools.pairwise(bounds)]
     last = records[-1].update
+    clinical = last.clinical
     final_k = last.k_estimate if last.k_estimate is not None else float(last.params.k)
     switched = [r.update.switched for r in records]
     return {
@@ -60,11 +61,11 @@ def mode_figures(records: Sequence[TrialRecord]) -> dict[str, Any]:
         "switches_last10": int(sum(switched[-LAST_TRIALS:])),
         "final_k": float(final_k),
         "true_k": float(records[-1].true.k) if records[-1].true else float("nan"),
-        "final_k_se": last.k_se,
-        "final_k_uncertain": last.k_uncertain,
-        "final_k_measured_trial": last.k_measured_trial,
+        "final_k_se": None if clinical is None else clinical.k_se,
+        "final_k_uncertain": None if clinical is None else clinical.k_uncertain,
+        "final_k_measured_trial": None if clinical is None else clinical.k_measured_trial,
         # check trials (reduced assistance to measure k; their error counts in the means above)
-        "checks": [r.trial for r in records if r.update.was_check],
+        "checks": [r.trial for r in records if r.update.clinical and r.update.clinical.was_check],
     }
 
 

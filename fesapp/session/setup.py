@@ -11,7 +11,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from fesapp.control.bank import CandidateBank
-from fesapp.control.engine import CLINICAL_MODE, PAPER_MODE, EmmilcEngine, EngineConfig
+from fesapp.control.config import CLINICAL_MODE, PAPER_MODE, EngineConfig, record
+from fesapp.control.config import engine_config as build_engine_config
+from fesapp.control.engine import EmmilcEngine
 from fesapp.control.patient import SimulatedPatient
 from fesapp.scenarios import builtin
 from fesapp.session.devices import device, rig_identities
@@ -130,17 +132,19 @@ class SessionConfig:
             options["dwell"] = auto_dwell(bank, self.N, self.Ts, self.Q, (self.target_rad,))
         elif self.dwell is not None:
             options["dwell"] = int(self.dwell)
-        if options.get("refine"):
+        if options["mode"] == "clinical":
             options["noise_floor"] = self.model_floor_rad
             # The muscle gets pulses at frequency_hz, held in between, not the model's 100 Hz
             # input: the learning must not chase what the model gets wrong in phase there
             # (fesapp.control.qfilter). A sixth of the pulse rate: 4.2 Hz at 25 Hz.
             options["q_filter_hz"] = self.frequency_hz / 6.0
             options["drift_guard"] = True
-        return EngineConfig(N=self.N, Ts=self.Ts, kernel=(self.target_rad,), Q=self.Q, **options)
+        return build_engine_config(
+            N=self.N, Ts=self.Ts, kernel=(self.target_rad,), Q=self.Q, **options
+        )
 
     def as_dict(self) -> dict[str, Any]:
-        engine = self.engine_config()
+        engine = record(self.engine_config())  # the flat record every stored session has
         return {
             "task": {
                 "target_rad": self.target_rad,
@@ -150,20 +154,20 @@ class SessionConfig:
             },
             "grid": {k: list(v) for k, v in self.grid.items()},
             "Q": self.Q,
-            "dwell": engine.dwell,
+            "dwell": engine["dwell"],
             "modes": {
                 "mode": self.mode,
-                "forgetting": engine.forgetting,
-                "on_switch": engine.on_switch,
-                "observer_gain": engine.observer_gain,
-                "hysteresis": engine.hysteresis,
-                "window": engine.window,
-                "change_ratio": engine.change_ratio,
-                "refine": engine.refine,
-                "fit_gain": engine.fit_gain,
-                "noise_floor_rad": engine.noise_floor,
-                "q_filter_hz": engine.q_filter_hz,
-                "drift_guard": engine.drift_guard,
+                "forgetting": engine["forgetting"],
+                "on_switch": engine["on_switch"],
+                "observer_gain": engine["observer_gain"],
+                "hysteresis": engine["hysteresis"],
+                "window": engine["window"],
+                "change_ratio": engine["change_ratio"],
+                "refine": engine["refine"],
+                "fit_gain": engine["fit_gain"],
+                "noise_floor_rad": engine["noise_floor"],
+                "q_filter_hz": engine["q_filter_hz"],
+                "drift_guard": engine["drift_guard"],
             },
             "stimulation": {
                 "channel": self.channel,

@@ -91,31 +91,30 @@ def effort_fields(
     has no update of its own); `engine_trials` maps the engine's trial numbers to session trial
     indices, so 'measured on trial n' names the trial the therapist saw."""
     fields: dict[str, Any] = {"check_trial": None, "assistance": None}
+    done = None if update is None else update.clinical  # None also in paper mode
+    plan = None if planned is None else planned.clinical
     if not voluntary:
-        if update is not None:
-            fields |= {"check_trial": bool(update.was_check), "assistance": update.assistance}
-        elif planned is not None:
-            fields |= {
-                "check_trial": bool(planned.next_check),
-                "assistance": planned.next_assistance,
-            }
-        else:
+        if done is not None:
+            fields |= {"check_trial": bool(done.was_check), "assistance": done.assistance}
+        elif update is None and plan is not None:
+            fields |= {"check_trial": bool(plan.next_check), "assistance": plan.next_assistance}
+        else:  # paper mode never checks; nor does a trial nothing planned
             fields |= {"check_trial": False, "assistance": 1.0}
-    gain = None if update is None else getattr(update, "gain", None)
+    gain = None if done is None else done.gain
     fields["stim_effect"] = float(gain) if _finite(gain) and gain > 0 else None
-    if update is None or update.k_shown is None:
+    if done is None or done.k_shown is None:
         return fields | {
             "k_shown": None,
             "k_se": None,
             "k_uncertain": None,
             "k_measured_trial": None,
         }
-    measured = update.k_measured_trial
+    measured = done.k_measured_trial
     return fields | {
-        "k_shown": float(update.k_shown),
+        "k_shown": float(done.k_shown),
         # an infinite standard error (the trials do not determine k) is stored as none
-        "k_se": float(update.k_se) if _finite(update.k_se) else None,
-        "k_uncertain": None if update.k_uncertain is None else bool(update.k_uncertain),
+        "k_se": float(done.k_se) if _finite(done.k_se) else None,
+        "k_uncertain": None if done.k_uncertain is None else bool(done.k_uncertain),
         "k_measured_trial": None if measured is None else engine_trials.get(measured),
     }
 

@@ -1,17 +1,17 @@
-"""Check trials (clinical mode, fesapp.control.checks): with the learned input the arm follows
-the intended movement whatever k is, so a fading effort is invisible; a check trial applies a
-fraction of the learned input so that the patient's own effort acts on an error and k is
-measured again (issue 13)."""
+"""Check trials (clinical mode, fesapp.control.clinical.checks): with the learned input the
+arm follows the intended movement whatever k is, so a fading effort is invisible; a check
+trial applies a fraction of the learned input so that the patient's own effort acts on an
+error and k is measured again (issue 13)."""
 
 import numpy as np
 import pytest
 
-from fesapp.control.checks import PROBE, CheckPolicy
-from fesapp.control.engine import CLINICAL_MODE, PAPER_MODE, EngineConfig
+from fesapp.control.clinical.checks import CheckPolicy
+from fesapp.control.config import CLINICAL_MODE, PAPER_MODE, engine_config, with_options
 from fesapp.control.noilc import CheckStepper
 from fesapp.control.patient import PatientPhase
 from fesapp.control.plant import CandidateParams
-from fesapp.control.scenario import Scenario, simulate, with_options
+from fesapp.control.scenario import Scenario, simulate
 
 N, TS = 200, 0.01
 GRID = {"zeta": [0.6, 0.9, 1.2], "omega": [4, 6, 8], "k": [0.2, 0.4, 0.6], "T": [100, 120, 140]}
@@ -19,7 +19,7 @@ ARM = (0.9, 6.0, 120)  # zeta, omega, T: the arm's mechanics and timing
 
 
 def _run(ks_by_trial, trials, mode=CLINICAL_MODE, **options):
-    config = EngineConfig(N=N, Ts=TS, kernel=(2.0,), Q=10.0)
+    config = engine_config(N=N, Ts=TS, kernel=(2.0,), Q=10.0)
     z, w, T = ARM
     sched = tuple(PatientPhase(t, CandidateParams(z, w, k, T)) for t, k in ks_by_trial)
     sc = Scenario("t", config, GRID, sched, trials)
@@ -54,19 +54,23 @@ def test_the_policy_waits_for_a_stale_k_and_backs_off_while_checks_confirm_it():
 
 def test_the_reduction_is_sized_by_the_predicted_error_of_k_within_its_limits():
     p = CheckPolicy(after=10, lowest=0.7, target_se=0.03, least=0.02)
-    assert p.assistance(0.03) == pytest.approx(1 - PROBE)  # se at PROBE is the target
-    assert p.assistance(0.045) == pytest.approx(1 - 1.5 * PROBE)  # se ~ 1 / reduction
+    assert p.assistance(0.03) == pytest.approx(
+        1 - CheckPolicy.probe
+    )  # se at the probe is the target
+    assert p.assistance(0.045) == pytest.approx(1 - 1.5 * CheckPolicy.probe)  # se ~ 1 / reduction
     assert p.assistance(1e-6) == pytest.approx(0.98)  # never below the least reduction
     assert p.assistance(1.0) == pytest.approx(0.7) and p.assistance(np.inf) == 0.7
 
 
 def test_check_options_are_validated():
+    with pytest.raises(ValueError, match="clinical-mode option"):
+        engine_config(check_after=10)  # the mode is explicit: paper mode has no check trials
     with pytest.raises(ValueError, match="refine"):
-        EngineConfig(check_after=10)
+        engine_config("clinical", refine=False, drift_score=None, fit_gain=False, check_after=10)
     with pytest.raises(ValueError, match="check_assistance"):
-        EngineConfig(refine=True, check_after=10, check_assistance=1.0)
+        engine_config("clinical", check_after=10, check_assistance=1.0)
     with pytest.raises(ValueError, match="check_after"):
-        EngineConfig(refine=True, check_after=1)
+        engine_config("clinical", check_after=1)
 
 
 @pytest.mark.parametrize("k0, k1", [(0.5, 0.25), (0.2, 0.6)])
@@ -75,27 +79,28 @@ def test_a_change_of_effort_alone_is_found_by_a_check_trial_and_missed_without_o
     # mechanics and timing stay. Without check trials the k shown stays near k0.
     fade = [(1, k0)] + [(11 + i, round(k0 + (k1 - k0) * i / 8, 4)) for i in range(1, 9)]
     without = _run(fade, 40, check_after=None)
-    assert not any(r.update.was_check for r in without)
+    assert not any(r.update.clinical.was_check for r in without)
     assert abs(without[-1].update.k_estimate - k1) > 0.1  # outside the suite tolerance
     recs = _run(fade, 40)
-    checks = [r.trial for r in recs if r.update.was_check]
+    checks = [r.trial for r in recs if r.update.clinical.was_check]
     assert checks and min(checks) >= 11
     assert abs(recs[-1].update.k_estimate - k1) < 0.05
-    assert recs[-1].update.k_measured_trial >= checks[-1]
+    assert recs[-1].update.clinical.k_measured_trial >= checks[-1]
     # a check trial applies less than the learned input, and never less than the lowest share
     for r in recs:
-        if r.update.was_check:
-            assert 0.7 <= r.update.assistance < 1.0
+        if r.update.clinical.was_check:
+            assert 0.7 <= r.update.clinical.assistance < 1.0
     # and it is announced: the update before it says so
     by_trial = {r.trial: r.update for r in recs}
     for t in checks:
-        assert by_trial[t - 1].next_check and by_trial[t - 1].next_assistance < 1.0
+        planned = by_trial[t - 1].clinical
+        assert planned.next_check and planned.next_assistance < 1.0
 
 
 def test_after_a_check_learning_resumes_from_the_last_ordinary_trial():
     # Constant patient: the input planned after the check equals the input that was planned
     # for the check trial before it was reduced (the check teaches the estimator only).
-    config = EngineConfig(N=N, Ts=TS, kernel=(2.0,), Q=10.0)
+    config = engine_config(N=N, Ts=TS, kernel=(2.0,), Q=10.0)
     z, w, T = ARM
     sc = Scenario("t", config, GRID, (PatientPhase(1, CandidateParams(z, w, 0.4, T)),), 30)
     from fesapp.control.engine import EmmilcEngine
@@ -111,21 +116,21 @@ def test_after_a_check_learning_resumes_from_the_last_ordinary_trial():
         up = engine.update(u, y)
         if check:
             seen += 1
-            assert up.was_check and np.allclose(u, planned)
-            full = planned / up.assistance
+            assert up.clinical.was_check and np.allclose(u, planned)
+            full = planned / up.clinical.assistance
             assert np.abs(engine.next_input() - full).max() < 0.02 * np.abs(full).max()
     assert seen >= 1
 
 
 def test_a_constant_patient_is_checked_rarely_and_the_cost_is_small():
     recs = _run([(1, 0.4)], 60)
-    checks = [r.trial for r in recs if r.update.was_check]
+    checks = [r.trial for r in recs if r.update.clinical.was_check]
     assert 1 <= len(checks) <= 3  # the wait doubles while checks confirm k
     vol = recs[0].error_intent
-    assert all(r.error_intent < 0.2 * vol for r in recs if r.update.was_check)
+    assert all(r.error_intent < 0.2 * vol for r in recs if r.update.clinical.was_check)
     assert abs(recs[-1].update.k_estimate - 0.4) < 0.02
 
 
 def test_paper_mode_has_no_check_trials():
     recs = _run([(1, 0.4)], 30, mode=PAPER_MODE)
-    assert not any(r.update.was_check or r.update.next_check for r in recs)
+    assert not any(r.update.clinical for r in recs)

@@ -7,21 +7,28 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fesapp.control.bank import CandidateBank
-from fesapp.control.clinical import check_observer
-from fesapp.control.engine import CLINICAL_MODE, PAPER_MODE, EmmilcEngine, EngineConfig
+from fesapp.control.config import (
+    CLINICAL_MODE,
+    PAPER_MODE,
+    EngineConfig,
+    engine_config,
+    with_options,
+)
+from fesapp.control.engine import EmmilcEngine
+from fesapp.control.noilc import check_observer
 from fesapp.control.patient import PatientPhase
 from fesapp.control.plant import CandidateParams, candidate_plant, continuous_matrices, zoh
 from fesapp.control.plant import simulate as plant_simulate
 from fesapp.control.reference import minimum_jerk
 from fesapp.control.refine import FitBounds, TrialWindow, fit, predict, zoh2
-from fesapp.control.scenario import Noise, Scenario, simulate, with_options
+from fesapp.control.scenario import Noise, Scenario, simulate
 
 GRID = {"zeta": [0.6, 1.2], "omega": [4.0, 8.0], "k": [0.2, 0.6], "T": [100, 140]}
 N, TS = 200, 0.01
 
 
 def scenario(phases, trials=20, noise=None):
-    config = EngineConfig(N=N, Ts=TS, kernel=(2.0,), Q=10.0)
+    config = engine_config(N=N, Ts=TS, kernel=(2.0,), Q=10.0)
     sched = tuple(PatientPhase(t, CandidateParams(*p)) for t, p in phases)
     return Scenario("t", config, GRID, sched, trials, noise or Noise())
 
@@ -68,7 +75,7 @@ def test_fit_recovers_a_patient_between_grid_points():
 
 def test_paper_mode_has_no_estimate_and_keeps_the_paper_defaults():
     c = EngineConfig()
-    assert (c.hysteresis, c.window, c.change_ratio, c.refine) == (0.0, None, None, False)
+    assert c.mode == "paper" and c.clinical is None
     sc = scenario([(1, (0.85, 6.5, 0.42, 123))], trials=3)
     recs = run(sc, PAPER_MODE)
     assert all(r.update.estimate is None and r.update.k_estimate is None for r in recs)
@@ -83,14 +90,14 @@ def test_clinical_mode_settles_and_knows_k_between_grid_points():
     assert clinical[-1].summary()["true"] == {"zeta": 0.85, "omega": 6.5, "k": 0.42, "T": 123}
     # the refined T removes the reference's duration mismatch that the bank cannot
     assert clinical[-1].error_intent < 0.5 * paper[-1].error_intent
-    assert not any(r.update.change_detected for r in clinical)
+    assert not any(r.update.clinical.change_detected for r in clinical)
     assert max(r.error_intent for r in clinical[1:]) <= clinical[0].error_intent
 
 
 def test_a_change_of_the_patient_is_detected_and_followed():
     sc = scenario([(1, (1.0, 5.0, 0.5, 130)), (9, (0.7, 8.0, 0.3, 105))], trials=18)
     recs = run(sc, CLINICAL_MODE)
-    detected = [r.trial for r in recs if r.update.change_detected]
+    detected = [r.trial for r in recs if r.update.clinical.change_detected]
     assert detected == [9]
     assert abs(recs[-1].update.k_estimate - 0.3) < 0.02
     assert recs[-1].update.estimate.T == 105
@@ -120,12 +127,12 @@ def test_noise_makes_error_intent_and_measured_differ():
 )
 def test_bad_clinical_options_are_refused(bad):
     with pytest.raises(ValueError):
-        EngineConfig(**bad)
+        engine_config("clinical", **bad)
 
 
 def test_an_unstable_observer_is_refused():
     bank = CandidateBank.from_grid(GRID)
     with pytest.raises(ValueError, match="unstable"):
-        EmmilcEngine(bank, EngineConfig(N=N, Ts=TS, observer_gain=(1e9, 1e9)))
+        EmmilcEngine(bank, engine_config(N=N, Ts=TS, observer_gain=(1e9, 1e9)))
     plants = [candidate_plant(*d, TS) for d in bank.dynamics]
     check_observer(plants, np.array([[-0.5], [-5.0]]))  # a damping gain is accepted

@@ -1,17 +1,18 @@
-"""The clinical mode's drift test (refine.change_point_scores, ClinicalState._drift_cut): a slow
+"""The clinical mode's drift test (refine.change_point_scores, clinical.change.drift_split): a slow
 drift of the arm's mechanics shows on no single trial, so the change test does not fire; the
 memory's old trials then pull the fit towards the patient of some trials ago (issue 13)."""
 
 import numpy as np
 
-from fesapp.control.clinical import NOISE_FLOOR_RAD
-from fesapp.control.engine import CLINICAL_MODE, EngineConfig
+from fesapp.control.clinical import ClinicalConfig
+from fesapp.control.clinical.change import drift_split
+from fesapp.control.config import CLINICAL_MODE, engine_config, with_options
 from fesapp.control.patient import PatientPhase
 from fesapp.control.plant import CandidateParams, candidate_plant
 from fesapp.control.plant import simulate as plant_simulate
 from fesapp.control.reference import minimum_jerk
 from fesapp.control.refine import FitBounds, TrialWindow, change_point_scores, fit, predict
-from fesapp.control.scenario import Noise, Scenario, simulate, with_options
+from fesapp.control.scenario import Noise, Scenario, simulate
 
 N, TS = 200, 0.01
 KERNEL = np.array([2.0])
@@ -37,7 +38,7 @@ def test_one_patient_scores_like_chi_squared_with_four_degrees_of_freedom():
     for _ in range(5):
         win = _window([p] * 8, rng, 0.03)
         x = fit([np.array([1.0, 5.5, 0.35, 118.0])], win, KERNEL, TS, BOUNDS).params
-        scores = change_point_scores(x, win, KERNEL, TS, NOISE_FLOOR_RAD)
+        scores = change_point_scores(x, win, KERNEL, TS, ClinicalConfig().noise_floor)
         assert scores[0] == 0.0
         highest.append(scores.max())
     # chi-squared(4): mean 4; the largest of 7 splits stays well below the test's 25
@@ -50,7 +51,7 @@ def test_a_drift_inside_the_window_scores_high_past_its_start():
     new = [CandidateParams(0.9 - 0.02 * i, 6.0 - 0.15 * i, 0.4, 120 + 2 * i) for i in range(1, 7)]
     win = _window(old + new, rng, 0.03)
     x = fit([np.array([0.9, 6.0, 0.4, 120.0])], win, KERNEL, TS, BOUNDS).params
-    scores = change_point_scores(x, win, KERNEL, TS, NOISE_FLOOR_RAD)
+    scores = change_point_scores(x, win, KERNEL, TS, ClinicalConfig().noise_floor)
     assert scores.max() > 25
     # the best split lies inside the drift: a cut there drops every trial of the old patient
     # (a gradual drift has no single change point; the most different tail scores highest)
@@ -58,7 +59,7 @@ def test_a_drift_inside_the_window_scores_high_past_its_start():
 
 
 def _run(phases, trials, noise, seed, **options):
-    config = EngineConfig(N=N, Ts=TS, kernel=(2.0,), Q=10.0)
+    config = engine_config(N=N, Ts=TS, kernel=(2.0,), Q=10.0)
     sched = tuple(PatientPhase(t, CandidateParams(*p)) for t, p in phases)
     sc = Scenario("t", config, GRID, sched, trials, Noise(noise, seed))
     return simulate(sc, with_options(config, **{**CLINICAL_MODE, **options}))
@@ -110,23 +111,21 @@ def _converged_window(rng, bump: float, spread: float):
 
 
 def test_on_a_rig_no_drift_cut_leaves_trials_which_do_not_determine_k():
-    from dataclasses import replace
+    c = ClinicalConfig()
 
-    from fesapp.control.bank import CandidateBank
-    from fesapp.control.engine import EmmilcEngine
-    from fesapp.control.refine import Fit
+    def split(x, win, guard):
+        return drift_split(
+            x, win, KERNEL, TS, c.noise_floor, c.drift_score, c.drift_keep, guard, c.k_se_max
+        )
 
-    config = EngineConfig(N=N, Ts=TS, kernel=(2.0,), **{**CLINICAL_MODE, "drift_guard": True})
-    state = EmmilcEngine(CandidateBank.from_grid(GRID), config).clinical
     rng = np.random.default_rng(5)
     x, win = _converged_window(rng, bump=0.01, spread=0.002)
-    x = np.append(x, 1.0) if len(state.bounds.lo) > 4 else x
-    scores = change_point_scores(x, win, KERNEL, TS, NOISE_FLOOR_RAD)
+    x = np.append(x, 1.0) if c.fit_gain else x
+    scores = change_point_scores(x, win, KERNEL, TS, c.noise_floor)
     assert scores.max() > 25  # the score test alone would cut
-    assert state._drift_cut(Fit(x, 0.0, win.y.size), win) == 0
-    unguarded = EmmilcEngine(CandidateBank.from_grid(GRID), replace(config, drift_guard=False))
-    assert unguarded.clinical._drift_cut(Fit(x, 0.0, win.y.size), win) >= 1  # simulation's
+    assert split(x, win, guard=True) == 0
+    assert split(x, win, guard=False) >= 1  # simulation's
     # the same mismatch where the trials after the split do determine k: the cut is made
     x, win = _converged_window(rng, bump=0.01, spread=0.3)
-    x = np.append(x, 1.0) if len(state.bounds.lo) > 4 else x
-    assert state._drift_cut(Fit(x, 0.0, win.y.size), win) >= 1
+    x = np.append(x, 1.0) if c.fit_gain else x
+    assert split(x, win, guard=True) >= 1

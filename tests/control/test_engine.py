@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from fesapp.control.bank import CandidateBank
-from fesapp.control.engine import EmmilcEngine, EngineConfig
+from fesapp.control.config import engine_config
+from fesapp.control.engine import EmmilcEngine
 from fesapp.control.noilc import lifted_learning_gain
 from fesapp.control.patient import PatientPhase, SimulatedPatient
 from fesapp.control.plant import CandidateParams, candidate_plant, lifted
@@ -18,7 +19,7 @@ N, TS = 120, 0.01
 
 def small_setup(truth=(1.0, 5.0, 0.5, 80), **options):
     bank = CandidateBank.from_grid(GRID)
-    config = EngineConfig(N=N, Ts=TS, kernel=(2.0,), Q=10.0, **options)
+    config = engine_config(N=N, Ts=TS, kernel=(2.0,), Q=10.0, **options)
     patient = SimulatedPatient([PatientPhase(1, CandidateParams(*truth))], N, TS, (2.0,))
     return bank, config, patient
 
@@ -58,7 +59,7 @@ def exact_output(c, u):
 @pytest.mark.parametrize("on_switch", ["reset", "carry"])
 def test_switch_semantics_reset_and_carry(on_switch):
     bank = CandidateBank.from_grid({"zeta": [0.7, 1.0], "omega": [5.0], "k": [0.5], "T": [80]})
-    config = EngineConfig(N=N, Ts=TS, kernel=(2.0,), Q=10.0, on_switch=on_switch)
+    config = engine_config(N=N, Ts=TS, kernel=(2.0,), Q=10.0, on_switch=on_switch)
     engine = EmmilcEngine(bank, config)
     y1, _ = exact_output(bank[0], np.zeros((N, 1)))
     assert engine.update(np.zeros((N, 1)), y1).index == 0
@@ -113,7 +114,7 @@ def test_forgetting_changes_residual_memory():
 )
 def test_bad_configuration_is_refused(bad):
     with pytest.raises(ValueError):
-        EngineConfig(**bad)
+        engine_config(**bad)
 
 
 def test_nan_data_is_refused_without_changing_state():

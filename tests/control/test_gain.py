@@ -6,8 +6,8 @@ bound on every rig."""
 import numpy as np
 import pytest
 
-from fesapp.control.clinical import NOISE_FLOOR_RAD
-from fesapp.control.engine import CLINICAL_MODE, EngineConfig
+from fesapp.control.clinical import ClinicalConfig
+from fesapp.control.config import CLINICAL_MODE, engine_config, with_options
 from fesapp.control.patient import PatientPhase, SimulatedPatient, parse_schedule
 from fesapp.control.plant import CandidateParams, candidate_plant
 from fesapp.control.plant import simulate as plant_simulate
@@ -20,7 +20,7 @@ from fesapp.control.refine import (
     k_standard_errors,
     predict,
 )
-from fesapp.control.scenario import Scenario, simulate, with_options
+from fesapp.control.scenario import Scenario, simulate
 
 N, TS = 200, 0.01
 KERNEL = np.array([2.0])
@@ -67,13 +67,13 @@ def test_g_without_any_stimulation_is_left_out_of_the_standard_error_of_k():
     u = np.zeros((N, 1))
     win = TrialWindow([u], [output(p, 1.0, u) + 0.01 * np.sin(np.arange(N))[:, None]])
     x4 = np.array([0.9, 6.0, 0.4, 120.0])
-    se4 = k_standard_errors(x4, win, KERNEL, TS, NOISE_FLOOR_RAD)
-    se5 = k_standard_errors(np.append(x4, 1.0), win, KERNEL, TS, NOISE_FLOOR_RAD)
+    se4 = k_standard_errors(x4, win, KERNEL, TS, ClinicalConfig().noise_floor)
+    se5 = k_standard_errors(np.append(x4, 1.0), win, KERNEL, TS, ClinicalConfig().noise_floor)
     assert np.isfinite(se5[0]) and se5[0] == pytest.approx(se4[0], rel=0.02)
 
 
 def _clinical(phases, trials=25, **options):
-    config = EngineConfig(N=N, Ts=TS, kernel=(2.0,), Q=10.0)
+    config = engine_config(N=N, Ts=TS, kernel=(2.0,), Q=10.0)
     sched = tuple(PatientPhase(t, CandidateParams(*p), g) for t, p, g in phases)
     sc = Scenario("g", config, GRID, sched, trials)
     return simulate(sc, with_options(config, **{**CLINICAL_MODE, **options}))
@@ -126,7 +126,7 @@ def test_the_simulated_patient_applies_g_to_the_stimulation_only():
 
 def test_fit_gain_needs_the_continuous_fit():
     with pytest.raises(ValueError, match="fit_gain"):
-        EngineConfig(fit_gain=True)
+        engine_config("clinical", refine=False, check_after=None, drift_score=None, fit_gain=True)
 
 
 def test_a_prior_holds_g_where_the_data_say_little_and_yields_where_they_say_much():

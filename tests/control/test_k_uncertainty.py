@@ -3,14 +3,14 @@ flag that keeps an unidentifiable k from being reported as a precise number (iss
 
 import numpy as np
 
-from fesapp.control.clinical import K_SE_MAX, NOISE_FLOOR_RAD
-from fesapp.control.engine import CLINICAL_MODE, EngineConfig
+from fesapp.control.clinical import ClinicalConfig
+from fesapp.control.config import CLINICAL_MODE, engine_config, with_options
 from fesapp.control.patient import PatientPhase
 from fesapp.control.plant import CandidateParams, candidate_plant, lifted
 from fesapp.control.plant import simulate as plant_simulate
 from fesapp.control.reference import minimum_jerk
 from fesapp.control.refine import FitBounds, TrialWindow, fit, k_standard_errors, k_without_first
-from fesapp.control.scenario import Scenario, simulate, with_options
+from fesapp.control.scenario import Scenario, simulate
 
 N, TS = 200, 0.01
 KERNEL = np.array([2.0])
@@ -49,7 +49,7 @@ def test_k_is_unidentifiable_from_converged_trials_and_the_error_says_so():
     u = converged_input(TRUTH)
     window = TrialWindow([u, u, u], [output(TRUTH, u)] * 3)
     se = k_standard_errors(np.array([*TRUTH.dynamics, TRUTH.T]), window, KERNEL, TS, 0.005)
-    assert np.all(se > 4 * K_SE_MAX)
+    assert np.all(se > 4 * ClinicalConfig().k_se_max)
 
 
 def test_a_voluntary_trial_determines_k_and_the_error_matches_the_scatter_of_the_fit():
@@ -63,9 +63,9 @@ def test_a_voluntary_trial_determines_k_and_the_error_matches_the_scatter_of_the
         win = TrialWindow(us, ys)
         res = fit([np.array([1.0, 5.0, 0.4, 125.0])], win, KERNEL, TS, BOUNDS)
         ks.append(res.params[2])
-        ses.append(k_standard_errors(res.params, win, KERNEL, TS, NOISE_FLOOR_RAD)[0])
+        ses.append(k_standard_errors(res.params, win, KERNEL, TS, ClinicalConfig().noise_floor)[0])
     se, spread = float(np.mean(ses)), float(np.std(ks, ddof=1))
-    assert se < K_SE_MAX
+    assert se < ClinicalConfig().k_se_max
     assert abs(np.mean(ks) - TRUTH.k) < 3 * se
     assert 0.5 < spread / se < 2.0  # the standard error is the fit's real scatter
 
@@ -75,14 +75,15 @@ def test_the_error_of_later_trials_alone_is_larger_than_with_the_informative_fir
     us = [np.zeros((N, 1)), u_ss, u_ss, u_ss]
     win = TrialWindow(us, [output(TRUTH, u) for u in us])
     se = k_standard_errors(np.array([*TRUTH.dynamics, TRUTH.T]), win, KERNEL, TS, 0.005)
-    assert se[0] < K_SE_MAX < se[1]  # trial 1 (voluntary) determines k; trials 2-4 do not
+    # trial 1 (voluntary) determines k; trials 2-4 do not
+    assert se[0] < ClinicalConfig().k_se_max < se[1]
 
 
 GRID = {"zeta": [0.6, 1.2], "omega": [4.0, 8.0], "k": [0.2, 0.6], "T": [100, 140]}
 
 
 def _run(phases, trials):
-    config = EngineConfig(N=N, Ts=TS, kernel=(2.0,), Q=10.0)
+    config = engine_config(N=N, Ts=TS, kernel=(2.0,), Q=10.0)
     sched = tuple(PatientPhase(t, CandidateParams(*p)) for t, p in phases)
     sc = Scenario("t", config, GRID, sched, trials)
     return simulate(sc, with_options(config, **CLINICAL_MODE))
@@ -98,7 +99,7 @@ def test_a_patient_inside_the_box_gets_a_precise_k_and_when_it_was_measured():
     recs = _run([(1, (0.9, 6.0, 0.45, 120))], trials=6)
     s = recs[-1].summary()
     assert abs(s["k_estimate"] - 0.45) < 0.02
-    assert s["k_uncertain"] is False and 0 < s["k_se"] < K_SE_MAX
+    assert s["k_uncertain"] is False and 0 < s["k_se"] < ClinicalConfig().k_se_max
     assert 1 <= s["k_measured_trial"] <= 6
 
 
@@ -111,10 +112,10 @@ def test_dropping_a_stale_first_trial_shows_the_bias_it_put_on_k():
     ys = [output(old, us[0])] + [output(TRUTH, u) for u in us[1:]]
     win = TrialWindow(us, ys)
     joint = fit([np.array([1.0, 5.0, 0.4, 125.0])], win, KERNEL, TS, BOUNDS)
-    shift, se = k_without_first(joint.params, win, KERNEL, TS, NOISE_FLOOR_RAD)
+    shift, se = k_without_first(joint.params, win, KERNEL, TS, ClinicalConfig().noise_floor)
     assert abs(joint.params[2] - TRUTH.k) > 0.05  # biased by the stale trial
     assert abs(joint.params[2] + shift[1] - TRUTH.k) < 0.3 * abs(joint.params[2] - TRUTH.k)
-    assert abs(shift[1]) / se[1] > 3 and se[1] < K_SE_MAX
+    assert abs(shift[1]) / se[1] > 3 and se[1] < ClinicalConfig().k_se_max
 
 
 def test_trials_of_one_patient_are_never_stale():
@@ -123,5 +124,5 @@ def test_trials_of_one_patient_are_never_stale():
     ys = [output(TRUTH, u) + rng.normal(0, 0.03, (N, 1)) for u in us]
     win = TrialWindow(us, ys)
     joint = fit([np.array([1.0, 5.0, 0.4, 125.0])], win, KERNEL, TS, BOUNDS)
-    shift, se = k_without_first(joint.params, win, KERNEL, TS, NOISE_FLOOR_RAD)
+    shift, se = k_without_first(joint.params, win, KERNEL, TS, ClinicalConfig().noise_floor)
     assert np.all(np.abs(shift[1:]) / se[1:] < 3)

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from fesapp.control.bank import CandidateBank
-from fesapp.control.engine import EmmilcEngine, EngineConfig
+from fesapp.control.config import engine_config
+from fesapp.control.engine import EmmilcEngine
 from fesapp.control.patient import SimulatedPatient, parse_schedule
 from fesapp.control.scenario import run_trial
 
@@ -50,7 +51,7 @@ def test_run_trial_without_observer_equals_the_stepper_loop():
     bank = CandidateBank.from_grid(
         {"zeta": [0.7, 1.0], "omega": [5.0, 8.0], "k": [0.3, 0.5], "T": [90, 120]}
     )
-    config = EngineConfig(N=N)
+    config = engine_config(N=N)
     fast, slow = EmmilcEngine(bank, config), EmmilcEngine(bank, config)
     pa = SimulatedPatient(SCHEDULE, N, 0.01, (2.0,), noise_std=0.02, seed=2)
     pb = SimulatedPatient(SCHEDULE, N, 0.01, (2.0,), noise_std=0.02, seed=2)

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from fesapp.control.bank import CandidateBank
-from fesapp.control.engine import CLINICAL_MODE, EmmilcEngine, EngineConfig
+from fesapp.control.config import CLINICAL_MODE, engine_config, with_options
+from fesapp.control.engine import EmmilcEngine
 from fesapp.control.qfilter import lowpass
 from fesapp.control.reference import minimum_jerk
 
@@ -33,7 +34,7 @@ def test_what_the_learning_cannot_get_right_is_removed():
 @pytest.mark.parametrize("bad", [0.0, -1.0, 50.0, float("nan")])
 def test_a_cutoff_outside_the_sample_rate_is_refused(bad):
     with pytest.raises(ValueError, match="q_filter_hz"):
-        EngineConfig(q_filter_hz=bad)
+        engine_config("clinical", q_filter_hz=bad)
     if np.isfinite(bad):
         with pytest.raises(ValueError, match="cutoff"):
             lowpass(np.zeros((N, 1)), bad, TS)
@@ -41,9 +42,11 @@ def test_a_cutoff_outside_the_sample_rate_is_refused(bad):
 
 def _engines(**options):
     bank = CandidateBank.from_grid(GRID)
-    base = EngineConfig(N=N, Ts=TS, kernel=(2.0,), Q=10.0, **{**CLINICAL_MODE, "check_after": None})
+    base = engine_config(
+        N=N, Ts=TS, kernel=(2.0,), Q=10.0, **{**CLINICAL_MODE, "check_after": None}
+    )
     plain = EmmilcEngine(bank, base)
-    filtered = EmmilcEngine(bank, EngineConfig(**{**base.__dict__, **options}))
+    filtered = EmmilcEngine(bank, with_options(base, **options))
     return plain, filtered
 
 

@@ -38,8 +38,8 @@ def test_the_k_shown_is_the_virtual_patients_and_certain(session):
     runner = session[0]
     by_index = {t.index: t for t in runner.trials}
     # the paper's patient: k 0.5 until the engine's trial 15 (session trial 14), then 0.3
-    before = [by_index[i].update for i in range(2, 14) if not by_index[i].check_trial]
-    after = [by_index[i].update for i in range(17, 25) if not by_index[i].check_trial]
+    before = [by_index[i].update.clinical for i in range(2, 14) if not by_index[i].check_trial]
+    after = [by_index[i].update.clinical for i in range(17, 25) if not by_index[i].check_trial]
     assert all(u.k_shown == pytest.approx(0.5, abs=0.05) and not u.k_uncertain for u in before)
     assert all(u.k_shown == pytest.approx(0.3, abs=0.07) and not u.k_uncertain for u in after)
 
@@ -49,7 +49,7 @@ def test_the_fit_finds_the_maps_gain_error(session):
     g = ramp.gain_us / ARM_US_PER_UNIT
     assert abs(g - 1.0) > 0.01  # the ramp's map is not exact: there is something to find
     for t in runner.trials[3:]:
-        assert t.update.gain == pytest.approx(g, rel=0.02)
+        assert t.update.clinical.gain == pytest.approx(g, rel=0.02)
 
 
 def test_the_stimulation_effect_is_stored_per_trial_from_the_first_stimulated_one(session):
@@ -78,10 +78,10 @@ def test_a_k_the_trials_do_not_determine_is_stored_as_uncertain_without_an_error
     from fesapp.session.trial_record import effort_fields
     from fesapp.store.effort import effort_columns
 
-    update = SimpleNamespace(
+    update = SimpleNamespace(clinical=SimpleNamespace(
         was_check=False, assistance=1.0, k_shown=0.42, k_se=float("inf"), k_uncertain=True,
-        k_measured_trial=None,
-    )  # fmt: skip
+        k_measured_trial=None, gain=None,
+    ))  # fmt: skip
     fields = effort_fields(update, None, False, {})
     assert fields["k_se"] is None and fields["k_uncertain"] is True
     effort_columns(SimpleNamespace(**fields))  # accepted

@@ -51,7 +51,9 @@ def test_an_aborted_check_trial_keeps_the_assistance_it_was_planned_with(seeded)
     finally:
         runner.end("completed")
         runner.close()
-    planned = dataclasses.replace(last, next_check=True, next_assistance=0.7)
+    planned = dataclasses.replace(
+        last, clinical=dataclasses.replace(last.clinical, next_check=True, next_assistance=0.7)
+    )
     assert effort_fields(None, planned, False, runner.engine_trials) == {
         "check_trial": True,
         "assistance": 0.7,
@@ -61,8 +63,10 @@ def test_an_aborted_check_trial_keeps_the_assistance_it_was_planned_with(seeded)
         "k_measured_trial": None,
         "stim_effect": None,  # an aborted trial has no fit of its own
     }
-    measured = dataclasses.replace(last, k_shown=0.3, k_se=0.01, k_uncertain=False,
-                                   k_measured_trial=2, was_check=True, assistance=0.7)  # fmt: skip
+    measured = dataclasses.replace(last, clinical=dataclasses.replace(
+        last.clinical, k_shown=0.3, k_se=0.01, k_uncertain=False, k_measured_trial=2,
+        was_check=True, assistance=0.7,
+    ))  # fmt: skip
     fields = effort_fields(measured, None, False, runner.engine_trials)
     assert fields["k_measured_trial"] == 1 and fields["check_trial"] is True
     assert set(fields) <= {f.name for f in dataclasses.fields(TrialRecord)}
@@ -81,7 +85,7 @@ async def test_the_live_view_shows_the_patients_k_and_announces_a_check_trial(ma
         last = runner.trials[-1]
         text = str(screen.query_one("#effort").render())
         assert "Patient's own effort k" in text
-        u = last.update
+        u = last.update.clinical
         if u.k_uncertain:
             assert "uncertain: the data do not determine it yet" in text
         else:
@@ -89,8 +93,11 @@ async def test_the_live_view_shows_the_patients_k_and_announces_a_check_trial(ma
         k_column = screen.query_one("#trials").get_row_at(1)[5]
         assert k_column.startswith(f"{u.k_shown:.2f}")
         assert CHECK_SENTENCE not in screen.query_one("#banner").detail
-        # The control core plans a check trial (its fields on TrialUpdate): the banner says so.
-        runner.last_update = dataclasses.replace(u, next_check=True, next_assistance=0.7)
+        # The control core plans a check trial (its fields on TrialUpdate.clinical): the banner
+        # says so.
+        runner.last_update = dataclasses.replace(
+            last.update, clinical=dataclasses.replace(u, next_check=True, next_assistance=0.7)
+        )
         screen.poll()
         await pilot.pause()
         assert screen.query_one("#banner").detail == f"next: trial 2. {CHECK_SENTENCE}"

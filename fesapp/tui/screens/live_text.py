@@ -129,18 +129,18 @@ def model_text(summary: TrialSummary | None, period_s: float) -> str:
 def effort_text(summary: TrialSummary | None, clinical: bool) -> str:
     """The patient's own effort k as the therapist reads it (clinical mode; '' in paper mode,
     which does not estimate it)."""
-    u = None if summary is None else summary.update
+    u = None if summary is None or summary.update is None else summary.update.clinical
     if u is None or u.k_shown is None:
         return f"{K_LABEL}: measured after the first complete trial." if clinical else ""
     text = k_sentence(u.k_shown, u.k_se, u.k_uncertain, summary.k_measured_on)
-    gain = getattr(u, "gain", None)  # the stimulation's effectiveness (fesapp.effort_wording)
+    gain = u.gain  # the stimulation's effectiveness (fesapp.effort_wording)
     return text if gain is None else f"{text}\nStimulation effect {percent(gain)}"
 
 
 def next_trial_text(index: int, last: TrialUpdate | None) -> str:
     """'next: trial 4', and before a check trial what it will do, in one sentence (`last`: the
     newest learning step, which planned the coming trial)."""
-    u = last
+    u = None if last is None else last.clinical  # paper mode plans no check trial
     check = "" if u is None else next_check_sentence(u.next_check, u.next_assistance)
     return f"next: trial {index}" + (f". {check}" if check else "")
 
@@ -216,7 +216,8 @@ def trial_cells(s: TrialSummary, period_s: float) -> tuple[str, ...]:
         note = abort_sentence(s.abort_kind)
     check = assistance_note(s.check_trial, s.assistance)
     note = f"{check}; {note}" if check and note else check or note
-    k = "" if u is None else k_cell(u.k_shown, u.k_se, u.k_uncertain)
+    c = None if u is None else u.clinical
+    k = "" if c is None else k_cell(c.k_shown, c.k_se, c.k_uncertain)
     # the bank's model, as stored for the history: the live and history tables agree
     movement = "" if u is None else movement_cell(u.params.T, period_s, u.switched)
     return (

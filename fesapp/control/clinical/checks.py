@@ -24,33 +24,26 @@ whose effort holds is checked less and less) and falls back to `after` when a ch
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from fesapp.control.clinical import (
-    K_SE_MAX,
-    STALE_Z,
-    ClinicalStep,
-    KReport,
-)
+from fesapp.control.clinical.estimate import KReport
 from fesapp.control.refine import FitBounds, TrialWindow, fit, k_standard_errors, predict
-from fesapp.control.switching import Selection
-
-if TYPE_CHECKING:
-    from fesapp.control.clinical import ClinicalState
-
-PROBE = 0.1  # the reduction the prediction is computed at (any small one: se is ~ 1/reduction)
 
 
 @dataclass(frozen=True)
 class CheckPolicy:
+    """When a check trial runs and how much assistance it takes away (ClinicalConfig's check
+    settings)."""
+
     after: int  # trials without a measurement of k before a check trial is due
     lowest: float  # the lowest fraction of the learned input a check trial may apply
     target_se: float = 0.04  # standard error of k one check should reach (tolerance 0.1 ~ 2.5 se)
     least: float = 0.015  # the smallest reduction of the assistance a check applies
     confirm_k: float = 0.05  # a check confirms the k shown if it moves it by no more than this
+    probe: float = 0.1  # the reduction the prediction is computed at (any small one: se ~ 1/r)
 
     def __post_init__(self) -> None:
         if int(self.after) != self.after or self.after < 2:
@@ -65,10 +58,10 @@ class CheckPolicy:
 
     def assistance(self, se_at_probe: float) -> float:
         """The fraction of the learned input to apply, from the standard error of k that a
-        check reducing the assistance by PROBE would give."""
+        check reducing the assistance by `probe` would give."""
         if not se_at_probe < float("inf"):
             return self.lowest
-        reduction = PROBE * se_at_probe / self.target_se
+        reduction = self.probe * se_at_probe / self.target_se
         return float(1.0 - min(max(reduction, self.least), 1.0 - self.lowest))
 
     def due(
@@ -114,108 +107,96 @@ class Schedule:
 def plan(
     policy: CheckPolicy,
     schedule: Schedule,
-    state: ClinicalState,
-    step: ClinicalStep,
+    report: KReport,
+    change: bool,
     k: int,
     was_check: bool,
-    u_last: np.ndarray,
-    y_last: np.ndarray,
-    nominal: np.ndarray,
+    predicted_se: Callable[[], float],
 ) -> tuple[float, Schedule]:
     """After trial k: the share of the learned input trial k+1 applies (1.0: an ordinary
-    trial; below 1: a check trial) and the schedule after it (the caller commits it)."""
-    report = step.report
-    last_change = k if step.change else schedule.last_change
+    trial; below 1: a check trial) and the schedule after it (the caller commits it).
+    `report` is the k shown after trial k, `change` whether the change test fired on it;
+    `predicted_se()` the standard error of k a check at `policy.probe` would give (asked only
+    when a check is due)."""
+    last_change = k if change else schedule.last_change
     wait = schedule.wait
     if was_check:
         wait = policy.next_wait(wait, schedule.k_before, report.k, report.se)
-    if step.change and not was_check:
+    if change and not was_check:
         wait = policy.after
     due = policy.due(
         k, report.measured_trial, last_change, schedule.last_check, wait, bool(report.uncertain)
     )
     if not due:
         return 1.0, replace(schedule, last_change=last_change, wait=wait)
-    assistance = policy.assistance(predicted_se(state, step, u_last, y_last, nominal))
+    assistance = policy.assistance(predicted_se())
     return assistance, Schedule(last_change, k + 1, wait, report.k)
 
 
-# The noise level a check trial is sized for when the segment has none yet (about 1 degree).
-SIGMA_UNKNOWN = 0.02
-
-
-def _pair_se(state: ClinicalState, x: np.ndarray, last: tuple, check: tuple, level: float) -> float:
+def pair_se(
+    x: np.ndarray,
+    last: tuple[np.ndarray, np.ndarray],
+    check: tuple[np.ndarray, np.ndarray],
+    level: float,
+    kernel: np.ndarray,
+    Ts: float,
+    noise_floor: float,
+    sigma_unknown: float,
+) -> float:
     """The standard error of k from a check trial and the ordinary trial before it (which pins
-    the dynamics), with all four parameters free, at the noise level `level` [rad^2]."""
-    c = state.engine.config
-    sigma = float(np.sqrt(level)) if np.isfinite(level) else SIGMA_UNKNOWN
+    the dynamics), with all four parameters free, at the noise level `level` [rad^2]
+    (`sigma_unknown` [rad] where the segment has none yet)."""
+    sigma = float(np.sqrt(level)) if np.isfinite(level) else sigma_unknown
     window = TrialWindow([last[0], check[0]], [last[1], check[1]])
-    se = k_standard_errors(x, window, state.engine.kernel, c.Ts, c.noise_floor, sigma=sigma)
+    se = k_standard_errors(x, window, kernel, Ts, noise_floor, sigma=sigma)
     return float(se[0])
 
 
-def predicted_se(
-    state: ClinicalState, step: ClinicalStep, u_last: np.ndarray, y_last: np.ndarray, nominal
+def predicted_check_se(
+    x: np.ndarray,
+    last: tuple[np.ndarray, np.ndarray],
+    nominal: np.ndarray,
+    probe: float,
+    level: float,
+    kernel: np.ndarray,
+    Ts: float,
+    noise_floor: float,
+    sigma_unknown: float,
 ) -> float:
-    """The standard error of k that a check reducing the nominal input by PROBE would give,
-    predicted from the fitted model at the k shown (k's sensitivity falls as k grows)."""
-    if step.estimate is None:
-        return float("inf")
-    x = state.vec(step.estimate)
-    if len(x) > 4:
-        x[4] = step.gain
-    if step.report.k is not None:
-        x[2] = step.report.k
-    u_check = (1.0 - PROBE) * np.asarray(nominal, dtype=float)
+    """The standard error of k that a check reducing the nominal input by `probe` would give,
+    predicted from the model x (at the k shown: k's sensitivity falls as k grows)."""
+    u_check = (1.0 - probe) * np.asarray(nominal, dtype=float)
     window = TrialWindow([u_check], [u_check])
-    planned = predict(x, window, state.engine.kernel, state.engine.config.Ts)[0]
-    return _pair_se(state, x, (u_last, y_last), (u_check, planned), step.level)
+    planned = predict(x, window, kernel, Ts)[0]
+    return pair_se(x, last, (u_check, planned), level, kernel, Ts, noise_floor, sigma_unknown)
 
 
-def measure(state: ClinicalState, k: int, u: np.ndarray, y: np.ndarray) -> ClinicalStep:
-    """What a check trial teaches: k and nothing else. k alone is fitted to it with the
-    segment's dynamics, T and g; the trial stays out of the memory and the bank's residuals (there
-    its k would contradict the segment's first trials, the old k, and the joint fit would trade
-    that against T and the dynamics, which the tracking needs right). The k shown is the
-    check's until a newer trial measures k (ClinicalState.step)."""
-    est = state.estimate
-    x = state.vec(est)
-    lo, hi = state.bounds.lo[2], state.bounds.hi[2]
+def check_k(
+    x: np.ndarray,
+    k_bounds: tuple[float, float],
+    u: np.ndarray,
+    y: np.ndarray,
+    kernel: np.ndarray,
+    Ts: float,
+) -> float:
+    """What a check trial teaches: k and nothing else. k alone is fitted to the trial with the
+    segment's dynamics, T and g (the rest of x) held. The trial stays out of the memory and the
+    bank's residuals (there its k would contradict the segment's first trials, the old k, and
+    the joint fit would trade that against T and the dynamics, which the tracking needs
+    right)."""
     pinned = FitBounds(x.copy(), x.copy())
-    pinned.lo[2], pinned.hi[2] = lo, hi
-    kernel, Ts = state.engine.kernel, state.engine.config.Ts
-    x[2] = fit([x], TrialWindow([u], [y]), kernel, Ts, pinned).params[2]
-    last = state.memory[-1]
-    se_c = _pair_se(state, x, (last[0], last[1]), (u, y), state.level)
-    kk = float(x[2])
-    report = KReport(
-        k=kk,
-        se=se_c,
-        at_bound=bool(min(kk - lo, hi - kk) <= 0.005 * (hi - lo)),
-        measured_trial=k if se_c <= K_SE_MAX else None,
-        check_trial=k,
-    )
-    report, checked = _weigh(state.report, report, state.checked, k)
-    prev = state.engine.selection
-    return ClinicalStep(
-        np.sum([m[2] for m in state.memory], axis=0),
-        Selection(k, prev.q_f, prev.q, switched=False, last_switch=prev.last_switch),
-        est,
-        False,
-        state.memory,
-        state.level,
-        report,
-        checked,
-        state.gain,
-    )
+    pinned.lo[2], pinned.hi[2] = k_bounds
+    return fit([x], TrialWindow([u], [y]), kernel, Ts, pinned).params[2]
 
 
-def _weigh(shown: KReport | None, check: KReport, checked: KReport | None, k: int):
+def weigh(
+    shown: KReport | None, check: KReport, checked: KReport | None, k: int, stale_z: float
+) -> tuple[KReport, KReport | None]:
     """(the k shown after the check, the check result kept). A check that agrees with the k
     shown (within 2 of their joint standard error) confirms it: the two are combined with
     inverse-variance weights and k counts as measured now. One that contradicts it by more than
-    STALE_Z of its own errors replaces it (the k shown was stale; flagged uncertain if the
-    check's error is large), as does a check that measured k to K_SE_MAX. An imprecise check
+    `stale_z` of its own errors replaces it (the k shown was stale; flagged uncertain if the
+    check's error is large), as does a check that measured k to k_se_max. An imprecise check
     that neither confirms nor contradicts leaves the k shown as it was."""
     se_c = check.se
     known = shown is not None and shown.k is not None and shown.se is not None
@@ -235,7 +216,7 @@ def _weigh(shown: KReport | None, check: KReport, checked: KReport | None, k: in
         )
         return combined, combined
     if check.measured_trial is not None or (
-        np.isfinite(se_c) and (not known or abs(check.k - shown.k) > STALE_Z * se_c)
+        np.isfinite(se_c) and (not known or abs(check.k - shown.k) > stale_z * se_c)
     ):
         return check, check
     return (shown if shown is not None else check), checked

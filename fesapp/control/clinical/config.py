@@ -1,0 +1,130 @@
+"""`ClinicalConfig`: every setting and every constant of the clinical estimator, with its why.
+
+The defaults are the clinical mode's (README, control core). The paper's eight parameters are
+`fesapp.control.config.PaperConfig`; a clinical engine has both (`EngineConfig(paper,
+clinical)`), a paper engine only the first.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fesapp.control.clinical.checks import CheckPolicy
+
+
+@dataclass(frozen=True)
+class ClinicalConfig:
+    """The clinical estimator (fesapp.control.clinical, steps 1-10)."""
+
+    # -- the options a session or a scenario sets ------------------------------------------
+    # Step 8: a challenger must beat the selected residual by this fraction, so that a patient
+    # between grid points does not make the selection chatter.
+    hysteresis: float = 0.2
+    # Step 1: memory, the last `window` trials since the last change (+ the first `anchor`);
+    # None: the whole segment.
+    window: int | None = 20
+    # Step 4: the change test fires when the newest trial's mean squared error exceeds this
+    # many times the segment's noise level; None: no change test.
+    change_ratio: float | None = 2.0
+    # Step 3: fit (zeta, omega, k, T) continuously; False: the bank's candidate only.
+    refine: bool = True
+    # Check trials (fesapp.control.clinical.checks): with the k shown unmeasured for
+    # `check_after` trials, one trial applies at least `check_assistance` of the learned input.
+    check_after: int | None = 10
+    check_assistance: float = 0.7
+    # Step 5: cut the memory where refitting its newer trials alone would lower their error by
+    # more than this many noise variances (a score test); None: no drift test.
+    drift_score: float | None = 25.0
+    # Step 3: fit the stimulation's effectiveness g with the patient: how much muscle input one
+    # unit of the calibrated stimulation map delivers (ramp error, fatigue).
+    fit_gain: bool = True
+    # The output error [rad] treated as noise: no change test fires and no standard error
+    # shrinks below it. 0.005 rad (0.3 degrees) suits the simulated arm; a rig's own mismatch
+    # with the model (pulses at the stimulation frequency, encoder steps, a real arm's
+    # nonlinearity) is larger, and a session sets its own.
+    noise_floor: float = 0.005
+    # Robust ILC (fesapp.control.qfilter): the next input is low-passed at this frequency [Hz]
+    # so that what the model gets wrong in phase (pulsed stimulation, delays) is not learned.
+    q_filter_hz: float | None = None
+    # Step 5 on a rig: a drift cut must leave trials that determine k by themselves (a rig's
+    # mismatch repeats from trial to trial; it is not white noise, see `drift_split`).
+    drift_guard: bool = False
+
+    # -- the estimator's constants (not options a session sets; here so they are stated) --
+    # Step 1: trials kept from the start of each segment. Right after a change the input is far
+    # from converged, and those trials are what separates k from the dynamics (with a converged
+    # input every model explains the data about equally).
+    anchor: int = 5
+    # Step 3: bank candidates (best distinct dynamics) a fresh fit starts from.
+    starts: int = 3
+    # Step 10: the k shown is uncertain when its standard error exceeds this (about +-0.1 at
+    # 95 %, the suite's tolerance) or when the fit ran to its bound.
+    k_se_max: float = 0.05
+    # Step 10: the memory's oldest trials are stale for k when dropping them moves k by more
+    # than `stale_z` standard errors and by more than `stale_k`; at most `stale_passes` cuts.
+    stale_z: float = 3.0
+    stale_k: float = 0.02
+    stale_passes: int = 2
+    # Step 5: at least this many trials stay after a drift cut.
+    drift_keep: int = 3
+    # Step 3: the range of g the fit allows: the ramp calibrates the map to g = 1, and neither
+    # its error nor a session's fatigue is a factor of 3.
+    gain_bounds: tuple[float, float] = (0.3, 3.0)
+    # Step 3: the prior on g, centred on the last estimate with this spread: g walks by about
+    # this much per trial unless the data say more. Without it g also absorbs a little of
+    # everything else the fit gets wrong (0.5 % of g for a few samples of T).
+    gain_step_sd: float = 0.02
+    # Step 9: the fit's resolution: 0.5 % in zeta, omega and g, 0.005 in k (also the k shown's
+    # steadiness, and "on the bound" is within 0.5 % of k's range of it).
+    resolution: float = 0.005
+    # Check trials: the reduction the standard error of a check is predicted at (any small
+    # one: the standard error is ~ 1 / reduction), and the noise level a check is sized for
+    # when the segment has none yet (about 1 degree).
+    check_probe: float = 0.1
+    sigma_unknown: float = 0.02
+    # Check trials: the standard error of k one check should reach (tolerance 0.1 ~ 2.5 se),
+    # the smallest reduction a check applies, and how far a check may move the k shown and
+    # still confirm it.
+    check_target_se: float = 0.04
+    check_least: float = 0.015
+    check_confirm_k: float = 0.05
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.hysteresis) and 0 <= self.hysteresis < 1):
+            raise ValueError(f"hysteresis must be in [0, 1), got {self.hysteresis!r}")
+        if self.window is not None and (int(self.window) != self.window or self.window < 1):
+            raise ValueError(f"window must be a whole number of trials >= 1, got {self.window!r}")
+        if self.change_ratio is not None and not (
+            np.isfinite(self.change_ratio) and self.change_ratio > 1
+        ):
+            raise ValueError(f"change_ratio must be a number > 1, got {self.change_ratio!r}")
+        if self.check_after is not None:
+            if not self.refine:
+                raise ValueError("check trials (check_after) need the continuous fit (refine)")
+            self.check_policy()  # validates check_after and check_assistance
+        if self.drift_score is not None:
+            if not self.refine:
+                raise ValueError("the drift test (drift_score) needs the continuous fit (refine)")
+            if not (np.isfinite(self.drift_score) and self.drift_score > 0):
+                raise ValueError(f"drift_score must be a positive number, got {self.drift_score!r}")
+        if not (np.isfinite(self.noise_floor) and 0 < self.noise_floor < 0.5):
+            raise ValueError(
+                f"noise_floor must be a positive angle below 0.5 rad, got {self.noise_floor!r}"
+            )
+        if self.fit_gain and not self.refine:
+            raise ValueError("fitting the stimulation's effectiveness (fit_gain) needs refine")
+
+    def check_policy(self) -> CheckPolicy | None:
+        """The check-trial policy, or None when check trials are off."""
+        if self.check_after is None:
+            return None
+        return CheckPolicy(
+            self.check_after,
+            self.check_assistance,
+            self.check_target_se,
+            self.check_least,
+            self.check_confirm_k,
+            self.check_probe,
+        )

@@ -1,0 +1,317 @@
+"""`ClinicalState`: the clinical estimator's memory across trials and its step after a trial
+(the numbered steps of fesapp.control.clinical, in order)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from fesapp.control.bank import CandidateBank
+from fesapp.control.clinical.change import drift_split, trial_errors, unexplained_trials
+from fesapp.control.clinical.checks import check_k, pair_se, predicted_check_se, weigh
+from fesapp.control.clinical.config import ClinicalConfig
+from fesapp.control.clinical.estimate import ClinicalStep, KReport, Trial
+from fesapp.control.clinical.fit import gain_prior, refined_model, start_candidates
+from fesapp.control.clinical.k_shown import k_report, stale_start
+from fesapp.control.clinical.memory import bounded_memory, segment_residuals
+from fesapp.control.clinical.selection import select_with_hysteresis
+from fesapp.control.noilc import Observer, RiccatiGains, riccati_gains
+from fesapp.control.plant import CandidateParams, candidate_plant
+from fesapp.control.refine import Fit, FitBounds, TrialWindow, fit
+from fesapp.control.switching import Selection, argmin_lowest
+
+CONTROLLERS_KEPT = 8  # refined models whose NOILC gains are cached (a cache, not the algorithm)
+
+
+@dataclass(frozen=True)
+class Segment:
+    """The memory with what steps 2-3 computed on it: residuals r_i, the joint fit (None
+    without refine) and the fit's window of trials."""
+
+    memory: tuple[Trial, ...]
+    residuals: np.ndarray
+    fit: Fit | None
+    window: TrialWindow
+
+
+class ClinicalState:
+    """The clinical estimator's memory across trials (one per EmmilcEngine in clinical mode).
+
+    Everything it needs from the engine is passed in: the bank, the trial's N and Ts, the
+    motion kernel r~, the NOILC weight Q, the paper's dwell and the observer gain O."""
+
+    def __init__(
+        self,
+        config: ClinicalConfig,
+        bank: CandidateBank,
+        *,
+        N: int,
+        Ts: float,
+        kernel: np.ndarray,
+        Q: float,
+        dwell: int,
+        O: np.ndarray | None,
+    ) -> None:
+        self.config, self.bank = config, bank
+        self.N, self.Ts, self.kernel, self.Q, self.dwell, self.O = N, Ts, kernel, Q, dwell, O
+        self.window = config.window or 10**9
+        self.memory: tuple[Trial, ...] = ()
+        self.estimate: CandidateParams | None = None
+        self.level = float("inf")
+        self.report: KReport | None = None
+        self.checked: KReport | None = None
+        cands = bank.candidates
+        lo = [min(getattr(p, a) for p in cands) for a in ("zeta", "omega", "k", "T")]
+        hi = [max(getattr(p, a) for p in cands) for a in ("zeta", "omega", "k", "T")]
+        self.bounds = FitBounds.around(lo, hi, N)
+        self.gain = 1.0
+        if config.fit_gain:
+            self.bounds = self.bounds.with_gain(*config.gain_bounds)
+        self._controllers: dict[tuple, tuple[RiccatiGains, Observer]] = {}
+
+    @property
+    def k_bounds(self) -> tuple[float, float]:
+        return float(self.bounds.lo[2]), float(self.bounds.hi[2])
+
+    def controller(self, params: CandidateParams) -> tuple[RiccatiGains, Observer]:
+        """NOILC gains and observer of a refined model (the last few are kept)."""
+        key = params.dynamics
+        if key not in self._controllers:
+            plant = candidate_plant(*key, self.Ts, len(self.kernel))
+            if len(self._controllers) >= CONTROLLERS_KEPT:
+                self._controllers.pop(next(iter(self._controllers)))
+            self._controllers[key] = (
+                riccati_gains(plant, self.N, self.Q),
+                Observer(plant, self.N, self.O),
+            )
+        return self._controllers[key]
+
+    def vec(self, p: CandidateParams, gain: float | None = None) -> np.ndarray:
+        """The fit's parameter vector theta of a candidate: (zeta, omega, k, T), and g (the
+        current one unless given) where g is fitted."""
+        x = [p.zeta, p.omega, p.k, float(p.T)]
+        g = self.gain if gain is None else gain
+        return np.array([*x, g] if len(self.bounds.lo) > 4 else x)
+
+    # -- the step after trial k ---------------------------------------------------------------
+
+    def step(
+        self,
+        k: int,
+        u: np.ndarray,
+        y: np.ndarray,
+        inc: np.ndarray,
+        previous: Selection | None,
+        check: bool = False,
+    ) -> ClinicalStep:
+        """Steps 1-10 after trial k (step 0 where trial k was a check trial); `previous` is the
+        selection after trial k-1. Nothing is changed until `commit`."""
+        if check and self.estimate is not None:
+            return self._check_step(k, u, y, previous)
+        memory = bounded_memory(
+            (*self.memory, Trial(u, y, inc, k)), self.window, self.config.anchor
+        )
+        q = argmin_lowest(segment_residuals(memory)) if previous is None else previous.q
+        seg = self._segment(memory, q)  # steps 1-3
+        change, seg, level = self._tests(seg, q)  # steps 4-6
+        if change:  # step 7
+            seg, level = self._segment(memory[-1:], None, keep_estimate=False), float("inf")
+        c = self.config
+        selection = select_with_hysteresis(
+            k, seg.residuals, previous, c.hysteresis, self.dwell, force=change
+        )  # step 8
+        estimate, gain = None, self.gain
+        if seg.fit is not None:  # step 9
+            estimate, gain = refined_model(
+                seg.fit.params, self.estimate, self.gain, change, c.resolution
+            )
+        report, checked = self._k_shown(seg, q, change, estimate)  # step 10
+        return ClinicalStep(
+            seg.residuals, selection, estimate, change, seg.memory, level, report, checked, gain
+        )
+
+    def _segment(
+        self,
+        memory: tuple[Trial, ...],
+        q: int | None,
+        keep_estimate: bool = True,
+        extra: np.ndarray | None = None,
+    ) -> Segment:
+        """Steps 2-3 on `memory`: residuals, and the joint fit started from the previous
+        estimate and candidate q (`keep_estimate`), else from the bank's best distinct
+        dynamics; `extra`: one more start, tried first."""
+        c = self.config
+        residuals = segment_residuals(memory)
+        window = TrialWindow([m.u for m in memory], [m.y for m in memory])
+        if not c.refine:
+            return Segment(memory, residuals, None, window)
+        if q is None:
+            q = argmin_lowest(residuals)
+        if keep_estimate and self.estimate is not None:
+            # Warm start, plus the selected candidate as a second opinion against a local
+            # minimum (the bank's argmin moves to the right region when the estimate is stuck).
+            starts = [self.vec(self.estimate), self.vec(self.bank[q])]
+        else:
+            best = start_candidates(residuals, q, self.bank.dyn_index, c.starts)
+            starts = [self.vec(self.bank[i]) for i in best]
+        if extra is not None:
+            starts = [extra, *starts]
+        prior = None
+        if c.fit_gain:
+            prior = gain_prior(self.level, c.noise_floor, self.gain, c.gain_step_sd)
+        return Segment(
+            memory,
+            residuals,
+            fit(starts, window, self.kernel, self.Ts, self.bounds, prior=prior),
+            window,
+        )
+
+    def _tests(self, seg: Segment, q: int) -> tuple[bool, Segment, float]:
+        """Steps 4-6: (the change test fired on the newest trial, the segment after the
+        late-change and drift cuts, the segment's noise level)."""
+        c, level = self.config, self.level
+        if c.change_ratio is None or len(seg.memory) <= 1:
+            return False, seg, level
+        x = self.vec(self.bank[q]) if seg.fit is None else seg.fit.params
+        errors = trial_errors(x, seg.window, self.kernel, self.Ts)
+        bad = unexplained_trials(errors, c.change_ratio, level, c.noise_floor)
+        if bad[-1]:  # step 4: the patient changed
+            return True, seg, level
+        if bad.any():
+            # step 5: older trials the joint fit cannot explain (a drift, or a change detected
+            # late): the segment restarts after the last of them
+            seg = self._segment(seg.memory[int(np.flatnonzero(bad)[-1]) + 1 :], q)
+            x = seg.fit.params if seg.fit is not None else x
+            errors = trial_errors(x, seg.window, self.kernel, self.Ts)
+            level = float("inf") if len(seg.memory) < 2 else level
+        if (
+            c.drift_score is not None
+            and seg.fit is not None
+            and len(seg.memory) >= 2 * c.drift_keep
+        ):
+            cut = drift_split(
+                seg.fit.params, seg.window, self.kernel, self.Ts, c.noise_floor,
+                c.drift_score, c.drift_keep, c.drift_guard, c.k_se_max,
+            )  # fmt: skip
+            if cut:  # step 5: a drift, the trials before the split are of an earlier patient
+                seg = self._segment(seg.memory[cut:], q)
+                errors = trial_errors(seg.fit.params, seg.window, self.kernel, self.Ts)
+        if len(seg.memory) > 1:
+            # step 6: the segment's noise level, the best mean squared error a joint fit reached
+            level = min(level, float(np.mean(errors)))
+        return False, seg, level
+
+    def _k_shown(
+        self, seg: Segment, q: int, change: bool, estimate: CandidateParams | None
+    ) -> tuple[KReport, KReport | None]:
+        """Step 10: (the k shown, the last check's k kept). k from the trials that agree about
+        it; the controller keeps the fit of the whole memory (its tracking does not depend on
+        k being right). The newest measurement of k may be the last check trial's."""
+        c = self.config
+        report = KReport()
+        if seg.fit is not None:
+            report, cut = self._k_from_agreeing_trials(seg, q, change)
+            prev = self.report.k if self.report is not None else None
+            if not cut:
+                report = replace(report, k=float(estimate.k))
+            elif prev is not None and abs(report.k - prev) <= c.resolution:
+                report = replace(report, k=prev)  # the number shown stays steady
+        checked = self.checked
+        if change:
+            checked = None
+        elif checked is not None and (
+            report.measured_trial is None or report.measured_trial < checked.check_trial
+        ):
+            report = checked  # the newest measurement of k is the last check trial's
+        return report, checked
+
+    def _k_from_agreeing_trials(self, seg: Segment, q: int, change: bool) -> tuple[KReport, bool]:
+        """Step 10: where the memory's oldest trials are stale for k (a drift), k is refitted
+        without them (at most `stale_passes` times); (the report, whether trials were cut)."""
+        c = self.config
+        cut = disputed = False
+        for _ in range(0 if change else c.stale_passes):
+            if len(seg.memory) < 3:
+                break
+            drop, x0, se_rest = stale_start(
+                seg.fit.params, seg.window, self.kernel, self.Ts, c.noise_floor,
+                self.k_bounds, c.stale_z, c.stale_k, c.k_se_max,
+            )  # fmt: skip
+            if not drop:
+                break
+            rest = self._segment(seg.memory[drop:], q, extra=x0)
+            if abs(rest.fit.params[2] - x0[2]) > max(c.stale_z * se_rest, c.stale_k):
+                # the refit does not land where the linearisation said: the fit is not in the
+                # region where its own error estimate means anything; the k is in dispute
+                disputed = True
+                break
+            seg, cut = rest, True
+        report = k_report(
+            seg.fit.params, seg.window, [m.k for m in seg.memory], self.kernel, self.Ts,
+            c.noise_floor, self.k_bounds, c.k_se_max, c.resolution, disputed,
+        )  # fmt: skip
+        return report, cut
+
+    def _check_step(
+        self, k: int, u: np.ndarray, y: np.ndarray, previous: Selection
+    ) -> ClinicalStep:
+        """Step 0: trial k was a check trial. It teaches k and nothing else (checks.check_k);
+        memory, residuals, selection, model and g stay. The k shown is the check's until a
+        newer trial measures k (step 10)."""
+        c = self.config
+        x = self.vec(self.estimate)
+        x[2] = check_k(x, self.k_bounds, u, y, self.kernel, self.Ts)
+        last = self.memory[-1]
+        se_c = pair_se(
+            x, (last.u, last.y), (u, y), self.level, self.kernel, self.Ts, c.noise_floor,
+            c.sigma_unknown,
+        )  # fmt: skip
+        kk = float(x[2])
+        lo, hi = self.k_bounds
+        report = KReport(
+            k=kk,
+            se=se_c,
+            at_bound=bool(min(kk - lo, hi - kk) <= c.resolution * (hi - lo)),
+            measured_trial=k if se_c <= c.k_se_max else None,
+            check_trial=k,
+            se_max=c.k_se_max,
+        )
+        report, checked = weigh(self.report, report, self.checked, k, c.stale_z)
+        return ClinicalStep(
+            segment_residuals(self.memory),
+            Selection(
+                k, previous.q_f, previous.q, switched=False, last_switch=previous.last_switch
+            ),
+            self.estimate,
+            False,
+            self.memory,
+            self.level,
+            report,
+            checked,
+            self.gain,
+        )
+
+    def predicted_check_se(
+        self, step: ClinicalStep, u_last: np.ndarray, y_last: np.ndarray, nominal: np.ndarray
+    ) -> float:
+        """The standard error of k a check trial after `step` would give at the probe's
+        reduction, predicted from the refined model at the k shown."""
+        if step.estimate is None:
+            return float("inf")
+        c = self.config
+        x = self.vec(step.estimate, step.gain)
+        if step.report.k is not None:
+            x[2] = step.report.k
+        return predicted_check_se(
+            x, (u_last, y_last), nominal, c.check_probe, step.level, self.kernel, self.Ts,
+            c.noise_floor, c.sigma_unknown,
+        )  # fmt: skip
+
+    def commit(self, step: ClinicalStep) -> None:
+        self.memory = step.memory
+        self.estimate = step.estimate
+        self.level = step.level
+        self.report = step.report
+        self.checked = step.checked
+        self.gain = step.gain
