@@ -46,7 +46,7 @@ def test_reset_semantics_after_switch_use_zero_memory():
     c = up.params
     G = lifted(candidate_plant(c.zeta, c.omega, c.k, TS), N)
     e = minimum_jerk(2.0, c.T, N) - y1
-    expected = lifted_learning_gain(G, config.Q) @ e.ravel()
+    expected = lifted_learning_gain(G, config.paper.Q) @ e.ravel()
     np.testing.assert_allclose(up.next_input.ravel(), expected, atol=1e-9)
     np.testing.assert_allclose(up.reference, minimum_jerk(2.0, c.T, N))
 
@@ -67,7 +67,7 @@ def test_switch_semantics_reset_and_carry(on_switch):
     y2, G1 = exact_output(bank[1], u2)
     up = engine.update(u2, y2)
     assert up.switched and up.index == 1
-    step = lifted_learning_gain(G1, config.Q) @ (minimum_jerk(2.0, 80, N) - y2).ravel()
+    step = lifted_learning_gain(G1, config.paper.Q) @ (minimum_jerk(2.0, 80, N) - y2).ravel()
     start = np.zeros(N) if on_switch == "reset" else u2.ravel()
     assert up.memory_reset == (on_switch == "reset")
     np.testing.assert_allclose(up.next_input.ravel(), start + step, atol=1e-9)
