@@ -91,3 +91,21 @@ def test_no_import_cycle_among_the_control_modules():
             assert cycle_from(m, [m]) is None
     assert not any(t.startswith("fesapp.") and not t.startswith("fesapp.control")
                    for p in mods.values() for t in _imports(p))  # fmt: skip
+
+
+def test_every_function_the_algorithms_steps_name_is_in_the_file_they_name():
+    import importlib
+    import re
+
+    import fesapp.control.clinical as package
+
+    steps = re.findall(r"\n(\d+)\. .*?(?=\n\d+\. |\n\n)", package.__doc__, re.S)
+    assert steps == [str(i) for i in range(11)]  # steps 0-10, in order
+    named = 0
+    for file, names in re.findall(r"\((\w+)\.py[,;]? ([^)]*)\)", package.__doc__):
+        module = importlib.import_module(f"fesapp.control.clinical.{file}")
+        for name in re.findall(r"`(\w+)`", names):
+            if name[0].islower():  # a function (settings are ClinicalConfig's)
+                assert callable(getattr(module, name)), (file, name)
+                named += 1
+    assert named >= 10
