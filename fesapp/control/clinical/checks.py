@@ -6,8 +6,8 @@ own effort k only acts on the tracking error. Once the learning has converged (y
 output is the same for every k: a fading effort (k drifting down while the arm's mechanics stay)
 is invisible, and the k shown would stay at its last measurement for the rest of the session.
 A check trial leaves a small error on purpose, which is what k acts on; k alone is fitted to it
-(fesapp.control.clinical). The learning ignores it: the next trial continues from the last
-ordinary trial's input and error.
+(`check_k`, step 0 of fesapp.control.clinical). The learning ignores it: the next trial
+continues from the last ordinary trial's input and error.
 
 How much: the least reduction of the assistance that measures k to `target_se` on this check,
 predicted from the fitted model at the k shown and the segment's noise level (the standard
