@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from fesapp.control.bank import CandidateBank
-from fesapp.control.engine import EmmilcEngine, EngineConfig
+from fesapp.control.config import engine_config
+from fesapp.control.engine import EmmilcEngine
 from fesapp.control.noilc import lifted_learning_gain
 from fesapp.control.patient import PatientPhase, SimulatedPatient
 from fesapp.control.plant import CandidateParams, candidate_plant, lifted
@@ -18,7 +19,7 @@ N, TS = 120, 0.01
 
 def small_setup(truth=(1.0, 5.0, 0.5, 80), **options):
     bank = CandidateBank.from_grid(GRID)
-    config = EngineConfig(N=N, Ts=TS, kernel=(2.0,), Q=10.0, **options)
+    config = engine_config(N=N, Ts=TS, kernel=(2.0,), Q=10.0, **options)
     patient = SimulatedPatient([PatientPhase(1, CandidateParams(*truth))], N, TS, (2.0,))
     return bank, config, patient
 
@@ -45,7 +46,7 @@ def test_reset_semantics_after_switch_use_zero_memory():
     c = up.params
     G = lifted(candidate_plant(c.zeta, c.omega, c.k, TS), N)
     e = minimum_jerk(2.0, c.T, N) - y1
-    expected = lifted_learning_gain(G, config.Q) @ e.ravel()
+    expected = lifted_learning_gain(G, config.paper.Q) @ e.ravel()
     np.testing.assert_allclose(up.next_input.ravel(), expected, atol=1e-9)
     np.testing.assert_allclose(up.reference, minimum_jerk(2.0, c.T, N))
 
@@ -58,7 +59,7 @@ def exact_output(c, u):
 @pytest.mark.parametrize("on_switch", ["reset", "carry"])
 def test_switch_semantics_reset_and_carry(on_switch):
     bank = CandidateBank.from_grid({"zeta": [0.7, 1.0], "omega": [5.0], "k": [0.5], "T": [80]})
-    config = EngineConfig(N=N, Ts=TS, kernel=(2.0,), Q=10.0, on_switch=on_switch)
+    config = engine_config(N=N, Ts=TS, kernel=(2.0,), Q=10.0, on_switch=on_switch)
     engine = EmmilcEngine(bank, config)
     y1, _ = exact_output(bank[0], np.zeros((N, 1)))
     assert engine.update(np.zeros((N, 1)), y1).index == 0
@@ -66,7 +67,7 @@ def test_switch_semantics_reset_and_carry(on_switch):
     y2, G1 = exact_output(bank[1], u2)
     up = engine.update(u2, y2)
     assert up.switched and up.index == 1
-    step = lifted_learning_gain(G1, config.Q) @ (minimum_jerk(2.0, 80, N) - y2).ravel()
+    step = lifted_learning_gain(G1, config.paper.Q) @ (minimum_jerk(2.0, 80, N) - y2).ravel()
     start = np.zeros(N) if on_switch == "reset" else u2.ravel()
     assert up.memory_reset == (on_switch == "reset")
     np.testing.assert_allclose(up.next_input.ravel(), start + step, atol=1e-9)
@@ -113,7 +114,7 @@ def test_forgetting_changes_residual_memory():
 )
 def test_bad_configuration_is_refused(bad):
     with pytest.raises(ValueError):
-        EngineConfig(**bad)
+        engine_config(**bad)
 
 
 def test_nan_data_is_refused_without_changing_state():
