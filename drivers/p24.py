@@ -17,7 +17,9 @@ level's rules from the vendor's C library (smpt_ml_client.h):
 - stop(): an Ml_Update with no channel enabled (pulses off, acknowledged; the mid level stays
   initialised, so the next trial starts at once). emergency_stop(): Ml_Stop written at once
   without waiting (high voltage off); updates are then dropped, never sent, until configure()
-  (a control loop finishing its sample cannot restart stimulation). Any thread, any time.
+  or arm() (a control loop finishing its sample cannot restart stimulation). Any thread, any
+  time. arm() (a trial starts): Ml_Init again if an emergency stop or the device left the mid
+  level, so that a trial after an e-stop between trials really stimulates.
 """
 
 from __future__ import annotations
@@ -140,6 +142,20 @@ class P24(P24Answers, SerialStimulator):
             self._acked, self._pending_stim = None, None
             self._reported.clear()
         self._reporter.raise_pending()
+
+    def arm(self) -> None:
+        """A trial starts. After an emergency stop (Ml_Stop switches the high voltage off,
+        smpt_ml_client.h: the mid level is off until the next Ml_Init) or a device that left
+        the mid level, Ml_Init again with the configured channels; otherwise the trial's
+        updates would be dropped (or refused) while the loop believes it stimulates."""
+        self._check_usable()
+        self._reporter.raise_pending()
+        if not self.channels or self.period_ms is None:
+            raise StimulatorUsageError("arm() before configure()")
+        with self._state:
+            needed = self._estopped or not self.initialised
+        if needed:
+            self.configure(self.channels, 1000.0 / self.period_ms)
 
     def update(self, stimulation: Sequence[ChannelStimulation]) -> None:
         """Ml_Update (paced, not waiting for the answer). Give exactly the configured channels;

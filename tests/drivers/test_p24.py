@@ -362,3 +362,44 @@ def test_updates_replaced_before_any_pulse_used_them_are_recorded() -> None:
         ]
     finally:
         remove_emulator(name)
+
+
+def test_a_trial_after_an_emergency_stop_between_trials_initialises_the_mid_level_again(
+    rig,
+) -> None:
+    """The frame order of the real-time runs whose ramp never moved the arm: Ml_Init, then an
+    emergency stop between trials (the real-time process's heartbeat-lost stop, before the
+    first trial), then a stimulated trial. Vendor, smpt_ml_client.h: Ml_Stop "switches off the
+    high voltage", Ml_Init "switches on the high voltage", Ml_Update "starts or updates the
+    stimulation"; smpt_definitions_data_types.h: result 7, Smpt_Result_Not_Initialized_Error,
+    "the level has not been initialized". So the trial's arm() must send Ml_Init again; before
+    the fix it did nothing and every update of the trial was dropped without a word."""
+    clock, emulator, driver, faults = rig()
+    driver.connect()
+    driver.configure([1], 25.0)
+    run(clock, emulator, driver, 0.2, pw=None)  # between trials: only the keep-alive
+    driver.emergency_stop()
+    run(clock, emulator, driver, 0.2, pw=None)
+    assert emulator.state == "uninitialised"
+    armed_at = clock.now()
+    driver.arm()  # what the trial loop does first (fesapp.session.loop)
+    run(clock, emulator, driver, 0.5)
+    received = [e.command for e in emulator.received() if e.time >= armed_at]
+    assert received[0] == sm4.Command.ML_INIT
+    assert emulator.state == "running" and emulator.stimulating
+    assert [p for p in emulator.pulses if p.time >= armed_at and p.pulse_width_us == 200]
+    assert driver.delivered() == [ChannelStimulation(1, 200, 30)] and faults == []
+
+
+def test_arm_after_an_ordinary_stop_sends_nothing(rig) -> None:
+    """stop() keeps the mid level on (Ml_Update with no channel): the next trial starts at once,
+    without a second Ml_Init (2 x 40 ms, smpt_ml_client.h)."""
+    clock, emulator, driver, faults = rig()
+    driver.connect()
+    driver.configure([1], 25.0)
+    run(clock, emulator, driver, 0.2)
+    driver.stop()
+    driver.arm()
+    run(clock, emulator, driver, 0.2)
+    assert len(emulator.received(sm4.Command.ML_INIT)) == 1
+    assert emulator.stimulating and faults == []
