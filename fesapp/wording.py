@@ -189,3 +189,50 @@ def event_sentence(kind: str, detail: Mapping[str, Any]) -> str:
 
 def _deg(rad: Any) -> float | None:
     return deg(rad) if isinstance(rad, int | float) and not isinstance(rad, bool) else None
+
+
+# --- the devices of a rig, as their drivers identified them at connect (stored with the
+# session: `fesapp.session.devices.rig_identities`) -----------------------------------------
+def identity_text(ident: dict[str, object]) -> str:
+    """One line: 'RehaStim2, ScienceMode2 protocol version 1' or 'P24 device id X, firmware
+    Y, ScienceMode 4.0.0'."""
+    parts = [str(ident.get("kind", "unknown device"))]
+    if "device_id" in ident:  # the P24's own words since it was first shown
+        kind = "P24" if "P24" in parts[0] else parts[0]
+        parts = [f"{kind} device id {ident['device_id']}"]
+    if "firmware" in ident:
+        parts.append(f"firmware {ident['firmware']}")
+    if "protocol_version" in ident:
+        if str(ident.get("protocol", "")).startswith("ScienceMode4"):
+            parts.append(f"ScienceMode {ident['protocol_version']}")
+        else:
+            parts.append(f"{ident.get('protocol')} protocol version {ident['protocol_version']}")
+    else:
+        parts.append(f"{ident.get('protocol')} (no version read)")
+    return ", ".join(parts)
+
+
+def encoder_text(ident: dict[str, object]) -> str:
+    parts = [f"{ident.get('kind', 'encoder')} node {ident.get('node_id')}"]
+    parts += encoder_identity_parts(ident)
+    if "units_per_rev" in ident:
+        parts.append(f"{ident['units_per_rev']} counts per revolution")
+    if "heartbeat_ms" in ident:
+        parts.append(f"heartbeat {ident['heartbeat_ms']} ms")
+    return ", ".join(parts)
+
+
+def encoder_identity_parts(ident: dict[str, object]) -> list[str]:
+    """The identity object's entries the node has (0x1018), in words."""
+    parts = []
+    for key, label in (
+        ("vendor_id", "vendor"),
+        ("product_code", "product"),
+        ("revision", "revision"),
+    ):
+        value = ident.get(key)
+        if isinstance(value, int):
+            parts.append(f"{label} 0x{value:08X}")
+    if "serial_number" in ident:
+        parts.append(f"serial {ident['serial_number']}")
+    return parts

@@ -105,7 +105,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from fesapp.session.setup import SessionConfig, build_session
 
     if args.repeat < 20:
-        from fesapp.cli import UsageError
+        from fesapp.errors import UsageError
 
         raise UsageError(f"--repeat must be at least 20, got {args.repeat}")
     acked = []

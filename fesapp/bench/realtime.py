@@ -59,7 +59,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _check(args: argparse.Namespace) -> None:
-    from fesapp.cli import UsageError
+    from fesapp.errors import UsageError
 
     if not (math.isfinite(args.seconds) and 1.0 <= args.seconds <= 3600.0):
         raise UsageError(f"--seconds must be between 1 and 3600, got {args.seconds:g}")
@@ -191,46 +191,14 @@ def _stimulator_figures_of(rig: Any, trials: list, updates: int) -> dict[str, An
     rate = update_rate(updates, trials)
     if getattr(rig, "remote", False):
         return rig.rt.call("worker", "stimulator_figures", rate)
+    from fesapp.session.rt_probe import stimulator_figures
+
     return stimulator_figures(rig.stimulator, rig.emulator, rate)
-
-
-def stimulator_figures(stim: Any, emu: Any, updates_per_s: float) -> dict[str, Any]:
-    """What the RehaStim2 driver saw with the emulator's vendor latency on (2.3: answers
-    within 100 ms, on average < 20 ms): pipeline depth, answer latency; `updates_per_s` as
-    measured by `update_rate`."""
-    lat = np.array(getattr(stim, "answer_latencies", ()), dtype=float) * 1e3
-    if hasattr(emu, "figures"):  # the emulator runs in the mock-world process
-        emu_figures = emu.figures()
-    else:
-        emu_figures = {
-            "latency": repr(getattr(emu, "latency", None)),
-            "overwritten_updates": len(getattr(emu, "overwritten_updates", ())),
-            "wrong_mode_answers": len(emu.answers(-3)) if hasattr(emu, "answers") else None,
-            "watchdog_expiries": getattr(emu, "watchdog_expiries", None),
-        }
-    return {
-        "emulator_latency": emu_figures["latency"],
-        "updates_sent_per_s": updates_per_s,
-        "updates_held_by_pacing": getattr(stim, "updates_skipped", 0),
-        "answers_outstanding_max": getattr(stim, "max_outstanding", None),
-        "answer_latency_ms": {
-            "n": int(lat.size),
-            "p50": float(np.percentile(lat, 50)) if lat.size else None,
-            "p99": float(np.percentile(lat, 99)) if lat.size else None,
-            "max": float(lat.max()) if lat.size else None,
-        },
-        "overwritten_updates": emu_figures["overwritten_updates"],
-        "wrong_mode_answers": emu_figures["wrong_mode_answers"],
-        "watchdog_expiries": emu_figures["watchdog_expiries"],
-        # the mock world's own timing: how late its arm ticked (a stalled device model)
-        "mock_world_tick_late_max_ms": emu_figures.get("world_tick_late_max_ms"),
-        "mock_world_ticks_late": emu_figures.get("world_ticks_late"),
-    }
 
 
 def _probe_env(on: bool) -> Callable[[], None]:
     """Ask the real-time process (started after this) to probe its loop; returns the undo."""
-    from fesapp.bench.rt_probe import PROBE_ENV
+    from fesapp.session.rt_probe import PROBE_ENV
 
     old = os.environ.get(PROBE_ENV)
     if on:
@@ -258,7 +226,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from fesapp.session.setup import SessionConfig, build_session
 
     _check(args)
-    from fesapp.cli import UsageError
+    from fesapp.errors import UsageError
 
     if args.serial_pty and args.in_process:
         raise UsageError("--serial-pty runs through the real-time process: drop --in-process")

@@ -11,6 +11,10 @@ import argparse
 import importlib
 import sys
 
+from fesapp.errors import UsageError
+
+__all__ = ["SUBCOMMANDS", "UsageError", "build_parser", "main"]
+
 # Order is the order shown in --help.
 SUBCOMMANDS: tuple[str, ...] = (
     "tui",
@@ -26,10 +30,6 @@ SUBCOMMANDS: tuple[str, ...] = (
     "rig",
     "bench",
 )
-
-
-class UsageError(Exception):
-    """A user-facing error: printed without a traceback, exit code 2."""
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from fesapp.cli import UsageError
+from fesapp.errors import UsageError
 
 AXES = ("zeta", "omega", "k", "T")
 PAPER_N, PAPER_TS = 400, 0.01  # the paper's trial (emmilc.md section 1), used without a scenario

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from fesapp.cli import UsageError
+from fesapp.errors import UsageError
 
 DB_HELP = "database URL (default: $FESAPP_DB, else fesapp.db in the user data directory)"
 
@@ -158,6 +158,14 @@ def _report_sessions(url: str | None) -> None:
 
 
 def store_actor():  # -> fesapp.store.Actor
-    from fesapp.cli.user import _actor
+    """The system actor of a command run by this operating-system user."""
+    import getpass
+    import os
 
-    return _actor()
+    from fesapp.store import Actor
+
+    try:
+        who = getpass.getuser()
+    except (KeyError, OSError):
+        who = f"uid{os.getuid()}"
+    return Actor.system(f"cli:{who}"[:56])

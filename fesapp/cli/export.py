@@ -12,8 +12,8 @@ import argparse
 import sys
 import time
 
-from fesapp.cli import UsageError
 from fesapp.cli.db import add_db_option
+from fesapp.errors import UsageError
 
 FORMATS = ("html", "pdf", "csv", "json")  # = fesapp.report.FORMATS; literal to keep --help fast
 QUIET_S = 1.0

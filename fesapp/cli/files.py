@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from fesapp.cli import UsageError
+from fesapp.errors import UsageError
 
 
 def read_json(path: str | Path, what: str) -> Any:

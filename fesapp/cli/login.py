@@ -14,7 +14,7 @@ import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-from fesapp.cli import UsageError
+from fesapp.errors import UsageError
 
 USER_ENV = "FESAPP_USER"
 PASSWORD_ENV = "FESAPP_PASSWORD"

@@ -8,7 +8,7 @@ import sys
 import time
 from typing import Any
 
-from fesapp.cli import UsageError
+from fesapp.errors import UsageError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -12,8 +12,8 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from fesapp.cli import UsageError
 from fesapp.cli.db import add_db_option
+from fesapp.errors import UsageError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import argparse
 
-from fesapp.cli import UsageError
 from fesapp.cli.db import add_db_option
+from fesapp.errors import UsageError
 
 FORMATS = ("html", "pdf", "csv", "json")  # = fesapp.report.patient_export.PATIENT_FORMATS
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from fesapp.cli import UsageError
+from fesapp.errors import UsageError
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -8,7 +8,7 @@ import logging
 import sys
 import time
 
-from fesapp.cli import UsageError
+from fesapp.errors import UsageError
 
 EXIT_ABORTED = 3
 # A session is about 40 trials (the paper's schedule); the patient's maximum session length
@@ -472,7 +472,7 @@ def _identity(devices: dict, hardware: bool) -> None:
     """What answered on the rig's ports, as the drivers read it at connect (the P24 says who
     it is; the RehaStim2 only its protocol version), on either path: read where the drivers
     run (the real-time process, when there is one)."""
-    from fesapp.session.devices import encoder_text, identity_text
+    from fesapp.wording import encoder_text, identity_text
 
     if "stimulator" in devices:
         print(f"stimulator: {identity_text(devices['stimulator'])}", flush=True)

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from fesapp.cli import UsageError
+from fesapp.errors import UsageError
 
 COMPARE_FROM = 16  # --compare averages error_intent over trials 16..40 (after the fatigue)
 DEFAULT_MAX_CANDIDATES = 20_000  # as fesapp.control.scenario (not imported: startup time)
@@ -181,9 +181,7 @@ def _check_options(args: argparse.Namespace, options: dict[str, Any], mode: str)
         options["check_after"] = _trials(checks, "--checks", "off", 2)
     if lowest is not None:
         if not (math.isfinite(lowest) and 0 <= lowest < 0.98):
-            raise UsageError(
-                f"--check-assistance must be a fraction in [0, 0.98), got {lowest!r}"
-            )
+            raise UsageError(f"--check-assistance must be a fraction in [0, 0.98), got {lowest!r}")
         options["check_assistance"] = lowest
 
 
@@ -261,8 +259,7 @@ def _row(rec, total: int) -> str:
     return (
         f"{s['trial']:>5}  {p['zeta']:>5.2f} {p['omega']:>5.1f} {p['k']:>4.2f} "
         f"{p['T']:>4d}  {mark:>6}  {s['error_reference']:>10.4f} {s['error_intent']:>10.4f}"
-        f"   [{s['trial']}/{total}]"
-        + _estimate_text(s)
+        f"   [{s['trial']}/{total}]" + _estimate_text(s)
     )
 
 

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from fesapp.cli import UsageError
+from fesapp.errors import UsageError
 
 BUILTIN = "builtin"
 

@@ -36,7 +36,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from fesapp.cli import UsageError
+    from fesapp.errors import UsageError
     from fesapp.store import StoreError
 
     mock, url = getattr(args, "mock", False), getattr(args, "db", None)

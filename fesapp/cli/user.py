@@ -14,11 +14,10 @@ from __future__ import annotations
 
 import argparse
 import getpass
-import os
 import sys
 
-from fesapp.cli import UsageError
-from fesapp.cli.db import add_db_option
+from fesapp.cli.db import add_db_option, store_actor
+from fesapp.errors import UsageError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -69,16 +68,6 @@ def read_password(from_stdin: bool) -> str:
     return first
 
 
-def _actor():  # -> fesapp.store.Actor
-    from fesapp.store import Actor
-
-    try:
-        who = getpass.getuser()
-    except (KeyError, OSError):
-        who = f"uid{os.getuid()}"
-    return Actor.system(f"cli:{who}"[:56])
-
-
 def _run(
     args: argparse.Namespace,
     action,
@@ -109,16 +98,19 @@ def _run(
             if not bootstrap:
                 raise UsageError(_NO_ADMIN)
             password = new_password()  # before the database file is created
-            with open_store(args.db, create=create) as store, store.unit_of_work(_actor()) as repo:
+            with (
+                open_store(args.db, create=create) as store,
+                store.unit_of_work(store_actor()) as repo,
+            ):
                 action(repo, password)
             return
         with open_store(args.db, create=False) as store:
-            with store.unit_of_work(_actor()) as repo:
+            with store.unit_of_work(store_actor()) as repo:
                 has_admin = repo.has_admin()
             if has_admin:
                 actor = login(store, "an admin's login")
             elif bootstrap:
-                actor = _actor()
+                actor = store_actor()
             else:
                 raise UsageError(_NO_ADMIN)
             password = new_password()

@@ -9,7 +9,7 @@ from typing import Any
 
 def rig_lines(config: Mapping[str, Any]) -> list[tuple[str, str]]:
     """(label, text) lines: Rig, Stimulator, Encoder; [] for a session recorded before."""
-    from fesapp.session.devices import encoder_text, identity_text
+    from fesapp.wording import encoder_text, identity_text
 
     rig = config.get("rig")
     if not isinstance(rig, Mapping):

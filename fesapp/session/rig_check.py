@@ -122,7 +122,8 @@ def _members(group: str) -> list[str]:
 def check_stimulator(rig: SavedRig, timeout_s: float = 3.0) -> Check:
     """The stimulator's handshake through the session's driver, and what it says it is."""
     from drivers.base import DeviceFault, MonotonicClock
-    from fesapp.session.devices import device, identity, identity_text
+    from fesapp.session.devices import device, identity
+    from fesapp.wording import identity_text
 
     dev = device(rig.device)
     stim = dev.open(rig.stimulator, MonotonicClock())
@@ -231,7 +232,7 @@ def check_encoder(rig: SavedRig, wait_s: float = 1.5) -> Check:
     beat = f"heartbeat every {enc.heartbeat_ms} ms ({beats} in {waited:.1f} s)"
     if not beats:
         return Check(WARNING, what, f"positions arrive but no heartbeat in {wait_s:g} s", fix)
-    from fesapp.session.devices import encoder_identity_parts
+    from fesapp.wording import encoder_identity_parts
 
     who = ", ".join(encoder_identity_parts(ident)) or "no identity object 0x1018"
     return Check(
@@ -386,3 +387,78 @@ def check_rig(rig: SavedRig) -> list[Check]:
 def check_computer(db_url: str | None) -> list[Check]:
     """What every rig of this computer needs: the real-time grant, the database, disk space."""
     return [*check_realtime(), check_database(db_url), check_free_space(data_dir(db_url))]
+
+
+# --- the new-session screen's connection test (fesapp.tui.connection) ---------------------
+def serial_ports() -> list[tuple[str, str]]:
+    """(device, description) of every serial port the system reports."""
+    from serial.tools import list_ports
+
+    return sorted((p.device, p.description or "") for p in list_ports.comports())
+
+
+def probe_mock_stimulator(device: str) -> tuple[bool, str]:
+    """`probe_stimulator` on a fresh emulator of `device` (it answers the same
+    identification as a real one), named "(emulated)"."""
+    import uuid
+
+    from drivers.base import MonotonicClock
+    from fesapp.session.devices import DEVICES
+
+    dev = DEVICES[device]
+    name = f"probe-{uuid.uuid4().hex[:8]}"
+    dev.create_emulator(name, MonotonicClock())
+    try:
+        ok, text = probe_stimulator(dev.mock_url(name), device)
+        return ok, text.replace(f"on {dev.mock_url(name)}", "(emulated)")
+    finally:
+        dev.remove_emulator(name)
+
+
+def probe_stimulator(url: str, device: str = "rehastim2") -> tuple[bool, str]:
+    """(answered, what it said) of the stimulator on `url`, identified only (never configured
+    or started), then closed: the new-session screen's connection test."""
+    from drivers.base import MonotonicClock
+    from fesapp.session.devices import DEVICES
+
+    stim = None
+    try:
+        stim = DEVICES["p24" if device == "p24" else "rehastim2"].open(url, MonotonicClock())
+        stim.connect(timeout=2.0)
+        if device == "p24":
+            return True, (
+                f"stimulator on {url}: RehaStim P24 / RehaMove3, device id {stim.device_id}, "
+                f"firmware {stim.firmware} (ScienceMode {stim.sciencemode_version})"
+            )
+        return True, (
+            f"stimulator on {url}: RehaStim2 answered the handshake "
+            f"(ScienceMode2 protocol version {stim.device_version})"
+        )
+    except Exception as exc:  # any failure is the finding to show
+        return False, f"stimulator on {url}: {exc}"
+    finally:
+        if stim is not None:
+            with contextlib.suppress(Exception):
+                stim.close()
+
+
+def probe_encoder(interface: str, channel: str, node_id: int, wait_s: float) -> tuple[bool, str]:
+    """(answered, what) of the CANopen encoder node: started, one angle read, closed."""
+    from drivers.can_encoder import CanEncoder
+
+    encoder = None
+    where = f"encoder node {node_id} on {interface}:{channel}"
+    try:
+        encoder = CanEncoder(node_id, interface=interface, channel=channel)
+        encoder.start(0.01)
+        time.sleep(wait_s)
+        sample = encoder.latest()
+        if sample is None:
+            return False, f"{where}: bus open but no angle received"
+        return True, f"{where}: angle {sample.angle_rad:.3f} rad"
+    except Exception as exc:
+        return False, f"{where}: {exc}"
+    finally:
+        if encoder is not None:
+            with contextlib.suppress(Exception):
+                encoder.close()

@@ -43,7 +43,7 @@ class WorkerQueries:
 
     def stimulator_figures(self, updates_per_s: float) -> dict[str, Any]:
         """`fesapp bench realtime`: what the stimulator driver and its emulator saw."""
-        from fesapp.bench.realtime import stimulator_figures
+        from fesapp.session.rt_probe import stimulator_figures
 
         return stimulator_figures(self.rig.stimulator, self.rig.emulator, updates_per_s)
 
@@ -66,7 +66,7 @@ class WorkerQueries:
     def _install_probe(self, loop: Any, N: int) -> Any:
         if not self._probe_on:
             return None
-        from fesapp.bench.rt_probe import LoopProbe
+        from fesapp.session.rt_probe import LoopProbe
 
         probe = LoopProbe(N)
         probe.install(loop)
@@ -85,7 +85,7 @@ class WorkerQueries:
         threads with their scheduling (None when the probe is off)."""
         if not self._probe_on:
             return None
-        from fesapp.bench.rt_probe import summarize, thread_census
+        from fesapp.session.rt_probe import summarize, thread_census
 
         return {
             "long_periods_total": len(self._long_periods),
@@ -96,7 +96,7 @@ class WorkerQueries:
 
 
 def probe_enabled() -> bool:
-    from fesapp.bench.rt_probe import PROBE_ENV
+    from fesapp.session.rt_probe import PROBE_ENV
 
     return os.environ.get(PROBE_ENV) == "1"
 

@@ -100,7 +100,7 @@ class Worker(WorkerQueries):
         self._last_heard = time.monotonic()
         self._silence_reported = False
         self.stops: list[tuple[str, float]] = []  # (why, when) of every stop this process made
-        self._probe_on = probe_enabled()  # `fesapp bench realtime` only: see bench.rt_probe
+        self._probe_on = probe_enabled()  # `fesapp bench realtime` only: see session.rt_probe
         self._long_periods: list[dict[str, Any]] = []
         self._census: dict[str, Any] = {}
         self._grant: dict[str, Any] = {"policy": "SCHED_OTHER"}

@@ -2,7 +2,7 @@
 shows every Python thread placed under the loop (rt_priority.place_threads) and each long
 period, if any, comes with its late phase."""
 
-from fesapp.bench.rt_probe import PROBE_ENV
+from fesapp.session.rt_probe import PROBE_ENV
 
 TOP = ("MainThread", "fesapp-rt-listener")  # the loop and the e-stop listener
 

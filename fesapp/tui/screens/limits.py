@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import ClassVar
 
+from rich.text import Text
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Grid, Horizontal, VerticalScroll
@@ -34,8 +35,20 @@ from fesapp.tui.forms import (
     limits_problems,
 )
 from fesapp.tui.screens.confirm import ConfirmScreen
-from fesapp.tui.screens.patient import limits_problems_text
 from fesapp.tui.widgets.topbar import TopBar
+
+
+def limits_problems_text(problems: tuple[str, ...]) -> Text:
+    """The current limits' problems, one line each with its fix (plain text: a fix names
+    '<...>' and must not be read as markup)."""
+    if not problems:
+        return Text("")
+    text = Text("These safety limits break today's bounds; no session can start until an admin "
+                "fixes them:", style="bold red")  # fmt: skip
+    for p in problems:
+        text.append(f"\n • {p}", style="")
+    return text
+
 
 BOUNDS_TEXT = (
     f"Allowed: current 0-{DEVICE_MAX_CURRENT_MA:g} mA and pulse width 0 (off) or "

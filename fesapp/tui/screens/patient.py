@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-from rich.text import Text
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Horizontal, Vertical
@@ -12,19 +11,8 @@ from textual.screen import Screen
 from textual.widgets import DataTable, Footer, Static
 
 from fesapp.tui import data
+from fesapp.tui.screens.limits import limits_problems_text
 from fesapp.tui.widgets.topbar import TopBar
-
-
-def limits_problems_text(problems: tuple[str, ...]) -> Text:
-    """The current limits' problems, one line each with its fix (plain text: a fix names
-    '<...>' and must not be read as markup)."""
-    if not problems:
-        return Text("")
-    text = Text("These safety limits break today's bounds; no session can start until an admin "
-                "fixes them:", style="bold red")  # fmt: skip
-    for p in problems:
-        text.append(f"\n • {p}", style="")
-    return text
 
 
 class PatientScreen(Screen[None]):

@@ -1,4 +1,8 @@
-"""Bench-only probe of the real-time loop (`fesapp bench realtime`): what made a period long.
+"""The real-time process's benchmark hook (`fesapp bench realtime`): what made a period long,
+and what the stimulator driver and its emulator saw.
+
+It lives in the session because the production real-time worker installs it (the benchmark
+package is above the session and is never imported by it); `fesapp.bench.realtime` reads it.
 
 Installed by the real-time process on each trial's loop when the benchmark sets PROBE_ENV
 before starting it (the product loop carries no instrumentation of its own). Per sample it
@@ -323,3 +327,37 @@ def summarize(long_periods: list[dict[str, Any]]) -> dict[str, Any]:
         by_phase[p["late_phase"]] = by_phase.get(p["late_phase"], 0) + 1
         by_cause[p["cause"]] = by_cause.get(p["cause"], 0) + 1
     return {"by_late_phase": by_phase, "by_cause": by_cause}
+
+
+def stimulator_figures(stim: Any, emu: Any, updates_per_s: float) -> dict[str, Any]:
+    """What the RehaStim2 driver saw with the emulator's vendor latency on (2.3: answers
+    within 100 ms, on average < 20 ms): pipeline depth, answer latency; `updates_per_s` as
+    measured by `update_rate`."""
+    lat = np.array(getattr(stim, "answer_latencies", ()), dtype=float) * 1e3
+    if hasattr(emu, "figures"):  # the emulator runs in the mock-world process
+        emu_figures = emu.figures()
+    else:
+        emu_figures = {
+            "latency": repr(getattr(emu, "latency", None)),
+            "overwritten_updates": len(getattr(emu, "overwritten_updates", ())),
+            "wrong_mode_answers": len(emu.answers(-3)) if hasattr(emu, "answers") else None,
+            "watchdog_expiries": getattr(emu, "watchdog_expiries", None),
+        }
+    return {
+        "emulator_latency": emu_figures["latency"],
+        "updates_sent_per_s": updates_per_s,
+        "updates_held_by_pacing": getattr(stim, "updates_skipped", 0),
+        "answers_outstanding_max": getattr(stim, "max_outstanding", None),
+        "answer_latency_ms": {
+            "n": int(lat.size),
+            "p50": float(np.percentile(lat, 50)) if lat.size else None,
+            "p99": float(np.percentile(lat, 99)) if lat.size else None,
+            "max": float(lat.max()) if lat.size else None,
+        },
+        "overwritten_updates": emu_figures["overwritten_updates"],
+        "wrong_mode_answers": emu_figures["wrong_mode_answers"],
+        "watchdog_expiries": emu_figures["watchdog_expiries"],
+        # the mock world's own timing: how late its arm ticked (a stalled device model)
+        "mock_world_tick_late_max_ms": emu_figures.get("world_tick_late_max_ms"),
+        "mock_world_ticks_late": emu_figures.get("world_ticks_late"),
+    }
