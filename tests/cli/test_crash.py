@@ -51,7 +51,7 @@ def test_internal_error_is_one_line_with_a_log_and_the_session_stored_aborted(
     text = log.read_text()
     assert "Traceback" in text and "RuntimeError: unexpected" in text and "command=session" in text
     assert stat.S_IMODE(log.stat().st_mode) == 0o600
-    (status, reason), = _statuses(demo / "demo.db")
+    ((status, reason),) = _statuses(demo / "demo.db")
     assert status == "aborted" and "error" in reason
     # a second crash is appended, the first kept
     main(["session", "--mock", "--trials", "3", "--no-ramp"])
@@ -67,7 +67,7 @@ def test_keyboard_interrupt_exits_130_quietly_and_stores_the_session_aborted(
     err = capsys.readouterr().err
     assert err.strip() == "fesapp: interrupted"
     assert not (demo / "logs").exists()
-    (status, _), = _statuses(demo / "demo.db")
+    ((status, _),) = _statuses(demo / "demo.db")
     assert status == "aborted"
 
 

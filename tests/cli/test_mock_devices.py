@@ -17,6 +17,7 @@ from protocols import sciencemode2 as sm2
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="pseudo-terminals are POSIX")
 
 
+@pytest.mark.rt
 def test_bridge_with_a_real_serial_port() -> None:
     from drivers.mock.pty_bridge import PtyBridge
     from drivers.mock.rehastim2 import RehaStim2Emulator
@@ -81,6 +82,7 @@ _RUN = (
 )
 
 
+@pytest.mark.rt
 def test_mock_devices_pty_serves_the_driver() -> None:
     proc = subprocess.Popen(
         [sys.executable, "-c", _RUN, "mock-devices", "--pty", "--seconds", "2"],

@@ -14,7 +14,10 @@ import serial
 from drivers.base import ChannelStimulation
 from protocols import sciencemode2 as sm2
 
-pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="pseudo-terminals are POSIX")
+pytestmark = [
+    pytest.mark.skipif(sys.platform == "win32", reason="pseudo-terminals are POSIX"),
+    pytest.mark.rt,  # real clock: ptys and a mock-devices process
+]
 
 RS2_LINE = {"baudrate": 460800, "parity": serial.PARITY_EVEN}  # 8E1: what the pty cannot hold
 

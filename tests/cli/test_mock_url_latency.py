@@ -2,7 +2,11 @@
 latency from the URL, reached from the command; a bad value is one line on the terminal (the
 real-time process included: capfd sees its stderr too)."""
 
+import pytest
+
 from fesapp.cli import main
+
+pytestmark = pytest.mark.rt  # real clock: --stimulator runs in the real-time process
 
 
 def test_a_bad_latency_in_the_url_is_one_line_naming_the_url_and_value(tmp_path, capfd,

@@ -83,6 +83,7 @@ _RUN = (
 )
 
 
+@pytest.mark.rt
 @pytest.mark.skipif(sys.platform == "win32", reason="pseudo-terminals are POSIX")
 def test_mock_devices_pty_serves_a_p24_to_the_driver() -> None:
     proc = subprocess.Popen(

@@ -95,6 +95,7 @@ def _fesapp(*args: str, env: dict, timeout: float = 180) -> subprocess.Completed
     )  # fmt: skip
 
 
+@pytest.mark.rt
 @pytest.mark.slow
 def test_rig_check_and_session_on_mock_devices_then_the_port_removed(env, tmp_path) -> None:
     """The issue's 'done when': a rig of `mock-devices --pty`'s ports passes `rig check`, a

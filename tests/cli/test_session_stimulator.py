@@ -12,6 +12,7 @@ from fesapp.cli import main
 from protocols import sciencemode2 as sm2
 
 
+@pytest.mark.rt
 def test_bench_session_on_a_pseudo_terminal(tmp_path, capsys, monkeypatch):
     """The emulated RehaStim2 behind a pty, as `fesapp mock-devices --pty` gives it: the driver
     talks to it over a real tty; the arm moves with what the device acknowledged."""
@@ -38,6 +39,7 @@ def test_a_port_that_cannot_be_opened_is_one_line_naming_it(tmp_path, capsys, mo
     assert err.count("\n") == 1 and "/dev/no-such-tty" in err and "Traceback" not in err
 
 
+@pytest.mark.rt
 def test_a_port_where_nothing_answers_is_one_line_naming_it(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("FESAPP_DEMO_DB", f"sqlite:///{tmp_path}/demo.db")
     master, slave = pty.openpty()
@@ -61,6 +63,7 @@ def test_faults_that_need_the_emulator_are_refused(tmp_path, capsys, monkeypatch
     assert info.value.code == 2
 
 
+@pytest.mark.rt
 def test_bench_session_with_a_p24_on_a_pseudo_terminal(tmp_path, capsys, monkeypatch):
     """`--stimulator PORT --device p24` (issue 16): the P24 driver over a real tty to the
     emulated P24, as `fesapp mock-devices --pty --device p24` gives it; the virtual arm moves

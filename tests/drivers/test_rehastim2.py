@@ -188,7 +188,9 @@ def test_handshake(driver: RehaStim2, emulator: RehaStim2Emulator) -> None:
 
 
 def test_configure_update_stop(
-    driver: RehaStim2, emulator: RehaStim2Emulator, faults: list[StimulatorFault],
+    driver: RehaStim2,
+    emulator: RehaStim2Emulator,
+    faults: list[StimulatorFault],
     clock: ManualClock,
 ) -> None:
     driver.configure([2, 1], 40)
@@ -356,9 +358,7 @@ def test_busy_answer_to_an_update_resends_it(
     assert len(emulator.received(C.START_CHANNEL_LIST_MODE)) == 2
 
 
-def test_busy_answer_to_configure_is_a_nack(
-    driver: RehaStim2, emulator: RehaStim2Emulator
-) -> None:
+def test_busy_answer_to_configure_is_a_nack(driver: RehaStim2, emulator: RehaStim2Emulator) -> None:
     emulator.inject_busy(1)
     with pytest.raises(StimulatorNack, match="busy") as info:
         driver.configure([1], 25)

@@ -311,6 +311,7 @@ def test_opening_a_port_this_process_holds_is_a_clear_fault(
     other.close()
 
 
+@pytest.mark.rt
 def test_a_real_tty_held_twice_is_a_clear_fault() -> None:
     """Issue 12: reopening a serial device the process holds gave a raw termios.error."""
     from drivers.mock.pty_bridge import PtyBridge

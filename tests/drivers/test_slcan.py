@@ -19,7 +19,10 @@ from drivers.can_encoder import CanEncoder
 from drivers.mock.encoder import EncoderEmulator, unique_channel
 from drivers.mock.slcan import FIFO_FRAMES, SlcanAdapter, frame_line, parse_frame
 
-pytestmark = pytest.mark.skipif(not hasattr(__import__("os"), "openpty"), reason="POSIX pty")
+pytestmark = [
+    pytest.mark.skipif(not hasattr(__import__("os"), "openpty"), reason="POSIX pty"),
+    pytest.mark.rt,  # real clock: the adapter's emulator behind a pty
+]
 
 
 @pytest.fixture
@@ -152,7 +155,10 @@ def test_frame_lines_round_trip():
         back = parse_frame(frame_line(msg).decode()[:-1])
         assert back is not None
         assert (back.arbitration_id, back.is_extended_id, back.is_remote_frame, back.dlc) == (
-            msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.dlc
+            msg.arbitration_id,
+            msg.is_extended_id,
+            msg.is_remote_frame,
+            msg.dlc,
         )
         assert bytes(back.data) == bytes(msg.data)
 

@@ -12,10 +12,14 @@ def demo(tmp_path):
 
 
 @pytest.fixture
-def make_runner(demo):
+def make_runner(demo, request):
     runners = []
 
     def make(**config):
+        if config.get("realtime") or config.get("hardware", "mock") != "mock":
+            assert request.node.get_closest_marker("rt"), (
+                "a session on the real clock: mark the test `rt` (tests/conftest.py)"
+            )
         store, actor, patient_id = demo
         runner = build_session(store, actor, patient_id, SessionConfig(**config))
         runners.append(runner)

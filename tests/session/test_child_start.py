@@ -14,6 +14,8 @@ import textwrap
 
 import pytest
 
+pytestmark = pytest.mark.rt  # real clock: starts the real-time process and the mock world
+
 # A stand-in for Textual's print capture (textual.app._PrintCapture): writable, no descriptor.
 CAPTURE = """
 import sys

@@ -104,6 +104,7 @@ def test_the_world_exits_when_the_real_time_process_is_killed(world_runner):
     assert not _alive(world_pid), "the mock world outlived the process that started it"
 
 
+@pytest.mark.rt
 def test_the_old_in_process_mock_is_still_there_for_comparison(make_runner):
     runner = make_runner(realtime=True, mock_world=False)
     d = runner.rig.description
@@ -120,6 +121,7 @@ def test_simulated_sessions_stay_in_one_process(make_runner):
 _SESSION = [sys.executable, "-m", "fesapp", "session"]
 
 
+@pytest.mark.rt
 def test_external_session_on_mock_devices_with_a_real_encoder_driver(tmp_path):
     """`fesapp mock-devices --pty` exposes stimulator and slcan encoder; `fesapp session
     --stimulator PATH --can-interface slcan --can-channel PATH2` runs on them as on hardware."""

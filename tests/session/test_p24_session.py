@@ -150,6 +150,7 @@ def test_settings_are_checked_against_the_chosen_device(make_runner, demo):
         make_runner(device="rehastim9")
 
 
+@pytest.mark.rt
 def test_a_serial_rig_with_a_p24_on_its_port(demo):
     """The clinic's path (`hardware="serial"`): the P24 driver, in the real-time process, on the
     given port, identified and initialised. The port is a pseudo-terminal with the emulator

@@ -1,7 +1,11 @@
 """Issue 14.3: on the real clock the first sample of a trial is the arm's current angle (at rest
 after the reset), not the previous trial's final angle still held by the sensor driver."""
 
+import pytest
+
 from fesapp.session.state import State
+
+pytestmark = pytest.mark.rt  # real clock: starts the real-time process
 
 REST_RAD = 0.05
 

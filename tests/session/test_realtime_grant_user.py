@@ -39,6 +39,7 @@ pytestmark = [
         shutil.which("useradd") is None or shutil.which("setpriv") is None,
         reason="needs useradd and setpriv (util-linux)",
     ),
+    pytest.mark.rt,  # real clock: sessions as a non-root user
 ]
 
 

@@ -22,7 +22,10 @@ from fesapp.session.rt_guard import FREEZE_TRIAL_S, StopGuard, dying
 from fesapp.session.rt_messages import HEADER, LIVE_BEAT, LIVE_LOOP_BEAT, LIVE_RUNNING, ROW
 from protocols import sciencemode2 as sm2
 
-pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux /proc, pty")
+pytestmark = [
+    pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux /proc, pty"),
+    pytest.mark.rt,  # real clock: a stand-in process and a pty, timed
+]
 
 
 class _Process:

@@ -2,7 +2,11 @@
 shows every Python thread placed under the loop (rt_priority.place_threads) and each long
 period, if any, comes with its late phase."""
 
+import pytest
+
 from fesapp.session.rt_probe import PROBE_ENV
+
+pytestmark = pytest.mark.rt  # real clock: starts the real-time process
 
 TOP = ("MainThread", "fesapp-rt-listener")  # the loop and the e-stop listener
 

@@ -36,6 +36,8 @@ from tests.session.rt_retry import (
     with_retry,
 )
 
+pytestmark = pytest.mark.rt  # real clock: starts the real-time process
+
 STOP = int(sm2.Command.STOP_CHANNEL_LIST_MODE)
 START = int(sm2.Command.START_CHANNEL_LIST_MODE)
 PERIOD = 0.01

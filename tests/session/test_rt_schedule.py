@@ -5,8 +5,7 @@ import os
 import numpy as np
 import pytest
 
-from fesapp.session import rt_probe
-from fesapp.session import rt_priority, schedule
+from fesapp.session import rt_priority, rt_probe, schedule
 from fesapp.session.schedule import SPIN_S, PeriodicSchedule
 
 

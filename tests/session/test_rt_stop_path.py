@@ -32,6 +32,7 @@ from tests.session.rt_retry import TimingRetry
 pytestmark = [
     pytest.mark.skipif(sys.platform == "win32", reason="pseudo-terminals are POSIX"),
     pytest.mark.slow,
+    pytest.mark.rt,  # real clock: mock-devices and the real-time process
 ]
 RUNS = 2
 LIMIT_S = {signal.SIGKILL: 0.100, signal.SIGSTOP: 0.300}

@@ -41,6 +41,7 @@ def _until(condition, timeout: float = 3.0) -> bool:
     return condition()
 
 
+@pytest.mark.rt
 def test_rehastim2_takes_the_stop_after_half_a_frame() -> None:
     from drivers.mock.rehastim2 import RehaStim2Emulator
     from drivers.rehastim2 import RehaStim2
@@ -68,6 +69,7 @@ def test_rehastim2_takes_the_stop_after_half_a_frame() -> None:
         emulator.shutdown()
 
 
+@pytest.mark.rt
 def test_p24_takes_the_stop_after_half_a_frame() -> None:
     from drivers.mock.p24 import P24Emulator
     from drivers.p24 import P24

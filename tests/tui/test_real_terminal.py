@@ -33,7 +33,10 @@ import pytest
 from tests.session.rt_retry import TimingRetry
 from tests.tui.real_terminal import Terminal
 
-pytestmark = pytest.mark.slow
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.rt,  # real clock: the real command in a real terminal (pexpect)
+]
 
 START_S = 120.0  # bank, real-time process, mock world and device handshakes on a loaded machine
 TRIAL_S = 60.0

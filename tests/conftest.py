@@ -1,0 +1,22 @@
+"""The test sets (pyproject.toml's markers): `rt` runs on the real clock (the real-time process,
+the mock world or `fesapp mock-devices` as processes, pseudo-terminals, a real terminal),
+`slow` is a long statistical evaluation. `pytest -m "not rt and not slow"` is the fast set.
+
+A test is `rt` by its module's `pytestmark`, its own mark, or, here, by what it asks for: a
+`realtime=True` parameter or a fixture of RT_FIXTURES. `make_runner(realtime=True)`
+(tests/session/conftest.py) refuses to run in a test not marked `rt`, so the fast set stays
+free of the real clock."""
+
+from __future__ import annotations
+
+import pytest
+
+RT_FIXTURES = frozenset({"world_runner"})  # fixtures that start the real-time process
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        callspec = getattr(item, "callspec", None)
+        real_clock = callspec is not None and callspec.params.get("realtime") is True
+        if real_clock or RT_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.rt)
