@@ -5,7 +5,6 @@ from __future__ import annotations
 import itertools
 import threading
 import time
-from collections.abc import Iterator
 
 import pytest
 import serial
@@ -18,7 +17,6 @@ from drivers.mock.rehastim2 import (
     get_emulator,
     remove_emulator,
 )
-from drivers.mock.rehastim2_output import Latency
 from drivers.rehastim2 import RehaStim2
 from drivers.rehastim2_answers import INIT_CONFIRM_S, MAX_TRANSFER_RETRIES
 from drivers.rehastim2_faults import (
@@ -32,52 +30,14 @@ from drivers.rehastim2_faults import (
     StimulatorUsageError,
 )
 from protocols import sciencemode2 as sm2
+from tests.drivers.rehastim2_wire import run
 
 _names = itertools.count()
 C = sm2.Command
 
 
-@pytest.fixture
-def clock() -> ManualClock:
-    return ManualClock(100.0)
-
-
-@pytest.fixture
-def emulator(clock: ManualClock) -> Iterator[RehaStim2Emulator]:
-    name = f"test-{next(_names)}"
-    emu = create_emulator(name, clock=clock, latency=Latency.none())  # timing tests: own
-    yield emu
-    remove_emulator(name)
-
-
-@pytest.fixture
-def faults() -> list[StimulatorFault]:
-    return []
-
-
-@pytest.fixture
-def driver(
-    emulator: RehaStim2Emulator, clock: ManualClock, faults: list[StimulatorFault]
-) -> Iterator[RehaStim2]:
-    drv = RehaStim2(f"mock-rehastim2://{emulator.name}", clock, on_fault=faults.append)
-    drv.connect()
-    yield drv
-    drv.close()
-
-
 def stim(*entries: tuple[int, int, int]) -> list[ChannelStimulation]:
     return [ChannelStimulation(ch, pw, cur) for ch, pw, cur in entries]
-
-
-def run(
-    clock: ManualClock, emulator: RehaStim2Emulator, driver: RehaStim2 | None, s: float
-) -> None:
-    """Advance simulated time in 10 ms control periods, servicing driver and emulator."""
-    for _ in range(round(s / 0.01)):
-        clock.advance(0.01)
-        if driver is not None:
-            driver.service()
-        emulator.poll()
 
 
 # ---- URL handler and emulator ---------------------------------------------------------------

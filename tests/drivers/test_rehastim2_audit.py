@@ -3,8 +3,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -14,23 +12,9 @@ from drivers.mock.rehastim2 import RehaStim2Emulator
 from drivers.mock.rehastim2_output import Latency
 from drivers.rehastim2 import RehaStim2, StimulatorNack
 from protocols import sciencemode2 as sm2
-from tests.drivers.test_rehastim2_vendor import _driver, _emulator, _handshake, _send
+from tests.drivers.rehastim2_wire import connected_driver, handshake, new_emulator, send
 
 C, M, R = sm2.Command, sm2.StimulationMode, sm2.Result
-
-
-@pytest.fixture
-def clock() -> ManualClock:
-    return ManualClock(20.0)
-
-
-@pytest.fixture
-def emulator(clock: ManualClock) -> Iterator[RehaStim2Emulator]:
-    from drivers.mock.rehastim2 import remove_emulator
-
-    emu = _emulator(clock, Latency.none())
-    yield emu
-    remove_emulator(emu.name)
 
 
 def _raw_start(pulse_width_us: int, current_mA: int) -> bytes:
@@ -42,15 +26,15 @@ def test_pulse_widths_below_20_us_are_raised_to_20_by_the_device(
 ) -> None:
     """4.3 StartChannelListMode / SinglePulse: "in current version [20, 500] us, if (pw < 20)
     then pw = 20": accepted, delivered as 20 us (the driver itself never sends 1-19)."""
-    _handshake(emulator)
-    assert _send(emulator, 1, sm2.InitChannelListMode((1,), 78))[0][1].ok  # type: ignore[union-attr]
+    handshake(emulator)
+    assert send(emulator, 1, sm2.InitChannelListMode((1,), 78))[0][1].ok  # type: ignore[union-attr]
     emulator.host_reset_input()
     emulator.host_write(sm2.encode(2, C.START_CHANNEL_LIST_MODE, _raw_start(5, 12)))
     (frame,) = sm2.StreamDecoder().feed(emulator.host_read(100))
     assert sm2.decode_message(frame) == sm2.StartChannelListModeAck(R.OK)
     pulse = emulator.delivered_pulses[-1]
     assert (pulse.pulse_width_us, pulse.current_mA) == (20, 12)
-    assert _send(emulator, 3, sm2.StopChannelListMode())[0][1].ok  # type: ignore[union-attr]
+    assert send(emulator, 3, sm2.StopChannelListMode())[0][1].ok  # type: ignore[union-attr]
     emulator.host_reset_input()
     emulator.host_write(sm2.encode(4, C.SINGLE_PULSE, bytes((0, 0, 19, 10))))
     (frame,) = sm2.StreamDecoder().feed(emulator.host_read(100))
@@ -63,15 +47,15 @@ def test_one_shot_channel_list_is_processed_once_per_start_or_update(
 ) -> None:
     """1.3 OSCLM: main time code 0; "processing of the channel list is not automatically
     repeated ... processed once ... only if the start/update command is issued"."""
-    _handshake(emulator)
-    assert _send(emulator, 1, sm2.InitChannelListMode((1,), 0))[0][1].ok  # type: ignore[union-attr]
+    handshake(emulator)
+    assert send(emulator, 1, sm2.InitChannelListMode((1,), 0))[0][1].ok  # type: ignore[union-attr]
     start = sm2.StartChannelListMode((sm2.ChannelPulse(200, 20),))
-    assert _send(emulator, 2, start)[0][1].ok  # type: ignore[union-attr]
+    assert send(emulator, 2, start)[0][1].ok  # type: ignore[union-attr]
     clock.advance(0.5)
     emulator.poll()
     assert len(emulator.delivered_pulses) == 1
     update = sm2.StartChannelListMode((sm2.ChannelPulse(300, 30),))
-    assert _send(emulator, 3, update)[0][1].ok  # type: ignore[union-attr]
+    assert send(emulator, 3, update)[0][1].ok  # type: ignore[union-attr]
     clock.advance(0.5)
     emulator.poll()
     assert [(p.pulse_width_us, p.current_mA) for p in emulator.delivered_pulses] == [
@@ -83,7 +67,7 @@ def test_one_shot_channel_list_is_processed_once_per_start_or_update(
 
 def _stimulating(emu: RehaStim2Emulator, clock: ManualClock) -> RehaStim2:
     """A connected driver, configured for channel 1 at 25 Hz, its first update sent."""
-    drv = _driver(emu, clock)
+    drv = connected_driver(emu, clock)
     drv.configure([1], 25)
     drv.update([ChannelStimulation(1, 200, 20)])
     return drv
@@ -108,7 +92,7 @@ def test_an_update_damaged_on_the_line_is_sent_again(
 ) -> None:
     """5.2: a checksum error is answered with the transfer error code and not executed; 5.3:
     the PC sends the command again. The trial goes on, nothing is raised."""
-    drv = _driver(emulator, clock)
+    drv = connected_driver(emulator, clock)
     drv.configure([1], 25)
     _corrupt_first(monkeypatch, C.START_CHANNEL_LIST_MODE, 1)
     drv.update([ChannelStimulation(1, 200, 20)])
@@ -181,7 +165,7 @@ def test_a_damaged_answer_to_an_update_sends_it_again(
     """5.3 "Response is not received by PC or has transfer error": the PC checks and, if
     necessary, sends the command again. A StartChannelListMode is valid in both modes it can
     have left the device in (Figure 4), so the driver sends the newest value again."""
-    drv = _driver(emulator, clock)
+    drv = connected_driver(emulator, clock)
     drv.configure([1], 25)
     _damage_answers(emulator, monkeypatch, C.START_CHANNEL_LIST_MODE_ACK, times)
     drv.update([ChannelStimulation(1, 200, 20)])
@@ -225,7 +209,7 @@ def test_stops_damaged_beyond_the_budget_are_a_fault(
     StimulatorNack, a damaged answer ends in a StimulatorTimeout (both reach the caller)."""
     from drivers.rehastim2 import StimulatorTimeout
 
-    drv = _driver(emulator, clock)
+    drv = connected_driver(emulator, clock)
     drv.configure([1], 25)
     if direction == "to the device":
         _corrupt_first(monkeypatch, C.STOP_CHANNEL_LIST_MODE, 100)
@@ -255,9 +239,9 @@ def test_line_garbage_between_answers_never_reaches_the_caller(chunks: list[byte
     from drivers.mock.rehastim2 import remove_emulator
 
     clock = ManualClock(5.0)
-    emu = _emulator(clock, Latency.none())
+    emu = new_emulator(clock, Latency.none())
     try:
-        drv = _driver(emu, clock)
+        drv = connected_driver(emu, clock)
         drv.configure([1, 2], 25)
         for i, chunk in enumerate(chunks):
             emu.inject_bytes(chunk)

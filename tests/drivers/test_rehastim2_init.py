@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import itertools
-from collections.abc import Iterator
 
 import pytest
 
@@ -20,10 +19,7 @@ from drivers.base import ChannelStimulation, ManualClock, StimulatorFault
 from drivers.mock.rehastim2 import (
     INIT_PERIOD_S,
     RehaStim2Emulator,
-    create_emulator,
-    remove_emulator,
 )
-from drivers.mock.rehastim2_output import Latency
 from drivers.rehastim2 import (
     INIT_CONFIRM_S,
     RehaStim2,
@@ -31,29 +27,10 @@ from drivers.rehastim2 import (
     StimulatorReset,
 )
 from protocols import sciencemode2 as sm2
+from tests.drivers.rehastim2_wire import run
 
 C = sm2.Command
 _names = itertools.count()
-
-
-@pytest.fixture
-def clock() -> ManualClock:
-    return ManualClock(10.0)
-
-
-@pytest.fixture
-def emulator(clock: ManualClock) -> Iterator[RehaStim2Emulator]:
-    emu = create_emulator(f"init-{next(_names)}", clock=clock, latency=Latency.none())
-    yield emu
-    remove_emulator(emu.name)
-
-
-def _run(clock: ManualClock, emu: RehaStim2Emulator, drv: RehaStim2 | None, s: float) -> None:
-    for _ in range(round(s / 0.01)):
-        clock.advance(0.01)
-        if drv is not None:
-            drv.service()
-        emu.poll()
 
 
 def _pulse() -> list[ChannelStimulation]:
@@ -96,7 +73,7 @@ def test_a_lost_init_ack_at_connect_is_answered_again_and_is_no_reset(
         assert clock.now() - emulator.sent(C.INIT)[-1].time >= INIT_CONFIRM_S
         drv.configure([1], 25)  # not refused (-3) by a device still waiting for its InitAck
         drv.update(_pulse())
-        _run(clock, emulator, drv, 2.0)
+        run(clock, emulator, drv, 2.0)
         assert emulator.stimulating and emulator.watchdog_expiries == 0
         assert faults == []
     finally:
@@ -116,17 +93,17 @@ def test_a_repeated_init_after_a_reset_is_one_reset(
         drv.connect()
         drv.configure([1], 25)
         drv.update(_pulse())
-        _run(clock, emulator, None, 1.25)  # the driver is frozen: the watchdog expires
+        run(clock, emulator, None, 1.25)  # the driver is frozen: the watchdog expires
         assert emulator.watchdog_expiries == 1 and not emulator.stimulating
         emulator.lose_received(C.INIT_ACK)
         with pytest.raises(StimulatorReset):
             drv.service()
         assert not emulator.acknowledged  # the InitAck was lost
-        _run(clock, emulator, drv, 0.55)  # the repeat comes and is answered
+        run(clock, emulator, drv, 0.55)  # the repeat comes and is answered
         assert emulator.acknowledged and drv.init_repeats == 1
         drv.configure([1], 25)
         drv.update(_pulse())
-        _run(clock, emulator, drv, 1.0)
+        run(clock, emulator, drv, 1.0)
         assert emulator.stimulating
         assert [type(f) for f in faults] == [StimulatorReset]
     finally:
@@ -144,7 +121,7 @@ def test_configure_right_after_a_reset_waits_for_the_repeated_init(
     try:
         drv.connect()
         drv.configure([1], 25)
-        _run(clock, emulator, None, 1.25)
+        run(clock, emulator, None, 1.25)
         emulator.lose_received(C.INIT_ACK)
         with pytest.raises(StimulatorReset):
             drv.service()
@@ -168,7 +145,7 @@ def test_a_second_reset_after_the_handshake_stood_is_a_reset(
         for _ in range(2):
             drv.configure([1], 25)
             drv.update(_pulse())
-            _run(clock, emulator, None, 1.25)
+            run(clock, emulator, None, 1.25)
             with pytest.raises(StimulatorReset):
                 drv.service()
         assert [type(f) for f in faults] == [StimulatorReset, StimulatorReset]
@@ -198,7 +175,7 @@ def test_init_repeated_without_end_mid_session_is_said_once(
     try:
         drv.connect()
         drv.configure([1], 25)
-        _run(clock, emulator, None, 1.25)
+        run(clock, emulator, None, 1.25)
         emulator.lose_received(C.INIT_ACK, 100)
         for _ in range(400):  # 4 s: eight Inits
             clock.advance(0.01)

@@ -13,55 +13,22 @@ import pytest
 
 import drivers.mock  # noqa: F401  (registers mock-rehastim2://)
 from drivers.base import ChannelStimulation, ManualClock
-from drivers.mock.rehastim2 import RehaStim2Emulator, create_emulator, remove_emulator
+from drivers.mock.rehastim2 import RehaStim2Emulator, remove_emulator
 from drivers.mock.rehastim2_output import Latency
 from drivers.rehastim2 import RehaStim2, StimulatorDisarmed, StimulatorLinkLost, StimulatorTimeout
 from protocols import sciencemode2 as sm2
+from tests.drivers.rehastim2_wire import connected_driver, handshake, new_emulator, send
 
 C, M, R = sm2.Command, sm2.StimulationMode, sm2.Result
 _names = itertools.count()
 
 
 @pytest.fixture
-def clock() -> ManualClock:
-    return ManualClock(50.0)
-
-
-def _emulator(clock: ManualClock, latency: Latency | None = None) -> RehaStim2Emulator:
-    return create_emulator(f"vendor-{next(_names)}", clock=clock, latency=latency)
-
-
-@pytest.fixture
-def emulator(clock: ManualClock) -> Iterator[RehaStim2Emulator]:
-    emu = _emulator(clock, Latency.none())
-    yield emu
-    remove_emulator(emu.name)
-
-
-@pytest.fixture
 def slow(clock: ManualClock) -> Iterator[RehaStim2Emulator]:
     """The emulator with its default latency: the vendor's figures."""
-    emu = _emulator(clock)
+    emu = new_emulator(clock)
     yield emu
     remove_emulator(emu.name)
-
-
-def _driver(emu: RehaStim2Emulator, clock: ManualClock, **kw: object) -> RehaStim2:
-    drv = RehaStim2(f"mock-rehastim2://{emu.name}", clock, **kw)  # type: ignore[arg-type]
-    drv.connect()
-    return drv
-
-
-def _send(emu: RehaStim2Emulator, pkt: int, message: object) -> list[tuple[int, object]]:
-    emu.host_reset_input()
-    emu.host_write(sm2.encode_message(pkt, message))  # type: ignore[arg-type]
-    return [(f.packet_number, sm2.decode_message(f)) for f in sm2.StreamDecoder().feed(
-        emu.host_read(1000))]  # fmt: skip
-
-
-def _handshake(emu: RehaStim2Emulator) -> None:
-    emu.host_write(sm2.encode_message(emu.sent(C.INIT)[-1].packet_number, sm2.InitAck(0)))
-    assert emu.acknowledged
 
 
 INIT = sm2.InitChannelListMode((1, 2), 78)  # t1 = 40 ms
@@ -85,11 +52,11 @@ def test_figure_4_every_transition_and_every_refusal(
     """Vendor 3.6, Figure 4: start --Init--> initialised --Start--> started (Start loops on
     started), Stop from any mode back to start mode, SinglePulse loops on start mode; every
     other pair is answered -3 (wrong mode, 5.1) and leaves the mode as it was."""
-    _handshake(emulator)
+    handshake(emulator)
     for pkt, step in enumerate(_TO_MODE[mode]):
-        assert _send(emulator, pkt, step)[0][1].ok  # type: ignore[union-attr]
+        assert send(emulator, pkt, step)[0][1].ok  # type: ignore[union-attr]
     assert emulator.mode == mode
-    ((pkt, answer),) = _send(emulator, 99, command)
+    ((pkt, answer),) = send(emulator, 99, command)
     after = sm2.next_stimulation_mode(mode, command.COMMAND)  # type: ignore[attr-defined]
     ack = ACKS[command.COMMAND]  # type: ignore[attr-defined]
     assert pkt == 99  # echo packet number (2.2)
@@ -97,7 +64,7 @@ def test_figure_4_every_transition_and_every_refusal(
         assert answer == ack(R.WRONG_MODE) and emulator.mode == mode
     else:
         assert answer == ack(R.OK) and emulator.mode == after
-    assert _send(emulator, 100, sm2.GetStimulationMode()) == [
+    assert send(emulator, 100, sm2.GetStimulationMode()) == [
         (100, sm2.GetStimulationModeAck(0, emulator.mode))
     ]
 
@@ -119,22 +86,22 @@ def test_figure_4_table_is_the_vendor_figure() -> None:
 
 def test_table_2_refusals_on_the_device(emulator: RehaStim2Emulator) -> None:
     """Table 2: channel execution 1 is "not yet implemented"; t1 >= nPgr * t2."""
-    _handshake(emulator)
+    handshake(emulator)
     raw = sm2.encode(5, C.INIT_CHANNEL_LIST_MODE, bytes([0, 1, 0, 13, 0, 78, 1]))  # execution 1
     emulator.host_reset_input()
     emulator.host_write(raw)
     (frame,) = sm2.StreamDecoder().feed(emulator.host_read(100))
     assert sm2.decode_message(frame) == sm2.InitChannelListModeAck(R.PARAMETER_ERROR)
     t2_16 = sm2.InitChannelListMode((1,), 78, group_time_code=29)  # t1 40 ms, t2 16 ms
-    assert _send(emulator, 6, t2_16)[0][1].ok  # type: ignore[union-attr]
+    assert send(emulator, 6, t2_16)[0][1].ok  # type: ignore[union-attr]
     triplet = sm2.StartChannelListMode((sm2.ChannelPulse(100, 10, 2),))  # 3 x 16 > 40
-    assert _send(emulator, 7, triplet) == [(7, sm2.StartChannelListModeAck(R.PARAMETER_ERROR))]
+    assert send(emulator, 7, triplet) == [(7, sm2.StartChannelListModeAck(R.PARAMETER_ERROR))]
     doublet = sm2.StartChannelListMode((sm2.ChannelPulse(100, 10, 1),))  # 2 x 16 <= 40
-    assert _send(emulator, 8, doublet) == [(8, sm2.StartChannelListModeAck(R.OK))]
+    assert send(emulator, 8, doublet) == [(8, sm2.StartChannelListModeAck(R.OK))]
 
 
 def test_driver_checks_table_2_before_sending(emulator: RehaStim2Emulator, clock) -> None:
-    drv = _driver(emulator, clock)
+    drv = connected_driver(emulator, clock)
     drv.configure([1], 25, group_time_code=29)  # t1 40 ms, t2 16 ms
     sent = len(emulator.received())
     with pytest.raises(sm2.ParameterError, match="Table 2"):
@@ -147,7 +114,7 @@ def test_init_ack_echoes_the_init_packet_number(slow: RehaStim2Emulator, clock) 
     """Vendor 4.1 InitAck byte 5: "Echo packet number" of the device's Init."""
     clock.advance(1.1)
     slow.poll()  # the device has sent three Inits by now
-    drv = _driver(slow, clock)
+    drv = connected_driver(slow, clock)
     acks = slow.received(C.INIT_ACK)
     assert acks and {a.packet_number for a in acks} <= {i.packet_number for i in slow.sent(C.INIT)}
     assert slow.acknowledged
@@ -156,7 +123,7 @@ def test_init_ack_echoes_the_init_packet_number(slow: RehaStim2Emulator, clock) 
 
 def test_answer_latency_bounds_and_order(slow: RehaStim2Emulator, clock) -> None:
     """Vendor 2.3: MaxResponseTime 100 ms, average < 20 ms; answers in order of the commands."""
-    _handshake(slow)
+    handshake(slow)
     sent_at = {}
     for pkt in range(250):
         slow.host_write(sm2.encode_message(pkt, sm2.GetStimulationMode()))
@@ -178,14 +145,14 @@ def test_parameters_take_effect_at_the_next_t1_tick_and_overwrites_are_recorded(
 ) -> None:
     """Vendor 1.3: the list is processed every t1; an update sent faster than t1 is
     overwritten before it is executed."""
-    _handshake(emulator)
-    _send(emulator, 1, sm2.InitChannelListMode((1,), 78))  # t1 = 40 ms
-    _send(emulator, 2, sm2.StartChannelListMode((sm2.ChannelPulse(100, 10),)))
+    handshake(emulator)
+    send(emulator, 1, sm2.InitChannelListMode((1,), 78))  # t1 = 40 ms
+    send(emulator, 2, sm2.StartChannelListMode((sm2.ChannelPulse(100, 10),)))
     t0 = clock.now()
     clock.advance(0.010)
-    _send(emulator, 3, sm2.StartChannelListMode((sm2.ChannelPulse(150, 10),)))
+    send(emulator, 3, sm2.StartChannelListMode((sm2.ChannelPulse(150, 10),)))
     clock.advance(0.010)
-    _send(emulator, 4, sm2.StartChannelListMode((sm2.ChannelPulse(200, 10),)))
+    send(emulator, 4, sm2.StartChannelListMode((sm2.ChannelPulse(200, 10),)))
     assert emulator.output()[1].pulse_width_us == 100  # still the first tick's value
     clock.advance(0.025)  # past the tick at t0 + 40 ms
     emulator.poll()
@@ -199,7 +166,7 @@ def test_parameters_take_effect_at_the_next_t1_tick_and_overwrites_are_recorded(
 def test_driver_paces_updates_to_t1_and_never_waits(slow: RehaStim2Emulator, clock) -> None:
     """Vendor 1.3 + 2.3: at most one update per t1, only changed values, none overwritten;
     update() returns before the answer (10-100 ms) comes."""
-    drv = _driver(slow, clock)
+    drv = connected_driver(slow, clock)
     drv.configure([1], 25)  # t1 = 40 ms
     drv.arm()
     for k in range(200):  # 2 s of a 10 ms control loop, a new value every sample
@@ -232,7 +199,7 @@ def test_driver_paces_updates_to_t1_and_never_waits(slow: RehaStim2Emulator, clo
 
 
 def test_delivered_is_what_the_device_acknowledged(slow: RehaStim2Emulator, clock) -> None:
-    drv = _driver(slow, clock)
+    drv = connected_driver(slow, clock)
     drv.configure([1], 25)
     drv.arm()
     assert drv.delivered() == [ChannelStimulation(1, 0, 0)]
@@ -253,7 +220,7 @@ def test_a_missing_answer_is_a_typed_timeout_and_bounds_the_pipeline(
     slow: RehaStim2Emulator, clock
 ) -> None:
     """Vendor 5.3: the PC waits for the response up to MaxResponseTime (100 ms + margin)."""
-    drv = _driver(slow, clock, max_in_flight=2)
+    drv = connected_driver(slow, clock, max_in_flight=2)
     drv.configure([1], 25)
     drv.arm()
     slow.drop_answers()
@@ -275,7 +242,7 @@ def test_after_an_e_stop_only_stop_frames_reach_the_device_until_rearm(
     slow: RehaStim2Emulator, clock
 ) -> None:
     """Issue 12 item 1, defence in depth: the driver refuses updates after a stop."""
-    drv = _driver(slow, clock)
+    drv = connected_driver(slow, clock)
     drv.configure([1], 25)
     drv.arm()
     drv.update([ChannelStimulation(1, 200, 20)])
@@ -302,7 +269,7 @@ def test_after_an_e_stop_only_stop_frames_reach_the_device_until_rearm(
 def test_opening_a_port_this_process_holds_is_a_clear_fault(
     emulator: RehaStim2Emulator, clock
 ) -> None:
-    drv = _driver(emulator, clock)
+    drv = connected_driver(emulator, clock)
     other = RehaStim2(drv.url, clock)
     with pytest.raises(StimulatorLinkLost, match="already has it open"):
         other.connect()
@@ -331,7 +298,7 @@ def test_a_real_tty_held_twice_is_a_clear_fault() -> None:
 
 def test_stop_is_sent_once_more_when_its_answer_never_comes(slow: RehaStim2Emulator, clock) -> None:
     """Vendor 5.3: no response within MaxResponseTime -> check and send the command again."""
-    drv = _driver(slow, clock)
+    drv = connected_driver(slow, clock)
     drv.configure([1], 25)
     drv.arm()
     drv.update([ChannelStimulation(1, 200, 20)])
