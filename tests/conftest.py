@@ -20,3 +20,20 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
         real_clock = callspec is not None and callspec.params.get("realtime") is True
         if real_clock or RT_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.rt)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def cheap_password_hashes():
+    """A store opened without a hasher (the demo database, the commands a test runs in its own
+    process) hashes with a cheap Argon2id: the default costs about a second a database and a
+    login, and these tests are about sessions, screens and commands, not hash strength (the
+    account tests pass their own hasher; tests/tui/conftest.py did the same for its store).
+    Commands run as subprocesses keep the real default."""
+    from argon2 import PasswordHasher
+
+    from fesapp.store import repository
+
+    cheap = PasswordHasher(time_cost=1, memory_cost=64, parallelism=1)  # Argon2id
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(repository, "PasswordHasher", lambda: cheap)
+        yield

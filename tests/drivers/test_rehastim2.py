@@ -562,7 +562,7 @@ def test_emergency_stop_from_another_thread_while_a_command_waits() -> None:
         remove_emulator(name)
 
 
-@pytest.mark.slow
+@pytest.mark.rt  # real clock: the driver's keep-alive thread against the watchdog
 def test_real_time_background_keepalive() -> None:
     name = f"test-rt-{next(_names)}"
     emulator = create_emulator(name)  # real clock, its own poll thread

@@ -1,11 +1,24 @@
+import shutil
+
 import pytest
 
 from fesapp.demo import open_demo_store
 from fesapp.session.setup import SessionConfig, build_session
 
 
+@pytest.fixture(scope="session")
+def demo_template(tmp_path_factory):
+    """One demo database made for the whole run (migrations and seeding cost about a second);
+    each test gets a copy of its file."""
+    path = tmp_path_factory.mktemp("demo-template") / "demo.db"
+    store, _, _ = open_demo_store(f"sqlite:///{path}")
+    store.close()
+    return path
+
+
 @pytest.fixture
-def demo(tmp_path):
+def demo(tmp_path, demo_template):
+    shutil.copyfile(demo_template, tmp_path / "demo.db")
     store, actor, patient_id = open_demo_store(f"sqlite:///{tmp_path}/demo.db")
     yield store, actor, patient_id
     store.close()
