@@ -3,6 +3,7 @@ drift of the arm's mechanics shows on no single trial, so the change test does n
 memory's old trials then pull the fit towards the patient of some trials ago (issue 13)."""
 
 import numpy as np
+import pytest
 
 from fesapp.control.clinical import NOISE_FLOOR_RAD
 from fesapp.control.engine import CLINICAL_MODE, EngineConfig
@@ -64,6 +65,7 @@ def _run(phases, trials, noise, seed, **options):
     return simulate(sc, with_options(config, **{**CLINICAL_MODE, **options}))
 
 
+@pytest.mark.slow  # 12 simulations of 35 trials: six noise realisations, with and without
 def test_the_drift_test_keeps_the_fit_on_a_slowly_drifting_arm():
     # zeta, omega and T drift over trials 8-19, in steps that no single trial's change test
     # sees through 0.03-0.04 rad of sensor noise; six noise realisations (with three, one

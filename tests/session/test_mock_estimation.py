@@ -34,6 +34,7 @@ def session(tmp_path_factory):
     store.close()
 
 
+@pytest.mark.slow  # a 24-trial session evaluated
 def test_the_k_shown_is_the_virtual_patients_and_certain(session):
     runner = session[0]
     by_index = {t.index: t for t in runner.trials}
@@ -44,6 +45,7 @@ def test_the_k_shown_is_the_virtual_patients_and_certain(session):
     assert all(u.k_shown == pytest.approx(0.3, abs=0.07) and not u.k_uncertain for u in after)
 
 
+@pytest.mark.slow  # a 24-trial session evaluated
 def test_the_fit_finds_the_maps_gain_error(session):
     runner, ramp = session[:2]
     g = ramp.gain_us / ARM_US_PER_UNIT
@@ -52,6 +54,7 @@ def test_the_fit_finds_the_maps_gain_error(session):
         assert t.update.gain == pytest.approx(g, rel=0.02)
 
 
+@pytest.mark.slow  # a 24-trial session evaluated
 def test_the_stimulation_effect_is_stored_per_trial_from_the_first_stimulated_one(session):
     runner, ramp, store, actor = session
     with store.unit_of_work(actor) as repo:
@@ -62,6 +65,7 @@ def test_the_stimulation_effect_is_stored_per_trial_from_the_first_stimulated_on
     assert all(stored[i] == pytest.approx(g, rel=0.02) for i in range(3, 25))
 
 
+@pytest.mark.slow  # a 24-trial session evaluated
 def test_the_learned_stimulation_does_not_grow_on_a_constant_patient(session):
     runner = session[0]
     peak = {t.index: float(np.max(t.result.pulse_us)) for t in runner.trials}
