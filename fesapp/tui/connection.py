@@ -1,16 +1,17 @@
 """The new-session screen's "test connection" step (no Textual here).
 
 It lists the serial ports, then opens the stimulator and the encoder with the same drivers a
-session uses, reports what answered and closes them again. Nothing is stimulated: the
+session uses (through the session layer, `fesapp.session.rig_check`: the screens open no device
+themselves), reports what answered and closes them again. Nothing is stimulated: the
 stimulator is only identified (ScienceMode2 handshake; ScienceMode4 device id and firmware
 version), never configured or started.
 """
 
 from __future__ import annotations
 
-import contextlib
-import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 
 @dataclass
@@ -23,24 +24,24 @@ class ConnectionReport:
         self.lines.append(("ok    " if ok else "FAIL  ") + text)
 
 
-def _finding(exc: BaseException, what: str) -> str:
-    """The words for a failed probe: a device's or port's own error (the drivers' faults, which
-    carry a bad port URL too; pyserial, python-can, canopen; the OS) is the finding; anything
-    else is a bug, logged."""
-    from drivers.base import DeviceFault
+def _guarded(
+    what: str, where: str, probe: Callable[..., tuple[bool, str]], *args: Any
+) -> tuple[bool, str]:
+    """A probe's finding; an unexpected error (a bug) is a sentence and a crash-log entry."""
     from fesapp.tui.errors import unexpected_error
 
-    module = type(exc).__module__.split(".")[0]
-    if isinstance(exc, (DeviceFault, OSError)) or module in ("serial", "can", "canopen"):
-        return " ".join(str(exc).split()) or type(exc).__name__
-    return unexpected_error(f"{what[0].upper()}{what[1:]} failed", exc)
+    try:
+        return probe(*args)
+    except Exception as exc:
+        return False, f"{where}: {unexpected_error(what, exc)}"
 
 
-def serial_ports() -> list[tuple[str, str]]:
-    """(device, description) of every serial port the system reports."""
-    from serial.tools import list_ports
+def _probe_stimulator(url: str, device: str = "rehastim2") -> tuple[bool, str]:
+    from fesapp.session.rig_check import probe_stimulator
 
-    return sorted((p.device, p.description or "") for p in list_ports.comports())
+    return _guarded(
+        "The stimulator test failed", f"stimulator on {url}", probe_stimulator, url, device
+    )
 
 
 def test_connection(
@@ -53,13 +54,14 @@ def test_connection(
     device: str = "rehastim2",
 ) -> ConnectionReport:
     from fesapp.session.devices import DEVICES
+    from fesapp.session.rig_check import probe_encoder, probe_mock_stimulator, serial_ports
 
     report = ConnectionReport()
     label = DEVICES[device].label if device in DEVICES else device
     if hardware == "mock":
         report.add(True, f"mock rig: emulated {label} and CANopen encoder, no hardware")
         if device == "p24":  # the emulator answers the same identification as a real one
-            report.add(*_probe_mock_p24())
+            report.add(*_guarded("The stimulator test failed", label, probe_mock_stimulator, "p24"))
         return report
     ports = serial_ports()
     report.lines.append(
@@ -72,68 +74,16 @@ def test_connection(
     if hardware == "bench":
         report.add(True, "bench rig: virtual arm and emulated encoder, no CAN bus needed")
         return report
-    report.add(*_probe_encoder(can_interface, can_channel, node_id, wait_s))
-    return report
-
-
-def _probe_mock_p24() -> tuple[bool, str]:
-    import uuid
-
-    from drivers.mock.p24 import create_emulator, remove_emulator
-
-    name = f"probe-{uuid.uuid4().hex[:8]}"
-    create_emulator(name)
-    try:
-        ok, text = _probe_stimulator(f"mock-p24://{name}", "p24")
-        return ok, text.replace(f"on mock-p24://{name}", "(emulated)")
-    finally:
-        remove_emulator(name)
-
-
-def _probe_stimulator(url: str, device: str = "rehastim2") -> tuple[bool, str]:
-    stim = None
-    try:
-        if device == "p24":
-            from drivers.p24 import P24
-
-            stim = P24(url)
-            stim.connect(timeout=2.0)
-            return True, (
-                f"stimulator on {url}: RehaStim P24 / RehaMove3, device id {stim.device_id}, "
-                f"firmware {stim.firmware} (ScienceMode {stim.sciencemode_version})"
-            )
-        from drivers.rehastim2 import RehaStim2
-
-        stim = RehaStim2(url)
-        stim.connect(timeout=2.0)
-        return True, (
-            f"stimulator on {url}: RehaStim2 answered the handshake "
-            f"(ScienceMode2 protocol version {stim.device_version})"
+    where = f"encoder node {node_id} on {can_interface}:{can_channel}"
+    report.add(
+        *_guarded(
+            "The encoder test failed",
+            where,
+            probe_encoder,
+            can_interface,
+            can_channel,
+            node_id,
+            wait_s,
         )
-    except Exception as exc:  # a device failure is the finding to show; a bug is logged
-        return False, f"stimulator on {url}: {_finding(exc, 'the stimulator test')}"
-    finally:
-        if stim is not None:
-            with contextlib.suppress(Exception):
-                stim.close()
-
-
-def _probe_encoder(interface: str, channel: str, node_id: int, wait_s: float) -> tuple[bool, str]:
-    from drivers.can_encoder import CanEncoder
-
-    encoder = None
-    where = f"encoder node {node_id} on {interface}:{channel}"
-    try:
-        encoder = CanEncoder(node_id, interface=interface, channel=channel)
-        encoder.start(0.01)
-        time.sleep(wait_s)
-        sample = encoder.latest()
-        if sample is None:
-            return False, f"{where}: bus open but no angle received"
-        return True, f"{where}: angle {sample.angle_rad:.3f} rad"
-    except Exception as exc:
-        return False, f"{where}: {_finding(exc, 'the encoder test')}"
-    finally:
-        if encoder is not None:
-            with contextlib.suppress(Exception):
-                encoder.close()
+    )
+    return report

@@ -16,29 +16,11 @@ log = logging.getLogger("fesapp.tui")
 
 def _expected_types() -> tuple[type[BaseException], ...]:
     # Imported here: the report and session packages are not needed to start the UI.
-    from drivers.base import DeviceFault
-    from fesapp.control.bank import GridError
     from fesapp.report.output import ExportError
-    from fesapp.session.devices import DeviceRangeError
-    from fesapp.session.mock_world_client import MockWorldError
-    from fesapp.session.setup import SessionConfigError
-    from fesapp.session.state import TransitionError
-    from fesapp.store import StoreError
-    from fesapp.store.limits import LimitsError
+    from fesapp.session.user_errors import user_facing_errors
     from fesapp.tui.forms import FormError
 
-    return (
-        StoreError,  # refusals and unreadable databases, worded for the user
-        SessionConfigError,
-        DeviceRangeError,
-        LimitsError,
-        GridError,
-        FormError,
-        ExportError,
-        TransitionError,
-        DeviceFault,  # a port that cannot be opened, a device that does not answer
-        MockWorldError,
-    )
+    return (*user_facing_errors(), FormError, ExportError)
 
 
 def is_expected(exc: BaseException) -> bool:

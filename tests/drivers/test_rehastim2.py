@@ -5,7 +5,6 @@ from __future__ import annotations
 import itertools
 import threading
 import time
-from collections.abc import Iterator
 
 import pytest
 import serial
@@ -23,7 +22,6 @@ from drivers.errors import (
     StimulatorTimeout,
     StimulatorUsageError,
 )
-from drivers.mock.emulator_base import Latency
 from drivers.mock.rehastim2 import (
     RehaStim2Emulator,
     create_emulator,
@@ -33,52 +31,14 @@ from drivers.mock.rehastim2 import (
 from drivers.rehastim2 import RehaStim2
 from drivers.rehastim2.driver import INIT_CONFIRM_S, MAX_TRANSFER_RETRIES
 from protocols import sciencemode2 as sm2
+from tests.drivers.rehastim2_wire import run
 
 _names = itertools.count()
 C = sm2.Command
 
 
-@pytest.fixture
-def clock() -> ManualClock:
-    return ManualClock(100.0)
-
-
-@pytest.fixture
-def emulator(clock: ManualClock) -> Iterator[RehaStim2Emulator]:
-    name = f"test-{next(_names)}"
-    emu = create_emulator(name, clock=clock, latency=Latency.none())  # timing tests: own
-    yield emu
-    remove_emulator(name)
-
-
-@pytest.fixture
-def faults() -> list[StimulatorFault]:
-    return []
-
-
-@pytest.fixture
-def driver(
-    emulator: RehaStim2Emulator, clock: ManualClock, faults: list[StimulatorFault]
-) -> Iterator[RehaStim2]:
-    drv = RehaStim2(f"mock-rehastim2://{emulator.name}", clock, on_fault=faults.append)
-    drv.connect()
-    yield drv
-    drv.close()
-
-
 def stim(*entries: tuple[int, int, int]) -> list[ChannelStimulation]:
     return [ChannelStimulation(ch, pw, cur) for ch, pw, cur in entries]
-
-
-def run(
-    clock: ManualClock, emulator: RehaStim2Emulator, driver: RehaStim2 | None, s: float
-) -> None:
-    """Advance simulated time in 10 ms control periods, servicing driver and emulator."""
-    for _ in range(round(s / 0.01)):
-        clock.advance(0.01)
-        if driver is not None:
-            driver.service()
-        emulator.poll()
 
 
 # ---- URL handler and emulator ---------------------------------------------------------------
@@ -603,7 +563,7 @@ def test_emergency_stop_from_another_thread_while_a_command_waits() -> None:
         remove_emulator(name)
 
 
-@pytest.mark.slow
+@pytest.mark.rt  # real clock: the driver's keep-alive thread against the watchdog
 def test_real_time_background_keepalive() -> None:
     name = f"test-rt-{next(_names)}"
     emulator = create_emulator(name)  # real clock, its own poll thread

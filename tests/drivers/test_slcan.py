@@ -19,7 +19,10 @@ from drivers.can_encoder import CanEncoder
 from drivers.mock.encoder import EncoderEmulator, unique_channel
 from drivers.mock.slcan import FIFO_FRAMES, SlcanAdapter, frame_line, parse_frame
 
-pytestmark = pytest.mark.skipif(not hasattr(__import__("os"), "openpty"), reason="POSIX pty")
+pytestmark = [
+    pytest.mark.skipif(not hasattr(__import__("os"), "openpty"), reason="POSIX pty"),
+    pytest.mark.rt,  # real clock: the adapter's emulator behind a pty
+]
 
 
 @pytest.fixture
