@@ -234,7 +234,7 @@ def test_a_connection_probe_shows_a_port_error_and_logs_a_bug(crash_log, monkeyp
     from fesapp.tui import connection
 
     class Broken:
-        def __init__(self, url: str) -> None:
+        def __init__(self, url: str, *clock: object) -> None:
             raise OSError(2, "No such file or directory", url)
 
     monkeypatch.setattr("drivers.rehastim2.RehaStim2", Broken)
