@@ -121,7 +121,7 @@ def run_control(args: argparse.Namespace) -> dict[str, Any]:
         lambda: ResidualBank(paper, c.N, c.Ts, np.array(c.kernel)), 1 if args.quick else 5, warmup=0
     )
     plants = [candidate_plant(*d, c.Ts) for d in paper.dynamics]
-    t_riccati = time_calls(lambda: riccati_gains_many(plants, c.N, c.Q), 3, warmup=0)
+    t_riccati = time_calls(lambda: riccati_gains_many(plants, c.N, c.paper.Q), 3, warmup=0)
     rb = ResidualBank(paper, c.N, c.Ts, np.array(c.kernel))
     engine = EmmilcEngine(paper, c, residual_bank=rb)
     engine.update(*data[0])
