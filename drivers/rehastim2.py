@@ -1,6 +1,6 @@
 """HASOMED RehaStim2 driver (ScienceMode2 over serial), behind `drivers.base.Stimulator`.
 
-Follows the vendor's "ScienceMode2 - Description and Protocol" v1.24 (../shared/vendor/):
+Follows the vendor's "ScienceMode2 - Description and Protocol" v1.24 (docs/spec/vendor/):
 - Modes (3.6, Figure 4; `sm2.FIGURE_4`): the driver tracks the device's stimulation mode from
   the answers, in order, and checks every answer against it (an accepted command the figure does
   not allow, or a GetStimulationMode that reports another mode, is a protocol fault). Stop leads

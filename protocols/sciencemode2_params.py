@@ -53,9 +53,9 @@ class StimulationMode(IntEnum):
     STARTED = 2
 
 
-# Figure 4 (section 3.6; vendor/README.md): the stimulation mode after a command the device
-# accepts in a mode; a pair not listed is refused with -3 (wrong mode). Stop leads from every
-# mode back to start mode, so a new trial needs InitChannelListMode again.
+# Figure 4 (section 3.6; docs/spec/vendor/README.md): the stimulation mode after a command
+# the device accepts in a mode; a pair not listed is refused with -3 (wrong mode). Stop leads
+# from every mode back to start mode, so a new trial needs InitChannelListMode again.
 FIGURE_4: dict[tuple[int, int], int] = {
     (StimulationMode.START, Command.INIT_CHANNEL_LIST_MODE): StimulationMode.INITIALISED,
     (StimulationMode.INITIALISED, Command.START_CHANNEL_LIST_MODE): StimulationMode.STARTED,

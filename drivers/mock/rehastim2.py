@@ -1,7 +1,7 @@
 """A RehaStim2 emulator that speaks ScienceMode2, opened through pyserial as mock-rehastim2://NAME.
 
 The emulator is the device as HASOMED's "ScienceMode2 - Description and Protocol" v1.24 describes
-it (../shared/vendor/): Init every 500 ms until acknowledged by an InitAck that echoes its packet
+it (docs/spec/vendor/): Init every 500 ms until acknowledged by an InitAck that echoes its packet
 number (4.1); answers with results, NACK (-1) on a bad CRC/length, -2 parameter error, -3 wrong
 mode, UnknownCommand for commands it does not take; the 1200 ms watchdog (no valid packet: stop
 stimulation, reset modes, send Init again; 2.3, 5.2).

@@ -1,6 +1,6 @@
 """The RehaStim2 emulator's timing: answer latency and the pulse generator of the channel list.
 
-Vendor figures (ScienceMode2 v1.24 section 2.3, Table 7; the vendor README): the device answers a
+Vendor figures (ScienceMode2 v1.24 section 2.3, Table 7; docs/spec/vendor): the device answers a
 command within MaxResponseTime = 100 ms, on average in under 20 ms, and executes stimulation
 commands with a latency of 10-24 ms. `Latency` (drivers.mock.emulator_base) draws one delay per
 answer from that: uniform in 10-24 ms, and with a small probability (the tail) uniform in

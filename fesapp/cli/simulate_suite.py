@@ -1,5 +1,5 @@
 """`fesapp simulate --suite [DIR]`: every scenario of a directory in paper and clinical mode,
-one table, and whether the clinical mode meets its targets (README, control core)."""
+one table, and whether the clinical mode meets its targets (docs/control.md, docs/validation.md)."""
 
 from __future__ import annotations
 

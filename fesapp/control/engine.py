@@ -389,7 +389,7 @@ def _k_fields(report) -> dict:
     }
 
 
-# The clinical mode (README, control core): carry the input over a switch (no error spike of a
+# The clinical mode (docs/control.md): carry the input over a switch (no error spike of a
 # reset), residual memory (the first 5 and the last 20 trials since the last change) that
 # restarts when a change of the patient is detected, a 20% hysteresis margin on the bank's
 # selection, and the continuous refinement of (zeta, omega, k, T) that the controller and the

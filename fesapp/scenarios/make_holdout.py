@@ -6,7 +6,7 @@ A drift moves the patient linearly from its first plant towards a second one ove
 of k alone, of the dynamics alone (zeta, omega, T; k constant), or of both, each with or without
 noise. The variant is drawn from a second generator (seeded from SEED and the case number), so
 every other case of a seed is the same as before the variants existed; `--v1` makes every
-drift one of both (the sets hold-out A and B of the README were written that way).
+drift one of both (the sets hold-out A and B of docs/validation.md were written that way).
 """
 
 import json

@@ -31,12 +31,12 @@ ENCODER_BITRATE = 500_000  # the encoder's, as the driver sets it (drivers.can_e
 FREE_PROBLEM_BYTES = 100 * 2**20  # a session stores about 1 MB; below this the store may fill
 FREE_WARNING_BYTES = 1 * 2**30
 CAP_IPC_LOCK, CAP_SYS_NICE = 14, 23  # linux/capability.h
-RT_GROUP = "fesapp"  # the group the README's limits.d grant names
+RT_GROUP = "fesapp"  # the group docs/clinical-engineer.md's limits.d grant names
 GRANT_FIX = (
     f"grant it to the group '{RT_GROUP}': /etc/security/limits.d/95-fesapp.conf with the lines "
     f"'@{RT_GROUP} - rtprio {{prio}}' and '@{RT_GROUP} - memlock unlimited', then "
     f"`sudo groupadd -f {RT_GROUP} && sudo usermod -aG {RT_GROUP} {{user}}` and log in again "
-    "(README: real-time priority)"
+    "(docs/clinical-engineer.md: real-time priority)"
 )
 
 

@@ -141,7 +141,8 @@ def priority_warning(rig_description: dict[str, Any]) -> str | None:
         return None
     return (
         "Real-time priority was not granted: trials may run late or abort when the computer "
-        "is busy. `fesapp rig check` names the fix (README: real-time priority)."
+        "is busy. `fesapp rig check` names the fix (docs/clinical-engineer.md: real-time "
+        "priority)."
     )
 
 

@@ -80,7 +80,7 @@ def test_the_drift_test_keeps_the_fit_on_a_slowly_drifting_arm():
         without = _run(phases, 35, noise, seed, drift_score=None)
         e_with.append(np.mean([r.error_intent for r in with_test[7:]]))
         e_without.append(np.mean([r.error_intent for r in without[7:]]))
-    # measured: 0.92 against 1.05 rad (0.77 against 0.88 before g was fitted: see README)
+    # measured: 0.92 against 1.05 rad (0.77 against 0.88 before g was fitted: see docs/control.md)
     assert np.mean(e_with) < 0.9 * np.mean(e_without)
 
 

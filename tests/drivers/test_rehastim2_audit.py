@@ -1,5 +1,5 @@
 """RehaStim2 emulator and driver on points where an audit against HASOMED's ScienceMode2 v1.24
-(../shared/vendor/) found them differing from the text; each test names its section."""
+(docs/spec/vendor/) found them differing from the text; each test names its section."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """The ScienceMode2 connection handshake when an InitAck is lost on the line (vendor v1.24,
-../shared/vendor/): 2.3 InitRepetitionTime 500 ms; 4.1 Init / InitAck (echo packet number);
+docs/spec/vendor/): 2.3 InitRepetitionTime 500 ms; 4.1 Init / InitAck (echo packet number);
 5.2 "Init connection error: there is no response to the Init command -> the Init command is
 sent again after InitRepetitionTime"; 5.3 "InitAck is not received by RehaStim2 or has a
 transfer error -> RehaStim2 repeats Init after InitRepetitionTime". A repeated Init is the same

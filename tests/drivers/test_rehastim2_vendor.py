@@ -1,4 +1,4 @@
-"""RehaStim2 emulator and driver against HASOMED's ScienceMode2 v1.24 (../shared/vendor/).
+"""RehaStim2 emulator and driver against HASOMED's ScienceMode2 v1.24 (docs/spec/vendor/).
 
 Each test names the vendor section it checks. Manual clock, the emulator's latency as stated.
 """
@@ -103,7 +103,7 @@ def test_figure_4_every_transition_and_every_refusal(
 
 
 def test_figure_4_table_is_the_vendor_figure() -> None:
-    """Vendor README's description of Figure 4, pair by pair."""
+    """Vendor README's (docs/spec/vendor/README.md) description of Figure 4, pair by pair."""
     allowed = {(m, c) for (m, c) in sm2.FIGURE_4 if c != C.GET_STIMULATION_MODE}
     assert allowed == {
         (M.START, C.INIT_CHANNEL_LIST_MODE),

@@ -97,7 +97,7 @@ def test_a_loop_freeze_shorter_than_two_seconds_does_not_stop_a_p24(make_runner)
     """The RehaStim2's watchdog stops after 1.2 s without a packet; the P24 only after 2 s
     without Ml_Get_Current_Data (smpt_ml_client.h). A 1.5 s freeze of this program therefore
     leaves a P24 delivering its last pulses for the whole freeze: the device's keep-alive is
-    no substitute for the hardware e-stop the README asks for."""
+    no substitute for the hardware e-stop docs/clinical-engineer.md asks for."""
     runner = make_runner(device="p24")
     runner.calibrate()
     runner.confirm_map("the test", "the configured map, no ramp")

@@ -2,12 +2,12 @@
 non-root user made by the test, (a) without a grant: the session starts and says so (note and
 screen), `rig check` names the fix; (b) with one: the loop gets SCHED_FIFO.
 
-The grant of (b) is what the README recommends for a clinic, a raised RLIMIT_RTPRIO (what a
-limits.d line gives a login), set here by the test as root before it drops privileges; where this
-machine's root cannot raise that limit (a container without CAP_SYS_RESOURCE and a hard limit of
-0) that case is skipped; the capability grant (CAP_SYS_NICE and CAP_IPC_LOCK, as setcap or a
-unit's AmbientCapabilities would give) is tested on every machine. Root only (CI runs as
-root): the test creates the user and removes it afterwards.
+The grant of (b) is what docs/clinical-engineer.md recommends for a clinic, a raised RLIMIT_RTPRIO
+(what a limits.d line gives a login), set here by the test as root before it drops privileges;
+where this machine's root cannot raise that limit (a container without CAP_SYS_RESOURCE and a hard
+limit of 0) that case is skipped; the capability grant (CAP_SYS_NICE and CAP_IPC_LOCK, as setcap or
+a unit's AmbientCapabilities would give) is tested on every machine. Root only (CI runs as root):
+the test creates the user and removes it afterwards.
 """
 
 from __future__ import annotations

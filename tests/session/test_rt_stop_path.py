@@ -184,7 +184,7 @@ def test_the_application_stops_the_device_when_the_rt_process_is_lost(tmp_path, 
         assert last <= LIMIT_S[sig], figures[-1]
         # the application stopped it, not the device's watchdog (which expires later, once the
         # ended session stops talking to the device)
-        # pulses end with the stop's execution: RehaStim2 10-24 ms latency (vendor README),
+        # pulses end with the stop's execution: RehaStim2 10-24 ms latency (docs/spec/vendor),
         # the P24 at once; the margin is the emulator's own scheduling on a loaded machine
         assert pulses[-1] <= stop_at + 0.05, figures[-1]
         stops = [r[0] for r in run["received"] if r[2] == STOPS[device] and r[0] >= t0]
