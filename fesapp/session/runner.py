@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from drivers.base import DeviceFault
+from drivers.errors import DeviceFault
 from fesapp.control.engine import EmmilcEngine, TrialUpdate
 from fesapp.session.local_trial import rest_before_trial, run_local, wait_for_fresh_angle
 from fesapp.session.loop import TrialLoop, TrialResult
@@ -265,7 +265,7 @@ class SessionRunner:
                 summary = self.run_trial()
             except Exception as exc:
                 log.exception("trial failed")
-                self._emit("error", message=str(exc))
+                self._emit("error", message=str(exc), exc=exc)  # a UI words it for the user
                 return
             if done:
                 done(summary)
