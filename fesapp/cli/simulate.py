@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from fesapp.cli import UsageError
+from fesapp.errors import UsageError
 
 COMPARE_FROM = 16  # --compare averages error_intent over trials 16..40 (after the fatigue)
 DEFAULT_MAX_CANDIDATES = 20_000  # as fesapp.control.scenario (not imported: startup time)
