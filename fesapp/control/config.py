@@ -109,8 +109,8 @@ _OPTIONAL = frozenset(
     ("observer_gain", "window", "change_ratio", "check_after", "drift_score", "q_filter_hz")
 )
 
-# The modes as options for `engine_config` / `with_options`. The clinical mode (README, control
-# core) carries the input over a switch (no error spike of a reset) and runs the clinical
+# The modes as options for `engine_config` / `with_options`. The clinical mode (docs/control.md)
+# carries the input over a switch (no error spike of a reset) and runs the clinical
 # estimator with ClinicalConfig's defaults (memory of the first 5 and the last 20 trials since
 # the last change, a change test, a 20 % hysteresis margin, the continuous fit of theta and g,
 # the drift test, check trials every 10 trials without a measurement of k).

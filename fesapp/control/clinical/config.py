@@ -1,6 +1,6 @@
 """`ClinicalConfig`: every setting and every constant of the clinical estimator, with its why.
 
-The defaults are the clinical mode's (README, control core). The paper's eight parameters are
+The defaults are the clinical mode's (docs/control.md). The paper's eight parameters are
 `fesapp.control.config.PaperConfig`; a clinical engine has both (`EngineConfig(paper,
 clinical)`), a paper engine only the first.
 """
