@@ -159,14 +159,22 @@ def test_steal_during_the_wait_is_named_as_the_host():
 
 
 def test_the_listener_sleeps_until_the_heartbeat_is_due_not_on_a_short_poll(monkeypatch):
+    """It wakes when the application's silence would be overdue, or after BEAT_POLL_S to
+    publish its own sign of life for the application's guard (issue 22), whichever is first;
+    never on the short poll unless the heartbeat is already overdue."""
     from fesapp.session import rt_worker
     from fesapp.session.rt_messages import HEARTBEAT_TIMEOUT_S, LISTEN_POLL_S
 
+    beat = rt_worker.BEAT_POLL_S
+    assert LISTEN_POLL_S < beat < HEARTBEAT_TIMEOUT_S
     worker = rt_worker.Worker(None, bytearray(8 * 64), None)
     monkeypatch.setattr(rt_worker.time, "monotonic", lambda: 100.0)
-    worker._last_heard = 100.0 - 0.1  # heard 0.1 s ago: wake when silence would be overdue
-    assert worker._listen_timeout() == pytest.approx(HEARTBEAT_TIMEOUT_S - 0.1)
+    worker._last_heard = 100.0 - 0.1  # heard 0.1 s ago: the sign of life is due first
+    assert worker._listen_timeout() == pytest.approx(beat)
+    due = HEARTBEAT_TIMEOUT_S - beat / 2  # silence overdue in half a beat: wake then
+    worker._last_heard = 100.0 - due
+    assert worker._listen_timeout() == pytest.approx(HEARTBEAT_TIMEOUT_S - due)
     worker._last_heard = 100.0 - 2 * HEARTBEAT_TIMEOUT_S  # overdue: look again soon
     assert worker._listen_timeout() == LISTEN_POLL_S
-    worker._silence_reported = True  # reported once: nothing more to time
-    assert worker._listen_timeout() == HEARTBEAT_TIMEOUT_S
+    worker._silence_reported = True  # reported once: only the sign of life to keep
+    assert worker._listen_timeout() == beat
