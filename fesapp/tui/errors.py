@@ -46,3 +46,12 @@ def error_message(what: str, exc: BaseException, expected: str = "{}") -> str:
         text = expected.format(" ".join(str(exc).split()) or type(exc).__name__)
         return text[0].upper() + text[1:]
     return unexpected_error(what, exc)
+
+
+def export_failure(exc: BaseException, folder: object) -> str:
+    """The sentence for an export that failed: a folder's own error (the user's to fix) in its
+    own words, anything else through `error_message`."""
+    if isinstance(exc, OSError):
+        why = exc.strerror or type(exc).__name__
+        return f"Export failed: {exc.filename or folder}: {why}."
+    return error_message("The export failed", exc, "Export failed: {}")

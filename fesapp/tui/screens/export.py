@@ -14,7 +14,7 @@ from textual.containers import Horizontal, Vertical
 from textual.screen import ModalScreen
 from textual.widgets import Button, Checkbox, Input, ProgressBar, Static
 
-from fesapp.tui.errors import error_message
+from fesapp.tui.errors import export_failure
 
 FORMATS = ("html", "pdf", "csv", "json")
 REPORTS_MISSING = "Reports are not available in this installation (fesapp.report is missing)."
@@ -106,14 +106,8 @@ class ExportScreen(ModalScreen[list[Path] | None]):
                 written += export_session(
                     app.store, app.actor, self.session_id, fmt, folder, **kwargs
                 )
-        except OSError as exc:  # the folder: the user's to fix, so its own words
-            why = exc.strerror or type(exc).__name__
-            where = exc.filename or folder
-            app.call_from_thread(self.finished, written, f"Export failed: {where}: {why}.")
-            return
         except Exception as exc:
-            message = error_message("The export failed", exc, "Export failed: {}")
-            app.call_from_thread(self.finished, written, message)
+            app.call_from_thread(self.finished, written, export_failure(exc, folder))
             return
         app.call_from_thread(self.finished, written, None)
 

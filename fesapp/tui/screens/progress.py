@@ -20,7 +20,7 @@ from fesapp.report.patient_export import PATIENT_FORMATS, export_patient, load_p
 from fesapp.report.progress import PatientProgress
 from fesapp.report.progress_doc import HEADER, chart_lines, rows
 from fesapp.store import StoreError
-from fesapp.tui.errors import error_message
+from fesapp.tui.errors import export_failure
 from fesapp.tui.widgets.plot import LinePlot
 from fesapp.tui.widgets.topbar import TopBar
 
@@ -153,14 +153,8 @@ class ProgressExportScreen(ModalScreen[list[Path] | None]):
         try:
             for fmt in formats:
                 written += export_patient(app.store, app.actor, self.code, fmt, folder)
-        except OSError as exc:  # the folder: the user's to fix, so its own words
-            why = exc.strerror or type(exc).__name__
-            where = exc.filename or folder
-            app.call_from_thread(self.finished, written, f"Export failed: {where}: {why}.")
-            return
         except Exception as exc:
-            message = error_message("The export failed", exc, "Export failed: {}")
-            app.call_from_thread(self.finished, written, message)
+            app.call_from_thread(self.finished, written, export_failure(exc, folder))
             return
         app.call_from_thread(self.finished, written, None)
 
