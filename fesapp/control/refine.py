@@ -405,21 +405,27 @@ def k_without_first(
     kernel: np.ndarray,
     Ts: float,
     noise_floor: float,
+    hac_lag: int = 0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """For every j >= 1: the shift of k if the first j trials were dropped (one Gauss-Newton
     step from x on trials j..last: `F_rest^-1 J_rest^T r_rest`), and the standard error of k
     from trials j..last alone (inf where they do not determine it). A drift leaves the oldest
     trials of the memory from another patient; where they carry most of the information about
-    k the joint fit is biased, and this shift is what shows it."""
-    s = sensitivity(x, window, kernel, Ts, noise_floor)
+    k the joint fit is biased, and this shift is what shows it. `hac_lag`: as in
+    `k_standard_errors` (the error of trials whose residual is not white)."""
+    s = sensitivity(x, window, kernel, Ts, noise_floor, hac_lag=hac_lag)
     F_suf, g_suf = _suffix(s.F), _suffix(s.g)
+    meat = None if s.meat is None else _suffix(s.meat)
     shift = np.zeros(len(window))
     se = np.full(len(window), np.inf)
     for j in range(1, len(window)):
         row = _k_row(F_suf[j])
         if row is not None and row[2] > 0:
             shift[j] = float(row @ g_suf[j])
-            se[j] = np.sqrt(s.sigma2 * row[2])
+            var = s.sigma2 * row[2]
+            if meat is not None:
+                var = max(var, float(row @ meat[j] @ row))
+            se[j] = np.sqrt(var)
     return shift, se
 
 

@@ -65,16 +65,28 @@ def test_the_k_shown_is_the_virtual_patients_and_certain(session_no_delay):
 
 
 @pytest.mark.slow  # a 24-trial session evaluated
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 24, open: with the muscle's 30 ms delay and 25 Hz pulses the k shown after "
-    "the patient's change reads 0.09-0.26 for a true 0.3 (0.58 on the check trial before it); "
-    "the suite's delay cases with continuous input meet the target, the pulsed mock does not",
-)
 def test_the_k_shown_follows_the_change_with_the_muscles_delay(session):
-    before, after = _k_before_and_after(session[0])
+    # Before the cut guards used the k shown's (Newey-West) standard error, the converged
+    # trials after the change seemed to determine k (0.047) and the first trial after it was
+    # cut as stale: the k shown read 0.09-0.26 for a true 0.3.
+    runner = session[0]
+    _, after = _k_before_and_after(runner)
+    first_check = min(t.index for t in runner.trials if t.check_trial)
+    before = [t.update.clinical for t in runner.trials if 2 <= t.index < first_check]
+    assert len(before) >= 8
     assert all(u.k_shown == pytest.approx(0.5, abs=0.05) for u in before)
     assert all(u.k_shown == pytest.approx(0.3, abs=0.07) for u in after)
+
+
+@pytest.mark.slow  # a 24-trial session evaluated
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 24, open: the check trial before the change measures k 0.58 +- 0.04 for a "
+    "true 0.5 on this rig and replaces the k shown (0.50 +- 0.002) until the change",
+)
+def test_the_check_trial_confirms_the_k_with_the_muscles_delay(session):
+    before, _ = _k_before_and_after(session[0])
+    assert all(u.k_shown == pytest.approx(0.5, abs=0.05) for u in before)
 
 
 @pytest.mark.slow  # a 24-trial session evaluated

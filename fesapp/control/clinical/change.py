@@ -38,6 +38,7 @@ def drift_split(
     keep: int,
     guard: bool,
     k_se_max: float,
+    hac_lag: int = 0,
 ) -> int:
     """Step 5. Where the memory holds a slow drift (each trial only a little off the joint fit,
     so the change test does not fire, but together they pull the fit towards the patient of
@@ -49,8 +50,11 @@ def drift_split(
     score high; a cut there leaves trials that every k explains (y = B r~) and the refit
     wanders (on the mock rig: k 0.04 and T 4 s for a patient of 0.5 and 3.2 s, and a 10-degree
     error on the next trial). In simulation the premise holds, and there the cuts that help
-    most leave trials with a standard error of k of 0.1-0.5."""
-    s = sensitivity(x, window, kernel, Ts, noise_floor)
+    most leave trials with a standard error of k of 0.1-0.5. The guard's standard error is
+    the k shown's (`hac_lag`, Newey-West): with the white-noise one, the converged trials after
+    a change on the pulsed, delayed mock rig "determined" k to 0.047 and the cut removed the
+    first trial after the change, the one that separates k from the dynamics (k 0.10 for 0.3)."""
+    s = sensitivity(x, window, kernel, Ts, noise_floor, hac_lag=hac_lag if guard else 0)
     scores = change_point_scores_of(s)
     scores[len(scores) - keep + 1 :] = 0.0
     if guard:  # the same sensitivity: the same fit and window

@@ -20,14 +20,21 @@ def stale_start(
     stale_z: float,
     stale_k: float,
     k_se_max: float,
+    hac_lag: int = 0,
 ) -> tuple[int, np.ndarray | None, float]:
     """Step 10. Where the oldest trials of the memory carry k's information but disagree with
     the rest about it (a drift: they are from the patient of some trials ago), the segment
     restarts after them. Returns (trials to drop, the start for the refit, the standard error
     of k from the rest) or (0, None, inf). Only where the remaining trials determine k
     themselves, so the informative first trials after a step are never dropped for converged
-    ones (which cannot contradict them)."""
-    shift, se = k_without_first(x, window, kernel, Ts, noise_floor)
+    ones (which cannot contradict them). `hac_lag` (a rig, whose mismatch with the model is
+    not white: `ClinicalConfig.drift_guard`): the standard errors are the k shown's
+    (Newey-West, `k_report`). The white-noise ones understate what trials with pulsed, delayed
+    stimulation determine, and the cut then dropped the informative first trial after a change
+    for converged ones that only seemed to determine k (the mock rig: k 0.09-0.26 for 0.3). In
+    simulation the white-noise errors hold, and there the larger ones kept stale trials of a
+    drift (delay_40_drift: k within 0.1 on 60 % of trials 16-40 instead of 76 %)."""
+    shift, se = k_without_first(x, window, kernel, Ts, noise_floor, hac_lag=hac_lag)
     ratio = np.abs(shift) / se
     ok = (ratio > stale_z) & (np.abs(shift) > stale_k) & (se <= k_se_max)
     if not ok.any():

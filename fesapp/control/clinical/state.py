@@ -294,7 +294,7 @@ class ClinicalState:
         ):
             cut = drift_split(
                 seg.fit.params, seg.window, self.kernel, self.Ts, c.noise_floor,
-                c.drift_score, c.drift_keep, c.drift_guard, c.k_se_max,
+                c.drift_score, c.drift_keep, c.drift_guard, c.k_se_max, c.hac_lag,
             )  # fmt: skip
             if cut:  # step 5: a drift, the trials before the split are of an earlier patient
                 seg = self._segment(seg.memory[cut:], q)
@@ -342,6 +342,7 @@ class ClinicalState:
             drop, x0, se_rest = stale_start(
                 seg.fit.params, seg.window, self.kernel, self.Ts, c.noise_floor,
                 self.k_bounds, c.stale_z, c.stale_k, c.k_se_max,
+                c.hac_lag if c.drift_guard else 0,
             )  # fmt: skip
             if not drop:
                 break
