@@ -79,14 +79,17 @@ def test_the_k_shown_follows_the_change_with_the_muscles_delay(session):
 
 
 @pytest.mark.slow  # a 24-trial session evaluated
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 24, open: the check trial before the change measures k 0.58 +- 0.04 for a "
-    "true 0.5 on this rig and replaces the k shown (0.50 +- 0.002) until the change",
-)
-def test_the_check_trial_confirms_the_k_with_the_muscles_delay(session):
-    before, _ = _k_before_and_after(session[0])
+def test_a_check_trial_that_mildly_disagrees_widens_the_error_instead_of_replacing_k(session):
+    # The check trial before the change measures 0.58 +- 0.04 for a true 0.5 on this rig (its
+    # error is white-noise only; the model's whole-sample delay is half a sample off the rig's).
+    # It replaced the k shown (0.50 +- 0.002) until the change; now the two are combined and
+    # the error shown spans both (checks.weigh).
+    runner = session[0]
+    before, _ = _k_before_and_after(runner)
     assert all(u.k_shown == pytest.approx(0.5, abs=0.05) for u in before)
+    check = next(t.update.clinical for t in runner.trials if t.check_trial and t.index < 14)
+    assert check.k_shown == pytest.approx(0.5, abs=0.01)
+    assert 0.02 < check.k_se <= 0.05 and not check.k_uncertain
 
 
 @pytest.mark.slow  # a 24-trial session evaluated

@@ -201,23 +201,28 @@ def weigh(
     shown (within 2 of their joint standard error) confirms it: the two are combined with
     inverse-variance weights and k counts as measured now. One that contradicts it by more than
     `stale_z` of its own errors replaces it (the k shown was stale; flagged uncertain if the
-    check's error is large), as does a check that measured k to k_se_max. An imprecise check
-    that neither confirms nor contradicts leaves the k shown as it was."""
+    check's error is large). In between, the two are combined and half their difference is
+    added to the error (a Birge-type allowance): a check's own error is white-noise only, and
+    on a rig a model mismatch moves it by 2-3 of them (the mock rig: 0.58 +- 0.04 for a k of
+    0.50 +- 0.002; in simulation with noise 0.41 +- 0.04 for 0.50), so neither measurement is
+    dropped and the error shown spans both. An imprecise check (its error above k_se_max) that
+    neither confirms nor contradicts leaves the k shown as it was."""
     se_c = check.se
     known = shown is not None and shown.k is not None and shown.se is not None
-    agrees = (
-        known
-        and np.isfinite(se_c)
-        and not shown.uncertain
-        and abs(check.k - shown.k) <= 2.0 * float(np.hypot(se_c, shown.se))
-    )
-    if agrees:
+    comparable = known and np.isfinite(se_c) and not shown.uncertain
+    gap = abs(check.k - shown.k) if comparable else float("inf")
+    joint = float(np.hypot(se_c, shown.se)) if comparable else float("inf")
+    mismatch = comparable and check.measured_trial is not None and gap <= stale_z * se_c
+    if comparable and (gap <= 2.0 * joint or mismatch):
         w_s, w_c = 1.0 / max(shown.se, 1e-9) ** 2, 1.0 / se_c**2
+        se = float(1.0 / np.sqrt(w_s + w_c))
+        if gap > 2.0 * joint:
+            se = float(np.hypot(se, gap / 2.0))
         combined = replace(
             check,
             k=float((w_s * shown.k + w_c * check.k) / (w_s + w_c)),
-            se=float(1.0 / np.sqrt(w_s + w_c)),
-            measured_trial=k,
+            se=se,
+            measured_trial=k if se <= check.se_max else None,
         )
         return combined, combined
     if check.measured_trial is not None or (
