@@ -134,3 +134,22 @@ def test_a_constant_patient_is_checked_rarely_and_the_cost_is_small():
 def test_paper_mode_has_no_check_trials():
     recs = _run([(1, 0.4)], 30, mode=PAPER_MODE)
     assert not any(r.update.clinical for r in recs)
+
+
+def test_a_check_between_agreeing_and_contradicting_widens_the_error_of_the_k_shown():
+    from fesapp.control.clinical.checks import weigh
+    from fesapp.control.clinical.estimate import KReport
+
+    shown = KReport(k=0.50, se=0.002, measured_trial=2)
+
+    def check(k):
+        return KReport(k=k, se=0.037, measured_trial=12, check_trial=12)
+
+    agrees, _ = weigh(shown, check(0.55), None, 12, stale_z=3.0)  # 1.35 joint errors
+    assert agrees.se < 0.002 and agrees.k == pytest.approx(0.50, abs=0.001)
+    between, kept = weigh(shown, check(0.58), None, 12, stale_z=3.0)  # 2.2 joint, 2.2 own
+    assert between.k == pytest.approx(0.50, abs=0.001) and kept is between
+    assert between.se == pytest.approx(0.04, abs=0.001) and between.measured_trial == 12
+    assert not between.uncertain
+    stale, _ = weigh(shown, check(0.65), None, 12, stale_z=3.0)  # 4 of its own errors
+    assert stale.k == 0.65 and stale.se == 0.037
