@@ -47,12 +47,17 @@ def _check(args: argparse.Namespace) -> None:
         )
 
 
-def trial_row(summary: Any, patient: Any, engine_trial: int) -> dict[str, Any]:
-    """One trial's figures (`summary`: a runner's TrialSummary)."""
+def trial_row(
+    summary: Any, patient: Any, engine_trial: int, shown: Any = None
+) -> dict[str, Any]:
+    """One trial's figures (`summary`: a runner's TrialSummary). `shown`: the newest learning
+    step's update: after a trial that was not learnt from (missing samples) the therapist
+    still reads its k, measured on earlier trials (`k_from_earlier_trial`), never on this one."""
     from fesapp.units import rms_deg
 
     update = summary.update
-    c = None if update is None else update.clinical
+    earlier = update is None and shown is not None and summary.status == "complete"
+    c = getattr(shown if earlier else update, "clinical", None)
     missing = getattr(summary, "missing_samples", None)  # issue 24's other half adds it
     if missing is None:
         missing = getattr(summary.result, "missing_samples", None)
@@ -71,6 +76,7 @@ def trial_row(summary: Any, patient: Any, engine_trial: int) -> dict[str, Any]:
         "k_uncertain": None if c is None else c.k_uncertain,
         "k_true": float(patient.params(engine_trial).k),
         "used_for_learning": update is not None,
+        "k_from_earlier_trial": bool(earlier and c is not None),
         "check_trial": bool(c is not None and c.was_check),
     }  # fmt: skip
 
@@ -145,7 +151,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                         runner.rearm(who="bench rig")
                     s = runner.run_trial()
                     trial = runner.engine.trial if s.update is not None else runner.engine.trial + 1
-                    rows.append(trial_row(s, patient, trial))
+                    rows.append(trial_row(s, patient, trial, runner.last_update))
                     completed += s.status == "complete"
                     redone += s.status != "complete"
                 description = dict(runner.rig.description)

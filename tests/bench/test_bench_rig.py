@@ -7,9 +7,8 @@ import pytest
 
 from fesapp.cli import main
 
-pytestmark = pytest.mark.rt
 
-
+@pytest.mark.rt
 def test_bench_rig_three_trials(tmp_path, capsys):
     out = tmp_path / "rig.json"
     assert main(["bench", "rig", "--trials", "3", "--json", str(out)]) == 0
@@ -26,6 +25,31 @@ def test_bench_rig_three_trials(tmp_path, capsys):
     assert "targets" in data["summary"]
 
 
+@pytest.mark.rt
 def test_bench_rig_refuses_a_bad_delay(capsys):
     assert main(["bench", "rig", "--trials", "3", "--muscle-delay-ms", "500"]) == 2
     assert "--muscle-delay-ms must be between 0 and 200 ms" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("learnt", [True, False])
+def test_a_trial_not_learnt_from_reports_the_k_still_shown_from_earlier_trials(learnt):
+    # runs on no clock: trial_row only reads a trial's summary
+    from types import SimpleNamespace
+
+    from fesapp.bench.rig import trial_row
+
+    def update(k):
+        return SimpleNamespace(clinical=SimpleNamespace(
+            k_shown=k, k_se=0.01, k_uncertain=False, was_check=False))  # fmt: skip
+
+    summary = SimpleNamespace(
+        index=9, status="complete", abort_kind=None, abort_detail=None,
+        missing_samples=0 if learnt else 12, result=None,
+        error_intent=0.0 if learnt else None, samples=400,
+        update=update(0.49) if learnt else None,
+    )  # fmt: skip
+    patient = SimpleNamespace(params=lambda trial: SimpleNamespace(k=0.5))
+    row = trial_row(summary, patient, 9, shown=update(0.48))
+    assert row["used_for_learning"] is learnt
+    assert row["k_shown"] == (0.49 if learnt else 0.48)
+    assert row["k_from_earlier_trial"] is not learnt
