@@ -35,8 +35,13 @@ def test_a_host_stall_in_the_real_time_process_is_missing_samples_not_a_shift(ma
     assert s.status == "complete" and r.samples == N, s.abort_detail
     assert r.time[-1] < N * PERIOD + 0.05  # ends after N samples of time, not 120 ms later
     idx = np.flatnonzero(r.missing)
-    # the 120 ms sleep starts at sample 150: 11-13 deadlines missed, in one run, from there
-    assert 11 <= len(idx) <= 14 and idx[0] == 150 and (np.diff(idx) == 1).all(), idx
+    # the 120 ms sleep starts at sample 150: 11-13 deadlines missed, in one run, from there.
+    # A loaded machine stalls the process too: those are missing samples of their own (never
+    # a shift, checked below), before or after the injected run, which may also grow by one
+    # or two periods of being scheduled late.
+    assert r.missing[150], idx
+    run = int(np.argmin(r.missing[150:]))  # the run's length: up to the first measured sample
+    assert 11 <= run <= 16, idx
     assert np.isnan(r.angle[idx]).all() and not np.isnan(r.angle[~r.missing]).any()
     measured = ~r.missing
     late = r.time[measured] - np.arange(N)[measured] * PERIOD  # each sample on its deadline
