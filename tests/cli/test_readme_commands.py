@@ -347,18 +347,49 @@ def check_mock_devices(world: World, argv: list[str], form: str) -> None:
     )
     try:
         kind = _device_of(argv)
-        segments = argv[argv.index("--imu") + 1].split(",") if "--imu" in argv else []
-        lines = [proc.stdout.readline() for _ in range(2 + len(segments))]  # type: ignore[union-attr]
+        expected = _joint_devices(argv) if "--joints" in argv else _arm_devices(argv)
+        lines = [proc.stdout.readline() for _ in range(1 + len(expected))]  # type: ignore[union-attr]
         assert lines[0].startswith(f"{kind}: /dev/"), lines
-        assert re.match(r"encoder: /dev/\S+ \(slcan\)", lines[1]), lines
-        for line, segment in zip(lines[2:], segments, strict=True):  # `imu SEGMENT: PATH`
-            assert re.fullmatch(rf"imu {segment}: /dev/\S+\n", line), lines
+        for line, pattern in zip(lines[1:], expected, strict=True):
+            assert re.fullmatch(pattern + r"\n", line), (pattern, lines)
         proc.send_signal(signal.SIGINT)  # Ctrl-C stops it
         out, err = proc.communicate(timeout=20)
     finally:
         proc.kill()
     assert_clean(proc.returncode, out + err, argv)
     assert proc.returncode == 0, err
+    if "--record" in argv:  # written at exit
+        record = json.loads(Path(argv[argv.index("--record") + 1]).read_text())
+        assert record["device"] == kind, record.keys()
+
+
+# The segments an IMU joint links, in the order `mock-devices --joints` lists them (docs/imu.md).
+IMU_JOINT_SEGMENTS = {
+    "shoulder": ("trunk", "upper_arm"),
+    "elbow": ("upper_arm", "forearm"),
+    "wrist": ("forearm", "hand"),
+}
+SEGMENT_ORDER = ("trunk", "upper_arm", "forearm", "hand")
+
+
+def _arm_devices(argv: list[str]) -> list[str]:
+    """The lines after the stimulator's of `mock-devices --pty [--imu SEGMENTS]`: the encoder,
+    then `imu SEGMENT: PATH` per segment given."""
+    segments = argv[argv.index("--imu") + 1].split(",") if "--imu" in argv else []
+    return [r"encoder: /dev/\S+ \(slcan\)"] + [rf"imu {s}: /dev/\S+" for s in segments]
+
+
+def _joint_devices(argv: list[str]) -> list[str]:
+    """The lines after the stimulator's of `mock-devices --pty --joints J1[:SENSOR],...`: each
+    encoder joint's encoder on node j, then each segment an IMU joint links, once."""
+    joints = [part.partition(":") for part in argv[argv.index("--joints") + 1].split(",")]
+    encoders = [
+        rf"encoder {name}: /dev/\S+ \(slcan, node {node}\)"
+        for node, (name, _, sensor) in enumerate(joints, start=1)
+        if sensor in ("", "encoder")
+    ]
+    linked = {s for name, _, sensor in joints if sensor == "imu" for s in IMU_JOINT_SEGMENTS[name]}
+    return encoders + [rf"imu {s}: /dev/\S+" for s in SEGMENT_ORDER if s in linked]
 
 
 def check_tui(world: World, argv: list[str], form: str) -> None:
