@@ -9,6 +9,8 @@ the headless session line and the reports use these sentences. No Textual or mat
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 K_LABEL = "Patient's own effort k"
 
 
@@ -47,6 +49,29 @@ def k_cell(k: float | None, se: float | None = None, uncertain: bool | None = No
     if uncertain:
         return f"{k:.2f} uncertain"
     return f"{k:.2f}{_pm(se)}"
+
+
+# a joint's k as the screens and reports show it: (joint, k, standard error, uncertain)
+JointK = tuple[str, float | None, float | None, bool | None]
+
+
+def joints_k_cells(joints: Iterable[JointK]) -> str:
+    """A multi-joint trial's k per joint: 'shoulder 0.40 ± <0.01 · elbow 0.30 uncertain' (a
+    joint without a k left out; '' if none)."""
+    return " · ".join(f"{name} {k_cell(k, se, u)}" for name, k, se, u in joints if k is not None)
+
+
+def joints_k_sentence(trials: Iterable[tuple[int, Iterable[JointK]]]) -> str:
+    """A multi-joint session's k at its end, from (trial index, its joints' k) in order: each
+    joint's of its last trial with one, 'after trial 4: shoulder 0.40 ± <0.01 · elbow 0.22 ±
+    0.01' (the trial named per joint where they differ); '' when no joint has a k."""
+    last: dict[str, tuple[int, JointK]] = {}
+    for index, joints in trials:
+        last |= {j[0]: (index, j) for j in joints if j[1] is not None}
+    at = {index for index, _ in last.values()}
+    if len(at) == 1:
+        return f"after trial {at.pop()}: " + joints_k_cells(j for _, j in last.values())
+    return " · ".join(f"{joints_k_cells([j])} (after trial {i})" for i, j in last.values())
 
 
 def is_check(check_trial: bool | None, assistance: float | None) -> bool:

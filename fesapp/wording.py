@@ -163,16 +163,19 @@ def event_sentence(kind: str, detail: Mapping[str, Any]) -> str:
         return sentence
     if kind == "note" and "ramp" in d:
         r = d.get("ramp") or {}
+        # a multi-joint session's ramp names its joint (one ramp per joint)
+        joint = d["joint"] if isinstance(d.get("joint"), str) else None
+        ramp = "Stimulation calibration ramp" + (f" of the {joint}" if joint else "")
         if d.get("status") != "complete":
-            return f"Stimulation calibration ramp stopped early ({d.get('abort') or 'aborted'})."
+            return f"{ramp} stopped early ({d.get('abort') or 'aborted'})."
         if r.get("target_us") is None:
             return (
-                "Stimulation calibration ramp: the target movement was not reached within the "
+                f"{ramp}: the target movement was not reached within the "
                 f"patient's limits (moved {_num(_deg(r.get('reached_rad')), '°', '.0f')}); "
                 "the default stimulation map was kept."
             )
         return (
-            f"Stimulation calibration ramp: the joint first moved at "
+            f"{ramp}: the joint first moved at "
             f"{_num(r.get('motor_threshold_us'), 'us')}, the target movement at "
             f"{_num(r.get('target_us'), 'us')}; map threshold "
             f"{_num(r.get('threshold_us'), 'us', '.0f')}, gain {_num(r.get('gain_us'), '', '.0f')} "

@@ -36,6 +36,9 @@ degrees, as a therapist reads them (the JSON export keeps the stored radians exa
   joint (k_shown, k_standard_error, k_uncertain, k_measured_on_trial, stimulation_effect), its
   channel's max_pulse_width_us and max_current_ma, and its fitted_model_* columns. In the
   signals file of such a session a joint's column is `name[joint]` (e.g. `angle_deg[elbow]`).
+  In the trials file of such a session a trial's RMS errors and norms run over every joint's
+  samples, and the columns each joint has of its own (selected_candidate, model_*, k_*,
+  stimulation_effect, fitted_model_*) are empty: they are in the joints file.
 - `session-<id>-record.csv`: the dose and the therapist's record, one row per item: session_id,
   patient_code, item, value, unit (stimulated repetitions and time, max pulse width and current,
   delivered charge per channel and in total, comfort limit, the session chart's fields, comfort

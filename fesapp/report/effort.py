@@ -9,7 +9,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from fesapp.effort_wording import assistance_note, is_check, k_cell, k_sentence, percent
+from fesapp.effort_wording import (
+    JointK,
+    assistance_note,
+    is_check,
+    joints_k_sentence,
+    k_cell,
+    k_sentence,
+    percent,
+)
 
 NO_K = "not estimated: the session ran in paper mode, or was stored before fesapp recorded it"
 
@@ -68,11 +76,19 @@ def session_effort(efforts: Sequence[tuple[int, TrialEffort]]) -> tuple[int, Tri
     return None
 
 
-def session_effort_sentence(efforts: Sequence[tuple[int, TrialEffort]]) -> str:
-    """The summary sentence: the k at the end of the session and how many check trials ran."""
-    last = session_effort(efforts)
+def session_effort_sentence(
+    efforts: Sequence[tuple[int, TrialEffort]],
+    joints: Sequence[tuple[int, Sequence[JointK]]] = (),
+) -> str:
+    """The summary sentence: the k at the end of the session and how many check trials ran.
+    A multi-joint session (`joints`: per trial its index and each joint's (name, k, se,
+    uncertain)): each joint's k after its last trial with one (`joints_k_sentence`)."""
+    if joints:
+        text = joints_k_sentence(joints) or NO_K
+    else:
+        last = session_effort(efforts)
+        text = NO_K if last is None else f"after trial {last[0]}: {last[1].sentence}"
     checks = sum(e.is_check for _, e in efforts)
-    text = NO_K if last is None else f"after trial {last[0]}: {last[1].sentence}"
     if checks:
         text += f"; {checks} check trial{'s' if checks > 1 else ''} with reduced assistance"
     return text

@@ -18,11 +18,14 @@ import numpy as np
 
 from fesapp.report.effort import TrialEffort
 from fesapp.report.joint_info import MOVEMENTS, JointInfo, session_joints
-from fesapp.report.model import CandidateInfo, FittedModel
+from fesapp.report.model import CandidateInfo, FittedModel, SessionReport, TrialReport
 from fesapp.store.models import TrialJoint
 from fesapp.units import rms_deg
 
-__all__ = ["MOVEMENTS", "JointInfo", "JointTrialReport", "session_joints", "trial_joints"]
+__all__ = [
+    "MOVEMENTS", "JointInfo", "JointSummary", "JointTrialReport", "joint_summaries",
+    "session_joints", "trial_joints", "worst_joint",
+]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -105,3 +108,59 @@ def trial_joints(
         )
         for row in rows
     )
+
+
+@dataclass(frozen=True)
+class JointSummary:
+    """One joint at the end of a multi-joint session (the summary of the exports): its errors
+    in the session's final trial, its controller's last model and the patient's last k."""
+
+    info: JointInfo
+    final_trial: int | None  # the last complete trial with a joint's error, as the summary's
+    final_rms_reference_deg: float | None  # in that trial
+    final_rms_intent_deg: float | None
+    model: FittedModel | CandidateInfo | None  # after the last trial that had one
+    model_trial: int | None
+    effort: TrialEffort | None  # after the last trial with a k
+    effort_trial: int | None
+
+
+def _of(trial: TrialReport | None, info: JointInfo) -> JointTrialReport | None:
+    joints = () if trial is None else trial.joints
+    return next((j for j in joints if j.info.index == info.index), None)
+
+
+def joint_summaries(r: SessionReport) -> tuple[JointSummary, ...]:
+    """Each joint of a multi-joint session at its end; () for a single-joint session."""
+    errors = [t for t in r.trials if t.status == "complete" and any(
+        j.error_reference is not None or j.error_intent is not None for j in t.joints
+    )]  # fmt: skip
+    final = errors[-1] if errors else None
+    out = []
+    for info in r.joints:
+        at = _of(final, info)
+        own = [(t.index, j) for t in r.trials if (j := _of(t, info)) is not None]
+        models = [(i, j.model) for i, j in own if j.model is not None]
+        model_trial, model = models[-1] if models else (None, None)
+        efforts = [(i, j.effort) for i, j in own if j.effort.k_shown is not None]
+        effort_trial, effort = efforts[-1] if efforts else (None, None)
+        out.append(
+            JointSummary(
+                info,
+                None if final is None else final.index,
+                None if at is None else at.rms_error_reference_deg,
+                None if at is None else at.rms_error_intent_deg,
+                model,
+                model_trial,
+                effort,
+                effort_trial,
+            )
+        )
+    return tuple(out)
+
+
+def worst_joint(trial: TrialReport, attr: str) -> tuple[float, str] | None:
+    """The largest of a multi-joint trial's per-joint values `attr` (e.g.
+    "rms_error_reference_deg") and its joint's name; None when no joint has one."""
+    values = [(v, j.info.joint) for j in trial.joints if (v := getattr(j, attr)) is not None]
+    return max(values, key=lambda v: v[0], default=None)

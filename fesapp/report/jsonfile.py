@@ -20,7 +20,12 @@ joint its name, channel, muscle, the error norms [rad] and RMS errors [deg] over
 its selected candidate and model (`selected`, `selected_model`, `bank_candidate` as above), the
 patient's own effort k of that joint (`k_shown`, `k_se`, `k_uncertain`, `k_measured_trial`,
 `stim_effect`) and its columns of the trial's (n, o) signals under `signals`, missing samples
-null. Single-joint sessions have neither key.
+null; and the summary's `joints`: per joint its RMS errors in the final trial (`final_trial`:
+the last complete one with a joint's error), its controller's last model (`selected`,
+`selected_model`, `selected_after_trial`) and the patient's last k (`k_shown`, `k_se`,
+`k_uncertain`, `k_after_trial`). A multi-joint trial's own errors (and the summary's) run over
+every joint's samples; its model and k are its joints' (null at the trial).
+Single-joint sessions have none of these keys.
 Signals keep their stored dtype and shape: `{"dtype": "<f8", "shape": [n, m], "values": [...]}`
 with nested lists; float32 values are written as the shortest decimal that reads back to the same
 float32, non-finite values as null. The configuration is the stored JSON, unchanged.
@@ -36,8 +41,15 @@ from typing import Any
 import numpy as np
 
 from fesapp.report.dose import Dose
-from fesapp.report.joints import JointInfo, JointTrialReport
-from fesapp.report.model import CHARGE_NOTE, INTENTION_NOTE, SessionReport, TrialReport
+from fesapp.report.joints import JointInfo, JointSummary, JointTrialReport, joint_summaries
+from fesapp.report.model import (
+    CHARGE_NOTE,
+    INTENTION_NOTE,
+    CandidateInfo,
+    FittedModel,
+    SessionReport,
+    TrialReport,
+)
 from fesapp.report.output import Steps, write_text
 from fesapp.report.record import DOSE_NOTE, ClinicalRecord
 from fesapp.report.render import GENERATOR, exact, exact_list, generated_at, iso
@@ -139,9 +151,7 @@ def _joint(j: JointTrialReport) -> dict[str, Any]:
         "rms_error_intent_deg": exact(j.rms_error_intent_deg),
         "selected_candidate": None if j.selected is None else j.selected.index,
         "selected": _plain(j.model),
-        "selected_model": (
-            None if j.model is None else "bank candidate" if j.fitted is None else "fitted model"
-        ),
+        "selected_model": _model_kind(j.model),
         "bank_candidate": _plain(j.selected),
         "k_shown": exact(e.k_shown),
         "k_se": exact(e.k_se),
@@ -152,8 +162,35 @@ def _joint(j: JointTrialReport) -> dict[str, Any]:
     }
 
 
+def _joint_summary(j: JointSummary) -> dict[str, Any]:
+    """One joint at the end of a multi-joint session (the summary's `joints`)."""
+    e = j.effort
+    return {
+        "joint_index": j.info.index,
+        "joint": j.info.joint,
+        "final_trial": j.final_trial,
+        "final_rms_reference_deg": exact(j.final_rms_reference_deg),
+        "final_rms_intent_deg": exact(j.final_rms_intent_deg),
+        "selected": _plain(j.model),
+        "selected_model": _model_kind(j.model),
+        "selected_after_trial": j.model_trial,
+        "k_shown": None if e is None else exact(e.k_shown),
+        "k_se": None if e is None else exact(e.k_se),
+        "k_uncertain": None if e is None else e.k_uncertain,
+        "k_after_trial": j.effort_trial,
+    }
+
+
+def _model_kind(model: FittedModel | CandidateInfo | None) -> str | None:
+    if model is None:
+        return None
+    return "fitted model" if isinstance(model, FittedModel) else "bank candidate"
+
+
 def _summary(r: SessionReport) -> dict[str, Any]:
     summary = _plain(r.summary)
+    if r.joints:  # multi-joint: each joint's final errors, model and k (single-joint: none)
+        summary["joints"] = [_joint_summary(j) for j in joint_summaries(r)]
     if not r.fitted:  # paper mode: no fitted model, `selected` is the bank candidate
         del summary["bank_candidate"]
     else:

@@ -243,8 +243,16 @@ class SessionReport:
 
     @property
     def effort_sentence(self) -> str:
-        """The patient's own effort k at the end of the session, as a plain sentence."""
-        return session_effort_sentence([(t.index, t.effort) for t in self.trials])
+        """The patient's own effort k at the end of the session, as a plain sentence (in a
+        multi-joint session each joint's)."""
+        joints = [
+            (t.index, [(j.info.joint, j.effort.k_shown, j.effort.k_se, j.effort.k_uncertain)
+                       for j in t.joints])
+            for t in self.trials
+        ]  # fmt: skip
+        return session_effort_sentence(
+            [(t.index, t.effort) for t in self.trials], joints if self.joints else ()
+        )
 
     @property
     def title(self) -> str:

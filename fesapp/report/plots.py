@@ -115,26 +115,16 @@ def figure_specs(report: SessionReport) -> list[FigureSpec]:
             for name in figures.PARAMS
         }
         selected["T"] = selected["T"] * report.period_s  # seconds, as everywhere else
-        specs.append(
-            FigureSpec(
-                "switching",
-                f"{SWITCHING_TITLE}{' (fitted model)' if report.fitted else ''}: zeta, omega, k, T",
-                lambda: _switching(index, selected),
+        if not report.joints:  # a multi-joint session's models are its joints' (their table)
+            specs.append(
+                FigureSpec(
+                    "switching",
+                    f"{SWITCHING_TITLE}{' (fitted model)' if report.fitted else ''}: "
+                    "zeta, omega, k, T",
+                    lambda: _switching(index, selected),
+                )
             )
-        )
-        series = {
-            "vs selected reference": _values([t.rms_error_reference_deg for t in report.trials])
-        }
-        intent = _values([t.rms_error_intent_deg for t in report.trials])
-        if not np.isnan(intent).all():
-            series["vs intended movement"] = intent
-        specs.append(
-            FigureSpec(
-                "error",
-                "RMS tracking error per trial (aborted trials have none)",
-                lambda: figures.error_figure(index, series, ylabel="RMS error [°]"),
-            )
-        )
+        specs.append(_error_spec(report, index))
         stim = [t.stimulation for t in report.trials]
         delivered = [None if t.dose is None else t.dose.total_charge_uc for t in report.trials]
         known = report.dose is not None and report.dose.total_charge_uc is not None
@@ -163,6 +153,35 @@ def figure_specs(report: SessionReport) -> list[FigureSpec]:
                 )
             )
     return specs
+
+
+def _error_spec(report: SessionReport, index: np.ndarray) -> FigureSpec:
+    """The RMS error per trial; a multi-joint session's per joint, against its reference."""
+    if report.joints:
+        by_joint = {
+            joint.joint: _values(
+                [None if (j := _of_joint(t, joint.index)) is None else j.rms_error_reference_deg
+                 for t in report.trials]
+            )
+            for joint in report.joints
+        }  # fmt: skip
+        return FigureSpec(
+            "error",
+            "RMS tracking error per trial and joint, against its selected reference (aborted "
+            "trials have none)",
+            lambda: figures.error_figure(
+                index, by_joint, title="Tracking error per trial and joint", ylabel="RMS error [°]"
+            ),
+        )
+    series = {"vs selected reference": _values([t.rms_error_reference_deg for t in report.trials])}
+    intent = _values([t.rms_error_intent_deg for t in report.trials])
+    if not np.isnan(intent).all():
+        series["vs intended movement"] = intent
+    return FigureSpec(
+        "error",
+        "RMS tracking error per trial (aborted trials have none)",
+        lambda: figures.error_figure(index, series, ylabel="RMS error [°]"),
+    )
 
 
 def _joint_panel(trial: TrialReport, joint: JointTrialReport) -> dict[str, object]:

@@ -12,11 +12,18 @@ fitted model with its bank candidate.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 from fesapp.report.dose import Dose
-from fesapp.report.joints import JointInfo
-from fesapp.report.model import CandidateInfo, FittedModel, SessionReport, StimulationTotals
+from fesapp.report.joints import JointInfo, joint_summaries, worst_joint
+from fesapp.report.model import (
+    CandidateInfo,
+    FittedModel,
+    SessionReport,
+    StimulationTotals,
+    TrialReport,
+)
 from fesapp.report.render import number, when
 from fesapp.units import deg, seconds
 from fesapp.wording import abort_reason_sentence, event_sentence
@@ -112,18 +119,39 @@ def summary_table(r: SessionReport) -> Table:
     )
     events = ", ".join(f"{kind} {count}" for kind, count in s.events_by_kind) or "none"
     final = "-" if s.final_trial is None else f"trial {s.final_trial}"
+    errors = (f"{final}: vs reference {_deg_text(s.final_rms_reference_deg)}, "
+              f"vs intended movement {_deg_text(s.final_rms_intent_deg)}")  # fmt: skip
+    model = ("fitted model" if s.fitted else "selected model", model_text(s.selected, r.period_s))
+    if r.joints:
+        errors, model = _joint_summary_rows(r)
     rows = [
         ("trials", f"{s.n_trials} ({s.n_complete} complete, {s.n_aborted} aborted)"),
         ("aborted trials", aborted),
-        ("final RMS errors", f"{final}: vs reference {_deg_text(s.final_rms_reference_deg)}, "
-                             f"vs intended movement {_deg_text(s.final_rms_intent_deg)}"),
-        ("fitted model" if s.fitted else "selected model", model_text(s.selected, r.period_s)),
+        ("final RMS errors", errors),
+        model,
         ("new models (switches)", str(s.n_switches)),
         ("patient's own effort k", r.effort_sentence),
         ("stimulation totals", _stim_text(s.stimulation)),
         ("safety events", events),
     ]  # fmt: skip
     return Table("Summary", ("item", "value"), tuple(rows))
+
+
+def _joint_summary_rows(r: SessionReport) -> tuple[str, tuple[str, str]]:
+    """A multi-joint session's final RMS errors and models, per joint: 'trial 4: vs reference
+    shoulder 0.3° · elbow 0.3° · wrist 0.1°; vs intended movement ...', and ('fitted model',
+    'shoulder: movement duration 3.01 s, input delay 40 ms · elbow: ...')."""
+    joints = joint_summaries(r)
+    final = "-" if not joints or joints[0].final_trial is None else f"trial {joints[0].final_trial}"
+
+    def errors(attr: str) -> str:
+        return " · ".join(f"{j.info.joint} {_deg_text(getattr(j, attr))}" for j in joints)
+
+    text = (f"{final}: vs reference {errors('final_rms_reference_deg')}; "
+            f"vs intended movement {errors('final_rms_intent_deg')}")  # fmt: skip
+    fitted = any(isinstance(j.model, FittedModel) for j in joints)
+    models = " · ".join(f"{j.info.joint}: {model_text(j.model, r.period_s)}" for j in joints)
+    return text, ("fitted model" if fitted else "selected model", models)
 
 
 def config_table(r: SessionReport) -> Table:
@@ -150,18 +178,26 @@ def trials_table(r: SessionReport) -> Table:
     rows = []
     for t in r.trials:
         c, s = t.model, t.stimulation  # clinical mode: the fitted model where stored
+        movement = "-" if c is None else number(seconds(c.T, r.period_s))
+        k, effect = t.effort.cell, t.effort.stim_effect_cell
+        ref, intent = _deg_cell(t.rms_error_reference_deg), _deg_cell(t.rms_error_intent_deg)
+        if t.joints:  # each joint has its own: the worst error, the rest in the joint tables
+            movement = _per_joint(j.model is not None for j in t.joints)
+            k = _per_joint(j.effort.k_shown is not None for j in t.joints)
+            effect = _per_joint(j.effort.stim_effect is not None for j in t.joints)
+            ref, intent = (_worst_cell(t, f"rms_error_{e}_deg") for e in ("reference", "intent"))
         rows.append(
             (
                 str(t.index) + (" (voluntary)" if t.voluntary else ""),
                 t.status,
                 abort_reason_sentence(t.abort_reason),
-                "-" if c is None else number(seconds(c.T, r.period_s)),
+                movement,
                 "yes" if t.switched else "no",
-                t.effort.cell,
+                k,
                 t.effort.assistance_cell,
-                t.effort.stim_effect_cell,
-                "-" if t.rms_error_reference_deg is None else f"{t.rms_error_reference_deg:.1f}",
-                "-" if t.rms_error_intent_deg is None else f"{t.rms_error_intent_deg:.1f}",
+                effect,
+                ref,
+                intent,
                 number(t.duration_s),
                 number(s.max_pulse_width_us),
                 number(s.max_current_ma),
@@ -173,7 +209,29 @@ def trials_table(r: SessionReport) -> Table:
     columns = TRIAL_COLUMNS
     if r.fitted:
         columns = tuple(FITTED_DURATION if h == DURATION else h for h in columns)
-    return Table("Trials", columns, tuple(rows), wide=True, note=missing_samples_note(r))
+    note = missing_samples_note(r)
+    if r.joints:
+        note = f"{JOINTS_TRIALS_NOTE} {note}".strip()
+    return Table("Trials", columns, tuple(rows), wide=True, note=note)
+
+
+JOINTS_TRIALS_NOTE = (  # one line of the PDF page
+    "A multi-joint trial's RMS errors here are those of its joint with the largest error "
+    "(named); each joint's own values are in its table below."
+)
+PER_JOINT = "per joint, below"
+
+
+def _per_joint(known: Iterable[bool]) -> str:
+    """A multi-joint trial's cell of a value each joint has: where to read it ('-' when no joint
+    has one, as in a single-joint trial)."""
+    return PER_JOINT if any(known) else "-"
+
+
+def _worst_cell(t: TrialReport, attr: str) -> str:
+    """A multi-joint trial's RMS error cell: its worst joint's, named ('2.4 (elbow)'), or '-'."""
+    worst = worst_joint(t, attr)
+    return "-" if worst is None else f"{worst[0]:.1f} ({worst[1]})"
 
 
 def missing_samples_note(r: SessionReport) -> str:
@@ -184,7 +242,10 @@ def missing_samples_note(r: SessionReport) -> str:
 
 def controller_table(r: SessionReport) -> Table:
     """The technical table: the controller's selected bank candidate after each trial (in
-    clinical mode with the fit: the fitted model, `fitted_table`)."""
+    clinical mode with the fit: the fitted model, `fitted_table`; a multi-joint session: each
+    joint's, `joints_model_table`)."""
+    if r.joints:
+        return joints_model_table(r)
     if r.fitted:
         return fitted_table(r)
     rows = tuple(
@@ -208,19 +269,58 @@ def fitted_table(r: SessionReport) -> Table:
     rows = tuple(
         (
             str(t.index),
-            "-" if f is None else number(f.zeta),
-            "-" if f is None else number(f.omega),
-            "-" if f is None else number(f.k),
-            "-" if f is None or f.k_se is None else number(f.k_se),
-            "-" if f is None else number(seconds(f.T, r.period_s)),
-            "-" if f is None or f.delay_ms is None else number(f.delay_ms),
+            *_model_cells(t.fitted, t.fitted, r.period_s),
             "-" if t.selected is None else str(t.selected.index),
             "yes" if t.switched else "no",
         )
         for t in r.trials
-        for f in (t.fitted,)
     )
     return Table(FITTED_TITLE, FITTED_COLUMNS, rows, note=FITTED_NOTE)
+
+
+def _model_cells(
+    m: FittedModel | CandidateInfo | None, f: FittedModel | None, period_s: float
+) -> tuple[str, ...]:
+    """A model's zeta, omega, k, then the fit's k standard error, the model's T [s], then the
+    fit's input delay [ms] ('-' where not known)."""
+    return (
+        "-" if m is None else number(m.zeta),
+        "-" if m is None else number(m.omega),
+        "-" if m is None else number(m.k),
+        "-" if f is None or f.k_se is None else number(f.k_se),
+        "-" if m is None else number(seconds(m.T, period_s)),
+        "-" if f is None or f.delay_ms is None else number(f.delay_ms),
+    )
+
+
+JOINTS_MODEL_TITLE = "Controller's model per trial and joint (for engineers)"
+JOINTS_MODEL_NOTE = (  # one line of the PDF page
+    "Each joint's controller after each trial: its fitted model, or without a fit its bank "
+    "candidate. Its k is the model's, not the patient's own effort (in each joint's table)."
+)
+JOINTS_MODEL_COLUMNS = (
+    "trial", "joint", "model", "zeta", "omega [rad/s]", "model k (not the patient's)",
+    "k standard error", "T [s]", "input delay [ms]", "bank candidate",
+)  # fmt: skip
+
+
+def joints_model_table(r: SessionReport) -> Table:
+    """A multi-joint session's technical table: per trial and joint its controller's model."""
+    rows = []
+    for t in r.trials:
+        for j in t.joints:
+            m, f = j.model, j.fitted
+            kind = "-" if m is None else "bank candidate" if f is None else "fitted model"
+            rows.append(
+                (
+                    str(t.index),
+                    j.info.joint,
+                    kind,
+                    *_model_cells(m, f, r.period_s),
+                    "-" if j.selected is None else str(j.selected.index),
+                )
+            )
+    return Table(JOINTS_MODEL_TITLE, JOINTS_MODEL_COLUMNS, tuple(rows), note=JOINTS_MODEL_NOTE)
 
 
 def _charge(dose: Dose | None) -> str:

@@ -61,6 +61,7 @@ class JointRow:
     k_se: float | None
     k_uncertain: bool | None
     learnt: bool  # a model was selected for it after the trial (the trial was learnt from)
+    error_reference: float | None = None  # its error norm against its reference [rad]
 
 
 @dataclass(frozen=True)
@@ -271,6 +272,7 @@ def session_trials(store: Store, actor: Actor, session_id: int) -> list[TrialRow
                             j.k_se,
                             j.k_uncertain,
                             j.selected_candidate is not None,
+                            j.error_reference,
                         )
                         for j in t.joints
                     ),

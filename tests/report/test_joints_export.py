@@ -140,7 +140,10 @@ def test_html_per_joint_headings_tables_and_figures(arm, files) -> None:
     assert "The elbow angle measured by the imu: after each trial" in html
     report = load_report(arm.store, arm.actor, arm.session_ids[0])
     images = re.findall(r'src="data:image/png;base64,', html)
-    assert len(images) == len(figure_specs(report)) + len(all_joint_figure_specs(report)) == 11
+    # the session's figures (no model-per-trial figure: the models are the joints') and the
+    # joints': voluntary, trials-1, error, stimulation and two per joint
+    assert len(images) == len(figure_specs(report)) + len(all_joint_figure_specs(report)) == 10
+    assert 'id="fig-switching"' not in html
     assert "elbow angle, selected reference" not in html  # the trials' figure names no joint
     wrist = html[html.index('<section id="joint-2">') :]
     cells = re.findall(r"<td>([^<]*)</td>", wrist[: wrist.index("</table>")])
@@ -190,3 +193,98 @@ def test_exports_are_byte_stable_and_steps_counted(arm, files, tmp_path, monkeyp
         arm.store, arm.actor, CODE, "csv", tmp_path, lambda d, t, w: calls.append((d, t))
     )
     assert calls[-1] == (3, 3)
+
+
+# --- the session-wide tables of a multi-joint session: per joint, never a bare "-" ----------
+def _html_table(html: str, title: str) -> list[list[str]]:
+    """The body cells of the HTML table under <h2>title</h2>."""
+    part = html[html.index(f"<h2>{title}</h2>") :]
+    body = part[part.index("<tbody>") : part.index("</tbody>")]
+    return [re.findall(r"<td>([^<]*)</td>", row) for row in re.findall(r"<tr.*?</tr>", body)]
+
+
+def _deg(norm: float) -> str:
+    return f"{rms_deg(norm, N):.1f}"
+
+
+def test_html_trials_table_reads_each_joint(files) -> None:
+    """A multi-joint trial: its worst joint's RMS error, named; where each joint has its own
+    k, stimulation effect and model, a pointer to the joint tables (a '-' only where no joint
+    has one, as for a single-joint trial)."""
+    html = files["session-1.html"].decode()
+    rows = {r[0]: r for r in _html_table(html, "Trials")}
+    # columns: trial, status, why, movement, new model, k, assistance, effect, ref, intent, ...
+    voluntary, first, aborted, stalled = rows["0 (voluntary)"], rows["1"], rows["2"], rows["3"]
+    assert (first[3], first[5], first[7]) == ("per joint, below",) * 3
+    assert first[8] == f"{_deg(1 / 2)} (shoulder)"  # the shoulder's error is the largest
+    assert stalled[8] == f"{_deg(1 / 4)} (shoulder)"
+    assert first[9] == "-"  # no joint has an error against the intended movement stored
+    assert voluntary[3] == "-" and voluntary[5] == "per joint, below" and voluntary[7] == "-"
+    assert aborted[1] == "aborted" and aborted[8] == "-"  # aborted trials have no error
+    assert "RMS errors here are those of its joint with the largest error (named)" in html
+
+
+def test_html_summary_reads_each_joint(files) -> None:
+    html = files["session-1.html"].decode()
+    summary = dict(_html_table(html, "Summary"))  # type: ignore[arg-type]
+    assert summary["final RMS errors"] == (
+        f"trial 3: vs reference shoulder {_deg(1 / 4)}° · elbow {_deg(1 / 8)}° · wrist "
+        f"{_deg(1 / 16)}°; vs intended movement shoulder - · elbow - · wrist -"
+    )
+    assert summary["patient&#x27;s own effort k"] == (
+        "after trial 3: shoulder 0.50 ± 0.06 · elbow 0.62 ± 0.06 · wrist 0.75 ± 0.06"
+    )
+    # the last model of every joint is a bank candidate (the shoulder's fit was in trial 1)
+    assert summary["selected model"] == " · ".join(
+        f"{j}: movement duration 0.35 s" for j in ("shoulder", "elbow", "wrist")
+    )
+
+
+def test_html_controller_table_has_a_row_per_trial_and_joint(files) -> None:
+    html = files["session-1.html"].decode()
+    rows = _html_table(html, "Controller&#x27;s model per trial and joint (for engineers)")
+    assert [(r[0], r[1]) for r in rows] == [
+        (str(t), j) for t in range(4) for j in ("shoulder", "elbow", "wrist")
+    ]
+    assert rows[0][2:] == ["-"] * 8  # trial 0: no joint's model yet
+    assert rows[3] == ["1", "shoulder", "fitted model", "0.75", "6", "0.5", "0.0625", "0.32",
+                       "30", "1"]  # fmt: skip
+    assert rows[4] == ["1", "elbow", "bank candidate", "1", "8", "0.5", "-", "0.35", "-", "3"]
+
+
+def test_json_summary_has_each_joint(files) -> None:
+    doc = json.loads(files["session-1.json"])
+    shoulder, elbow, wrist = doc["summary"]["joints"]
+    assert [j["joint"] for j in (shoulder, elbow, wrist)] == ["shoulder", "elbow", "wrist"]
+    assert wrist["final_rms_reference_deg"] == pytest.approx(rms_deg(1 / 16, N))
+    assert wrist["final_rms_intent_deg"] is None and wrist["final_trial"] == 3
+    assert (elbow["selected_model"], elbow["selected_after_trial"]) == ("bank candidate", 3)
+    assert elbow["selected"]["index"] == 3 and elbow["selected"]["T"] == 35
+    assert (wrist["k_shown"], wrist["k_se"], wrist["k_uncertain"], wrist["k_after_trial"]) == (
+        0.75, 0.0625, False, 3,
+    )  # fmt: skip
+    assert doc["notes"]["patient_effort"].startswith("after trial 3: shoulder 0.50 ± 0.06 · ")
+
+
+def test_pdf_summary_and_tables_read_each_joint(files) -> None:
+    text = pdf_text(files["session-1.pdf"])
+    assert "after trial 3: shoulder 0.50 ± 0.06 · elbow 0.62 ± 0.06 · wrist 0.75 ± 0.06" in text
+    assert "Controller's model per trial and joint (for engineers)" in text
+    assert f"{_deg(1 / 2)} (shoulder)" in text
+    assert "not estimated" not in text  # the k is each joint's, not missing
+
+
+def test_a_joint_ramp_event_names_its_joint() -> None:
+    from fesapp.wording import event_sentence
+
+    ramp = {"motor_threshold_us": 66, "target_us": 194, "threshold_us": 60.0, "gain_us": 80.0}
+    detail = {"detail": "stimulation calibration", "status": "complete", "ramp": ramp}
+    assert event_sentence("note", detail).startswith(
+        "Stimulation calibration ramp: the joint first moved at 66 us"
+    )  # a single-joint session's, as before
+    assert event_sentence("note", detail | {"joint": "elbow"}).startswith(
+        "Stimulation calibration ramp of the elbow: the joint first moved at 66 us"
+    )
+    assert event_sentence("note", detail | {"joint": "wrist", "status": "aborted"}) == (
+        "Stimulation calibration ramp of the wrist stopped early (aborted)."
+    )

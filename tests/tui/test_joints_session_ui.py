@@ -111,3 +111,8 @@ async def test_the_history_shows_each_joint_of_a_stored_session(make_app, seeded
         row = [str(c) for c in table.get_row_at(1)]
         k = f"{summary.joints[1].k_shown:.2f}"
         assert row[1] == "complete" and f"k {k}" in row[4], row
+        # the session line has each joint's k; the chart its worst joint's error
+        title = str(screen.query_one("#trials-title", Static).render())
+        assert "Patient's own effort k after trial 1: elbow 0." in title and " · wrist " in title
+        label = str(screen.query_one("#chart-label", Static).render())
+        assert "of the joint with the largest" in label, label

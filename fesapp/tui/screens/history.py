@@ -16,7 +16,14 @@ from textual.containers import Horizontal, Vertical
 from textual.screen import Screen
 from textual.widgets import DataTable, Footer, Static
 
-from fesapp.effort_wording import assistance_note, k_cell, k_sentence, percent
+from fesapp.effort_wording import (
+    K_LABEL,
+    assistance_note,
+    joints_k_sentence,
+    k_cell,
+    k_sentence,
+    percent,
+)
 from fesapp.tui import data
 from fesapp.tui.charts import bar_chart
 from fesapp.tui.widgets.plot import LinePlot
@@ -72,12 +79,19 @@ def joint_trial_cells(t: data.TrialRow, period_s: float) -> tuple[str, ...]:
 
 
 def session_k_sentence(trials: list[data.TrialRow]) -> str:
-    """The patient's own effort k at the end of the session (its last trial that has one)."""
+    """The patient's own effort k at the end of the session (its last trial that has one; a
+    multi-joint session's: each joint's, 'Patient's own effort k after trial 4: shoulder
+    0.40 ± <0.01 · elbow 0.22 ± 0.01')."""
     for t in reversed(trials):
         if t.k_shown is not None:
             text = k_sentence(t.k_shown, t.k_se, t.k_uncertain, t.k_measured_trial)
             return text + _stim_effect_change(trials)
-    return ""
+    joints = joints_k_sentence(
+        (t.index, [(j.joint, j.k_shown, j.k_se, j.k_uncertain) for j in t.joints]) for t in trials
+    )
+    if not joints:
+        return ""
+    return f"{K_LABEL} {joints}" if joints.startswith("after") else f"{K_LABEL}: {joints}"
 
 
 def _stim_effect_change(trials: list[data.TrialRow]) -> str:
@@ -93,11 +107,27 @@ def _stim_effect_change(trials: list[data.TrialRow]) -> str:
     return text
 
 
+ERRORS_LABEL = "RMS error against the reference per trial [°] (✗ = aborted)"
+JOINT_ERRORS_LABEL = (
+    "RMS error against the reference per trial [°], of the joint with the largest (✗ = aborted)"
+)
+
+
+def trial_error_deg(t: data.TrialRow) -> float | None:
+    """A trial's RMS error against the reference [°]; a multi-joint trial's: its worst joint's
+    (its own norm runs over every joint's samples)."""
+    if not t.joints:
+        return rms_deg(t.error_reference, t.samples)
+    values = [v for j in t.joints if (v := rms_deg(j.error_reference, t.samples)) is not None]
+    return max(values, default=None)
+
+
 def error_chart(trials: list[data.TrialRow], width: int) -> str:
-    """The RMS error vs the reference per trial, aborted trials marked in place."""
+    """The RMS error vs the reference per trial (`trial_error_deg`), aborted trials marked in
+    place."""
     if not trials:
         return ""
-    values = [rms_deg(t.error_reference, t.samples) for t in trials]
+    values = [trial_error_deg(t) for t in trials]
     lines = bar_chart(
         values,
         [str(t.index) for t in trials],
@@ -135,10 +165,7 @@ class HistoryScreen(Screen[None]):
             yield Static("", id="history-title", classes="heading")
             yield DataTable(id="sessions", cursor_type="row", zebra_stripes=True)
             yield Static("", id="trials-title")
-            yield Static(
-                "RMS error against the reference per trial [°] (✗ = aborted)",
-                id="chart-label",
-            )
+            yield Static(ERRORS_LABEL, id="chart-label")
             yield Static("", id="errors", markup=False)
             yield DataTable(id="trials", cursor_type="row", zebra_stripes=True)
             with Horizontal(id="history-plots"):
@@ -212,6 +239,8 @@ class HistoryScreen(Screen[None]):
         self.query_one("#errors", Static).update(error_chart(trials, width))
         table = self.query_one("#trials", DataTable)
         joints = next((tuple(j.joint for j in t.joints) for t in trials if t.joints), ())
+        label = JOINT_ERRORS_LABEL if joints else ERRORS_LABEL
+        self.query_one("#chart-label", Static).update(label)
         table.clear(columns=True)  # a multi-joint session has a column per joint
         if joints:
             add_joint_trial_columns(table, joints)

@@ -15,6 +15,7 @@ from fesapp.control.engine import TrialUpdate
 from fesapp.effort_wording import (
     K_LABEL,
     assistance_note,
+    joints_k_cells,
     k_cell,
     k_sentence,
     next_check_sentence,
@@ -252,12 +253,8 @@ def joints_effort_text(summary: TrialSummary | None, joints: tuple[str, ...]) ->
     """'Patient's own effort k: shoulder 0.40 ± <0.01 · elbow 0.30 ± 0.02 · wrist 0.50'."""
     if summary is None or not summary.joints or all(j.k_shown is None for j in summary.joints):
         return f"{K_LABEL} per joint ({', '.join(joints)}): measured after the first trial."
-    cells = [
-        f"{j.joint} {k_cell(j.k_shown, j.k_se, j.k_uncertain)}"
-        for j in summary.joints
-        if j.k_shown is not None
-    ]
-    return f"{K_LABEL}: " + " · ".join(cells)
+    return f"{K_LABEL}: " + joints_k_cells((j.joint, j.k_shown, j.k_se, j.k_uncertain)
+                                           for j in summary.joints)  # fmt: skip
 
 
 def joints_model_text(summary: TrialSummary | None, period_s: float) -> str:
