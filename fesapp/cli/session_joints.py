@@ -88,13 +88,7 @@ def run_joints(args: argparse.Namespace, open_store: Callable[[argparse.Namespac
             )
             print(f"rest pose zeroed: {rest}", flush=True)
         ended_by = None
-        for _ in range(VOLUNTARY_ATTEMPTS):
-            summary = runner.calibrate()
-            _line(summary, config.Ts)
-            if runner.voluntary_done:
-                break
-            if runner.state is State.SAFE_STOP:
-                runner.rearm(who="headless automatic re-arm")
+        _voluntary(runner, config.Ts)
         if not runner.voluntary_done:
             ended_by = "the voluntary trial did not complete"
         elif args.no_ramp:
@@ -135,6 +129,25 @@ def run_joints(args: argparse.Namespace, open_store: Callable[[argparse.Namespac
             runner.close()
             store.close()
     return exit_aborted if failed else 0
+
+
+def _voluntary(runner, period_s: float) -> None:
+    """The voluntary trial, VOLUNTARY_ATTEMPTS runs in all, each shown as it ends: run again by
+    the runner while a host stall leaves it complete but not learnt from, re-armed here (logged)
+    after an abort; `runner.voluntary_done` tells whether it was learnt from."""
+    from fesapp.session.state import State
+
+    runs: list[Any] = []
+
+    def shown(summary) -> None:
+        runs.append(summary)
+        _line(summary, period_s)
+
+    while len(runs) < VOLUNTARY_ATTEMPTS:
+        summary = runner.calibrate_until_learnt(VOLUNTARY_ATTEMPTS - len(runs), shown)
+        if summary.status == "complete" or runner.state is not State.SAFE_STOP:
+            return  # learnt from, or not within the attempts
+        runner.rearm(who="headless automatic re-arm")
 
 
 def _joint_text(j, samples: int) -> str:
