@@ -92,11 +92,22 @@ ABORTS: dict[str, tuple[str, str]] = {
 ABORTS["realtime-process-fault"] = ABORTS["realtime-process"]
 
 
-def abort_sentence(kind: str | None, detail: str | None = None) -> str:
-    """Why a trial stopped, in plain words ('' when it did not stop)."""
+JOINTS = ("shoulder", "elbow", "wrist")  # the joints a session's angles can be of
+
+
+def abort_sentence(kind: str | None, detail: str | None = None, joints: bool = False) -> str:
+    """Why a trial stopped, in plain words ('' when it did not stop). The sentences are the
+    single-joint (elbow) rig's; `detail` naming the joint whose angle left the window ("wrist
+    angle 3.000 rad outside ...") names it instead, and in a multi-joint session (`joints`) a
+    sensor's sentence is of "a joint-angle sensor": the joints are read as one sample."""
     if not kind:
         return ""
     what, _ = ABORTS.get(kind, (f"The trial stopped ({kind.replace('-', ' ')}).", ""))
+    named = re.match(rf"({'|'.join(JOINTS)}) angle\b", detail or "")
+    if kind == "angle-out-of-range" and (named or joints):
+        what = what.replace("The elbow", f"The {named.group(1)}" if named else "A joint")
+    if joints:
+        what = what.replace("The elbow-angle sensor", "A joint-angle sensor")
     return what
 
 
@@ -128,7 +139,8 @@ def abort_reason_sentence(reason: str | None) -> str:
     if kind not in ABORTS:
         return degrees_text(reason)
     detail = degrees_text(detail)
-    return f"{abort_sentence(kind)} ({detail})" if detail else abort_sentence(kind)
+    sentence = abort_sentence(kind, detail)
+    return f"{sentence} ({detail})" if detail else sentence
 
 
 def _num(value: Any, unit: str = "", digits: str = "g") -> str:

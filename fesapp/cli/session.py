@@ -7,6 +7,7 @@ import argparse
 import logging
 import sys
 import time
+from typing import Any
 
 from fesapp.errors import UsageError
 
@@ -225,7 +226,7 @@ def _apply_saved_rig(args: argparse.Namespace) -> dict | None:
 
 def run(args: argparse.Namespace) -> int:
     from drivers.errors import DeviceFault
-    from fesapp.session.faults import KINDS, FaultPlan, FaultSpec
+    from fesapp.session.faults import KINDS, FaultPlan
     from fesapp.session.setup import SessionConfig, build_session
     from fesapp.session.state import State
     from fesapp.store import LimitsError, StoreError, statuses
@@ -237,26 +238,9 @@ def run(args: argparse.Namespace) -> int:
 
         return run_joints(args, _open, EXIT_ABORTED)  # passed in: no import cycle
     saved_rig = _apply_saved_rig(args)
-    try:
-        specs = [FaultSpec.parse(f) for f in args.fault]
-    except ValueError as exc:
-        raise UsageError(str(exc)) from exc
-    dwell = args.dwell
-    if dwell not in (None, "auto"):
-        try:
-            dwell = int(dwell)
-        except ValueError:
-            raise UsageError(f"--dwell must be a whole number or 'auto', got {dwell!r}") from None
-        if not 1 <= dwell <= MAX_TRIALS:
-            raise UsageError(f"--dwell must be 1 to {MAX_TRIALS} trials or 'auto', got {dwell}")
+    specs, dwell, stale_s = session_options(args)
     from fesapp.session.rigs.devices import DeviceRangeError
-    from fesapp.session.settings import validate_sensor_stale
 
-    stale_s = args.sensor_stale_ms / 1e3
-    try:
-        validate_sensor_stale(stale_s, SessionConfig.Ts)
-    except ValueError as exc:
-        raise UsageError(f"--sensor-stale-ms: {exc}") from None
     bench = args.stimulator is not None
     if args.muscle_delay_ms is not None:
         from fesapp.cli.mock_devices import check_muscle_delay
@@ -302,12 +286,7 @@ def run(args: argparse.Namespace) -> int:
         saved_rig=saved_rig,
         muscle_delay_ms=muscle_delay_ms,
     )
-    # Faults that can never happen are refused, not silently ignored. Trial indices run to
-    # --trials, plus one redo of the voluntary trial per fault that aborts it.
-    for spec in specs:
-        why = spec.unreachable(config.N * config.Ts, args.trials + len(specs))
-        if why:
-            raise UsageError(why)
+    refuse_unreachable(specs, config, args.trials)
     store, actor, patient_id = _open(args)
     try:
         runner = build_session(store, actor, patient_id, config)
@@ -362,7 +341,7 @@ def run(args: argparse.Namespace) -> int:
                         ended_by = f"more than {MAX_REDONE} trials aborted"
                         print(f"safe stop: ending the session ({ended_by})")
                         break
-                    ended_by = _recover(runner, args)
+                    ended_by = recover(runner, args)
                     if ended_by:
                         break
                 summary = runner.run_trial()
@@ -375,13 +354,7 @@ def run(args: argparse.Namespace) -> int:
         status = statuses.end_status(ended_by is not None)
         runner.end(status, ended_by)
         _summary(runner, aborted, ramps, status)
-        if runner.fault_plan is not None:
-            for spec in runner.fault_plan.pending():
-                print(
-                    f"warning: fault {spec.kind}@{spec.trial}:{spec.seconds:g} never happened "
-                    "(its trial did not run to that time)",
-                    file=sys.stderr,
-                )
+        warn_pending_faults(runner)
     finally:
         try:
             if runner.state is not State.ENDED:  # an unexpected error: never left "running"
@@ -390,6 +363,55 @@ def run(args: argparse.Namespace) -> int:
             runner.close()
             store.close()
     return EXIT_ABORTED if failed else 0
+
+
+def session_options(args: argparse.Namespace) -> tuple[list, Any, float]:
+    """The options every headless session checks alike (single- and multi-joint): the
+    injected faults, the dwell and the sensor's staleness limit [s]; UsageError naming the
+    option that is wrong."""
+    from fesapp.session.faults import FaultSpec
+    from fesapp.session.settings import SENSOR_STALE_DEFAULT_S, validate_sensor_stale
+    from fesapp.session.setup import SessionConfig
+
+    try:
+        specs = [FaultSpec.parse(f) for f in args.fault]
+    except ValueError as exc:
+        raise UsageError(str(exc)) from exc
+    dwell = args.dwell
+    if dwell not in (None, "auto"):
+        try:
+            dwell = int(dwell)
+        except ValueError:
+            raise UsageError(f"--dwell must be a whole number or 'auto', got {dwell!r}") from None
+        if not 1 <= dwell <= MAX_TRIALS:
+            raise UsageError(f"--dwell must be 1 to {MAX_TRIALS} trials or 'auto', got {dwell}")
+    stale_ms = args.sensor_stale_ms
+    stale_s = SENSOR_STALE_DEFAULT_S if stale_ms is None else stale_ms / 1e3
+    try:
+        validate_sensor_stale(stale_s, SessionConfig.Ts)
+    except ValueError as exc:
+        raise UsageError(f"--sensor-stale-ms: {exc}") from None
+    return specs, dwell, stale_s
+
+
+def refuse_unreachable(specs: list, config: Any, trials: int) -> None:
+    """Faults that can never happen are refused, not silently ignored. Trial indices run to
+    --trials, plus one redo of the voluntary trial per fault that aborts it."""
+    for spec in specs:
+        why = spec.unreachable(config.N * config.Ts, trials + len(specs))
+        if why:
+            raise UsageError(why)
+
+
+def warn_pending_faults(runner: Any) -> None:
+    """A warning on stderr for each injected fault whose trial never ran to its time."""
+    if runner.fault_plan is not None:
+        for spec in runner.fault_plan.pending():
+            print(
+                f"warning: fault {spec.kind}@{spec.trial}:{spec.seconds:g} never happened "
+                "(its trial did not run to that time)",
+                file=sys.stderr,
+            )
 
 
 def _limits_refusal(store, actor, patient_id: int, exc: Exception) -> str:
@@ -430,7 +452,7 @@ def _calibrate(runner, args: argparse.Namespace) -> tuple[int, int, str | None]:
         if summary.status == "complete":  # learnt from, or not within the attempts
             break
         aborted += 1
-        ended_by = _recover(runner, args)
+        ended_by = recover(runner, args)
         if ended_by:
             return aborted, ramps, ended_by
     if not runner.voluntary_done or runner.state is not State.READY:
@@ -465,13 +487,13 @@ def _calibrate(runner, args: argparse.Namespace) -> tuple[int, int, str | None]:
         aborted += 1
         detail = degrees_text(ramp.abort_detail or "")
         print(f"ramp: ABORTED   {ramp.abort_kind}: {detail}", flush=True)
-        ended_by = _recover(runner, args)
+        ended_by = recover(runner, args)
         if ended_by:
             return aborted, ramps, ended_by
     return aborted, ramps, None
 
 
-def _recover(runner, args: argparse.Namespace) -> str | None:
+def recover(runner: Any, args: argparse.Namespace) -> str | None:
     """After a safe stop: the logged automatic re-arm (None), or why the session ends
     (--on-fault end, a failed re-arm)."""
     if args.on_fault == "end":

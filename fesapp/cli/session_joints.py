@@ -27,6 +27,13 @@ def run_joints(args: argparse.Namespace, open_store: Callable[[argparse.Namespac
     """The headless multi-joint session; `open_store` and `exit_aborted` are the single-joint
     command's (fesapp.cli.session), passed in."""
     from drivers.xsens.angle_sensor import RestPoseError
+    from fesapp.cli.session import (
+        recover,
+        refuse_unreachable,
+        session_options,
+        warn_pending_faults,
+    )
+    from fesapp.session.faults import FaultPlan
     from fesapp.session.joints import parse_joint_sensors
     from fesapp.session.setup import SessionConfig, SessionConfigError, build_session
     from fesapp.session.state import State
@@ -34,6 +41,24 @@ def run_joints(args: argparse.Namespace, open_store: Callable[[argparse.Namespac
 
     if not args.mock:
         raise UsageError("--joints runs on the mock rig only for now: use it with --mock")
+    hardware = [
+        name
+        for name, given in (
+            ("--rig", args.rig),
+            ("--stimulator", args.stimulator),
+            ("--can-interface", args.can_interface),
+            ("--can-channel", args.can_channel),
+        )
+        if given
+    ]
+    if hardware:
+        raise UsageError(
+            f"--joints runs on the mock rig only for now: {', '.join(hardware)} "
+            "is for single-joint sessions"
+        )
+    specs, dwell, stale_s = session_options(args)
+    if dwell == "auto":
+        raise UsageError("--dwell auto is for single-joint sessions: give a number of trials")
     if args.muscle_delay_ms is not None:
         raise UsageError(
             "--joints: each muscle has its own delay (the reach3 scenario's); "
@@ -49,7 +74,10 @@ def run_joints(args: argparse.Namespace, open_store: Callable[[argparse.Namespac
         joint_sensors=sensors,
         device=args.device or "rehastim2",
         realtime=args.realtime,
+        dwell=dwell,
+        sensor_stale_s=stale_s,
     )
+    refuse_unreachable(specs, config, args.trials)
     store, actor, patient_id = open_store(args)
     try:
         runner = build_session(store, actor, patient_id, config)
@@ -62,15 +90,17 @@ def run_joints(args: argparse.Namespace, open_store: Callable[[argparse.Namespac
     except BaseException:
         store.close()
         raise
+    if specs:
+        runner.fault_plan = FaultPlan(specs, config.Ts)
     failed = False
     try:
-        specs = ", ".join(
+        joint_specs = ", ".join(
             f"{j.joint} ({j.muscle}, channel {j.channel}{', imu' if j.sensor == 'imu' else ''})"
             for j in runner.joints
         )
         print(
             f"session {runner.recorder.session_id}: patient {patient_id}, "
-            f"{runner.engine.candidates} candidates ({len(joints)} joints: {specs}), "
+            f"{runner.engine.candidates} candidates ({len(joints)} joints: {joint_specs}), "
             f"{args.mode} mode, "
             + (
                 "real time (the loop and the drivers in the real-time process, the emulated "
@@ -111,8 +141,9 @@ def run_joints(args: argparse.Namespace, open_store: Callable[[argparse.Namespac
                     if redone >= MAX_REDONE:
                         ended_by = f"more than {MAX_REDONE} trials aborted"
                         break
-                    print("safe stop: automatic re-arm (logged)", flush=True)
-                    runner.rearm(who="headless automatic re-arm")
+                    ended_by = recover(runner, args)
+                    if ended_by:
+                        break
                 summary = runner.run_trial()
                 _line(summary, config.Ts)
                 completed += summary.status == "complete"
@@ -121,6 +152,7 @@ def run_joints(args: argparse.Namespace, open_store: Callable[[argparse.Namespac
         status = statuses.end_status(ended_by is not None)
         runner.end(status, ended_by)
         _summary(runner, status)
+        warn_pending_faults(runner)
     finally:
         try:
             if runner.state is not State.ENDED:
@@ -176,16 +208,17 @@ def _line(s, period_s: float) -> None:
         detail = degrees_text(s.abort_detail or "")
         print(
             f"trial {s.index:>2}: ABORTED   {s.abort_kind} after {duration:.2f} s: "
-            f"{abort_sentence(s.abort_kind)} ({detail}){missed}",
+            f"{abort_sentence(s.abort_kind, s.abort_detail, joints=True)} ({detail}){missed}",
             flush=True,
         )
         return
     role = " (voluntary)" if s.voluntary else ""
     joints = " · ".join(_joint_text(j, s.samples) for j in s.joints)
-    learnt = "" if s.update is not None else "  not learnt from"
+    # a trial not learnt from (missing samples) has no error nor k of its own: the note says why
+    figures = f"  RMS error vs intended movement, k: {joints or '-'}" if s.update else ""
+    learnt = "  not learnt from" if s.update is None else ""
     print(
-        f"trial {s.index:>2}: complete{role}  {duration:.1f} s  "
-        f"RMS error vs intended movement, k: {joints or '-'}{learnt}{missed}  "
+        f"trial {s.index:>2}: complete{role}  {duration:.1f} s{figures}{learnt}{missed}  "
         f"max pulse {int(s.result.pulse_us.max())} us",
         flush=True,
     )

@@ -102,7 +102,8 @@ def stop_text(summary: TrialSummary) -> str:
     """Why the last trial stopped and what to do, in the therapist's words."""
     kind = summary.abort_kind
     detail = f" ({degrees_text(summary.abort_detail)})" if summary.abort_detail else ""
-    return f"Trial {summary.index}: {abort_sentence(kind)}{detail} {next_step(kind)}".strip()
+    what = abort_sentence(kind, summary.abort_detail, joints=bool(summary.joints))
+    return f"Trial {summary.index}: {what}{detail} {next_step(kind)}".strip()
 
 
 def ramp_stop_text(reason: str) -> str:
@@ -227,7 +228,7 @@ def trial_cells(s: TrialSummary, period_s: float) -> tuple[str, ...]:
     u = s.update
     note = "voluntary only" if s.voluntary else ""
     if s.abort_kind:
-        note = abort_sentence(s.abort_kind)
+        note = abort_sentence(s.abort_kind, s.abort_detail)
     check = assistance_note(s.check_trial, s.assistance)
     note = f"{check}; {note}" if check and note else check or note
     missed = s.missing_note  # '12 samples missed (a 120 ms stall); not used for learning'
@@ -273,7 +274,7 @@ def joint_trial_cells(s: TrialSummary, period_s: float) -> tuple[str, ...]:
     per joint its RMS error against the intended movement [°] and its k."""
     note = "voluntary only" if s.voluntary else ""
     if s.abort_kind:
-        note = abort_sentence(s.abort_kind)
+        note = abort_sentence(s.abort_kind, s.abort_detail, joints=True)
     checks = [j.joint for j in s.joints if j.check_trial]
     if checks and not s.voluntary:
         note = (
