@@ -23,7 +23,9 @@ def unchecked_limits(version: LimitsVersion) -> SafetyLimits:
     limits = object.__new__(SafetyLimits)
     values = {
         "channels": tuple(
-            ChannelLimit(c.channel, c.max_current_ma, c.max_pulse_width_us)
+            ChannelLimit(
+                c.channel, c.max_current_ma, c.max_pulse_width_us, c.angle_min_rad, c.angle_max_rad
+            )
             for c in sorted(version.channels, key=lambda c: c.channel)
         )
     }

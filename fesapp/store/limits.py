@@ -40,11 +40,20 @@ class LimitsError(ValueError):
 
 @dataclass(frozen=True)
 class ChannelLimit:
-    """Maximum current and pulse width on one stimulator channel (1-8)."""
+    """Maximum current and pulse width on one stimulator channel (1-8), and optionally the
+    joint-angle window of the joint that channel's muscle moves [rad] (both ends or neither;
+    None: the limits' own window applies to that joint)."""
 
     channel: int
     max_current_ma: float
     max_pulse_width_us: float
+    angle_min_rad: float | None = None
+    angle_max_rad: float | None = None
+
+    @property
+    def has_window(self) -> bool:
+        """Whether this channel has a joint-angle window of its own."""
+        return self.angle_min_rad is not None or self.angle_max_rad is not None
 
 
 @dataclass(frozen=True)
@@ -69,8 +78,26 @@ class SafetyLimits:
                 return limit
         raise KeyError(f"channel {channel} has no limits (it may not stimulate)")
 
+    def angle_window(self, channel: int | None = None) -> tuple[float, float]:
+        """The joint-angle window [rad] of the joint that `channel` drives: the channel's own
+        window if it has one, else these limits' window (also for None or a channel without
+        limits)."""
+        for limit in self.channels:
+            lo, hi = limit.angle_min_rad, limit.angle_max_rad
+            if limit.channel == channel and lo is not None and hi is not None:
+                return (lo, hi)
+        return (self.angle_min_rad, self.angle_max_rad)
+
+    def angle_span(self) -> tuple[float, float]:
+        """The smallest range holding every window (these limits' and each channel's) [rad]:
+        what a plot of any joint's angle needs."""
+        windows = [self.angle_window(c.channel) for c in self.channels]
+        windows.append((self.angle_min_rad, self.angle_max_rad))
+        return (min(w[0] for w in windows), max(w[1] for w in windows))
+
     def flat(self) -> dict[str, float]:
-        """Field name -> value, one entry per scalar (channel fields as `channel[N].field`).
+        """Field name -> value, one entry per scalar (channel fields as `channel[N].field`; a
+        channel's angle window only when it has one).
 
         The audit log records one row per changed key of this mapping.
         """
@@ -78,6 +105,9 @@ class SafetyLimits:
         for ch in self.channels:
             out[f"channel[{ch.channel}].max_current_ma"] = ch.max_current_ma
             out[f"channel[{ch.channel}].max_pulse_width_us"] = ch.max_pulse_width_us
+            for name in ("angle_min_rad", "angle_max_rad"):
+                if getattr(ch, name) is not None:
+                    out[f"channel[{ch.channel}].{name}"] = getattr(ch, name)
         for f in fields(self):
             if f.name != "channels":
                 out[f.name] = getattr(self, f.name)
@@ -123,6 +153,10 @@ _ALLOWED = {
     "max_pulse_width_step_us": f"{DEVICE_MIN_PULSE_WIDTH_US:g}-{DEVICE_MAX_PULSE_WIDTH_US:g} us",
     "angle_min_rad": f"-{ANGLE_BOUND_RAD:.4f} to {ANGLE_BOUND_RAD:.4f} rad, below angle_max_rad",
     "angle_max_rad": f"-{ANGLE_BOUND_RAD:.4f} to {ANGLE_BOUND_RAD:.4f} rad, above angle_min_rad",
+    "angle_window": (
+        f"MIN..MAX in degrees, each within +-{math.degrees(ANGLE_BOUND_RAD):.0f}, MIN below MAX; "
+        "or none (the limits' own window applies)"
+    ),
     "max_trial_s": f"above 0 and at most {MAX_TRIAL_S:g} s and max_session_s",
     "max_session_s": f"max_trial_s to {MAX_SESSION_S:g} s",
 }
@@ -131,6 +165,39 @@ _ALLOWED = {
 def allowed_range(field: str) -> str:
     """What the limits field `field` (a `SafetyLimits.flat()` key) may be, in its unit."""
     return _ALLOWED.get(field.rpartition(".")[2], "see the limits editor")
+
+
+def _deg(value: float) -> str:
+    return f"{round(math.degrees(value), 2):g}°"
+
+
+def channel_window_errors(ch: ChannelLimit) -> list[str]:
+    """The problems of one channel's own joint-angle window (none when it has none): both ends
+    or neither, finite, the minimum below the maximum, each within half a turn. In degrees, as
+    the window is typed."""
+    lo_value = getattr(ch, "angle_min_rad", None)  # an unvalidated object may lack them
+    hi_value = getattr(ch, "angle_max_rad", None)
+    if lo_value is None and hi_value is None:
+        return []
+    what = f"channel {ch.channel} joint-angle window"
+    if lo_value is None or hi_value is None:
+        return [
+            f"{what} has a {'maximum' if lo_value is None else 'minimum'} but no "
+            f"{'minimum' if lo_value is None else 'maximum'}: give both, or neither (the "
+            "limits' own window then applies)"
+        ]
+    errors: list[str] = []
+    lo = _number(f"{what} minimum", lo_value, errors)
+    hi = _number(f"{what} maximum", hi_value, errors)
+    for name, value in (("minimum", lo), ("maximum", hi)):
+        if value is not None and not -ANGLE_BOUND_RAD <= value <= ANGLE_BOUND_RAD:
+            errors.append(
+                f"{what} {name} {_deg(value)} is beyond half a turn "
+                f"(+-{math.degrees(ANGLE_BOUND_RAD):.0f}°)"
+            )
+    if lo is not None and hi is not None and not lo < hi:
+        errors.append(f"{what} minimum {_deg(lo)} must be below its maximum {_deg(hi)}")
+    return errors
 
 
 def limit_problems(limits: SafetyLimits) -> list[LimitProblem]:
@@ -191,6 +258,7 @@ def limit_problems(limits: SafetyLimits) -> list[LimitProblem]:
                 f"channel {ch.channel} max current {current:g} mA is below "
                 f"{MIN_CURRENT_MA:g} mA (0 switches the channel off)"
             ])  # fmt: skip
+        check(f"channel[{ch.channel}].angle_window", channel_window_errors(ch))
     freq = number("max_frequency_hz", "max stimulation frequency", limits.max_frequency_hz)
     if freq is not None and not DEVICE_MIN_FREQUENCY_HZ <= freq <= DEVICE_MAX_FREQUENCY_HZ:
         check("max_frequency_hz", [

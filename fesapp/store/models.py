@@ -174,8 +174,21 @@ class LimitsVersion(Base):
     channels: Mapped[list[ChannelLimitRow]] = relationship(order_by="ChannelLimitRow.channel")
 
 
+# a channel's own joint-angle window (migration 0010): both ends or neither, min below max
+CHANNEL_WINDOW_CHECK = (
+    "(angle_min_rad IS NULL AND angle_max_rad IS NULL)"
+    " OR (angle_min_rad IS NOT NULL AND angle_max_rad IS NOT NULL"
+    " AND angle_min_rad < angle_max_rad)"
+)
+
+
 class ChannelLimitRow(Base):
-    """Per-channel part of a limits version; a channel without a row may not stimulate."""
+    """Per-channel part of a limits version; a channel without a row may not stimulate.
+
+    `angle_min_rad`/`angle_max_rad` (migration 0010): the joint-angle window of the joint this
+    channel's muscle moves (in a multi-joint session joint j is held to its channel's window);
+    both NULL: the version's window applies, as it did to every joint before 0010.
+    """
 
     __tablename__ = "channel_limits"
     __table_args__ = (
@@ -185,12 +198,15 @@ class ChannelLimitRow(Base):
             "max_pulse_width_us = 0 OR (max_pulse_width_us >= 20 AND max_pulse_width_us <= 500)",
             name="pulse_width",
         ),
+        CheckConstraint(CHANNEL_WINDOW_CHECK, name="angle_window"),
     )
 
     limits_id: Mapped[int] = mapped_column(ForeignKey("limits_versions.id"), primary_key=True)
     channel: Mapped[int] = mapped_column(Integer, primary_key=True)
     max_current_ma: Mapped[float] = mapped_column(Float)
     max_pulse_width_us: Mapped[float] = mapped_column(Float)
+    angle_min_rad: Mapped[float | None] = mapped_column(Float)
+    angle_max_rad: Mapped[float | None] = mapped_column(Float)
 
 
 class TherapySession(Base):

@@ -57,7 +57,9 @@ def limits_of(version: LimitsVersion) -> SafetyLimits:
     """The value object of a stored limits version."""
     return SafetyLimits(
         channels=tuple(
-            ChannelLimit(c.channel, c.max_current_ma, c.max_pulse_width_us)
+            ChannelLimit(
+                c.channel, c.max_current_ma, c.max_pulse_width_us, c.angle_min_rad, c.angle_max_rad
+            )
             for c in version.channels
         ),
         max_frequency_hz=version.max_frequency_hz,
@@ -224,6 +226,8 @@ class PatientsMixin(RepositoryBase):
                     channel=c.channel,
                     max_current_ma=c.max_current_ma,
                     max_pulse_width_us=c.max_pulse_width_us,
+                    angle_min_rad=c.angle_min_rad,
+                    angle_max_rad=c.angle_max_rad,
                 )
                 for c in limits.channels
             ],
