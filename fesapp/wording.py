@@ -92,11 +92,19 @@ ABORTS: dict[str, tuple[str, str]] = {
 ABORTS["realtime-process-fault"] = ABORTS["realtime-process"]
 
 
+_JOINT_ANGLE = re.compile(r"([a-z]+) angle ")
+
+
 def abort_sentence(kind: str | None, detail: str | None = None) -> str:
-    """Why a trial stopped, in plain words ('' when it did not stop)."""
+    """Why a trial stopped, in plain words ('' when it did not stop). An angle outside its
+    window names the joint the supervisor's `detail` names ('wrist angle ...': a multi-joint
+    session), else the elbow."""
     if not kind:
         return ""
     what, _ = ABORTS.get(kind, (f"The trial stopped ({kind.replace('-', ' ')}).", ""))
+    joint = _JOINT_ANGLE.match(detail or "") if kind == "angle-out-of-range" else None
+    if joint:
+        what = what.replace("The elbow ", f"The {joint[1]} ", 1)
     return what
 
 
@@ -127,8 +135,9 @@ def abort_reason_sentence(reason: str | None) -> str:
     kind, _, detail = reason.partition(": ")
     if kind not in ABORTS:
         return degrees_text(reason)
+    sentence = abort_sentence(kind, detail)
     detail = degrees_text(detail)
-    return f"{abort_sentence(kind)} ({detail})" if detail else abort_sentence(kind)
+    return f"{sentence} ({detail})" if detail else sentence
 
 
 def _num(value: Any, unit: str = "", digits: str = "g") -> str:

@@ -163,7 +163,7 @@ def _line(s, period_s: float) -> None:
         detail = degrees_text(s.abort_detail or "")
         print(
             f"trial {s.index:>2}: ABORTED   {s.abort_kind} after {duration:.2f} s: "
-            f"{abort_sentence(s.abort_kind)} ({detail}){missed}",
+            f"{abort_sentence(s.abort_kind, s.abort_detail)} ({detail}){missed}",
             flush=True,
         )
         return

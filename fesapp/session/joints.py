@@ -31,6 +31,7 @@ from fesapp.control.config import with_options
 from fesapp.control.multijoint.arm import CoupledArm
 from fesapp.control.multijoint.engine import MultiJointEngine
 from fesapp.control.multijoint.scenario import MultiScenario, load_multi_scenario
+from fesapp.store.limits import SafetyLimits
 
 MIN_JOINTS, MAX_JOINTS = 2, 3
 CATALOGUE_SCENARIO = "reach3"
@@ -151,14 +152,20 @@ def joints_engine(ms: MultiScenario, options: dict[str, Any]) -> MultiJointEngin
     return MultiJointEngine(list(zip(banks, configs, strict=True)), ms.coupling_model)
 
 
-def window_problems(specs: Sequence[JointSpec], angle_min: float, angle_max: float) -> list[str]:
-    """Each joint's reach must lie inside the patient's angle window (one window, every joint)."""
-    return [
-        f"the {s.joint}'s target {math.degrees(s.target_rad):.1f} deg is outside the patient's "
-        f"joint-angle window {math.degrees(angle_min):.1f} to {math.degrees(angle_max):.1f} deg"
-        for s in specs
-        if not angle_min < s.target_rad < angle_max
-    ]
+def window_problems(specs: Sequence[JointSpec], limits: SafetyLimits) -> list[str]:
+    """Each joint's reach must lie inside its own angle window: its channel's, else the
+    patient's (`SafetyLimits.angle_window`)."""
+    problems = []
+    for s in specs:
+        lo, hi = limits.angle_window(s.channel)
+        if not lo < s.target_rad < hi:
+            whose = "" if (lo, hi) == limits.angle_window() else f" for channel {s.channel}"
+            problems.append(
+                f"the {s.joint}'s target {math.degrees(s.target_rad):.1f} deg is outside the "
+                f"patient's joint-angle window{whose} {math.degrees(lo):.1f} to "
+                f"{math.degrees(hi):.1f} deg"
+            )
+    return problems
 
 
 def mock_arm(ms: MultiScenario) -> CoupledArm:

@@ -117,11 +117,12 @@ class SessionConfig:
                     f"the target angle {math.degrees(t):.1f} deg is below "
                     f"{math.degrees(MIN_TARGET_RAD):.0f} deg: no movement to learn"
                 )
-            if not limits.angle_min_rad < t < limits.angle_max_rad:
+            lo, hi = limits.angle_window(self.channel)  # the channel's own, else the limits'
+            if not lo < t < hi:
                 errors.append(
                     f"the target angle {math.degrees(t):.1f} deg is outside the patient's "
-                    f"joint-angle window {math.degrees(limits.angle_min_rad):.1f} to "
-                    f"{math.degrees(limits.angle_max_rad):.1f} deg"
+                    f"joint-angle window {math.degrees(lo):.1f} to {math.degrees(hi):.1f} deg"
+                    + (f" (channel {self.channel})" if (lo, hi) != limits.angle_window() else "")
                 )
         if self.N * self.Ts > limits.max_trial_s:
             errors.append(
@@ -390,7 +391,7 @@ def _build_joints_session(
         )  # fmt: skip
     problems = [
         p for p in config.problems(limits) if not p.startswith("the target angle")
-    ] + window_problems(specs, limits.angle_min_rad, limits.angle_max_rad)
+    ] + window_problems(specs, limits)
     if problems:
         raise SessionConfigError(problems)
     if config.mode not in MODES:

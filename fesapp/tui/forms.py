@@ -290,13 +290,20 @@ def session_config_from_form(
     if limits is None:
         raise FormError("limits", "This patient has no safety limits yet: an admin must set them")
     target_deg = number("target_deg", "Target angle", form.target_deg)
-    lo, hi = math.degrees(limits.angle_min_rad), math.degrees(limits.angle_max_rad)
-    if not lo < target_deg < hi:
-        raise FormError(
-            "target_deg",
-            f"Target angle {target_deg:g}° is outside the patient's joint-angle window "
-            f"{lo:.0f}°..{hi:.0f}°",
-        )
+    if not form.joints.strip():  # several joints: each its own target, checked in its window
+        # the window of the session's channel: its own, else the patient's (a channel the
+        # limits lack is named below)
+        text = form.channel.strip()
+        channel_no = int(text) if text.isdigit() else None
+        window = limits.angle_window(channel_no)
+        lo, hi = math.degrees(window[0]), math.degrees(window[1])
+        on = f" on channel {channel_no}" if window != limits.angle_window() else ""
+        if not lo < target_deg < hi:
+            raise FormError(
+                "target_deg",
+                f"Target angle {target_deg:g}° is outside the patient's joint-angle window "
+                f"{lo:.0f}°..{hi:.0f}°{on}",
+            )
     if target_deg < MIN_TARGET_DEG:
         raise FormError(
             "target_deg",

@@ -5,6 +5,8 @@ it may send or a `SafetyStop` naming the reason, and then puts the rig in the sa
 - No stimulation unless armed by an explicit therapist start (`arm`).
 - No stimulation while the sensor is stale (no new sample for `stale_periods` control periods).
 - The angle must stay inside the patient's window; trials and sessions within their lengths.
+  Each joint has its own window: the one of its stimulation channel if the limits give that
+  channel one, else the limits' window (a multi-joint sample's joint j is the map's channel j).
 - Pulse width and current never above the patient's limits; increases at most
   `max_pulse_width_step_us` per sample (decreases are never limited: stopping must not be
   slowed). A clipped value is recorded; sustained clipping or a gross request stops the trial.
@@ -87,6 +89,9 @@ class SafetySupervisor:
         self._saturation = [c.saturation_us for c in self.stimulation_map.channels]
         self._channels = [c.channel for c in self.stimulation_map.channels]
         self._step = int(self.limits.max_pulse_width_step_us)
+        # each channel's joint-angle window [rad], and whether it is the channel's own
+        own = {c.channel for c in lim.channels if c.angle_min_rad is not None}
+        self._windows = [(lim.angle_window(ch), ch in own) for ch in self._channels]
         self.armed = False
         self.begin_trial(0.0)
 
@@ -110,8 +115,9 @@ class SafetySupervisor:
         self, now: float, sample: AngleSample | JointAngles | None
     ) -> float | np.ndarray:
         """The angle to use this sample (a multi-joint rig: every joint's, in joint order), or
-        SafetyStop if stale or outside the window. Each joint is held to the patient's angle
-        window (the limits have one window; per-joint windows are not stored yet)."""
+        SafetyStop if stale or outside the window. Joint j is held to the window of the map's
+        channel j (its own, or the limits' window when the channel has none); a single joint
+        to the window of the map's first channel."""
         max_age = self.policy.max_sensor_age_s or self.policy.stale_periods * self.period_s
         if sample is None:
             raise SafetyStop("sensor-timeout", "no angle sample received yet")
@@ -122,20 +128,35 @@ class SafetySupervisor:
                 f"last angle sample is {1e3 * age:.1f} ms old (limit {1e3 * max_age:.0f} ms)",
             )
         if isinstance(sample, JointAngles):
-            for joint, angle in zip(sample.joints, sample.angles_rad, strict=True):
-                self._in_window(angle, f"{joint} angle")
+            if len(sample.angles_rad) != len(self._windows):
+                # which window is whose is unknown: stop rather than guess
+                raise SafetyStop(
+                    "limit-violation",
+                    f"{len(sample.angles_rad)} joint angles for {len(self._windows)} "
+                    "stimulation channels: each joint's angle window is unknown",
+                )
+            for j, (joint, angle) in enumerate(zip(sample.joints, sample.angles_rad, strict=True)):
+                self._in_window(angle, j, joint)
             return np.array(sample.angles_rad)
-        self._in_window(sample.angle_rad, "angle")
+        self._in_window(sample.angle_rad, 0, None)
         return sample.angle_rad
 
-    def _in_window(self, angle: float, what: str) -> None:
-        lim = self.limits
-        if not (math.isfinite(angle) and lim.angle_min_rad <= angle <= lim.angle_max_rad):
-            raise SafetyStop(
-                "angle-out-of-range",
-                f"{what} {angle:.3f} rad outside "
-                f"[{lim.angle_min_rad:.3f}, {lim.angle_max_rad:.3f}] rad",
-            )
+    def _in_window(self, angle: float, index: int, joint: str | None) -> None:
+        """SafetyStop unless `angle` [rad] is inside the window of the map's channel `index`.
+        The detail (SI: the screens show it in degrees) names the joint and its own window."""
+        if self._windows:
+            (lo, hi), own = self._windows[index]
+        else:  # no channel at all: the limits' window
+            (lo, hi), own = self.limits.angle_window(), False
+        if math.isfinite(angle) and lo <= angle <= hi:
+            return
+        window = f"[{lo:.3f}, {hi:.3f}] rad"
+        if own and joint is not None:
+            window = f"the {joint} window {window} (channel {self._channels[index]})"
+        elif own:
+            window = f"the channel {self._channels[index]} window {window}"
+        what = "angle" if joint is None else f"{joint} angle"
+        raise SafetyStop("angle-out-of-range", f"{what} {angle:.3f} rad outside {window}")
 
     def check_time(self, now: float, session_start: float) -> None:
         if now - self.trial_start > self.limits.max_trial_s:

@@ -47,7 +47,7 @@ class CalibrationRamp:
             period_s,
             min(limit, channel.saturation_us),
             kernel_first,
-            angle_max_rad=limits.angle_max_rad,
+            angle_max_rad=limits.angle_window(channel.channel)[1],  # its joint's own window
         )
         index = [c.channel for c in channels].index(channel.channel)
         self.loop_stepper: RampStepper | OneChannel = (

@@ -133,7 +133,12 @@ class LiveSessionScreen(Screen[None]):
         )
         yield StateBanner(id="banner")
         with Horizontal(id="live-panels"):
-            angles = (round(deg(limits.angle_min_rad)), round(deg(limits.angle_max_rad)))
+            # the plot holds every joint's own window (the channel's, else the patient's)
+            windows = [limits.angle_window(j.channel) for j in runner.joints] or [
+                limits.angle_window(self.config.channel)
+            ]
+            lo, hi = min(w[0] for w in windows), max(w[1] for w in windows)
+            angles = (round(deg(lo)), round(deg(hi)))
             yield LivePlots(angles, max_pw, joints=self.joints, id="plots")
             yield ModelPanel(self.period_s, clinical, joints=self.joints, id="model-panel")
         yield RatingBar(self._comfort_limit_reached, id="rating")

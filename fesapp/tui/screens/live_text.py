@@ -101,7 +101,8 @@ def stop_text(summary: TrialSummary) -> str:
     """Why the last trial stopped and what to do, in the therapist's words."""
     kind = summary.abort_kind
     detail = f" ({degrees_text(summary.abort_detail)})" if summary.abort_detail else ""
-    return f"Trial {summary.index}: {abort_sentence(kind)}{detail} {next_step(kind)}".strip()
+    what = abort_sentence(kind, summary.abort_detail)  # names the joint that left its window
+    return f"Trial {summary.index}: {what}{detail} {next_step(kind)}".strip()
 
 
 def ramp_stop_text(reason: str) -> str:
