@@ -14,6 +14,7 @@ demo database from before the marker existed: the default demo location ($FESAPP
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import replace
 
@@ -27,10 +28,25 @@ DEMO_PASSWORD = "demo-password"
 DEMO_PATIENT = "DEMO-001"
 DEMO_ENV = "FESAPP_DEMO_DB"
 
+# Each demo channel's joint-angle window [deg], for the reach shoulder,elbow,wrist (joint j on
+# channel j, fesapp.session.joints): shoulder flexion -10..150, elbow extension -10..145, wrist
+# extension -30..70. They hold reach3's targets (69, 57 and 34 deg) with a wide margin, and
+# channel 1's (the single-joint elbow session's channel too) the elbow's 115 deg reach.
+DEMO_WINDOWS_DEG = {1: (-10.0, 150.0), 2: (-10.0, 145.0), 3: (-30.0, 70.0)}
+
 DEMO_LIMITS = SafetyLimits(
     # channel 1 the elbow's triceps; 2 and 3 for the multi-joint demo (deltoid and triceps,
     # or triceps and wrist extensors: joint j on channel j, fesapp.session.joints)
-    channels=tuple(ChannelLimit(c, max_current_ma=40, max_pulse_width_us=400) for c in (1, 2, 3)),
+    channels=tuple(
+        ChannelLimit(
+            c,
+            max_current_ma=40,
+            max_pulse_width_us=400,
+            angle_min_rad=math.radians(DEMO_WINDOWS_DEG[c][0]),
+            angle_max_rad=math.radians(DEMO_WINDOWS_DEG[c][1]),
+        )
+        for c in (1, 2, 3)
+    ),
     max_frequency_hz=40.0,
     max_pulse_width_step_us=80.0,
     angle_min_rad=-0.35,
@@ -102,7 +118,7 @@ def _seed(store: Store, url: str, fresh: bool) -> tuple[Actor, int]:
         current = repo.current_limits(patient.id)
         if current is None:
             repo.set_limits(patient.id, DEMO_LIMITS)
-        else:  # a demo database from before the multi-joint demo: its channels 2 and 3 added
+        else:  # a demo database from before the multi-joint demo or the per-joint windows
             _add_demo_channels(repo, patient.id, limits_of(current))
         actor = Actor(demo.username, demo.role, demo.id)
         patient_id = patient.id
@@ -110,9 +126,20 @@ def _seed(store: Store, url: str, fresh: bool) -> tuple[Actor, int]:
 
 
 def _add_demo_channels(repo, patient_id: int, limits: SafetyLimits) -> None:
-    """A new limits version with the demo channels the patient's limits lack (the ones it has
-    keep their values; nothing is written when none is missing)."""
+    """A new limits version with what the patient's limits lack of the demo's: its channels
+    (channels 2 and 3 came with the multi-joint demo) and, in limits from before the per-joint
+    windows (no channel has one), each demo channel's joint-angle window. What the limits have
+    keeps its values (a window a demo admin cleared stays cleared); nothing is written when
+    nothing is missing."""
     have = {c.channel for c in limits.channels}
-    missing = tuple(c for c in DEMO_LIMITS.channels if c.channel not in have)
-    if missing:
-        repo.set_limits(patient_id, replace(limits, channels=limits.channels + missing))
+    demo = {c.channel: c for c in DEMO_LIMITS.channels}
+    channels = limits.channels
+    if not any(c.has_window for c in channels):
+        channels = tuple(
+            replace(c, angle_min_rad=demo[c.channel].angle_min_rad,
+                    angle_max_rad=demo[c.channel].angle_max_rad) if c.channel in demo else c
+            for c in channels
+        )  # fmt: skip
+    channels += tuple(c for n, c in demo.items() if n not in have)
+    if channels != limits.channels:
+        repo.set_limits(patient_id, replace(limits, channels=channels))

@@ -283,13 +283,12 @@ def limits_lines(limits: SafetyLimits | None) -> list[tuple[str, str]]:
     """(label, value) pairs of a patient's limits, for a read-only table."""
     if limits is None:
         return [("Limits", "none set: an admin must set them first")]  # fits 120 columns
-    lines = [
-        (
-            f"Channel {c.channel}",
-            f"≤ {c.max_current_ma:g} mA, ≤ {c.max_pulse_width_us:g} us",
-        )
-        for c in limits.channels
-    ]
+    lines = []
+    for c in limits.channels:
+        text = f"≤ {c.max_current_ma:g} mA, ≤ {c.max_pulse_width_us:g} us"
+        if c.angle_min_rad is not None and c.angle_max_rad is not None:  # else the patient's
+            text += f", {deg(c.angle_min_rad):.0f}° .. {deg(c.angle_max_rad):.0f}°"  # its window
+        lines.append((f"Channel {c.channel}", text))
     lines += [
         ("Max frequency", f"{limits.max_frequency_hz:g} Hz"),
         ("Max pulse-width change", f"{limits.max_pulse_width_step_us:g} us per sample"),

@@ -27,6 +27,11 @@ CHANNEL_FIELDS: tuple[tuple[str, str], ...] = (
     ("max_current_ma", "max current [mA]"),
     ("max_pulse_width_us", "max pulse width [us]"),
 )
+# A channel's own joint-angle window (optional: both empty, the patient's window applies)
+CHANNEL_WINDOW_FIELDS: tuple[tuple[str, str], ...] = (
+    ("angle_min_deg", "joint-angle window minimum [°]"),
+    ("angle_max_deg", "joint-angle window maximum [°]"),
+)
 DEG_FIELDS = {"angle_min_deg": "angle_min_rad", "angle_max_deg": "angle_max_rad"}
 MIN_TARGET_DEG = 5.0  # a smaller movement is no exercise (and 0 is no movement at all)
 MAX_BANK_SIZE = 5000  # a bigger bank makes the between-trial update too slow for a session
@@ -68,14 +73,22 @@ def channel_key(channel: int, name: str) -> str:
     return f"ch{channel}.{name}"
 
 
+def _deg_text(value: float | None) -> str:
+    return "" if value is None else f"{math.degrees(value):.4g}"
+
+
 def limits_form_values(limits: SafetyLimits | None) -> dict[str, str]:
-    """The editor's initial text for `limits` (empty fields and channel 1 when none yet)."""
+    """The editor's initial text for `limits` (empty fields and channel 1 when none yet; a
+    channel's window empty when it has none)."""
     values: dict[str, str] = {}
     channels = limits.channels if limits is not None else (None,)
     for ch in channels:
         number_ = 1 if ch is None else ch.channel
         for name, _ in CHANNEL_FIELDS:
             values[channel_key(number_, name)] = "" if ch is None else f"{getattr(ch, name):g}"
+        for name, _ in CHANNEL_WINDOW_FIELDS:
+            value = None if ch is None else getattr(ch, DEG_FIELDS[name])
+            values[channel_key(number_, name)] = _deg_text(value)
     for name, _ in LIMIT_FIELDS:
         if limits is None:
             values[name] = ""
@@ -103,9 +116,17 @@ def limits_problems(
     problems: list[FormError] = []
     parsed: dict[str, float] = {}
     labels = {channel_key(ch, n): f"channel {ch} {label}" for ch in channels
-              for n, label in CHANNEL_FIELDS}  # fmt: skip
+              for n, label in CHANNEL_FIELDS + CHANNEL_WINDOW_FIELDS}  # fmt: skip
     labels |= dict(LIMIT_FIELDS)
+    windows: dict[int, tuple[float, float] | None] = {}
+    for ch in channels:  # optional, both ends or neither: checked as a pair
+        try:
+            windows[ch] = channel_window(values, ch)
+        except FormError as exc:
+            problems.append(exc)
     for key, label in labels.items():
+        if key.startswith("ch") and key.endswith("_deg"):
+            continue
         try:
             parsed[key] = number(key, label.split(" [")[0], values[key])
         except FormError as exc:
@@ -124,6 +145,15 @@ def limits_problems(
             _with(baseline, key, value)
         except LimitsError as exc:
             problems.append(FormError(key, str(exc)))
+    for ch, window in windows.items():
+        if window is None:
+            continue
+        try:
+            _with_window(baseline, ch, window)
+        except LimitsError as exc:
+            for error in exc.errors:
+                end = "angle_max_deg" if " window maximum " in error else "angle_min_deg"
+                problems.append(FormError(channel_key(ch, end), error))
     if not problems:
         try:
             limits_from_form(values, channels, baseline)
@@ -148,6 +178,38 @@ def _with(baseline: SafetyLimits, key: str, value: float) -> SafetyLimits:
     return replace(baseline, **{field: converted})
 
 
+def _with_window(baseline: SafetyLimits, ch: int, window: tuple[float, float]) -> SafetyLimits:
+    """`baseline` with channel `ch`'s window set (degrees), validated on construction."""
+    from dataclasses import replace
+
+    old = next((c for c in baseline.channels if c.channel == ch), baseline.channels[0])
+    new = replace(old, channel=ch, angle_min_rad=math.radians(window[0]),
+                  angle_max_rad=math.radians(window[1]))  # fmt: skip
+    return replace(baseline, channels=(*(c for c in baseline.channels if c.channel != ch), new))
+
+
+def channel_window(values: Mapping[str, str], ch: int) -> tuple[float, float] | None:
+    """Channel `ch`'s own joint-angle window as typed [deg]: None when both ends are empty
+    (the patient's window applies), FormError for one end only, a non-number or min >= max."""
+    lo_key, hi_key = (channel_key(ch, n) for n, _ in CHANNEL_WINDOW_FIELDS)
+    lo_text, hi_text = values.get(lo_key, "").strip(), values.get(hi_key, "").strip()
+    if not lo_text and not hi_text:
+        return None
+    what = f"channel {ch} joint-angle window"
+    if not lo_text or not hi_text:
+        missing, given = ("minimum", "maximum") if not lo_text else ("maximum", "minimum")
+        raise FormError(
+            lo_key if not lo_text else hi_key,
+            f"{what}: a {given} without a {missing}: give both, or leave both empty (the "
+            "patient's window then applies)",
+        )
+    lo = number(lo_key, f"{what} minimum", lo_text)
+    hi = number(hi_key, f"{what} maximum", hi_text)
+    if not lo < hi:
+        raise FormError(lo_key, f"{what} minimum {lo:g}° must be below its maximum {hi:g}°")
+    return lo, hi
+
+
 def limits_from_form(
     values: Mapping[str, str], channels: tuple[int, ...], baseline: SafetyLimits | None = None
 ) -> SafetyLimits:
@@ -166,7 +228,14 @@ def limits_from_form(
             f"channel {ch} max pulse width",
             values[channel_key(ch, "max_pulse_width_us")],
         )
-        chans.append(ChannelLimit(ch, current, width))
+        window = channel_window(values, ch)
+        lo = hi = None
+        if window is not None:
+            lo, hi = math.radians(window[0]), math.radians(window[1])
+            kept = _kept_window(values, ch, baseline)
+            if kept is not None:  # as shown for the stored limits: their exact radians
+                lo, hi = kept
+        chans.append(ChannelLimit(ch, current, width, lo, hi))
     scalars = dict(_scalar(name, number(name, label, values[name])) for name, label in LIMIT_FIELDS)
     lo, hi = (number(n, n, values[n]) for n in DEG_FIELDS)
     if not lo < hi:
@@ -180,6 +249,20 @@ def limits_from_form(
             if values[name].strip() == shown[name]:
                 scalars[field] = getattr(baseline, field)
     return SafetyLimits(channels=tuple(chans), **scalars)
+
+
+def _kept_window(
+    values: Mapping[str, str], ch: int, baseline: SafetyLimits | None
+) -> tuple[float, float] | None:
+    """Channel `ch`'s stored window when both ends are left as shown for `baseline`."""
+    if baseline is None:
+        return None
+    old = next((c for c in baseline.channels if c.channel == ch), None)
+    if old is None or old.angle_min_rad is None or old.angle_max_rad is None:
+        return None
+    shown = (_deg_text(old.angle_min_rad), _deg_text(old.angle_max_rad))
+    typed = tuple(values[channel_key(ch, n)].strip() for n, _ in CHANNEL_WINDOW_FIELDS)
+    return (old.angle_min_rad, old.angle_max_rad) if typed == shown else None
 
 
 @dataclass(frozen=True)
@@ -415,10 +498,12 @@ def session_config_from_form(
 
 __all__ = [
     "CHANNEL_FIELDS",
+    "CHANNEL_WINDOW_FIELDS",
     "LIMIT_FIELDS",
     "FormError",
     "LimitsError",
     "SessionForm",
+    "channel_window",
     "grid_from_form",
     "limits_form_values",
     "limits_from_form",

@@ -1,7 +1,9 @@
 """The safety-limits editor: admins edit, everyone else reads. Saving makes a new version.
 
 Every bad field is named at once (each next to its input's label, the first one focused);
-leaving with unsaved edits asks whether to drop them. Angles are in degrees.
+leaving with unsaved edits asks whether to drop them. Angles are in degrees. Each channel may
+have its own joint-angle window (the joint that channel's muscle moves is held to it); left
+empty, the patient's window applies.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from fesapp.store.limits import (
 from fesapp.tui import data
 from fesapp.tui.forms import (
     CHANNEL_FIELDS,
+    CHANNEL_WINDOW_FIELDS,
     LIMIT_FIELDS,
     FormError,
     channel_key,
@@ -54,8 +57,11 @@ BOUNDS_TEXT = (
     f"Allowed: current 0-{DEVICE_MAX_CURRENT_MA:g} mA and pulse width 0 (off) or "
     f"{DEVICE_MIN_PULSE_WIDTH_US:g}-{DEVICE_MAX_PULSE_WIDTH_US:g} us per channel; frequency "
     f"{DEVICE_MIN_FREQUENCY_HZ:g}-{DEVICE_MAX_FREQUENCY_HZ:g} Hz; pulse-width change above 0; "
-    "angle window minimum below maximum (degrees); max session at least the max trial."
+    "angle window minimum below maximum (degrees, within +-180); max session at least the max "
+    "trial. A channel's own angle window (optional, both ends or neither) holds the joint its "
+    "muscle moves; empty, the patient's window applies."
 )
+WINDOW_PLACEHOLDER = "empty: the patient's"
 
 
 def _input_id(key: str) -> str:
@@ -96,6 +102,15 @@ class LimitsScreen(Screen[None]):
                         key = channel_key(ch, name)
                         yield Static(f"Channel {ch} {label}", classes="label", markup=False)
                         yield Input(values[key], id=_input_id(key), disabled=not editable)
+                    for name, label in CHANNEL_WINDOW_FIELDS:
+                        key = channel_key(ch, name)
+                        yield Static(f"Channel {ch} {label}", classes="label", markup=False)
+                        yield Input(
+                            values[key],
+                            id=_input_id(key),
+                            disabled=not editable,
+                            placeholder=WINDOW_PLACEHOLDER,
+                        )
                 for name, label in LIMIT_FIELDS:
                     yield Static(label, classes="label", markup=False)
                     yield Input(values[name], id=_input_id(name), disabled=not editable)
@@ -112,7 +127,8 @@ class LimitsScreen(Screen[None]):
         return True
 
     def values(self) -> dict[str, str]:
-        keys = [channel_key(ch, n) for ch in self.channels for n, _ in CHANNEL_FIELDS]
+        keys = [channel_key(ch, n) for ch in self.channels
+                for n, _ in CHANNEL_FIELDS + CHANNEL_WINDOW_FIELDS]  # fmt: skip
         keys += [n for n, _ in LIMIT_FIELDS]
         return {k: self.query_one("#" + _input_id(k), Input).value for k in keys}
 
