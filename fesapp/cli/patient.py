@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 from collections.abc import Callable
 from typing import Any
 
@@ -63,7 +64,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=[],
         metavar="FIELD=VALUE",
         help="change one field, e.g. max_session_s=3600 or 'channel[1].max_current_ma=40' "
-        "(repeatable; fields and units as `fesapp patient limits CODE` lists them)",
+        "(repeatable; fields and units as `fesapp patient limits CODE` lists them); a "
+        "channel's own joint-angle window in degrees: 'channel[3].angle_window=-30..70' (the "
+        "joint that channel's muscle moves is held to it; none: the patient's window applies)",
     )
     add_db_option(limits)
     limits.set_defaults(func=run_limits)
@@ -141,17 +144,54 @@ def run_comfort_limit(args: argparse.Namespace) -> int:
     return 0
 
 
-def _parse_set(items: list[str]) -> dict[str, float]:
-    import re
+WINDOW_FIELD = re.compile(r"channel\[([1-8])\]\.angle_window")
+WINDOW_SYNTAX = "MIN..MAX in degrees (e.g. -30..70), or none for the patient's window"
 
-    out: dict[str, float] = {}
+
+def _parse_window(field: str, text: str) -> tuple[float | None, float | None]:
+    """'-30..70' (degrees) -> the window in radians; 'none' -> (None, None). The window's
+    bounds are checked with the rest of the limits (`SafetyLimits`)."""
+    text = text.strip()
+    if text.lower() == "none":
+        return None, None
+    parts = text.split("..")
+    if len(parts) != 2:
+        raise UsageError(f"--set {field}: {text!r} is not {WINDOW_SYNTAX}")
+    ends = []
+    for part, end in zip(parts, ("minimum", "maximum"), strict=True):
+        try:
+            value = float(part)
+        except ValueError:
+            raise UsageError(
+                f"--set {field}: the {end} {part.strip()!r} is not a number: give {WINDOW_SYNTAX}"
+            ) from None
+        if not math.isfinite(value):
+            raise UsageError(f"--set {field}: the {end} {part.strip()!r} is not a finite number")
+        ends.append(math.radians(value))
+    return ends[0], ends[1]
+
+
+def _parse_set(items: list[str]) -> dict[str, float | None]:
+    """The --set changes as `SafetyLimits.flat()` keys; None removes a key (a channel window
+    set to none)."""
+    out: dict[str, float | None] = {}
     for item in items:
         field, sep, text = item.partition("=")
         field = field.strip()
         if not sep or not field:
             raise UsageError(f"--set needs FIELD=VALUE, got {item!r}")
+        window = WINDOW_FIELD.fullmatch(field)
+        if window:
+            lo, hi = _parse_window(field, text)
+            out[f"channel[{window[1]}].angle_min_rad"] = lo
+            out[f"channel[{window[1]}].angle_max_rad"] = hi
+            continue
         if not re.fullmatch(r"channel\[[1-8]\]\.(max_current_ma|max_pulse_width_us)|\w+", field):
-            raise UsageError(f"--set: {field!r} is not a limits field")
+            hint = ""
+            if re.fullmatch(r"channel\[\d\]\.angle_\w*", field):
+                hint = f" (a channel's window: 'channel[N].angle_window={WINDOW_SYNTAX.split()[0]}'"
+                hint += " in degrees, channel 1-8)"
+            raise UsageError(f"--set: {field!r} is not a limits field{hint}")
         try:
             value = float(text)
         except ValueError:
@@ -162,8 +202,10 @@ def _parse_set(items: list[str]) -> dict[str, float]:
     return out
 
 
+CHANNEL_FIELDS = ("max_current_ma", "max_pulse_width_us", "angle_min_rad", "angle_max_rad")
+
+
 def _limits_from_flat(flat: dict[str, float]):  # -> SafetyLimits (LimitsError, UsageError)
-    import re
     from dataclasses import fields
 
     from fesapp.store import ChannelLimit, SafetyLimits
@@ -172,23 +214,36 @@ def _limits_from_flat(flat: dict[str, float]):  # -> SafetyLimits (LimitsError, 
     channels: dict[int, dict[str, float]] = {}
     for key, value in flat.items():
         m = re.fullmatch(r"channel\[(\d)\]\.(\w+)", key)
-        if m:
+        if m and m[2] in CHANNEL_FIELDS:
             channels.setdefault(int(m[1]), {})[m[2]] = value
         elif key not in scalar:
             known = ", ".join(scalar)
             raise UsageError(
                 f"--set: {key!r} is not a limits field (fields: {known}, "
-                "channel[N].max_current_ma, channel[N].max_pulse_width_us)"
+                "channel[N].max_current_ma, channel[N].max_pulse_width_us, "
+                "channel[N].angle_window)"
             )
     missing = [name for name in scalar if name not in flat]
-    for ch, values in sorted(channels.items()):
-        missing += [f"channel[{ch}].{n}" for n in ("max_current_ma", "max_pulse_width_us")
-                    if n not in values]  # fmt: skip
     if missing:
+        missing += [f"channel[{ch}].{n}" for ch, values in sorted(channels.items())
+                    for n in CHANNEL_FIELDS[:2] if n not in values]  # fmt: skip
         raise UsageError(f"the patient has no limits yet: --set every field ({', '.join(missing)})")
+    for ch, values in sorted(channels.items()):
+        lacking = [f"channel[{ch}].{n}" for n in CHANNEL_FIELDS[:2] if n not in values]
+        if lacking:
+            raise UsageError(
+                f"channel {ch} has no limits yet: --set {' and '.join(lacking)} too (a channel "
+                "that may stimulate needs its max current and max pulse width)"
+            )
     return SafetyLimits(
         channels=tuple(
-            ChannelLimit(ch, v["max_current_ma"], v["max_pulse_width_us"])
+            ChannelLimit(
+                ch,
+                v["max_current_ma"],
+                v["max_pulse_width_us"],
+                v.get("angle_min_rad"),
+                v.get("angle_max_rad"),
+            )
             for ch, v in sorted(channels.items())
         ),
         **{name: flat[name] for name in scalar},
@@ -199,6 +254,35 @@ def _shown(field: str, value: float) -> str:
     if field.endswith("_rad"):
         return f"{value:g} ({math.degrees(value):.1f}°)"
     return f"{value:g}"
+
+
+def _window_shown(lo: float | None, hi: float | None) -> str:
+    """A channel's own joint-angle window in degrees (radians after it), or that it has none."""
+    if lo is None and hi is None:
+        return "none (angle_min_rad..angle_max_rad apply)"
+
+    def one(value: float | None, fmt: str, unit: float) -> str:
+        return "?" if value is None else format(value * unit, fmt)
+
+    return (
+        f"{one(lo, '.4g', 180 / math.pi)}..{one(hi, '.4g', 180 / math.pi)}° "
+        f"({one(lo, '.4g', 1.0)}..{one(hi, '.4g', 1.0)} rad)"
+    )
+
+
+def _rows(flat: dict[str, float]) -> list[tuple[str, str]]:
+    """The limits as (field, value) lines: every `flat()` field, a channel's window as one
+    `channel[N].angle_window` line after its pulse width (none when it has no window)."""
+    rows = []
+    for key, value in flat.items():
+        m = re.fullmatch(r"channel\[(\d)\]\.(\w+)", key)
+        if m and m[2] in ("angle_min_rad", "angle_max_rad"):
+            continue
+        rows.append((key, _shown(key, value)))
+        if m and m[2] == "max_pulse_width_us":
+            window = [flat.get(f"channel[{m[1]}].{end}") for end in CHANNEL_FIELDS[2:]]
+            rows.append((f"channel[{m[1]}].angle_window", _window_shown(*window)))
+    return rows
 
 
 def run_limits(args: argparse.Namespace) -> int:
@@ -213,8 +297,9 @@ def run_limits(args: argparse.Namespace) -> int:
         if not changes:
             problems = [] if current is None else version_problems(p.code, current)
             return p.code, current and current.version, before, problems, None
+        merged = {k: v for k, v in {**before, **changes}.items() if v is not None}
         try:
-            limits = _limits_from_flat({**before, **changes})
+            limits = _limits_from_flat(merged)
         except LimitsError as exc:
             raise UsageError(f"limits not saved: {exc}") from None
         version = repo.set_limits(p.id, limits)
@@ -231,9 +316,10 @@ def run_limits(args: argparse.Namespace) -> int:
         return 0
     else:
         print(f"patient {code}: limits v{version}")
-    width = max(len(k) for k in flat)
-    for key, value in flat.items():
-        print(f"  {key:<{width}}  {_shown(key, value)}")
+    rows = _rows(flat)
+    width = max(len(k) for k, _ in rows)
+    for key, text in rows:
+        print(f"  {key:<{width}}  {text}")
     for problem in problems:
         print(f"NOT ALLOWED: {problem.sentence()}")
     return 1 if problems else 0
