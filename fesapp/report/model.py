@@ -76,6 +76,9 @@ class ChannelLimitInfo:
     channel: int
     max_current_ma: float
     max_pulse_width_us: float
+    # its joint's own angle window [rad] (migration 0010); None: the version's applies
+    angle_min_rad: float | None = None
+    angle_max_rad: float | None = None
 
 
 @dataclass(frozen=True)

@@ -140,7 +140,11 @@ def limits_table(r: SessionReport) -> Table:
     ]
     rows += [
         (f"channel {c.channel}", f"max {number(c.max_current_ma)} mA, "
-                                 f"max {number(c.max_pulse_width_us)} us")
+                                 f"max {number(c.max_pulse_width_us)} us"
+                                 # its joint's own angle window (else the one above)
+                                 + ("" if c.angle_min_rad is None or c.angle_max_rad is None
+                                    else f", angle window {deg(c.angle_min_rad):.0f}° .. "
+                                         f"{deg(c.angle_max_rad):.0f}°"))
         for c in lim.channels
     ]  # fmt: skip
     return Table(f"Safety limits (version {lim.version})", ("limit", "value"), tuple(rows))
