@@ -98,9 +98,7 @@ def test_a_bad_window_is_one_clear_line_and_stores_nothing(
     assert _limits(clinic)[0] == 1
 
 
-def test_a_session_whose_target_leaves_its_channels_window_is_refused(
-    clinic, capsys, monkeypatch
-):
+def test_a_session_whose_target_leaves_its_channels_window_is_refused(clinic, capsys, monkeypatch):
     login(monkeypatch, ADMIN)
     argv = ["patient", "limits", CODE, "--db", clinic, "--set", "channel[1].angle_window=-10..100"]
     assert main(argv) == 0
