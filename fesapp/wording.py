@@ -138,8 +138,8 @@ def abort_reason_sentence(reason: str | None) -> str:
     kind, _, detail = reason.partition(": ")
     if kind not in ABORTS:
         return degrees_text(reason)
-    detail = degrees_text(detail)
     sentence = abort_sentence(kind, detail)
+    detail = degrees_text(detail)
     return f"{sentence} ({detail})" if detail else sentence
 
 
