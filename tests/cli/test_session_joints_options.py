@@ -6,6 +6,8 @@ whose angle left the window, and a sensor's sentence is of "a joint-angle sensor
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from fesapp.cli import build_parser
@@ -29,7 +31,8 @@ def _run(monkeypatch, tmp_path, capsys, *extra: str) -> tuple[int, list[str], st
     [
         ("estop@2:1.5", "estop", "Stopped with the e-stop."),
         ("sensor-dropout@2:1.0", "sensor-timeout", "A joint-angle sensor stopped sending"),
-        ("angle-out-of-range@2:1.0", "angle-out-of-range", "The shoulder left the patient's"),
+        # the injected offset moves every joint: the first out of its own window is named
+        ("angle-out-of-range@2:1.0", "angle-out-of-range", r"The (shoulder|elbow) left the"),
         ("controller-exception@2:1.0", "controller-exception", "The controller failed"),
     ],
 )
@@ -38,7 +41,10 @@ def test_an_injected_fault_aborts_its_trial_which_is_redone_after_the_logged_rea
 ):
     code, out, _ = _run(monkeypatch, tmp_path, capsys, "--fault", fault)
     aborted = [line for line in out if line.startswith("trial  2: ABORTED")]
-    assert aborted and f"ABORTED   {kind} after" in aborted[0] and sentence in aborted[0], out
+    assert aborted and f"ABORTED   {kind} after" in aborted[0], out
+    assert re.search(sentence, aborted[0]), aborted[0]
+    named = re.search(r"The (shoulder|elbow) left", aborted[0])
+    assert named is None or f"({named[1]} angle" in aborted[0]  # the joint its detail names
     assert any(line.startswith("safe stop: automatic re-arm") for line in out)
     done = [line for line in out if ": complete" in line and "voluntary" not in line]
     assert len(done) == 2  # --trials counts completed stimulated trials
