@@ -180,3 +180,45 @@ def test_the_listener_sleeps_until_the_heartbeat_is_due_not_on_a_short_poll(monk
     assert worker._listen_timeout() == LISTEN_POLL_S
     worker._silence_reported = True  # reported once: only the sign of life to keep
     assert worker._listen_timeout() == beat
+
+
+def test_the_probe_times_each_joint_sensor_and_gives_every_trial_s_phases():
+    """A sensor made of parts (drivers.joints.JointSensors) has each part's read timed, with the
+    loop thread's blocked time in it (a sleep is blocked time); the rig's sensor gets its own
+    parts back at close."""
+    import time
+    from types import SimpleNamespace
+
+    from drivers.base import AngleSample
+    from drivers.joints import JointSensors
+
+    class Part:
+        def __init__(self, pause_s: float) -> None:
+            self.pause_s = pause_s
+
+        def start(self, period_s: float) -> None:
+            pass
+
+        def latest(self) -> AngleSample:
+            time.sleep(self.pause_s)
+            return AngleSample(0.1, time.monotonic())
+
+    parts = (Part(0.0), Part(0.003))
+    joints = JointSensors(("elbow", "wrist"), parts)
+    sched = SimpleNamespace(next_sample=lambda: (0, time.monotonic()), deadline=lambda: 0.0)
+    loop = SimpleNamespace(sensor=joints, stim=SimpleNamespace(), schedule=sched)
+    probe = rt_probe.LoopProbe(5)
+    probe.install(loop)
+    for _ in range(5):
+        assert loop.sensor.latest().angles_rad == (0.1, 0.1)
+        loop.schedule.next_sample()
+    probe.close()
+    assert joints.sensors == parts  # the rig's sensor as it was
+    figures = probe.phase_figures(trial=2)
+    assert figures["trial"] == 2 and figures["samples"] == 5
+    elbow, wrist = (figures["sensor_parts"][j] for j in ("elbow", "wrist"))
+    assert wrist["read_ms"]["p50"] >= 3.0 and wrist["blocked_ms"]["p50"] >= 1.5
+    assert elbow["read_ms"]["p50"] < wrist["read_ms"]["p50"]
+    assert figures["sensor_read_ms"]["p50"] >= wrist["read_ms"]["p50"]
+    assert figures["stimulator_send_ms"]["n"] == 0  # nothing was sent
+    assert figures["sensor_reads_over_a_period"] == 0

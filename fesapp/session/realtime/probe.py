@@ -16,7 +16,13 @@ did meanwhile:
 - running (CPU time beyond the phase's typical cost): the work itself, or, in a virtual
   machine, the host taking the virtual CPU (steal is counted as the guest thread's CPU time);
 - blocked (neither): waiting for the interpreter lock (GIL) or a driver lock held by another
-  thread; the thread of the process that used the most CPU in that period is named.
+  thread, or inside a system call (e.g. the kernel waiting for its tty worker); the thread of the
+  process that used the most CPU in that period is named.
+
+A sensor made of parts (`drivers.joints.JointSensors`: one sensor per joint) has each part's
+read timed too, with the loop thread's blocked time in it (neither running nor runnable), and
+every trial's phases are summed up per sample (`phase_figures`: p50 / p99 / max of the sensor
+read, each part's read, the control step and the stimulator send), not only the long periods.
 """
 
 from __future__ import annotations
@@ -120,6 +126,25 @@ class _TimedSensor:
         return getattr(self._sensor, name)
 
 
+class _TimedPart:
+    """One part of a sensor made of parts (a joint's sensor): its read's wall-clock time and
+    the loop thread's blocked time in it go into the probe's part table."""
+
+    def __init__(self, sensor: Any, probe: LoopProbe, index: int) -> None:
+        self._sensor, self._probe, self._index = sensor, probe, index
+
+    def latest(self) -> Any:
+        p = self._probe
+        c0 = time.monotonic()
+        try:
+            return self._sensor.latest()
+        finally:
+            p.part_done(self._index, c0)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._sensor, name)
+
+
 class _TimedStimulator:
     def __init__(self, stim: Any, probe: LoopProbe) -> None:
         self._stim, self._probe = stim, probe
@@ -154,8 +179,22 @@ class LoopProbe:
             self._tasks.append((int(tid), fd))
         self.threads_cpu = np.zeros((N + 1, len(self._tasks)))
         self.census_before = thread_census()
+        self.part_names: tuple[str, ...] = ()
+        self.parts = np.zeros((N + 1, 0, 2))  # per sample and part: read [s], blocked [s]
+        self._whole: Any = None  # the sensor whose parts are timed (restored at close)
+        self._part_mark = (0.0, 0.0)  # (cpu, runqueue) of the loop thread at the last part
 
     def install(self, loop: Any) -> None:
+        parts = getattr(loop.sensor, "sensors", None)
+        if isinstance(parts, tuple) and parts:
+            whole = loop.sensor
+            untimed = tuple(getattr(x, "_sensor", x) if isinstance(x, _TimedPart) else x
+                            for x in parts)  # fmt: skip
+            whole.sensors = tuple(_TimedPart(x, self, i) for i, x in enumerate(untimed))
+            self._whole, self._untimed = whole, untimed
+            names = getattr(whole, "joints", None) or range(len(parts))
+            self.part_names = tuple(str(n) for n in names)
+            self.parts = np.zeros((len(self.table), len(parts), 2))
         loop.sensor = _TimedSensor(loop.sensor, self)
         loop.stim = _TimedStimulator(loop.stim, self)
         next_sample = loop.schedule.next_sample
@@ -182,6 +221,17 @@ class LoopProbe:
         self.row = row = self.table[self.t]
         row[READ0] = time.monotonic()
         row[CPU_START], row[RQ_START], _ = _schedstat(self._fd)
+        self._part_mark = (row[CPU_START], row[RQ_START])
+
+    def part_done(self, index: int, started: float) -> None:
+        """Part `index` of the sensor was read from `started` to now: its time, and how much
+        of it the loop thread was blocked (neither on a CPU nor waiting for one)."""
+        now = time.monotonic()
+        cpu, rq, _ = _schedstat(self._fd)
+        cpu0, rq0 = self._part_mark
+        self._part_mark = (cpu, rq)
+        wall = now - started
+        self.parts[self.t, index] = (wall, max(wall - (cpu - cpu0) - (rq - rq0), 0.0))
 
     def _snapshot_threads(self) -> None:
         cpu = self.threads_cpu[self.t]
@@ -192,6 +242,8 @@ class LoopProbe:
                 cpu[i] = np.nan
 
     def close(self) -> None:
+        if self._whole is not None:  # the rig's sensor as it was
+            self._whole.sensors, self._whole = self._untimed, None
         for fd in [self._fd, self._stat] + [fd for _, fd in self._tasks]:
             os.close(fd)
         self._after = thread_census()
@@ -275,6 +327,40 @@ class LoopProbe:
             )
         return out
 
+    def phase_figures(self, trial: int, period_s: float = 0.01) -> dict[str, Any]:
+        """Every sample's phases of the trial, p50 / p99 / max in ms: the sensor read (and each
+        of its parts: its read and the loop thread's blocked time in it), the control step, the
+        stimulator send (the samples that sent), the loop's own work (read to wait); and how
+        many samples' sensor read took a period or more."""
+        n = self.t + 1
+        tab = self.table[:n]
+        if n < 1:
+            return {"trial": trial, "samples": 0}
+        read = tab[:, READ1] - tab[:, READ0]
+        sent = tab[:, SEND0] > 0
+        send = np.where(sent, tab[:, SEND1] - tab[:, SEND0], 0.0)
+        done = tab[:, WAIT0] > 0  # the last sample has no wait
+        work = (tab[:, WAIT0] - tab[:, READ0])[done]
+        out: dict[str, Any] = {
+            "trial": trial,
+            "samples": n,
+            "sensor_read_ms": _ms_stats(read),
+            "control_step_ms": _ms_stats((tab[:, WAIT0] - tab[:, READ1] - send)[done]),
+            "stimulator_send_ms": _ms_stats(send[sent]),
+            "sample_work_ms": _ms_stats(work),
+            "sensor_reads_over_a_period": int(np.count_nonzero(read >= period_s)),
+        }
+        if self.part_names:
+            parts = self.parts[:n]
+            out["sensor_parts"] = {
+                name: {
+                    "read_ms": _ms_stats(parts[:, i, 0]),
+                    "blocked_ms": _ms_stats(parts[:, i, 1]),
+                }
+                for i, name in enumerate(self.part_names)
+            }
+        return out
+
     def _busiest(self, t: int, names: dict[int, str]) -> dict[str, Any] | None:
         """The thread of this process other than the loop that used the most CPU from the
         long period's wait to the next one."""
@@ -289,6 +375,19 @@ class LoopProbe:
         if best_tid is None or best <= 0:
             return None
         return {"tid": best_tid, "name": names.get(best_tid, "?"), "cpu_ms": round(best * 1e3, 3)}
+
+
+def _ms_stats(values: np.ndarray) -> dict[str, float | None]:
+    """p50 / p99 / max of durations [s], in ms (None: no value)."""
+    if not len(values):
+        return {"n": 0, "p50": None, "p99": None, "max": None}
+    ms = np.asarray(values, dtype=float) * 1e3
+    return {
+        "n": int(ms.size),
+        "p50": round(float(np.percentile(ms, 50)), 3),
+        "p99": round(float(np.percentile(ms, 99)), 3),
+        "max": round(float(ms.max()), 3),
+    }
 
 
 def _cause(

@@ -114,6 +114,7 @@ class Worker:
         self.stops: list[tuple[str, float]] = []  # (why, when) of every stop this process made
         self._probe_on = probe_enabled()  # `fesapp bench realtime` only: see realtime.probe
         self._long_periods: list[dict[str, Any]] = []
+        self._phases: list[dict[str, Any]] = []  # each trial's phase figures (probe only)
         self._census: dict[str, Any] = {}
         self._grant: dict[str, Any] = {"policy": "SCHED_OTHER"}
         self._top: set[int] = set()
@@ -264,7 +265,7 @@ class Worker:
         if result.stop_written_at is not None:
             self.stops.append((result.abort_kind or "stop", result.stop_written_at))
         if probe is not None:
-            self._probe_done(probe, cmd.seq)
+            self._probe_done(probe, cmd.seq, plan.period_s)
         return TrialDone(cmd.seq, result, plan.stepper)
 
     # --- what the application asks of the devices here besides trials ---------------------
@@ -310,17 +311,20 @@ class Worker:
         probe.install(loop)
         return probe
 
-    def _probe_done(self, probe: Any, seq: int) -> None:
+    def _probe_done(self, probe: Any, seq: int, period_s: float) -> None:
         try:
             probe.close()
             self._long_periods += probe.explain(seq)
+            self._phases.append(probe.phase_figures(seq, period_s))
+            del self._phases[:-PROBE_LIST_MAX]
             self._census = {"before_trial": probe.census_before, "after_trial": probe.threads()}
         except Exception as exc:  # a broken benchmark probe never breaks the trial
             self._long_periods.append({"trial": seq, "probe_error": repr(exc)})
 
     def probe_report(self) -> dict[str, Any] | None:
-        """`fesapp bench realtime`: every period over 15 ms explained, and this process's
-        threads with their scheduling (None when the probe is off)."""
+        """`fesapp bench realtime`: every period over 15 ms explained, each trial's phases per
+        sample (p50 / p99 / max), and this process's threads with their scheduling (None when
+        the probe is off)."""
         if not self._probe_on:
             return None
         from fesapp.session.realtime.probe import summarize, thread_census
@@ -329,6 +333,7 @@ class Worker:
             "long_periods_total": len(self._long_periods),
             "long_periods": self._long_periods[:PROBE_LIST_MAX],  # the summary counts all
             "summary": summarize(self._long_periods),
+            "phases": self._phases,
             "threads": self._census or {"now": thread_census()},
         }
 
