@@ -10,9 +10,11 @@ Two receive modes (`threaded`):
 - threaded=True (real rigs): canopen's Network runs python-can's Notifier thread; samples arrive
   on it. A supervisor thread re-configures a restarted node (SDO cannot run on the receive thread,
   which must deliver the answers) and watches for the receive thread dying (lost link).
-- threaded=False (simulated sessions, tests): nothing runs in the background. `poll()` drains the
-  frames already received in the calling thread, so with a ManualClock a run is a deterministic
-  function of the calls made. With a Notifier, a frame sent by an emulator would be applied at a
+- threaded=False (the real-time loop's rigs, simulated sessions, tests): nothing runs in the
+  background. `poll()` drains the frames already received in the calling thread (on an slcan
+  port only the bytes already in the tty, `nothing_arrived`: a read of an empty tty waits for
+  the kernel's tty worker), so with a ManualClock a run is a deterministic function of the
+  calls made. With a Notifier, a frame sent by an emulator would be applied at a
   moment decided by the thread scheduler, so the sample seen by the next control step would vary
   from run to run. SDO exchanges (start, recovery) still need someone to deliver the answers
   while canopen's SDO client blocks; for their duration a short-lived Notifier is run.
@@ -73,6 +75,30 @@ from protocols import cia406
 log = logging.getLogger(__name__)
 
 _NOTIFIER_CYCLE = 0.1
+
+
+def nothing_arrived(bus: can.BusABC) -> bool:
+    """Whether an slcan adapter's serial port (python-can's `serialPortOrig`) has no byte in
+    its input queue and python-can holds no line read earlier: then the polled drain ends
+    without a read. Any other bus: False (its recv(0) is asked).
+
+    A non-blocking select or read of an EMPTY tty is not free on Linux: n_tty_poll and
+    n_tty_read first wait for the tty's flip-buffer work (flush_work: bytes the device sent on
+    their way into the line discipline), which runs in a kworker of normal priority. Under
+    real-time load that worker waits for a CPU, and a real-time loop reading the encoder waited
+    with it: measured in 3-joint real-clock trials beside another real-time session, one
+    encoder's read blocked 20-100 ms (the loop thread neither running nor runnable, its kernel
+    stack in __flush_work < n_tty_poll < do_select), 9-14 missed samples a trial. python-can's
+    slcan recv ends every drain with such a read (one byte, select first). TIOCINQ
+    (`in_waiting`) counts what the line discipline holds without waiting for the worker;
+    bytes still in the flip buffer are read at the next poll."""
+    port = getattr(bus, "serialPortOrig", None)
+    if port is None:
+        return False
+    queued = getattr(bus, "_queue", None)  # lines python-can read while awaiting an answer
+    if queued is not None and queued.qsize():
+        return False
+    return not port.in_waiting
 
 
 class CanEncoder(AngleSensor):
@@ -240,6 +266,8 @@ class CanEncoder(AngleSensor):
         with self._op_lock:
             while True:
                 try:
+                    if nothing_arrived(self._bus):  # an slcan port: no read of an empty tty
+                        break
                     msg = self._bus.recv(timeout=0.0)
                 except (can.CanError, OSError, ValueError) as exc:
                     self._link_failed(exc)

@@ -55,7 +55,9 @@ SLCAN_DEFAULTS: dict[str, object] = {"bitrate": 500_000, "sleep_after_open": 0.0
 # can lose its CPU to another task of its priority until that one yields (measured: samples
 # 90-115 ms long on a machine with other real-time processes). So the drain does not wait
 # (timeout 0), and only while canopen waits for an SDO answer does the short-lived reader wait
-# 1 ms per read (else it would spin at the loop's priority).
+# 1 ms per read (else it would spin at the loop's priority). Nor does the drain end with a read
+# of the empty port: it asks the port how much arrived first (driver.nothing_arrived; a read
+# or select of an empty tty waits for the kernel's tty worker, 20-100 ms under real-time load).
 SLCAN_POLLED_READ_TIMEOUT_S = 0.0
 SLCAN_SDO_READ_TIMEOUT_S = 0.001
 

@@ -8,6 +8,7 @@ while the channel is open. The host side is python-can 4.6's can/interfaces/slca
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 
@@ -186,6 +187,76 @@ def test_can_encoder_through_slcan_configures_and_reads_the_emulated_encoder():
         assert sensor.stats.malformed == 0 and sensor.stats.samples > 0
     finally:
         sensor.close()
+        adapter.stop()
+        emulator.close()
+
+
+def _started_encoder():
+    channel = unique_channel("slcan-enc")
+    emulator = EncoderEmulator(channel, 1)
+    adapter = SlcanAdapter(channel)
+    sensor = CanEncoder(1, interface="slcan", channel=adapter.start(), threaded=False)
+    sensor.start(0.01)
+    return emulator, adapter, sensor
+
+
+def _until(condition, timeout: float = 2.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.005)
+    return False
+
+
+def test_the_polled_drain_never_reads_an_empty_port():
+    """A select or read of an empty tty waits for the kernel's tty worker (n_tty_poll's
+    flush_work), 20-100 ms when real-time work starves it: the drain asks the port how much
+    arrived (TIOCINQ) and reads only that; python-can's recv used to end every drain with a
+    one-byte read of the empty port."""
+    emulator, adapter, sensor = _started_encoder()
+    port = sensor._bus.serialPortOrig
+    reads = []
+    real_read = port.read
+    port.read = lambda size=1: reads.append((size, port.in_waiting)) or real_read(size)
+    try:
+        assert _until(lambda: sensor.latest() is not None)
+        emulator.dropout(0.3)  # the node goes silent: soon nothing arrives
+        assert _until(lambda: sensor.poll() == 0 and port.in_waiting == 0)
+        reads.clear()
+        for _ in range(20):
+            assert sensor.poll() == 0
+        assert reads == []  # nothing there, nothing read
+        assert _until(lambda: sensor.poll() > 0)  # the node speaks again: read as before
+        assert reads and all(waiting > 0 for _, waiting in reads)
+    finally:
+        port.read = real_read
+        sensor.close()
+        adapter.stop()
+        emulator.close()
+
+
+def test_an_unplugged_slcan_adapter_is_a_lost_link_in_polled_mode():
+    from drivers.errors import CanLinkError
+
+    emulator, adapter, sensor = _started_encoder()
+    try:
+        assert _until(lambda: sensor.latest() is not None)
+        adapter.unplug()  # the USB adapter vanishes: its port hangs up
+
+        def lost() -> bool:
+            try:
+                sensor.latest()
+            except CanLinkError:
+                return True
+            return False
+
+        assert _until(lost)
+        with pytest.raises(CanLinkError):  # on every call from then on
+            sensor.latest()
+    finally:
+        with contextlib.suppress(can.CanError, OSError):  # python-can's "C" to a dead port
+            sensor.close()
         adapter.stop()
         emulator.close()
 
