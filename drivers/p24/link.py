@@ -29,6 +29,7 @@ from drivers.errors import (
     StimulatorUsageError,
 )
 from drivers.fault_reporter import FaultReporter
+from drivers.serial_write import write_frame
 from protocols import sciencemode4 as sm4
 
 # hardware.md, "Later: RehaMove3 / P24": 3,000,000 baud, 8N2, RTS/CTS.
@@ -119,7 +120,7 @@ class Link:
                 else:
                     self._async[pkt] = (ack, self.clock.now())
             try:
-                port.write(sm4.encode_message(pkt, message))
+                write_frame(port, sm4.encode_message(pkt, message))
             except PORT_ERRORS as exc:
                 self._lost(exc)
         return pkt

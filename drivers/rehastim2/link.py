@@ -35,6 +35,7 @@ from drivers.errors import (
     StimulatorUsageError,
 )
 from drivers.fault_reporter import FaultReporter
+from drivers.serial_write import write_frame
 from protocols import sciencemode2 as sm2
 from protocols import sciencemode_framing as framing
 
@@ -166,7 +167,7 @@ class Link:
                         pkt, int(message.COMMAND), expect, self.clock.now(), info
                     )
             try:
-                port.write(sm2.encode_message(pkt, message))
+                write_frame(port, sm2.encode_message(pkt, message))
             except PORT_ERRORS as exc:
                 self._lost(exc)
             self.last_tx = self.clock.now()
