@@ -3,7 +3,8 @@
 `open_world_rig` starts the world process and opens the REAL drivers on its two ptys: the
 stimulator's serial driver (RehaStim2 or P24) and `CanEncoder` through python-can's slcan
 interface; `open_world_joints_rig` the same for a multi-joint world, with one CanEncoder per
-joint's pty read as one `drivers.joints.JointSensors`. The rig they return looks like an
+joint's pty read as one `drivers.joints.JointSensors` (both through `_open_drivers` and
+`_world_rig`). The rig they return looks like an
 in-process mock rig to the code that injects faults and reads the wire (`rig.emulator`,
 `rig.encoder_emulator`, `rig.arm_plant`): those are proxies whose calls become commands to the
 world. Fault injections are sent without waiting for an
@@ -217,27 +218,80 @@ def open_world_rig(
     patient: Any, settings: MockArmSettings | None = None, device: str = "rehastim2"
 ) -> WorldRig:
     """Start the mock world and open the real drivers on its ptys. Not yet connected."""
+    s = settings or MockArmSettings()
+    world = MockWorld(patient, s, device)
+    ready = world.ready
+    stimulator, (sensor,), clock = _open_drivers(world, device, [(s.node_id, ready.encoder_path)])
+    return _world_rig(
+        world, stimulator, sensor, clock, device,
+        {"can": f"slcan:{ready.encoder_path}", "node_id": s.node_id},
+    )  # fmt: skip
+
+
+def open_world_joints_rig(
+    arm: Any,
+    joints: tuple[str, ...],
+    settings: MockArmSettings,
+    device: str = "rehastim2",
+) -> WorldRig:
+    """A multi-joint mock world (`arm`: the CoupledArm, joint j on `settings.channels[j]`) and
+    the real drivers on its ptys: the stimulator's, and one CanEncoder per joint (node id
+    j + 1, polled: no receive thread per joint competing with the loop) read as one
+    JointSensors. Not yet connected."""
+    from drivers.joints import JointSensors
+
+    if len(settings.channels) != len(joints):
+        raise ValueError(f"{len(settings.channels)} channels for {len(joints)} joints")
+    world = MockWorld(arm, settings, device, joints)
+    paths = world.ready.encoder_paths
+    nodes = range(1, len(joints) + 1)
+    stimulator, sensors, clock = _open_drivers(world, device, list(zip(nodes, paths, strict=True)))
+    described = {
+        j: {"channel": ch, "sensor": "encoder", "can": f"slcan:{path}", "node_id": node}
+        for node, j, ch, path in zip(nodes, joints, settings.channels, paths, strict=True)
+    }
+    return _world_rig(
+        world, stimulator, JointSensors(joints, sensors), clock, device, {"joints": described}
+    )
+
+
+def _open_drivers(
+    world: MockWorld, device: str, encoders: list[tuple[int, str]]
+) -> tuple[Any, list[Any], MonotonicClock]:
+    """The real drivers on the world's ptys: the stimulator's serial driver, and a polled
+    CanEncoder (python-can slcan) for each (node id, pty) of `encoders`. On a failure whatever
+    was opened is closed, and the world too."""
     from drivers.can_encoder import CanEncoder
     from fesapp.session.rigs.devices import device as stimulator_device
 
-    s = settings or MockArmSettings()
     clock = MonotonicClock()
-    world = MockWorld(patient, s, device)
+    opened: list[Any] = []
+    try:
+        opened.append(stimulator_device(device).open(world.ready.stimulator_path, clock))
+        for node, path in encoders:
+            opened.append(
+                CanEncoder(node, interface="slcan", channel=path, clock=clock, threaded=False)
+            )
+    except BaseException:
+        for driver in reversed(opened):
+            with contextlib.suppress(Exception):
+                driver.close()
+        world.close()
+        raise
+    return opened[0], opened[1:], clock
+
+
+def _world_rig(
+    world: MockWorld,
+    stimulator: Any,
+    sensor: Any,
+    clock: MonotonicClock,
+    device: str,
+    sensors_described: dict[str, Any],
+) -> WorldRig:
+    """The rig of a started world and its drivers, with the proxies fault injection and the
+    wire read through; `sensors_described`: the description's entries for its sensors."""
     ready = world.ready
-    try:
-        stimulator = stimulator_device(device).open(ready.stimulator_path, clock)
-    except BaseException:
-        world.close()
-        raise
-    try:
-        sensor = CanEncoder(
-            s.node_id, interface="slcan", channel=ready.encoder_path, clock=clock, threaded=False
-        )
-    except BaseException:
-        with contextlib.suppress(Exception):
-            stimulator.close()
-        world.close()
-        raise
     return WorldRig(
         stimulator,
         sensor,
@@ -253,71 +307,7 @@ def open_world_rig(
             "kind": "mock",
             "device": device,
             "stimulator": ready.stimulator_path,
-            "can": f"slcan:{ready.encoder_path}",
-            "node_id": s.node_id,
-            "recruitment": ready.description.get("recruitment"),
-            "mock_devices": "own process (mock world)",
-            "mock_world": ready.description,
-        },
-        world=world,
-    )
-
-
-def open_world_joints_rig(
-    arm: Any,
-    joints: tuple[str, ...],
-    settings: MockArmSettings,
-    device: str = "rehastim2",
-) -> WorldRig:
-    """A multi-joint mock world (`arm`: the CoupledArm, joint j on `settings.channels[j]`) and
-    the real drivers on its ptys: the stimulator's, and one CanEncoder per joint (node id
-    j + 1, polled: no receive thread per joint competing with the loop) read as one
-    JointSensors. Not yet connected."""
-    from drivers.can_encoder import CanEncoder
-    from drivers.joints import JointSensors
-    from fesapp.session.rigs.devices import device as stimulator_device
-
-    if len(settings.channels) != len(joints):
-        raise ValueError(f"{len(settings.channels)} channels for {len(joints)} joints")
-    clock = MonotonicClock()
-    world = MockWorld(arm, settings, device, joints)
-    ready = world.ready
-    opened: list[Any] = []
-    try:
-        stimulator = stimulator_device(device).open(ready.stimulator_path, clock)
-        opened.append(stimulator)
-        for node, path in enumerate(ready.encoder_paths, start=1):
-            opened.append(
-                CanEncoder(node, interface="slcan", channel=path, clock=clock, threaded=False)
-            )
-    except BaseException:
-        for driver in reversed(opened):
-            with contextlib.suppress(Exception):
-                driver.close()
-        world.close()
-        raise
-    sensors = opened[1:]
-    return WorldRig(
-        stimulator,
-        JointSensors(joints, sensors),
-        clock,
-        "mock",
-        EmulatorProxy(world, f"world-{world.pid}"),
-        EncoderProxy(world),
-        None,
-        None,
-        ArmPlantProxy(world),
-        device=device,
-        description={
-            "kind": "mock",
-            "device": device,
-            "stimulator": ready.stimulator_path,
-            "joints": {
-                j: {"channel": ch, "sensor": "encoder", "can": f"slcan:{path}", "node_id": node}
-                for node, (j, ch, path) in enumerate(
-                    zip(joints, settings.channels, ready.encoder_paths, strict=True), start=1
-                )
-            },
+            **sensors_described,
             "recruitment": ready.description.get("recruitment"),
             "mock_devices": "own process (mock world)",
             "mock_world": ready.description,
