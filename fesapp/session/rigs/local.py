@@ -393,42 +393,21 @@ def _multi_rig(
 ) -> LocalRig:
     from drivers.can_encoder import CanEncoder
     from drivers.joints import JointSensors
-    from drivers.mock.arm import AngleFanout, RecruitmentCurve, VirtualArm
-    from drivers.mock.encoder import EncoderEmulator, unique_channel
     from fesapp.session.rigs.devices import device as stimulator_device
+    from fesapp.session.rigs.joint_devices import joint_mock_devices
 
     stim_device = stimulator_device(device)
-    emulator = stim_device.create_emulator(name, clock)
-    buses = {j: unique_channel() for j, k in zip(joints, kinds, strict=True) if k == "encoder"}
-    nodes = {j: node for node, j in enumerate(joints, start=1)}
-    encoders = {
-        j: EncoderEmulator(bus, nodes[j], clock=clock, noise_counts=s.encoder_noise_counts)
-        for j, bus in buses.items()
-    }
+    parts = joint_mock_devices(
+        arm, joints, s, clock, device, name=name, sensors=kinds, also_moves=imus.pose.target
+    )
+    buses = dict(zip(parts.encoder_joints, parts.buses, strict=True))
+    nodes = dict(zip(parts.encoder_joints, parts.node_ids, strict=True))
     angle_sensors = [
         CanEncoder(nodes[j], interface="virtual", channel=buses[j], clock=clock, threaded=False)
         if k == "encoder"
         else imus.joint_sensor(j)
         for j, k in zip(joints, kinds, strict=True)
     ]
-    targets = [AngleFanout(*([encoders[j]] if j in encoders else []), imus.pose.target(j))
-               for j in joints]  # fmt: skip
-    curve = RecruitmentCurve(s.threshold_nC, s.gain_per_nC, s.saturation_nC)
-
-    def stimulation():
-        out = emulator.output()
-        return {ch: out[ch] for ch in s.channels}
-
-    plant = _ArmPlant(arm)
-    virtual = VirtualArm(
-        plant,
-        stimulation,
-        targets,
-        channels=s.channels,
-        curves=[curve] * len(s.channels),
-        delay_ms=s.delay_ms,
-        period_s=s.period_s,
-    )
     described: dict[str, Any] = {}
     for j, ch, kind in zip(joints, s.channels, kinds, strict=True):
         if kind == "encoder":
@@ -441,11 +420,11 @@ def _multi_rig(
         JointSensors(joints, angle_sensors),
         clock,
         "mock",
-        emulator,
-        _Encoders(list(encoders.values()), imus),
-        virtual,
+        parts.emulator,
+        _Encoders(list(parts.encoders), imus),
+        parts.arm,
         arm,
-        plant,
+        parts.plant,
         device=device,
         description={
             "kind": "mock",
