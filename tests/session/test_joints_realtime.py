@@ -21,7 +21,8 @@ import pytest
 
 from fesapp.session.realtime.client import RemoteRig, adopt_state
 from fesapp.session.realtime.live_table import SIZE, LiveTable
-from fesapp.session.realtime.protocol import Stimulating, Wire
+from fesapp.session.realtime.probe import PROBE_ENV
+from fesapp.session.realtime.protocol import ProbeReport, Stimulating, Wire
 from fesapp.session.safety.calibration import RampStepper
 from fesapp.session.state import State
 from fesapp.session.trial.ramp import OneChannel
@@ -93,6 +94,48 @@ def test_two_joints_run_through_the_real_time_process_and_the_mock_world(make_ru
     assert config["hardware"]["rt_process"] is True and config["hardware"]["mock_world"] is True
     assert config["rig"]["mock_world"]["pid"] == world_pid
     assert list(config["rig"]["mock_world"]["encoder_ptys"]) == ["elbow", "wrist"]
+
+
+PERIOD_MS = 10.0
+
+
+@pytest.mark.rt
+def test_three_joints_on_the_real_clock_read_every_joint_within_each_sample(
+    make_runner, monkeypatch
+):
+    """The 3-joint real-clock trial (issue 25) with `fesapp bench realtime`'s probe on: each
+    sample reads the three encoders (one after the other, each draining what its adapter's pty
+    holds) well inside the period, and the trial completes without the loop losing its time.
+
+    The loop used to miss 20-40 deadlines a trial: each encoder's drain ended with a select of
+    its empty pty, which waits in the kernel for the tty's flip-buffer worker (a kworker of
+    normal priority, starved on a loaded machine), one encoder's read blocked 20-100 ms
+    (drivers.can_encoder.driver.nothing_arrived; the stimulator's write had the same wait,
+    drivers.serial_write). Structural checks only: the per-joint reads are timed and in the
+    median they take a small part of the period; the tail is the machine's (a loaded host, other
+    real-time processes), so a trial may be retried for a timing abort (`rt_retry`) and its
+    missed samples are bounded loosely."""
+    monkeypatch.setenv(PROBE_ENV, "1")  # read by the real-time process when it starts
+    joints = ("shoulder", "elbow", "wrist")
+    runner = make_runner(joints=joints, realtime=True)
+    assert [j["node_id"] for j in runner.rig.description["joints"].values()] == [1, 2, 3]
+
+    summary = with_retry(runner, runner.calibrate)  # the voluntary trial: 400 samples
+    assert summary.status == "complete", summary.abort_detail
+    assert summary.result.angle.shape == (400, 3)
+    assert summary.result.missing_samples < 40, summary.missing_note  # 10 %: the loop kept time
+
+    report = runner.rig.rt.ask(ProbeReport())
+    runs = [r for r in report["phases"] if r["samples"] >= 100]
+    assert runs, report["phases"]
+    for run in runs:  # every loop run, the completed one and any retried before it
+        parts = run["sensor_parts"]
+        assert list(parts) == list(joints)  # each joint's read timed in every sample
+        assert all(p["read_ms"]["n"] == run["samples"] for p in parts.values())
+        # the three reads of a sample together: well inside the period in the median
+        assert run["sensor_read_ms"]["p50"] < PERIOD_MS / 2, run
+        assert sum(p["read_ms"]["p50"] for p in parts.values()) < PERIOD_MS / 2, run
+        assert run["sample_work_ms"]["p50"] < PERIOD_MS / 2, run
 
 
 def _both_channels_stimulating(runner, timeout: float = 30.0) -> dict:
