@@ -30,6 +30,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from fesapp.control.lsq import least_squares_box
 from fesapp.control.plant import zoh_joint as zoh2
 
 AXES = ("zeta", "omega", "k", "T", "g")  # a 4-vector stops before g (g = 1)
@@ -193,8 +194,6 @@ def fit(
 ) -> Fit:
     """Least-squares output-error fit from each start; the best one, T rounded. `prior`: a
     Gaussian prior on one parameter (its residual is added to the output's)."""
-    from scipy.optimize import least_squares
-
     scale = np.maximum(bounds.hi - bounds.lo, 1e-6)
     model = Predictor(window, kernel, Ts)  # one for every start: they share the dynamics seen
 
@@ -212,19 +211,13 @@ def fit(
         ends.append(None)
         z0 = np.clip((np.asarray(x0, dtype=float) - bounds.lo) / scale, 1e-9, 1 - 1e-9)
         try:
-            sol = least_squares(
-                residual,
-                z0,
-                bounds=(0.0, 1.0),
-                max_nfev=max_nfev,
-                diff_step=1e-4,
-                ftol=1e-6,
-                xtol=1e-6,
-                gtol=1e-8,
+            # scipy's least_squares(residual, z0, bounds=(0, 1), ...), bit for bit (lsq.py)
+            z = least_squares_box(
+                residual, z0, max_nfev=max_nfev, diff_step=1e-4, ftol=1e-6, xtol=1e-6, gtol=1e-8
             )
         except (ValueError, np.linalg.LinAlgError, FloatingPointError):
             continue
-        x = bounds.lo + sol.x * scale
+        x = bounds.lo + z * scale
         x[3] = float(np.clip(np.round(x[3]), max(bounds.lo[3], 1.0), bounds.hi[3]))
         ends[-1] = x.copy()
         c = _cost(window.y - model(x))

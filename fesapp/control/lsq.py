@@ -1,0 +1,220 @@
+"""The clinical fit's least squares (refine.fit): scipy's trust-region reflective method
+(`scipy.optimize.least_squares(method="trf")`) for the one case the fit uses, without the
+general machinery around it.
+
+The case: bounds [0, 1] on every (scaled) parameter, the Jacobian by forward differences with
+a relative step (`diff_step`), the linear loss, `x_scale` 1, the exact trust-region solver
+(an SVD of the Jacobian per iteration). For it, `least_squares` wraps the residual function in
+`VectorFunction` (copies and comparisons of x and f per call) and its Jacobian in
+`approx_derivative` (the step and the bounds worked out again on every call); with a handful
+of parameters and a residual of a few thousand samples that overhead is about a third of the
+fit's time, paid ~30 times per fit and ~15 fits per multi-joint update.
+
+`least_squares_box` does the same operations on the same operands in the same order (the loop
+is `scipy.optimize._lsq.trf.trf_bounds`, the Jacobian `scipy.optimize._numdiff`'s 2-point
+difference; the small helpers are scipy's own), so its result is bit for bit
+`least_squares(..., bounds=(0, 1), diff_step=..., ftol=..., xtol=..., gtol=...)`'s, as
+tests/control/test_lsq.py checks on real fits. Where scipy's private helpers are not there
+(another scipy), it calls `least_squares` itself.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import cache
+from types import SimpleNamespace
+
+import numpy as np
+from numpy.linalg import norm
+
+
+@cache
+def _scipy() -> SimpleNamespace | None:
+    """scipy's own pieces of the method (imported on first use: `fesapp simulate` in paper
+    mode imports no scipy); None where this scipy does not have them."""
+    try:
+        from scipy.linalg import svd
+        from scipy.optimize._lsq.common import (
+            CL_scaling_vector,
+            check_termination,
+            compute_grad,
+            make_strictly_feasible,
+            solve_lsq_trust_region,
+            update_tr_radius,
+        )
+        from scipy.optimize._lsq.trf import select_step
+    except ImportError:  # pragma: no cover - depends on the installed scipy
+        return None
+    return SimpleNamespace(
+        svd=svd, CL_scaling_vector=CL_scaling_vector, check_termination=check_termination,
+        compute_grad=compute_grad, make_strictly_feasible=make_strictly_feasible,
+        solve_lsq_trust_region=solve_lsq_trust_region, update_tr_radius=update_tr_radius,
+        select_step=select_step,
+    )  # fmt: skip
+
+
+EPS = np.finfo(float).eps
+
+
+def least_squares_box(
+    fun: Callable[[np.ndarray], np.ndarray],
+    x0: np.ndarray,
+    *,
+    diff_step: float,
+    ftol: float,
+    xtol: float,
+    gtol: float,
+    max_nfev: int,
+) -> np.ndarray:
+    """The solution x of `least_squares(fun, x0, bounds=(0.0, 1.0), diff_step=diff_step,
+    ftol=ftol, xtol=xtol, gtol=gtol, max_nfev=max_nfev)` (method "trf"), bit for bit. Raises
+    what it raises: ValueError for a start outside the box or a residual that is not finite at
+    it (or a Jacobian with NaN, from the SVD), LinAlgError where the SVD does not converge."""
+    sp = _scipy()
+    if sp is None:  # pragma: no cover - depends on the installed scipy
+        from scipy.optimize import least_squares
+
+        return least_squares(
+            fun, x0, bounds=(0.0, 1.0), diff_step=diff_step, ftol=ftol, xtol=xtol, gtol=gtol,
+            max_nfev=max_nfev,
+        ).x  # fmt: skip
+    for tol, name in ((ftol, "ftol"), (xtol, "xtol"), (gtol, "gtol")):
+        if tol < EPS:  # least_squares warns and disables the test; the fit never asks that
+            raise ValueError(f"{name} below the machine epsilon")
+    x0 = np.atleast_1d(x0).astype(float)
+    n = x0.size
+    lb = np.resize(np.asarray(0.0), n)
+    ub = np.resize(np.asarray(1.0), n)
+    if not np.all((x0 >= lb) & (x0 <= ub)):
+        raise ValueError("Initial guess is outside of provided bounds")
+    x0 = sp.make_strictly_feasible(x0, lb, ub)
+
+    def f_of(x: np.ndarray) -> np.ndarray:
+        f = np.atleast_1d(fun(x))
+        if f.ndim != 1:
+            raise ValueError("`fun` must return at most 1-d array_like.")
+        return f
+
+    f0 = f_of(x0.copy())
+    J0 = _jacobian(f_of, x0, f0, diff_step, lb, ub)
+    if not np.all(np.isfinite(f0)):
+        raise ValueError("Residuals are not finite in the initial point.")
+    return _trf_bounds(sp, f_of, x0, f0, J0, lb, ub, ftol, xtol, gtol, max_nfev, diff_step)
+
+
+def _jacobian(
+    fun: Callable[[np.ndarray], np.ndarray],
+    x0: np.ndarray,
+    f0: np.ndarray,
+    rel_step: float,
+    lb: np.ndarray,
+    ub: np.ndarray,
+) -> np.ndarray:
+    """`approx_derivative(fun, x0, f0=f0, method="2-point", rel_step=rel_step, bounds=(lb,
+    ub))`: the relative step (`_compute_absolute_step`), turned back or shortened at a bound
+    (`_adjust_scheme_to_bounds`, one-sided), one evaluation per parameter
+    (`_dense_difference`); J is the transpose of a row-major array, as there."""
+    # _compute_absolute_step
+    sign_x0 = (x0 >= 0).astype(float) * 2 - 1
+    abs_step = rel_step * sign_x0 * np.abs(x0)
+    dx = (x0 + abs_step) - x0
+    h = np.where(dx == 0, EPS**0.5 * sign_x0 * np.maximum(1.0, np.abs(x0)), abs_step)
+    # _adjust_scheme_to_bounds(x0, h, 1, "1-sided", lb, ub)
+    h_total = h * 1
+    h_adjusted = h.copy()
+    lower_dist = x0 - lb
+    upper_dist = ub - x0
+    x = x0 + h_total
+    violated = (x < lb) | (x > ub)
+    fitting = np.abs(h_total) <= np.maximum(lower_dist, upper_dist)
+    h_adjusted[violated & fitting] *= -1
+    forward = (upper_dist >= lower_dist) & ~fitting
+    h_adjusted[forward] = upper_dist[forward] / 1
+    backward = (upper_dist < lower_dist) & ~fitting
+    h_adjusted[backward] = -lower_dist[backward] / 1
+    h = h_adjusted
+    # _dense_difference, "2-point"
+    n = x0.size
+    J_transposed = np.empty((n, f0.size))
+    for i in range(n):
+        x1 = np.copy(x0)
+        x1[i] = x0[i] + h[i]
+        J_transposed[i] = (fun(x1) - f0) / ((x0[i] + h[i]) - x0[i])
+    return J_transposed.T
+
+
+def _trf_bounds(sp, fun, x0, f0, J0, lb, ub, ftol, xtol, gtol, max_nfev, rel_step) -> np.ndarray:
+    """`scipy.optimize._lsq.trf.trf_bounds` with x_scale 1, no loss function, the exact
+    trust-region solver, no callback; the Jacobian `_jacobian` at every accepted x."""
+    x = x0.copy()
+    f = f0
+    nfev = 1
+    J = J0
+    m, n = J.shape
+    cost = 0.5 * np.dot(f, f)
+    g = sp.compute_grad(J, f)
+    scale = np.resize(np.asarray(1.0), n)  # check_x_scale(None): 1.0, resized to x0
+    scale_inv = 1 / scale
+    v, dv = sp.CL_scaling_vector(x, g, lb, ub)
+    v[dv != 0] *= scale_inv[dv != 0]
+    Delta = norm(x0 * scale_inv / v**0.5)
+    if Delta == 0:
+        Delta = 1.0
+    f_augmented = np.zeros(m + n)
+    J_augmented = np.empty((m + n, n))
+    alpha = 0.0  # "Levenberg-Marquardt" parameter
+    termination_status = None
+    while True:
+        v, dv = sp.CL_scaling_vector(x, g, lb, ub)
+        g_norm = norm(g * v, ord=np.inf)
+        if g_norm < gtol:
+            termination_status = 1
+        if termination_status is not None or nfev == max_nfev:
+            break
+        v[dv != 0] *= scale_inv[dv != 0]
+        d = v**0.5 * scale
+        diag_h = g * dv * scale
+        g_h = d * g
+        f_augmented[:m] = f
+        J_augmented[:m] = J * d
+        J_h = J_augmented[:m]  # memory view
+        J_augmented[m:] = np.diag(diag_h**0.5)
+        U, s, V = sp.svd(J_augmented, full_matrices=False)
+        V = V.T
+        uf = U.T.dot(f_augmented)
+        theta = max(0.995, 1 - g_norm)  # step back ratio from the bounds
+        actual_reduction = -1
+        while actual_reduction <= 0 and nfev < max_nfev:
+            p_h, alpha, _ = sp.solve_lsq_trust_region(n, m, uf, s, V, Delta, initial_alpha=alpha)
+            p = d * p_h  # the trust-region solution in the original space
+            step, step_h, predicted_reduction = sp.select_step(
+                x, J_h, diag_h, g_h, p, p_h, d, Delta, lb, ub, theta
+            )
+            x_new = sp.make_strictly_feasible(x + step, lb, ub, rstep=0)
+            f_new = fun(x_new)
+            nfev += 1
+            step_h_norm = norm(step_h)
+            if not np.all(np.isfinite(f_new)):
+                Delta = 0.25 * step_h_norm
+                continue
+            cost_new = 0.5 * np.dot(f_new, f_new)
+            actual_reduction = cost - cost_new
+            Delta_new, ratio = sp.update_tr_radius(
+                Delta, actual_reduction, predicted_reduction, step_h_norm,
+                step_h_norm > 0.95 * Delta,
+            )  # fmt: skip
+            step_norm = norm(step)
+            termination_status = sp.check_termination(
+                actual_reduction, cost, step_norm, norm(x), ratio, ftol, xtol
+            )
+            if termination_status is not None:
+                break
+            alpha *= Delta / Delta_new
+            Delta = Delta_new
+        if actual_reduction > 0:
+            x = x_new
+            f = f_new
+            cost = cost_new
+            J = _jacobian(fun, x, f, rel_step, lb, ub)
+            g = sp.compute_grad(J, f)
+    return x
