@@ -109,43 +109,53 @@ def delayed(u: np.ndarray, d: int) -> np.ndarray:
 class Predictor:
     """`predict` for one window at many x (a fit's evaluations, a Jacobian's columns): the
     window's filtered input `G u` is kept for the last `keep` dynamics (zeta, omega, k), and
-    with it the filtered reference of the last T, so an x that differs from a recent one only
-    in g or T does not filter the window again. The numbers are `predict`'s exactly (the same
-    operations on the same operands)."""
+    with it the filtered references of the last two T (a Jacobian's T column steps T and its g
+    column steps back), so an x that differs from a recent one only in g or T does not filter
+    the window again. The numbers are `predict`'s exactly (the same operations on the same
+    operands)."""
+
+    REFERENCES = 2  # the T kept, per dynamics and of B_T r~
 
     def __init__(self, window: TrialWindow, kernel: np.ndarray, Ts: float, keep: int = 6) -> None:
+        from scipy.signal import lfilter
+
+        self._lfilter = lfilter
         self.u = window.u
         self.kernel = np.asarray(kernel, dtype=float)
         self.Ts = float(Ts)
         self.keep = keep
-        # (zeta, omega, k) -> [num, den, G u, T, G B_T r~]
-        self._filtered: dict[tuple[float, float, float], list] = {}
-        self._reference: tuple[float, np.ndarray] | None = None  # (T, B_T r~)
+        # (zeta, omega, k) -> (num, den, G u, {T: G B_T r~})
+        self._filtered: dict[tuple[float, float, float], tuple] = {}
+        self._references: dict[float, np.ndarray] = {}  # T -> B_T r~
 
     def reference(self, T: float) -> np.ndarray:
-        """`B_T r~` (N, channels), the last one kept (a Jacobian's columns share T)."""
-        if self._reference is None or self._reference[0] != T:
-            self._reference = (T, min_jerk_continuous(self.kernel, T, self.u.shape[1]))
-        return self._reference[1]
+        """`B_T r~` (N, channels), the last two kept (a Jacobian's columns share T)."""
+        r = self._references.get(T)
+        if r is None:
+            if len(self._references) >= self.REFERENCES:
+                self._references.pop(next(iter(self._references)))  # the oldest
+            r = self._references[T] = min_jerk_continuous(self.kernel, T, self.u.shape[1])
+        return r
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        from scipy.signal import lfilter
-
-        zeta, omega, k, T = (float(v) for v in x[:4])
-        g = float(x[4]) if len(x) > 4 else 1.0
+        v = np.asarray(x, dtype=float).tolist()
+        zeta, omega, k, T = v[:4]
+        g = v[4] if len(v) > 4 else 1.0
         key = (zeta, omega, k)
         hit = self._filtered.get(key)
         if hit is None:
             num, den = transfer(zeta, omega, k, self.Ts)
-            hit = [num, den, lfilter(num, den, self.u, axis=1), None, None]
+            hit = (num, den, self._lfilter(num, den, self.u, axis=1), {})
             if self.keep > 0:
                 if len(self._filtered) >= self.keep:
                     self._filtered.pop(next(iter(self._filtered)))  # the oldest
                 self._filtered[key] = hit
-        num, den, Gu, T_last, Gr = hit
-        if T_last != T:
-            Gr = lfilter(num, den, self.reference(T), axis=0)
-            hit[3], hit[4] = T, Gr
+        num, den, Gu, filtered = hit
+        Gr = filtered.get(T)
+        if Gr is None:
+            if len(filtered) >= self.REFERENCES:
+                filtered.pop(next(iter(filtered)))
+            Gr = filtered[T] = self._lfilter(num, den, self.reference(T), axis=0)
         return g * Gu + k * Gr[None]
 
 
