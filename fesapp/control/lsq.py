@@ -33,7 +33,7 @@ def _scipy() -> SimpleNamespace | None:
     """scipy's own pieces of the method (imported on first use: `fesapp simulate` in paper
     mode imports no scipy); None where this scipy does not have them."""
     try:
-        from scipy.linalg import svd
+        from scipy.linalg import get_lapack_funcs
         from scipy.optimize._lsq.common import (
             CL_scaling_vector,
             check_termination,
@@ -45,9 +45,13 @@ def _scipy() -> SimpleNamespace | None:
         from scipy.optimize._lsq.trf import select_step
     except ImportError:  # pragma: no cover - depends on the installed scipy
         return None
+    gesdd, gesdd_lwork = get_lapack_funcs(
+        ("gesdd", "gesdd_lwork"), (np.zeros(1),), ilp64="preferred"
+    )
     return SimpleNamespace(
-        svd=svd, CL_scaling_vector=CL_scaling_vector, check_termination=check_termination,
-        compute_grad=compute_grad, make_strictly_feasible=make_strictly_feasible,
+        gesdd=gesdd, gesdd_lwork=gesdd_lwork, CL_scaling_vector=CL_scaling_vector,
+        check_termination=check_termination, compute_grad=compute_grad,
+        make_strictly_feasible=make_strictly_feasible,
         solve_lsq_trust_region=solve_lsq_trust_region, update_tr_radius=update_tr_radius,
         select_step=select_step,
     )  # fmt: skip
@@ -139,8 +143,35 @@ def _jacobian(
     for i in range(n):
         x1 = np.copy(x0)
         x1[i] = x0[i] + h[i]
-        J_transposed[i] = (fun(x1) - f0) / ((x0[i] + h[i]) - x0[i])
+        row = np.subtract(fun(x1), f0, out=J_transposed[i])  # (f(x1) - f0) / dx, in place
+        row /= (x0[i] + h[i]) - x0[i]
     return J_transposed.T
+
+
+_LWORK: dict[tuple[int, int], int] = {}
+
+
+def _lwork(sp: SimpleNamespace, m: int, n: int) -> int:
+    """The optimal work size scipy.linalg.svd asks gesdd for (`_compute_lwork`), per shape."""
+    if (m, n) not in _LWORK:
+        work, info = sp.gesdd_lwork(m, n, compute_uv=1, full_matrices=0)
+        if info != 0:
+            raise ValueError(f"Internal work array size computation failed: {info}")
+        _LWORK[m, n] = int(work.real)
+    return _LWORK[m, n]
+
+
+def _svd(sp: SimpleNamespace, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`scipy.linalg.svd(a, full_matrices=False)`: the same LAPACK call with the same work
+    size, without the wrapper's per-call lookups and work-size query."""
+    if not np.isfinite(a).all():
+        raise ValueError("array must not contain infs or NaNs")
+    u, s, vt, info = sp.gesdd(a, compute_uv=1, lwork=_lwork(sp, *a.shape), full_matrices=0)
+    if info > 0:
+        raise np.linalg.LinAlgError("SVD did not converge")
+    if info < 0:
+        raise ValueError(f"illegal value in {-info}th argument of internal gesdd")
+    return u, s, vt
 
 
 def _trf_bounds(sp, fun, x0, f0, J0, lb, ub, ftol, xtol, gtol, max_nfev, rel_step) -> np.ndarray:
@@ -176,10 +207,10 @@ def _trf_bounds(sp, fun, x0, f0, J0, lb, ub, ftol, xtol, gtol, max_nfev, rel_ste
         diag_h = g * dv * scale
         g_h = d * g
         f_augmented[:m] = f
-        J_augmented[:m] = J * d
+        np.multiply(J, d, out=J_augmented[:m])
         J_h = J_augmented[:m]  # memory view
         J_augmented[m:] = np.diag(diag_h**0.5)
-        U, s, V = sp.svd(J_augmented, full_matrices=False)
+        U, s, V = _svd(sp, J_augmented)
         V = V.T
         uf = U.T.dot(f_augmented)
         theta = max(0.995, 1 - g_norm)  # step back ratio from the bounds

@@ -156,7 +156,9 @@ class Predictor:
             if len(filtered) >= self.REFERENCES:
                 filtered.pop(next(iter(filtered)))
             Gr = filtered[T] = self._lfilter(num, den, self.reference(T), axis=0)
-        return g * Gu + k * Gr[None]
+        out = g * Gu
+        out += k * Gr[None]
+        return out
 
 
 def predict(x: np.ndarray, window: TrialWindow, kernel: np.ndarray, Ts: float) -> np.ndarray:
@@ -207,12 +209,17 @@ def fit(
     scale = np.maximum(bounds.hi - bounds.lo, 1e-6)
     model = Predictor(window, kernel, Ts)  # one for every start: they share the dynamics seen
 
+    y = window.y
+    m = y.size
+
     def residual(z: np.ndarray) -> np.ndarray:
         x = bounds.lo + z * scale
-        r = (window.y - model(x)).ravel()
-        if prior is None:
-            return r
-        return np.concatenate([r, [prior.weight * (x[prior.index] - prior.mean)]])
+        # y - prediction (and the prior's residual after it) written once, not concatenated
+        out = np.empty(m if prior is None else m + 1)
+        np.subtract(y, model(x), out=out[:m].reshape(y.shape))
+        if prior is not None:
+            out[m] = prior.weight * (x[prior.index] - prior.mean)
+        return out
 
     best: Fit | None = None
     best_total = np.inf
