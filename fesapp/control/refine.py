@@ -373,6 +373,45 @@ def _k_row(F: np.ndarray) -> np.ndarray | None:
     return row
 
 
+def _scaled_stack(F: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """`_scaled` of every F[b] of a stack (a window's suffix sums), as groups of the b with the
+    same parameters left out: (the b, Fs (b, q, q), d (b, q), mask). numpy's linalg runs the
+    same LAPACK call on each matrix of a stack as on the matrix alone, so the numbers are
+    `_scaled`'s; a window has ~20 suffixes and each call's overhead was most of the cost."""
+    F = np.asarray(F, dtype=float)
+    d = np.sqrt(np.maximum(np.diagonal(F, axis1=-2, axis2=-1), 0.0))
+    finite = np.isfinite(F).all(axis=(-2, -1))
+    m = d > 1e-12 * np.maximum(d.max(axis=-1), 1e-300)[:, None]
+    m[:, :4] |= d[:, :4] > 0  # only g may be left out; the others are what the fit is about
+    groups = []
+    live = np.flatnonzero(finite & m.any(axis=-1))
+    for key in dict.fromkeys(m[b].tobytes() for b in live):
+        mask = np.frombuffer(key, dtype=bool)
+        idx = live[(m[live] == mask).all(axis=-1)]
+        dm = d[idx][:, mask]
+        if not (dm.min(axis=-1) > 0).all():  # as _scaled: d.min() <= 0 determines nothing
+            idx, dm = idx[dm.min(axis=-1) > 0], dm[dm.min(axis=-1) > 0]
+        if not idx.size:
+            continue
+        Fs = F[idx][:, mask][:, :, mask] / (dm[:, :, None] * dm[:, None, :])
+        ok = ~(np.linalg.cond(Fs) > 1e12)
+        if ok.any():
+            groups.append((idx[ok], Fs[ok], dm[ok], mask))
+    return groups
+
+
+def _k_rows(F: np.ndarray) -> list[np.ndarray | None]:
+    """`_k_row` of every F[b] of a stack, the inverses one call per group (`_scaled_stack`)."""
+    rows: list[np.ndarray | None] = [None] * len(F)
+    for idx, Fs, d, m in _scaled_stack(F):
+        inv_k = np.linalg.inv(Fs)[:, 2] / (d[:, 2:3] * d)
+        for b, r in zip(idx.tolist(), inv_k, strict=True):
+            row = np.zeros(len(m))
+            row[m] = r
+            rows[b] = row
+    return rows
+
+
 def k_standard_errors(
     x: np.ndarray,
     window: TrialWindow,
@@ -399,8 +438,7 @@ def k_standard_errors_of(s: Sensitivity) -> np.ndarray:
     suffix = _suffix(s.F)
     meat = None if s.meat is None else _suffix(s.meat)
     out = np.full(len(suffix), np.inf)
-    for b, F in enumerate(suffix):
-        row = _k_row(F)
+    for b, row in enumerate(_k_rows(suffix)):
         if row is not None and row[2] > 0:
             var = s.sigma2 * row[2]
             if meat is not None:
@@ -425,8 +463,9 @@ def k_without_first(
     F_suf, g_suf = _suffix(s.F), _suffix(s.g)
     shift = np.zeros(len(window))
     se = np.full(len(window), np.inf)
+    rows = _k_rows(F_suf[1:])
     for j in range(1, len(window)):
-        row = _k_row(F_suf[j])
+        row = rows[j - 1]
         if row is not None and row[2] > 0:
             shift[j] = float(row @ g_suf[j])
             se[j] = np.sqrt(s.sigma2 * row[2])
@@ -453,11 +492,9 @@ def change_point_scores_of(s: Sensitivity) -> np.ndarray:
     """`change_point_scores` from a sensitivity already computed (one per fit and window)."""
     F_suf, g_suf = _suffix(s.F), _suffix(s.g)
     out = np.zeros(len(F_suf))
-    for j in range(1, len(F_suf)):
-        scaled = _scaled(F_suf[j])
-        if scaled is None:
-            continue
-        Fs, d, m = scaled
-        gs = g_suf[j][m] / d
-        out[j] = float(gs @ np.linalg.solve(Fs, gs)) / s.sigma2
+    for idx, Fs, d, m in _scaled_stack(F_suf[1:]):
+        gs = g_suf[1:][idx][:, m] / d
+        sol = np.linalg.solve(Fs, gs[..., None])[..., 0]  # one gesv per matrix, as alone
+        for j, a, b in zip(idx.tolist(), gs, sol, strict=True):
+            out[j + 1] = float(a @ b) / s.sigma2
     return out

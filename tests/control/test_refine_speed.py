@@ -192,3 +192,67 @@ def test_warm_starts_reach_the_optimum_the_cold_starts_reach(monkeypatch):
         )
         assert abs(ea.T - eb.T) <= 1
         assert ua.k_estimate == pytest.approx(ub.k_estimate, abs=2e-3)
+
+
+def _loop_k_standard_errors(s):
+    """k_standard_errors_of as first written: one _k_row per suffix."""
+    suffix = refine._suffix(s.F)
+    meat = None if s.meat is None else refine._suffix(s.meat)
+    out = np.full(len(suffix), np.inf)
+    for b, F in enumerate(suffix):
+        row = refine._k_row(F)
+        if row is not None and row[2] > 0:
+            var = s.sigma2 * row[2]
+            if meat is not None:
+                var = max(var, float(row @ meat[b] @ row))
+            out[b] = np.sqrt(var)
+    return out
+
+
+def _loop_change_point_scores(s):
+    F_suf, g_suf = refine._suffix(s.F), refine._suffix(s.g)
+    out = np.zeros(len(F_suf))
+    for j in range(1, len(F_suf)):
+        scaled = refine._scaled(F_suf[j])
+        if scaled is None:
+            continue
+        Fs, d, m = scaled
+        gs = g_suf[j][m] / d
+        out[j] = float(gs @ np.linalg.solve(Fs, gs)) / s.sigma2
+    return out
+
+
+def test_the_suffix_algebra_on_stacks_gives_the_loops_numbers_exactly():
+    """The standard errors of k, the drop-the-first-trials shifts and the change-point scores
+    invert every suffix's information in one call per stack: the loop's numbers bit for bit,
+    also where g has no information (unstimulated trials last) or k none (a converged
+    window: every suffix left out as undetermined)."""
+    cases = []
+    for trials, x in ((6, TRUTH), (6, TRUTH[:4]), (3, TRUTH), (9, TRUTH * [1.1, 0.9, 1, 1, 1])):
+        w = window(trials=trials)
+        cases.append(sensitivity(x, w, KERNEL, TS, 0.005, hac_lag=40))
+    w = window(trials=5)
+    w.u[-2:] = 0.0  # the last two trials unstimulated: the last suffixes leave g out
+    cases.append(sensitivity(TRUTH, w, KERNEL, TS, 0.005, hac_lag=40))
+    s = cases[0]
+    F = s.F.copy()
+    F[:, 2, :] = F[:, :, 2] = 0.0  # k without information
+    cases.append(refine.Sensitivity(F, s.g, s.sigma2, s.meat))
+    F = s.F.copy()
+    F[:, 1, :] = F[:, 0, :] * 1e-3  # two parameters that trade off exactly
+    F[:, :, 1] = F[:, :, 0] * 1e-3
+    cases.append(refine.Sensitivity(F, s.g, s.sigma2, s.meat))
+    for s in cases:
+        assert np.array_equal(refine.k_standard_errors_of(s), _loop_k_standard_errors(s))
+        # k_without_first's shifts: row k of each suffix's inverse times its score
+        F_suf, g_suf = refine._suffix(s.F), refine._suffix(s.g)
+        got = refine._k_rows(F_suf[1:])
+        for j in range(1, len(F_suf)):
+            want = refine._k_row(F_suf[j])
+            if want is not None:
+                assert float(got[j - 1] @ g_suf[j]) == float(want @ g_suf[j])
+        assert np.array_equal(refine.change_point_scores_of(s), _loop_change_point_scores(s))
+        rows = refine._k_rows(refine._suffix(s.F))
+        for F, row in zip(refine._suffix(s.F), rows, strict=True):
+            want = refine._k_row(F)
+            assert (row is None and want is None) or np.array_equal(row, want)
