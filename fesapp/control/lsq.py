@@ -244,6 +244,11 @@ def _trf_bounds(sp, fun, x0, f0, J0, lb, ub, ftol, xtol, gtol, max_nfev, rel_ste
             Delta = Delta_new
         if actual_reduction > 0:
             x = x_new
+            if termination_status is not None or nfev == max_nfev:
+                # trf_bounds computes the Jacobian at the solution here and stops at the top
+                # of the loop: for the result's jac and grad, not for x (a sixth of a fit's
+                # evaluations)
+                break
             f = f_new
             cost = cost_new
             J = _jacobian(fun, x, f, rel_step, lb, ub)
