@@ -117,9 +117,7 @@ class Predictor:
     REFERENCES = 2  # the T kept, per dynamics and of B_T r~
 
     def __init__(self, window: TrialWindow, kernel: np.ndarray, Ts: float, keep: int = 6) -> None:
-        from scipy.signal import lfilter
-
-        self._lfilter = lfilter
+        self._lfilter = _filter()
         self.u = window.u
         self.kernel = np.asarray(kernel, dtype=float)
         self.Ts = float(Ts)
@@ -145,7 +143,7 @@ class Predictor:
         hit = self._filtered.get(key)
         if hit is None:
             num, den = transfer(zeta, omega, k, self.Ts)
-            hit = (num, den, self._lfilter(num, den, self.u, axis=1), {})
+            hit = (num, den, self._lfilter(num, den, self.u, 1), {})
             if self.keep > 0:
                 if len(self._filtered) >= self.keep:
                     self._filtered.pop(next(iter(self._filtered)))  # the oldest
@@ -155,10 +153,26 @@ class Predictor:
         if Gr is None:
             if len(filtered) >= self.REFERENCES:
                 filtered.pop(next(iter(filtered)))
-            Gr = filtered[T] = self._lfilter(num, den, self.reference(T), axis=0)
+            Gr = filtered[T] = self._lfilter(num, den, self.reference(T), 0)
         out = g * Gu
         out += k * Gr[None]
         return out
+
+
+@lru_cache(maxsize=1)
+def _filter():
+    """`scipy.signal.lfilter(num, den, x, axis)` for the model's filters: with den of more
+    than one coefficient and no initial state it is scipy's `_linear_filter(num, den, x,
+    axis)` after argument checks that cost more than a trial's filtering (~30 calls per fit);
+    the same call, so the same numbers (test_refine_speed). lfilter itself where this scipy
+    has no such function."""
+    try:
+        from scipy.signal._sigtools import _linear_filter
+    except ImportError:  # pragma: no cover - depends on the installed scipy
+        from scipy.signal import lfilter
+
+        return lfilter
+    return _linear_filter
 
 
 def predict(x: np.ndarray, window: TrialWindow, kernel: np.ndarray, Ts: float) -> np.ndarray:

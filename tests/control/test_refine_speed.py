@@ -256,3 +256,12 @@ def test_the_suffix_algebra_on_stacks_gives_the_loops_numbers_exactly():
         for F, row in zip(refine._suffix(s.F), rows, strict=True):
             want = refine._k_row(F)
             assert (row is None and want is None) or np.array_equal(row, want)
+
+
+def test_the_models_filter_is_lfilter():
+    """The prediction calls the function lfilter calls for these filters, without its argument
+    checks: the same numbers."""
+    w = window()
+    num, den = transfer(*TRUTH[:3], TS)
+    for x, axis in ((w.u, 1), (min_jerk_continuous(KERNEL, 117.3, N), 0)):
+        assert np.array_equal(refine._filter()(num, den, x, axis), lfilter(num, den, x, axis=axis))
