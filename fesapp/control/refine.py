@@ -90,7 +90,7 @@ class TrialWindow:
             self.u = delayed(self.u, self.delay)
         # the output's sensitivities at a few x (`sensitivity`): the drift test, the stale-k
         # test and the k shown all linearise the same fit on the same window
-        self._jacobians: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+        self._jacobians: dict[tuple, tuple[np.ndarray, np.ndarray, dict]] = {}
 
     def __len__(self) -> int:
         return len(self.u)
@@ -290,15 +290,22 @@ def sensitivity(
     planned trial has no residual yet); `hac_lag` > 0: also the residual-based score
     covariance (`Sensitivity.meat`) with that many lags."""
     x = np.asarray(x, dtype=float)
-    r, J = _jacobian(x, window, kernel, Ts)
+    r, J, kept = _jacobian_entry(x, window, kernel, Ts)
     n = r.size
     p = len(x)
-    sigma2 = max(float(np.einsum("btc,btc->", r, r)) / max(n - p, 1), noise_floor**2)
+    rr = r.reshape(len(window), -1)
+    if "information" not in kept:
+        # the same for every ask at this x (the drift test, the stale-k test, the k shown):
+        # computed once (the einsum over the window's samples is most of the cost), read-only
+        F = np.einsum("bsi,bsj->bij", J, J)
+        g = np.einsum("bsi,bs->bi", J, rr)
+        F.setflags(write=False)
+        g.setflags(write=False)
+        kept["information"] = (float(np.einsum("btc,btc->", r, r)), F, g)
+    ssr, F, g = kept["information"]
+    sigma2 = max(ssr / max(n - p, 1), noise_floor**2)
     if sigma is not None:
         sigma2 = max(float(sigma) ** 2, noise_floor**2)
-    F = np.einsum("bsi,bsj->bij", J, J)
-    rr = r.reshape(len(window), -1)
-    g = np.einsum("bsi,bs->bi", J, rr)
     meat = None
     if hac_lag > 0 and sigma is None:
         sc = J * rr[..., None]  # the score per sample
@@ -317,6 +324,14 @@ def _jacobian(
     """(r, J) at x: the residual `y - prediction` (trials, N, channels) and the output's
     sensitivity to x by central differences (trials, samples, parameters), kept on the window
     (the drift test, the stale-k test and the k shown ask for the same x)."""
+    r, J, _ = _jacobian_entry(x, window, kernel, Ts)
+    return r, J
+
+
+def _jacobian_entry(
+    x: np.ndarray, window: TrialWindow, kernel: np.ndarray, Ts: float
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """`_jacobian`'s (r, J) and a dict for what is computed from them (`sensitivity`)."""
     key = (x.tobytes(), np.asarray(kernel, dtype=float).tobytes(), float(Ts))
     hit = window._jacobians.get(key)
     if hit is not None:
@@ -336,8 +351,8 @@ def _jacobian(
     J.setflags(write=False)
     if len(window._jacobians) >= _JACOBIANS_KEPT:
         window._jacobians.pop(next(iter(window._jacobians)))
-    window._jacobians[key] = (r, J)
-    return r, J
+    entry = window._jacobians[key] = (r, J, {})
+    return entry
 
 
 @lru_cache(maxsize=4)
