@@ -208,13 +208,13 @@ class EmmilcEngine:
             voluntary = model.k * minimum_jerk(self.kernel, model.T, c.N + d)[d:]
         e = reference - y_learn
         reset = self.selection is None or (selection.switched and c.on_switch == "reset")
-        x_voluntary = observer.states(voluntary)  # the model's motion from voluntary effort only
         if reset:
+            x_voluntary = observer.states(voluntary)  # the model's motion from voluntary effort
             u_prev = np.zeros_like(u)
             xhat_prev = x_voluntary  # a virtual trial with u = 0: no measurement to observe
         else:
             u_prev = u_learn
-            xhat_prev = observer.states(voluntary + u_learn, y_learn)
+            x_voluntary, xhat_prev = observer.states_pair(voluntary, voluntary + u_learn, y_learn)
         ff = feedforward(gains, e)
         nominal = u_prev + nominal_increment(gains, ff)
         if d:

@@ -207,6 +207,22 @@ class Observer:
         g = g - np.asarray(y, dtype=float).reshape(self.N, p.o) @ self.O.T
         return self._closed.solve(g[None])[0, :-1]
 
+    def states_pair(
+        self, v_open: np.ndarray, v: np.ndarray, y: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """`(states(v_open), states(v, y))`, in one solve where both run the open model (no
+        observer gain): two right-hand sides of the same recurrence, each column computed
+        as alone (the recurrence's operations are elementwise), so the same numbers."""
+        if self.O is not None and y is not None:
+            return self.states(v_open), self.states(v, y)
+        p = self.plant
+        g = np.stack(
+            [np.asarray(a, dtype=float).reshape(self.N, p.m) @ p.B.T for a in (v_open, v)],
+            axis=-1,
+        )
+        x = self._open.solve(g[None])[0, :-1]
+        return np.ascontiguousarray(x[..., 0]), np.ascontiguousarray(x[..., 1])
+
 
 class TrialStepper:
     """The along-the-trial NOILC input, one sample at a time (what the rig runs at 100 Hz).

@@ -8,6 +8,8 @@ import pytest
 from fesapp.control.noilc import (
     Observer,
     TrialStepper,
+    delayed_observer_gain,
+    delayed_plant,
     feedforward,
     lifted_learning_gain,
     lifted_update,
@@ -141,3 +143,19 @@ def test_batched_riccati_equals_single():
         one = riccati_gains(plant, 40, 10.0)
         np.testing.assert_allclose(g.K, one.K, rtol=1e-12)
         np.testing.assert_allclose(g.Phi, one.Phi, rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("O", [None, np.array([[0.3], [1.0]])])
+def test_the_observers_pair_of_states_is_two_calls(O):
+    """The engine's model motion from the voluntary effort alone and the observed states of
+    the last trial in one solve: each the numbers of its own call, bit for bit."""
+    rng = np.random.default_rng(7)
+    plant = candidate_plant(0.8, 6.0, 0.4, 0.01)
+    for d in (0, 3):
+        p = delayed_plant(plant, d)
+        obs = Observer(p, 120, delayed_observer_gain(O, plant, d))
+        v0, v, y = (rng.standard_normal((120, 1)) for _ in range(3))
+        a, b = obs.states_pair(v0, v, y)
+        assert np.array_equal(a, obs.states(v0)) and np.array_equal(b, obs.states(v, y))
+        a, b = obs.states_pair(v0, v)
+        assert np.array_equal(a, obs.states(v0)) and np.array_equal(b, obs.states(v))
