@@ -114,10 +114,18 @@ class LinearRecurrence:
         return out
 
 
+_REDUCE_MAX = 256  # W r up to this: one product and one sum (numpy's call overhead dominates)
+
+
 def _apply(M: np.ndarray, v: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """`M v` for M (..., n, n, W, 1) and v (..., n, W, r): n broadcast multiply-adds over the
-    contiguous W axis (into `out` if given)."""
+    contiguous W axis (into `out` if given). For a short W (one trial's NOILC and observer
+    recurrences: W = blocks, ~20) the n products are one broadcast product and the n - 1
+    additions one sum over that axis, which numpy adds in the same order, j = 0..n-1: the same
+    numbers (test_recurrence) in 2 calls instead of 2n - 1."""
     n = M.shape[-3]
+    if v.shape[-2] * v.shape[-1] <= _REDUCE_MAX:
+        return np.add.reduce(M * v[..., None, :, :, :], axis=-3, out=out)
     out = np.multiply(M[..., :, 0, :, :], v[..., None, 0, :, :], out=out)
     for j in range(1, n):
         out += M[..., :, j, :, :] * v[..., None, j, :, :]

@@ -41,3 +41,22 @@ def test_bad_shapes_are_refused():
         LinearRecurrence(np.zeros((4, 2, 2)))
     with pytest.raises(ValueError, match="g must have shape"):
         LinearRecurrence(np.zeros((1, 5, 2, 2))).solve(np.zeros((1, 4, 2)))
+
+
+def test_the_short_products_are_the_multiply_adds_bit_for_bit(monkeypatch):
+    """For a short W `_apply` sums the n products in one call; numpy adds them in the loop's
+    order (j = 0..n-1), so the numbers are the loop's exactly, zeros' signs included."""
+    from fesapp.control import recurrence
+
+    rng = np.random.default_rng(11)
+    for n, W, r, lead in ((2, 20, 1, ()), (5, 20, 2, ()), (7, 9, 3, (21,)), (4, 1, 1, (3,))):
+        M = rng.standard_normal((*lead, n, n, W, 1))
+        v = rng.standard_normal((*lead, n, W, r))
+        M[..., 0, 0, :2, :] = 0.0
+        v[..., 0, :1, :] = -0.0
+        short = recurrence._apply(M, v)
+        monkeypatch.setattr(recurrence, "_REDUCE_MAX", 0)
+        loop = recurrence._apply(M, v)
+        monkeypatch.setattr(recurrence, "_REDUCE_MAX", 256)
+        assert np.array_equal(short, loop)
+        assert np.array_equal(np.signbit(short), np.signbit(loop))
