@@ -63,17 +63,27 @@ class FitBounds:
 def transfer(zeta: float, omega: float, k: float, Ts: float) -> tuple[np.ndarray, np.ndarray]:
     """`(num, den)` of the discretised G for `scipy.signal.lfilter` (x(0) = 0, D = 0)."""
     A, B = zoh2(zeta, omega, k, Ts)
-    tr, det = A[0, 0] + A[1, 1], A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    (a00, a01), (a10, a11) = A.tolist()  # Python floats: the same IEEE operations, cheaper
+    tr, det = a00 + a11, a00 * a11 - a01 * a10
     b1 = float(B[0])  # C = [1, 0]
-    b0 = float((A @ B)[0] - tr * b1)
+    b0 = float((A @ B)[0]) - tr * b1  # A @ B as numpy computes it (BLAS: fused multiply-add)
     return np.array([0.0, b1, b0]), np.array([1.0, -tr, det])
 
 
 def min_jerk_continuous(kernel: np.ndarray, T: float, N: int) -> np.ndarray:
     """Minimum-jerk reference with a real-valued duration T (the fit moves T continuously)."""
-    s = np.clip(np.arange(N) / max(T, 1.0), 0.0, 1.0)
+    s = _samples(N) / max(T, 1.0)
+    np.minimum(s, 1.0, out=s)  # np.clip(s, 0, 1): s >= 0 already
     shape = s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
     return shape[:, None] * kernel[None, :]
+
+
+@lru_cache(maxsize=4)
+def _samples(N: int) -> np.ndarray:
+    """0.0, 1.0, ..., N - 1 (what `np.arange(N) / T` converts the integers to), read-only."""
+    t = np.arange(N, dtype=float)
+    t.setflags(write=False)
+    return t
 
 
 class TrialWindow:

@@ -265,3 +265,21 @@ def test_the_models_filter_is_lfilter():
     num, den = transfer(*TRUTH[:3], TS)
     for x, axis in ((w.u, 1), (min_jerk_continuous(KERNEL, 117.3, N), 0)):
         assert np.array_equal(refine._filter()(num, den, x, axis), lfilter(num, den, x, axis=axis))
+
+
+def test_the_reference_and_the_filter_coefficients_are_their_definitions_bit_for_bit():
+    """min_jerk_continuous and transfer as first written (np.clip over np.arange; numpy
+    scalars): the faster forms compute the same numbers."""
+    from fesapp.control.plant import zoh_joint
+
+    rng = np.random.default_rng(5)
+    for T in [0.3, 1.0, 57.5, 199.999, 200.0, 450.25, *rng.uniform(1, 400, 50)]:
+        s = np.clip(np.arange(N) / max(T, 1.0), 0.0, 1.0)
+        want = (s**3 * (10.0 - 15.0 * s + 6.0 * s * s))[:, None] * KERNEL[None, :]
+        assert np.array_equal(min_jerk_continuous(KERNEL, T, N), want)
+    for zeta, omega, k in rng.uniform([0.05, 0.2, 0.0], [2.5, 20.0, 1.2], (200, 3)):
+        A, B = zoh_joint(zeta, omega, k, TS)
+        tr, det = A[0, 0] + A[1, 1], A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+        num, den = transfer(zeta, omega, k, TS)
+        assert np.array_equal(num, [0.0, B[0], (A @ B)[0] - tr * B[0]])
+        assert np.array_equal(den, [1.0, -tr, det])
