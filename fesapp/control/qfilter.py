@@ -13,6 +13,8 @@ Zero phase (forward-backward), so Q adds no delay of its own.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 
@@ -20,11 +22,22 @@ def lowpass(u: np.ndarray, cutoff_hz: float, Ts: float) -> np.ndarray:
     """u (N, channels) through a 2nd-order Butterworth forward and backward (4th order in
     magnitude, zero phase); the ends are extended by odd reflection, so a trial that starts at
     rest (u = 0) and ends held keeps its first and last values."""
-    from scipy.signal import butter, sosfiltfilt
+    from scipy.signal import sosfiltfilt
 
     nyquist = 0.5 / Ts
     if not 0 < cutoff_hz < nyquist:
         raise ValueError(f"Q-filter cutoff must be in (0, {nyquist:g}) Hz, got {cutoff_hz!r}")
-    sos = butter(2, cutoff_hz, fs=1.0 / Ts, output="sos")
+    sos = _butter(float(cutoff_hz), float(Ts)).copy()  # scipy wants a writable buffer
     u = np.asarray(u, dtype=float)
     return sosfiltfilt(sos, u, axis=0, padtype="odd", padlen=min(u.shape[0] - 1, 60))
+
+
+@lru_cache(maxsize=8)
+def _butter(cutoff_hz: float, Ts: float) -> np.ndarray:
+    """The filter's second-order sections, designed once per cutoff and sample time (the
+    design costs ~0.5 ms, twice the filtering; a session asks for the same one every trial)."""
+    from scipy.signal import butter
+
+    sos = butter(2, cutoff_hz, fs=1.0 / Ts, output="sos")
+    sos.setflags(write=False)
+    return sos
