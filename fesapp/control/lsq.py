@@ -35,7 +35,6 @@ def _scipy() -> SimpleNamespace | None:
     try:
         from scipy.linalg import get_lapack_funcs
         from scipy.optimize._lsq.common import (
-            CL_scaling_vector,
             check_termination,
             compute_grad,
             make_strictly_feasible,
@@ -49,9 +48,8 @@ def _scipy() -> SimpleNamespace | None:
         ("gesdd", "gesdd_lwork"), (np.zeros(1),), ilp64="preferred"
     )
     return SimpleNamespace(
-        gesdd=gesdd, gesdd_lwork=gesdd_lwork, CL_scaling_vector=CL_scaling_vector,
-        check_termination=check_termination, compute_grad=compute_grad,
-        make_strictly_feasible=make_strictly_feasible,
+        gesdd=gesdd, gesdd_lwork=gesdd_lwork, check_termination=check_termination,
+        compute_grad=compute_grad, make_strictly_feasible=make_strictly_feasible,
         solve_lsq_trust_region=solve_lsq_trust_region, update_tr_radius=update_tr_radius,
         select_step=select_step,
     )  # fmt: skip
@@ -161,17 +159,50 @@ def _lwork(sp: SimpleNamespace, m: int, n: int) -> int:
     return _LWORK[m, n]
 
 
-def _svd(sp: SimpleNamespace, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _svd(
+    sp: SimpleNamespace, a: np.ndarray, overwrite: bool = False
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """`scipy.linalg.svd(a, full_matrices=False)`: the same LAPACK call with the same work
-    size, without the wrapper's per-call lookups and work-size query."""
+    size, without the wrapper's per-call lookups and work-size query. `overwrite` with a
+    column-major `a`: LAPACK works in `a` itself instead of a copy (what scipy hands it is
+    such a copy of `a`: the same numbers)."""
     if not np.isfinite(a).all():
         raise ValueError("array must not contain infs or NaNs")
-    u, s, vt, info = sp.gesdd(a, compute_uv=1, lwork=_lwork(sp, *a.shape), full_matrices=0)
+    u, s, vt, info = sp.gesdd(
+        a, compute_uv=1, lwork=_lwork(sp, *a.shape), full_matrices=0, overwrite_a=overwrite
+    )
     if info > 0:
         raise np.linalg.LinAlgError("SVD did not converge")
     if info < 0:
         raise ValueError(f"illegal value in {-info}th argument of internal gesdd")
     return u, s, vt
+
+
+_ABOVE_ZERO = float(np.nextafter(0.0, 1.0))
+_BELOW_ONE = float(np.nextafter(1.0, 0.0))
+
+
+def _cl_scaling(x: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`CL_scaling_vector(x, g, lb=0, ub=1)`: the Coleman-Li scaling, with the bounds' isfinite
+    tests (always true here) left out; the same values."""
+    v = np.ones_like(x)
+    dv = np.zeros_like(x)
+    neg = g < 0
+    v[neg] = 1.0 - x[neg]
+    dv[neg] = -1
+    pos = g > 0
+    v[pos] = x[pos] - 0.0
+    dv[pos] = 1
+    return v, dv
+
+
+def _interior(x: np.ndarray) -> np.ndarray:
+    """`make_strictly_feasible(x, lb=0, ub=1, rstep=0)`: a point on or past a bound moved to
+    the nearest float inside; the same values."""
+    out = x.copy()
+    out[x <= 0.0] = _ABOVE_ZERO
+    out[x >= 1.0] = _BELOW_ONE
+    return out
 
 
 def _trf_bounds(sp, fun, x0, f0, J0, lb, ub, ftol, xtol, gtol, max_nfev, rel_step) -> np.ndarray:
@@ -186,17 +217,18 @@ def _trf_bounds(sp, fun, x0, f0, J0, lb, ub, ftol, xtol, gtol, max_nfev, rel_ste
     g = sp.compute_grad(J, f)
     scale = np.resize(np.asarray(1.0), n)  # check_x_scale(None): 1.0, resized to x0
     scale_inv = 1 / scale
-    v, dv = sp.CL_scaling_vector(x, g, lb, ub)
+    v, dv = _cl_scaling(x, g)
     v[dv != 0] *= scale_inv[dv != 0]
     Delta = norm(x0 * scale_inv / v**0.5)
     if Delta == 0:
         Delta = 1.0
     f_augmented = np.zeros(m + n)
-    J_augmented = np.empty((m + n, n))
+    # column-major, as LAPACK wants it (scipy's is row-major and copied by f2py on each call)
+    J_augmented = np.empty((m + n, n), order="F")
     alpha = 0.0  # "Levenberg-Marquardt" parameter
     termination_status = None
     while True:
-        v, dv = sp.CL_scaling_vector(x, g, lb, ub)
+        v, dv = _cl_scaling(x, g)
         g_norm = norm(g * v, ord=np.inf)
         if g_norm < gtol:
             termination_status = 1
@@ -208,9 +240,11 @@ def _trf_bounds(sp, fun, x0, f0, J0, lb, ub, ftol, xtol, gtol, max_nfev, rel_ste
         g_h = d * g
         f_augmented[:m] = f
         np.multiply(J, d, out=J_augmented[:m])
-        J_h = J_augmented[:m]  # memory view
+        # J_h row-major as scipy's (a view of its row-major J_augmented): select_step's
+        # products with it are then the same BLAS calls
+        J_h = np.ascontiguousarray(J_augmented[:m])
         J_augmented[m:] = np.diag(diag_h**0.5)
-        U, s, V = _svd(sp, J_augmented)
+        U, s, V = _svd(sp, J_augmented, overwrite=True)  # J_augmented is refilled next time
         V = V.T
         uf = U.T.dot(f_augmented)
         theta = max(0.995, 1 - g_norm)  # step back ratio from the bounds
@@ -221,7 +255,7 @@ def _trf_bounds(sp, fun, x0, f0, J0, lb, ub, ftol, xtol, gtol, max_nfev, rel_ste
             step, step_h, predicted_reduction = sp.select_step(
                 x, J_h, diag_h, g_h, p, p_h, d, Delta, lb, ub, theta
             )
-            x_new = sp.make_strictly_feasible(x + step, lb, ub, rstep=0)
+            x_new = _interior(x + step)
             f_new = fun(x_new)
             nfev += 1
             step_h_norm = norm(step_h)

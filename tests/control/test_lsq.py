@@ -117,3 +117,22 @@ def test_a_generic_problem_too():
     for z0 in ([0.1, 0.9, 0.5], [0.999, 0.001, 0.2], [1e-9, 1 - 1e-9, 0.5]):
         want, got = _both(rosen, np.array(z0), max_nfev=100, **OPTS)
         assert np.array_equal(want, got)
+
+
+def test_the_unit_box_helpers_are_scipys():
+    """The Coleman-Li scaling and the step back inside the box, for the box [0, 1]: scipy's
+    values, at and past the bounds and for a zero gradient too."""
+    from scipy.optimize._lsq.common import CL_scaling_vector, make_strictly_feasible
+
+    from fesapp.control.lsq import _cl_scaling, _interior
+
+    rng = np.random.default_rng(2)
+    lb, ub = np.zeros(6), np.ones(6)
+    edges = [0.0, -0.0, 1.0, 1e-300, 1 - 1e-16, -0.2, 1.3]
+    for _ in range(300):
+        x = rng.uniform(-0.1, 1.1, 6)
+        x[rng.integers(6)] = edges[rng.integers(len(edges))]
+        g = rng.normal(size=6) * (rng.uniform(size=6) > 0.3)
+        for got, want in zip(_cl_scaling(x, g), CL_scaling_vector(x, g, lb, ub), strict=True):
+            assert np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))
+        assert np.array_equal(_interior(x), make_strictly_feasible(x, lb, ub, rstep=0))
