@@ -146,6 +146,20 @@ class Predictor:
         return r
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
+        g, Gu, k, Gr = self._parts(x)
+        out = g * Gu
+        out += k * Gr[None]
+        return out
+
+    def residual_into(self, x: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
+        """`out[...] = y - self(x)`: the same operations, without the prediction's array."""
+        g, Gu, k, Gr = self._parts(x)
+        np.multiply(Gu, g, out=out)
+        out += k * Gr[None]
+        np.subtract(y, out, out=out)
+
+    def _parts(self, x: np.ndarray) -> tuple[float, np.ndarray, float, np.ndarray]:
+        """(g, G u, k, G B_T r~) of x: the prediction is `g (G u) + k (G B_T r~)`."""
         v = np.asarray(x, dtype=float).tolist()
         zeta, omega, k, T = v[:4]
         g = v[4] if len(v) > 4 else 1.0
@@ -164,9 +178,7 @@ class Predictor:
             if len(filtered) >= self.REFERENCES:
                 filtered.pop(next(iter(filtered)))
             Gr = filtered[T] = self._lfilter(num, den, self.reference(T), 0)
-        out = g * Gu
-        out += k * Gr[None]
-        return out
+        return g, Gu, k, Gr
 
 
 @lru_cache(maxsize=1)
@@ -240,7 +252,7 @@ def fit(
         x = bounds.lo + z * scale
         # y - prediction (and the prior's residual after it) written once, not concatenated
         out = np.empty(m if prior is None else m + 1)
-        np.subtract(y, model(x), out=out[:m].reshape(y.shape))
+        model.residual_into(x, y, out[:m].reshape(y.shape))
         if prior is not None:
             out[m] = prior.weight * (x[prior.index] - prior.mean)
         return out

@@ -283,3 +283,12 @@ def test_the_reference_and_the_filter_coefficients_are_their_definitions_bit_for
         num, den = transfer(zeta, omega, k, TS)
         assert np.array_equal(num, [0.0, B[0], (A @ B)[0] - tr * B[0]])
         assert np.array_equal(den, [1.0, -tr, det])
+
+
+def test_the_fits_residual_is_y_minus_the_prediction_bit_for_bit():
+    w = window()
+    model = Predictor(w, KERNEL, TS)
+    for x in (TRUTH, TRUTH[:4], TRUTH * [1.1, 0.9, 1.2, 1.05, 0.7]):
+        out = np.empty_like(w.y)
+        model.residual_into(x, w.y, out)
+        assert np.array_equal(out, w.y - predict(x, w, KERNEL, TS))
