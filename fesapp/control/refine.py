@@ -30,6 +30,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from fesapp.control.lsq import least_squares_box
 from fesapp.control.plant import zoh_joint as zoh2
 
 AXES = ("zeta", "omega", "k", "T", "g")  # a 4-vector stops before g (g = 1)
@@ -62,17 +63,27 @@ class FitBounds:
 def transfer(zeta: float, omega: float, k: float, Ts: float) -> tuple[np.ndarray, np.ndarray]:
     """`(num, den)` of the discretised G for `scipy.signal.lfilter` (x(0) = 0, D = 0)."""
     A, B = zoh2(zeta, omega, k, Ts)
-    tr, det = A[0, 0] + A[1, 1], A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    (a00, a01), (a10, a11) = A.tolist()  # Python floats: the same IEEE operations, cheaper
+    tr, det = a00 + a11, a00 * a11 - a01 * a10
     b1 = float(B[0])  # C = [1, 0]
-    b0 = float((A @ B)[0] - tr * b1)
+    b0 = float((A @ B)[0]) - tr * b1  # A @ B as numpy computes it (BLAS: fused multiply-add)
     return np.array([0.0, b1, b0]), np.array([1.0, -tr, det])
 
 
 def min_jerk_continuous(kernel: np.ndarray, T: float, N: int) -> np.ndarray:
     """Minimum-jerk reference with a real-valued duration T (the fit moves T continuously)."""
-    s = np.clip(np.arange(N) / max(T, 1.0), 0.0, 1.0)
+    s = _samples(N) / max(T, 1.0)
+    np.minimum(s, 1.0, out=s)  # np.clip(s, 0, 1): s >= 0 already
     shape = s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
     return shape[:, None] * kernel[None, :]
+
+
+@lru_cache(maxsize=4)
+def _samples(N: int) -> np.ndarray:
+    """0.0, 1.0, ..., N - 1 (what `np.arange(N) / T` converts the integers to), read-only."""
+    t = np.arange(N, dtype=float)
+    t.setflags(write=False)
+    return t
 
 
 class TrialWindow:
@@ -89,7 +100,7 @@ class TrialWindow:
             self.u = delayed(self.u, self.delay)
         # the output's sensitivities at a few x (`sensitivity`): the drift test, the stale-k
         # test and the k shown all linearise the same fit on the same window
-        self._jacobians: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+        self._jacobians: dict[tuple, tuple[np.ndarray, np.ndarray, dict]] = {}
 
     def __len__(self) -> int:
         return len(self.u)
@@ -108,44 +119,82 @@ def delayed(u: np.ndarray, d: int) -> np.ndarray:
 class Predictor:
     """`predict` for one window at many x (a fit's evaluations, a Jacobian's columns): the
     window's filtered input `G u` is kept for the last `keep` dynamics (zeta, omega, k), and
-    with it the filtered reference of the last T, so an x that differs from a recent one only
-    in g or T does not filter the window again. The numbers are `predict`'s exactly (the same
-    operations on the same operands)."""
+    with it the filtered references of the last two T (a Jacobian's T column steps T and its g
+    column steps back), so an x that differs from a recent one only in g or T does not filter
+    the window again. The numbers are `predict`'s exactly (the same operations on the same
+    operands)."""
+
+    REFERENCES = 2  # the T kept, per dynamics and of B_T r~
 
     def __init__(self, window: TrialWindow, kernel: np.ndarray, Ts: float, keep: int = 6) -> None:
+        self._lfilter = _filter()
         self.u = window.u
         self.kernel = np.asarray(kernel, dtype=float)
         self.Ts = float(Ts)
         self.keep = keep
-        # (zeta, omega, k) -> [num, den, G u, T, G B_T r~]
-        self._filtered: dict[tuple[float, float, float], list] = {}
-        self._reference: tuple[float, np.ndarray] | None = None  # (T, B_T r~)
+        # (zeta, omega, k) -> (num, den, G u, {T: G B_T r~})
+        self._filtered: dict[tuple[float, float, float], tuple] = {}
+        self._references: dict[float, np.ndarray] = {}  # T -> B_T r~
 
     def reference(self, T: float) -> np.ndarray:
-        """`B_T r~` (N, channels), the last one kept (a Jacobian's columns share T)."""
-        if self._reference is None or self._reference[0] != T:
-            self._reference = (T, min_jerk_continuous(self.kernel, T, self.u.shape[1]))
-        return self._reference[1]
+        """`B_T r~` (N, channels), the last two kept (a Jacobian's columns share T)."""
+        r = self._references.get(T)
+        if r is None:
+            if len(self._references) >= self.REFERENCES:
+                self._references.pop(next(iter(self._references)))  # the oldest
+            r = self._references[T] = min_jerk_continuous(self.kernel, T, self.u.shape[1])
+        return r
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        from scipy.signal import lfilter
+        g, Gu, k, Gr = self._parts(x)
+        out = g * Gu
+        out += k * Gr[None]
+        return out
 
-        zeta, omega, k, T = (float(v) for v in x[:4])
-        g = float(x[4]) if len(x) > 4 else 1.0
+    def residual_into(self, x: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
+        """`out[...] = y - self(x)`: the same operations, without the prediction's array."""
+        g, Gu, k, Gr = self._parts(x)
+        np.multiply(Gu, g, out=out)
+        out += k * Gr[None]
+        np.subtract(y, out, out=out)
+
+    def _parts(self, x: np.ndarray) -> tuple[float, np.ndarray, float, np.ndarray]:
+        """(g, G u, k, G B_T r~) of x: the prediction is `g (G u) + k (G B_T r~)`."""
+        v = np.asarray(x, dtype=float).tolist()
+        zeta, omega, k, T = v[:4]
+        g = v[4] if len(v) > 4 else 1.0
         key = (zeta, omega, k)
         hit = self._filtered.get(key)
         if hit is None:
             num, den = transfer(zeta, omega, k, self.Ts)
-            hit = [num, den, lfilter(num, den, self.u, axis=1), None, None]
+            hit = (num, den, self._lfilter(num, den, self.u, 1), {})
             if self.keep > 0:
                 if len(self._filtered) >= self.keep:
                     self._filtered.pop(next(iter(self._filtered)))  # the oldest
                 self._filtered[key] = hit
-        num, den, Gu, T_last, Gr = hit
-        if T_last != T:
-            Gr = lfilter(num, den, self.reference(T), axis=0)
-            hit[3], hit[4] = T, Gr
-        return g * Gu + k * Gr[None]
+        num, den, Gu, filtered = hit
+        Gr = filtered.get(T)
+        if Gr is None:
+            if len(filtered) >= self.REFERENCES:
+                filtered.pop(next(iter(filtered)))
+            Gr = filtered[T] = self._lfilter(num, den, self.reference(T), 0)
+        return g, Gu, k, Gr
+
+
+@lru_cache(maxsize=1)
+def _filter():
+    """`scipy.signal.lfilter(num, den, x, axis)` for the model's filters: with den of more
+    than one coefficient and no initial state it is scipy's `_linear_filter(num, den, x,
+    axis)` after argument checks that cost more than a trial's filtering (~30 calls per fit);
+    the same call, so the same numbers (test_refine_speed). lfilter itself where this scipy
+    has no such function."""
+    try:
+        from scipy.signal._sigtools import _linear_filter
+    except ImportError:  # pragma: no cover - depends on the installed scipy
+        from scipy.signal import lfilter
+
+        return lfilter
+    return _linear_filter
 
 
 def predict(x: np.ndarray, window: TrialWindow, kernel: np.ndarray, Ts: float) -> np.ndarray:
@@ -193,17 +242,20 @@ def fit(
 ) -> Fit:
     """Least-squares output-error fit from each start; the best one, T rounded. `prior`: a
     Gaussian prior on one parameter (its residual is added to the output's)."""
-    from scipy.optimize import least_squares
-
     scale = np.maximum(bounds.hi - bounds.lo, 1e-6)
     model = Predictor(window, kernel, Ts)  # one for every start: they share the dynamics seen
 
+    y = window.y
+    m = y.size
+
     def residual(z: np.ndarray) -> np.ndarray:
         x = bounds.lo + z * scale
-        r = (window.y - model(x)).ravel()
-        if prior is None:
-            return r
-        return np.concatenate([r, [prior.weight * (x[prior.index] - prior.mean)]])
+        # y - prediction (and the prior's residual after it) written once, not concatenated
+        out = np.empty(m if prior is None else m + 1)
+        model.residual_into(x, y, out[:m].reshape(y.shape))
+        if prior is not None:
+            out[m] = prior.weight * (x[prior.index] - prior.mean)
+        return out
 
     best: Fit | None = None
     best_total = np.inf
@@ -212,19 +264,13 @@ def fit(
         ends.append(None)
         z0 = np.clip((np.asarray(x0, dtype=float) - bounds.lo) / scale, 1e-9, 1 - 1e-9)
         try:
-            sol = least_squares(
-                residual,
-                z0,
-                bounds=(0.0, 1.0),
-                max_nfev=max_nfev,
-                diff_step=1e-4,
-                ftol=1e-6,
-                xtol=1e-6,
-                gtol=1e-8,
+            # scipy's least_squares(residual, z0, bounds=(0, 1), ...), bit for bit (lsq.py)
+            z = least_squares_box(
+                residual, z0, max_nfev=max_nfev, diff_step=1e-4, ftol=1e-6, xtol=1e-6, gtol=1e-8
             )
         except (ValueError, np.linalg.LinAlgError, FloatingPointError):
             continue
-        x = bounds.lo + sol.x * scale
+        x = bounds.lo + z * scale
         x[3] = float(np.clip(np.round(x[3]), max(bounds.lo[3], 1.0), bounds.hi[3]))
         ends[-1] = x.copy()
         c = _cost(window.y - model(x))
@@ -266,15 +312,22 @@ def sensitivity(
     planned trial has no residual yet); `hac_lag` > 0: also the residual-based score
     covariance (`Sensitivity.meat`) with that many lags."""
     x = np.asarray(x, dtype=float)
-    r, J = _jacobian(x, window, kernel, Ts)
+    r, J, kept = _jacobian_entry(x, window, kernel, Ts)
     n = r.size
     p = len(x)
-    sigma2 = max(float(np.einsum("btc,btc->", r, r)) / max(n - p, 1), noise_floor**2)
+    rr = r.reshape(len(window), -1)
+    if "information" not in kept:
+        # the same for every ask at this x (the drift test, the stale-k test, the k shown):
+        # computed once (the einsum over the window's samples is most of the cost), read-only
+        F = np.einsum("bsi,bsj->bij", J, J)
+        g = np.einsum("bsi,bs->bi", J, rr)
+        F.setflags(write=False)
+        g.setflags(write=False)
+        kept["information"] = (float(np.einsum("btc,btc->", r, r)), F, g)
+    ssr, F, g = kept["information"]
+    sigma2 = max(ssr / max(n - p, 1), noise_floor**2)
     if sigma is not None:
         sigma2 = max(float(sigma) ** 2, noise_floor**2)
-    F = np.einsum("bsi,bsj->bij", J, J)
-    rr = r.reshape(len(window), -1)
-    g = np.einsum("bsi,bs->bi", J, rr)
     meat = None
     if hac_lag > 0 and sigma is None:
         sc = J * rr[..., None]  # the score per sample
@@ -293,6 +346,14 @@ def _jacobian(
     """(r, J) at x: the residual `y - prediction` (trials, N, channels) and the output's
     sensitivity to x by central differences (trials, samples, parameters), kept on the window
     (the drift test, the stale-k test and the k shown ask for the same x)."""
+    r, J, _ = _jacobian_entry(x, window, kernel, Ts)
+    return r, J
+
+
+def _jacobian_entry(
+    x: np.ndarray, window: TrialWindow, kernel: np.ndarray, Ts: float
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """`_jacobian`'s (r, J) and a dict for what is computed from them (`sensitivity`)."""
     key = (x.tobytes(), np.asarray(kernel, dtype=float).tobytes(), float(Ts))
     hit = window._jacobians.get(key)
     if hit is not None:
@@ -312,8 +373,8 @@ def _jacobian(
     J.setflags(write=False)
     if len(window._jacobians) >= _JACOBIANS_KEPT:
         window._jacobians.pop(next(iter(window._jacobians)))
-    window._jacobians[key] = (r, J)
-    return r, J
+    entry = window._jacobians[key] = (r, J, {})
+    return entry
 
 
 @lru_cache(maxsize=4)
@@ -363,6 +424,45 @@ def _k_row(F: np.ndarray) -> np.ndarray | None:
     return row
 
 
+def _scaled_stack(F: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """`_scaled` of every F[b] of a stack (a window's suffix sums), as groups of the b with the
+    same parameters left out: (the b, Fs (b, q, q), d (b, q), mask). numpy's linalg runs the
+    same LAPACK call on each matrix of a stack as on the matrix alone, so the numbers are
+    `_scaled`'s; a window has ~20 suffixes and each call's overhead was most of the cost."""
+    F = np.asarray(F, dtype=float)
+    d = np.sqrt(np.maximum(np.diagonal(F, axis1=-2, axis2=-1), 0.0))
+    finite = np.isfinite(F).all(axis=(-2, -1))
+    m = d > 1e-12 * np.maximum(d.max(axis=-1), 1e-300)[:, None]
+    m[:, :4] |= d[:, :4] > 0  # only g may be left out; the others are what the fit is about
+    groups = []
+    live = np.flatnonzero(finite & m.any(axis=-1))
+    for key in dict.fromkeys(m[b].tobytes() for b in live):
+        mask = np.frombuffer(key, dtype=bool)
+        idx = live[(m[live] == mask).all(axis=-1)]
+        dm = d[idx][:, mask]
+        if not (dm.min(axis=-1) > 0).all():  # as _scaled: d.min() <= 0 determines nothing
+            idx, dm = idx[dm.min(axis=-1) > 0], dm[dm.min(axis=-1) > 0]
+        if not idx.size:
+            continue
+        Fs = F[idx][:, mask][:, :, mask] / (dm[:, :, None] * dm[:, None, :])
+        ok = ~(np.linalg.cond(Fs) > 1e12)
+        if ok.any():
+            groups.append((idx[ok], Fs[ok], dm[ok], mask))
+    return groups
+
+
+def _k_rows(F: np.ndarray) -> list[np.ndarray | None]:
+    """`_k_row` of every F[b] of a stack, the inverses one call per group (`_scaled_stack`)."""
+    rows: list[np.ndarray | None] = [None] * len(F)
+    for idx, Fs, d, m in _scaled_stack(F):
+        inv_k = np.linalg.inv(Fs)[:, 2] / (d[:, 2:3] * d)
+        for b, r in zip(idx.tolist(), inv_k, strict=True):
+            row = np.zeros(len(m))
+            row[m] = r
+            rows[b] = row
+    return rows
+
+
 def k_standard_errors(
     x: np.ndarray,
     window: TrialWindow,
@@ -389,8 +489,7 @@ def k_standard_errors_of(s: Sensitivity) -> np.ndarray:
     suffix = _suffix(s.F)
     meat = None if s.meat is None else _suffix(s.meat)
     out = np.full(len(suffix), np.inf)
-    for b, F in enumerate(suffix):
-        row = _k_row(F)
+    for b, row in enumerate(_k_rows(suffix)):
         if row is not None and row[2] > 0:
             var = s.sigma2 * row[2]
             if meat is not None:
@@ -418,8 +517,9 @@ def k_without_first(
     meat = None if s.meat is None else _suffix(s.meat)
     shift = np.zeros(len(window))
     se = np.full(len(window), np.inf)
+    rows = _k_rows(F_suf[1:])
     for j in range(1, len(window)):
-        row = _k_row(F_suf[j])
+        row = rows[j - 1]
         if row is not None and row[2] > 0:
             shift[j] = float(row @ g_suf[j])
             var = s.sigma2 * row[2]
@@ -449,11 +549,9 @@ def change_point_scores_of(s: Sensitivity) -> np.ndarray:
     """`change_point_scores` from a sensitivity already computed (one per fit and window)."""
     F_suf, g_suf = _suffix(s.F), _suffix(s.g)
     out = np.zeros(len(F_suf))
-    for j in range(1, len(F_suf)):
-        scaled = _scaled(F_suf[j])
-        if scaled is None:
-            continue
-        Fs, d, m = scaled
-        gs = g_suf[j][m] / d
-        out[j] = float(gs @ np.linalg.solve(Fs, gs)) / s.sigma2
+    for idx, Fs, d, m in _scaled_stack(F_suf[1:]):
+        gs = g_suf[1:][idx][:, m] / d
+        sol = np.linalg.solve(Fs, gs[..., None])[..., 0]  # one gesv per matrix, as alone
+        for j, a, b in zip(idx.tolist(), gs, sol, strict=True):
+            out[j + 1] = float(a @ b) / s.sigma2
     return out
