@@ -47,12 +47,34 @@ def _scipy() -> SimpleNamespace | None:
     gesdd, gesdd_lwork = get_lapack_funcs(
         ("gesdd", "gesdd_lwork"), (np.zeros(1),), ilp64="preferred"
     )
-    return SimpleNamespace(
+    sp = SimpleNamespace(
         gesdd=gesdd, gesdd_lwork=gesdd_lwork, check_termination=check_termination,
         compute_grad=compute_grad, make_strictly_feasible=make_strictly_feasible,
         solve_lsq_trust_region=solve_lsq_trust_region, update_tr_radius=update_tr_radius,
         select_step=select_step,
     )  # fmt: skip
+    # scipy's private pieces may change between releases without notice: the loop is used only
+    # where it gives least_squares' own answer on a probe, else least_squares itself
+    return sp if _agrees_with_scipy(sp) else None
+
+
+def _probe(z: np.ndarray) -> np.ndarray:
+    """A small nonlinear residual, solved inside the box in a few trust-region iterations."""
+    t = np.linspace(0.0, 1.0, 25)
+    return np.exp(-3.0 * z[0] * t) * (1.0 + z[1]) - (1.4 * np.exp(-0.5 * t) + 0.1 * t)
+
+
+def _agrees_with_scipy(sp: SimpleNamespace) -> bool:
+    from scipy.optimize import least_squares
+
+    opts = dict(diff_step=1e-4, ftol=1e-8, xtol=1e-8, gtol=1e-10, max_nfev=50)
+    x0 = np.array([0.7, 0.2])
+    try:
+        ours = _box(sp, _probe, x0, **opts)
+        theirs = least_squares(_probe, x0, bounds=(0.0, 1.0), **opts).x
+    except Exception:  # any failure of scipy's internals: least_squares itself
+        return False
+    return bool(np.array_equal(ours, theirs))
 
 
 EPS = np.finfo(float).eps
@@ -80,6 +102,23 @@ def least_squares_box(
             fun, x0, bounds=(0.0, 1.0), diff_step=diff_step, ftol=ftol, xtol=xtol, gtol=gtol,
             max_nfev=max_nfev,
         ).x  # fmt: skip
+    return _box(
+        sp, fun, x0, diff_step=diff_step, ftol=ftol, xtol=xtol, gtol=gtol, max_nfev=max_nfev
+    )
+
+
+def _box(
+    sp: SimpleNamespace,
+    fun: Callable[[np.ndarray], np.ndarray],
+    x0: np.ndarray,
+    *,
+    diff_step: float,
+    ftol: float,
+    xtol: float,
+    gtol: float,
+    max_nfev: int,
+) -> np.ndarray:
+    """`least_squares_box` with scipy's pieces `sp`."""
     for tol, name in ((ftol, "ftol"), (xtol, "xtol"), (gtol, "gtol")):
         if tol < EPS:  # least_squares warns and disables the test; the fit never asks that
             raise ValueError(f"{name} below the machine epsilon")

@@ -136,3 +136,20 @@ def test_the_unit_box_helpers_are_scipys():
         for got, want in zip(_cl_scaling(x, g), CL_scaling_vector(x, g, lb, ub), strict=True):
             assert np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))
         assert np.array_equal(_interior(x), make_strictly_feasible(x, lb, ub, rstep=0))
+
+
+def test_scipys_private_pieces_are_used_only_where_they_still_give_least_squares_answer():
+    # another scipy may change its private helpers: the probe then sends every fit to
+    # least_squares itself instead of a loop that no longer matches it
+    from types import SimpleNamespace
+
+    from fesapp.control import lsq
+
+    sp = lsq._scipy()
+    assert sp is not None and lsq._agrees_with_scipy(sp)  # this scipy: the fast loop
+    changed = SimpleNamespace(**vars(sp))
+    changed.select_step = lambda *a: (_ for _ in ()).throw(TypeError("new signature"))
+    assert not lsq._agrees_with_scipy(changed)
+    drifted = SimpleNamespace(**vars(sp))
+    drifted.check_termination = lambda *a: 2  # a changed stopping rule: stops at one step
+    assert not lsq._agrees_with_scipy(drifted)
