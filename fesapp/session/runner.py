@@ -469,7 +469,9 @@ class SessionRunner:
         # Missed deadlines (trial.missing): a short gap is interpolated for learning; any other
         # trial with missing samples is not learnt from (no update: the next trial repeats
         # this one's plan, and no k is measured on it). Its record keeps the angles as NaN.
-        missing = assess(result.missing, result.period_s or self.settings.period_s)
+        missing = assess(
+            result.missing, result.period_s or self.settings.period_s, _is_check(planned)
+        )
         if result.complete and missing.learnable:
             y = result.angle
             if missing.use == INTERPOLATED:
@@ -584,3 +586,9 @@ class SessionRunner:
     def _recover_devices(self) -> None:
         channels = [c.channel for c in self.map.channels]
         self.rig.recover_devices(channels, self.settings.frequency_hz)
+
+
+def _is_check(planned: Any) -> bool:
+    """Whether the update before planned this trial as a check trial (for any joint)."""
+    updates = [planned, *(getattr(planned, "joints", None) or ())] if planned is not None else []
+    return any(bool(getattr(getattr(u, "clinical", None), "next_check", False)) for u in updates)

@@ -181,3 +181,25 @@ def test_the_live_table_carries_missing_samples_as_nan():
     table.write(1, 0.01, np.full(1, np.nan), [0.0], [0.5], [100])
     out = table.read(7)
     assert np.isnan(out["angle"][1, 0]) and out["pulse_us"][1, 0] == 100
+
+
+def test_a_check_trial_with_a_short_gap_is_not_interpolated_it_measures_k():
+    # issue 24: a k is never measured on a trial with missing samples; a check trial teaches
+    # k and nothing else, so the gap an ordinary trial would fill leaves it unused
+    from types import SimpleNamespace
+
+    from fesapp.session.runner import _is_check
+    from fesapp.session.trial.missing import INTERPOLATED, NOT_USED, assess
+
+    gap = np.zeros(400, dtype=bool)
+    gap[150:152] = True
+    assert assess(gap, 0.01).use == INTERPOLATED
+    assert assess(gap, 0.01, measures_k=True).use == NOT_USED
+    assert assess(np.zeros(400, dtype=bool), 0.01, measures_k=True).count == 0
+
+    def update(check):
+        return SimpleNamespace(clinical=SimpleNamespace(next_check=check))
+
+    assert _is_check(update(True)) and not _is_check(update(False)) and not _is_check(None)
+    assert _is_check(SimpleNamespace(clinical=None, joints=(update(False), update(True))))
+    assert not _is_check(SimpleNamespace(clinical=None, joints=(update(False),)))

@@ -10,7 +10,9 @@ Policy between trials (`assess`): a trial whose missing samples are all in short
 (at most MAX_FILL_GAP consecutive samples, at most MAX_FILL_TOTAL in the trial, each with a
 measured sample on both sides) is learnt from with those angles filled by linear interpolation
 between the measured neighbours (bounded interpolation; at 100 Hz a 20 ms gap, far shorter than
-the movement's time constants). Any other trial with missing samples is not used for learning
+the movement's time constants), unless it is a check trial, whose only use is to measure k
+(a k is never measured on a trial with missing samples). Any other trial with missing samples
+is not used for learning
 and identification: the engine does not see it (no ILC update, no bank residuals, no fit, no k
 from it), and the next trial repeats the previous trial's input plan.
 """
@@ -63,8 +65,10 @@ def gaps(missing: np.ndarray) -> list[tuple[int, int]]:
     return [(int(s), int(e - s)) for s, e in zip(starts, ends, strict=True)]
 
 
-def assess(missing: np.ndarray, period_s: float) -> MissingSamples:
-    """The trial's missing samples and the policy's decision (module docstring)."""
+def assess(missing: np.ndarray, period_s: float, measures_k: bool = False) -> MissingSamples:
+    """The trial's missing samples and the policy's decision (module docstring). A trial that
+    `measures_k` (a check trial: it teaches k and nothing else) is never interpolated: a k is
+    never measured on a trial with missing samples."""
     m = np.asarray(missing, dtype=bool).ravel()
     runs = gaps(m)
     count = int(m.sum())
@@ -72,7 +76,7 @@ def assess(missing: np.ndarray, period_s: float) -> MissingSamples:
     if not count:
         return MissingSamples(0, 0, period_s, USED)
     interior = all(s > 0 and s + n < len(m) for s, n in runs)
-    fill = interior and longest <= MAX_FILL_GAP and count <= MAX_FILL_TOTAL
+    fill = interior and longest <= MAX_FILL_GAP and count <= MAX_FILL_TOTAL and not measures_k
     return MissingSamples(count, longest, period_s, INTERPOLATED if fill else NOT_USED)
 
 
