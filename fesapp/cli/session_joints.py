@@ -117,10 +117,11 @@ def run_joints(args: argparse.Namespace, open_store: Callable[[argparse.Namespac
                 for j in runner.rest_pose["rest_pose"]
             )
             print(f"rest pose zeroed: {rest}", flush=True)
-        ended_by = None
-        _voluntary(runner, config.Ts)
-        if not runner.voluntary_done:
+        ended_by = _voluntary(runner, config.Ts, args)
+        if ended_by is None and not runner.voluntary_done:
             ended_by = "the voluntary trial did not complete"
+        if ended_by is not None:
+            pass  # the session ends: no ramp
         elif args.no_ramp:
             runner.confirm_map("the headless command", "--no-ramp: the configured map, no ramp")
             print(
@@ -129,7 +130,7 @@ def run_joints(args: argparse.Namespace, open_store: Callable[[argparse.Namespac
                 flush=True,
             )
         else:
-            ended_by = _ramps(runner)
+            ended_by = _ramps(runner, args)
         refusal = runner.stimulation_refusal()
         if ended_by is None and refusal is not None:
             print(f"no stimulated trial: {refusal}", flush=True)
@@ -163,10 +164,12 @@ def run_joints(args: argparse.Namespace, open_store: Callable[[argparse.Namespac
     return exit_aborted if failed else 0
 
 
-def _voluntary(runner, period_s: float) -> None:
+def _voluntary(runner, period_s: float, args: argparse.Namespace) -> str | None:
     """The voluntary trial, VOLUNTARY_ATTEMPTS runs in all, each shown as it ends: run again by
     the runner while a host stall leaves it complete but not learnt from, re-armed here (logged)
-    after an abort; `runner.voluntary_done` tells whether it was learnt from."""
+    after an abort; `runner.voluntary_done` tells whether it was learnt from. Returns what ended
+    the session (--on-fault end, a failed re-arm), or None."""
+    from fesapp.cli.session import recover
     from fesapp.session.state import State
 
     runs: list[Any] = []
@@ -178,8 +181,11 @@ def _voluntary(runner, period_s: float) -> None:
     while len(runs) < VOLUNTARY_ATTEMPTS:
         summary = runner.calibrate_until_learnt(VOLUNTARY_ATTEMPTS - len(runs), shown)
         if summary.status == "complete" or runner.state is not State.SAFE_STOP:
-            return  # learnt from, or not within the attempts
-        runner.rearm(who="headless automatic re-arm")
+            return None  # learnt from, or not within the attempts
+        ended_by = recover(runner, args)
+        if ended_by:
+            return ended_by
+    return None
 
 
 def _joint_text(j, samples: int) -> str:
@@ -240,9 +246,10 @@ def _summary(runner, status: str) -> None:
     print(f"{head}; session {runner.recorder.session_id} stored", flush=True)
 
 
-def _ramps(runner) -> str | None:
+def _ramps(runner, args: argparse.Namespace) -> str | None:
     """Each joint's stimulation ramp in turn (patient relaxed, one channel at a time), each
     redone after the logged re-arm when it aborts. Returns what ended the session, or None."""
+    from fesapp.cli.session import recover
     from fesapp.units import deg
     from fesapp.wording import degrees_text
 
@@ -269,6 +276,7 @@ def _ramps(runner) -> str | None:
             print(f"{what}: ABORTED   {ramp.abort_kind}: {degrees_text(ramp.abort_detail or '')}")
             if attempt == VOLUNTARY_ATTEMPTS - 1:
                 return f"the {spec.joint}'s stimulation ramp aborted {VOLUNTARY_ATTEMPTS} times"
-            print("safe stop: automatic re-arm (logged)", flush=True)
-            runner.rearm(who="headless automatic re-arm")
+            ended_by = recover(runner, args)
+            if ended_by:
+                return ended_by
     return None

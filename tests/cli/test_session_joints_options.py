@@ -94,3 +94,27 @@ def test_the_abort_sentences_of_a_single_joint_session_are_unchanged():
         "The wrist left"
     )
     assert abort_sentence("angle-out-of-range", None, joints=True).startswith("A joint left")
+
+
+def test_a_rearm_that_fails_ends_the_session_with_its_reason_not_an_internal_error(
+    monkeypatch, tmp_path, capsys
+):
+    import fesapp.session.setup as setup
+    from drivers.errors import DeviceFault
+
+    build = setup.build_session
+
+    def build_failing_rearm(*a, **kw):
+        runner = build(*a, **kw)
+
+        def rearm(*ra, **rkw):
+            raise DeviceFault("stimulator did not answer in time")
+
+        runner.rearm = rearm
+        return runner
+
+    monkeypatch.setattr(setup, "build_session", build_failing_rearm)
+    code, out, _ = _run(monkeypatch, tmp_path, capsys, "--fault", "estop@0:1.0")
+    assert any(line.startswith("re-arm failed (stimulator did not answer in time)")
+               for line in out), out  # fmt: skip
+    assert "session aborted" in out[-1] and code == 3
