@@ -188,11 +188,18 @@ def _filter():
     axis)` after argument checks that cost more than a trial's filtering (~30 calls per fit);
     the same call, so the same numbers (test_refine_speed). lfilter itself where this scipy
     has no such function."""
+    from scipy.signal import lfilter
+
     try:
         from scipy.signal._sigtools import _linear_filter
-    except ImportError:  # pragma: no cover - depends on the installed scipy
-        from scipy.signal import lfilter
 
+        # a private function may change without notice: used only while it still gives
+        # lfilter's numbers on a probe (a second-order filter along axis 1, as the fit's)
+        x = np.linspace(-1.0, 1.0, 60).reshape(2, 30, 1)
+        num, den = np.array([0.02, 0.01]), np.array([1.0, -1.6, 0.7])
+        if not np.array_equal(_linear_filter(num, den, x, 1), lfilter(num, den, x, axis=1)):
+            return lfilter
+    except Exception:  # pragma: no cover - depends on the installed scipy
         return lfilter
     return _linear_filter
 
