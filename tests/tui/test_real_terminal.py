@@ -473,17 +473,18 @@ class CalibrationMissedDeadlines(AssertionError):
 @pytest.mark.xfail(
     raises=CalibrationMissedDeadlines,
     strict=False,
-    reason="issue 25, open: on the real clock the multi-joint loop misses 20-40 deadlines a trial "
-    "on this 2-core machine with the TUI beside it, so the voluntary trial is not learnt from "
-    "(measured 3 of 3 walks); any other failure (a crash, a screen that never comes, a wrong "
-    "row) still fails the test",
+    reason="issue 25, open: on a busy 2-core machine with the TUI beside it the multi-joint "
+    "loop can still miss deadlines or see an angle older than 50 ms (the kernel's terminal "
+    "worker runs behind CPU-bound work; 20-40 missed a trial before the drivers stopped "
+    "waiting for it), so the voluntary trial may not be learnt from; any other failure (a "
+    "crash, a screen that never comes, a wrong row) still fails the test",
 )
 def test_a_multi_joint_reach_in_a_real_terminal(tmp_path, request):
     """Issue 25 from the therapist's side: `fesapp --mock`, the new-session form's Joints field,
     C for trial 0 and each joint's ramp (one channel at a time), T for a stimulated trial whose
-    row has every joint's RMS and k, Space to stop a trial, the real clock. Two joints: with
-    three, the real-time loop misses 20-40 deadlines a trial on this 2-core machine (docs/
-    control.md), so the voluntary trial is never learnt from."""
+    row has every joint's RMS and k, Space to stop a trial, the real clock. Two joints: the
+    screen-row checks are written for two (three run through the real-time process in
+    tests/session/test_joints_realtime.py)."""
     env = _env(tmp_path)
     term = Terminal(["--mock"], env, tmp_path / "pty.log")
     walk = Walk(term)
