@@ -6,15 +6,18 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-import time
-from typing import Any
 
+from fesapp.cli.session_common import (
+    MAX_TRIALS,
+    recover,
+    refuse_unreachable,
+    session_options,
+    warn_pending_faults,
+)
 from fesapp.errors import UsageError
 
 EXIT_ABORTED = 3
-# A session is about 40 trials (the paper's schedule); the patient's maximum session length
-# bounds it further. A mistyped 10**20 would otherwise run (and store) forever.
-MAX_TRIALS = 1000
+
 MAX_REDONE = 10  # aborted stimulated trials redone before the session ends
 
 # faults injected through the emulated stimulator, which a bench session does not have
@@ -365,55 +368,6 @@ def run(args: argparse.Namespace) -> int:
     return EXIT_ABORTED if failed else 0
 
 
-def session_options(args: argparse.Namespace) -> tuple[list, Any, float]:
-    """The options every headless session checks alike (single- and multi-joint): the
-    injected faults, the dwell and the sensor's staleness limit [s]; UsageError naming the
-    option that is wrong."""
-    from fesapp.session.faults import FaultSpec
-    from fesapp.session.settings import SENSOR_STALE_DEFAULT_S, validate_sensor_stale
-    from fesapp.session.setup import SessionConfig
-
-    try:
-        specs = [FaultSpec.parse(f) for f in args.fault]
-    except ValueError as exc:
-        raise UsageError(str(exc)) from exc
-    dwell = args.dwell
-    if dwell not in (None, "auto"):
-        try:
-            dwell = int(dwell)
-        except ValueError:
-            raise UsageError(f"--dwell must be a whole number or 'auto', got {dwell!r}") from None
-        if not 1 <= dwell <= MAX_TRIALS:
-            raise UsageError(f"--dwell must be 1 to {MAX_TRIALS} trials or 'auto', got {dwell}")
-    stale_ms = args.sensor_stale_ms
-    stale_s = SENSOR_STALE_DEFAULT_S if stale_ms is None else stale_ms / 1e3
-    try:
-        validate_sensor_stale(stale_s, SessionConfig.Ts)
-    except ValueError as exc:
-        raise UsageError(f"--sensor-stale-ms: {exc}") from None
-    return specs, dwell, stale_s
-
-
-def refuse_unreachable(specs: list, config: Any, trials: int) -> None:
-    """Faults that can never happen are refused, not silently ignored. Trial indices run to
-    --trials, plus one redo of the voluntary trial per fault that aborts it."""
-    for spec in specs:
-        why = spec.unreachable(config.N * config.Ts, trials + len(specs))
-        if why:
-            raise UsageError(why)
-
-
-def warn_pending_faults(runner: Any) -> None:
-    """A warning on stderr for each injected fault whose trial never ran to its time."""
-    if runner.fault_plan is not None:
-        for spec in runner.fault_plan.pending():
-            print(
-                f"warning: fault {spec.kind}@{spec.trial}:{spec.seconds:g} never happened "
-                "(its trial did not run to that time)",
-                file=sys.stderr,
-            )
-
-
 def _limits_refusal(store, actor, patient_id: int, exc: Exception) -> str:
     """Why the session cannot start, naming each stored limit that today's bounds refuse, its
     bound and the command that fixes it (the same lines as `fesapp db check`)."""
@@ -491,24 +445,6 @@ def _calibrate(runner, args: argparse.Namespace) -> tuple[int, int, str | None]:
         if ended_by:
             return aborted, ramps, ended_by
     return aborted, ramps, None
-
-
-def recover(runner: Any, args: argparse.Namespace) -> str | None:
-    """After a safe stop: the logged automatic re-arm (None), or why the session ends
-    (--on-fault end, a failed re-arm)."""
-    if args.on_fault == "end":
-        print("safe stop: ending the session (--on-fault end)")
-        return "a fault ended the session (--on-fault end)"
-    pause = runner.settings.rearm_pause_s
-    print(f"safe stop: automatic re-arm after {pause:g} s (logged)")
-    if args.realtime:
-        time.sleep(pause)
-    try:
-        runner.rearm(who="headless automatic re-arm")
-    except Exception as exc:
-        print(f"re-arm failed ({exc}): ending the session")
-        return f"re-arm failed: {exc}"
-    return None
 
 
 def _summary(runner, aborted: int, ramps: int, status: str) -> None:

@@ -27,7 +27,7 @@ def run_joints(args: argparse.Namespace, open_store: Callable[[argparse.Namespac
     """The headless multi-joint session; `open_store` and `exit_aborted` are the single-joint
     command's (fesapp.cli.session), passed in."""
     from drivers.xsens.angle_sensor import RestPoseError
-    from fesapp.cli.session import (
+    from fesapp.cli.session_common import (
         recover,
         refuse_unreachable,
         session_options,
@@ -169,7 +169,7 @@ def _voluntary(runner, period_s: float, args: argparse.Namespace) -> str | None:
     the runner while a host stall leaves it complete but not learnt from, re-armed here (logged)
     after an abort; `runner.voluntary_done` tells whether it was learnt from. Returns what ended
     the session (--on-fault end, a failed re-arm), or None."""
-    from fesapp.cli.session import recover
+    from fesapp.cli.session_common import recover
     from fesapp.session.state import State
 
     runs: list[Any] = []
@@ -249,7 +249,7 @@ def _summary(runner, status: str) -> None:
 def _ramps(runner, args: argparse.Namespace) -> str | None:
     """Each joint's stimulation ramp in turn (patient relaxed, one channel at a time), each
     redone after the logged re-arm when it aborts. Returns what ended the session, or None."""
-    from fesapp.cli.session import recover
+    from fesapp.cli.session_common import recover
     from fesapp.units import deg
     from fesapp.wording import degrees_text
 

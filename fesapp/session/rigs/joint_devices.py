@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from drivers.base import Clock
-from fesapp.session.rigs.local import MockArmSettings, _ArmPlant
+from fesapp.session.rigs.mock_arm import MockArmSettings, _ArmPlant
 
 
 @dataclass

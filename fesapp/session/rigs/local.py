@@ -22,33 +22,15 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from drivers.base import AngleSensor, Clock, ManualClock, MonotonicClock, Stimulator
 from fesapp.control.patient import SimulatedPatient
+from fesapp.session.rigs.mock_arm import MockArmSettings, _ArmPlant
 
 if TYPE_CHECKING:
     from fesapp.session.faults import FaultPlan
     from fesapp.session.rigs.rig import OnRunning
     from fesapp.session.trial.loop import TrialResult
     from fesapp.session.trial.plan import TrialPlan
-
-
-@dataclass(frozen=True)
-class MockArmSettings:
-    """The virtual patient's muscle: recruitment from pulse charge (pulse width x current)."""
-
-    channels: tuple[int, ...] = (1,)
-    threshold_nC: float = 1800.0  # 60 us at 30 mA
-    gain_per_nC: float = 1.0 / 2400.0  # 80 us at 30 mA above threshold per unit of u
-    saturation_nC: float = 12000.0
-    encoder_noise_counts: float = 0.0
-    node_id: int = 1
-    # The muscle's electromechanical delay [ms]: what the stimulation asks for reaches the
-    # muscle this much later (drivers.mock.arm.VirtualArm, 0-200 ms), on top of the rig's own
-    # timing; ticked at `period_s`, the control period.
-    delay_ms: float = 30.0
-    period_s: float = 0.01
 
 
 @dataclass
@@ -673,17 +655,3 @@ class _Acknowledged:
         self.pulse_width_us = getattr(stim, "pulse_width_us", 0)
         self.current_mA = getattr(stim, "current_mA", 0)
         self.active = self.pulse_width_us > 0
-
-
-class _ArmPlant:
-    """The simulated patient seen by the virtual arm (drivers never import fesapp)."""
-
-    def __init__(self, patient: SimulatedPatient) -> None:
-        self.patient = patient
-        self.offset_rad = 0.0  # added to the angle the encoder reports (fault injection)
-
-    def step(self, u: np.ndarray) -> np.ndarray:
-        return self.patient.step(u) + self.offset_rad
-
-    def reset(self) -> None:
-        self.patient.reset()
