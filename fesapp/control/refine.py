@@ -493,10 +493,15 @@ def k_standard_errors(
 
 def k_standard_errors_of(s: Sensitivity) -> np.ndarray:
     """`k_standard_errors` from a sensitivity already computed (one per fit and window)."""
-    suffix = _suffix(s.F)
+    return _k_errors(s, _k_rows(_suffix(s.F)))
+
+
+def _k_errors(s: Sensitivity, rows: Sequence[np.ndarray | None]) -> np.ndarray:
+    """The standard error of k from trials b..last for every b, given each suffix's k row of
+    the inverse information (`_k_rows`): white-noise, or the larger Newey-West one."""
     meat = None if s.meat is None else _suffix(s.meat)
-    out = np.full(len(suffix), np.inf)
-    for b, row in enumerate(_k_rows(suffix)):
+    out = np.full(len(rows), np.inf)
+    for b, row in enumerate(rows):
         if row is not None and row[2] > 0:
             var = s.sigma2 * row[2]
             if meat is not None:
@@ -520,19 +525,13 @@ def k_without_first(
     k the joint fit is biased, and this shift is what shows it. `hac_lag`: as in
     `k_standard_errors` (the error of trials whose residual is not white)."""
     s = sensitivity(x, window, kernel, Ts, noise_floor, hac_lag=hac_lag)
-    F_suf, g_suf = _suffix(s.F), _suffix(s.g)
-    meat = None if s.meat is None else _suffix(s.meat)
+    g_suf = _suffix(s.g)
+    rows = [None, *_k_rows(_suffix(s.F)[1:])]  # dropping no trial is not a candidate
+    se = _k_errors(s, rows)
     shift = np.zeros(len(window))
-    se = np.full(len(window), np.inf)
-    rows = _k_rows(F_suf[1:])
-    for j in range(1, len(window)):
-        row = rows[j - 1]
+    for j, row in enumerate(rows):
         if row is not None and row[2] > 0:
             shift[j] = float(row @ g_suf[j])
-            var = s.sigma2 * row[2]
-            if meat is not None:
-                var = max(var, float(row @ meat[j] @ row))
-            se[j] = np.sqrt(var)
     return shift, se
 
 
