@@ -5,6 +5,7 @@ walk covers the real clock)."""
 
 from __future__ import annotations
 
+import numpy as np
 from textual.widgets import DataTable, Input, Static
 
 from fesapp.session.state import State
@@ -116,3 +117,16 @@ async def test_the_history_shows_each_joint_of_a_stored_session(make_app, seeded
         assert "Patient's own effort k after trial 1: elbow 0." in title and " · wrist " in title
         label = str(screen.query_one("#chart-label", Static).render())
         assert "of the joint with the largest" in label, label
+        # the last trial's plots: each joint's reference and angle, each channel's pulse width
+        angle = screen.query_one("#h-angle", LinePlot)
+        pulse = screen.query_one("#h-pulse", LinePlot)
+        assert angle.labels == ("reference", "elbow", "wrist")
+        assert pulse.labels == ("elbow", "wrist")
+        assert len(angle.series) == 4 and len(pulse.series) == 2
+        stored = screen.figures.signals[1]
+        for j in range(2):  # degrees of each joint's own column, not the first joint's twice
+            assert np.allclose(angle.series[2 + j], np.degrees(stored["angle"][:, j]))
+            assert np.allclose(pulse.series[j], stored["pulse_width_us"][:, j])
+        assert not np.allclose(angle.series[2], angle.series[3])
+        rendered = str(angle.render())
+        assert "elbow" in rendered and "wrist" in rendered

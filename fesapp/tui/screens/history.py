@@ -26,7 +26,8 @@ from fesapp.effort_wording import (
 )
 from fesapp.tui import data
 from fesapp.tui.charts import bar_chart
-from fesapp.tui.widgets.plot import LinePlot
+from fesapp.tui.widgets.live_plots import JOINT_COLOURS, joint_legend, joint_series
+from fesapp.tui.widgets.plot import COLOURS, LinePlot
 from fesapp.tui.widgets.topbar import TopBar
 from fesapp.tui.widgets.trial_table import (
     add_joint_trial_columns,
@@ -158,6 +159,7 @@ class HistoryScreen(Screen[None]):
         super().__init__()
         self.patient_id, self.session_id, self.offer_export = patient_id, session_id, offer_export
         self.figures: data.SessionFigures | None = None
+        self.joints: tuple[str, ...] = ()  # the shown session's joints (multi-joint only)
 
     def compose(self) -> ComposeResult:
         yield TopBar("Session history")
@@ -211,19 +213,47 @@ class HistoryScreen(Screen[None]):
             self.show_trial(int(event.row_key.value))
 
     def show_trial(self, index: int) -> None:
-        """Plot one stored trial: the angle against its reference, and the pulse width."""
+        """Plot one stored trial: the angle against its reference, and the pulse width; of a
+        multi-joint trial every joint's angle (its reference in grey) and every channel's
+        pulse width."""
         figures = self.figures
         if figures is None or index not in figures.signals:
             return
-        sig = {name: first_channel(a) for name, a in figures.signals[index].items()}
         n = figures.samples_per_trial  # an aborted trial shows where it stopped
         angle = self.query_one("#h-angle", LinePlot)
-        lo, hi = figures.angle_range
-        angle.title, angle.y_range = f"Trial {index}: angle", (round(deg(lo)), round(deg(hi)))
-        angle.set_data([deg_array(sig["reference"]), deg_array(sig["angle"])], n)
         pulse = self.query_one("#h-pulse", LinePlot)
+        lo, hi = figures.angle_range
+        angle.y_range = (round(deg(lo)), round(deg(hi)))
         pulse.y_range = (0.0, figures.pulse_max_us)
+        signals = figures.signals[index]
+        if self.joints:
+            angle.title = f"Trial {index}: joint angles"
+            angles, pulses = joint_series(
+                signals["reference"], signals["angle"], signals["pulse_width_us"], len(self.joints)
+            )
+            angle.set_data(angles, n)
+            pulse.set_data(pulses, n)
+            return
+        sig = {name: first_channel(a) for name, a in signals.items()}
+        angle.title = f"Trial {index}: angle"
+        angle.set_data([deg_array(sig["reference"]), deg_array(sig["angle"])], n)
         pulse.set_data([sig["pulse_width_us"]], n)
+
+    def _legends(self, joints: tuple[str, ...]) -> None:
+        """The trial plots' legends: one angle and one pulse width, or one per joint."""
+        self.joints = joints
+        angle = self.query_one("#h-angle", LinePlot)
+        pulse = self.query_one("#h-pulse", LinePlot)
+        if joints:
+            angle.labels = ("reference", *joints)
+            angle.colours, angle.series_colours = joint_legend(joints)
+            pulse.labels = joints
+            pulse.colours = pulse.series_colours = JOINT_COLOURS[: len(joints)]
+        else:
+            angle.labels, angle.colours = ("reference", "angle"), COLOURS
+            angle.series_colours = COLOURS
+            pulse.labels, pulse.colours = ("pulse width",), ("orange1",)
+            pulse.series_colours = pulse.colours
 
     def show_session(self, session_id: int) -> None:
         if self.figures is not None and session_id == self.session_id:
@@ -240,6 +270,7 @@ class HistoryScreen(Screen[None]):
         table = self.query_one("#trials", DataTable)
         joints = next((tuple(j.joint for j in t.joints) for t in trials if t.joints), ())
         label = JOINT_ERRORS_LABEL if joints else ERRORS_LABEL
+        self._legends(joints)
         self.query_one("#chart-label", Static).update(label)
         table.clear(columns=True)  # a multi-joint session has a column per joint
         if joints:

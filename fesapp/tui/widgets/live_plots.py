@@ -20,6 +20,25 @@ def first_column(values: np.ndarray) -> np.ndarray:
 JOINT_COLOURS = ("bright_green", "dodger_blue1", "orange1")
 
 
+def joint_series(
+    reference: np.ndarray, angle: np.ndarray, pulse: np.ndarray, joints: int
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """A multi-joint trial's plot series: (each joint's reference then each joint's angle, in
+    degrees; each channel's pulse width). Each array is (n,) or (n, joints): a ramp's
+    reference and live angle are (N, joints) too."""
+    ref, ang, pw = (np.asarray(a).reshape(len(a), -1) for a in (reference, angle, pulse))
+    refs = [deg_array(ref[:, j]) for j in range(min(joints, ref.shape[1]))]
+    angles = [deg_array(ang[:, j]) for j in range(min(joints, ang.shape[1]))]
+    return refs + angles, [pw[:, j] for j in range(min(joints, pw.shape[1]))]
+
+
+def joint_legend(joints: tuple[str, ...]) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The angle plot's legend colours and its series' colours of a multi-joint trial: the
+    references grey, each joint's angle in its colour."""
+    colours = JOINT_COLOURS[: len(joints)]
+    return ("grey62", *colours), ("grey62",) * len(joints) + colours
+
+
 class LivePlots(Vertical):
     def __init__(
         self,
@@ -36,14 +55,14 @@ class LivePlots(Vertical):
     def compose(self) -> ComposeResult:
         if self.joints:
             colours = JOINT_COLOURS[: len(self.joints)]
-            grey = ("grey62",) * len(self.joints)
+            legend, series = joint_legend(self.joints)
             yield LinePlot(
                 "Joint angles",
                 ("reference", *self.joints),
                 self.angle_range_deg,
                 unit="°",
-                colours=("grey62", *colours),
-                series_colours=grey + colours,  # the references, then the angles
+                colours=legend,
+                series_colours=series,  # the references, then the angles
                 id="angle-plot",
             )
             yield LinePlot(
@@ -74,15 +93,10 @@ class LivePlots(Vertical):
     def show(self, reference, angle, pulse, length: int) -> None:
         """Radians and microseconds over `length` samples, drawn in degrees and us."""
         if self.joints:
-            o = len(self.joints)
             if not len(angle):  # no sample yet (a trial that has just begun)
                 return
-            # (n,) or (n, joints): a ramp's reference is (N, joints), its live angle too
-            ref, ang, pw = (np.asarray(a).reshape(len(a), -1) for a in (reference, angle, pulse))
-            refs = [deg_array(ref[:, j]) for j in range(min(o, ref.shape[1]))]
-            angles = [deg_array(ang[:, j]) for j in range(min(o, ang.shape[1]))]
-            self.query_one("#angle-plot", LinePlot).set_data(refs + angles, length)
-            pulses = [pw[:, j] for j in range(min(o, pw.shape[1]))]
+            angles, pulses = joint_series(reference, angle, pulse, len(self.joints))
+            self.query_one("#angle-plot", LinePlot).set_data(angles, length)
             self.query_one("#stim-plot", LinePlot).set_data(pulses, length)
             return
         ref, ang = first_column(reference), first_column(angle)
