@@ -37,13 +37,19 @@ def with_retry(
     fault_sample: int | None = None,
     retries: int = RETRIES,
     also: frozenset[str] = frozenset(),
+    expected: str | None = None,
 ):
     """`attempt()` runs one trial and returns its TrialSummary (or a ramp's RampResult); rerun
-    after a timing abort (before `fault_sample`, when the test injects a fault there). Returns
-    the summary kept."""
+    after a timing abort (before `fault_sample`, when the test injects a fault there; at any
+    sample when it is not of the `expected` kind: a sensor timeout between the injection and
+    the abort it causes, e.g. while the arm moves towards a window's edge). Returns the summary
+    kept."""
     for n in range(retries + 1):
         summary = attempt()
-        if n == retries or not is_timing_abort(summary, fault_sample, also):
+        if n == retries:
+            return summary
+        other = expected is not None and summary.abort_kind != expected
+        if not is_timing_abort(summary, None if other else fault_sample, also):
             return summary
         _retrying(runner, summary, n, retries)
     raise AssertionError("unreachable")

@@ -238,10 +238,12 @@ def test_every_fault_kind_through_the_process_boundary(rt_runner, demo):
             rt_runner.fault_plan = FaultPlan([FaultSpec(kind, index, FAULT_AT_S)], PERIOD)
             return rt_runner.run_trial()
 
-        summary = with_retry(rt_runner, attempt, fault_sample=round(FAULT_AT_S / PERIOD))
+        expected = {"sensor-dropout": "sensor-timeout"}.get(kind, kind)
+        summary = with_retry(
+            rt_runner, attempt, fault_sample=round(FAULT_AT_S / PERIOD), expected=expected
+        )
         kept.append(summary)
         res = summary.result
-        expected = {"sensor-dropout": "sensor-timeout"}.get(kind, kind)
         assert summary.status == "aborted" and summary.abort_kind == expected, summary
         # the samples up to the fault at 1.5 s (a dropout is noticed when the newest angle
         # passes the 50 ms limit; the arm crosses the window's edge soon after the offset)
