@@ -230,6 +230,28 @@ class Prior:
 
 
 @dataclass(frozen=True)
+class GaussianPrior:
+    """`x ~ N(mean, sigma^2 (R^T R)^-1)` for output noise sigma, on every parameter: the
+    residuals `R (x - mean)` join the output's (R in 1 / the parameters' units, times sigma;
+    clinical.drift.prior_root). R may be rank-deficient (no prior in some directions)."""
+
+    mean: np.ndarray
+    root: np.ndarray
+
+
+def _prior_residual(prior: Prior | GaussianPrior, x: np.ndarray) -> np.ndarray | float:
+    if isinstance(prior, GaussianPrior):
+        return prior.root @ (x - prior.mean)
+    return prior.weight * (x[prior.index] - prior.mean)
+
+
+def _prior_size(prior: Prior | GaussianPrior | None) -> int:
+    if prior is None:
+        return 0
+    return len(prior.root) if isinstance(prior, GaussianPrior) else 1
+
+
+@dataclass(frozen=True)
 class Fit:
     params: np.ndarray  # (zeta, omega, k, T[, g]) with T rounded to a whole sample
     cost: float  # sum of squared output errors over the window [rad^2]
@@ -245,23 +267,25 @@ def fit(
     Ts: float,
     bounds: FitBounds,
     max_nfev: int = 60,
-    prior: Prior | None = None,
+    prior: Prior | GaussianPrior | None = None,
 ) -> Fit:
     """Least-squares output-error fit from each start; the best one, T rounded. `prior`: a
-    Gaussian prior on one parameter (its residual is added to the output's)."""
+    Gaussian prior on one parameter (`Prior`) or on all (`GaussianPrior`); its residual is
+    added to the output's."""
     scale = np.maximum(bounds.hi - bounds.lo, 1e-6)
     model = Predictor(window, kernel, Ts)  # one for every start: they share the dynamics seen
 
     y = window.y
     m = y.size
+    n_prior = _prior_size(prior)
 
     def residual(z: np.ndarray) -> np.ndarray:
         x = bounds.lo + z * scale
         # y - prediction (and the prior's residual after it) written once, not concatenated
-        out = np.empty(m if prior is None else m + 1)
+        out = np.empty(m + n_prior)
         model.residual_into(x, y, out[:m].reshape(y.shape))
         if prior is not None:
-            out[m] = prior.weight * (x[prior.index] - prior.mean)
+            out[m:] = _prior_residual(prior, x)
         return out
 
     best: Fit | None = None
@@ -281,7 +305,12 @@ def fit(
         x[3] = float(np.clip(np.round(x[3]), max(bounds.lo[3], 1.0), bounds.hi[3]))
         ends[-1] = x.copy()
         c = _cost(window.y - model(x))
-        total = c if prior is None else c + (prior.weight * (x[prior.index] - prior.mean)) ** 2
+        if prior is None:
+            total = c
+        elif isinstance(prior, GaussianPrior):
+            total = c + float(np.sum(np.square(_prior_residual(prior, x))))
+        else:
+            total = c + (prior.weight * (x[prior.index] - prior.mean)) ** 2
         if np.isfinite(total) and (best is None or total < best_total):
             best_total = total
             best = Fit(x, c, int(window.y.size))

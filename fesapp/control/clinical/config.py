@@ -105,6 +105,12 @@ class ClinicalConfig:
     # Step 3: every whole delay in the range is tried on the first trials with stimulation
     # and after a change, then the neighbours of the current one (d - 1, d + 1).
     delay_scan_trials: int = 3
+    # Step 10 in a drift (clinical.drift): two anchors (first trials of a segment, after a
+    # change or a cut to one trial) at most this many trials apart measure a drift (the change
+    # test firing on consecutive short segments), and for this many trials after its anchor
+    # the k shown is the anchor's fit carried over by that drift and updated by the newer
+    # trials; beyond it the drift is an extrapolation. None: the k shown of the segment's fit.
+    drift_gap: int | None = 5
     # Step 10: the k shown's standard error allows for residuals correlated along the trial
     # (a model that is not exact: Newey-West, Bartlett weights up to this lag [samples]).
     hac_lag: int = 40
@@ -130,6 +136,12 @@ class ClinicalConfig:
         if not (np.isfinite(self.noise_floor) and 0 < self.noise_floor < 0.5):
             raise ValueError(
                 f"noise_floor must be a positive angle below 0.5 rad, got {self.noise_floor!r}"
+            )
+        if self.drift_gap is not None and (
+            int(self.drift_gap) != self.drift_gap or self.drift_gap < 1
+        ):
+            raise ValueError(
+                f"drift_gap must be a whole number of trials >= 1, got {self.drift_gap!r}"
             )
         for key in ("delay_prior_s", "delay_max_s"):
             v = getattr(self, key)

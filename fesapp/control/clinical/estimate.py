@@ -7,6 +7,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from fesapp.control.clinical.drift import Anchor
 from fesapp.control.plant import CandidateParams
 from fesapp.control.switching import Selection
 
@@ -63,6 +64,10 @@ class ClinicalStep:
     delay_fits: dict[int, np.ndarray] = field(default_factory=dict)
     # (q, d, theta): where the joint fit's second opinion (from candidate q at delay d) ended
     second_opinion: tuple[int, int, np.ndarray] | None = None
+    # step 10 in a drift (clinical.drift): the segment's first trial with its fit alone, and
+    # the patient's drift per trial measured between the last two anchors (None: no drift)
+    anchor: Anchor | None = None
+    drift_rate: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,13 @@ from fesapp.control.bank import CandidateBank
 from fesapp.control.clinical.change import drift_split, trial_errors, unexplained_trials
 from fesapp.control.clinical.checks import check_k, pair_se, predicted_check_se, weigh
 from fesapp.control.clinical.config import ClinicalConfig
+from fesapp.control.clinical.drift import (
+    Anchor,
+    drift_prior,
+    drift_rate,
+    posterior_k_se,
+    prior_root,
+)
 from fesapp.control.clinical.estimate import ClinicalStep, KReport, Trial
 from fesapp.control.clinical.fit import gain_prior, refined_model, start_candidates
 from fesapp.control.clinical.k_shown import k_report, stale_start
@@ -24,7 +31,15 @@ from fesapp.control.noilc import (
     riccati_gains,
 )
 from fesapp.control.plant import CandidateParams, candidate_plant
-from fesapp.control.refine import Fit, FitBounds, TrialWindow, cost, fit
+from fesapp.control.refine import (
+    Fit,
+    FitBounds,
+    GaussianPrior,
+    TrialWindow,
+    cost,
+    fit,
+    sensitivity,
+)
 from fesapp.control.switching import Selection, argmin_lowest
 
 CONTROLLERS_KEPT = 8  # refined models whose NOILC gains are cached (a cache, not the algorithm)
@@ -86,6 +101,9 @@ class ClinicalState:
         self._delay_fits: dict[int, np.ndarray] = {}
         self._tried: dict[int, np.ndarray] = {}
         self._second: tuple[int, int, np.ndarray] | None = None  # (q, d, where it ended)
+        # step 10 in a drift: the segment's first trial and its fit, the drift per trial
+        self._anchor: Anchor | None = None
+        self._drift_rate: np.ndarray | None = None
 
     @property
     def k_bounds(self) -> tuple[float, float]:
@@ -158,7 +176,8 @@ class ClinicalState:
             estimate, gain = refined_model(
                 seg.fit.params, self.estimate, self.gain, change, c.resolution
             )
-        report, checked = self._k_shown(seg, q, change, estimate)  # step 10
+        anchor, rate = self._anchor_of(seg, k)
+        report, checked = self._k_shown(seg, q, change, estimate, k, anchor, rate)  # step 10
         # the second opinion's end (the main fit's second start where it had a previous
         # estimate: [estimate, candidate q]) is the next step's start while nothing else moved
         ends = () if main.fit is None or self.estimate is None else main.fit.ends
@@ -170,8 +189,54 @@ class ClinicalState:
             delay=self._delay, stimulated=stimulated,
             scan_next=change or (self._scan_next and not scanned),
             delay_fits={} if change else (self._tried if scanned else self._delay_fits),
-            second_opinion=second,
+            second_opinion=second, anchor=anchor, drift_rate=rate,
         )  # fmt: skip
+
+    def _anchor_of(self, seg: Segment, k: int) -> tuple[Anchor | None, np.ndarray | None]:
+        """Step 10 in a drift: (the anchor, the drift per trial) after trial k. A segment of one
+        trial (a change, or a cut to the newest trial) is a new anchor: its fit alone and that
+        fit's information; the drift is measured against the last anchor (`drift_rate`)."""
+        c = self.config
+        if c.drift_gap is None or seg.fit is None:
+            return None, None
+        if len(seg.memory) != 1 or seg.memory[0].k != k:
+            return self._anchor, self._drift_rate
+        x = seg.fit.params
+        s = sensitivity(x, seg.window, self.kernel, self.Ts, c.noise_floor)
+        anchor = Anchor(k, x.copy(), s.F[0] / s.sigma2)
+        floor = c.resolution * np.maximum(np.abs(x), 1.0)
+        return anchor, drift_rate(self._anchor, anchor, c.drift_gap, floor)
+
+    def _drift_k(
+        self, seg: Segment, k: int, anchor: Anchor | None, rate: np.ndarray | None
+    ) -> KReport | None:
+        """Step 10 in a drift (clinical.drift): within `drift_gap` trials of the anchor, the
+        trials of the memory after it fitted with the anchor's fit as a prior widened by the
+        drift since; k's standard error the posterior's. None where there is no drift."""
+        c = self.config
+        if anchor is None or rate is None or not 1 <= k - anchor.trial <= c.drift_gap:
+            return None
+        newer = [m for m in seg.memory[-1:] if m.k > anchor.trial]
+        if not newer or len(anchor.params) != len(seg.fit.params):
+            return None
+        information = drift_prior(anchor, rate, k - anchor.trial)
+        sigma2 = max(self.level if np.isfinite(self.level) else 0.0, c.noise_floor**2)
+        window = TrialWindow([m.u for m in newer], [m.y for m in newer], self._delay)
+        prior = GaussianPrior(anchor.params, prior_root(information, np.sqrt(sigma2)))
+        f = fit(
+            [anchor.params, seg.fit.params], window, self.kernel, self.Ts, self.bounds, prior=prior
+        )
+        s = sensitivity(f.params, window, self.kernel, self.Ts, c.noise_floor)
+        se = posterior_k_se(s.F.sum(axis=0), max(s.sigma2, sigma2), information)
+        kk = float(f.params[2])
+        lo, hi = self.k_bounds
+        return KReport(
+            k=kk,
+            se=se,
+            at_bound=bool(min(kk - lo, hi - kk) <= c.resolution * (hi - lo)),
+            measured_trial=k if se <= c.k_se_max else None,
+            se_max=c.k_se_max,
+        )
 
     def _delay_fit(self, seg: Segment, full: bool) -> Segment:
         """Step 3, the input delay d: the memory refitted at other whole delays (all of the
@@ -305,16 +370,28 @@ class ClinicalState:
         return False, seg, level
 
     def _k_shown(
-        self, seg: Segment, q: int, change: bool, estimate: CandidateParams | None
+        self,
+        seg: Segment,
+        q: int,
+        change: bool,
+        estimate: CandidateParams | None,
+        k: int = 0,
+        anchor: Anchor | None = None,
+        rate: np.ndarray | None = None,
     ) -> tuple[KReport, KReport | None]:
         """Step 10: (the k shown, the last check's k kept). k from the trials that agree about
         it; the controller keeps the fit of the whole memory (its tracking does not depend on
         k being right). The newest measurement of k may be the last check trial's."""
         c = self.config
         report = KReport()
-        if seg.fit is not None:
+        drift = None if seg.fit is None or change else self._drift_k(seg, k, anchor, rate)
+        prev = self.report.k if self.report is not None else None
+        if drift is not None:
+            report = drift
+            if prev is not None and abs(report.k - prev) <= c.resolution:
+                report = replace(report, k=prev)  # the number shown stays steady
+        elif seg.fit is not None:
             report, cut = self._k_from_agreeing_trials(seg, q, change)
-            prev = self.report.k if self.report is not None else None
             if not cut:
                 # the number shown is the steady model's k, within the fit's resolution of
                 # the fit's own: that difference is part of its error
@@ -401,6 +478,8 @@ class ClinicalState:
             scan_next=self._scan_next,
             delay_fits=self._delay_fits,
             second_opinion=self._second,
+            anchor=self._anchor,
+            drift_rate=self._drift_rate,
         )
 
     def predicted_check_se(
@@ -431,3 +510,5 @@ class ClinicalState:
         self._scan_next = step.scan_next
         self._delay_fits = dict(step.delay_fits)
         self._second = step.second_opinion
+        self._anchor = step.anchor
+        self._drift_rate = step.drift_rate
