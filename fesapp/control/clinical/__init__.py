@@ -44,7 +44,11 @@ inc_i[k] (`ClinicalState.step`, state.py; each step a function of the file named
     without them; its standard error from the fit's Fisher information or, where larger, the
     residual-based (Newey-West) one, plus the held k's offset from the fit's; flagged
     uncertain above `k_se_max` or on the fit's bound; the last check trial's k where it is
-    newer.
+    newer. In a drift (drift.py; the change test firing on short segments: two anchors, the
+    one-trial segments after a change or a cut, at most `drift_gap` trials apart) and for
+    `drift_gap` trials after the newest anchor, the k shown is instead a Kalman step
+    (`_drift_k`): the newest trial fitted with the anchor's fit as a prior widened by the drift
+    per trial since (`drift_prior`), its standard error the posterior's (`posterior_k_se`).
 
 The engine then builds the controller of trial k+1 (fesapp.control.engine): NOILC on theta_k
 with its input delayed by d (`noilc.delayed_plant`; its reference `B r~` uses the refined T,

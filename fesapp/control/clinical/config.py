@@ -108,8 +108,8 @@ class ClinicalConfig:
     # Step 10 in a drift (clinical.drift): two anchors (first trials of a segment, after a
     # change or a cut to one trial) at most this many trials apart measure a drift (the change
     # test firing on consecutive short segments), and for this many trials after its anchor
-    # the k shown is the anchor's fit carried over by that drift and updated by the newer
-    # trials; beyond it the drift is an extrapolation. None: the k shown of the segment's fit.
+    # the k shown is the anchor's fit carried over by that drift and updated by the newest
+    # trial; beyond it the drift is an extrapolation. None: the k shown of the segment's fit.
     drift_gap: int | None = 5
     # Step 10: the k shown's standard error allows for residuals correlated along the trial
     # (a model that is not exact: Newey-West, Bartlett weights up to this lag [samples]).

@@ -15,9 +15,12 @@ This is a Kalman update instead: the anchor's fit theta_a with its information A
 `F_a / sigma^2`) is the prior of the patient after it, widened by the drift per trial measured
 between the last two anchors (`drift_rate`): `theta ~ N(theta_a, A_a^-1 + (n rate)^2)`, n the
 trials since the anchor (a random walk would be `n rate^2`; a drift is a trend, so its offset
-grows with n). The trials after the anchor are fitted with that prior, and the standard error of
-k is the posterior's, `((F / sigma^2 + Pi)^-1)_kk`: it holds the drift the data of the newer
-trials do not resolve.
+grows with n). The newest trial alone is fitted with that prior, and the standard error of k is
+the posterior's, `((F / sigma^2 + Pi)^-1)_kk`: it holds the drift the newest trial does not
+resolve. The trials between the anchor and the newest are left out: fitted with the newest as
+one patient they are the same mistake again (on `delay_40_drift`, trials 26-27 after the anchor
+25 wanted k 0 with an error of 0.013: the two patients' difference, 0.03 rad^2, is some 1200
+noise variances). Only the k shown: the controller keeps the joint fit of the memory.
 """
 
 from __future__ import annotations

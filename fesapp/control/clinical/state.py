@@ -211,8 +211,8 @@ class ClinicalState:
         self, seg: Segment, k: int, anchor: Anchor | None, rate: np.ndarray | None
     ) -> KReport | None:
         """Step 10 in a drift (clinical.drift): within `drift_gap` trials of the anchor, the
-        trials of the memory after it fitted with the anchor's fit as a prior widened by the
-        drift since; k's standard error the posterior's. None where there is no drift."""
+        newest trial fitted with the anchor's fit as a prior widened by the drift since; k's
+        standard error the posterior's. None where there is no drift."""
         c = self.config
         if anchor is None or rate is None or not 1 <= k - anchor.trial <= c.drift_gap:
             return None
