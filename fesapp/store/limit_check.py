@@ -24,7 +24,12 @@ def unchecked_limits(version: LimitsVersion) -> SafetyLimits:
     values = {
         "channels": tuple(
             ChannelLimit(
-                c.channel, c.max_current_ma, c.max_pulse_width_us, c.angle_min_rad, c.angle_max_rad
+                c.channel,
+                c.max_current_ma,
+                c.max_pulse_width_us,
+                c.angle_min_rad,
+                c.angle_max_rad,
+                c.joint,
             )
             for c in sorted(version.channels, key=lambda c: c.channel)
         )

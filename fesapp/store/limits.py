@@ -27,6 +27,11 @@ MAX_TRIAL_S = 60.0
 MAX_SESSION_S = 4 * 3600.0
 ANGLE_BOUND_RAD = math.pi
 
+# The joints a channel's muscle may move (`ChannelLimit.joint`): the names of the session's joint
+# catalogue (fesapp.session.joints, the reach3 scenario; tests/store/test_channel_joints.py checks
+# they agree). A constant here: the store does not import the session layer.
+JOINT_NAMES = ("shoulder", "elbow", "wrist")
+
 
 class LimitsError(ValueError):
     """Limits outside the device ranges, the clinical bounds, or inconsistent. `errors` lists
@@ -40,15 +45,20 @@ class LimitsError(ValueError):
 
 @dataclass(frozen=True)
 class ChannelLimit:
-    """Maximum current and pulse width on one stimulator channel (1-8), and optionally the
+    """Maximum current and pulse width on one stimulator channel (1-8), optionally the
     joint-angle window of the joint that channel's muscle moves [rad] (both ends or neither;
-    None: the limits' own window applies to that joint)."""
+    None: the limits' own window applies to that joint), and optionally which joint that is
+    (`joint`, one of JOINT_NAMES, each named by at most one channel of a limits set).
+
+    A session puts a joint on the channel naming it (fesapp.session.joints.joint_channels), so
+    a window set for the wrist holds the wrist whatever order the joints are typed in."""
 
     channel: int
     max_current_ma: float
     max_pulse_width_us: float
     angle_min_rad: float | None = None
     angle_max_rad: float | None = None
+    joint: str | None = None
 
     @property
     def has_window(self) -> bool:
@@ -95,19 +105,30 @@ class SafetyLimits:
         windows.append((self.angle_min_rad, self.angle_max_rad))
         return (min(w[0] for w in windows), max(w[1] for w in windows))
 
-    def flat(self) -> dict[str, float]:
-        """Field name -> value, one entry per scalar (channel fields as `channel[N].field`; a
-        channel's angle window only when it has one).
+    def channel_of(self, joint: str) -> int | None:
+        """The channel whose limits name `joint` (None: no channel does)."""
+        for limit in self.channels:
+            if limit.joint == joint:
+                return limit.channel
+        return None
 
-        The audit log records one row per changed key of this mapping.
+    def flat(self) -> dict[str, float | str]:
+        """Field name -> value, one entry per scalar (channel fields as `channel[N].field`; a
+        channel's angle window and its joint only when it has them). Every value is a number
+        but a channel's joint, a name (`channel[N].joint`: "wrist").
+
+        The audit log records one row per changed key of this mapping (a joint as its name in
+        JSON text, as every audit value; a joint cleared: the key goes, the new value is NULL).
         """
-        out: dict[str, float] = {}
+        out: dict[str, float | str] = {}
         for ch in self.channels:
             out[f"channel[{ch.channel}].max_current_ma"] = ch.max_current_ma
             out[f"channel[{ch.channel}].max_pulse_width_us"] = ch.max_pulse_width_us
             for name in ("angle_min_rad", "angle_max_rad"):
                 if getattr(ch, name) is not None:
                     out[f"channel[{ch.channel}].{name}"] = getattr(ch, name)
+            if getattr(ch, "joint", None) is not None:
+                out[f"channel[{ch.channel}].joint"] = ch.joint  # type: ignore[assignment]
         for f in fields(self):
             if f.name != "channels":
                 out[f.name] = getattr(self, f.name)
@@ -157,6 +178,7 @@ _ALLOWED = {
         f"MIN..MAX in degrees, each within +-{math.degrees(ANGLE_BOUND_RAD):.0f}, MIN below MAX; "
         "or none (the limits' own window applies)"
     ),
+    "joint": f"{', '.join(JOINT_NAMES)}, or none; each joint on at most one channel",
     "max_trial_s": f"above 0 and at most {MAX_TRIAL_S:g} s and max_session_s",
     "max_session_s": f"max_trial_s to {MAX_SESSION_S:g} s",
 }
@@ -200,6 +222,18 @@ def channel_window_errors(ch: ChannelLimit) -> list[str]:
     return errors
 
 
+def channel_joint_errors(ch: ChannelLimit) -> list[str]:
+    """The problem of one channel's joint name (none when it names none): a joint of
+    JOINT_NAMES."""
+    joint = getattr(ch, "joint", None)  # an unvalidated object may lack it
+    if joint is None or joint in JOINT_NAMES:
+        return []
+    return [
+        f"channel {ch.channel} names the joint {joint!r}: a channel's joint is "
+        f"{', '.join(JOINT_NAMES[:-1])} or {JOINT_NAMES[-1]} (or none)"
+    ]
+
+
 def limit_problems(limits: SafetyLimits) -> list[LimitProblem]:
     """`limits_errors`, each with the field that fixes it and its allowed range. Works on an
     unvalidated object too (see `fesapp.store.limit_check.unchecked_limits`)."""
@@ -218,6 +252,7 @@ def limit_problems(limits: SafetyLimits) -> list[LimitProblem]:
     if not limits.channels:
         check(None, ["limits need at least one channel"])
     seen: set[int] = set()
+    named: dict[str, int] = {}  # joint -> the first channel naming it
     for ch in limits.channels:
         if isinstance(ch.channel, bool) or not isinstance(ch.channel, int):
             check(None, [f"channel must be an integer 1-8, got {ch.channel!r}"])
@@ -259,6 +294,18 @@ def limit_problems(limits: SafetyLimits) -> list[LimitProblem]:
                 f"{MIN_CURRENT_MA:g} mA (0 switches the channel off)"
             ])  # fmt: skip
         check(f"channel[{ch.channel}].angle_window", channel_window_errors(ch))
+        joint_field = f"channel[{ch.channel}].joint"
+        joint_errors = channel_joint_errors(ch)
+        check(joint_field, joint_errors)
+        joint = getattr(ch, "joint", None)
+        if joint is not None and not joint_errors:
+            if joint in named:
+                check(joint_field, [
+                    f"channel {ch.channel} names the {joint}, as channel {named[joint]} does: "
+                    f"a joint is moved by one channel, so name the {joint} on one of them only"
+                ])  # fmt: skip
+            else:
+                named[joint] = ch.channel
     freq = number("max_frequency_hz", "max stimulation frequency", limits.max_frequency_hz)
     if freq is not None and not DEVICE_MIN_FREQUENCY_HZ <= freq <= DEVICE_MAX_FREQUENCY_HZ:
         check("max_frequency_hz", [

@@ -37,6 +37,7 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 from sqlalchemy.types import TypeDecorator
 
 from fesapp.store.arrays import decode_array
+from fesapp.store.limits import JOINT_NAMES
 from fesapp.store.statuses import SESSION_STATUSES, TRIAL_STATUSES  # one definition
 
 # Named constraints make migrations (and SQLite batch mode) deterministic.
@@ -188,6 +189,13 @@ class ChannelLimitRow(Base):
     `angle_min_rad`/`angle_max_rad` (migration 0010): the joint-angle window of the joint this
     channel's muscle moves (in a multi-joint session joint j is held to its channel's window);
     both NULL: the version's window applies, as it did to every joint before 0010.
+
+    `joint` (migration 0011): the joint this channel's muscle moves (fesapp.store.limits
+    JOINT_NAMES), so its window is that joint's whatever order a session's joints are typed in
+    (a session puts each joint on the channel naming it); NULL, as every row before 0011: the
+    joint at the channel's place in the session (joint j on channel j + 1) or the single-joint
+    elbow. At most one channel of a version names a joint (validated in fesapp.store.limits,
+    as the version's other cross-channel rules).
     """
 
     __tablename__ = "channel_limits"
@@ -199,6 +207,10 @@ class ChannelLimitRow(Base):
             name="pulse_width",
         ),
         CheckConstraint(CHANNEL_WINDOW_CHECK, name="angle_window"),
+        # migration 0011: a known joint, each on at most one channel of a version (NULLs are
+        # distinct: any number of channels name none)
+        CheckConstraint(f"joint IS NULL OR {_in('joint', JOINT_NAMES)}", name="joint"),
+        UniqueConstraint("limits_id", "joint"),
     )
 
     limits_id: Mapped[int] = mapped_column(ForeignKey("limits_versions.id"), primary_key=True)
@@ -207,6 +219,7 @@ class ChannelLimitRow(Base):
     max_pulse_width_us: Mapped[float] = mapped_column(Float)
     angle_min_rad: Mapped[float | None] = mapped_column(Float)
     angle_max_rad: Mapped[float | None] = mapped_column(Float)
+    joint: Mapped[str | None] = mapped_column(String(16))
 
 
 class TherapySession(Base):

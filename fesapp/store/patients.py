@@ -58,7 +58,12 @@ def limits_of(version: LimitsVersion) -> SafetyLimits:
     return SafetyLimits(
         channels=tuple(
             ChannelLimit(
-                c.channel, c.max_current_ma, c.max_pulse_width_us, c.angle_min_rad, c.angle_max_rad
+                c.channel,
+                c.max_current_ma,
+                c.max_pulse_width_us,
+                c.angle_min_rad,
+                c.angle_max_rad,
+                c.joint,
             )
             for c in version.channels
         ),
@@ -228,6 +233,7 @@ class PatientsMixin(RepositoryBase):
                     max_pulse_width_us=c.max_pulse_width_us,
                     angle_min_rad=c.angle_min_rad,
                     angle_max_rad=c.angle_max_rad,
+                    joint=c.joint,
                 )
                 for c in limits.channels
             ],
