@@ -28,15 +28,21 @@ DEMO_PASSWORD = "demo-password"
 DEMO_PATIENT = "DEMO-001"
 DEMO_ENV = "FESAPP_DEMO_DB"
 
-# Each demo channel's joint-angle window [deg], for the reach shoulder,elbow,wrist (joint j on
-# channel j, fesapp.session.joints): shoulder flexion -10..150, elbow extension -10..145, wrist
-# extension -30..70. They hold reach3's targets (69, 57 and 34 deg) with a wide margin, and
-# channel 1's (the single-joint elbow session's channel too) the elbow's 115 deg reach.
-DEMO_WINDOWS_DEG = {1: (-10.0, 150.0), 2: (-10.0, 145.0), 3: (-30.0, 70.0)}
+# Each demo channel's muscle and the joint-angle window of the joint it moves [deg], each
+# channel naming its joint (`ChannelLimit.joint`: a session puts a joint on the channel naming
+# it, fesapp.session.joints.joint_channels): channel 1 the elbow's triceps (the single-joint
+# session's channel), elbow extension -10..145; channel 2 the shoulder's anterior deltoid,
+# shoulder flexion -10..150; channel 3 the wrist extensors, wrist extension -30..70. They hold
+# reach3's targets (57, 69 and 34 deg) with a wide margin, and channel 1's the elbow's 115 deg
+# reach. So `--joints elbow,wrist` puts the elbow on 1 and the wrist on 3, and
+# shoulder,elbow,wrist on 2, 1 and 3.
+DEMO_CHANNELS = {1: "elbow", 2: "shoulder", 3: "wrist"}
+DEMO_WINDOWS_DEG = {1: (-10.0, 145.0), 2: (-10.0, 150.0), 3: (-30.0, 70.0)}
+# The demo's windows before channels named joints (migration 0011), written for joint j on
+# channel j of shoulder,elbow,wrist: an older demo database still holding them gets the above.
+_UNNAMED_WINDOWS_DEG = {1: (-10.0, 150.0), 2: (-10.0, 145.0), 3: (-30.0, 70.0)}
 
 DEMO_LIMITS = SafetyLimits(
-    # channel 1 the elbow's triceps; 2 and 3 for the multi-joint demo (deltoid and triceps,
-    # or triceps and wrist extensors: joint j on channel j, fesapp.session.joints)
     channels=tuple(
         ChannelLimit(
             c,
@@ -44,6 +50,7 @@ DEMO_LIMITS = SafetyLimits(
             max_pulse_width_us=400,
             angle_min_rad=math.radians(DEMO_WINDOWS_DEG[c][0]),
             angle_max_rad=math.radians(DEMO_WINDOWS_DEG[c][1]),
+            joint=DEMO_CHANNELS[c],
         )
         for c in (1, 2, 3)
     ),
@@ -127,19 +134,43 @@ def _seed(store: Store, url: str, fresh: bool) -> tuple[Actor, int]:
 
 def _add_demo_channels(repo, patient_id: int, limits: SafetyLimits) -> None:
     """A new limits version with what the patient's limits lack of the demo's: its channels
-    (channels 2 and 3 came with the multi-joint demo) and, in limits from before the per-joint
-    windows (no channel has one), each demo channel's joint-angle window. What the limits have
-    keeps its values (a window a demo admin cleared stays cleared); nothing is written when
-    nothing is missing."""
+    (channels 2 and 3 came with the multi-joint demo); in limits from before the per-joint
+    windows (no channel has one), each demo channel's window and joint; in limits from before
+    channels named joints (none names one), each demo channel's joint, and the demo's window
+    where the channel still has the old demo's (written for joint j on channel j) or none. What
+    the limits have keeps its values (a window a demo admin set stays, unnamed: the session
+    then asks whose it is; a window or joint a demo admin cleared stays cleared while another
+    channel keeps one); nothing is written when nothing is missing."""
     have = {c.channel for c in limits.channels}
     demo = {c.channel: c for c in DEMO_LIMITS.channels}
     channels = limits.channels
     if not any(c.has_window for c in channels):
-        channels = tuple(
-            replace(c, angle_min_rad=demo[c.channel].angle_min_rad,
-                    angle_max_rad=demo[c.channel].angle_max_rad) if c.channel in demo else c
-            for c in channels
-        )  # fmt: skip
+        channels = tuple(_as_demo(c, demo[c.channel]) if c.channel in demo else c
+                         for c in channels)  # fmt: skip
+    elif not any(c.joint for c in channels):
+        channels = tuple(_named_as_demo(c, demo[c.channel]) if c.channel in demo else c
+                         for c in channels)  # fmt: skip
     channels += tuple(c for n, c in demo.items() if n not in have)
     if channels != limits.channels:
         repo.set_limits(patient_id, replace(limits, channels=channels))
+
+
+def _as_demo(c: ChannelLimit, demo: ChannelLimit) -> ChannelLimit:
+    """`c` with the demo channel's window and joint."""
+    return replace(c, angle_min_rad=demo.angle_min_rad, angle_max_rad=demo.angle_max_rad,
+                   joint=demo.joint)  # fmt: skip
+
+
+def _named_as_demo(c: ChannelLimit, demo: ChannelLimit) -> ChannelLimit:
+    """`c` from before channels named joints: the demo's window and joint when it has the old
+    demo's window or none; else (a window a demo admin set) as it is."""
+    if not c.has_window:
+        return replace(c, joint=demo.joint)
+    old = _UNNAMED_WINDOWS_DEG.get(c.channel)
+    window = (math.degrees(c.angle_min_rad or 0.0), math.degrees(c.angle_max_rad or 0.0))
+    same = old is not None and all(
+        math.isclose(a, b, abs_tol=1e-9) for a, b in zip(window, old, strict=True)
+    )
+    if same:
+        return _as_demo(c, demo)
+    return c

@@ -85,12 +85,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help=(
             "serve a multi-joint world (issue 25), as `fesapp session --mock --joints` takes "
-            "it: e.g. shoulder:imu,elbow,wrist:imu; channel j drives joint j of a coupled "
+            "it: e.g. shoulder:imu,elbow,wrist:imu; channel j (or --channels) drives joint j "
+            "of a coupled "
             "virtual arm (reach3's joints, relaxed: only the stimulation moves it, each muscle "
             "after its own delay); a joint's sensor after a colon: encoder (default: a CiA 406 "
             "encoder behind its own SLCAN pty, node j) or imu (one MTi per segment it links: "
             "shoulder trunk->upper_arm, elbow upper_arm->forearm, wrist forearm->hand; mounted "
             "as the segments; docs/imu.md). Not with --imu or --muscle-delay-ms"
+        ),
+    )
+    parser.add_argument(
+        "--channels",
+        metavar="C1,C2[,C3]",
+        default=None,
+        help=(
+            "with --joints: each joint's stimulator channel, in the order of --joints (the "
+            "channels a session chose: the channel whose limits name the joint, else joint j "
+            "on channel j); default 1,2[,3]"
         ),
     )
     parser.set_defaults(func=run)
@@ -131,6 +142,10 @@ def run(args: argparse.Namespace) -> int:
     check_muscle_delay(args.muscle_delay_ms)
     segments = parse_imu_segments(args.imu) if args.imu is not None else []
     joints = _parse_joints(args)
+    if joints is None and getattr(args, "channels", None) is not None:
+        raise UsageError("--channels gives the joints of --joints their channels: add --joints")
+    if joints is not None:
+        args.channels = _parse_channels(args, joints[0])  # refused before anything starts
     if sys.platform == "win32":
         raise UsageError("--pty needs a POSIX system (pseudo-terminals)")
     if args.device == "p24":
@@ -208,6 +223,25 @@ def _parse_joints(args: argparse.Namespace) -> tuple[tuple[str, ...], tuple[str,
         raise UsageError(f"--joints: {exc}") from None
 
 
+def _parse_channels(args: argparse.Namespace, joints: tuple[str, ...]) -> tuple[int, ...]:
+    """`--channels`: one distinct stimulator channel 1-8 per joint (default: joint j on j)."""
+    if getattr(args, "channels", None) is None:
+        return tuple(range(1, len(joints) + 1))
+    if isinstance(args.channels, tuple):
+        return args.channels
+    try:
+        channels = tuple(int(c) for c in args.channels.split(","))
+    except ValueError:
+        raise UsageError(f"--channels: channel numbers 1-8, comma-separated, got "
+                         f"{args.channels!r}") from None  # fmt: skip
+    if len(channels) != len(joints) or len(set(channels)) != len(channels):
+        raise UsageError(f"--channels: one distinct channel per joint ({','.join(joints)}), "
+                         f"got {args.channels}")  # fmt: skip
+    if not all(1 <= c <= 8 for c in channels):
+        raise UsageError(f"--channels: the stimulator has channels 1-8, got {args.channels}")
+    return channels
+
+
 def _run_joints(args: argparse.Namespace, emulator: Any, line: str, granted: str,
                 joints: tuple[str, ...], sensors: tuple[str, ...]) -> int:  # fmt: skip
     """The multi-joint world (fesapp.session.world.joints) until Ctrl-C or --seconds."""
@@ -215,7 +249,8 @@ def _run_joints(args: argparse.Namespace, emulator: Any, line: str, granted: str
     from fesapp.session.world.process import SWITCH_INTERVAL_S
 
     sys.setswitchinterval(SWITCH_INTERVAL_S)
-    world = JointsWorld(emulator, joints, sensors)
+    channels = args.channels
+    world = JointsWorld(emulator, joints, sensors, channels=channels)
     try:
         world.start()
         print(f"{args.device}: {world.stimulator_path}", flush=True)
@@ -225,10 +260,10 @@ def _run_joints(args: argparse.Namespace, emulator: Any, line: str, granted: str
                       flush=True)  # fmt: skip
         for segment, pty in world.imus.items():
             print(f"imu {segment}: {pty.path}", flush=True)
-        channels = ", ".join(f"{ch} {j}" for ch, j in enumerate(joints, start=1))
+        channels_text = ", ".join(f"{ch} {j}" for ch, j in zip(channels, joints, strict=True))
         if world.imus:
             line += "; imu 115200 8N1"
-        print(f"{line}; channels {channels}; {granted}; Ctrl-C to stop", file=sys.stderr,
+        print(f"{line}; channels {channels_text}; {granted}; Ctrl-C to stop", file=sys.stderr,
               flush=True)  # fmt: skip
         deadline = None if args.seconds is None else time.monotonic() + args.seconds
         try:

@@ -66,7 +66,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="change one field, e.g. max_session_s=3600 or 'channel[1].max_current_ma=40' "
         "(repeatable; fields and units as `fesapp patient limits CODE` lists them); a "
         "channel's own joint-angle window in degrees: 'channel[3].angle_window=-30..70' (the "
-        "joint that channel's muscle moves is held to it; none: the patient's window applies)",
+        "joint that channel's muscle moves is held to it; none: the patient's window applies); "
+        "the joint it is: 'channel[3].joint=wrist' (shoulder, elbow or wrist; a session puts "
+        "that joint on this channel whatever order --joints gives; none: the joint at the "
+        "channel's place in --joints)",
     )
     add_db_option(limits)
     limits.set_defaults(func=run_limits)
@@ -145,6 +148,7 @@ def run_comfort_limit(args: argparse.Namespace) -> int:
 
 
 WINDOW_FIELD = re.compile(r"channel\[([1-8])\]\.angle_window")
+JOINT_FIELD = re.compile(r"channel\[([1-8])\]\.joint")
 WINDOW_SYNTAX = "MIN..MAX in degrees (e.g. -30..70), or none for the patient's window"
 
 
@@ -171,10 +175,25 @@ def _parse_window(field: str, text: str) -> tuple[float | None, float | None]:
     return ends[0], ends[1]
 
 
-def _parse_set(items: list[str]) -> dict[str, float | None]:
-    """The --set changes as `SafetyLimits.flat()` keys; None removes a key (a channel window
-    set to none)."""
-    out: dict[str, float | None] = {}
+def _parse_joint(field: str, text: str) -> str | None:
+    """'wrist' -> the joint; 'none' (or nothing) -> None (the channel names no joint)."""
+    from fesapp.store.limits import JOINT_NAMES
+
+    value = text.strip().lower()
+    if value in ("", "none"):
+        return None
+    if value not in JOINT_NAMES:
+        raise UsageError(
+            f"--set {field}: {text.strip()!r} is not a joint: give {', '.join(JOINT_NAMES)}, or "
+            "none (the joint at the channel's place in --joints)"
+        )
+    return value
+
+
+def _parse_set(items: list[str]) -> dict[str, float | str | None]:
+    """The --set changes as `SafetyLimits.flat()` keys; None removes a key (a channel window or
+    joint set to none)."""
+    out: dict[str, float | str | None] = {}
     for item in items:
         field, sep, text = item.partition("=")
         field = field.strip()
@@ -185,6 +204,9 @@ def _parse_set(items: list[str]) -> dict[str, float | None]:
             lo, hi = _parse_window(field, text)
             out[f"channel[{window[1]}].angle_min_rad"] = lo
             out[f"channel[{window[1]}].angle_max_rad"] = hi
+            continue
+        if JOINT_FIELD.fullmatch(field):
+            out[field] = _parse_joint(field, text)
             continue
         if not re.fullmatch(r"channel\[[1-8]\]\.(max_current_ma|max_pulse_width_us)|\w+", field):
             hint = ""
@@ -202,16 +224,22 @@ def _parse_set(items: list[str]) -> dict[str, float | None]:
     return out
 
 
-CHANNEL_FIELDS = ("max_current_ma", "max_pulse_width_us", "angle_min_rad", "angle_max_rad")
+CHANNEL_FIELDS = (
+    "max_current_ma",
+    "max_pulse_width_us",
+    "angle_min_rad",
+    "angle_max_rad",
+    "joint",
+)
 
 
-def _limits_from_flat(flat: dict[str, float]):  # -> SafetyLimits (LimitsError, UsageError)
+def _limits_from_flat(flat: dict[str, Any]):  # -> SafetyLimits (LimitsError, UsageError)
     from dataclasses import fields
 
     from fesapp.store import ChannelLimit, SafetyLimits
 
     scalar = [f.name for f in fields(SafetyLimits) if f.name != "channels"]
-    channels: dict[int, dict[str, float]] = {}
+    channels: dict[int, dict[str, Any]] = {}
     for key, value in flat.items():
         m = re.fullmatch(r"channel\[(\d)\]\.(\w+)", key)
         if m and m[2] in CHANNEL_FIELDS:
@@ -221,7 +249,7 @@ def _limits_from_flat(flat: dict[str, float]):  # -> SafetyLimits (LimitsError, 
             raise UsageError(
                 f"--set: {key!r} is not a limits field (fields: {known}, "
                 "channel[N].max_current_ma, channel[N].max_pulse_width_us, "
-                "channel[N].angle_window)"
+                "channel[N].angle_window, channel[N].joint)"
             )
     missing = [name for name in scalar if name not in flat]
     if missing:
@@ -243,6 +271,7 @@ def _limits_from_flat(flat: dict[str, float]):  # -> SafetyLimits (LimitsError, 
                 v["max_pulse_width_us"],
                 v.get("angle_min_rad"),
                 v.get("angle_max_rad"),
+                v.get("joint"),
             )
             for ch, v in sorted(channels.items())
         ),
@@ -250,7 +279,9 @@ def _limits_from_flat(flat: dict[str, float]):  # -> SafetyLimits (LimitsError, 
     )
 
 
-def _shown(field: str, value: float) -> str:
+def _shown(field: str, value: float | str) -> str:
+    if isinstance(value, str):
+        return value
     if field.endswith("_rad"):
         return f"{value:g} ({math.degrees(value):.1f}°)"
     return f"{value:g}"
@@ -270,18 +301,22 @@ def _window_shown(lo: float | None, hi: float | None) -> str:
     )
 
 
-def _rows(flat: dict[str, float]) -> list[tuple[str, str]]:
+def _rows(flat: dict[str, Any]) -> list[tuple[str, str]]:
     """The limits as (field, value) lines: every `flat()` field, a channel's window as one
-    `channel[N].angle_window` line after its pulse width (none when it has no window)."""
+    `channel[N].angle_window` line after its pulse width (none when it has no window), then
+    its `channel[N].joint` (none when it names none)."""
     rows = []
     for key, value in flat.items():
         m = re.fullmatch(r"channel\[(\d)\]\.(\w+)", key)
-        if m and m[2] in ("angle_min_rad", "angle_max_rad"):
+        if m and m[2] in CHANNEL_FIELDS[2:]:
             continue
         rows.append((key, _shown(key, value)))
         if m and m[2] == "max_pulse_width_us":
-            window = [flat.get(f"channel[{m[1]}].{end}") for end in CHANNEL_FIELDS[2:]]
+            window = [flat.get(f"channel[{m[1]}].{end}") for end in CHANNEL_FIELDS[2:4]]
             rows.append((f"channel[{m[1]}].angle_window", _window_shown(*window)))
+            joint = flat.get(f"channel[{m[1]}].joint")
+            unnamed = "none (the joint at the channel's place in --joints)"
+            rows.append((f"channel[{m[1]}].joint", joint or unnamed))
     return rows
 
 

@@ -1,7 +1,10 @@
 """A multi-joint session's joints: which joints, on which channels, and their controller.
 
-Issue 25: 2 or 3 joints, channel j driving joint j (anterior deltoid -> shoulder flexion,
-triceps -> elbow extension, wrist extensors -> wrist extension, in the order given). The
+Issue 25: 2 or 3 joints (anterior deltoid -> shoulder flexion, triceps -> elbow extension,
+wrist extensors -> wrist extension), each on a stimulator channel (`joint_channels`): the
+channel whose limits name the joint (`ChannelLimit.joint`), else the joint's place in the order
+given (joint j on channel j + 1), so a channel's angle window holds the joint it was set for
+whatever order the therapist types. The
 catalogue of joints (muscle, reach target, the mock patient's dynamics and muscle delay, the
 candidate grid) is the built-in reach3 scenario (`fesapp/scenarios/reach3.json`), so a mock
 session runs what `fesapp simulate --scenario reach3.json` validates; the controller is
@@ -111,14 +114,67 @@ def check_sensors(names: Sequence[str], sensors: Sequence[str]) -> tuple[str, ..
     return sensors
 
 
+class JointChannelError(ValueError):
+    """The patient's limits bind a channel to another joint than the session puts on it.
+    `errors`: one sentence each (the session is refused: SessionConfigError)."""
+
+    def __init__(self, errors: list[str]) -> None:
+        self.errors = list(errors)
+        super().__init__("; ".join(self.errors))
+
+
+def joint_channels(names: Sequence[str], limits: SafetyLimits) -> tuple[int, ...]:
+    """Each joint's stimulator channel: the channel whose limits name the joint
+    (`ChannelLimit.joint`), else its place in `names` (joint j on channel j + 1, as before
+    channels named joints). JointChannelError, naming the channel and the joints, when a
+    joint's channel names another joint, when two joints land on one channel, or when a joint
+    lands on a channel with an angle window of its own that names no joint (whose window is
+    it?). A channel without limits is the session's to refuse (it may not stimulate)."""
+    chosen = [limits.channel_of(n) or j + 1 for j, n in enumerate(names)]
+    by_channel = {c.channel: c for c in limits.channels}
+    errors = []
+    for j, (name, channel) in enumerate(zip(names, chosen, strict=True)):
+        others = [names[i] for i, c in enumerate(chosen) if c == channel and i != j]
+        if others and j > chosen.index(channel):
+            continue  # said once, at the first of them
+        if others:
+            errors.append(
+                f"the {name} and the {' and the '.join(others)} both land on channel {channel}: "
+                f"an admin names each joint's channel in the patient's limits"
+            )
+            continue
+        limit = by_channel.get(channel)
+        if limit is None:
+            continue
+        if limit.joint is not None and limit.joint != name:
+            what = "angle window is" if limit.has_window else "limits are"
+            errors.append(
+                f"channel {channel}'s {what} set for the {limit.joint}; this session puts the "
+                f"{name} on it: an admin names the {name}'s channel in the patient's limits"
+            )
+        elif limit.joint is None and limit.has_window:
+            errors.append(
+                f"channel {channel} has an angle window of its own but names no joint, and this "
+                f"session puts the {name} on it: an admin names the joint that window is for "
+                f"in the patient's limits"
+            )
+    if errors:
+        raise JointChannelError(errors)
+    return tuple(chosen)
+
+
 def joint_specs(
     names: Sequence[str],
     channels: Sequence[int] | None = None,
     sensors: Sequence[str] = (),
+    limits: SafetyLimits | None = None,
 ) -> tuple[JointSpec, ...]:
-    """Joint j on channel j+1 unless `channels` says otherwise; `sensors[j]` its sensor
-    (default: every joint on an encoder)."""
+    """Each joint on the channel `channels` gives it, else (with `limits`) on the channel the
+    patient's limits choose (`joint_channels`: JointChannelError when they forbid it), else
+    joint j on channel j + 1; `sensors[j]` its sensor (default: every joint on an encoder)."""
     known = catalogue()
+    if channels is None and limits is not None:
+        channels = joint_channels(names, limits)
     channels = list(channels or range(1, len(names) + 1))
     if len(channels) != len(names) or len(set(channels)) != len(channels):
         raise ValueError(f"one distinct channel per joint, got {channels} for {list(names)}")
@@ -153,8 +209,9 @@ def joints_engine(ms: MultiScenario, options: dict[str, Any]) -> MultiJointEngin
 
 
 def window_problems(specs: Sequence[JointSpec], limits: SafetyLimits) -> list[str]:
-    """Each joint's reach must lie inside its own angle window: its channel's, else the
-    patient's (`SafetyLimits.angle_window`)."""
+    """Each joint's reach must lie inside its own angle window: its channel's (the channel
+    `joint_channels` chose, naming the joint when it has a window), else the patient's
+    (`SafetyLimits.angle_window`)."""
     problems = []
     for s in specs:
         lo, hi = limits.angle_window(s.channel)

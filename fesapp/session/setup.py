@@ -88,8 +88,10 @@ class SessionConfig:
     # real-time mock: the emulated devices and the arm in a process of their own (the mock
     # world, reached over ptys by the real drivers); False: threads of the real-time process
     mock_world: bool = True
-    # A multi-joint session (issue 25): the joints, e.g. ("shoulder", "elbow", "wrist"), joint j
-    # on channel j + 1 (fesapp.session.joints); empty: the single-joint elbow session.
+    # A multi-joint session (issue 25): the joints, e.g. ("shoulder", "elbow", "wrist"), each
+    # on the channel whose limits name it, else joint j on channel j + 1
+    # (fesapp.session.joints.joint_channels); empty: the single-joint elbow session, on
+    # `channel`.
     joints: tuple[str, ...] = ()
     # Each joint's angle sensor, in the order of `joints`: "encoder" or "imu" (two Xsens MTi
     # on the joint's segments, docs/imu.md); empty: every joint on an encoder.
@@ -124,6 +126,8 @@ class SessionConfig:
                     f"joint-angle window {math.degrees(lo):.1f} to {math.degrees(hi):.1f} deg"
                     + (f" (channel {self.channel})" if (lo, hi) != limits.angle_window() else "")
                 )
+        if not self.joints:
+            errors += single_joint_problems(self.channel, limits)
         if self.N * self.Ts > limits.max_trial_s:
             errors.append(
                 f"a trial of {self.N * self.Ts:g} s is longer than the patient's max trial "
@@ -220,6 +224,8 @@ class SessionConfig:
         }
 
     def _joints_record(self) -> dict[str, Any]:
+        """The joints by their place in the order given (the session's build records the
+        channels the patient's limits chose instead)."""
         if not self.joints:
             return {}
         from fesapp.session.joints import joint_specs
@@ -227,6 +233,26 @@ class SessionConfig:
         return {
             "joints": [j.as_dict() for j in joint_specs(self.joints, sensors=self.joint_sensors)]
         }
+
+
+SINGLE_JOINT = "elbow"  # the single-joint session's joint (the paper's elbow extension)
+
+
+def single_joint_problems(channel: int, limits: SafetyLimits) -> list[str]:
+    """The single-joint session stimulates the elbow's triceps on `channel`: refused when the
+    patient's limits name another joint for that channel (its window is that joint's). An
+    unnamed channel's window stays the elbow's, as before channels named joints."""
+    try:
+        joint = limits.channel(channel).joint
+    except KeyError:
+        return []  # a channel without limits: the stimulator's check refuses it
+    if joint is None or joint == SINGLE_JOINT:
+        return []
+    return [
+        f"channel {channel}'s limits are set for the {joint}; the single-joint session puts "
+        f"the {SINGLE_JOINT} on it: an admin names the {SINGLE_JOINT}'s channel in the "
+        f"patient's limits, or the session uses the {SINGLE_JOINT}'s channel"
+    ]
 
 
 def build_session(
@@ -364,12 +390,21 @@ def _build_joints_session(
     the real-time process and the emulated devices and the coupled arm in the mock world
     (`rt_process=False`: all on threads of this process; `mock_world=False`: the devices as
     threads of the real-time process)."""
-    from fesapp.session.joints import joint_specs, joints_engine, joints_scenario, window_problems
+    from fesapp.session.joints import (
+        JointChannelError,
+        joint_specs,
+        joints_engine,
+        joints_scenario,
+        window_problems,
+    )
     from fesapp.session.rigs.local import open_multi_mock_rig
 
     if config.hardware != "mock":
         raise SessionConfigError(["a multi-joint session runs on the mock rig only (for now)"])
-    specs = joint_specs(config.joints, sensors=config.joint_sensors)
+    try:  # each joint on the channel its limits name, else joint j on channel j + 1
+        specs = joint_specs(config.joints, sensors=config.joint_sensors, limits=limits)
+    except JointChannelError as exc:
+        raise SessionConfigError(exc.errors) from None
     if config.realtime and any(s.sensor == "imu" for s in specs):
         raise SessionConfigError(
             ["IMU joints run on the simulated clock only for now: leave out --realtime"]
@@ -463,6 +498,7 @@ def _build_joints_session(
         record_config["task"] |= {"target_rad": None, "durations_samples": None}
         record_config["stimulation"]["channel"] = None
         record_config["stimulation"]["channels"] = [s.channel for s in specs]
+        record_config["joints"] = [s.as_dict() for s in specs]  # on the channels chosen
         # what ran: the real-time process (and in it the mock world), or this process alone
         record_config["hardware"] |= {
             "rt_process": remote,

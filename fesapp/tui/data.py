@@ -288,8 +288,11 @@ def limits_lines(limits: SafetyLimits | None) -> list[tuple[str, str]]:
     lines = []
     for c in limits.channels:
         text = f"≤ {c.max_current_ma:g} mA, ≤ {c.max_pulse_width_us:g} us"
+        if c.joint is not None:  # the joint its muscle moves (and its window is for)
+            text += f", {c.joint}"
         if c.angle_min_rad is not None and c.angle_max_rad is not None:  # else the patient's
-            text += f", {deg(c.angle_min_rad):.0f}° .. {deg(c.angle_max_rad):.0f}°"  # its window
+            text += f"{' ' if c.joint else ', '}{deg(c.angle_min_rad):.0f}° .. "
+            text += f"{deg(c.angle_max_rad):.0f}°"  # its window
         lines.append((f"Channel {c.channel}", text))
     lines += [
         ("Max frequency", f"{limits.max_frequency_hz:g} Hz"),

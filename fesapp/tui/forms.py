@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from fesapp.scenarios import builtin
 from fesapp.session.setup import MODES, SessionConfig
 from fesapp.store import ChannelLimit, LimitsError, SafetyLimits
+from fesapp.store.limits import JOINT_NAMES
 
 LIMIT_FIELDS: tuple[tuple[str, str], ...] = (
     ("max_frequency_hz", "Max stimulation frequency [Hz]"),
@@ -32,6 +33,10 @@ CHANNEL_WINDOW_FIELDS: tuple[tuple[str, str], ...] = (
     ("angle_min_deg", "joint-angle window minimum [°]"),
     ("angle_max_deg", "joint-angle window maximum [°]"),
 )
+# The joint a channel's muscle moves (optional: empty, none; a session then puts the joint at
+# the channel's place in its Joints on it)
+CHANNEL_JOINT_FIELDS: tuple[tuple[str, str], ...] = (("joint", "joint (its window's)"),)
+JOINT_PLACEHOLDER = f"{', '.join(JOINT_NAMES)}, or empty (none)"
 DEG_FIELDS = {"angle_min_deg": "angle_min_rad", "angle_max_deg": "angle_max_rad"}
 MIN_TARGET_DEG = 5.0  # a smaller movement is no exercise (and 0 is no movement at all)
 MAX_BANK_SIZE = 5000  # a bigger bank makes the between-trial update too slow for a session
@@ -89,6 +94,7 @@ def limits_form_values(limits: SafetyLimits | None) -> dict[str, str]:
         for name, _ in CHANNEL_WINDOW_FIELDS:
             value = None if ch is None else getattr(ch, DEG_FIELDS[name])
             values[channel_key(number_, name)] = _deg_text(value)
+        values[channel_key(number_, "joint")] = (ch.joint if ch is not None else None) or ""
     for name, _ in LIMIT_FIELDS:
         if limits is None:
             values[name] = ""
@@ -116,7 +122,8 @@ def limits_problems(
     problems: list[FormError] = []
     parsed: dict[str, float] = {}
     labels = {channel_key(ch, n): f"channel {ch} {label}" for ch in channels
-              for n, label in CHANNEL_FIELDS + CHANNEL_WINDOW_FIELDS}  # fmt: skip
+              for n, label in CHANNEL_FIELDS + CHANNEL_WINDOW_FIELDS + CHANNEL_JOINT_FIELDS
+              }  # fmt: skip
     labels |= dict(LIMIT_FIELDS)
     windows: dict[int, tuple[float, float] | None] = {}
     for ch in channels:  # optional, both ends or neither: checked as a pair
@@ -124,8 +131,21 @@ def limits_problems(
             windows[ch] = channel_window(values, ch)
         except FormError as exc:
             problems.append(exc)
+    named: dict[str, int] = {}
+    for ch in channels:  # optional; a known joint, each on one channel only
+        try:
+            joint = channel_joint(values, ch)
+        except FormError as exc:
+            problems.append(exc)
+            continue
+        if joint is not None and joint in named:
+            problems.append(FormError(channel_key(ch, "joint"), (
+                f"Channel {ch} names the {joint}, as channel {named[joint]} does: a joint is "
+                f"moved by one channel, so name the {joint} on one of them only")))  # fmt: skip
+        elif joint is not None:
+            named[joint] = ch
     for key, label in labels.items():
-        if key.startswith("ch") and key.endswith("_deg"):
+        if key.startswith("ch") and (key.endswith("_deg") or key.endswith(".joint")):
             continue
         try:
             parsed[key] = number(key, label.split(" [")[0], values[key])
@@ -210,6 +230,22 @@ def channel_window(values: Mapping[str, str], ch: int) -> tuple[float, float] | 
     return lo, hi
 
 
+def channel_joint(values: Mapping[str, str], ch: int) -> str | None:
+    """Channel `ch`'s joint as typed: None when empty (or "none"), FormError for a name that is
+    not a joint."""
+    key = channel_key(ch, "joint")
+    text = values.get(key, "").strip().lower()
+    if text in ("", "none"):
+        return None
+    if text not in JOINT_NAMES:
+        raise FormError(
+            key,
+            f"Channel {ch} joint: {text!r} is not a joint: give {', '.join(JOINT_NAMES)}, or "
+            "leave it empty (none)",
+        )
+    return text
+
+
 def limits_from_form(
     values: Mapping[str, str], channels: tuple[int, ...], baseline: SafetyLimits | None = None
 ) -> SafetyLimits:
@@ -235,7 +271,7 @@ def limits_from_form(
             kept = _kept_window(values, ch, baseline)
             if kept is not None:  # as shown for the stored limits: their exact radians
                 lo, hi = kept
-        chans.append(ChannelLimit(ch, current, width, lo, hi))
+        chans.append(ChannelLimit(ch, current, width, lo, hi, channel_joint(values, ch)))
     scalars = dict(_scalar(name, number(name, label, values[name])) for name, label in LIMIT_FIELDS)
     lo, hi = (number(n, n, values[n]) for n in DEG_FIELDS)
     if not lo < hi:
@@ -498,7 +534,9 @@ def session_config_from_form(
 
 __all__ = [
     "CHANNEL_FIELDS",
+    "CHANNEL_JOINT_FIELDS",
     "CHANNEL_WINDOW_FIELDS",
+    "JOINT_PLACEHOLDER",
     "LIMIT_FIELDS",
     "FormError",
     "LimitsError",

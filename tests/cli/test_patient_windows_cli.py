@@ -38,7 +38,8 @@ def test_windows_are_shown_per_channel_in_degrees(clinic, capsys, monkeypatch):
     login(monkeypatch, THERAPIST)  # anyone who may open the patient reads them
     assert main(["patient", "limits", CODE, "--db", clinic]) == 0
     shown = _shown(capsys)
-    assert shown["channel[1].angle_window"] == "-10..150° (-0.1745..2.618 rad)"
+    assert shown["channel[1].angle_window"] == "-10..145° (-0.1745..2.531 rad)"
+    assert shown["channel[1].joint"] == "elbow" and shown["channel[2].joint"] == "shoulder"
     assert shown["channel[3].angle_window"] == "-30..70° (-0.5236..1.222 rad)"
     assert shown["angle_min_rad"] == "-0.35 (-20.1°)"  # the patient's own window, as before
     assert "channel[1].angle_min_rad" not in shown
@@ -108,3 +109,57 @@ def test_a_session_whose_target_leaves_its_channels_window_is_refused(clinic, ca
     err = one_error(capsys)
     assert "target angle 114.6 deg is outside the patient's joint-angle window -10.0 to " in err
     assert "100.0 deg (channel 1)" in err
+
+
+def test_an_admin_names_and_clears_a_channels_joint_as_audited_versions(
+    clinic, capsys, monkeypatch
+):
+    import json
+
+    login(monkeypatch, ADMIN)
+    argv = ["patient", "limits", CODE, "--db", clinic, "--set"]
+    assert main([*argv, "channel[3].joint=none"]) == 0
+    shown = _shown(capsys)
+    assert shown["channel[3].joint"] == "none (the joint at the channel's place in --joints)"
+    assert shown["channel[3].angle_window"].startswith("-30..70°")  # the window stays
+    versions, limits = _limits(clinic)
+    assert versions == 2 and limits.channel(3).joint is None
+    # the wrist moves to channel 4, a new channel; channel 3's window then names nobody
+    assert (
+        main(
+            [
+                *argv,
+                "channel[4].max_current_ma=30",
+                "--set",
+                "channel[4].max_pulse_width_us=300",
+                "--set",
+                " channel[4].joint = Wrist ",
+            ]
+        )
+        == 0
+    )
+    assert _shown(capsys)["channel[4].joint"] == "wrist"
+    versions, limits = _limits(clinic)
+    assert versions == 3 and limits.channel_of("wrist") == 4
+    with open_store(clinic) as store, store.unit_of_work(Actor.system("t")) as repo:
+        rows = [(a.field, a.old_value, a.new_value) for a in repo.audit_entries("patient_limits")]
+    assert ("channel[3].joint", json.dumps("wrist"), None) in rows
+    assert ("channel[4].joint", None, json.dumps("wrist")) in rows
+
+
+@pytest.mark.parametrize(
+    ("setting", "says"),
+    [
+        ("channel[3].joint=knee", "--set channel[3].joint: 'knee' is not a joint: give shoulder, "
+                                  "elbow, wrist, or none"),
+        ("channel[3].joint=elbow", "channel 3 names the elbow, as channel 1 does"),
+        ("channel[9].joint=wrist", "'channel[9].joint' is not a limits field"),
+    ],
+)  # fmt: skip
+def test_a_bad_joint_is_one_clear_line_and_stores_nothing(
+    clinic, capsys, monkeypatch, setting, says
+):
+    login(monkeypatch, ADMIN)
+    assert main(["patient", "limits", CODE, "--db", clinic, "--set", setting]) == 2
+    assert says in one_error(capsys)
+    assert _limits(clinic)[0] == 1

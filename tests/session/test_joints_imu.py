@@ -249,6 +249,6 @@ def test_the_command_runs_a_session_with_an_imu_joint(tmp_path):
     )  # fmt: skip
     assert run.returncode == 0, run.stdout + run.stderr
     lines = run.stdout.splitlines()
-    assert "elbow (triceps, channel 1, imu), wrist (wrist extensors, channel 2)" in lines[0]
+    assert "elbow (triceps, channel 1, imu), wrist (wrist extensors, channel 3)" in lines[0]
     assert lines[1].startswith("rest pose zeroed: elbow 100 samples, residual motion 0."), lines
     assert sum(line.startswith("trial ") and "complete" in line for line in lines) == 2, lines

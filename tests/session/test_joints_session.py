@@ -57,7 +57,8 @@ def test_each_channel_drives_its_own_joint_and_every_joint_is_recorded(joints_ru
     summary = runner.run_trial()
     assert summary.status == "complete"
     assert summary.result.angle.shape == (400, 2) and summary.result.pulse_us.shape == (400, 2)
-    # channel 1 (triceps -> elbow) and channel 2 (wrist extensors -> wrist) both stimulated,
+    # channel 1 (triceps -> elbow) and channel 3 (wrist extensors -> wrist, the channels the
+    # demo limits name for them) both stimulated,
     # each on the wire of the emulated RehaStim2 (ScienceMode2 v1.24 4.3: StartChannelListMode
     # carries one pulse width per channel of the list, sent for every update)
     updates = runner.rig.emulator.received(sm2.Command.START_CHANNEL_LIST_MODE)
@@ -247,11 +248,11 @@ def test_the_command_runs_a_multi_joint_session(tmp_path):
     )  # fmt: skip
     assert run.returncode == 0, run.stdout + run.stderr
     lines = run.stdout.splitlines()
-    assert "2 joints: elbow (triceps, channel 1), wrist (wrist extensors, channel 2)" in lines[0]
+    assert "2 joints: elbow (triceps, channel 1), wrist (wrist extensors, channel 3)" in lines[0]
     trials = [line for line in lines if line.startswith("trial ")]
     assert len(trials) == 3 and "(voluntary)" in trials[0]
     ramps = [line for line in lines if line.startswith("ramp ")]
-    assert [r.split(":")[0] for r in ramps] == ["ramp elbow (channel 1)", "ramp wrist (channel 2)"]
+    assert [r.split(":")[0] for r in ramps] == ["ramp elbow (channel 1)", "ramp wrist (channel 3)"]
     assert all("map threshold" in r for r in ramps), ramps
     assert all(" · wrist " in t and "elbow " in t and "° k 0." in t for t in trials[1:]), trials
     bad = subprocess.run(

@@ -25,7 +25,7 @@ R = math.radians
 
 def test_windows_round_trip_through_the_form_with_exact_radians():
     values = limits_form_values(DEMO_LIMITS)
-    assert (values["ch1.angle_min_deg"], values["ch1.angle_max_deg"]) == ("-10", "150")
+    assert (values["ch1.angle_min_deg"], values["ch1.angle_max_deg"]) == ("-10", "145")
     assert (values["ch3.angle_min_deg"], values["ch3.angle_max_deg"]) == ("-30", "70")
     assert limits_from_form(values, (1, 2, 3), DEMO_LIMITS) == DEMO_LIMITS
     cleared = limits_from_form(
@@ -64,8 +64,15 @@ def test_every_bad_window_is_named_at_its_field(change, field, error, message):
 def test_the_patient_page_shows_each_channels_own_window():
     channels = (*DEMO_LIMITS.channels[:2], ChannelLimit(3, 40, 400))
     lines = dict(limits_lines(replace(DEMO_LIMITS, channels=channels)))
-    assert lines["Channel 1"] == "≤ 40 mA, ≤ 400 us, -10° .. 150°"  # its own window
+    assert lines["Channel 1"] == "≤ 40 mA, ≤ 400 us, elbow -10° .. 145°"  # its joint, window
     assert lines["Channel 3"] == "≤ 40 mA, ≤ 400 us"  # the patient's window applies
+    unnamed = replace(DEMO_LIMITS.channel(2), joint=None)
+    lines = dict(limits_lines(replace(DEMO_LIMITS, channels=(unnamed,))))
+    assert lines["Channel 2"] == "≤ 40 mA, ≤ 400 us, -10° .. 150°"  # a window naming no joint
+    named = ChannelLimit(3, 40, 400, joint="wrist")
+    assert dict(limits_lines(replace(DEMO_LIMITS, channels=(named,))))["Channel 3"] == (
+        "≤ 40 mA, ≤ 400 us, wrist"  # named, the patient's window
+    )
     assert lines["Joint-angle window"] == "-20° .. 149°"
 
 
@@ -92,7 +99,7 @@ async def test_an_admin_sets_a_channel_window_in_the_editor(make_app, seeded):
         assert "channel 3 joint-angle window minimum 60° must be below its maximum -40°" in message
         assert app.focused is screen.query_one("#f-ch1-angle_max_deg")
         assert lo.has_class("-invalid")
-        screen.query_one("#f-ch1-angle_max_deg", Input).value = "150"
+        screen.query_one("#f-ch1-angle_max_deg", Input).value = "145"
         screen.query_one("#f-ch2-angle_min_deg", Input).value = ""  # channel 2: the patient's
         lo.value, hi.value = "-40", "60"
         await pilot.press("ctrl+s")

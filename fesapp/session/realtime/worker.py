@@ -488,6 +488,8 @@ def _open_joints_rig(spec: RigSpec) -> LocalRig:
 
     if spec.kind != "mock":
         raise ValueError(f"a multi-joint rig is a mock rig only (for now), got {spec.kind!r}")
+    # the session's settings carry the channels its patient's limits chose (joint_channels);
+    # without them, joint j on channel j + 1
     settings = spec.arm_settings or MockArmSettings(
         channels=tuple(range(1, len(spec.joints) + 1)), delay_ms=0.0
     )

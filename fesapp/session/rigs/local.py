@@ -328,9 +328,10 @@ def open_multi_mock_rig(
 ) -> LocalRig:
     """A multi-joint mock rig, on the simulated clock or (`realtime`) the real one with the
     emulators' and the arm's threads in this process: one stimulator emulator with a channel per
-    joint (`settings.channels`, joint j on the j-th), one CiA 406 encoder emulator and real
-    CanEncoder driver per joint (node ids 1..o, each on its own virtual bus), read as one
-    `JointSensors`, and the virtual arm driving the coupled arm `arm`
+    joint (`settings.channels`, joint j on the j-th: the channel the session chose for it,
+    fesapp.session.joints.joint_channels; default joint j on channel j + 1), one CiA 406
+    encoder emulator and real CanEncoder driver per joint (node ids 1..o, each on its own
+    virtual bus), read as one `JointSensors`, and the virtual arm driving the coupled arm `arm`
     (fesapp.control.multijoint.arm.CoupledArm). The muscles' electromechanical delays are the
     arm's own, per channel (its phases' delays), so the virtual arm adds none.
 

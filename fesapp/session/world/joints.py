@@ -1,17 +1,19 @@
 """The multi-joint mock world on the real clock (issue 25): what `fesapp mock-devices --pty
 --joints shoulder:imu,elbow,wrist` serves.
 
-One stimulator emulator (channel j drives joint j), the coupled virtual arm of the reach3
-scenario reduced to the joints given (`fesapp.session.joints.joints_scenario`; the patient
-relaxed: no voluntary effort, moved only by what the emulated stimulator delivers, each muscle
-after its own delay), ticked every 10 ms, and per joint its sensor on a pty: an "encoder"
-joint a CiA 406 encoder emulator (node j + 1) behind an emulated SLCAN adapter of its own, an
-"imu" joint the two Xsens MTi emulators of the segments it links (one per segment, shared by
-the joints that meet there; `drivers.mock.segments.JOINTS`), fed by a `SegmentPose` that every
-joint's angle sets each tick (an encoder joint moves its segments too). The MTi are mounted as
-their segments (identity mounting): a joint's axis in its proximal sensor's frame and its rest
-angle are `SegmentPose().joint_model(joint)` (the coupled arm's angle: 0 at rest, positive
-towards the reach).
+One stimulator emulator (channel `channels[j]` drives joint j: by default joint j on channel
+j + 1, as a session puts the joints its patient's limits name no channel for), the coupled
+virtual arm of the reach3 scenario reduced to the joints given
+(`fesapp.session.joints.joints_scenario`; the patient relaxed: no voluntary effort, moved only
+by what the emulated stimulator delivers, each muscle after its own delay), ticked every 10 ms,
+and per joint its sensor on a pty: an "encoder" joint a CiA 406 encoder emulator (node j + 1)
+behind an emulated SLCAN adapter of its own, an "imu" joint the two Xsens MTi emulators of the
+segments it links (one per segment, shared by the joints that meet there;
+`drivers.mock.segments.JOINTS`), fed by a `SegmentPose` that every joint's angle sets each tick
+(an encoder joint moves its segments too). The MTi are mounted as their segments (identity
+mounting): a joint's axis in its proximal sensor's frame and its rest angle are
+`SegmentPose().joint_model(joint)` (the coupled arm's angle: 0 at rest, positive towards the
+reach).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ class JointsWorld:
         joints: Sequence[str],
         sensors: Sequence[str],
         period_s: float = 0.01,
+        channels: Sequence[int] | None = None,
     ) -> None:
         from drivers.base import MonotonicClock
         from drivers.mock.arm import AngleFanout, RecruitmentCurve, VirtualArm
@@ -46,6 +49,11 @@ class JointsWorld:
 
         self.joints = tuple(joints)
         self.sensors = check_sensors(self.joints, sensors)
+        self.channels = tuple(channels or range(1, len(self.joints) + 1))
+        if len(self.channels) != len(self.joints) or len(set(self.channels)) != len(self.channels):
+            raise ValueError(
+                f"one distinct channel per joint, got {list(self.channels)} for {list(self.joints)}"
+            )
         self.clock = MonotonicClock()
         self.emulator = emulator
         self.period_s = period_s
@@ -86,7 +94,7 @@ class JointsWorld:
             arm = joints_scenario(self.joints).arm()
             arm.begin_rest(1)  # relaxed: only the stimulation moves the arm
             self.plant = _ArmPlant(arm)
-            s = MockArmSettings(channels=tuple(range(1, len(self.joints) + 1)), delay_ms=0.0,
+            s = MockArmSettings(channels=self.channels, delay_ms=0.0,
                                 period_s=period_s)  # fmt: skip
             curve = RecruitmentCurve(s.threshold_nC, s.gain_per_nC, s.saturation_nC)
 

@@ -29,7 +29,9 @@ from fesapp.store.limits import (
 from fesapp.tui import data
 from fesapp.tui.forms import (
     CHANNEL_FIELDS,
+    CHANNEL_JOINT_FIELDS,
     CHANNEL_WINDOW_FIELDS,
+    JOINT_PLACEHOLDER,
     LIMIT_FIELDS,
     FormError,
     channel_key,
@@ -59,7 +61,10 @@ BOUNDS_TEXT = (
     f"{DEVICE_MIN_FREQUENCY_HZ:g}-{DEVICE_MAX_FREQUENCY_HZ:g} Hz; pulse-width change above 0; "
     "angle window minimum below maximum (degrees, within +-180); max session at least the max "
     "trial. A channel's own angle window (optional, both ends or neither) holds the joint its "
-    "muscle moves; empty, the patient's window applies."
+    "muscle moves; empty, the patient's window applies. A channel's joint (shoulder, elbow or "
+    "wrist, each on one channel; optional) is the joint that muscle moves: a session puts that "
+    "joint on this channel whatever order its Joints are typed in; empty, the joint at the "
+    "channel's place."
 )
 WINDOW_PLACEHOLDER = "empty: the patient's"
 
@@ -111,6 +116,15 @@ class LimitsScreen(Screen[None]):
                             disabled=not editable,
                             placeholder=WINDOW_PLACEHOLDER,
                         )
+                    for name, label in CHANNEL_JOINT_FIELDS:
+                        key = channel_key(ch, name)
+                        yield Static(f"Channel {ch} {label}", classes="label", markup=False)
+                        yield Input(
+                            values[key],
+                            id=_input_id(key),
+                            disabled=not editable,
+                            placeholder=JOINT_PLACEHOLDER,
+                        )
                 for name, label in LIMIT_FIELDS:
                     yield Static(label, classes="label", markup=False)
                     yield Input(values[name], id=_input_id(name), disabled=not editable)
@@ -128,7 +142,8 @@ class LimitsScreen(Screen[None]):
 
     def values(self) -> dict[str, str]:
         keys = [channel_key(ch, n) for ch in self.channels
-                for n, _ in CHANNEL_FIELDS + CHANNEL_WINDOW_FIELDS]  # fmt: skip
+                for n, _ in CHANNEL_FIELDS + CHANNEL_WINDOW_FIELDS + CHANNEL_JOINT_FIELDS
+                ]  # fmt: skip
         keys += [n for n, _ in LIMIT_FIELDS]
         return {k: self.query_one("#" + _input_id(k), Input).value for k in keys}
 
