@@ -245,7 +245,12 @@ def build_report(session: TherapySession, record: ClinicalRecord = EMPTY_RECORD)
         max_session_s=lim.max_session_s,
         channels=tuple(
             ChannelLimitInfo(
-                c.channel, c.max_current_ma, c.max_pulse_width_us, c.angle_min_rad, c.angle_max_rad
+                c.channel,
+                c.max_current_ma,
+                c.max_pulse_width_us,
+                c.angle_min_rad,
+                c.angle_max_rad,
+                c.joint,
             )
             for c in lim.channels
         ),

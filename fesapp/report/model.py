@@ -79,6 +79,8 @@ class ChannelLimitInfo:
     # its joint's own angle window [rad] (migration 0010); None: the version's applies
     angle_min_rad: float | None = None
     angle_max_rad: float | None = None
+    # the joint its muscle moves, whose window that is (migration 0011); None: names none
+    joint: str | None = None
 
 
 @dataclass(frozen=True)

@@ -166,16 +166,21 @@ def limits_table(r: SessionReport) -> Table:
         ("angle window", f"{deg(lim.angle_min_rad):.0f}° .. {deg(lim.angle_max_rad):.0f}°"),
         ("max trial / session", f"{number(lim.max_trial_s)} s / {number(lim.max_session_s)} s"),
     ]
-    rows += [
-        (f"channel {c.channel}", f"max {number(c.max_current_ma)} mA, "
-                                 f"max {number(c.max_pulse_width_us)} us"
-                                 # its joint's own angle window (else the one above)
-                                 + ("" if c.angle_min_rad is None or c.angle_max_rad is None
-                                    else f", angle window {deg(c.angle_min_rad):.0f}° .. "
-                                         f"{deg(c.angle_max_rad):.0f}°"))
-        for c in lim.channels
-    ]  # fmt: skip
+    rows += [(f"channel {c.channel}", _channel_limit_text(c)) for c in lim.channels]
     return Table(f"Safety limits (version {lim.version})", ("limit", "value"), tuple(rows))
+
+
+def _channel_limit_text(c) -> str:
+    """A channel's limits, the joint its muscle moves, and that joint's own angle window
+    (none: the version's window above applies)."""
+    text = f"max {number(c.max_current_ma)} mA, max {number(c.max_pulse_width_us)} us"
+    joint = getattr(c, "joint", None)
+    if c.angle_min_rad is not None and c.angle_max_rad is not None:
+        whose = f"{joint} " if joint else ""
+        text += f", {whose}angle window {deg(c.angle_min_rad):.0f}° .. {deg(c.angle_max_rad):.0f}°"
+    elif joint:
+        text += f", {joint}"
+    return text
 
 
 def trials_table(r: SessionReport) -> Table:

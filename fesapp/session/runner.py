@@ -66,8 +66,8 @@ class SessionRunner:
         joints: tuple[JointSpec, ...] = (),
     ) -> None:
         self.rig, self.engine, self.map, self.limits = rig, engine, stimulation_map, limits
-        # a multi-joint session (session.joints): engine is a MultiJointEngine, channel j
-        # drives joint j; empty: the single-joint session
+        # a multi-joint session (session.joints): engine is a MultiJointEngine, the map's j-th
+        # channel (the one joint_channels chose) drives joint j; empty: the single-joint session
         self.joints = joints
         self._ramped: set[int] = set()  # multi-joint: the joints whose ramp calibrated a map
         self.recorder = recorder

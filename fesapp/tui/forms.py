@@ -322,7 +322,8 @@ class SessionForm:
     can_interface: str = "socketcan"
     can_channel: str = "can0"
     saved_rig: str = ""  # a saved rig's name (`fesapp rig add`): its settings replace the above
-    # a multi-joint reach (issue 25), e.g. "shoulder,elbow,wrist": joint j on channel j, the
+    # a multi-joint reach (issue 25), e.g. "shoulder,elbow,wrist": each joint on the channel the
+    # patient's limits name for it (else its place: joint j on channel j + 1), the
     # joints' own targets and banks (fesapp.session.joints); empty: the elbow session above
     joints: str = ""
 
@@ -493,7 +494,7 @@ def session_config_from_form(
         raise FormError("hardware", "Hardware must be mock, serial or bench")
     joints: tuple[str, ...] = ()
     if form.joints.strip():
-        from fesapp.session.joints import joint_specs, parse_joints
+        from fesapp.session.joints import JointChannelError, joint_specs, parse_joints
 
         if form.hardware != "mock":
             raise FormError("joints", "Several joints run on the mock rig only for now")
@@ -501,7 +502,11 @@ def session_config_from_form(
             joints = parse_joints(form.joints)
         except ValueError as exc:
             raise FormError("joints", f"{str(exc)[0].upper()}{str(exc)[1:]}") from None
-        for spec in joint_specs(joints):
+        try:  # each joint on the channel the patient's limits name for it, else its place
+            specs = joint_specs(joints, limits=limits)
+        except JointChannelError as exc:
+            raise FormError("joints", f"{str(exc)[0].upper()}{str(exc)[1:]}") from None
+        for spec in specs:
             try:
                 limit = limits.channel(spec.channel)
             except KeyError:

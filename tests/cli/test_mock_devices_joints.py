@@ -25,6 +25,11 @@ pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="pseudo-terminal
         (["--joints", "elbow,knee"], "unknown joint 'knee'"),
         (["--joints", "elbow:imu,wrist", "--imu", "forearm"], "leave out --imu"),
         (["--joints", "elbow,wrist", "--muscle-delay-ms", "50"], "its own delay"),
+        (["--joints", "elbow,wrist", "--channels", "1"], "one distinct channel per joint"),
+        (["--joints", "elbow,wrist", "--channels", "3,3"], "one distinct channel per joint"),
+        (["--joints", "elbow,wrist", "--channels", "1,9"], "the stimulator has channels 1-8"),
+        (["--joints", "elbow,wrist", "--channels", "1,x"], "channel numbers 1-8"),
+        (["--channels", "1,3"], "add --joints"),
     ],
 )
 def test_joint_options_are_checked(argv, message, monkeypatch, capsys) -> None:
@@ -34,6 +39,21 @@ def test_joint_options_are_checked(argv, message, monkeypatch, capsys) -> None:
     assert fesapp.cli.main(["mock-devices", "--pty", *argv]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err and "Traceback" not in err, err
+
+
+def test_the_joints_world_drives_each_joint_from_its_channel() -> None:
+    """`--channels 1,3` (the demo's elbow and wrist): the virtual arm reads the wrist's muscle
+    from channel 3, as the session that chose those channels stimulates it."""
+    from drivers.mock.rehastim2 import RehaStim2Emulator
+    from fesapp.session.world.joints import JointsWorld
+
+    world = JointsWorld(RehaStim2Emulator("pty"), ("elbow", "wrist"), (), channels=(1, 3))
+    try:
+        assert world.arm.channels == (1, 3) and world.channels == (1, 3)
+    finally:
+        world.close()
+    with pytest.raises(ValueError, match="one distinct channel per joint"):
+        JointsWorld(RehaStim2Emulator("pty"), ("elbow", "wrist"), (), channels=(2, 2))
 
 
 def _angles(sensor, seconds: float, times: list[float] | None = None) -> list[float]:

@@ -69,9 +69,10 @@ ROW = re.compile(  # a trial table row; on a clinic's rig the intended movement 
 NEXT = re.compile(r"next: trial (\d+)")  # the READY banner's line
 PASSWORD = "correct-horse-battery-staple"
 # current mA, pulse width us, the channel's own angle window deg (left empty: the patient's
-# applies), frequency Hz, pulse-width change us, angle window deg, trial s, session s: the
-# limits screen's fields in order
-LIMITS = ("40", "400", "", "", "40", "80", "-20", "149", "10", "3600")
+# applies), its joint (left empty: none, the single-joint elbow's channel), frequency Hz,
+# pulse-width change us, angle window deg, trial s, session s: the limits screen's fields in
+# order
+LIMITS = ("40", "400", "", "", "", "40", "80", "-20", "149", "10", "3600")
 
 
 @dataclass
