@@ -241,11 +241,20 @@ SINGLE_JOINT = "elbow"  # the single-joint session's joint (the paper's elbow ex
 def single_joint_problems(channel: int, limits: SafetyLimits) -> list[str]:
     """The single-joint session stimulates the elbow's triceps on `channel`: refused when the
     patient's limits name another joint for that channel (its window is that joint's). An
-    unnamed channel's window stays the elbow's, as before channels named joints."""
+    unnamed channel's window stays the elbow's, as before channels named joints; but where
+    another channel names the elbow, that one is the elbow's (its electrodes are on the
+    triceps), and stimulating an unnamed one instead is refused too."""
     try:
         joint = limits.channel(channel).joint
     except KeyError:
         return []  # a channel without limits: the stimulator's check refuses it
+    elbow = limits.channel_of(SINGLE_JOINT)
+    if joint is None and elbow is not None and elbow != channel:
+        return [
+            f"the patient's limits name channel {elbow} for the {SINGLE_JOINT}; the "
+            f"single-joint session stimulates channel {channel}: the session uses channel "
+            f"{elbow}, or an admin names the {SINGLE_JOINT}'s channel in the patient's limits"
+        ]
     if joint is None or joint == SINGLE_JOINT:
         return []
     return [

@@ -132,6 +132,17 @@ def test_the_session_refuses_what_the_channels_forbid(demo):
     ]
 
 
+def test_a_single_joint_session_off_the_elbows_named_channel_is_refused(demo):
+    # channel 2 unnamed, the elbow named on channel 1: channel 2 is not the elbow's
+    _set_limits(demo, lambda cs: tuple(replace(c, joint=None) if c.channel == 2 else c
+                                       for c in cs))  # fmt: skip
+    assert _refusal(demo, channel=2) == [
+        "the patient's limits name channel 1 for the elbow; the single-joint session "
+        "stimulates channel 2: the session uses channel 1, or an admin names the elbow's "
+        "channel in the patient's limits"
+    ]
+
+
 def test_a_single_joint_session_on_an_unnamed_window_keeps_it_as_the_elbows(demo, make_runner):
     _set_limits(demo, lambda cs: tuple(replace(c, joint=None) for c in cs))
     runner = make_runner(target_rad=R(100))
