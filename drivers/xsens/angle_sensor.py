@@ -62,6 +62,9 @@ class RestPoseError(RuntimeError):
         super().__init__(message)
         self.motion_deg = motion_deg
 
+    def __reduce__(self):  # the movement too, across a process boundary (pickled)
+        return type(self), (str(self), self.motion_deg)
+
 
 @dataclass(frozen=True)
 class RestPose:

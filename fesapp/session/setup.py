@@ -414,10 +414,6 @@ def _build_joints_session(
         specs = joint_specs(config.joints, sensors=config.joint_sensors, limits=limits)
     except JointChannelError as exc:
         raise SessionConfigError(exc.errors) from None
-    if config.realtime and any(s.sensor == "imu" for s in specs):
-        raise SessionConfigError(
-            ["IMU joints run on the simulated clock only for now: leave out --realtime"]
-        )
     allowed = {c.channel for c in limits.channels}
     missing = [s for s in specs if s.channel not in allowed]
     if missing:
@@ -469,6 +465,7 @@ def _build_joints_session(
                 mock_world=config.mock_world,
                 device=config.device,
                 joints=names,
+                sensors=tuple(s.sensor for s in specs),
             )
         )
     else:

@@ -39,6 +39,7 @@ from fesapp.session.realtime.protocol import (
     DeviceIdentities,
     EStop,
     Heartbeat,
+    ImuJoints,
     LatestAngle,
     Operation,
     Ready,
@@ -55,6 +56,7 @@ from fesapp.session.realtime.protocol import (
     Stop,
     TrialDone,
     Update,
+    ZeroRestPose,
 )
 
 if TYPE_CHECKING:
@@ -347,6 +349,19 @@ class RemoteRig:
         assert done.result is not None  # a TrialDone without a result carries its error
         return done.result
 
+    def imu_joints(self) -> list[tuple[str, ImuJointState]]:
+        """(joint, its state: `zeroed`) of every IMU joint, as the process's sensors say now."""
+        return [(j, ImuJointState(z)) for j, z in self.rt.ask(ImuJoints())]
+
+    def zero_rest_pose(self, duration_s: float, period_s: float) -> list[tuple[str, Any]]:
+        """The IMU joints' rest-pose zeroing, done in the process where their drivers are
+        (`LocalRig.zero_rest_pose`): (joint, RestPose) per IMU joint; its RestPoseError or
+        sensor fault raised here."""
+        from fesapp.session.rigs.local import MEASURING_WAIT_S
+
+        timeout = duration_s + MEASURING_WAIT_S + CALL_TIMEOUT_S
+        return self.rt.ask(ZeroRestPose(duration_s, period_s), timeout=timeout)
+
     def device_identities(self) -> dict[str, Any]:
         return self.rt.ask(DeviceIdentities())
 
@@ -355,6 +370,13 @@ class RemoteRig:
 
     def close(self) -> None:
         self.rt.close()
+
+
+class ImuJointState:
+    """An IMU joint of the process as the runner asks after it: zeroed or not."""
+
+    def __init__(self, zeroed: bool) -> None:
+        self.zeroed = zeroed
 
 
 class RemoteStimulator(Stimulator):

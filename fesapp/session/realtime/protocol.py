@@ -64,6 +64,7 @@ class RigSpec:
     # A multi-joint mock (issue 25): the joints in order, joint j on arm_settings.channels[j],
     # read as one JointSensors; empty: the single-joint rig.
     joints: tuple[str, ...] = ()
+    sensors: tuple[str, ...] = ()  # joint j's sensor, "encoder" or "imu"; empty: encoders
 
 
 @dataclass(frozen=True)
@@ -128,6 +129,20 @@ class RecoverDevices:
 
 
 @dataclass(frozen=True)
+class ImuJoints:
+    """Answered with (joint, zeroed) of every joint whose angle comes from two IMUs."""
+
+
+@dataclass(frozen=True)
+class ZeroRestPose:
+    """The IMU joints' rest-pose zeroing (`LocalRig.zero_rest_pose`): answered with (joint,
+    RestPose) per IMU joint; a RestPoseError or a sensor fault comes back as the error."""
+
+    duration_s: float
+    period_s: float
+
+
+@dataclass(frozen=True)
 class DeviceIdentities:
     """Answered with what the drivers read at connect (`rigs.devices.rig_identities`)."""
 
@@ -137,6 +152,14 @@ class DeviceIdentities:
 class Wire:
     """Mock rigs: the frames the emulated device received since `since` (time, command,
     pulse widths); None when the device is not emulated."""
+
+    since: float = 0.0
+
+
+@dataclass(frozen=True)
+class ArmAngles:
+    """Mock world rigs: the arm's truth, (time, every joint's angle [rad]) of each of its ticks
+    since `since`; None when the arm is not in a mock world."""
 
     since: float = 0.0
 
@@ -173,8 +196,11 @@ Operation: TypeAlias = (
     | LatestAngle
     | StartWorld
     | RecoverDevices
+    | ImuJoints
+    | ZeroRestPose
     | DeviceIdentities
     | Wire
+    | ArmAngles
     | Stimulating
     | UpdatesSent
     | StimulatorFigures
@@ -190,8 +216,11 @@ OPERATIONS: tuple[type, ...] = (
     LatestAngle,
     StartWorld,
     RecoverDevices,
+    ImuJoints,
+    ZeroRestPose,
     DeviceIdentities,
     Wire,
+    ArmAngles,
     Stimulating,
     UpdatesSent,
     StimulatorFigures,

@@ -39,11 +39,13 @@ from fesapp.session.realtime.protocol import (
     BEAT_POLL_S,
     HEARTBEAT_TIMEOUT_S,
     LISTEN_POLL_S,
+    ArmAngles,
     Configure,
     Connect,
     DeviceIdentities,
     EStop,
     Heartbeat,
+    ImuJoints,
     LatestAngle,
     ProbeReport,
     ProtocolError,
@@ -65,6 +67,7 @@ from fesapp.session.realtime.protocol import (
     Update,
     UpdatesSent,
     Wire,
+    ZeroRestPose,
 )
 
 if TYPE_CHECKING:
@@ -433,8 +436,11 @@ HANDLERS: dict[type, Callable[[Worker, Any], Any]] = {
     LatestAngle: lambda w, op: w.rig.sensor.latest(),
     StartWorld: lambda w, op: w.rig.start_world(op.period_s),
     RecoverDevices: lambda w, op: w.recover_devices(list(op.channels), op.frequency_hz),
+    ImuJoints: lambda w, op: [(j, bool(s.zeroed)) for j, s in w.rig.imu_joints()],
+    ZeroRestPose: lambda w, op: w.rig.zero_rest_pose(op.duration_s, op.period_s),
     DeviceIdentities: lambda w, op: w.rig.device_identities(),
     Wire: lambda w, op: w.wire(op.since),
+    ArmAngles: lambda w, op: w.rig.arm_angles(op.since) if hasattr(w.rig, "arm_angles") else None,
     Stimulating: lambda w, op: w.stimulating(),
     UpdatesSent: lambda w, op: w.updates_sent(),
     StimulatorFigures: lambda w, op: w.stimulator_figures(op.updates_per_s),
@@ -496,10 +502,13 @@ def _open_joints_rig(spec: RigSpec) -> LocalRig:
     if spec.mock_world:
         from fesapp.session.world.client import open_world_joints_rig
 
-        return open_world_joints_rig(spec.patient, spec.joints, settings, spec.device)
+        return open_world_joints_rig(
+            spec.patient, spec.joints, settings, spec.device, spec.sensors
+        )
     return open_multi_mock_rig(
-        spec.patient, spec.joints, settings, device=spec.device, realtime=True
-    )
+        spec.patient, spec.joints, settings, device=spec.device, realtime=True,
+        sensors=spec.sensors or None,
+    )  # fmt: skip
 
 
 def _portable(exc: BaseException) -> BaseException:

@@ -87,9 +87,8 @@ class LocalRig:
         if not joints:
             return []
         if self.kind == "mock":  # the patient brings the arm to the rest pose
-            self.encoder_emulator.set_angle(0.0)  # type: ignore[union-attr]
-        if self.simulated:
-            self._until_measuring(joints, period_s)
+            self.hold_rest()
+        self._until_measuring(joints, period_s)
         for _, sensor in joints:
             sensor.check()  # what the devices sent before the window is read now
         start = self.clock.now()
@@ -110,11 +109,22 @@ class LocalRig:
         end = self.clock.now()
         return [(j, sensor.zero_window(start, end)) for j, sensor in joints]
 
+    def hold_rest(self) -> None:
+        """The patient brings the arm to the rest pose and holds it there, relaxed (mock): the
+        encoders read 0 and the segments are posed at rest. On the real clock the arm keeps
+        ticking meanwhile: relaxed and not stimulated, it stays at rest."""
+        with self._world_lock:
+            if not self.simulated and self.patient is not None:
+                self.patient.begin_rest(getattr(self.patient, "trial", 1))  # type: ignore[arg-type]
+            self.encoder_emulator.set_angle(0.0)  # type: ignore[union-attr]
+
     def _until_measuring(self, joints: list[tuple[str, Any]], period_s: float) -> None:
-        """Simulated: advance (the arm held) until every IMU of `joints` sends, at most
+        """Wait (simulated: advance, the arm held) until every IMU of `joints` sends, at most
         MEASURING_WAIT_S: a device that restarted is silent for its boot and its 500 ms wake-up
         window (vendor "WakeUp and State messages"). Its ImuStale then is expected: recorded
         by the sensor, not raised here."""
+        import time
+
         from drivers.errors import ImuStale
 
         imus = {id(i): i for _, s in joints for i in (s.proximal, s.distal)}.values()
@@ -124,6 +134,9 @@ class LocalRig:
                     sensor.check()
             if not any(imu.is_stale() for imu in imus):
                 return
+            if not self.simulated:
+                time.sleep(period_s)
+                continue
             now = self.clock.advance(period_s)  # type: ignore[attr-defined]
             self.world_tick(now, move_arm=False)
             self.stimulator.service(now)
@@ -343,17 +356,17 @@ def open_multi_mock_rig(
     arm's angles set a `SegmentPose` every tick (whatever each joint's sensor: an encoder
     joint moves the segments too) and each emulator reports its segment's orientation, its
     sensor mounted at a fixed arbitrary rotation known to the joint model, with the
-    emulator's default noise and heading drift. The IMUs are switched on a second before the
-    session (the clock starts at 1 s): booted, WakeUp unanswered, in Measurement State
-    (vendor "WakeUp and State messages"), as a device that was on before the host opened it."""
+    emulator's default noise and heading drift. On the simulated clock the IMUs are switched on
+    a second before the session (the clock starts at 1 s): booted, WakeUp unanswered, in
+    Measurement State (vendor "WakeUp and State messages"), as a device that was on before the
+    host opened it; on the real clock they power up with the rig (each emulator a thread) and
+    the driver's open finds them booting or waking up."""
     s = settings or MockArmSettings(channels=tuple(range(1, len(joints) + 1)), delay_ms=0.0)
     if len(s.channels) != len(joints):
         raise ValueError(f"{len(s.channels)} channels for {len(joints)} joints: one per joint")
     kinds = tuple(sensors) if sensors else ("encoder",) * len(joints)
     if len(kinds) != len(joints) or any(k not in JOINT_SENSORS for k in kinds):
         raise ValueError(f"one sensor per joint, each one of {JOINT_SENSORS}; got {kinds}")
-    if realtime and "imu" in kinds:
-        raise ValueError("IMU joints run on the simulated clock only for now")
     clock = MonotonicClock() if realtime else ManualClock()
     name = name or f"rig-{uuid.uuid4().hex[:10]}"
     imus = _MockImus(name, [j for j, k in zip(joints, kinds, strict=True) if k == "imu"], clock)
@@ -391,13 +404,10 @@ def _multi_rig(
         else imus.joint_sensor(j)
         for j, k in zip(joints, kinds, strict=True)
     ]
-    described: dict[str, Any] = {}
-    for j, ch, kind in zip(joints, s.channels, kinds, strict=True):
-        if kind == "encoder":
-            described[j] = {"channel": ch, "sensor": "encoder", "can": f"virtual:{buses[j]}",
-                            "node_id": nodes[j]}  # fmt: skip
-        else:
-            described[j] = {"channel": ch, "sensor": "imu", **imus.describe(j)}
+    described = joints_described(
+        joints, s.channels, kinds, {j: f"virtual:{buses[j]}" for j in buses}, nodes,
+        {seg: imus.url(seg) for seg in imus.segments},
+    )  # fmt: skip
     return LocalRig(
         stim_device.open(stim_device.mock_url(name), clock),
         JointSensors(joints, angle_sensors),
@@ -434,11 +444,63 @@ IMU_POWER_UP_S = 1.0  # the IMUs were switched on this long before the session
 IMU_RECORD_LIMIT = 10_000  # frames each emulated MTi keeps in its record (a session is long)
 
 
+def imu_mountings() -> dict[str, Any]:
+    """Each segment's sensor mounting (IMU_MOUNTINGS) as a quaternion, sensor in segment."""
+    from drivers.xsens import quaternion as qm
+
+    return {seg: qm.from_rotation_vector(v) for seg, v in IMU_MOUNTINGS.items()}
+
+
+def imu_joint_sensor(joint: str, drivers: dict[str, Any], mountings: dict[str, Any]) -> Any:
+    """The `ImuJointSensor` of `joint` on the drivers of its two segments (`drivers`: segment
+    -> XsensImu), the joint model from the rest pose and the proximal sensor's mounting (known,
+    as a therapist's strapping is)."""
+    from drivers.mock.segments import JOINTS, SegmentPose
+    from drivers.xsens.angle_sensor import ImuJointSensor
+    from drivers.xsens.joint_angle import JointAngle
+
+    proximal, distal = JOINTS[joint]
+    axis, rest = SegmentPose().joint_model(joint, mountings[proximal])
+    return ImuJointSensor(drivers[proximal], drivers[distal], JointAngle(axis, rest),
+                          name=joint)  # fmt: skip
+
+
+def joints_described(
+    joints: Sequence[str],
+    channels: Sequence[int],
+    kinds: Sequence[str],
+    cans: dict[str, str],
+    nodes: dict[str, int],
+    imu_urls: dict[str, str],
+) -> dict[str, dict[str, Any]]:
+    """A multi-joint mock rig's `joints` description: each joint's channel and sensor, an
+    encoder joint's bus (`cans[joint]`) and node id, an IMU joint's segments and their ports
+    (`imu_urls`: segment -> port)."""
+    from drivers.mock.segments import JOINTS
+
+    out: dict[str, dict[str, Any]] = {}
+    for j, ch, kind in zip(joints, channels, kinds, strict=True):
+        if kind == "encoder":
+            out[j] = {"channel": ch, "sensor": "encoder", "can": cans[j], "node_id": nodes[j]}
+            continue
+        proximal, distal = JOINTS[j]
+        out[j] = {
+            "channel": ch,
+            "sensor": "imu",
+            "segments": [proximal, distal],
+            "imu": {seg: imu_urls[seg] for seg in (proximal, distal)},
+            "rest_pose": "shoulder 10 deg flexion, 5 deg abduction; elbow 90 deg flexion; "
+            "wrist 0 deg (drivers.mock.segments.REST_DEG)",
+        }
+    return out
+
+
 class _MockImus:
     """The emulated MTi of a multi-joint mock rig: one per segment its IMU joints need, on the
-    rig's simulated clock, each with its real driver (polled), and the pose that feeds them."""
+    rig's clock (simulated, or real: each emulator a thread), each with its real driver
+    (polled), and the pose that feeds them."""
 
-    def __init__(self, rig_name: str, joints: Sequence[str], clock: ManualClock) -> None:
+    def __init__(self, rig_name: str, joints: Sequence[str], clock: Clock) -> None:
         from drivers.mock.segments import JOINTS, SEGMENTS, SegmentPose
         from drivers.mock.xsens import registry
 
@@ -451,10 +513,9 @@ class _MockImus:
         self._registry = registry
         if not self.segments:
             return
-        from drivers.xsens import quaternion as qm
         from drivers.xsens.driver import XsensImu
 
-        self.mountings = {seg: qm.from_rotation_vector(IMU_MOUNTINGS[seg]) for seg in SEGMENTS}
+        self.mountings = imu_mountings()
         for i, seg in enumerate(self.segments):
             self.emulators[seg] = registry.create(
                 f"{rig_name}-{seg}",
@@ -467,38 +528,20 @@ class _MockImus:
             self.drivers[seg] = XsensImu(
                 self.url(seg), name=f"imu {seg}", clock=clock, threaded=False
             )
-        for _ in range(round(IMU_POWER_UP_S / 0.01)):  # switched on before the session
-            now = clock.advance(0.01)
-            for emu in self.emulators.values():
-                emu.poll(now)
+        if isinstance(clock, ManualClock):
+            for _ in range(round(IMU_POWER_UP_S / 0.01)):  # switched on before the session
+                self.poll(clock.advance(0.01))
 
     def url(self, segment: str) -> str:
         return f"mock-xsens://{self.emulators[segment].name}"
 
     def joint_sensor(self, joint: str) -> Any:
-        from drivers.mock.segments import JOINTS
-        from drivers.xsens.angle_sensor import ImuJointSensor
-        from drivers.xsens.joint_angle import JointAngle
-
-        proximal, distal = JOINTS[joint]
-        axis, rest = self.pose.joint_model(joint, self.mountings[proximal])
-        return ImuJointSensor(self.drivers[proximal], self.drivers[distal],
-                              JointAngle(axis, rest), name=joint)  # fmt: skip
-
-    def describe(self, joint: str) -> dict[str, Any]:
-        from drivers.mock.segments import JOINTS
-
-        proximal, distal = JOINTS[joint]
-        return {
-            "segments": [proximal, distal],
-            "imu": {seg: self.url(seg) for seg in (proximal, distal)},
-            "rest_pose": "shoulder 10 deg flexion, 5 deg abduction; elbow 90 deg flexion; "
-            "wrist 0 deg (drivers.mock.segments.REST_DEG)",
-        }
+        return imu_joint_sensor(joint, self.drivers, self.mountings)
 
     def poll(self, now: float) -> None:
         for emu in self.emulators.values():
-            emu.poll(now)
+            if not emu.realtime:  # on the real clock each emulator is its own thread
+                emu.poll(now)
 
     def silence(self, seconds: float) -> None:
         for emu in self.emulators.values():
@@ -514,14 +557,15 @@ class _Encoders:
     as the rig addresses its one encoder: polled each world tick, set to 0 (the rest pose) at
     a trial's start, silenced together by a `sensor-dropout`."""
 
-    def __init__(self, encoders: Sequence[Any], imus: _MockImus | None = None) -> None:
+    def __init__(self, encoders: Sequence[Any], imus: Any = None) -> None:
+        """`imus`: a `_MockImus` or the mock world's `ImuPtys` (pose, silence, close)."""
         self.encoders = list(encoders)
         self.imus = imus
 
     def poll(self, now: float) -> None:
         for e in self.encoders:
             e.poll(now)
-        if self.imus is not None:
+        if self.imus is not None and hasattr(self.imus, "poll"):
             self.imus.poll(now)
 
     def set_angle(self, rad: float) -> None:

@@ -3,8 +3,9 @@
 `open_world_rig` starts the world process and opens the REAL drivers on its two ptys: the
 stimulator's serial driver (RehaStim2 or P24) and `CanEncoder` through python-can's slcan
 interface; `open_world_joints_rig` the same for a multi-joint world, with one CanEncoder per
-joint's pty read as one `drivers.joints.JointSensors` (both through `_open_drivers` and
-`_world_rig`). The rig they return looks like an
+encoder joint's pty and one XsensImu per MTi pty (pyserial, polled) paired into an
+`ImuJointSensor` per IMU joint, read as one `drivers.joints.JointSensors` (both through
+`_open_drivers` and `_world_rig`). The rig they return looks like an
 in-process mock rig to the code that injects faults and reads the wire (`rig.emulator`,
 `rig.encoder_emulator`, `rig.arm_plant`): those are proxies whose calls become commands to the
 world. Fault injections are sent without waiting for an
@@ -46,6 +47,7 @@ class MockWorld:
         settings: MockArmSettings,
         device: str = "rehastim2",
         joints: tuple[str, ...] = (),
+        sensors: tuple[str, ...] = (),
     ) -> None:
         ours, theirs = socket.socketpair()
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
@@ -60,7 +62,9 @@ class MockWorld:
         self._conn = Connection(ours.detach())
         self._lock = threading.Lock()
         self._seq = itertools.count(1)
-        self._conn.send(WorldSpec(patient, settings, device, os.getpid(), tuple(joints)))
+        self._conn.send(
+            WorldSpec(patient, settings, device, os.getpid(), tuple(joints), tuple(sensors))
+        )
         if not self._conn.poll(START_TIMEOUT_S):
             self.kill()
             raise MockWorldError("the mock world did not start in time")
@@ -204,6 +208,16 @@ class WorldRig(LocalRig):
         assert self.world is not None
         self.world.call("start_world", period_s)
 
+    def hold_rest(self) -> None:
+        """The world's arm brought to the rest pose and held there, relaxed (the zeroing)."""
+        assert self.world is not None
+        self.world.call("hold_rest")
+
+    def arm_angles(self, since: float = float("-inf")) -> list[tuple[float, tuple[float, ...]]]:
+        """The world's truth: (time, every joint's angle) at each tick of its arm."""
+        assert self.world is not None
+        return self.world.call("arm_angles", since)
+
     def close(self) -> None:
         errors = self.close_devices()
         if isinstance(self.emulator, EmulatorProxy):
@@ -233,25 +247,42 @@ def open_world_joints_rig(
     joints: tuple[str, ...],
     settings: MockArmSettings,
     device: str = "rehastim2",
+    sensors: tuple[str, ...] = (),
 ) -> WorldRig:
     """A multi-joint mock world (`arm`: the CoupledArm, joint j on `settings.channels[j]`) and
-    the real drivers on its ptys: the stimulator's, and one CanEncoder per joint (node id
-    j + 1, polled: no receive thread per joint competing with the loop) read as one
-    JointSensors. Not yet connected."""
+    the real drivers on its ptys: the stimulator's, one CanEncoder per encoder joint (node id
+    j + 1), and for the IMU joints (`sensors[j]` "imu") one XsensImu per segment's MTi, each
+    pair an ImuJointSensor (its joint model from the mounting the world's MTi have, known:
+    `rigs.local.IMU_MOUNTINGS`), all polled (no receive thread per device competing with the
+    loop), read as one JointSensors. Not yet connected."""
     from drivers.joints import JointSensors
+    from drivers.xsens.driver import XsensImu
+    from fesapp.session.rigs.local import imu_joint_sensor, imu_mountings, joints_described
 
-    if len(settings.channels) != len(joints):
-        raise ValueError(f"{len(settings.channels)} channels for {len(joints)} joints")
-    world = MockWorld(arm, settings, device, joints)
-    paths = world.ready.encoder_paths
-    nodes = range(1, len(joints) + 1)
-    stimulator, sensors, clock = _open_drivers(world, device, list(zip(nodes, paths, strict=True)))
-    described = {
-        j: {"channel": ch, "sensor": "encoder", "can": f"slcan:{path}", "node_id": node}
-        for node, j, ch, path in zip(nodes, joints, settings.channels, paths, strict=True)
-    }
+    kinds = tuple(sensors) or ("encoder",) * len(joints)
+    if len(settings.channels) != len(joints) or len(kinds) != len(joints):
+        raise ValueError(f"{len(settings.channels)} channels and {len(kinds)} sensors for "
+                         f"{len(joints)} joints")  # fmt: skip
+    world = MockWorld(arm, settings, device, joints, kinds)
+    ready = world.ready
+    encoder_joints = [j for j, k in zip(joints, kinds, strict=True) if k == "encoder"]
+    paths = dict(zip(encoder_joints, ready.encoder_paths, strict=True))
+    nodes = {j: joints.index(j) + 1 for j in encoder_joints}
+    stimulator, encoders, clock = _open_drivers(
+        world, device, [(nodes[j], paths[j]) for j in encoder_joints]
+    )
+    imus = {seg: XsensImu(path, name=f"imu {seg}", clock=clock, threaded=False)
+            for seg, path in ready.imu_paths.items()}  # fmt: skip
+    by_joint = dict(zip(encoder_joints, encoders, strict=True))
+    mountings = imu_mountings()
+    parts = [by_joint[j] if k == "encoder" else imu_joint_sensor(j, imus, mountings)
+             for j, k in zip(joints, kinds, strict=True)]  # fmt: skip
+    described = joints_described(
+        joints, settings.channels, kinds, {j: f"slcan:{p}" for j, p in paths.items()}, nodes,
+        ready.imu_paths,
+    )  # fmt: skip
     return _world_rig(
-        world, stimulator, JointSensors(joints, sensors), clock, device, {"joints": described}
+        world, stimulator, JointSensors(joints, parts), clock, device, {"joints": described}
     )
 
 

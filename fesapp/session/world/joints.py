@@ -26,6 +26,68 @@ from typing import Any
 IMU_RECORD_LIMIT = 10_000  # frames each MTi emulator keeps (the command runs for hours)
 
 
+class ImuPtys:
+    """The emulated Xsens MTi of the IMU joints on the real clock, each on a pty of its own
+    (started): one per segment the IMU joints link (`drivers.mock.segments.JOINTS`, shared by
+    the joints that meet there), each reporting its segment's orientation in `pose` (a
+    `SegmentPose` the arm's joint angles set each tick) with the emulator's default noise and
+    heading drift, its sensor at `mountings[segment]` (sensor in segment; identity without).
+    What `fesapp mock-devices --pty --joints` serves, and the session's mock world
+    (fesapp.session.world.process). `close()` stops them."""
+
+    def __init__(
+        self,
+        joints: Sequence[str],
+        sensors: Sequence[str],
+        *,
+        clock: Any = None,
+        mountings: dict[str, Any] | None = None,
+        first_seed: int = 0,
+    ) -> None:
+        from drivers.mock.segments import JOINTS, SEGMENTS, SegmentPose
+        from drivers.mock.xsens import XsensEmulator, XsensPty
+        from drivers.xsens import quaternion as qm
+
+        self.pose = SegmentPose()
+        self.ptys: dict[str, Any] = {}  # segment -> XsensPty
+        wanted = {seg for j, kind in zip(joints, sensors, strict=True) if kind == "imu"
+                  for seg in JOINTS[j]}  # fmt: skip
+        try:
+            for i, seg in enumerate(s for s in SEGMENTS if s in wanted):
+                emu = XsensEmulator(
+                    f"imu-{seg}",
+                    clock,
+                    orientation=self.pose.sensor(seg, (mountings or {}).get(seg, qm.IDENTITY)),
+                    seed=first_seed + i,
+                    device_id=0x037001A2 + i,
+                    record_limit=IMU_RECORD_LIMIT,
+                )
+                self.ptys[seg] = XsensPty(emu)
+                self.ptys[seg].start()
+        except BaseException:
+            self.close()
+            raise
+
+    @property
+    def paths(self) -> dict[str, str]:
+        """segment -> the pty a driver opens (115200 8N1)."""
+        return {seg: pty.path for seg, pty in self.ptys.items()}
+
+    @property
+    def emulators(self) -> dict[str, Any]:
+        return {seg: pty.emulator for seg, pty in self.ptys.items()}
+
+    def silence(self, seconds: float) -> None:
+        """Every MTi sends nothing for `seconds` (a `sensor-dropout`)."""
+        for pty in self.ptys.values():
+            pty.emulator.silence(seconds)
+
+    def close(self) -> None:
+        for pty in self.ptys.values():
+            with contextlib.suppress(Exception):
+                pty.stop()
+
+
 class JointsWorld:
     """The devices, their ptys and the ticking arm; `close()` stops everything."""
 
@@ -41,9 +103,7 @@ class JointsWorld:
         from drivers.mock.arm import AngleFanout, RecruitmentCurve, VirtualArm
         from drivers.mock.encoder import EncoderEmulator, unique_channel
         from drivers.mock.pty_bridge import PtyBridge
-        from drivers.mock.segments import JOINTS, SEGMENTS, SegmentPose
         from drivers.mock.slcan import SlcanAdapter
-        from drivers.mock.xsens import XsensEmulator, XsensPty
         from fesapp.session.joints import check_sensors, joints_scenario
         from fesapp.session.rigs.local import MockArmSettings, _ArmPlant
 
@@ -61,7 +121,7 @@ class JointsWorld:
         self.adapters: dict[str, Any] = {}  # joint -> SlcanAdapter
         self.nodes = {j: node for node, j in enumerate(self.joints, start=1)}
         self.imus: dict[str, Any] = {}  # segment -> XsensPty
-        self.pose = SegmentPose()
+        self._imus: ImuPtys | None = None
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._ticker: threading.Thread | None = None
@@ -75,22 +135,8 @@ class JointsWorld:
                 self.encoders[j] = EncoderEmulator(bus, self.nodes[j], clock=self.clock)
                 self.adapters[j] = SlcanAdapter(bus)
                 self.adapters[j].start()
-            wanted = {
-                seg
-                for j, kind in zip(self.joints, self.sensors, strict=True)
-                if kind == "imu"
-                for seg in JOINTS[j]
-            }
-            for i, seg in enumerate(s for s in SEGMENTS if s in wanted):
-                emu = XsensEmulator(
-                    f"imu-{seg}",
-                    orientation=self.pose.sensor(seg),
-                    seed=i,
-                    device_id=0x037001A2 + i,
-                    record_limit=IMU_RECORD_LIMIT,
-                )
-                self.imus[seg] = XsensPty(emu)
-                self.imus[seg].start()
+            self._imus = ImuPtys(self.joints, self.sensors, clock=self.clock)
+            self.imus, self.pose = self._imus.ptys, self._imus.pose
             arm = joints_scenario(self.joints).arm()
             arm.begin_rest(1)  # relaxed: only the stimulation moves the arm
             self.plant = _ArmPlant(arm)
@@ -141,9 +187,8 @@ class JointsWorld:
         self._stop.set()
         if self._ticker is not None:
             self._ticker.join(timeout=1.0)
-        for pty in self.imus.values():
-            with contextlib.suppress(Exception):
-                pty.stop()
+        if self._imus is not None:
+            self._imus.close()
         for adapter in self.adapters.values():
             with contextlib.suppress(Exception):
                 adapter.stop()

@@ -12,7 +12,12 @@ A multi-joint world (`WorldSpec.joints`, issue 25) has the stimulator emulator w
 joint, one encoder emulator per joint, each on its own virtual bus behind its own SLCAN adapter
 on its own pty (why one bus per joint: fesapp.session.rigs.joint_devices), and the coupled arm
 (fesapp.control.multijoint.arm.CoupledArm) as the patient; `WorldReady.encoder_paths` lists the
-joints' ptys in the joints' order.
+encoder joints' ptys in the joints' order. An IMU joint (`WorldSpec.sensors`) has no encoder:
+the two Xsens MTi emulators of the segments it links (`fesapp.session.world.joints.ImuPtys`,
+what `fesapp mock-devices --pty --joints` serves, one per segment, each on its own pty), fed by
+the segment pose the arm's joint angles set each tick, mounted as the in-process rig's
+(`rigs.local.IMU_MOUNTINGS`); `WorldReady.imu_paths` names their ptys by segment, and the
+real-time process reads them with the real XsensImu driver.
 
 Started by `fesapp.session.world.client.MockWorld` as `python -m fesapp.session.world.process
 FD`: FD is one end of a socket pair carrying pickled messages (multiprocessing's Connection).
@@ -23,6 +28,7 @@ parent dies: the channel ends (EOF) or the parent's pid changes.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import gc
 import os
@@ -37,6 +43,7 @@ PARENT_CHECK_S = 0.1
 YOUNG_GC_S = 1.0
 SWITCH_INTERVAL_S = 0.0005
 DISCONNECT_HOLD_S = 0.5  # the injected encoder silence of `sensor-dropout` (faults.py)
+ANGLES_KEPT = 6000  # the arm's ticks `arm_angles` can return (60 s at 100 Hz)
 
 
 @dataclass(frozen=True)
@@ -46,6 +53,7 @@ class WorldSpec:
     device: str = "rehastim2"
     parent_pid: int = 0
     joints: tuple[str, ...] = ()  # empty: the single-joint world
+    sensors: tuple[str, ...] = ()  # joint j's sensor, "encoder" or "imu"; empty: encoders
 
 
 @dataclass(frozen=True)
@@ -54,7 +62,8 @@ class WorldReady:
     encoder_path: str  # the first joint's (the only one of a single-joint world)
     pid: int
     description: dict[str, Any] = field(default_factory=dict)
-    encoder_paths: tuple[str, ...] = ()  # every joint's SLCAN pty, in the joints' order
+    encoder_paths: tuple[str, ...] = ()  # every encoder joint's SLCAN pty, in the joints' order
+    imu_paths: dict[str, str] = field(default_factory=dict)  # segment -> its MTi's pty
 
 
 @dataclass(frozen=True)
@@ -79,30 +88,29 @@ class World:
         from drivers.base import MonotonicClock
         from drivers.mock.pty_bridge import PtyBridge
         from drivers.mock.slcan import SlcanAdapter
-        from fesapp.session.rigs.joint_devices import joint_mock_devices
         from fesapp.session.rigs.local import MockArmSettings, mock_devices
 
         self.spec = spec
         self.clock = MonotonicClock()
         self.settings = spec.arm_settings or MockArmSettings()
         self.parts: Any
+        self.imus: Any = None  # ImuPtys of a multi-joint world
         if spec.joints:
-            self.parts = joint_mock_devices(
-                spec.patient, spec.joints, self.settings, self.clock, spec.device,
-                emulator=emulator,
-            )  # fmt: skip
+            self.parts = self._joint_devices(spec, emulator)
             buses = self.parts.buses
         else:
             self.parts = mock_devices(
                 spec.patient, self.settings, self.clock, spec.device, emulator=emulator
             )
             buses = (self.parts.channel,)
-        self.encoders = self.parts.encoder_emulator  # multi-joint: every joint's, as one
+            self.encoders = self.parts.encoder_emulator
         self.bridge = PtyBridge(self.parts.emulator)
         self.adapters = [SlcanAdapter(bus) for bus in buses]
         self.stimulator_path = self.bridge.start()
         self.encoder_paths = tuple(adapter.start() for adapter in self.adapters)
-        self.encoder_path = self.encoder_paths[0]
+        self.encoder_path = self.encoder_paths[0] if self.encoder_paths else ""
+        self.imu_paths = self.imus.paths if self.imus is not None else {}
+        self.angles: collections.deque = collections.deque(maxlen=ANGLES_KEPT)
         self._lock = threading.Lock()  # the arm, the patient and the encoder's angle
         self._stop = threading.Event()
         self._ticker: threading.Thread | None = None
@@ -116,6 +124,29 @@ class World:
         gc.collect()
         gc.freeze()
         gc.disable()
+
+    def _joint_devices(self, spec: WorldSpec, emulator: Any) -> Any:
+        """A multi-joint world's devices: the IMU joints' MTi on their ptys, the encoder
+        joints' encoders, the arm moving both; `self.encoders` every joint's sensor emulators
+        as one (reset to rest, silenced by a dropout)."""
+        from fesapp.session.rigs.joint_devices import joint_mock_devices
+        from fesapp.session.rigs.local import _Encoders, imu_mountings
+        from fesapp.session.world.joints import ImuPtys
+
+        sensors = spec.sensors or ("encoder",) * len(spec.joints)
+        self.imus = ImuPtys(spec.joints, sensors, clock=self.clock, mountings=imu_mountings(),
+                            first_seed=1)  # fmt: skip
+        try:
+            parts = joint_mock_devices(
+                spec.patient, spec.joints, self.settings, self.clock, spec.device,
+                emulator=emulator, sensors=sensors,
+                also_moves=self.imus.pose.target if self.imus.ptys else None,
+            )  # fmt: skip
+        except BaseException:
+            self.imus.close()
+            raise
+        self.encoders = _Encoders(parts.encoders, self.imus)
+        return parts
 
     def housekeeping(self) -> None:
         """Every YOUNG_GC_S: collect what was allocated since (short), then freeze it."""
@@ -156,10 +187,26 @@ class World:
                 if late > period_s:  # stalled (machine load): no burst of catch-up ticks
                     nxt = self.clock.now()
                 with self._lock:
-                    self.parts.arm.tick()
+                    tick = self.parts.arm.tick()
+                    self.angles.append((self.clock.now(), tuple(tick.angles_rad.tolist())))
 
         self._ticker = threading.Thread(target=run, name="mock-world-arm", daemon=True)
         self._ticker.start()
+
+    def hold_rest(self) -> None:
+        """The patient brings the arm to the rest pose and holds it there, relaxed (the IMU
+        joints' rest-pose zeroing): not stimulated, it stays at rest while the arm ticks."""
+        with self._lock:
+            patient = self.parts.plant.patient
+            patient.begin_rest(getattr(patient, "trial", 1))
+            self.encoders.set_angle(0.0)
+
+    def arm_angles(self, since: float = float("-inf")) -> list[tuple[float, tuple[float, ...]]]:
+        """The truth: (time, every joint's angle [rad]) the arm set at each tick since `since`
+        (the last ANGLES_KEPT ticks), on CLOCK_MONOTONIC as the other processes' clocks."""
+        with self._lock:
+            kept = list(self.angles)
+        return [a for a in kept if a[0] >= since]
 
     def arm_offset(self, offset_rad: float) -> None:
         """The arm is seen `offset_rad` away from where it is (angle-out-of-range)."""
@@ -228,13 +275,18 @@ class World:
             "recruitment": recruitment(self.settings),
         }
         if self.spec.joints:
-            out["encoder_ptys"] = dict(zip(self.spec.joints, self.encoder_paths, strict=True))
+            joints = self.parts.encoder_joints
+            out["encoder_ptys"] = dict(zip(joints, self.encoder_paths, strict=True))
+            if self.imu_paths:
+                out["imu_ptys"] = dict(self.imu_paths)
         return out
 
 
 COMMANDS = frozenset(
     {
         "begin_movement",
+        "hold_rest",
+        "arm_angles",
         "start_world",
         "arm_offset",
         "encoder_dropout",
@@ -301,6 +353,7 @@ def serve(conn: Connection) -> None:
                 os.getpid(),
                 world.description(),
                 world.encoder_paths,
+                world.imu_paths,
             )
         )
         while True:
