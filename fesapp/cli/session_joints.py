@@ -1,9 +1,9 @@
 """`fesapp session --mock --joints shoulder,elbow,wrist`: a headless multi-joint session.
 
-Mock devices, on the simulated clock or (--realtime, encoder joints only) the real one, the
-loop then in the real-time process and the devices in the mock world (fesapp.session.joints
-says what is built): with an IMU joint (`--joints shoulder:imu,elbow,wrist`) the rest-pose
-zeroing first, then the voluntary
+Mock devices, on the simulated clock or (--realtime, encoder and IMU joints alike) the real
+one, the loop then in the real-time process and the devices in the mock world
+(fesapp.session.joints says what is built): with an IMU joint (`--joints
+shoulder:imu,elbow,wrist`) the rest-pose zeroing first, then the voluntary
 trial, each joint's stimulation ramp in turn (or, --no-ramp, the configured map), then
 --trials completed stimulated trials, each aborted one redone after the logged re-arm. Each
 trial line gives, per joint, the RMS error against the intended movement (degrees) and the

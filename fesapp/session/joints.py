@@ -16,11 +16,12 @@ Xsens MTi IMUs on the segments the joint links ("imu": docs/imu.md; the shoulder
 segment is the trunk), written `shoulder:imu,elbow,wrist:imu` (`parse_joint_sensors`); a
 session with an IMU joint zeroes the rest pose after connect, before the voluntary trial.
 
-Built so far: mock sessions on the simulated clock (encoder and IMU joints), and on the real
-clock (encoder joints) with the loop in the real-time process and the emulated devices and the
-arm in the mock world, as single-joint sessions; the per-channel stimulation ramp; the TUI.
-Not yet: IMU joints on the real clock, the coupling calibration (the mock world's coupling is
-given to the controller exactly).
+Built so far: mock sessions, any mix of encoder and IMU joints, on the simulated clock and on
+the real clock with the loop and the drivers in the real-time process and the emulated devices
+(encoders behind SLCAN ptys, each segment's MTi on a pty) and the arm in the mock world, as
+single-joint sessions; the per-channel stimulation ramp; the TUI. Not yet: the coupling
+calibration (the mock world's coupling is given to the controller exactly), IMU joints on a
+hardware rig.
 """
 
 from __future__ import annotations
