@@ -129,3 +129,17 @@ def test_a_silent_imu_aborts_the_real_clock_trial_with_stimulation_stopped(make_
     rearm(runner)
     after = with_retry(runner, runner.run_trial)
     assert after.status == "complete", after.abort_detail
+
+
+@pytest.mark.rt
+def test_the_imus_can_be_threads_of_the_real_time_process_for_comparison(make_runner):
+    """`mock_world=False`: the MTi emulators are threads of the real-time process behind
+    `mock-xsens://` URLs (the encoders on virtual buses), zeroed and read there the same way."""
+    runner = make_runner(joints=("elbow", "wrist"), joint_sensors=("imu", "encoder"),
+                         realtime=True, mock_world=False)  # fmt: skip
+    assert isinstance(runner.rig, RemoteRig) and "mock_world" not in runner.rig.description
+    elbow = runner.rig.description["joints"]["elbow"]
+    assert all(url.startswith("mock-xsens://") for url in elbow["imu"].values())
+    assert runner.rest_pose is not None and runner.rest_pose["residual_motion_deg"] < 1.5
+    summary = calibrated(runner)
+    assert summary.status == "complete" and summary.result.angle.shape == (400, 2)
