@@ -258,7 +258,11 @@ class ImuJointSensor(AngleSensor):
         if not 0 < duration_s <= HISTORY_S + 1e-9:
             raise ValueError(f"zeroing window must be 0-{HISTORY_S:g} s, got {duration_s}")
         self.check()
-        window = [[s for s in imu.recent() if start < s.timestamp <= end]
+        # By each sample's own time (SampleTimeFine mapped onto the driver clock), not its
+        # receive time: a polled driver stamps what waited in the port when it is read, and
+        # after a trial a pty still holds the end of the reach behind what was read at `start`
+        # (seen on the real clock: a zeroing after a trial refused, the elbow "moved" 26 deg).
+        window = [[s for t, s in _mapped(imu.recent()) if start < t <= end]
                   for imu in (self.proximal, self.distal)]  # fmt: skip
         pairs = self._pairs(*window)
         rate = min(imu.rate_hz_in_force or imu.rate_hz for imu in (self.proximal, self.distal))
