@@ -280,7 +280,16 @@ PLACEHOLDERS: dict[str, Filler] = {
     "SEGMENTS": lambda w, line, prev: "upper_arm,forearm,hand",  # `mock-devices --imu`
     "J1,J2": lambda w, line, prev: "elbow,wrist",  # `--joints J1,J2[,J3]`: two joints
     ",J3": lambda w, line, prev: [],  # the optional third joint: none
+    # `--channels C1,C2[,C3]`: one channel per joint of the line's --joints (the demo patient's
+    # shoulder 2, elbow 1, wrist 3, in a joint order of shoulder, elbow, wrist)
+    "C1,C2": lambda w, line, prev: ",".join("213"[: _joint_count(line)]),
+    ",C3": lambda w, line, prev: [],  # in C1,C2's value already
 }
+
+
+def _joint_count(line: list[str]) -> int:
+    joints = line[line.index("--joints") + 1].split("|")[0]
+    return len(joints.split(","))
 
 
 def is_placeholder(word: str) -> bool:
