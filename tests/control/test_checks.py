@@ -153,3 +153,18 @@ def test_a_check_between_agreeing_and_contradicting_widens_the_error_of_the_k_sh
     assert not between.uncertain
     stale, _ = weigh(shown, check(0.65), None, 12, stale_z=3.0)  # 4 of its own errors
     assert stale.k == 0.65 and stale.se == 0.037
+
+
+def test_trials_since_a_check_that_contradict_it_leave_the_check_standing_disputed():
+    """Step 10 (checks.contested): no change detected since the check, the k of the trials
+    since it more than stale_z joint errors away from the check's: the check's k is shown,
+    flagged disputed (uncertain, so the next check is due); a k within them stays."""
+    from fesapp.control.clinical.checks import contested
+    from fesapp.control.clinical.estimate import KReport
+
+    check = KReport(k=0.25, se=0.008, measured_trial=13, check_trial=13)
+    since = KReport(k=0.57, se=0.033, measured_trial=16)  # the mock rig's elbow after a cut
+    shown = contested(since, check, stale_z=3.0)
+    assert shown.k == 0.25 and shown.check_trial == 13 and shown.disputed and shown.uncertain
+    near = KReport(k=0.30, se=0.02, measured_trial=16)  # 2.3 joint errors: the newer k stays
+    assert contested(near, check, stale_z=3.0) is near

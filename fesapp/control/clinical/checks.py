@@ -230,3 +230,19 @@ def weigh(
     ):
         return check, check
     return (shown if shown is not None else check), checked
+
+
+def contested(report: KReport, checked: KReport, stale_z: float) -> KReport:
+    """Step 10: the k of the trials since the last check trial against that check's, no change
+    of the patient detected in between. Where they disagree by more than `stale_z` joint
+    standard errors, the check stands, flagged disputed (uncertain: the next check is due): a
+    check is the one trial designed to measure k, while trials since it with a converged input
+    determine k only through the model (every k explains y = B r~), and a cut of the memory can
+    leave just those. On the 3-joint mock rig a drift cut left trials 14-18 of the elbow, which
+    gave 0.57 +- 0.03 against the check's 0.25 +- 0.01 (the patient's 0.3, unchanged). A k the
+    check does not contradict is the newer measurement and stays."""
+    gap = abs(float(report.k) - float(checked.k))
+    joint = float(np.hypot(report.se, checked.se))
+    if not gap > stale_z * joint:
+        return report
+    return replace(checked, disputed=True)

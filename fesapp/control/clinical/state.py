@@ -9,7 +9,13 @@ import numpy as np
 
 from fesapp.control.bank import CandidateBank
 from fesapp.control.clinical.change import drift_split, trial_errors, unexplained_trials
-from fesapp.control.clinical.checks import check_k, pair_se, predicted_check_se, weigh
+from fesapp.control.clinical.checks import (
+    check_k,
+    contested,
+    pair_se,
+    predicted_check_se,
+    weigh,
+)
 from fesapp.control.clinical.config import ClinicalConfig
 from fesapp.control.clinical.drift import (
     Anchor,
@@ -406,6 +412,8 @@ class ClinicalState:
             report.measured_trial is None or report.measured_trial < checked.check_trial
         ):
             report = checked  # the newest measurement of k is the last check trial's
+        elif checked is not None and report.k is not None and report.se is not None:
+            report = contested(report, checked, c.stale_z)
         return report, checked
 
     def _k_from_agreeing_trials(self, seg: Segment, q: int, change: bool) -> tuple[KReport, bool]:
