@@ -85,7 +85,10 @@ class TrialLoop:
         joint: int | None = None,
     ) -> None:
         self.stim, self.sensor, self.supervisor = stimulator, sensor, supervisor
-        self.joint = joint  # a multi-joint rig's one joint this run learns from (a ramp)
+        # a multi-joint rig's one joint this run ramps; every joint's angle is checked and
+        # recorded (the others' motion during it calibrates the coupling), and the ramp's
+        # stepper picks its own (trial.ramp.OneChannel)
+        self.joint = joint
         self.map, self.schedule, self.N = stimulation_map, schedule, N
         self.session_start = session_start
         self._stop = threading.Event()
@@ -180,8 +183,6 @@ class TrialLoop:
                 io[t] = time.perf_counter() - c0
                 io_cpu = time.thread_time() - p0
                 y = sup.check_sensor(now, sample)
-                if self.joint is not None:  # every joint checked; this run sees its own
-                    y = float(np.ravel(y)[self.joint])
                 sup.check_time(now, self.session_start)
                 try:
                     u = stepper.input(t) if (stepper is not None and stimulate) else np.zeros(m)
