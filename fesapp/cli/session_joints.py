@@ -126,11 +126,15 @@ def run_joints(args: argparse.Namespace, open_store: Callable[[argparse.Namespac
             runner.confirm_map("the headless command", "--no-ramp: the configured map, no ramp")
             print(
                 "ramp: skipped (--no-ramp); the configured map confirmed for channels "
-                + ", ".join(str(c.channel) for c in runner.map.channels),
+                + ", ".join(str(c.channel) for c in runner.map.channels)
+                + "; the arm's coupling is not calibrated (no ramps): each joint's k holds the "
+                "other joints' pull and is shown as uncertain",
                 flush=True,
             )
         else:
             ended_by = _ramps(runner, args)
+            if ended_by is None and runner.coupling is not None:
+                print(coupling_line(runner.coupling), flush=True)
         refusal = runner.stimulation_refusal()
         if ended_by is None and refusal is not None:
             print(f"no stimulated trial: {refusal}", flush=True)
@@ -244,6 +248,27 @@ def _summary(runner, status: str) -> None:
             if j.error_intent is not None
         )
     print(f"{head}; session {runner.recorder.session_id} stored", flush=True)
+
+
+def coupling_line(coupling: dict) -> str:
+    """The ramps' coupling calibration in one line: how far each relaxed joint moved per
+    degree of each other joint (degrees per degree), or why there is none."""
+    if not coupling.get("calibrated"):
+        return (
+            f"arm coupling: not calibrated ({coupling.get('reason')}); each joint's k holds "
+            "the other joints' pull and is shown as uncertain"
+        )
+    names, c = coupling["joints"], coupling["theta_per_theta"]
+    parts = [
+        f"{names[m]} -> {names[row]} {c[row][m]:+.3f}"
+        for row in range(len(names))
+        for m in range(len(names))
+        if m != row
+    ]
+    return (
+        "arm coupling calibrated from the ramps (degrees a relaxed joint moved per degree of "
+        "another): " + ", ".join(parts)
+    )
 
 
 def _ramps(runner, args: argparse.Namespace) -> str | None:

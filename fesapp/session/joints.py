@@ -19,9 +19,9 @@ session with an IMU joint zeroes the rest pose after connect, before the volunta
 Built so far: mock sessions, any mix of encoder and IMU joints, on the simulated clock and on
 the real clock with the loop and the drivers in the real-time process and the emulated devices
 (encoders behind SLCAN ptys, each segment's MTi on a pty) and the arm in the mock world, as
-single-joint sessions; the per-channel stimulation ramp; the TUI. Not yet: the coupling
-calibration (the mock world's coupling is given to the controller exactly), IMU joints on a
-hardware rig.
+single-joint sessions; the per-channel stimulation ramp, and from the ramps the arm's gravity
+coupling (fesapp.control.multijoint.coupling_fit; the mock world's own coupling is not given to
+the controller); the TUI. Not yet: the inertia coupling, IMU joints on a hardware rig.
 """
 
 from __future__ import annotations
@@ -203,10 +203,14 @@ def joints_scenario(names: Sequence[str], muscle_delay_ms: float | None = None) 
 
 
 def joints_engine(ms: MultiScenario, options: dict[str, Any]) -> MultiJointEngine:
-    """One engine per joint with the mode's options (the same for every joint)."""
+    """One engine per joint with the mode's options (the same for every joint). No coupling
+    model: a session calibrates it from its ramps (`SessionRunner` after the last joint's
+    ramp, `MultiJointEngine.calibrate_coupling`), as a rig must; the mock world's own coupling
+    (the scenario's) is not given to the controller. Until then each joint's k is flagged
+    uncertain (it holds the other joints' pull)."""
     banks = ms.banks()
     configs = [with_options(j.scenario.config, **options) for j in ms.joints]
-    return MultiJointEngine(list(zip(banks, configs, strict=True)), ms.coupling_model)
+    return MultiJointEngine(list(zip(banks, configs, strict=True)), uncoupled_k_uncertain=True)
 
 
 def window_problems(specs: Sequence[JointSpec], limits: SafetyLimits) -> list[str]:

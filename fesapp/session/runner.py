@@ -70,6 +70,9 @@ class SessionRunner:
         # channel (the one joint_channels chose) drives joint j; empty: the single-joint session
         self.joints = joints
         self._ramped: set[int] = set()  # multi-joint: the joints whose ramp calibrated a map
+        # multi-joint: each joint's last successful ramp, every joint's angles (the coupling)
+        self._ramp_angles: dict[int, np.ndarray] = {}
+        self.coupling: dict[str, Any] | None = None  # the ramps' coupling calibration (its record)
         self.recorder = recorder
         self.settings = settings or SessionSettings()
         self.intention = intention  # the true intended movement, known only in simulation
@@ -331,8 +334,10 @@ class SessionRunner:
             self.map = StimulationMap(tuple(channels))
             self.supervisor = self._supervisor_for(self.map)
             self._ramped.add(j)
+            self._ramp_angles[j] = np.asarray(result.angle, dtype=float)[: result.samples]
             if not self.joints_to_ramp:
                 self.map_source = "ramp"
+                self._calibrate_coupling()
         elif calibrated is not None:
             self.map = calibrated
             self.supervisor = self._supervisor_for(calibrated)
@@ -340,6 +345,32 @@ class SessionRunner:
         self._go(State.RESET_INTERVAL, "ramp done")
         self._go(State.READY, "calibrated")
         return outcome
+
+    def _calibrate_coupling(self) -> None:
+        """A multi-joint session, every joint ramped: the arm's coupling from the ramps (the
+        relaxed joints' motion, fesapp.control.multijoint.coupling_fit), so that each joint's
+        controller and k see its own muscle rather than the other joints' motion; recorded as
+        a session note. Ramps that do not determine it (a joint that did not move) leave the
+        joints decentralised, said so in the note."""
+        from fesapp.control.multijoint.coupling_fit import CouplingFitError, coupling_from_ramps
+
+        angles = {j: a for j, a in self._ramp_angles.items() if a.ndim == 2}
+        try:
+            calibration = coupling_from_ramps(angles, self.settings.period_s)
+        except CouplingFitError as exc:
+            self.coupling = {"calibrated": False, "reason": str(exc)}
+            self.recorder.event("note", {"detail": "coupling calibration", **self.coupling})
+            return
+        relearnt = self.engine.calibrate_coupling(calibration)
+        if relearnt is not None:  # the voluntary trial learnt again, decoupled
+            self.last_update = relearnt
+        self.coupling = {
+            "calibrated": True,
+            "joints": [j.joint for j in self.joints],
+            **calibration.as_dict(),
+            "relearnt_trials": 0 if relearnt is None else relearnt.trial,
+        }
+        self.recorder.event("note", {"detail": "coupling calibration", **self.coupling})
 
     @property
     def joints_to_ramp(self) -> list[int]:

@@ -106,7 +106,7 @@ def test_three_joints_learn_the_reach_and_each_joint_shows_its_own_k(joints_runn
     against the intended movement over trials 11-20 at most 2 degrees, each joint's k within
     0.1 of the mock patient's (reach3: 0.4, 0.3, 0.5)."""
     runner = joints_runner()
-    _ready(runner)
+    _ramped(runner)
     trials = [runner.run_trial() for _ in range(20)]
     assert all(t.status == "complete" for t in trials)
     late = trials[10:]
@@ -114,6 +114,48 @@ def test_three_joints_learn_the_reach_and_each_joint_shows_its_own_k(joints_runn
         assert _rms_deg(late, j) <= 2.0, (j, _rms_deg(late, j))
         for t in late:
             assert t.joints[j].k_shown == pytest.approx(k_true, abs=0.1), (t.index, j)
+
+
+def _ramped(runner):
+    """The voluntary trial, then each joint's ramp: the map and the arm's coupling."""
+    assert runner.calibrate().status == "complete" and runner.voluntary_done
+    for j in range(len(runner.joints)):
+        assert runner.calibrate_ramp(joint=j).status == "complete"
+    assert runner.map_source == "ramp"
+
+
+def test_the_ramps_calibrate_the_arms_coupling_and_the_ks_are_the_patients(joints_runner, demo):
+    """The mock world's coupling is not given to the controller (a rig has no such oracle):
+    the relaxed joints' motion during each joint's ramp gives it (coupling_fit), the voluntary
+    trial is learnt again decoupled, and each joint's k is the mock patient's (reach3: 0.4,
+    0.3, 0.5). Without the ramps (the configured map) the joints are decentralised and every
+    k is flagged uncertain: it holds the other joints' pull."""
+    from fesapp.session.joints import joints_scenario
+
+    runner = joints_runner()
+    _ramped(runner)
+    cal = runner.engine.calibration
+    assert runner.coupling["calibrated"] and cal is not None
+    truth = joints_scenario(("shoulder", "elbow", "wrist")).coupling.gravity
+    off = ~np.eye(3, dtype=bool)
+    model = runner.engine.coupling.gravity  # at each joint's current k
+    assert np.allclose(model[off], truth[off], rtol=0.15, atol=0.01), model
+    assert runner.last_update.trial == 1  # the voluntary trial, learnt again
+    trials = [runner.run_trial() for _ in range(6)]
+    for j, k_true in enumerate((0.4, 0.3, 0.5)):
+        assert trials[-1].joints[j].k_shown == pytest.approx(k_true, abs=0.1), j
+    store, actor, _ = demo
+    with store.unit_of_work(actor) as repo:
+        events = repo.list_events(runner.recorder.session_id)
+    notes = [e.detail for e in events if e.kind == "note"]
+    notes = [n for n in notes if n.get("detail") == "coupling calibration"]
+    assert len(notes) == 1 and notes[0]["calibrated"] and len(notes[0]["theta_per_theta"]) == 3
+
+    plain = joints_runner(("shoulder", "elbow", "wrist"))
+    _ready(plain)
+    assert plain.engine.coupling is None and plain.coupling is None
+    summary = plain.run_trial()
+    assert all(j.k_uncertain for j in summary.joints if j.k_shown is not None)
 
 
 def test_the_estop_stops_every_channel(joints_runner):
