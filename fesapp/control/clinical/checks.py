@@ -209,7 +209,12 @@ def weigh(
     neither confirms nor contradicts leaves the k shown as it was."""
     se_c = check.se
     known = shown is not None and shown.k is not None and shown.se is not None
-    comparable = known and np.isfinite(se_c) and not shown.uncertain
+    # a k shown with a meaningful error (not a bound, not disputed), however old: its error
+    # holds the walk since its measurement (k_shown.aged), so the weights hold its age
+    comparable = (
+        known and np.isfinite(se_c) and np.isfinite(shown.se)
+        and not (shown.at_bound or shown.disputed)
+    )  # fmt: skip
     gap = abs(check.k - shown.k) if comparable else float("inf")
     joint = float(np.hypot(se_c, shown.se)) if comparable else float("inf")
     mismatch = comparable and check.measured_trial is not None and gap <= stale_z * se_c

@@ -111,6 +111,15 @@ class ClinicalConfig:
     # the k shown is the anchor's fit carried over by that drift and updated by the newest
     # trial; beyond it the drift is an extrapolation. None: the k shown of the segment's fit.
     drift_gap: int | None = 5
+    # Step 10, the age of a measurement (k_shown.aged): between measurements the patient's k
+    # walks, `k_{b+1} = k_b + N(0, k_walk^2)` per trial, so a k measured n trials ago is shown
+    # with `sqrt(se^2 + n k_walk^2)`. 0.016 per trial: over a 60-trial session (some 30 min)
+    # the walk's spread is 0.12, a fifth to a quarter of a typical k of 0.4-0.6, which is what
+    # fatigue and attention move a stroke patient's own effort by within a session (a stronger
+    # change, e.g. k halving, is a change the learning transient or a check finds); and a k
+    # measured exactly is flagged uncertain (2 se above 0.1) after 10 trials, the check
+    # policy's `check_after`: "stale" and "uncertain" are then one statement.
+    k_walk: float = 0.016
     # Step 10: the k shown's standard error allows for residuals correlated along the trial
     # (a model that is not exact: Newey-West, Bartlett weights up to this lag [samples]).
     hac_lag: int = 40

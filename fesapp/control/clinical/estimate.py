@@ -27,7 +27,11 @@ class KReport:
     """The patient's k as shown to the therapist, with what the data say about it."""
 
     k: float | None = None  # the fitted k (None without a fit)
-    se: float | None = None  # its standard error from the fit's Fisher information
+    # its standard error as shown: the measurement's (the fit's Fisher information, a check's)
+    # widened by the patient's walk since `measured_trial` (k_shown.aged, ClinicalConfig.k_walk)
+    se: float | None = None
+    # the standard error at the measurement itself (None: not aged, `se` is it)
+    se_measured: float | None = None
     at_bound: bool = False  # the fit ran to its bound: a bound, not a measurement
     # the newest trial b such that trials b..k still determine k to `se_max`: how old the
     # information behind the k shown is (None: the trials do not determine it at all)
@@ -68,6 +72,9 @@ class ClinicalStep:
     # the patient's drift per trial measured between the last two anchors (None: no drift)
     anchor: Anchor | None = None
     drift_rate: np.ndarray | None = None
+    # step 10: the last k that was confident when measured (its standard error at the
+    # measurement within k_se_max) and the newest trial of its data (k_shown.consistent_k)
+    confident: tuple[KReport, int] | None = None
 
 
 @dataclass(frozen=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -73,4 +74,59 @@ def k_report(
         measured_trial=int(trials[ok[-1]]) if ok.size else None,
         disputed=disputed,
         se_max=k_se_max,
+    )
+
+
+def measured(report: KReport) -> KReport:
+    """The report as it was at its measurement (its standard error before `aged`)."""
+    if report.se_measured is None:
+        return report
+    return replace(report, se=report.se_measured, se_measured=None)
+
+
+def aged(report: KReport, k: int, walk: float) -> KReport:
+    """Step 10, the age of a measurement. Between measurements the patient's k may move
+    (fatigue, attention, a change the converged learning cannot see: the plant's k acts on the
+    tracking error only). The model is a random walk, `k_{b+1} = k_b + w_b` with `w_b ~ N(0,
+    walk^2)` per trial, so a k measured on trial m with standard error s is, after trial k, known
+    to `sqrt(s^2 + (k - m) walk^2)`: the Kalman filter's time update. The standard error at the
+    measurement is kept (`se_measured`), so that aging again starts from it. A report with no
+    measured trial (the trials do not determine k to `se_max`) is left as it is: its error is
+    already above the limit and its data are those of the newest trials."""
+    if report.se is None or report.measured_trial is None or not walk > 0:
+        return report
+    base = report.se if report.se_measured is None else report.se_measured
+    n = max(int(k) - int(report.measured_trial), 0)
+    return replace(report, se=float(np.sqrt(base**2 + n * walk**2)), se_measured=float(base))
+
+
+def consistent_k(confident: KReport | None, new: KReport, k: int, walk: float) -> KReport | None:
+    """Step 10, a vague k does not replace a good one. Where the new k is uncertain by its
+    standard error (not on the fit's bound, not disputed: those errors mean nothing) and agrees
+    with the last confident k within 2 of its own standard errors, the k shown is the estimate
+    of k given both: their precision-weighted mean (a Kalman measurement update of the
+    confident k, aged to trial k, by the new one), with the posterior's standard error
+    `(1/s_c^2 + 1/s_n^2)^(-1/2)`, measured on trial k where that is within `se_max` (else
+    uncertain, as the rules say). None where the rule does not apply (no confident k, the new
+    k is certain, or it contradicts the old: then it replaces it). The caller passes a
+    confident k whose data are not the new one's (else the two are one measurement)."""
+    if confident is None or confident.k is None or new.k is None or new.se is None:
+        return None
+    if not new.uncertain or new.at_bound or new.disputed or not new.se > 0:
+        return None
+    old = aged(confident, k, walk)
+    if not (old.se is not None and 0 < old.se < np.inf):
+        return None
+    if abs(new.k - old.k) > 2.0 * new.se:
+        return None
+    w_old = 1.0 / old.se**2
+    w_new = 1.0 / new.se**2 if np.isfinite(new.se) else 0.0
+    kk = float((w_old * old.k + w_new * new.k) / (w_old + w_new))
+    se = float(1.0 / np.sqrt(w_old + w_new))
+    return KReport(
+        k=kk,
+        se=se,
+        se_measured=se,
+        measured_trial=k if se <= new.se_max else None,
+        se_max=new.se_max,
     )

@@ -26,7 +26,7 @@ from fesapp.control.clinical.drift import (
 )
 from fesapp.control.clinical.estimate import ClinicalStep, KReport, Trial
 from fesapp.control.clinical.fit import gain_prior, refined_model, start_candidates
-from fesapp.control.clinical.k_shown import k_report, stale_start
+from fesapp.control.clinical.k_shown import aged, consistent_k, k_report, measured, stale_start
 from fesapp.control.clinical.memory import bounded_memory, segment_residuals
 from fesapp.control.clinical.selection import select_with_hysteresis
 from fesapp.control.noilc import (
@@ -110,6 +110,8 @@ class ClinicalState:
         # step 10 in a drift: the segment's first trial and its fit, the drift per trial
         self._anchor: Anchor | None = None
         self._drift_rate: np.ndarray | None = None
+        # step 10: the last confident k and the newest trial of its data (consistent_k)
+        self._confident: tuple[KReport, int] | None = None
 
     @property
     def k_bounds(self) -> tuple[float, float]:
@@ -183,7 +185,9 @@ class ClinicalState:
                 seg.fit.params, self.estimate, self.gain, change, c.resolution
             )
         anchor, rate = self._anchor_of(seg, k)
-        report, checked = self._k_shown(seg, q, change, estimate, k, anchor, rate)  # step 10
+        report, checked, confident = self._k_shown(
+            seg, q, change, estimate, k, anchor, rate
+        )  # step 10
         # the second opinion's end (the main fit's second start where it had a previous
         # estimate: [estimate, candidate q]) is the next step's start while nothing else moved
         ends = () if main.fit is None or self.estimate is None else main.fit.ends
@@ -195,7 +199,7 @@ class ClinicalState:
             delay=self._delay, stimulated=stimulated,
             scan_next=change or (self._scan_next and not scanned),
             delay_fits={} if change else (self._tried if scanned else self._delay_fits),
-            second_opinion=second, anchor=anchor, drift_rate=rate,
+            second_opinion=second, anchor=anchor, drift_rate=rate, confident=confident,
         )  # fmt: skip
 
     def _anchor_of(self, seg: Segment, k: int) -> tuple[Anchor | None, np.ndarray | None]:
@@ -384,20 +388,24 @@ class ClinicalState:
         k: int = 0,
         anchor: Anchor | None = None,
         rate: np.ndarray | None = None,
-    ) -> tuple[KReport, KReport | None]:
-        """Step 10: (the k shown, the last check's k kept). k from the trials that agree about
-        it; the controller keeps the fit of the whole memory (its tracking does not depend on
-        k being right). The newest measurement of k may be the last check trial's."""
+    ) -> tuple[KReport, KReport | None, tuple[KReport, int] | None]:
+        """Step 10: (the k shown, the last check's k kept, the last confident k with the newest
+        trial of its data). k from the trials that agree about it; the controller keeps the fit
+        of the whole memory (its tracking does not depend on k being right). The newest
+        measurement of k may be the last check trial's. An uncertain k that agrees with the
+        last confident one, from other trials, is combined with it (`consistent_k`); the k
+        shown's error then grows with the trials since its measurement (`aged`)."""
         c = self.config
         report = KReport()
         drift = None if seg.fit is None or change else self._drift_k(seg, k, anchor, rate)
         prev = self.report.k if self.report is not None else None
+        first = k  # the oldest trial whose data the new report uses
         if drift is not None:
-            report = drift
+            report, first = drift, anchor.trial
             if prev is not None and abs(report.k - prev) <= c.resolution:
                 report = replace(report, k=prev)  # the number shown stays steady
         elif seg.fit is not None:
-            report, cut = self._k_from_agreeing_trials(seg, q, change)
+            report, cut, first = self._k_from_agreeing_trials(seg, q, change)
             if not cut:
                 # the number shown is the steady model's k, within the fit's resolution of
                 # the fit's own: that difference is part of its error
@@ -412,13 +420,33 @@ class ClinicalState:
             report.measured_trial is None or report.measured_trial < checked.check_trial
         ):
             report = checked  # the newest measurement of k is the last check trial's
+            first = checked.check_trial
         elif checked is not None and report.k is not None and report.se is not None:
-            report = contested(report, checked, c.stale_z)
-        return report, checked
+            disputed = contested(report, checked, c.stale_z)
+            if disputed is not report:  # the check stands (flagged): its data
+                report, first = disputed, checked.check_trial
+        report, confident = self._confident_k(report, k, first)
+        return report, checked, confident
 
-    def _k_from_agreeing_trials(self, seg: Segment, q: int, change: bool) -> tuple[KReport, bool]:
+    def _confident_k(self, report: KReport, k: int, first: int) -> tuple[KReport, tuple | None]:
+        """Step 10: (the k shown after trial k, the last confident k). A report confident at
+        its measurement is the new confident k (its data end at trial k); an uncertain one
+        whose data (from trial `first` on) are not the confident k's and that agrees with it is
+        combined with it (`consistent_k`). The k shown is then aged (`aged`)."""
+        c, confident = self.config, self._confident
+        if not measured(report).uncertain:
+            confident = (measured(report), k)
+        elif confident is not None and confident[1] < first:
+            combined = consistent_k(confident[0], report, k, c.k_walk)
+            report = report if combined is None else combined
+        return aged(report, k, c.k_walk), confident
+
+    def _k_from_agreeing_trials(
+        self, seg: Segment, q: int, change: bool
+    ) -> tuple[KReport, bool, int]:
         """Step 10: where the memory's oldest trials are stale for k (a drift), k is refitted
-        without them (at most `stale_passes` times); (the report, whether trials were cut)."""
+        without them (at most `stale_passes` times); (the report, whether trials were cut, the
+        oldest trial it uses)."""
         c = self.config
         cut = disputed = False
         for _ in range(0 if change else c.stale_passes):
@@ -442,7 +470,7 @@ class ClinicalState:
             seg.fit.params, seg.window, [m.k for m in seg.memory], self.kernel, self.Ts,
             c.noise_floor, self.k_bounds, c.k_se_max, c.resolution, disputed, c.hac_lag,
         )  # fmt: skip
-        return report, cut
+        return report, cut, seg.memory[0].k
 
     def _check_step(
         self, k: int, u: np.ndarray, y: np.ndarray, previous: Selection, now: bool
@@ -468,7 +496,12 @@ class ClinicalState:
             check_trial=k,
             se_max=c.k_se_max,
         )
-        report, checked = weigh(self.report, report, self.checked, k, c.stale_z)
+        shown = None if self.report is None else aged(self.report, k, c.k_walk)
+        report, checked = weigh(shown, report, self.checked, k, c.stale_z)
+        confident = self._confident
+        if not measured(report).uncertain:
+            confident = (measured(report), k)
+        report = aged(report, k, c.k_walk)
         return ClinicalStep(
             segment_residuals(self.memory),
             Selection(
@@ -488,6 +521,7 @@ class ClinicalState:
             second_opinion=self._second,
             anchor=self._anchor,
             drift_rate=self._drift_rate,
+            confident=confident,
         )
 
     def predicted_check_se(
@@ -520,3 +554,4 @@ class ClinicalState:
         self._second = step.second_opinion
         self._anchor = step.anchor
         self._drift_rate = step.drift_rate
+        self._confident = step.confident
