@@ -72,6 +72,15 @@ def test_g_without_any_stimulation_is_left_out_of_the_standard_error_of_k():
     assert np.isfinite(se5[0]) and se5[0] == pytest.approx(se4[0], rel=0.02)
 
 
+def _measured_se(record):
+    """The standard error of the k shown at its measurement (inf: not measured)."""
+    c = record.update.clinical
+    if c.k_measured_trial is None:
+        return float("inf")
+    age = record.trial - c.k_measured_trial
+    return float(np.sqrt(max(c.k_se**2 - age * ClinicalConfig().k_walk**2, 0.0)))
+
+
 def _clinical(phases, trials=25, **options):
     config = engine_config(N=N, Ts=TS, kernel=(2.0,), Q=10.0)
     sched = tuple(PatientPhase(t, CandidateParams(*p), g) for t, p, g in phases)
@@ -84,13 +93,17 @@ def test_clinical_mode_shows_the_right_k_when_the_stimulation_map_is_off(g):
     phases = [(1, (0.9, 6.0, 0.4, 120), g)]
     with_g = _clinical(phases)
     last = with_g[-1].summary()
-    assert last["k_estimate"] == pytest.approx(0.4, abs=0.05) and not last["k_uncertain"]
+    # certain at its measurement (the error shown also holds the walk since: k_shown.aged)
+    assert last["k_estimate"] == pytest.approx(0.4, abs=0.05)
+    assert _measured_se(with_g[-1]) <= ClinicalConfig().k_se_max
     assert last["g_estimate"] == pytest.approx(g, rel=0.03)
     assert last["true_g"] == g
-    # without g the k shown is wrong or flagged: the same trials, the old model
-    without = _clinical(phases, fit_gain=False)[-1].summary()
-    assert without["k_uncertain"] or abs(without["k_estimate"] - 0.4) > 0.1
-    assert "g_estimate" not in without
+    # without g the k shown is wrong or the trials do not determine it: the old model
+    without = _clinical(phases, fit_gain=False)[-1]
+    s = without.summary()
+    unmeasured = not _measured_se(without) <= ClinicalConfig().k_se_max
+    assert unmeasured or abs(s["k_estimate"] - 0.4) > 0.1
+    assert "g_estimate" not in s
 
 
 def test_fes_fatigue_lowers_g_and_the_fit_follows_it_while_k_stays():

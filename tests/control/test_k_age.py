@@ -66,3 +66,17 @@ def test_a_new_k_that_contradicts_or_is_certain_or_meaningless_is_not_combined()
     assert consistent_k(good, KReport(k=0.80, se=0.3, at_bound=True), 5, WALK) is None
     assert consistent_k(good, KReport(k=0.35, se=0.1, disputed=True), 5, WALK) is None
     assert consistent_k(None, KReport(k=0.35, se=0.1), 5, WALK) is None
+
+
+def test_after_a_detected_change_the_confident_k_counts_with_the_jump_allowance():
+    good = KReport(k=0.293, se=0.032, measured_trial=13)
+    new = KReport(k=0.459, se=0.107)  # the first trial after a change of k to 0.55
+    plain = consistent_k(good, new, 19, WALK)
+    assert not plain.uncertain  # without the allowance: confidently the old k
+    out = consistent_k(good, new, 19, WALK, jump=0.1)
+    old_se = np.hypot(np.sqrt(0.032**2 + 6 * WALK**2), 0.1)
+    assert out.se == pytest.approx(1 / np.sqrt(1 / old_se**2 + 1 / 0.107**2))
+    assert out.uncertain and out.k > plain.k + 0.04
+    # a vague new k still leaves the old one
+    vague = consistent_k(good, KReport(k=0.2, se=0.6), 19, WALK, jump=0.1)
+    assert abs(vague.k - 0.293) < 0.01

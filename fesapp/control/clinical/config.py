@@ -120,6 +120,14 @@ class ClinicalConfig:
     # measured exactly is flagged uncertain (2 se above 0.1) after 10 trials, the check
     # policy's `check_after`: "stale" and "uncertain" are then one statement.
     k_walk: float = 0.016
+    # Step 10 (k_shown.consistent_k): a detected change of the patient (the change test) may
+    # have moved k by more than the walk; the last confident k then counts with this much more
+    # standard error (once: the walk covers the trials after it) where it is combined with an
+    # uncertain new one. 0.1: the tolerance the k shown is read to, so that a vague new k
+    # after a change pulls the combination away from the old k and the combination is flagged
+    # uncertain, while a new k as vague as the fit of a trial that does not determine it
+    # (a standard error of 0.3-0.6) still leaves the old k.
+    k_jump: float = 0.1
     # Step 10: the k shown's standard error allows for residuals correlated along the trial
     # (a model that is not exact: Newey-West, Bartlett weights up to this lag [samples]).
     hac_lag: int = 40

@@ -73,8 +73,9 @@ class ClinicalStep:
     anchor: Anchor | None = None
     drift_rate: np.ndarray | None = None
     # step 10: the last k that was confident when measured (its standard error at the
-    # measurement within k_se_max) and the newest trial of its data (k_shown.consistent_k)
-    confident: tuple[KReport, int] | None = None
+    # measurement within k_se_max), the newest trial of its data and whether the change test
+    # fired since (k_shown.consistent_k)
+    confident: tuple[KReport, int, bool] | None = None
 
 
 @dataclass(frozen=True)

@@ -100,7 +100,9 @@ def aged(report: KReport, k: int, walk: float) -> KReport:
     return replace(report, se=float(np.sqrt(base**2 + n * walk**2)), se_measured=float(base))
 
 
-def consistent_k(confident: KReport | None, new: KReport, k: int, walk: float) -> KReport | None:
+def consistent_k(
+    confident: KReport | None, new: KReport, k: int, walk: float, jump: float = 0.0
+) -> KReport | None:
     """Step 10, a vague k does not replace a good one. Where the new k is uncertain by its
     standard error (not on the fit's bound, not disputed: those errors mean nothing) and agrees
     with the last confident k within 2 of its own standard errors, the k shown is the estimate
@@ -109,7 +111,9 @@ def consistent_k(confident: KReport | None, new: KReport, k: int, walk: float) -
     `(1/s_c^2 + 1/s_n^2)^(-1/2)`, measured on trial k where that is within `se_max` (else
     uncertain, as the rules say). None where the rule does not apply (no confident k, the new
     k is certain, or it contradicts the old: then it replaces it). The caller passes a
-    confident k whose data are not the new one's (else the two are one measurement)."""
+    confident k whose data are not the new one's (else the two are one measurement), and
+    `jump` where the change test fired since it: a detected change may have moved k by more
+    than the walk, so the confident k's variance gets `jump^2` on top of its age."""
     if confident is None or confident.k is None or new.k is None or new.se is None:
         return None
     if not new.uncertain or new.at_bound or new.disputed or not new.se > 0:
@@ -117,6 +121,7 @@ def consistent_k(confident: KReport | None, new: KReport, k: int, walk: float) -
     old = aged(confident, k, walk)
     if not (old.se is not None and 0 < old.se < np.inf):
         return None
+    old = replace(old, se=float(np.hypot(old.se, jump)))
     if abs(new.k - old.k) > 2.0 * new.se:
         return None
     w_old = 1.0 / old.se**2

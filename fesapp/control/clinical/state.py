@@ -110,8 +110,9 @@ class ClinicalState:
         # step 10 in a drift: the segment's first trial and its fit, the drift per trial
         self._anchor: Anchor | None = None
         self._drift_rate: np.ndarray | None = None
-        # step 10: the last confident k and the newest trial of its data (consistent_k)
-        self._confident: tuple[KReport, int] | None = None
+        # step 10: the last confident k, the newest trial of its data and whether the change
+        # test fired since (consistent_k)
+        self._confident: tuple[KReport, int, bool] | None = None
 
     @property
     def k_bounds(self) -> tuple[float, float]:
@@ -388,7 +389,7 @@ class ClinicalState:
         k: int = 0,
         anchor: Anchor | None = None,
         rate: np.ndarray | None = None,
-    ) -> tuple[KReport, KReport | None, tuple[KReport, int] | None]:
+    ) -> tuple[KReport, KReport | None, tuple[KReport, int, bool] | None]:
         """Step 10: (the k shown, the last check's k kept, the last confident k with the newest
         trial of its data). k from the trials that agree about it; the controller keeps the fit
         of the whole memory (its tracking does not depend on k being right). The newest
@@ -425,19 +426,25 @@ class ClinicalState:
             disputed = contested(report, checked, c.stale_z)
             if disputed is not report:  # the check stands (flagged): its data
                 report, first = disputed, checked.check_trial
-        report, confident = self._confident_k(report, k, first)
+        report, confident = self._confident_k(report, k, first, change)
         return report, checked, confident
 
-    def _confident_k(self, report: KReport, k: int, first: int) -> tuple[KReport, tuple | None]:
+    def _confident_k(
+        self, report: KReport, k: int, first: int, change: bool
+    ) -> tuple[KReport, tuple[KReport, int, bool] | None]:
         """Step 10: (the k shown after trial k, the last confident k). A report confident at
         its measurement is the new confident k (its data end at trial k); an uncertain one
         whose data (from trial `first` on) are not the confident k's and that agrees with it is
-        combined with it (`consistent_k`). The k shown is then aged (`aged`)."""
+        combined with it (`consistent_k`, with `k_jump` where the change test fired since the
+        confident k). The k shown is then aged (`aged`)."""
         c, confident = self.config, self._confident
+        if confident is not None and change:
+            confident = (confident[0], confident[1], True)
         if not measured(report).uncertain:
-            confident = (measured(report), k)
+            confident = (measured(report), k, False)
         elif confident is not None and confident[1] < first:
-            combined = consistent_k(confident[0], report, k, c.k_walk)
+            jump = c.k_jump if confident[2] else 0.0
+            combined = consistent_k(confident[0], report, k, c.k_walk, jump)
             report = report if combined is None else combined
         return aged(report, k, c.k_walk), confident
 
@@ -500,7 +507,7 @@ class ClinicalState:
         report, checked = weigh(shown, report, self.checked, k, c.stale_z)
         confident = self._confident
         if not measured(report).uncertain:
-            confident = (measured(report), k)
+            confident = (measured(report), k, False)
         report = aged(report, k, c.k_walk)
         return ClinicalStep(
             segment_residuals(self.memory),
