@@ -50,6 +50,10 @@ def test_the_policy_waits_for_a_stale_k_and_backs_off_while_checks_confirm_it():
     assert p.next_wait(10, 0.40, 0.42) == 20 and p.next_wait(20, 0.40, 0.42) == 40
     assert p.next_wait(40, 0.40, 0.30) == 10  # the check moved k: check again soon
     assert p.next_wait(10, 0.40, 0.47, se=0.04) == 20  # within 2 of the check's errors
+    capped = CheckPolicy(after=10, lowest=0.7, wait_max=15)
+    assert capped.next_wait(10, 0.40, 0.42) == 15 and capped.next_wait(15, 0.40, 0.42) == 15
+    assert capped.next_wait(15, 0.40, 0.30) == 10
+    assert CheckPolicy(after=10, lowest=0.7, wait_max=5).next_wait(10, 0.4, 0.4) == 10
 
 
 def test_the_reduction_is_sized_by_the_predicted_error_of_k_within_its_limits():

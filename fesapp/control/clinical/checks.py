@@ -44,6 +44,7 @@ class CheckPolicy:
     least: float = 0.015  # the smallest reduction of the assistance a check applies
     confirm_k: float = 0.05  # a check confirms the k shown if it moves it by no more than this
     probe: float = 0.1  # the reduction the prediction is computed at (any small one: se ~ 1/r)
+    wait_max: int | None = None  # the longest wait after a confirming check (None: no cap)
 
     def __post_init__(self) -> None:
         if int(self.after) != self.after or self.after < 2:
@@ -90,7 +91,9 @@ class CheckPolicy:
         if k_before is None or k_after is None:
             return self.after
         tolerance = max(self.confirm_k, 2.0 * se) if se is not None and se < 1 else self.confirm_k
-        return 2 * wait if abs(k_after - k_before) <= tolerance else self.after
+        if abs(k_after - k_before) > tolerance:
+            return self.after
+        return 2 * wait if self.wait_max is None else min(2 * wait, max(self.wait_max, self.after))
 
 
 @dataclass(frozen=True)

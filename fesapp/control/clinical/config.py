@@ -98,6 +98,16 @@ class ClinicalConfig:
     check_target_se: float = 0.04
     check_least: float = 0.015
     check_confirm_k: float = 0.05
+    # Check trials: the longest wait after a check that confirmed the k shown (the wait doubles
+    # from `check_after` while checks confirm k); None: no cap. A change of k alone is seen
+    # only by a check, so this bounds how long the k shown can be wrong; each check costs
+    # tracking error (a constant patient gains nothing from it). 15 (the wait 10, 15, 15):
+    # on the suite, trials 16-40, gain_step_k's k near 0.40 (doubling, check at 35) -> 0.60
+    # (check at 30), every constant case's error ratio within 0.01 of the doubling's; no
+    # doubling (10, 10, ...) reaches 0.80 but costs the constant cases 10-25 % more error
+    # (between_grid_a 1.46 -> 1.62, noise_003_between 1.57 -> 1.99, delay_20_const 0.97 ->
+    # 1.09). In 15 trials the walk (`k_walk`) moves k by 0.06 (one sd).
+    check_wait_max: int | None = 15
     # Step 3: another delay replaces the current one only where it lowers the memory's squared
     # error by more than this many noise variances (a likelihood ratio for one parameter far
     # beyond chi-squared(1)'s 1e-3 tail), so the model does not chatter between neighbours.
@@ -187,6 +197,7 @@ class ClinicalConfig:
             self.check_least,
             self.check_confirm_k,
             self.check_probe,
+            self.check_wait_max,
         )
 
 
