@@ -57,11 +57,27 @@ def _k_before_and_after(runner):
     return before, after
 
 
+def _certain_when_measured(update) -> bool:
+    """The k shown was certain at its measurement: its error without the walk since
+    (clinical.k_shown.aged) within k_se_max. The error shown grows with the trials since."""
+    from fesapp.control.clinical import ClinicalConfig
+
+    c, config = update.clinical, ClinicalConfig()
+    if c.k_measured_trial is None:
+        return False
+    age = update.trial - c.k_measured_trial
+    return c.k_se**2 - age * config.k_walk**2 <= config.k_se_max**2 + 1e-12
+
+
 @pytest.mark.slow  # a 24-trial session evaluated
 def test_the_k_shown_is_the_virtual_patients_and_certain(session_no_delay):
-    before, after = _k_before_and_after(session_no_delay[0])
-    assert all(u.k_shown == pytest.approx(0.5, abs=0.05) and not u.k_uncertain for u in before)
-    assert all(u.k_shown == pytest.approx(0.3, abs=0.07) and not u.k_uncertain for u in after)
+    runner = session_no_delay[0]
+    by_index = {t.index: t for t in runner.trials}
+    before = [by_index[i].update for i in range(2, 14) if not by_index[i].check_trial]
+    after = [by_index[i].update for i in range(17, 25) if not by_index[i].check_trial]
+    assert all(u.clinical.k_shown == pytest.approx(0.5, abs=0.05) for u in before)
+    assert all(u.clinical.k_shown == pytest.approx(0.3, abs=0.07) for u in after)
+    assert all(_certain_when_measured(u) for u in before + after)
 
 
 @pytest.mark.slow  # a 24-trial session evaluated
@@ -83,12 +99,15 @@ def test_a_check_trial_that_mildly_disagrees_widens_the_error_instead_of_replaci
     # The check trial before the change measures 0.58 +- 0.04 for a true 0.5 on this rig (its
     # error is white-noise only; the model's whole-sample delay is half a sample off the rig's).
     # It replaced the k shown (0.50 +- 0.002) until the change; now the two are combined and
-    # the error shown spans both (checks.weigh).
+    # the error shown spans both (checks.weigh). Since the k shown's error holds its age
+    # (clinical.k_shown.aged: 10 trials after its measurement about 0.05), the check weighs
+    # more against it: the two are combined by their errors, within the tolerance of 0.5 and
+    # covering it.
     runner = session[0]
     before, _ = _k_before_and_after(runner)
-    assert all(u.k_shown == pytest.approx(0.5, abs=0.05) for u in before)
+    assert all(u.k_shown == pytest.approx(0.5, abs=0.1) for u in before)
     check = next(t.update.clinical for t in runner.trials if t.check_trial and t.index < 14)
-    assert check.k_shown == pytest.approx(0.5, abs=0.01)
+    assert 0.5 < check.k_shown < 0.56 and abs(check.k_shown - 0.5) <= 2 * check.k_se
     assert 0.02 < check.k_se <= 0.05 and not check.k_uncertain
 
 
