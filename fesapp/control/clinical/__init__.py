@@ -44,11 +44,18 @@ inc_i[k] (`ClinicalState.step`, state.py; each step a function of the file named
     without them; its standard error from the fit's Fisher information or, where larger, the
     residual-based (Newey-West) one, plus the held k's offset from the fit's; flagged
     uncertain above `k_se_max` or on the fit's bound; the last check trial's k where it is
-    newer. In a drift (drift.py; the change test firing on short segments: two anchors, the
-    one-trial segments after a change or a cut, at most `drift_gap` trials apart) and for
-    `drift_gap` trials after the newest anchor, the k shown is instead a Kalman step
-    (`_drift_k`): the newest trial fitted with the anchor's fit as a prior widened by the drift
-    per trial since (`drift_prior`), its standard error the posterior's (`posterior_k_se`).
+    newer. In a drift (the change test firing on short segments: two anchors, the one-trial
+    segments after a change or a cut, at most `drift_gap` trials apart) and for `drift_gap`
+    trials after the newest anchor, the k shown is instead a Kalman step (drift.py,
+    `drift_prior`, `posterior_k_se`): the newest trial fitted with the anchor's fit as a prior
+    widened by the drift per trial since, its standard error the posterior's. A new k that is
+    uncertain by its standard error and agrees (within 2 of them) with the last confident k,
+    from other trials, does not replace it: the k shown is their precision-weighted mean, a
+    Kalman measurement update, with the posterior's error, the confident k's widened by
+    `k_jump` where a change was detected since (k_shown.py, `consistent_k`). Last, the age of
+    the measurement: k walks by `k_walk` per trial, so the error shown is
+    `sqrt(se^2 + n k_walk^2)`, n the trials since `measured_trial` (k_shown.py, `aged`), and a
+    k unmeasured for about 10 trials is uncertain (which makes a check due, checks.py).
 
 The engine then builds the controller of trial k+1 (fesapp.control.engine): NOILC on theta_k
 with its input delayed by d (`noilc.delayed_plant`; its reference `B r~` uses the refined T,

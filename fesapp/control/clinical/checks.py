@@ -17,9 +17,19 @@ is some 10 %, a lag of about 7 degrees on a 2 rad reach; without noise 1.5-3 %.
 
 When: only where the k shown is stale (no trial of the last `after` trials determines it,
 `KReport.measured_trial`) or flagged uncertain, and no detected change of the patient was less
-than `after` trials ago (after a change the learning transient itself measures k). The wait
-after a check doubles each time a check confirms the k shown (10, 20, 40 trials: a patient
-whose effort holds is checked less and less) and falls back to `after` when a check moves it.
+than `after` trials ago (after a change the learning transient itself measures k). The k
+shown's error holds the trials since its measurement (k walks by `k_walk` per trial,
+`k_shown.aged`), so a k unmeasured for about `after` trials is flagged uncertain as well: the
+two reasons are one. The wait after a check doubles each time a check confirms the k shown,
+up to `wait_max` (10, 15, 15 trials: a patient whose effort holds is checked less, but a k
+can never go unmeasured for longer, since a change of k alone is seen only by a check), and
+falls back to `after` when a check moves it. Between checks the k shown may then be flagged
+uncertain by its age alone; that is what it is. The cap is the compromise between the two
+costs (ClinicalConfig.check_wait_max): each check is one trial of deliberate tracking error,
+each trial without one may show a k that has changed.
+
+The check is weighed against the k shown with that k's aged error (`weigh`): a k measured 20
+trials ago counts less against a new check than one measured on the last trial.
 """
 
 from __future__ import annotations
