@@ -80,3 +80,19 @@ def test_after_a_detected_change_the_confident_k_counts_with_the_jump_allowance(
     # a vague new k still leaves the old one
     vague = consistent_k(good, KReport(k=0.2, se=0.6), 19, WALK, jump=0.1)
     assert abs(vague.k - 0.293) < 0.01
+
+
+def test_a_check_is_weighed_against_the_aged_k_shown_not_against_its_old_precision():
+    from fesapp.control.clinical.checks import weigh
+
+    shown = aged(KReport(k=0.50, se=0.002, measured_trial=2), 12, WALK)  # 10 trials old
+    assert shown.uncertain  # by its age alone
+    check = KReport(k=0.56, se=0.037, measured_trial=12, check_trial=12)
+    out, kept = weigh(shown, check, None, 12, stale_z=3.0)
+    w_s, w_c = 1 / shown.se**2, 1 / 0.037**2
+    assert out.k == pytest.approx((w_s * 0.50 + w_c * 0.56) / (w_s + w_c))
+    assert out.se == pytest.approx(1 / np.sqrt(w_s + w_c)) and kept is out
+    assert out.measured_trial == 12 and not out.uncertain
+    # against the same k measured on the last trial the check hardly moves it
+    fresh, _ = weigh(KReport(k=0.50, se=0.002, measured_trial=11), check, None, 12, 3.0)
+    assert abs(fresh.k - 0.50) < 0.001
