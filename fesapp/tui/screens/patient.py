@@ -37,7 +37,7 @@ class PatientScreen(Screen[None]):
             yield Static("", id="patient-code", classes="heading")
             yield Static("", id="limits-problems", classes="warning")
             with Horizontal(id="patient-panels"):
-                with Vertical(classes="panel"):
+                with Vertical(classes="panel", id="limits-panel"):
                     yield Static("[b]Current safety limits[/b]", id="limits-title")
                     yield DataTable(id="limits", show_header=False, cursor_type="none")
                 with Vertical(classes="panel"):
