@@ -33,9 +33,17 @@ def k_sentence(
     measured_on: int | None = None,
 ) -> str:
     """'Patient's own effort k 0.30 ± 0.01 (measured on trial 16)', or the k flagged as
-    uncertain; '' when there is no k (paper mode, or no complete trial yet)."""
+    uncertain: measured long ago (its error grows with the trials since, as the patient's
+    effort may have changed) or contradicted since ('... — uncertain: last measured on trial
+    16, it may have changed since'), or not determined by the data at all; '' when there is
+    no k (paper mode, or no complete trial yet)."""
     if k is None:
         return ""
+    if uncertain and measured_on is not None:
+        return (
+            f"{K_LABEL} {k:.2f}{_pm(se)} — uncertain: last measured on trial {measured_on}, "
+            "it may have changed since"
+        )
     if uncertain:
         return f"{K_LABEL} {k:.2f} — uncertain: the data do not determine it yet"
     text = f"{K_LABEL} {k:.2f}{_pm(se)}"

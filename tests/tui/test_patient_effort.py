@@ -86,7 +86,9 @@ async def test_the_live_view_shows_the_patients_k_and_announces_a_check_trial(ma
         text = str(screen.query_one("#effort").render())
         assert "Patient's own effort k" in text
         u = last.update.clinical
-        if u.k_uncertain:
+        if u.k_uncertain and u.k_measured_trial is not None:
+            assert "uncertain: last measured on trial " in text
+        elif u.k_uncertain:
             assert "uncertain: the data do not determine it yet" in text
         else:
             assert f"{u.k_shown:.2f} ± " in text and "(measured on trial " in text
