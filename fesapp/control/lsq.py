@@ -78,6 +78,7 @@ def _agrees_with_scipy(sp: SimpleNamespace) -> bool:
 
 
 EPS = np.finfo(float).eps
+_SQRT_EPS = float(EPS**0.5)
 
 
 def least_squares_box(
@@ -89,11 +90,14 @@ def least_squares_box(
     xtol: float,
     gtol: float,
     max_nfev: int,
+    fun_into: Callable[[np.ndarray, np.ndarray], None] | None = None,
 ) -> np.ndarray:
     """The solution x of `least_squares(fun, x0, bounds=(0.0, 1.0), diff_step=diff_step,
     ftol=ftol, xtol=xtol, gtol=gtol, max_nfev=max_nfev)` (method "trf"), bit for bit. Raises
     what it raises: ValueError for a start outside the box or a residual that is not finite at
-    it (or a Jacobian with NaN, from the SVD), LinAlgError where the SVD does not converge."""
+    it (or a Jacobian with NaN, from the SVD), LinAlgError where the SVD does not converge.
+    `fun_into(x, out)`, if given, writes `fun(x)` (1-d, of f0's size) into `out`: the Jacobian's
+    differences are then taken in their rows, without an array per evaluation."""
     sp = _scipy()
     if sp is None:  # pragma: no cover - depends on the installed scipy
         from scipy.optimize import least_squares
@@ -103,8 +107,9 @@ def least_squares_box(
             max_nfev=max_nfev,
         ).x  # fmt: skip
     return _box(
-        sp, fun, x0, diff_step=diff_step, ftol=ftol, xtol=xtol, gtol=gtol, max_nfev=max_nfev
-    )
+        sp, fun, x0, diff_step=diff_step, ftol=ftol, xtol=xtol, gtol=gtol, max_nfev=max_nfev,
+        fun_into=fun_into,
+    )  # fmt: skip
 
 
 def _box(
@@ -117,6 +122,7 @@ def _box(
     xtol: float,
     gtol: float,
     max_nfev: int,
+    fun_into: Callable[[np.ndarray, np.ndarray], None] | None = None,
 ) -> np.ndarray:
     """`least_squares_box` with scipy's pieces `sp`."""
     for tol, name in ((ftol, "ftol"), (xtol, "xtol"), (gtol, "gtol")):
@@ -137,10 +143,12 @@ def _box(
         return f
 
     f0 = f_of(x0.copy())
-    J0 = _jacobian(f_of, x0, f0, diff_step, lb, ub)
+    J0 = _jacobian(f_of, x0, f0, diff_step, lb, ub, fun_into)
     if not np.all(np.isfinite(f0)):
         raise ValueError("Residuals are not finite in the initial point.")
-    return _trf_bounds(sp, f_of, x0, f0, J0, lb, ub, ftol, xtol, gtol, max_nfev, diff_step)
+    return _trf_bounds(
+        sp, f_of, x0, f0, J0, lb, ub, ftol, xtol, gtol, max_nfev, diff_step, fun_into
+    )
 
 
 def _jacobian(
@@ -150,38 +158,47 @@ def _jacobian(
     rel_step: float,
     lb: np.ndarray,
     ub: np.ndarray,
+    fun_into: Callable[[np.ndarray, np.ndarray], None] | None = None,
 ) -> np.ndarray:
     """`approx_derivative(fun, x0, f0=f0, method="2-point", rel_step=rel_step, bounds=(lb,
     ub))`: the relative step (`_compute_absolute_step`), turned back or shortened at a bound
     (`_adjust_scheme_to_bounds`, one-sided), one evaluation per parameter
     (`_dense_difference`); J is the transpose of a row-major array, as there."""
-    # _compute_absolute_step
-    sign_x0 = (x0 >= 0).astype(float) * 2 - 1
-    abs_step = rel_step * sign_x0 * np.abs(x0)
-    dx = (x0 + abs_step) - x0
-    h = np.where(dx == 0, EPS**0.5 * sign_x0 * np.maximum(1.0, np.abs(x0)), abs_step)
-    # _adjust_scheme_to_bounds(x0, h, 1, "1-sided", lb, ub)
-    h_total = h * 1
-    h_adjusted = h.copy()
-    lower_dist = x0 - lb
-    upper_dist = ub - x0
-    x = x0 + h_total
-    violated = (x < lb) | (x > ub)
-    fitting = np.abs(h_total) <= np.maximum(lower_dist, upper_dist)
-    h_adjusted[violated & fitting] *= -1
-    forward = (upper_dist >= lower_dist) & ~fitting
-    h_adjusted[forward] = upper_dist[forward] / 1
-    backward = (upper_dist < lower_dist) & ~fitting
-    h_adjusted[backward] = -lower_dist[backward] / 1
-    h = h_adjusted
-    # _dense_difference, "2-point"
+    # The step per parameter in Python floats: the same IEEE operations as numpy's on 5-vectors
+    # (each a multiply, add or compare), without ~20 small-array calls per Jacobian.
     n = x0.size
+    xs = x0.tolist()
+    h: list[float] = []
+    for xi, lo, hi in zip(xs, lb.tolist(), ub.tolist(), strict=True):
+        # _compute_absolute_step
+        sign = 1.0 if xi >= 0 else -1.0
+        hi_step = rel_step * sign * abs(xi)
+        if (xi + hi_step) - xi == 0:
+            hi_step = _SQRT_EPS * sign * max(1.0, abs(xi))
+        # _adjust_scheme_to_bounds(x0, h, 1, "1-sided", lb, ub)
+        lower_dist, upper_dist = xi - lo, hi - xi
+        x = xi + hi_step
+        fitting = abs(hi_step) <= max(lower_dist, upper_dist)
+        if fitting:
+            if x < lo or x > hi:
+                hi_step *= -1
+        elif upper_dist >= lower_dist:
+            hi_step = upper_dist / 1
+        else:
+            hi_step = -lower_dist / 1
+        h.append(hi_step)
+    # _dense_difference, "2-point"
     J_transposed = np.empty((n, f0.size))
     for i in range(n):
         x1 = np.copy(x0)
-        x1[i] = x0[i] + h[i]
-        row = np.subtract(fun(x1), f0, out=J_transposed[i])  # (f(x1) - f0) / dx, in place
-        row /= (x0[i] + h[i]) - x0[i]
+        x1[i] = xs[i] + h[i]
+        if fun_into is None:
+            row = np.subtract(fun(x1), f0, out=J_transposed[i])  # (f(x1) - f0) / dx, in place
+        else:
+            row = J_transposed[i]
+            fun_into(x1, row)  # f(x1) written into the row itself: the same numbers
+            np.subtract(row, f0, out=row)
+        row /= (xs[i] + h[i]) - xs[i]
     return J_transposed.T
 
 
@@ -223,16 +240,20 @@ _BELOW_ONE = float(np.nextafter(1.0, 0.0))
 
 def _cl_scaling(x: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """`CL_scaling_vector(x, g, lb=0, ub=1)`: the Coleman-Li scaling, with the bounds' isfinite
-    tests (always true here) left out; the same values."""
-    v = np.ones_like(x)
-    dv = np.zeros_like(x)
-    neg = g < 0
-    v[neg] = 1.0 - x[neg]
-    dv[neg] = -1
-    pos = g > 0
-    v[pos] = x[pos] - 0.0
-    dv[pos] = 1
-    return v, dv
+    tests (always true here) left out; the same values, element by element in Python floats
+    (`1 - x`, `x - 0`) instead of six masked numpy operations on a 5-vector."""
+    v, dv = [], []
+    for xi, gi in zip(x.tolist(), g.tolist(), strict=True):
+        if gi < 0:
+            v.append(1.0 - xi)
+            dv.append(-1.0)
+        elif gi > 0:
+            v.append(xi - 0.0)
+            dv.append(1.0)
+        else:
+            v.append(1.0)
+            dv.append(0.0)
+    return np.array(v), np.array(dv)
 
 
 def _interior(x: np.ndarray) -> np.ndarray:
@@ -244,7 +265,9 @@ def _interior(x: np.ndarray) -> np.ndarray:
     return out
 
 
-def _trf_bounds(sp, fun, x0, f0, J0, lb, ub, ftol, xtol, gtol, max_nfev, rel_step) -> np.ndarray:
+def _trf_bounds(
+    sp, fun, x0, f0, J0, lb, ub, ftol, xtol, gtol, max_nfev, rel_step, fun_into=None
+) -> np.ndarray:
     """`scipy.optimize._lsq.trf.trf_bounds` with x_scale 1, no loss function, the exact
     trust-region solver, no callback; the Jacobian `_jacobian` at every accepted x."""
     x = x0.copy()
@@ -254,11 +277,10 @@ def _trf_bounds(sp, fun, x0, f0, J0, lb, ub, ftol, xtol, gtol, max_nfev, rel_ste
     m, n = J.shape
     cost = 0.5 * np.dot(f, f)
     g = sp.compute_grad(J, f)
-    scale = np.resize(np.asarray(1.0), n)  # check_x_scale(None): 1.0, resized to x0
-    scale_inv = 1 / scale
+    # x_scale 1 (check_x_scale(None)): trf_bounds' products with scale and scale_inv multiply
+    # by 1.0, which leaves every float as it is, so they are left out
     v, dv = _cl_scaling(x, g)
-    v[dv != 0] *= scale_inv[dv != 0]
-    Delta = norm(x0 * scale_inv / v**0.5)
+    Delta = norm(x0 / v**0.5)
     if Delta == 0:
         Delta = 1.0
     f_augmented = np.zeros(m + n)
@@ -273,9 +295,8 @@ def _trf_bounds(sp, fun, x0, f0, J0, lb, ub, ftol, xtol, gtol, max_nfev, rel_ste
             termination_status = 1
         if termination_status is not None or nfev == max_nfev:
             break
-        v[dv != 0] *= scale_inv[dv != 0]
-        d = v**0.5 * scale
-        diag_h = g * dv * scale
+        d = v**0.5
+        diag_h = g * dv
         g_h = d * g
         f_augmented[:m] = f
         np.multiply(J, d, out=J_augmented[:m])
@@ -324,6 +345,6 @@ def _trf_bounds(sp, fun, x0, f0, J0, lb, ub, ftol, xtol, gtol, max_nfev, rel_ste
                 break
             f = f_new
             cost = cost_new
-            J = _jacobian(fun, x, f, rel_step, lb, ub)
+            J = _jacobian(fun, x, f, rel_step, lb, ub, fun_into)
             g = sp.compute_grad(J, f)
     return x

@@ -279,13 +279,16 @@ def fit(
     m = y.size
     n_prior = _prior_size(prior)
 
-    def residual(z: np.ndarray) -> np.ndarray:
+    def residual_into(z: np.ndarray, out: np.ndarray) -> None:
         x = bounds.lo + z * scale
         # y - prediction (and the prior's residual after it) written once, not concatenated
-        out = np.empty(m + n_prior)
         model.residual_into(x, y, out[:m].reshape(y.shape))
         if prior is not None:
             out[m:] = _prior_residual(prior, x)
+
+    def residual(z: np.ndarray) -> np.ndarray:
+        out = np.empty(m + n_prior)
+        residual_into(z, out)
         return out
 
     best: Fit | None = None
@@ -297,8 +300,9 @@ def fit(
         try:
             # scipy's least_squares(residual, z0, bounds=(0, 1), ...), bit for bit (lsq.py)
             z = least_squares_box(
-                residual, z0, max_nfev=max_nfev, diff_step=1e-4, ftol=1e-6, xtol=1e-6, gtol=1e-8
-            )
+                residual, z0, max_nfev=max_nfev, diff_step=1e-4, ftol=1e-6, xtol=1e-6, gtol=1e-8,
+                fun_into=residual_into,
+            )  # fmt: skip
         except (ValueError, np.linalg.LinAlgError, FloatingPointError):
             continue
         x = bounds.lo + z * scale
