@@ -179,6 +179,9 @@ def run_control(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
+UPDATE_TARGET_MS = 100.0  # issue 25: the between-trial update of 3 joints
+
+
 def _p95(seconds: list[float]) -> float:
     return 1e3 * float(np.percentile(seconds, 95))
 
@@ -200,6 +203,7 @@ def multi_joint_update(trials: int) -> dict[str, Any]:
     from fesapp.scenarios import builtin_data
 
     data = builtin_data("reach3")
+    load_start = os.getloadavg()[0]
     out: dict[str, Any] = {"scenario": "reach3", "trials": trials, "cores": os.cpu_count()}
     for mode, opts in (("clinical", CLINICAL_MODE), ("paper", PAPER_MODE)):
         rows = {}
@@ -240,6 +244,17 @@ def multi_joint_update(trials: int) -> dict[str, Any]:
             r["ratio_cpu_median_to_1_joint"] = r["cpu_median_ms"] / one["cpu_median_ms"]
             r["ratio_threaded_median_to_1_joint"] = r["threaded_median_ms"] / one["median_ms"]
         out[mode] = rows
+    # issue 25's target: the 3-joint update (one after the other, the default) in at most
+    # UPDATE_TARGET_MS of wall clock, in every mode; CPU time alongside (a loaded machine's
+    # wall clock also counts the time other processes had the cores)
+    three = {m: out[m]["3_joints"] for m in ("clinical", "paper")}
+    out["target_3_joints"] = {
+        "max_ms": UPDATE_TARGET_MS,
+        **{f"{m}_median_ms": r["median_ms"] for m, r in three.items()},
+        **{f"{m}_cpu_median_ms": r["cpu_median_ms"] for m, r in three.items()},
+        "load_1min_start_end": [load_start, os.getloadavg()[0]],
+        "met": all(r["median_ms"] <= UPDATE_TARGET_MS for r in three.values()),
+    }
     return out
 
 

@@ -215,6 +215,15 @@ def cost(x: np.ndarray, window: TrialWindow, kernel: np.ndarray, Ts: float) -> f
     return _cost(window.y - predict(x, window, kernel, Ts))
 
 
+def trial_costs(
+    x: np.ndarray, window: TrialWindow, kernel: np.ndarray, Ts: float
+) -> tuple[float, np.ndarray]:
+    """(`cost`, exactly its number, and each trial's sum of squared output errors) from one
+    prediction."""
+    r = window.y - predict(x, window, kernel, Ts)
+    return _cost(r), np.einsum("btc,btc->b", r, r)
+
+
 def _cost(r: np.ndarray) -> float:
     return float(np.einsum("btc,btc->", r, r))
 

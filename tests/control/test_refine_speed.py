@@ -156,7 +156,8 @@ def _noisy_run(monkeypatch=None, trials: int = 10):
     """A delayed patient with sensor noise (the optimum is not exact) that changes at trial 6
     (dynamics, effort and duration), in clinical mode; with `monkeypatch`, every fit starts as
     before the warm starts (the delay fits from the fit at the current delay, the second
-    opinion from the selected candidate)."""
+    opinion from the selected candidate) and every neighbour delay is fitted (no bound spares
+    a fit)."""
     from fesapp.control.clinical.state import ClinicalState
     from fesapp.control.config import engine_config
     from fesapp.control.scenario import load_scenario
@@ -166,7 +167,7 @@ def _noisy_run(monkeypatch=None, trials: int = 10):
     if monkeypatch is not None:
         monkeypatch.setattr(ClinicalState, "_second_start", lambda self, q: None)
         monkeypatch.setattr(
-            ClinicalState, "_delay_start", lambda self, seg, d, full: seg.fit.params
+            ClinicalState, "_delay_start", lambda self, seg, d, full: (seg.fit.params, None)
         )
     data = dict(builtin_data("paper"))
     data["patient"] = [
@@ -178,8 +179,9 @@ def _noisy_run(monkeypatch=None, trials: int = 10):
 
 
 def test_warm_starts_reach_the_optimum_the_cold_starts_reach(monkeypatch):
-    """Warm starts change where the solver starts, not what it finds: the same delays,
-    selections and change detections, and the same model to within the solver's tolerance."""
+    """Warm starts (and the neighbour-delay fits their bound spares) change where the solver
+    starts, not what it finds: the same delays, selections and change detections, and the
+    same model to within the solver's tolerance."""
     warm = _noisy_run()
     cold = _noisy_run(monkeypatch)
     for a, b in zip(warm, cold, strict=True):

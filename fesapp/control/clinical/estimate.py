@@ -66,6 +66,8 @@ class ClinicalStep:
     scan_next: bool = False  # the next step tries every delay (after a change)
     # the fits of step 3 at the delays it tried, {d: theta} (the next step's warm starts)
     delay_fits: dict[int, np.ndarray] = field(default_factory=dict)
+    # the trials each of those fits explains, {d: memory} (their costs bound the next fits')
+    delay_fits_on: dict[int, tuple[Trial, ...]] = field(default_factory=dict)
     # (q, d, theta): where the joint fit's second opinion (from candidate q at delay d) ended
     second_opinion: tuple[int, int, np.ndarray] | None = None
     # step 10 in a drift (clinical.drift): the segment's first trial with its fit alone, and

@@ -45,10 +45,17 @@ from fesapp.control.refine import (
     cost,
     fit,
     sensitivity,
+    trial_costs,
 )
 from fesapp.control.switching import Selection, argmin_lowest
 
 CONTROLLERS_KEPT = 8  # refined models whose NOILC gains are cached (a cache, not the algorithm)
+# step 3: a neighbour delay's fit is spared where its lower bound (`_delay_start`) clears what it
+# must beat by this many delay margins: slack for what the bound leaves out (T's rounding, the
+# g prior, a dropped trial), and for a delay between two samples, where a fit spared changes
+# the next fit's start and so the path (suite: with 1 margin delay_25_paper's path changed,
+# with 2 its figures stay within 0.002)
+BOUND_SLACK = 2.0
 
 
 @dataclass(frozen=True)
@@ -106,6 +113,9 @@ class ClinicalState:
         # and those of the step in progress
         self._delay_fits: dict[int, np.ndarray] = {}
         self._tried: dict[int, np.ndarray] = {}
+        # the trials each of those fits explains (`_delay_start`'s bound), committed and in progress
+        self._delay_fits_on: dict[int, tuple[Trial, ...]] = {}
+        self._tried_on: dict[int, tuple[Trial, ...]] = {}
         self._second: tuple[int, int, np.ndarray] | None = None  # (q, d, where it ended)
         # step 10 in a drift: the segment's first trial and its fit, the drift per trial
         self._anchor: Anchor | None = None
@@ -157,7 +167,7 @@ class ClinicalState:
         selection after trial k-1; `stimulated`: whether trial k stimulated (None: any non-zero
         u). Nothing is changed until `commit`."""
         self._delay = self.delay
-        self._tried = {}
+        self._tried, self._tried_on = {}, {}
         now = bool(np.any(u)) if stimulated is None else bool(stimulated)
         if check and self.estimate is not None:
             return self._check_step(k, u, y, previous, now)
@@ -200,6 +210,7 @@ class ClinicalState:
             delay=self._delay, stimulated=stimulated,
             scan_next=change or (self._scan_next and not scanned),
             delay_fits={} if change else (self._tried if scanned else self._delay_fits),
+            delay_fits_on={} if change else (self._tried_on if scanned else self._delay_fits_on),
             second_opinion=second, anchor=anchor, drift_rate=rate, confident=confident,
         )  # fmt: skip
 
@@ -262,15 +273,22 @@ class ClinicalState:
         else:
             others = [d for d in (d0 - 1, d0 + 1) if self.delay_lo <= d <= self.delay_hi]
         sigma2 = max(self.level if np.isfinite(self.level) else 0.0, c.noise_floor**2)
+        margin = c.delay_margin * sigma2
         best, best_cost = seg, seg.fit.cost
-        tried = {d0: seg.fit.params}
+        tried, tried_on = {d0: seg.fit.params}, {d0: seg.memory}
         for d in others:
             self._delay = d
-            trial = self._segment(
-                seg.memory, None, extra=self._delay_start(seg, d, full), starts_only_extra=True
-            )
-            tried[d] = trial.fit.params
-            if trial.fit.cost < best_cost - (c.delay_margin * sigma2 if best is seg else 0.0):
+            start, bound = self._delay_start(seg, d, full)
+            threshold = best_cost - (margin if best is seg else 0.0)  # what d must beat
+            if bound is not None and bound >= threshold + BOUND_SLACK * margin:
+                # the fit at d cannot beat it: its cost is at least `bound` (with slack for
+                # T's rounding, the g prior, a dropped trial); the last fit at d stays the
+                # next step's start, with the trials it explains
+                tried[d], tried_on[d] = start, self._delay_fits_on[d]
+                continue
+            trial = self._segment(seg.memory, None, extra=start, starts_only_extra=True)
+            tried[d], tried_on[d] = trial.fit.params, seg.memory
+            if trial.fit.cost < threshold:
                 best, best_cost, d_best = trial, trial.fit.cost, d
         self._delay = d0 if best is seg else d_best
         if best is not seg:
@@ -279,7 +297,7 @@ class ClinicalState:
             if again.fit.cost < best.fit.cost:
                 best = again
             tried[d_best] = best.fit.params
-        self._tried = tried
+        self._tried, self._tried_on = tried, tried_on
         return best
 
     def _second_start(self, q: int) -> np.ndarray | None:
@@ -292,19 +310,38 @@ class ClinicalState:
             return None
         return self._second[2]
 
-    def _delay_start(self, seg: Segment, d: int, full: bool) -> np.ndarray:
+    def _delay_start(
+        self, seg: Segment, d: int, full: bool
+    ) -> tuple[np.ndarray, float | None]:
         """The start of the fit at delay d (step 3): the fit at the current delay or, between
         scans, the last trial's fit at d where that explains the memory at d better. With one
         trial more, that one is usually nearer the optimum at d (the delay shifts T and omega
-        by more than a trial moves them), so the fit needs fewer iterations."""
+        by more than a trial moves them), so the fit needs fewer iterations.
+
+        And a lower bound on what the fit from that last fit can reach (None: none known).
+        The last fit at d was the optimum at d on the trials it explains; every fit of a memory
+        that holds those trials costs at least as much on them, so their cost at the last fit
+        bounds the new fit's cost from below (a fit that starts in the same basin: where the
+        last fit is the better start). Once the delay is known the neighbours' fits are far
+        above it (reach3: 8-18 margins), and this bound, from the one prediction the start
+        needed anyway, spares most of their fits, about half of a step's cost. The sliding
+        memory's dropped trial (at most one) makes it approximate: one trial's removal from a
+        converged fit lowers its cost by a few noise variances, inside the slack
+        (BOUND_SLACK). Where two delays explain the memory about equally (a delay between two
+        samples) the bound stays near the threshold and the fits are done."""
         x0 = seg.fit.params
         prev = None if full else self._delay_fits.get(d)
         if prev is None or len(prev) != len(x0):
-            return x0
+            return x0, None
         window = TrialWindow([m.u for m in seg.memory], [m.y for m in seg.memory], d)
-        if cost(prev, window, self.kernel, self.Ts) < cost(x0, window, self.kernel, self.Ts):
-            return prev
-        return x0
+        cost_prev, per_trial = trial_costs(prev, window, self.kernel, self.Ts)
+        if not cost_prev < cost(x0, window, self.kernel, self.Ts):
+            return x0, None
+        on = {id(m) for m in self._delay_fits_on.get(d, ())}
+        held = [id(m) in on for m in seg.memory]
+        if not on or len(on) - sum(held) > 1:
+            return prev, None
+        return prev, float(per_trial[np.array(held)].sum())
 
     def _segment(
         self,
@@ -525,6 +562,7 @@ class ClinicalState:
             stimulated=self._stimulated + int(now),
             scan_next=self._scan_next,
             delay_fits=self._delay_fits,
+            delay_fits_on=self._delay_fits_on,
             second_opinion=self._second,
             anchor=self._anchor,
             drift_rate=self._drift_rate,
@@ -558,6 +596,7 @@ class ClinicalState:
         self._stimulated = step.stimulated
         self._scan_next = step.scan_next
         self._delay_fits = dict(step.delay_fits)
+        self._delay_fits_on = dict(step.delay_fits_on)
         self._second = step.second_opinion
         self._anchor = step.anchor
         self._drift_rate = step.drift_rate
