@@ -69,6 +69,20 @@ class Segment:
     window: TrialWindow
 
 
+def within_resolution(a: np.ndarray, b: np.ndarray, resolution: float) -> bool:
+    """Two parameter vectors theta (zeta, omega, k, T[, g]) the same model to the fit's
+    resolution (fit.same_model's test, and g's): zeta, omega and g within `resolution` of a's,
+    k within `resolution`, the same T."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    rel = [0, 1] + ([4] if len(a) > 4 else [])
+    return bool(
+        len(a) == len(b)
+        and all(abs(a[i] - b[i]) <= resolution * abs(a[i]) for i in rel)
+        and abs(a[2] - b[2]) <= resolution
+        and a[3] == b[3]
+    )
+
+
 class ClinicalState:
     """The clinical estimator's memory across trials (one per EmmilcEngine in clinical mode).
 
@@ -203,8 +217,9 @@ class ClinicalState:
         # estimate: [estimate, candidate q]) is the next step's start while nothing else moved
         ends = () if main.fit is None or self.estimate is None else main.fit.ends
         kept = not change and seg.memory is main.memory and self._delay == self.delay
-        kept = kept and len(ends) > 1 and ends[1] is not None
-        second = (q, self.delay, ends[1]) if kept else None
+        # (one end: the second opinion was where the estimate is, and ends where it ends)
+        kept = kept and len(ends) > 0 and ends[-1] is not None
+        second = (q, self.delay, ends[-1]) if kept else None
         return ClinicalStep(
             seg.residuals, selection, estimate, change, seg.memory, level, report, checked, gain,
             delay=self._delay, stimulated=stimulated,
@@ -366,7 +381,18 @@ class ClinicalState:
         if keep_estimate and self.estimate is not None:
             # Warm start, plus the selected candidate as a second opinion against a local
             # minimum (the bank's argmin moves to the right region when the estimate is stuck).
-            starts = [self.vec(self.estimate), self.vec(self.bank[q]) if second is None else second]
+            start = self.vec(self.estimate)
+            if second is None:
+                starts = [start, self.vec(self.bank[q])]
+            elif within_resolution(start, second, c.resolution):
+                # the second opinion would start where the estimate is (its last end, within
+                # the fit's resolution): the same basin, so the same optimum to the solver's
+                # tolerance (reach3: costs 1e-7 apart) at the price of a second fit, about
+                # half of a steady step's; it is an opinion again once the two part, and
+                # from candidate q once q moves (`_second_start`)
+                starts = [start]
+            else:
+                starts = [start, second]
         else:
             best = start_candidates(residuals, q, self.bank.dyn_index, c.starts)
             starts = [self.vec(self.bank[i]) for i in best]
