@@ -167,7 +167,7 @@ def _noisy_run(monkeypatch=None, trials: int = 10):
     if monkeypatch is not None:
         monkeypatch.setattr(ClinicalState, "_second_start", lambda self, q: None)
         monkeypatch.setattr(
-            ClinicalState, "_delay_start", lambda self, seg, d, full: (seg.fit.params, None)
+            ClinicalState, "_delay_start", lambda self, seg, d: (seg.fit.params, None)
         )
     data = dict(builtin_data("paper"))
     data["patient"] = [

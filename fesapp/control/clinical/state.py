@@ -278,10 +278,11 @@ class ClinicalState:
     def _delay_fit(self, seg: Segment, full: bool) -> Segment:
         """Step 3, the input delay d: the memory refitted at other whole delays (all of the
         range on the first trials with stimulation and after a change, else the neighbours of
-        the current one), each warm-started from the fit at the current d; another d is taken
-        where it explains the memory better by more than `delay_margin` noise variances. The
-        fit absorbs a wrong delay in a longer T and a lower omega, so only the residual over
-        whole fits tells the delays apart."""
+        the current one), each warm-started (`_delay_start`: from the fit at the current d or
+        the last trial's fit at d) and spared where its lower bound says it cannot win; another
+        d is taken where it explains the memory better by more than `delay_margin` noise
+        variances. The fit absorbs a wrong delay in a longer T and a lower omega, so only the
+        residual over whole fits tells the delays apart."""
         c, d0 = self.config, self._delay
         if full:
             others = [d for d in range(self.delay_lo, self.delay_hi + 1) if d != d0]
@@ -293,7 +294,7 @@ class ClinicalState:
         tried, tried_on = {d0: seg.fit.params}, {d0: seg.memory}
         for d in others:
             self._delay = d
-            start, bound = self._delay_start(seg, d, full)
+            start, bound = self._delay_start(seg, d)
             threshold = best_cost - (margin if best is seg else 0.0)  # what d must beat
             if bound is not None and bound >= threshold + BOUND_SLACK * margin:
                 # the fit at d cannot beat it: its cost is at least `bound` (with slack for
@@ -325,13 +326,12 @@ class ClinicalState:
             return None
         return self._second[2]
 
-    def _delay_start(
-        self, seg: Segment, d: int, full: bool
-    ) -> tuple[np.ndarray, float | None]:
-        """The start of the fit at delay d (step 3): the fit at the current delay or, between
-        scans, the last trial's fit at d where that explains the memory at d better. With one
-        trial more, that one is usually nearer the optimum at d (the delay shifts T and omega
-        by more than a trial moves them), so the fit needs fewer iterations.
+    def _delay_start(self, seg: Segment, d: int) -> tuple[np.ndarray, float | None]:
+        """The start of the fit at delay d (step 3): the fit at the current delay or the last
+        trial's fit at d (a neighbour's, or a scan's on the first trials: none after a change)
+        where that explains the memory at d better. With one trial more, that one is usually
+        nearer the optimum at d (the delay shifts T and omega by more than a trial moves them),
+        so the fit needs fewer iterations.
 
         And a lower bound on what the fit from that last fit can reach (None: none known).
         The last fit at d was the optimum at d on the trials it explains; every fit of a memory
@@ -339,13 +339,14 @@ class ClinicalState:
         bounds the new fit's cost from below (a fit that starts in the same basin: where the
         last fit is the better start). Once the delay is known the neighbours' fits are far
         above it (reach3: 8-18 margins), and this bound, from the one prediction the start
-        needed anyway, spares most of their fits, about half of a step's cost. The sliding
+        needed anyway, spares most of their fits, about half of a step's cost (and of a scan's
+        on its second and third trial, most d being far off by then). The sliding
         memory's dropped trial (at most one) makes it approximate: one trial's removal from a
         converged fit lowers its cost by a few noise variances, inside the slack
         (BOUND_SLACK). Where two delays explain the memory about equally (a delay between two
         samples) the bound stays near the threshold and the fits are done."""
         x0 = seg.fit.params
-        prev = None if full else self._delay_fits.get(d)
+        prev = self._delay_fits.get(d)
         if prev is None or len(prev) != len(x0):
             return x0, None
         window = TrialWindow([m.u for m in seg.memory], [m.y for m in seg.memory], d)
