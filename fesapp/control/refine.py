@@ -379,16 +379,10 @@ def sensitivity(
         sigma2 = max(float(sigma) ** 2, noise_floor**2)
     meat = None
     if hac_lag > 0 and sigma is None:
-        # the same for every ask at this x and lag (the drift test, the stale-k test and the
-        # k shown ask for it on the same fit): computed once, read-only
-        meat = kept.get(("meat", hac_lag))
-        if meat is None:
-            sc = J * rr[..., None]  # the score per sample
-            # sum over lags |l| <= hac_lag of w_|l| s(t) s(t-l)^T is s^T W s with W the banded
-            # Toeplitz matrix of the Bartlett weights: one product instead of a loop over lags
-            meat = np.einsum("bsi,bsj->bij", sc, _bartlett(sc.shape[1], hac_lag) @ sc)
-            meat.setflags(write=False)
-            kept["meat", hac_lag] = meat
+        sc = J * rr[..., None]  # the score per sample
+        # sum over lags |l| <= hac_lag of w_|l| s(t) s(t-l)^T is s^T W s with W the banded
+        # Toeplitz matrix of the Bartlett weights: one product instead of a loop over lags
+        meat = np.einsum("bsi,bsj->bij", sc, _bartlett(sc.shape[1], hac_lag) @ sc)
     return Sensitivity(F, g, sigma2, meat)
 
 
