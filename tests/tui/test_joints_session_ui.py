@@ -26,7 +26,8 @@ async def _open(pilot, joints: str):
     await until(pilot, lambda: isinstance(app.screen, NewSessionScreen), what="form")
     app.screen.query_one("#f-joints", Input).value = joints
     await pilot.press("ctrl+s")
-    await until(pilot, lambda: isinstance(app.screen, LiveSessionScreen), 60, what="live screen")
+    # building a 3-joint session (demo store, bank, devices) took over 60 s on a loaded run
+    await until(pilot, lambda: isinstance(app.screen, LiveSessionScreen), 180, what="live screen")
     await pilot.pause()
     return app.runner
 
