@@ -128,6 +128,7 @@ class CanEncoder(AngleSensor):
         zero_offset_rad: float = 0.0,
         expected_units_per_rev: int | None = None,
         sdo_timeout_s: float = 0.3,
+        sdo_retries: int = 2,
         on_fault: FaultCallback | None = None,
         bus_timestamps: bool | None = None,
         bus_options: dict[str, object] | None = None,
@@ -139,6 +140,8 @@ class CanEncoder(AngleSensor):
             raise ValueError(f"zero offset must be finite, got {zero_offset_rad!r}")
         if not sdo_timeout_s > 0:
             raise ValueError(f"SDO timeout must be positive, got {sdo_timeout_s}")
+        if int(sdo_retries) != sdo_retries or sdo_retries < 0:
+            raise ValueError(f"SDO retries must be a whole number >= 0, got {sdo_retries!r}")
         self.node_id = node_id
         self.clock: Clock = clock if clock is not None else MonotonicClock()
         self.threaded = threaded
@@ -201,6 +204,11 @@ class CanEncoder(AngleSensor):
                 bus.shutdown()
             raise
         self._node.sdo.RESPONSE_TIMEOUT = sdo_timeout_s
+        # A request unanswered in time is sent again (`sdo_retries` times) before the transfer
+        # is aborted: the configuration's SDOs are expedited reads and writes, so a repeat is
+        # the same request, and one late answer (a busy host, a busy bus) no longer fails the
+        # connect. python-canopen's MAX_RETRIES counts the first request too.
+        self._node.sdo.MAX_RETRIES = 1 + int(sdo_retries)
         # EMCY and heartbeat/boot-up are handled by _classify with length checks; canopen's own
         # consumers would log struct errors for every malformed frame.
         self._network.unsubscribe(0x80 + node_id, self._node.emcy.on_emcy)

@@ -354,3 +354,29 @@ def test_latest_processes_received_frames_in_polled_mode(make_rig) -> None:
     sample = rig.encoder.latest()  # no explicit poll: a plain AngleSensor user
     assert sample is not None and sample.angle_rad == pytest.approx(1.5, abs=COUNT)
     assert not rig.encoder.is_stale(rig.clock.now(), 2 * PERIOD)
+
+
+def test_an_sdo_answer_lost_once_is_asked_again_not_a_failed_start(make_rig) -> None:
+    """CiA 301: a client aborts a transfer unanswered in time (abort code 0x05040000, SDO
+    protocol timed out); before it does, the driver sends the (expedited, so repeatable)
+    request again, `sdo_retries` times: one answer lost to a busy host or bus does not fail
+    the start. Without retries it does."""
+    for retries, starts in ((2, True), (0, False)):
+        rig = make_rig(start=False, sdo_timeout_s=0.05, sdo_retries=retries)
+        emulator, lost = rig.emulator, []
+        answer = emulator._on_sdo_request
+
+        def once_lost(can_id, data, timestamp, answer=answer, lost=lost):
+            if not lost:  # the first request of the start goes unanswered
+                lost.append(bytes(data))
+                return
+            answer(can_id, data, timestamp)
+
+        emulator._network.unsubscribe(emulator._node.sdo.rx_cobid, answer)
+        emulator._network.subscribe(emulator._node.sdo.rx_cobid, once_lost)
+        if starts:
+            rig.encoder.start(PERIOD)
+            assert lost and emulator.state == "OPERATIONAL"
+        else:
+            with pytest.raises(EncoderNotResponding):
+                rig.encoder.start(PERIOD)
