@@ -15,7 +15,20 @@ from dataclasses import dataclass, fields
 from sqlalchemy import select
 
 from fesapp.store.limits import ChannelLimit, LimitProblem, SafetyLimits, limit_problems
-from fesapp.store.models import LimitsVersion, Patient
+from fesapp.store.models import ChannelLimitRow, LimitsVersion, Patient
+
+
+def channel_limit_of(row: ChannelLimitRow) -> ChannelLimit:
+    """A stored channel row as its value object (not validated: the caller's SafetyLimits is,
+    or is not, see `unchecked_limits`)."""
+    return ChannelLimit(
+        row.channel,
+        row.max_current_ma,
+        row.max_pulse_width_us,
+        row.angle_min_rad,
+        row.angle_max_rad,
+        row.joint,
+    )
 
 
 def unchecked_limits(version: LimitsVersion) -> SafetyLimits:
@@ -23,15 +36,7 @@ def unchecked_limits(version: LimitsVersion) -> SafetyLimits:
     limits = object.__new__(SafetyLimits)
     values = {
         "channels": tuple(
-            ChannelLimit(
-                c.channel,
-                c.max_current_ma,
-                c.max_pulse_width_us,
-                c.angle_min_rad,
-                c.angle_max_rad,
-                c.joint,
-            )
-            for c in sorted(version.channels, key=lambda c: c.channel)
+            channel_limit_of(c) for c in sorted(version.channels, key=lambda c: c.channel)
         )
     }
     for f in fields(SafetyLimits):

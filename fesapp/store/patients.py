@@ -10,8 +10,8 @@ from sqlalchemy import func, or_, select
 
 from fesapp.store.base import RepositoryBase
 from fesapp.store.errors import AlreadyExists, InvalidData, NotFound
-from fesapp.store.limit_check import unchecked_limits
-from fesapp.store.limits import ChannelLimit, LimitsError, SafetyLimits
+from fesapp.store.limit_check import channel_limit_of, unchecked_limits
+from fesapp.store.limits import LimitsError, SafetyLimits
 from fesapp.store.models import ChannelLimitRow, LimitsVersion, Patient, PatientIdentity
 
 # The audit log records that identity fields changed, never their values: erasing an identity
@@ -57,15 +57,7 @@ def limits_of(version: LimitsVersion) -> SafetyLimits:
     """The value object of a stored limits version."""
     return SafetyLimits(
         channels=tuple(
-            ChannelLimit(
-                c.channel,
-                c.max_current_ma,
-                c.max_pulse_width_us,
-                c.angle_min_rad,
-                c.angle_max_rad,
-                c.joint,
-            )
-            for c in version.channels
+            channel_limit_of(c) for c in version.channels
         ),
         max_frequency_hz=version.max_frequency_hz,
         max_pulse_width_step_us=version.max_pulse_width_step_us,
