@@ -499,9 +499,10 @@ def _model_text(p, period_s: float, k_shown: bool) -> str:
     return f"ζ {p.zeta:.3g} · ω {p.omega:.3g} rad/s · T {seconds(p.T, period_s):.2f} s"
 
 
-def _k_shown(c) -> str:
+def _k_shown(c, measured_on: int | None = None) -> str:
     """Clinical mode: the patient's effort k as the therapist should read it (the controller's
-    model above may sit elsewhere, e.g. on the fit's bound), flagged when the data do not pin it.
+    model above may sit elsewhere, e.g. on the fit's bound), flagged when the data do not pin it
+    (with the session trial it was last measured on, where it was: its error has grown since).
     `c` is the update's clinical estimate (None in paper mode)."""
     from fesapp.effort_wording import k_cell, stimulation_effect
 
@@ -511,7 +512,8 @@ def _k_shown(c) -> str:
     effect = stimulation_effect(getattr(c, "gain", None))
     effect = f"; {effect}" if effect else ""
     if getattr(c, "k_uncertain", False):
-        return f"; patient's k {k:.2f} (uncertain){effect}"
+        since = "" if measured_on is None else f": last measured on trial {measured_on}"
+        return f"; patient's k {k:.2f} (uncertain{since}){effect}"
     # as the TUI words it (effort_wording.k_cell): ' ± <0.01', never a false ' ± 0.00'
     return f"; patient's k {k_cell(k, getattr(c, 'k_se', None))}" + effect
 
@@ -551,7 +553,7 @@ def _line(s, period_s: float) -> None:
             f"trial {s.index:>2}: complete{role}  {duration:.1f} s  RMS error "
             f"{', '.join(errors) or 'not computed'}  {fitted}model "
             f"{_model_text(p, period_s, k_shown=c is not None and c.k_shown is not None)}"
-            f"{' (switch)' if u.switched else ''}{_k_shown(c)}{missed}  "
+            f"{' (switch)' if u.switched else ''}{_k_shown(c, s.k_measured_on)}{missed}  "
             f"max pulse {int(s.result.pulse_us.max())} us",
             flush=True,
         )

@@ -43,3 +43,12 @@ def test_trial_line_shows_the_patients_k_and_flags_it_when_the_data_do_not_pin_i
     # e.g. the fit on its bound (1.15): never shown as if it were measured
     bound = SimpleNamespace(k_shown=1.15, k_uncertain=True, k_se=0.2)
     assert _k_shown(bound) == "; patient's k 1.15 (uncertain)"
+
+
+def test_an_aged_k_says_which_trial_last_measured_it():
+    from types import SimpleNamespace
+
+    from fesapp.cli.session import _k_shown
+
+    aged = SimpleNamespace(k_shown=0.33, k_uncertain=True, k_se=0.06)
+    assert _k_shown(aged, 13) == "; patient's k 0.33 (uncertain: last measured on trial 13)"
