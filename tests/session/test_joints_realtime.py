@@ -56,7 +56,8 @@ def test_two_joints_run_through_the_real_time_process_and_the_mock_world(make_ru
     rt_pid, world_pid = d["realtime_process"]["pid"], d["mock_world"]["pid"]
     assert len({os.getpid(), rt_pid, world_pid}) == 3
     joints = d["joints"]
-    assert list(joints) == ["elbow", "wrist"] and [j["channel"] for j in joints.values()] == [1, 2]
+    # the demo patient's limits name channel 1 the elbow's and 3 the wrist's (migration 0011)
+    assert list(joints) == ["elbow", "wrist"] and [j["channel"] for j in joints.values()] == [1, 3]
     assert [j["node_id"] for j in joints.values()] == [1, 2]
     buses = [j["can"] for j in joints.values()]  # one SLCAN adapter, one pty per joint
     assert all(b.startswith("slcan:/dev/") for b in buses) and len(set(buses)) == 2
@@ -65,7 +66,7 @@ def test_two_joints_run_through_the_real_time_process_and_the_mock_world(make_ru
     assert voluntary.result.angle.shape == (400, 2)
     assert [j.joint for j in voluntary.joints] == ["elbow", "wrist"]
 
-    # The elbow's ramp: channel 1 rises watched on the elbow, channel 2 at 0 us in every update
+    # The elbow's ramp: channel 1 rises watched on the elbow, channel 3 at 0 us in every update
     since = time.monotonic()
     ramp = with_retry(runner, lambda: runner.calibrate_ramp(joint=0))
     assert ramp.status == "complete", ramp.abort_detail
