@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import time
 
 import pytest
 import serial
@@ -50,14 +51,29 @@ def test_a_port_without_a_descriptor_is_written_by_pyserial():
     assert calls == [b"\xf0abc\x0f"] and port.read(5) == b"\xf0abc\x0f"
 
 
-def test_a_device_that_does_not_read_is_pyserial_s_write_timeout(pty_port):
-    _, port = pty_port
-    for chunk in (4096, 256, 16, 1):  # fill the kernel's buffers: the device reads nothing
+def _fill(fd: int) -> int:
+    """Write until the kernel takes no byte more; the bytes written."""
+    n = 0
+    for chunk in (4096, 256, 16, 1):
         while True:
             try:
-                os.write(port.fd, b"x" * chunk)
+                n += os.write(fd, b"x" * chunk)
             except BlockingIOError:
                 break
+    return n
+
+
+def test_a_device_that_does_not_read_is_pyserial_s_write_timeout(pty_port):
+    _, port = pty_port
+    # fill the kernel's buffers (the device reads nothing) until they stay full: the tty
+    # worker moves bytes on from the writer's buffer to the reader's when it gets the CPU,
+    # late on a loaded machine (CI: the frame then went out), freeing room after a first fill
+    quiet = tries = 0
+    while quiet < 3:
+        tries += 1
+        assert tries < 200, "the pty kept taking bytes: something reads it"
+        time.sleep(0.05)
+        quiet = quiet + 1 if _fill(port.fd) == 0 else 0
     calls = _count_writes(port)
     with pytest.raises(serial.SerialTimeoutException):
         write_frame(port, b"frame")
