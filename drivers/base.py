@@ -80,6 +80,14 @@ class JointAngles:
     angles_rad: tuple[float, ...]
     timestamp: float
     joints: tuple[str, ...]
+    # each joint's own receive time [s] (empty: not known), so a stop can name the stale joint
+    timestamps: tuple[float, ...] = ()
+
+    def stalest(self) -> str | None:
+        """The joint whose angle is the oldest (None where the times are not known)."""
+        if len(self.timestamps) != len(self.joints) or not self.joints:
+            return None
+        return self.joints[min(range(len(self.joints)), key=self.timestamps.__getitem__)]
 
 
 class Stimulator(abc.ABC):

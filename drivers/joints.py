@@ -31,10 +31,12 @@ class JointSensors(AngleSensor):
         samples = [s.latest() for s in self.sensors]
         if any(s is None for s in samples):
             return None
+        times = tuple(float(s.timestamp) for s in samples)  # type: ignore[union-attr]
         return JointAngles(
             tuple(float(s.angle_rad) for s in samples),  # type: ignore[union-attr]
-            min(s.timestamp for s in samples),  # type: ignore[union-attr]
+            min(times),
             self.joints,
+            times,
         )
 
     def close(self) -> None:

@@ -99,7 +99,8 @@ def abort_sentence(kind: str | None, detail: str | None = None, joints: bool = F
     """Why a trial stopped, in plain words ('' when it did not stop). The sentences are the
     single-joint (elbow) rig's; `detail` naming the joint whose angle left the window ("wrist
     angle 3.000 rad outside ...") names it instead, and in a multi-joint session (`joints`) a
-    sensor's sentence is of "a joint-angle sensor": the joints are read as one sample."""
+    sensor's sentence is of the joint the detail names as heard from last ("...; the wrist's
+    sensor"), else of "a joint-angle sensor"."""
     if not kind:
         return ""
     what, _ = ABORTS.get(kind, (f"The trial stopped ({kind.replace('-', ' ')}).", ""))
@@ -107,7 +108,9 @@ def abort_sentence(kind: str | None, detail: str | None = None, joints: bool = F
     if kind == "angle-out-of-range" and (named or joints):
         what = what.replace("The elbow", f"The {named.group(1)}" if named else "A joint")
     if joints:
-        what = what.replace("The elbow-angle sensor", "A joint-angle sensor")
+        stale = re.search(rf"the ({'|'.join(JOINTS)})'s sensor", detail or "")
+        joint = f"The {stale.group(1)}-angle sensor" if stale else "A joint-angle sensor"
+        what = what.replace("The elbow-angle sensor", joint)
     return what
 
 

@@ -30,7 +30,8 @@ def _run(monkeypatch, tmp_path, capsys, *extra: str) -> tuple[int, list[str], st
     "fault, kind, sentence",
     [
         ("estop@2:1.5", "estop", "Stopped with the e-stop."),
-        ("sensor-dropout@2:1.0", "sensor-timeout", "A joint-angle sensor stopped sending"),
+        # every sensor silenced at once: the stop names the joint heard from last
+        ("sensor-dropout@2:1.0", "sensor-timeout", r"The (shoulder|elbow)-angle sensor stopped"),
         # the injected offset moves every joint: the first out of its own window is named
         ("angle-out-of-range@2:1.0", "angle-out-of-range", r"The (shoulder|elbow) left the"),
         ("controller-exception@2:1.0", "controller-exception", "The controller failed"),

@@ -264,7 +264,8 @@ def test_joint_sensors_are_as_old_as_their_stalest_joint():
     assert sensors.latest() is None  # no angle of the wrist yet: nothing to act on
     sensors.sensors[1].sample = AngleSample(0.2, 9.96)
     sample = sensors.latest()
-    assert sample == JointAngles((0.5, 0.2), 9.96, ("elbow", "wrist"))
+    assert sample == JointAngles((0.5, 0.2), 9.96, ("elbow", "wrist"), (10.0, 9.96))
+    assert sample.stalest() == "wrist"
     with pytest.raises(ValueError, match="one per joint"):
         JointSensors(("elbow",), [])
 
@@ -279,6 +280,9 @@ def test_the_supervisor_holds_every_joint_to_the_window_and_names_it(joints_runn
         sup.check_sensor(1.0, JointAngles((0.5, 3.0), 1.0, ("elbow", "wrist")))
     with pytest.raises(SafetyStop, match="ms old"):
         sup.check_sensor(1.0, JointAngles((0.5, 0.2), 0.9, ("elbow", "wrist")))
+    # the stop names the joint heard from last (its own receive time)
+    with pytest.raises(SafetyStop, match=r"ms old \(limit 50 ms\); the elbow's sensor"):
+        sup.check_sensor(1.0, JointAngles((0.5, 0.2), 0.9, ("elbow", "wrist"), (0.9, 0.99)))
 
 
 def test_the_command_runs_a_multi_joint_session(tmp_path):

@@ -44,8 +44,9 @@ RETRIES = 2
 GUARD_S = 1.2  # the live screen ignores T for a moment after a step ends (key repeat guard)
 # fesapp.wording's sentences for the timing aborts of tests/session/rt_retry.py
 TIMING_SENTENCES = (
-    "The elbow-angle sensor stopped sending",  # sensor-timeout: the loop missed its periods
-    "A joint-angle sensor stopped sending",  # the same in a multi-joint session
+    # sensor-timeout, the loop missed its periods: "The elbow-angle sensor stopped sending"
+    # (a multi-joint session: the joint heard from last, or "A joint-angle sensor")
+    "-angle sensor stopped sending",
     "The stimulator stopped answering.",  # stimulator-timeout: the emulator's process starved
     "Write timeout",  # serial-disconnect on a write: the emulator's process did not read its pty
     # the real-time process heard no heartbeat: the application's process was not scheduled

@@ -123,9 +123,12 @@ class SafetySupervisor:
             raise SafetyStop("sensor-timeout", "no angle sample received yet")
         age = now - sample.timestamp
         if age > max_age + 1e-9:
+            stale = sample.stalest() if isinstance(sample, JointAngles) else None
+            whose = "" if stale is None else f"; the {stale}'s sensor"
             raise SafetyStop(
                 "sensor-timeout",
-                f"last angle sample is {1e3 * age:.1f} ms old (limit {1e3 * max_age:.0f} ms)",
+                f"last angle sample is {1e3 * age:.1f} ms old (limit {1e3 * max_age:.0f} ms)"
+                f"{whose}",
             )
         if isinstance(sample, JointAngles):
             if len(sample.angles_rad) != len(self._windows):
