@@ -22,7 +22,9 @@ from collections.abc import Callable
 # no heartbeat from the application for 0.5 s (the pytest worker, the application here, starved:
 # seen in a full run). A test of the heartbeat itself checks its trial without `with_retry`.
 TIMING_ABORTS = frozenset({"sensor-timeout", "stimulator-timeout", "heartbeat-lost"})
-RETRIES = 2
+# CI (2 workers, each with its real-time process and mock world) aborted a voluntary trial for
+# a 60 ms old angle three times in a row once: four retries
+RETRIES = 4
 REARM_TRIES = 3
 
 

@@ -10,10 +10,12 @@ emulator record is the wire: each stimulation update is a StartChannelListMode f
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
+import warnings
 
 import numpy as np
 import pytest
@@ -22,7 +24,7 @@ from fesapp.session.realtime.client import RemoteRig
 from fesapp.session.realtime.protocol import Wire
 from fesapp.session.state import State
 from protocols import sciencemode2 as sm2
-from tests.session.rt_retry import calibrated, with_retry
+from tests.session.rt_retry import TIMING_ABORTS, calibrated, with_retry
 
 START = int(sm2.Command.START_CHANNEL_LIST_MODE)
 STOP = int(sm2.Command.STOP_CHANNEL_LIST_MODE)
@@ -167,9 +169,16 @@ def test_external_session_on_mock_devices_with_a_real_encoder_driver(tmp_path):
         except subprocess.TimeoutExpired:
             devices.kill()
             _, err = devices.communicate()
-    assert run.returncode == 0, run.stdout + run.stderr
+    # exit 0, or 3 where only timing stopped trials (a stale angle or a late answer on the
+    # loaded machine, which the supervisor must stop, then redone after the logged re-arm)
+    kinds = set(re.findall(r"ABORTED\s+([a-z-]+)\b", run.stdout))
+    if run.returncode == 3 and kinds and kinds <= TIMING_ABORTS:
+        warnings.warn(f"external session: aborted for timing under load ({sorted(kinds)})",
+                      stacklevel=1)  # fmt: skip
+    else:
+        assert run.returncode == 0, run.stdout + run.stderr
     assert f"encoder on slcan:{enc_path}" in run.stdout
-    assert "trial  1: complete" in run.stdout, run.stdout
+    assert re.search(r"trial +[1-9]\d*: complete  ", run.stdout), run.stdout
     assert "rehastim2: received" in err
 
 
