@@ -122,7 +122,7 @@ def test_accuracy_against_the_virtual_arm():
             emu = emulators[name]
             series[name] = {
                 round(emu.time_of(s.sample_time_fine) * 1000): s.quaternion
-                for s in drv.history or ()
+                for s in drv.recent()  # a copy under the reader thread's lock
                 if s.sample_time_fine is not None
             }
             drv.check()
