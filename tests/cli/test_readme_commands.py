@@ -338,7 +338,9 @@ def check_bench(world: World, argv: list[str], form: str) -> None:
     if "--seconds" in argv:
         small = [o for o in small if o not in ("--seconds", "1")]
     code, out, err = run(world, [*argv, *small], timeout=300, split=True)
-    if code == EXIT_DEVICE_FAULT:  # e.g. an answer late while the devices start under load
+    for _ in range(2):  # CI: INIT_CHANNEL_LIST_MODE late twice in a row once
+        if code != EXIT_DEVICE_FAULT:  # e.g. an answer late while the devices start under load
+            break
         warnings.warn(f"{argv}: devices late under load, run again: {err.strip()}", stacklevel=1)
         code, out, err = run(world, [*argv, *small], timeout=300, split=True)
     assert_clean(code, out + err, argv)

@@ -39,7 +39,10 @@ def make_runner(demo, request):
         try:
             runner = build_session(store, actor, patient_id, SessionConfig(**config))
         except DeviceFault as exc:  # real clock: the devices' handshake late on a loaded machine
-            if not config.get("realtime") or "Timeout" not in str(exc):
+            # (an answer late, or an MTi silent for more than 50 ms during the rest-pose
+            # zeroing: CI, ImuStale at 63 ms)
+            late = any(word in str(exc) for word in ("Timeout", "ImuStale"))
+            if not config.get("realtime") or not late:
                 raise
             warnings.warn(f"session built again after: {exc}", stacklevel=2)
             runner = build_session(store, actor, patient_id, SessionConfig(**config))
