@@ -102,29 +102,22 @@ class LimitsScreen(Screen[None]):
                     classes="warning",
                 )
             with Grid(id="limits-form"):
+                groups = (
+                    (CHANNEL_FIELDS, ""),
+                    (CHANNEL_WINDOW_FIELDS, WINDOW_PLACEHOLDER),
+                    (CHANNEL_JOINT_FIELDS, JOINT_PLACEHOLDER),
+                )
                 for ch in self.channels:
-                    for name, label in CHANNEL_FIELDS:
-                        key = channel_key(ch, name)
-                        yield Static(f"Channel {ch} {label}", classes="label", markup=False)
-                        yield Input(values[key], id=_input_id(key), disabled=not editable)
-                    for name, label in CHANNEL_WINDOW_FIELDS:
-                        key = channel_key(ch, name)
-                        yield Static(f"Channel {ch} {label}", classes="label", markup=False)
-                        yield Input(
-                            values[key],
-                            id=_input_id(key),
-                            disabled=not editable,
-                            placeholder=WINDOW_PLACEHOLDER,
-                        )
-                    for name, label in CHANNEL_JOINT_FIELDS:
-                        key = channel_key(ch, name)
-                        yield Static(f"Channel {ch} {label}", classes="label", markup=False)
-                        yield Input(
-                            values[key],
-                            id=_input_id(key),
-                            disabled=not editable,
-                            placeholder=JOINT_PLACEHOLDER,
-                        )
+                    for fields, placeholder in groups:
+                        for name, label in fields:
+                            key = channel_key(ch, name)
+                            yield Static(f"Channel {ch} {label}", classes="label", markup=False)
+                            yield Input(
+                                values[key],
+                                id=_input_id(key),
+                                disabled=not editable,
+                                placeholder=placeholder,
+                            )
                 for name, label in LIMIT_FIELDS:
                     yield Static(label, classes="label", markup=False)
                     yield Input(values[name], id=_input_id(name), disabled=not editable)
